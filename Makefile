@@ -1,0 +1,32 @@
+# regsym: every target that needs Python depends on the virtual environment.
+PY      := .venv/bin/python
+REGSYM  := .venv/bin/regsym
+MODEL   ?= helicopter
+
+.PHONY: install derive test demo bench clean
+
+install: .venv/.installed
+
+# torch is pinned and installed first: a CPU wheel lies on disk, and letting pip
+# resolve a bare `torch` would download a multi-GB CUDA build.
+.venv/.installed: pyproject.toml
+	python3 -m venv .venv
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $@
+
+derive: install
+	$(REGSYM) derive $(MODEL)
+
+test: install
+	$(PY) -m pytest tests
+
+demo: install
+	$(PY) -m regsym.demo
+
+bench: install
+	$(PY) bench/run.py
+
+clean:
+	rm -rf .venv build *.egg-info

@@ -1,0 +1,22 @@
+"""Errors that carry what a user needs to fix a problem: where, which item, what is wrong.
+
+The CLI maps :class:`InputError` to exit status 2 and :class:`NumericalError`
+to exit status 3; library code raises them and never exits.
+"""
+from __future__ import annotations
+
+
+class InputError(Exception):
+    """Bad input: a model file, a Solution folder, a flag or a config item."""
+
+    def __init__(self, where: str, item: str, problem: str):
+        self.where, self.item, self.problem = str(where), str(item), str(problem)
+        super().__init__(f"{self.where}: {self.item}: {self.problem}")
+
+
+class ModelError(InputError):
+    """A model file that does not describe a valid plant/exosystem pair."""
+
+
+class NumericalError(Exception):
+    """A computation that did not succeed: infeasible, diverged, not converged."""

@@ -1,0 +1,327 @@
+"""The Model: a plant, its exosystem and its parameters, read from a sympy file.
+
+A model file under ``models/`` defines module-level names::
+
+    states      = [x1, x2, ...]              # plant state symbols (n)
+    inputs      = [u1, ...]                  # input symbols (m)
+    exo_states  = [w1, w2]                   # exosystem state symbols
+    exo_params  = {Omega: (0.25, 1.5)}       # exosystem parameters and their ranges
+    params      = {m: 4.9, g: 9.81}          # plant parameters and their values
+    f = [...]                                # dx/dt = f(x, u, w), one entry per state
+    h = [...]                                # regulation error e = h(x, w)
+    s = [...]                                # dw/dt = s(w, mu), one entry per exo state
+    input_bounds = {u1: (lo, hi)}            # optional; None for an open side
+    exo_radius  = 6.0                        # optional: the radius of the w-domain of interest
+    reduction   = Reduction(...)             # optional: elimination steps (see regsym.derive)
+
+:func:`load_model` imports the file and validates it, raising :class:`ModelError`
+naming the file, the item and the problem.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import sympy as sp
+
+from .errors import ModelError
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+
+
+@dataclass(frozen=True)
+class Pin:
+    """Fix a state or input of the steady state to an expression of ``w`` (e.g. psi = 0)."""
+
+    var: sp.Symbol
+    value: sp.Expr = sp.Integer(0)
+
+
+@dataclass(frozen=True)
+class Solve:
+    """Solve the named rows of the full regulator equations for the named unknowns.
+
+    ``rows`` are row names (``dot_<state>`` for a dynamics row, ``h<k>`` for an
+    error row, 1-based). ``unknowns`` are states or inputs (then eliminated), or
+    jet names ``Ls2_<sigma>`` of the reduced unknowns (then the rows become the
+    normal-form residuals ``Ls2_<sigma> - F``). Where sympy finds several
+    solutions, ``near`` (unknown -> value) picks the one closest to it at the
+    reference point (w = 0, jets = 0, exosystem parameters at mid-range).
+    """
+
+    rows: Sequence[str]
+    unknowns: Sequence[sp.Symbol | str]
+    near: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Reduction:
+    """A reduced formulation: the unknown functions ``sigma`` and elimination steps."""
+
+    unknowns: Sequence[sp.Symbol]
+    steps: Sequence[Pin | Solve]
+
+
+@dataclass(frozen=True)
+class Model:
+    name: str
+    path: Path
+    description: str
+    states: tuple
+    inputs: tuple
+    exo_states: tuple
+    exo_params: dict          # symbol -> (lo, hi)
+    params: dict              # symbol -> float
+    f: tuple
+    h: tuple
+    s: tuple
+    input_bounds: dict        # symbol -> (lo | None, hi | None)
+    exo_radius: float | None
+    reduction: Reduction | None
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def m(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def p(self) -> int:
+        return len(self.h)
+
+    def names(self, symbols) -> list[str]:
+        return [str(x) for x in symbols]
+
+    def file_hash(self) -> str:
+        return hashlib.sha256(self.path.read_bytes()).hexdigest()
+
+    def mu_mid(self) -> dict:
+        """Exosystem parameters at the middle of their ranges."""
+        return {k: (lo + hi) / 2 for k, (lo, hi) in self.exo_params.items()}
+
+    def harmonic_frequency(self):
+        """If ``s(w) = S(mu) w`` with S skew-symmetric (every orbit a circle), the
+        expression of its frequency in mu; otherwise None."""
+        w = sp.Matrix(self.exo_states)
+        S = sp.Matrix(self.s).jacobian(w)
+        if len(self.exo_states) != 2 or S.free_symbols & set(self.exo_states):
+            return None
+        if sp.simplify(sp.Matrix(self.s) - S * w) != sp.zeros(2, 1):
+            return None
+        if sp.simplify(S + S.T) != sp.zeros(2, 2) or S[0, 1] == 0:
+            return None
+        return S[0, 1]
+
+
+def resolve_model_path(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".py" or p.exists():
+        return p.resolve()
+    return (MODELS_DIR / f"{name_or_path}.py").resolve()
+
+
+def _import_file(path: Path):
+    modname = f"regsym_model_{path.stem}"
+    spec = importlib.util.spec_from_file_location(modname, path)
+    if spec is None or spec.loader is None:
+        raise ModelError(path, "file", "cannot be imported as a Python module")
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+    except ModelError:
+        raise
+    except Exception as exc:  # the user's file failed: say where
+        raise ModelError(path, "file", f"raised {type(exc).__name__}: {exc}") from exc
+    return module
+
+
+def load_model(name_or_path: str | Path) -> Model:
+    """Import and validate a model file (a name under ``models/`` or a path)."""
+    path = resolve_model_path(name_or_path)
+    if not path.is_file():
+        raise ModelError(path, "file", "no such model file")
+    mod = _import_file(path)
+    return build_model(mod, path)
+
+
+def _required(mod, path, item):
+    if not hasattr(mod, item):
+        raise ModelError(path, item, "is missing (required)")
+    return getattr(mod, item)
+
+
+def _symbol_list(mod, path, item, required=True) -> tuple:
+    value = _required(mod, path, item) if required else getattr(mod, item, [])
+    try:
+        seq = tuple(value)
+    except TypeError:
+        raise ModelError(path, item, "must be a list of sympy symbols") from None
+    for x in seq:
+        if not isinstance(x, sp.Symbol):
+            raise ModelError(path, item, f"{x!r} is not a sympy Symbol")
+    if len(set(seq)) != len(seq):
+        raise ModelError(path, item, "lists a symbol twice")
+    return seq
+
+
+def _expr_list(mod, path, item) -> tuple:
+    value = _required(mod, path, item)
+    if isinstance(value, sp.MatrixBase):
+        value = list(value)
+    try:
+        seq = tuple(sp.sympify(e) for e in value)
+    except (TypeError, sp.SympifyError) as exc:
+        raise ModelError(path, item, f"must be a list of sympy expressions ({exc})") from None
+    return seq
+
+
+def build_model(mod, path: Path) -> Model:
+    states = _symbol_list(mod, path, "states")
+    inputs = _symbol_list(mod, path, "inputs")
+    exo_states = _symbol_list(mod, path, "exo_states")
+    exo_params = dict(getattr(mod, "exo_params", {}))
+    raw_params = dict(_required(mod, path, "params"))
+    f = _expr_list(mod, path, "f")
+    h = _expr_list(mod, path, "h")
+    s = _expr_list(mod, path, "s")
+
+    if len(f) != len(states):
+        raise ModelError(path, "f", f"has {len(f)} entries but there are {len(states)} states")
+    if len(s) != len(exo_states):
+        raise ModelError(path, "s", f"the exosystem field has {len(s)} entries but there are "
+                                    f"{len(exo_states)} exosystem states")
+    if not h:
+        raise ModelError(path, "h", "the regulation error has no entries")
+
+    params = {}
+    for k, v in raw_params.items():
+        if not isinstance(k, sp.Symbol):
+            raise ModelError(path, "params", f"key {k!r} is not a sympy Symbol")
+        if v is None:
+            raise ModelError(path, f"params[{k}]", "parameter has no value")
+        try:
+            params[k] = float(v)
+        except (TypeError, ValueError):
+            raise ModelError(path, f"params[{k}]", f"value {v!r} is not a number") from None
+    for k, rng in exo_params.items():
+        if not isinstance(k, sp.Symbol):
+            raise ModelError(path, "exo_params", f"key {k!r} is not a sympy Symbol")
+        try:
+            lo, hi = (float(r) for r in rng)
+        except (TypeError, ValueError):
+            raise ModelError(path, f"exo_params[{k}]", "range must be a pair (lo, hi) of numbers") from None
+        if not lo <= hi:
+            raise ModelError(path, f"exo_params[{k}]", f"empty range ({lo}, {hi})")
+        exo_params[k] = (lo, hi)
+
+    groups = {"states": states, "inputs": inputs, "exo_states": exo_states,
+              "exo_params": tuple(exo_params), "params": tuple(params)}
+    seen = {}
+    for gname, syms in groups.items():
+        for x in syms:
+            if x in seen:
+                raise ModelError(path, gname, f"symbol {x} is also declared in {seen[x]}")
+            seen[x] = gname
+    declared = set(seen)
+
+    for item, exprs in (("f", f), ("h", h), ("s", s)):
+        for i, e in enumerate(exprs):
+            extra = e.free_symbols - declared
+            if extra:
+                names = ", ".join(sorted(map(str, extra)))
+                raise ModelError(path, f"{item}[{i}]", f"uses undeclared symbol(s) {names}")
+    allowed_s = set(exo_states) | set(exo_params) | set(params)
+    for i, e in enumerate(s):
+        bad = e.free_symbols - allowed_s
+        if bad:
+            raise ModelError(path, f"s[{i}]", "the exosystem field may depend only on exosystem states "
+                                              f"and parameters, not on {', '.join(sorted(map(str, bad)))}")
+
+    used_f = set().union(*(e.free_symbols for e in f))
+    used_h = set().union(*(e.free_symbols for e in h))
+    used_s = set().union(*(e.free_symbols for e in s))
+    for x in states:
+        if x not in used_f | used_h:
+            raise ModelError(path, "states", f"state {x} appears nowhere in f or h")
+    for x in inputs:
+        if x not in used_f:
+            raise ModelError(path, "inputs", f"input {x} appears nowhere in f")
+    for gname in ("exo_states", "exo_params", "params"):
+        for x in groups[gname]:
+            if x not in used_f | used_h | used_s:
+                raise ModelError(path, gname, f"{x} is declared but appears nowhere in f, h or s")
+
+    bounds = {}
+    for k, b in dict(getattr(mod, "input_bounds", {})).items():
+        if k not in inputs:
+            raise ModelError(path, "input_bounds", f"{k} is not an input")
+        try:
+            lo, hi = b
+            lo = None if lo is None else float(lo)
+            hi = None if hi is None else float(hi)
+        except (TypeError, ValueError):
+            raise ModelError(path, f"input_bounds[{k}]", "must be a pair (lo, hi), None for an open side") from None
+        if lo is not None and hi is not None and not lo < hi:
+            raise ModelError(path, f"input_bounds[{k}]", f"empty interval ({lo}, {hi})")
+        bounds[k] = (lo, hi)
+
+    radius = getattr(mod, "exo_radius", None)
+    if radius is not None:
+        try:
+            radius = float(radius)
+        except (TypeError, ValueError):
+            raise ModelError(path, "exo_radius", "must be a number") from None
+        if radius <= 0:
+            raise ModelError(path, "exo_radius", "must be positive")
+
+    reduction = getattr(mod, "reduction", None)
+    if reduction is not None:
+        _check_reduction(reduction, path, states, inputs, f, h)
+
+    return Model(name=path.stem, path=path, description=(mod.__doc__ or "").strip(),
+                 states=states, inputs=inputs, exo_states=exo_states, exo_params=exo_params,
+                 params=params, f=f, h=h, s=s, input_bounds=bounds, exo_radius=radius,
+                 reduction=reduction)
+
+
+def row_names(states, h) -> list[str]:
+    """Names of the full regulator-equation rows: ``dot_<state>`` then ``h1..hp``."""
+    return [f"dot_{x}" for x in states] + [f"h{k + 1}" for k in range(len(h))]
+
+
+def _check_reduction(red, path, states, inputs, f, h):
+    """Structural checks; whether each step really solves is checked by the derivation."""
+    if not isinstance(red, Reduction):
+        raise ModelError(path, "reduction", "must be a regsym.model.Reduction")
+    vars_ = set(states) | set(inputs)
+    for x in red.unknowns:
+        if x not in vars_:
+            raise ModelError(path, "reduction.unknowns", f"{x} is not a state or an input")
+    rows = set(row_names(states, h))
+    for i, step in enumerate(red.steps):
+        where = f"reduction.steps[{i}]"
+        if isinstance(step, Pin):
+            if step.var not in vars_:
+                raise ModelError(path, where, f"Pin names {step.var}, which is not a state or an input")
+        elif isinstance(step, Solve):
+            for r in step.rows:
+                if r not in rows:
+                    raise ModelError(path, where, f"row {r!r} does not exist (rows are {', '.join(sorted(rows))})")
+            if len(step.rows) != len(step.unknowns):
+                raise ModelError(path, where, f"{len(step.rows)} row(s) for {len(step.unknowns)} unknown(s)")
+        else:
+            raise ModelError(path, where, f"{step!r} is neither a Pin nor a Solve")
+
+
+def sigma_name(x: sp.Symbol, model: Model) -> str:
+    """Name of the unknown function standing for state or input ``x``: pi_<x> or c_<u>."""
+    if x in model.states:
+        return f"pi_{x}"
+    name = str(x)
+    return "c_" + (name[2:] if name.startswith("u_") else name)
