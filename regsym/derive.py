@@ -201,6 +201,7 @@ def _reduce(model: Model, full, names):
                                               f"do not contain it")
         sols = _solve(exprs, targets, path, where)
         sol = _pick(sols, targets, step.near, model, sigma, path, where)
+        sol = {t: _tidy(e) for t, e in sol.items()}
         _verify(step.rows, exprs, targets, sol, model, sigma, rng, path, where)
         used.update(step.rows)
         if all(t in unknown_vars for t in targets):
@@ -268,9 +269,11 @@ def _solve(exprs, targets, path, where):
     t = atan2(S_t, C_t) on the branch the unknowns select.
     """
     try:
-        sols = _solve_by_monomials(exprs, targets)
+        sols = _solve_linear(exprs, targets)
         if sols is None:
-            sols = sp.solve(exprs, targets, dict=True, simplify=False)
+            sols = _solve_by_monomials(exprs, targets)
+        if sols is None:
+            sols = sp.solve(exprs, targets, dict=True, simplify=False, check=False)
     except NotImplementedError as exc:
         raise ModelError(path, where, f"sympy cannot solve for {targets}: {exc}") from None
     sols = [s for s in sols if all(t in s for t in targets)]
@@ -278,6 +281,19 @@ def _solve(exprs, targets, path, where):
         raise ModelError(path, where, f"does not solve for {', '.join(map(str, targets))}: "
                                       "sympy finds no solution")
     return sols
+
+
+def _solve_linear(exprs, targets):
+    """Rows affine in the targets: one LU solve, no simplification (None if not affine)."""
+    A = sp.Matrix(exprs).jacobian(targets)
+    if A.free_symbols & set(targets):
+        return None
+    b = sp.Matrix(exprs).xreplace({t: 0 for t in targets})
+    probe = {z: 0.3 + 0.1 * k for k, z in enumerate(sorted(A.free_symbols, key=str))}
+    if abs(complex(A.xreplace(probe).evalf().det())) < 1e-12:
+        return None
+    x = A.LUsolve(-b)
+    return [dict(zip(targets, x))]
 
 
 def _solve_by_monomials(exprs, targets):
@@ -329,7 +345,7 @@ def _solve_by_monomials(exprs, targets):
     values = [_drop_numeric_zeros(sp.expand(v), gens, probe) for v in A.LUsolve(rhs)]
     system = [mono_expr[k] - v for k, v in zip(chosen, values)]
     system += [S ** 2 + C ** 2 - 1 for S, C in trig.values()]
-    small = sp.solve(system, gens, dict=True, simplify=False)
+    small = sp.solve(system, gens, dict=True, simplify=False, check=False)
     out = []
     for sol in small:
         if not all(g in sol for g in gens):
@@ -367,6 +383,14 @@ def _pick(sols, targets, near, model, sigma, path, where):
     if best is None:
         raise ModelError(path, where, f"no real solution for {targets} at the reference point")
     return best
+
+
+def _tidy(expr, max_ops: int = 60):
+    """sympy.simplify, but only for small expressions, where it is cheap and pays."""
+    if sp.count_ops(expr) > max_ops:
+        return expr
+    simpler = sp.simplify(expr)
+    return simpler if sp.count_ops(simpler) < sp.count_ops(expr) else expr
 
 
 def _drop_numeric_zeros(expr, gens, probe):

@@ -30,6 +30,10 @@ import sympy as sp
 
 from .errors import ModelError
 
+# names the generated code uses for its arguments, outputs and modules
+RESERVED = frozenset({"sig", "d1", "d2", "w", "mu", "x", "u", "r", "s", "f", "e", "pi", "c",
+                      "torch", "math", "ca"})
+
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
 
@@ -229,6 +233,12 @@ def build_model(mod, path: Path) -> Model:
                 raise ModelError(path, gname, f"symbol {x} is also declared in {seen[x]}")
             seen[x] = gname
     declared = set(seen)
+    for x, gname in seen.items():
+        name = str(x)
+        if not name.isidentifier() or name.startswith("_") or name.startswith("Ls") or name in RESERVED:
+            raise ModelError(path, gname, f"symbol name {name!r} is reserved or not an identifier "
+                                          f"(reserved: {', '.join(sorted(RESERVED))}, names starting "
+                                          "with '_' or 'Ls')")
 
     for item, exprs in (("f", f), ("h", h), ("s", s)):
         for i, e in enumerate(exprs):

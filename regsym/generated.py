@@ -1,0 +1,88 @@
+"""Loading ``generated/<model>/``: the torch module, CasADi Functions, manifest; stale checks."""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+from .codegen import GENERATED_DIR
+from .errors import InputError
+from .model import resolve_model_path
+
+
+@dataclass
+class Generated:
+    folder: Path
+    manifest: dict
+
+    @property
+    def meta(self) -> dict:
+        return self.manifest["meta"]
+
+    @property
+    def name(self) -> str:
+        return self.manifest["model"]
+
+    @property
+    def code_hash(self) -> str:
+        """One hash for all generated files (what a Solution records it was made with)."""
+        return hashlib.sha256(json.dumps(self.manifest["files"], sort_keys=True).encode()).hexdigest()
+
+    @cached_property
+    def torch(self):
+        path = self.folder / "residuals_torch.py"
+        spec = importlib.util.spec_from_file_location(f"regsym_generated_{self.name}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    def casadi(self, function: str):
+        import casadi as ca
+
+        path = self.folder / "casadi" / f"{function}.casadi"
+        if not path.is_file():
+            raise InputError(self.folder, function, "no such generated CasADi function")
+        return ca.Function.load(str(path))
+
+    def c_source(self) -> Path:
+        return self.folder / "casadi" / f"{self.name}_regsym.c"
+
+    def formulation(self, name: str | None = None) -> dict:
+        name = name or self.meta["default"]
+        forms = self.meta["formulations"]
+        if name not in forms:
+            raise InputError(self.folder, "formulation", f"{name!r} not generated (have {', '.join(forms)})")
+        return dict(forms[name], name=name)
+
+    def residual_fn(self, formulation: str | None = None):
+        return getattr(self.torch, f"{self.formulation(formulation)['name']}_residual")
+
+    def reconstruct_fn(self, formulation: str | None = None):
+        return getattr(self.torch, f"{self.formulation(formulation)['name']}_reconstruct")
+
+
+def load_generated(model: str | Path, root: Path | None = None, check_stale: bool = True) -> Generated:
+    """The generated code of a model; InputError if missing, corrupt or stale."""
+    model_path = resolve_model_path(model)
+    name = model_path.stem
+    folder = (Path(root) if root is not None else GENERATED_DIR) / name
+    mpath = folder / "manifest.json"
+    if not mpath.is_file():
+        raise InputError(folder, "manifest.json", f"missing: run `regsym derive {name}`")
+    try:
+        manifest = json.loads(mpath.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(mpath, "manifest", f"not valid JSON ({exc})") from None
+    for rel, digest in manifest.get("files", {}).items():
+        p = folder / rel
+        if not p.is_file() or hashlib.sha256(p.read_bytes()).hexdigest() != digest:
+            raise InputError(folder, rel, f"missing or modified since generation: run `regsym derive {name}`")
+    if check_stale and model_path.is_file():
+        current = hashlib.sha256(model_path.read_bytes()).hexdigest()
+        if current != manifest.get("model_sha256"):
+            raise InputError(folder, "manifest.json", f"stale: {model_path.name} changed since generation; "
+                                                      f"run `regsym derive {name}`")
+    return Generated(folder=folder, manifest=manifest)
