@@ -45,7 +45,7 @@ class Generated:
         path = self.folder / "casadi" / f"{function}.casadi"
         if not path.is_file():
             raise InputError(self.folder, function, "no such generated CasADi function")
-        return ca.Function.load(str(path))
+        return ca.Function.deserialize(path.read_text())
 
     def c_source(self) -> Path:
         return self.folder / "casadi" / f"{self.name}_regsym.c"
