@@ -3,6 +3,14 @@
 import torch
 
 
+def _atan2(y, x):
+    """atan2, continued analytically for complex arguments (used by complex-step Taylor series)."""
+    if torch.is_complex(y) or torch.is_complex(x):
+        z = x + 1j * y
+        return -1j * torch.log(z / torch.sqrt(x * x + y * y))
+    return torch.atan2(y, x)
+
+
 def _zeros(*args):
     """A zero tensor of the broadcast batch shape, dtype and device of the arguments."""
     shape = torch.broadcast_shapes(*(a.shape[:-1] for a in args))

@@ -61,7 +61,7 @@ class TorchExpr:
             return f"({self(b)}**{self(x)})"
         if isinstance(e, sp.atan2):
             y, x = e.args
-            return f"torch.atan2({self._tensor(y)}, {self._tensor(x)})"
+            return f"_atan2({self._tensor(y)}, {self._tensor(x)})"
         for fn, name in _FUNCS.items():
             if isinstance(e, fn):
                 return f"{name}({self._tensor(e.args[0])})"
@@ -93,6 +93,14 @@ def function_source(fn: GenFunction) -> str:
 
 
 PRELUDE = '''import torch
+
+
+def _atan2(y, x):
+    """atan2, continued analytically for complex arguments (used by complex-step Taylor series)."""
+    if torch.is_complex(y) or torch.is_complex(x):
+        z = x + 1j * y
+        return -1j * torch.log(z / torch.sqrt(x * x + y * y))
+    return torch.atan2(y, x)
 
 
 def _zeros(*args):

@@ -1,0 +1,64 @@
+"""What the baselines share: the harmonic exosystem, the formulation's residual, Newton."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..errors import InputError, NumericalError
+from ..generated import Generated
+
+
+def harmonic_frequency(gen: Generated, mu: np.ndarray) -> float:
+    """omega such that s(w) = [[0, omega], [-omega, 0]] w at these parameters, else InputError."""
+    if len(gen.meta["exo_states"]) != 2:
+        raise InputError(gen.folder, "exosystem", "needs two exosystem states for a harmonic exosystem")
+    m = torch.as_tensor(mu, dtype=torch.float64)
+    pts = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.3, -0.7], [2.0, 1.5]], dtype=torch.float64)
+    s = gen.torch.exo_field(pts, m.expand(4, -1)).numpy()
+    S = np.column_stack([s[0], s[1]])
+    lin = S @ pts.numpy().T
+    if not np.allclose(lin.T, s, atol=1e-12) or not np.allclose(S, -S.T, atol=1e-12) or S[0, 1] == 0:
+        raise InputError(gen.folder, "exosystem", f"{gen.name}'s exosystem is not harmonic "
+                                                  "(s(w) = S w with S skew-symmetric): no circular orbits")
+    return float(S[0, 1])
+
+
+def check_square(gen: Generated, formulation: str) -> dict:
+    form = gen.formulation(formulation)
+    if len(form["rows"]) != len(form["sigma"]):
+        raise InputError(gen.folder, f"formulation {form['name']}",
+                         f"{len(form['rows'])} rows for {len(form['sigma'])} unknowns: not square")
+    return form
+
+
+def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 60):
+    """Damped Newton for a square system; returns (x, iterations, residual max-norm)."""
+    x = np.array(x0, dtype=float)
+    r = fun(x)
+    norm = np.max(np.abs(r)) if r.size else 0.0
+    for it in range(1, max_iter + 1):
+        if not np.all(np.isfinite(r)):
+            raise NumericalError("Newton reached a point where the residual is not finite")
+        if norm < tol:
+            return x, it - 1, norm
+        J = jac(x)
+        try:
+            dx = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            raise NumericalError("singular Jacobian in Newton iteration (resonance?)") from None
+        step = 1.0
+        while step > 1e-4:
+            xn = x + step * dx
+            rn = fun(xn)
+            nn = np.max(np.abs(rn))
+            if np.isfinite(nn) and nn < (1 - 1e-4 * step) * norm or nn < tol:
+                break
+            step /= 2
+        else:
+            if norm < 1e3 * tol:   # stagnation at round-off level: converged
+                return x, it - 1, norm
+            raise NumericalError(f"Newton line search failed (residual {norm:.3g})")
+        x, r, norm = xn, rn, nn
+    if norm < tol * 100:
+        return x, max_iter, norm
+    raise NumericalError(f"Newton did not converge in {max_iter} iterations (residual {norm:.3g})")

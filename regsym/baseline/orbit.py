@@ -1,0 +1,186 @@
+"""Orbit-wise periodic collocation: the steady state on one circle |w| = R at one mu.
+
+On a harmonic exosystem's orbit ``w(theta) = R (cos theta, -sin theta)`` the Lie
+derivative is ``omega d/dtheta``, so the regulator equations become a periodic
+boundary-value problem in the phase. The unknowns are the values of sigma at
+``M = 2N + 1`` equispaced phases (a trigonometric interpolant of degree N);
+derivatives come from the spectral differentiation matrix, exact for that
+interpolant. CasADi maps the generated residual over the nodes and gives the
+exact Jacobian by AD; the square system is solved by damped Newton (there is no
+objective to optimise, so Ipopt would only add overhead; Newton converges
+quadratically to ~1e-14). The radius is reached by continuation from the trim,
+and N is doubled until the interpolant changes by less than ``tol``.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..errors import InputError, NumericalError
+from ..generated import Generated
+from ..solution import Solution, register, residual, steady_state
+from ..steady import mu_vector, trim
+from .common import check_square, harmonic_frequency, newton_solve
+
+
+def diff_matrix(M: int) -> np.ndarray:
+    """Spectral d/dtheta on M (odd) equispaced nodes of [0, 2 pi)."""
+    k = np.fft.fftfreq(M, d=1.0 / M)
+    return np.real(np.fft.ifft(1j * k[:, None] * np.fft.fft(np.eye(M), axis=0), axis=0))
+
+
+def fourier_coefficients(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(k, c_k) with X[:, j] = sum_k c_k exp(i k theta_j), k = -N..N."""
+    M = X.shape[1]
+    return np.fft.fftfreq(M, d=1.0 / M), np.fft.fft(X, axis=1) / M
+
+
+def interpolate(X: np.ndarray, theta: np.ndarray, order: int = 2):
+    """Values and first `order` theta-derivatives of the interpolant at phases theta."""
+    k, c = fourier_coefficients(X)
+    E = np.exp(1j * np.outer(k, theta))          # [M, P]
+    out = [np.real(c @ E).T]
+    for d in range(1, order + 1):
+        out.append(np.real((c * (1j * k) ** d) @ E).T)
+    return out                                    # each [P, K]
+
+
+@register("orbit")
+class OrbitSolution(Solution):
+    required_arrays = ("nodes", "radius", "omega", "mu")
+
+    @property
+    def radius(self) -> float:
+        return float(self.arrays["radius"])
+
+    def valid(self, w, mu):
+        r = np.hypot(w[:, 0], w[:, 1])
+        ok_r = np.abs(r - self.radius) <= 1e-9 * max(1.0, self.radius)
+        ok_mu = np.all(np.abs(mu - self.arrays["mu"][None, :]) <= 1e-12 * (1 + np.abs(self.arrays["mu"])), axis=1)
+        return ok_r & ok_mu
+
+    def describe_validity(self):
+        return f"the orbit |w| = {self.radius:g} at mu = {self.arrays['mu'].tolist()}"
+
+    def jet(self, w, mu):
+        theta = np.arctan2(-w[:, 1], w[:, 0])
+        om = float(self.arrays["omega"])
+        s, ds, dds = interpolate(self.arrays["nodes"], theta)
+        return s, om * ds, om * om * dds
+
+
+class _Collocation:
+    """The collocation system on one orbit, built once per (M, R) with CasADi."""
+
+    def __init__(self, gen: Generated, form: str, M: int, R: float, omega: float, mu: np.ndarray):
+        self.M, self.K = M, len(gen.formulation(form)["sigma"])
+        theta = 2 * np.pi * np.arange(M) / M
+        self.theta = theta
+        D = diff_matrix(M)
+        F = gen.casadi(f"{form}_residual").map(M)
+        X = ca.MX.sym("X", self.K * M)
+        Xm = ca.reshape(X, self.K, M)
+        d1 = omega * ca.mtimes(Xm, ca.DM(D.T))
+        d2 = omega * omega * ca.mtimes(Xm, ca.DM((D @ D).T))
+        W = ca.DM(np.vstack([R * np.cos(theta), -R * np.sin(theta)]))
+        MU = ca.DM(np.repeat(mu[:, None], M, axis=1))
+        r = ca.vec(F(Xm, d1, d2, W, MU))
+        self.f = ca.Function("g", [X], [r])
+        self.j = ca.Function("j", [X], [ca.jacobian(r, X)])
+
+    def fun(self, x):
+        return np.array(self.f(x)).ravel()
+
+    def jac(self, x):
+        return np.array(self.j(x))
+
+    def solve(self, X0: np.ndarray, tol: float):
+        x, its, res = newton_solve(self.fun, self.jac, X0.ravel(order="F"), tol=tol)
+        return x.reshape((self.K, self.M), order="F"), its, res
+
+
+def _resample(X: np.ndarray, M: int) -> np.ndarray:
+    theta = 2 * np.pi * np.arange(M) / M
+    return interpolate(X, theta, order=0)[0].T
+
+
+def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formulation: str | None = None,
+                tol: float = 1e-11, newton_tol: float = 1e-13, n_start: int = 8, n_max: int = 256,
+                radius_step: float = 0.5) -> OrbitSolution:
+    """Periodic steady state on the orbit |w| = radius at the given exosystem parameters.
+
+    Raises InputError for a non-harmonic exosystem or radius <= 0 and NumericalError
+    when Newton or the harmonic refinement does not converge.
+    """
+    t0 = time.perf_counter()
+    if not radius > 0:
+        raise InputError("--radius", "radius", f"must be positive, got {radius}")
+    form = check_square(gen, formulation)["name"]
+    mu_v = mu_vector(gen, mu)
+    omega = harmonic_frequency(gen, mu_v)
+    sig_trim = np.array([trim(gen, dict(zip(gen.meta["exo_params"], mu_v)), form)[n]
+                         for n in gen.formulation(form)["sigma"]])
+    N = n_start
+    M = 2 * N + 1
+    X = np.repeat(sig_trim[:, None], M, axis=1)
+    steps = max(1, math.ceil(radius / radius_step))
+    newton_its = 0
+    for i in range(1, steps + 1):
+        X, its, res = _Collocation(gen, form, M, radius * i / steps, omega, mu_v).solve(X, newton_tol)
+        newton_its += its
+    history = []
+    fine = np.linspace(0, 2 * np.pi, 257)[:-1] + 0.0123
+    while True:
+        N2 = 2 * N
+        if N2 > n_max:
+            raise NumericalError(f"harmonics did not converge by N = {n_max} on the orbit r = {radius}, "
+                                 f"mu = {mu_v.tolist()} (last change {history[-1][1] if history else 'n/a'}); "
+                                 "the steady state may be nearly resonant")
+        M2 = 2 * N2 + 1
+        X2, its, res = _Collocation(gen, form, M2, radius, omega, mu_v).solve(_resample(X, M2), newton_tol)
+        newton_its += its
+        change = float(np.max(np.abs(interpolate(X2, fine, 0)[0] - interpolate(X, fine, 0)[0])))
+        history.append([N2, change])
+        X, N, M = X2, N2, M2
+        if change < tol:
+            break
+    sol = OrbitSolution(gen=gen, formulation=form,
+                        arrays={"nodes": X, "radius": np.array(radius), "omega": np.array(omega), "mu": mu_v},
+                        config={"method": "orbit", "radius": radius,
+                                "mu": dict(zip(gen.meta["exo_params"], mu_v.tolist())), "tol": tol,
+                                "newton_tol": newton_tol, "n_start": n_start, "radius_step": radius_step})
+    # quality: residual at the nodes and off the grid, spectrum, feasibility along the orbit
+    theta_off = np.linspace(0, 2 * np.pi, 4 * M + 3)[:-1] + 0.5 * np.pi / M
+    w_off = np.column_stack([radius * np.cos(theta_off), -radius * np.sin(theta_off)])
+    mus = np.repeat(mu_v[None, :], len(theta_off), axis=0)
+    r_off = float(np.max(np.abs(residual(sol, w_off, mus))))
+    k, c = fourier_coefficients(X)
+    amp = np.zeros((X.shape[0], N + 1))
+    for kk, col in zip(k.astype(int), c.T):
+        amp[:, abs(kk)] += np.abs(col)
+    ss = steady_state(sol, w_off, mus)
+    feasible = bool(np.all(ss["feasible"]))
+    sol.metrics = {
+        "harmonics": N, "nodes": M, "residual_nodes": float(res), "residual_offgrid": r_off,
+        "convergence": history, "feasible": feasible,
+        "amplitude_by_harmonic": {name: amp[i].tolist() for i, name in enumerate(gen.formulation(form)["sigma"])},
+        "input_ranges": {u: [float(np.min(ss[u])), float(np.max(ss[u]))] for u in gen.meta["inputs"]},
+    }
+    if not feasible:
+        sol.metrics["infeasible_reason"] = _infeasibility_reason(gen, ss)
+    sol.stats = {"seconds": time.perf_counter() - t0, "newton_iterations": newton_its, "continuation_steps": steps}
+    return sol
+
+
+def _infeasibility_reason(gen: Generated, ss: dict) -> str:
+    reasons = []
+    for u, (lo, hi) in gen.meta["input_bounds"].items():
+        vmin, vmax = float(np.min(ss[u])), float(np.max(ss[u]))
+        if lo is not None and (vmin < lo or (lo == 0.0 and vmin <= 0)):
+            reasons.append(f"{u} reaches {vmin:.4g} below its bound {lo:g}")
+        if hi is not None and vmax > hi:
+            reasons.append(f"{u} reaches {vmax:.4g} above its bound {hi:g}")
+    return "; ".join(reasons) or "non-finite steady state along the orbit"
