@@ -14,6 +14,7 @@ plus feasibility against the input bounds. On disk a Solution is a folder:
 from __future__ import annotations
 
 import io
+import zipfile
 import json
 import platform
 from dataclasses import dataclass, field
@@ -130,7 +131,7 @@ def load_solution(folder: str | Path) -> Solution:
     try:
         with np.load(folder / ARRAYS) as data:
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise InputError(folder / ARRAYS, "arrays", f"missing or truncated ({exc})") from None
     sol = cls(gen=gen, formulation=meta["formulation"], arrays=arrays, config=meta.get("config", {}),
               metrics=meta.get("metrics", {}), stats=meta.get("stats", {}))
