@@ -51,7 +51,16 @@ def cmd_baseline(args) -> int:
             raise NumericalError(f"no feasible steady state on the orbit r = {args.radius}: "
                                  f"{sol.metrics['infeasible_reason']}")
     else:
-        raise InputError("--method", "disc", "disc collocation is not implemented yet in this version")
+        from .baseline.disc import solve_disc
+
+        if args.radius is None:
+            raise InputError("--radius", "radius", "required for --method disc")
+        sol = solve_disc(gen, radius=args.radius, mu=sets, formulation=args.formulation)
+        summary = {k: sol.metrics[k] for k in ("radial_nodes", "harmonics", "interpolation_error",
+                                               "feasible_fraction", "max_orbit_residual")}
+        if not sol.metrics["converged"]:
+            raise NumericalError(f"disc collocation did not converge radially (interpolation error "
+                                 f"{sol.metrics['interpolation_error']:.3g})")
     folder = sol.save(Path(args.out))
     print(json.dumps({"out": str(folder), "kind": sol.kind, "seconds": round(sol.stats["seconds"], 3), **summary}))
     return 0

@@ -140,7 +140,7 @@ def load_solution(folder: str | Path) -> Solution:
 
 
 def _import_solvers():
-    from .baseline import orbit, taylor  # noqa: F401  (registers their kinds)
+    from .baseline import disc, orbit, taylor  # noqa: F401  (registers their kinds)
 
 
 def steady_state(sol: Solution, w, mu) -> dict:

@@ -9,6 +9,7 @@ import pytest
 import torch
 from scipy.integrate import solve_ivp
 
+from regsym.baseline.disc import solve_disc
 from regsym.baseline.orbit import solve_orbit
 from regsym.baseline.taylor import solve_taylor
 from regsym.errors import InputError
@@ -37,7 +38,8 @@ def test_linear_model_orbit_and_taylor_reproduce_francis(derived, gen):
     w = circle(1.7)
     exact = np.hstack([w @ Pi.T, w @ Gam.T])
     mu = np.full((len(w), 1), om)
-    for sol in (solve_orbit(g, radius=1.7, mu={"Omega": om}), solve_taylor(g, order=3, mu={"Omega": om}, radius=2)):
+    for sol in (solve_orbit(g, radius=1.7, mu={"Omega": om}), solve_taylor(g, order=3, mu={"Omega": om}, radius=2),
+                solve_disc(g, radius=2.0, mu={"Omega": om})):
         sig = sol.jet(w, mu)[0]
         assert np.abs(sig - exact).max() < 1e-9, sol.kind
 
@@ -52,6 +54,8 @@ def test_pendulum_orbit_matches_closed_form_and_taylor_error_falls_with_order(ge
     exact = np.column_stack([w[:, 0], om * w[:, 1], u])
     orb = solve_orbit(g, radius=r, mu={"Omega": om})
     assert np.abs(orb.jet(w, mu)[0] - exact).max() < 1e-9
+    disc = solve_disc(g, radius=1.5, mu={"Omega": om})
+    assert np.abs(disc.jet(w, mu)[0] - exact).max() < 1e-9
     errors = []
     for n in (1, 3, 5, 7):
         tay = solve_taylor(g, order=n, mu={"Omega": om}, radius=r)
@@ -209,3 +213,17 @@ def test_eval_cli_reports_every_name_and_invalid_points(heli_orbit_05, tmp_path)
     bad.write_text("w1,Omega\n1,1\n")
     r = _cli("eval", str(folder), "--points", str(bad), "--json")
     assert r.returncode == 2 and "w2" in r.stderr
+
+
+@pytest.mark.parametrize("om", [0.5, 1.0])
+def test_helicopter_disc_agrees_with_orbit(gen, om):
+    g = gen("helicopter")
+    disc = solve_disc(g, radius=6.0, mu={"Omega": om})
+    assert disc.metrics["converged"]
+    for r in (1.0, 2.2, 3.0, 6.0):
+        orb = solve_orbit(g, radius=r, mu={"Omega": om})
+        w = circle(r)
+        mu = np.full((len(w), 1), om)
+        got, ref = disc.jet(w, mu), orb.jet(w, mu)
+        for k in range(3):
+            assert np.abs(got[k] - ref[k]).max() < 1e-7, (r, k)

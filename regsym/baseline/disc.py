@@ -1,0 +1,130 @@
+"""Disc collocation: one Solution over |w| <= R at one mu.
+
+The unknowns are represented as a Fourier series in the phase times Chebyshev
+polynomials in the radius, collocated on a tensor grid (Chebyshev-Lobatto radii
+on [0, R] x equispaced phases). For a harmonic exosystem ``L_s = omega d/dtheta``
+acts along circles only, so the collocation system is block-diagonal by radius:
+each block is exactly the orbit problem of :mod:`.orbit`, solved there by Newton
+on CasADi's exact Jacobian (no objective, square blocks: Ipopt would add nothing).
+The radial resolution is raised until orbit solutions at test radii between the
+nodes agree with the interpolant to ``tol``. Points whose steady state breaks an
+input bound are reported infeasible by :func:`regsym.solution.steady_state`.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..errors import InputError
+from ..generated import Generated
+from ..solution import Solution, register, steady_state
+from ..steady import mu_vector
+from .common import check_square, harmonic_frequency
+from .orbit import interpolate, solve_orbit
+
+
+def lobatto(n: int, R: float) -> np.ndarray:
+    """n + 1 Chebyshev-Lobatto radii on [0, R], ascending."""
+    return R * (1 - np.cos(np.pi * np.arange(n + 1) / n)) / 2
+
+
+def _bary_weights(n: int) -> np.ndarray:
+    wts = np.ones(n + 1)
+    wts[1::2] = -1
+    wts[0] *= 0.5
+    wts[-1] *= 0.5
+    return wts
+
+
+def radial_interpolation_matrix(nodes: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """[len(r), len(nodes)] barycentric interpolation on Chebyshev-Lobatto nodes."""
+    wts = _bary_weights(len(nodes) - 1)
+    diff = r[:, None] - nodes[None, :]
+    exact = np.isclose(diff, 0.0, atol=1e-15)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        C = wts[None, :] / diff
+        C = C / C.sum(axis=1, keepdims=True)
+    rows = exact.any(axis=1)
+    C[rows] = exact[rows].astype(float)
+    return C
+
+
+@register("disc")
+class DiscSolution(Solution):
+    required_arrays = ("radii", "nodes", "omega", "mu", "radius")
+
+    def valid(self, w, mu):
+        r = np.hypot(w[:, 0], w[:, 1])
+        ok_mu = np.all(np.abs(mu - self.arrays["mu"][None, :]) <= 1e-12 * (1 + np.abs(self.arrays["mu"])), axis=1)
+        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & ok_mu
+
+    def describe_validity(self):
+        return f"the disc |w| <= {float(self.arrays['radius']):g} at mu = {self.arrays['mu'].tolist()}"
+
+    def jet(self, w, mu):
+        r = np.hypot(w[:, 0], w[:, 1])
+        theta = np.arctan2(-w[:, 1], w[:, 0])
+        om = float(self.arrays["omega"])
+        nodes = self.arrays["nodes"]                      # [n_r, K, M]
+        C = radial_interpolation_matrix(self.arrays["radii"], r)   # [P, n_r]
+        out = [np.zeros((len(r), nodes.shape[1])) for _ in range(3)]
+        for i in range(nodes.shape[0]):
+            vals = interpolate(nodes[i], theta)           # values, d/dtheta, d2/dtheta2 at each point
+            for k in range(3):
+                out[k] += C[:, i:i + 1] * vals[k] * om ** k
+        return tuple(out)
+
+
+def solve_disc(gen: Generated, *, radius: float, mu: dict | None = None, formulation: str | None = None,
+               tol: float = 1e-9, n_start: int = 12, n_max: int = 48) -> DiscSolution:
+    t0 = time.perf_counter()
+    if not radius > 0:
+        raise InputError("--radius", "radius", f"must be positive, got {radius}")
+    form = check_square(gen, formulation)["name"]
+    mu_v = mu_vector(gen, mu)
+    mu_d = dict(zip(gen.meta["exo_params"], mu_v.tolist()))
+    omega = harmonic_frequency(gen, mu_v)
+    cache: dict = {}
+
+    def orbit(r):
+        key = round(float(r), 14)
+        if key not in cache:
+            cache[key] = solve_orbit(gen, radius=max(float(r), 1e-9), mu=mu_d, formulation=form)
+        return cache[key]
+
+    n = n_start
+    history = []
+    while True:
+        radii = lobatto(n, radius)
+        sols = [orbit(r) for r in radii]
+        M = max(s.arrays["nodes"].shape[1] for s in sols)
+        theta = 2 * np.pi * np.arange(M) / M
+        nodes = np.stack([interpolate(s.arrays["nodes"], theta, 0)[0].T for s in sols])
+        sol = DiscSolution(gen=gen, formulation=form,
+                           arrays={"radii": radii, "nodes": nodes, "omega": np.array(omega), "mu": mu_v,
+                                   "radius": np.array(radius)},
+                           config={"method": "disc", "radius": radius, "mu": mu_d, "tol": tol, "n_start": n_start})
+        test_r = (radii[:-1] + radii[1:]) / 2
+        test_r = test_r[:: max(1, len(test_r) // 4)]
+        err = 0.0
+        for r in test_r:
+            ref = orbit(r)
+            th = np.linspace(0, 2 * np.pi, 33)[:-1]
+            w = np.column_stack([r * np.cos(th), -r * np.sin(th)])
+            mus = np.repeat(mu_v[None], len(th), 0)
+            err = max(err, float(np.max(np.abs(sol.jet(w, mus)[0] - ref.jet(w, mus)[0]))))
+        history.append([n, err])
+        if err < tol or 2 * n > n_max:
+            break
+        n *= 2
+    th = np.linspace(0, 2 * np.pi, 65)[:-1]
+    rr = np.linspace(0, radius, 25)
+    W = np.array([[r * np.cos(t), -r * np.sin(t)] for r in rr for t in th])
+    ss = steady_state(sol, W, np.repeat(mu_v[None], len(W), 0))
+    sol.metrics = {"radial_nodes": n + 1, "harmonics": (nodes.shape[2] - 1) // 2, "radial_convergence": history,
+                   "interpolation_error": history[-1][1], "converged": history[-1][1] < tol,
+                   "feasible_fraction": float(np.mean(ss["feasible"])),
+                   "max_orbit_residual": max(s.metrics["residual_offgrid"] for s in cache.values())}
+    sol.stats = {"seconds": time.perf_counter() - t0, "orbit_solves": len(cache)}
+    return sol
