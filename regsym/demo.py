@@ -1,18 +1,51 @@
-"""`make demo`: the end-to-end job on the helicopter with defaults."""
+"""`make demo`: what regsym can do end to end on the helicopter today, with defaults.
+
+derive -> trim -> orbit, Taylor and disc baselines -> their agreement. (Training,
+closed-loop grid and report come with the PINN and simulation issues.)
+"""
 from __future__ import annotations
 
+import json
 import sys
+from pathlib import Path
+
+import numpy as np
 
 from .cli import main as cli
 
+OUT = Path("runs/demo")
+
 
 def main() -> int:
-    steps = [["derive", "helicopter"], ["trim", "helicopter"]]
+    steps = [
+        ["derive", "helicopter"],
+        ["trim", "helicopter", "--json"],
+        ["baseline", "helicopter", "--method", "orbit", "--radius", "2.25", "--set", "Omega=0.75",
+         "--out", str(OUT / "orbit")],
+        ["baseline", "helicopter", "--method", "taylor", "--order", "9", "--set", "Omega=0.75",
+         "--out", str(OUT / "taylor")],
+        ["baseline", "helicopter", "--method", "disc", "--radius", "6", "--set", "Omega=0.75",
+         "--out", str(OUT / "disc")],
+    ]
     for argv in steps:
         print(f"$ regsym {' '.join(argv)}", flush=True)
         rc = cli(argv)
         if rc != 0:
             return rc
+    from .solution import load_solution
+
+    orbit = load_solution(OUT / "orbit")
+    th = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    w = np.column_stack([2.25 * np.cos(th), -2.25 * np.sin(th)])
+    mu = np.full((len(th), 1), 0.75)
+    ref = orbit.jet(w, mu)[0]
+    headline = {"orbit_residual_offgrid": orbit.metrics["residual_offgrid"]}
+    for kind in ("taylor", "disc"):
+        sol = load_solution(OUT / kind)
+        headline[f"max_abs_{kind}_minus_orbit_on_r2.25"] = float(np.abs(sol.jet(w, mu)[0] - ref).max())
+    (OUT / "headline.json").write_text(json.dumps(headline, indent=2) + "\n")
+    print(f"\nresults in {OUT}/ ; headline figures ({OUT / 'headline.json'}):")
+    print(json.dumps(headline, indent=2))
     return 0
 
 

@@ -1,0 +1,74 @@
+"""`make bench`: the DESIGN.md budgets that exist so far, measured on this machine.
+
+Prints one JSON object and writes it to bench/results/<date>.json. Timings are
+medians of repeated runs after a warm-up, with min and max beside them.
+"""
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+def timed(fn, repeats: int, warmup: int = 1):
+    for _ in range(warmup):
+        out = fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "runs": repeats}
+
+
+def main() -> int:
+    from regsym.baseline.disc import solve_disc
+    from regsym.baseline.orbit import solve_orbit
+    from regsym.baseline.taylor import solve_taylor
+    from regsym.generated import load_generated
+
+    torch.set_num_threads(1)
+    out = {"date": datetime.date.today().isoformat(),
+           "machine": {"cores": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+                       "python": platform.python_version(), "torch": torch.__version__,
+                       "platform": platform.platform()}}
+    derive_times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "regsym", "derive", "helicopter"], check=True, capture_output=True)
+        derive_times.append(time.perf_counter() - t0)
+    out["derive_helicopter"] = {"median_s": statistics.median(derive_times), "min_s": min(derive_times),
+                                "max_s": max(derive_times), "runs": 3, "floor_s": 60, "aim_s": 10}
+    g = load_generated("helicopter")
+    for R, om in ((2.25, 0.75), (4.0, 1.5)):
+        sol, t = timed(lambda: solve_orbit(g, radius=R, mu={"Omega": om}), repeats=5)
+        out[f"orbit_r{R}_Omega{om}"] = {**t, "residual_nodes": sol.metrics["residual_nodes"],
+                                        "residual_offgrid": sol.metrics["residual_offgrid"],
+                                        "harmonics": sol.metrics["harmonics"], "floor_s": 5, "aim_s": 0.5}
+    sol, t = timed(lambda: solve_disc(g, radius=6.0, mu={"Omega": 1.0}), repeats=3)
+    out["disc_R6_Omega1"] = {**t, "interpolation_error": sol.metrics["interpolation_error"],
+                             "max_orbit_residual": sol.metrics["max_orbit_residual"], "floor_s": 120}
+    sol, t = timed(lambda: solve_taylor(g, order=9, mu={"Omega": 0.5}), repeats=3)
+    out["taylor_order9_Omega0.5"] = {**t, "residual_on_circles": sol.metrics["residual_on_circles"]["9"]}
+    res_dir = ROOT / "bench" / "results"
+    res_dir.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(out, indent=2)
+    (res_dir / f"{out['date']}.json").write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
