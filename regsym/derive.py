@@ -189,8 +189,7 @@ def _reduce(model: Model, full, names):
         exprs = [substitute(full[names.index(r)]) for r in step.rows]
         tset = set(targets)
         for r, e in zip(step.rows, exprs):
-            bad = [z for z in undetermined(e) if sp.Symbol(z) not in {sp.Symbol(str(t)) for t in tset}]
-            bad = [z for z in bad if z not in {str(t) for t in tset}]
+            bad = [z for z in undetermined(e) if z not in {str(t) for t in tset}]
             if bad:
                 raise ModelError(path, where, f"row {r} still depends on {', '.join(bad)}, "
                                               "which no earlier step determines")

@@ -99,28 +99,12 @@ class Model:
     def p(self) -> int:
         return len(self.h)
 
-    def names(self, symbols) -> list[str]:
-        return [str(x) for x in symbols]
-
     def file_hash(self) -> str:
         return hashlib.sha256(self.path.read_bytes()).hexdigest()
 
     def mu_mid(self) -> dict:
         """Exosystem parameters at the middle of their ranges."""
         return {k: (lo + hi) / 2 for k, (lo, hi) in self.exo_params.items()}
-
-    def harmonic_frequency(self):
-        """If ``s(w) = S(mu) w`` with S skew-symmetric (every orbit a circle), the
-        expression of its frequency in mu; otherwise None."""
-        w = sp.Matrix(self.exo_states)
-        S = sp.Matrix(self.s).jacobian(w)
-        if len(self.exo_states) != 2 or S.free_symbols & set(self.exo_states):
-            return None
-        if sp.simplify(sp.Matrix(self.s) - S * w) != sp.zeros(2, 1):
-            return None
-        if sp.simplify(S + S.T) != sp.zeros(2, 2) or S[0, 1] == 0:
-            return None
-        return S[0, 1]
 
 
 def resolve_model_path(name_or_path: str | Path) -> Path:

@@ -2,6 +2,7 @@
 import textwrap
 
 import pytest
+from sympy import Symbol as sp_symbol
 
 from regsym.errors import ModelError
 from regsym.model import load_model
@@ -34,7 +35,8 @@ def write(tmp_path, text, name="toy"):
 def test_good_model_loads(tmp_path):
     m = load_model(write(tmp_path, GOOD))
     assert (m.n, m.m, m.p) == (2, 1, 1)
-    assert m.harmonic_frequency() is not None
+    assert [str(x) for x in m.states] == ['x1', 'x2'] and m.params == {sp_symbol('a'): 2.0}
+    assert [str(x) for x in m.states] == ['x1', 'x2'] and m.params == {sp_symbol('a'): 2.0}
 
 
 @pytest.mark.parametrize("edit, item, problem", [
@@ -81,4 +83,4 @@ def test_file_that_raises_is_reported(tmp_path):
 def test_all_shipped_models_load():
     for name in ("helicopter", "pendulum", "linear_mimo"):
         m = load_model(name)
-        assert m.harmonic_frequency() is not None
+        assert len(m.f) == m.n and len(m.s) == len(m.exo_states) == 2
