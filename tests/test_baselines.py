@@ -227,3 +227,12 @@ def test_helicopter_disc_agrees_with_orbit(gen, om):
         got, ref = disc.jet(w, mu), orb.jet(w, mu)
         for k in range(3):
             assert np.abs(got[k] - ref[k]).max() < 1e-7, (r, k)
+
+
+def test_orbit_without_feasible_steady_state_exits_3(tmp_path):
+    # at Omega = 1.5 the required vertical acceleration Omega^2 r exceeds g beyond r = 4.36:
+    # the main-rotor thrust would have to become negative
+    r = _cli("baseline", "helicopter", "--method", "orbit", "--radius", "6", "--set", "Omega=1.5",
+             "--out", str(tmp_path / "o"))
+    assert r.returncode == 3 and "u_TM" in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()

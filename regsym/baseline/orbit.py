@@ -128,9 +128,15 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
     X = np.repeat(sig_trim[:, None], M, axis=1)
     steps = max(1, math.ceil(radius / radius_step))
     newton_its = 0
+    last_r = 0.0
     for i in range(1, steps + 1):
-        X, its, res = _Collocation(gen, form, M, radius * i / steps, omega, mu_v).solve(X, newton_tol)
+        r_i = radius * i / steps
+        try:
+            X, its, res = _Collocation(gen, form, M, r_i, omega, mu_v).solve(X, newton_tol)
+        except NumericalError as exc:
+            raise NumericalError(_continuation_failure(gen, form, X, last_r, r_i, omega, mu_v, exc)) from None
         newton_its += its
+        last_r = r_i
     history = []
     fine = np.linspace(0, 2 * np.pi, 257)[:-1] + 0.0123
     while True:
@@ -173,6 +179,24 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
         sol.metrics["infeasible_reason"] = _infeasibility_reason(gen, ss)
     sol.stats = {"seconds": time.perf_counter() - t0, "newton_iterations": newton_its, "continuation_steps": steps}
     return sol
+
+
+def _continuation_failure(gen, form, X, last_r, r_i, omega, mu_v, exc) -> str:
+    """Why continuation in the radius stopped, with the input ranges on the last orbit that converged."""
+    msg = f"no steady state found on the orbit r = {r_i:g} ({exc})"
+    if last_r > 0:
+        sol = OrbitSolution(gen=gen, formulation=form, arrays={"nodes": X, "radius": np.array(last_r),
+                                                               "omega": np.array(omega), "mu": mu_v})
+        th = np.linspace(0, 2 * np.pi, 4 * X.shape[1], endpoint=False)
+        w = np.column_stack([last_r * np.cos(th), -last_r * np.sin(th)])
+        ss = steady_state(sol, w, np.repeat(mu_v[None], len(th), 0))
+        ranges = ", ".join(f"{u} in [{np.min(ss[u]):.4g}, {np.max(ss[u]):.4g}]" for u in gen.meta["input_bounds"])
+        msg += f"; on the last converged orbit r = {last_r:g}: {ranges}"
+        if not np.all(ss["feasible"]):
+            msg += f" (already infeasible: {_infeasibility_reason(gen, ss)})"
+        else:
+            msg += " (a bounded input is heading out of its domain)"
+    return msg
 
 
 def _infeasibility_reason(gen: Generated, ss: dict) -> str:
