@@ -13,6 +13,7 @@ plus feasibility against the input bounds. On disk a Solution is a folder:
 """
 from __future__ import annotations
 
+import abc
 import io
 import zipfile
 import json
@@ -44,7 +45,7 @@ def register(kind: str):
 
 
 @dataclass
-class Solution:
+class Solution(abc.ABC):
     """Base class. Subclasses implement :meth:`jet` and :meth:`valid`."""
 
     gen: Generated
@@ -61,13 +62,13 @@ class Solution:
             if k not in self.arrays:
                 raise InputError(where, ARRAYS, f"lacks array {k!r}: truncated or not a {self.kind} Solution")
 
+    @abc.abstractmethod
     def jet(self, w: np.ndarray, mu: np.ndarray):
         """(sigma, d1, d2), each [N, k] float64, at points w [N, nw], mu [N, nmu]."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def valid(self, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
         """[N] bool: inside the region this Solution is valid for."""
-        raise NotImplementedError
 
     def describe_validity(self) -> str:
         return ""

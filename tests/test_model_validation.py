@@ -84,3 +84,13 @@ def test_all_shipped_models_load():
     for name in ("helicopter", "pendulum", "linear_mimo"):
         m = load_model(name)
         assert len(m.f) == m.n and len(m.s) == len(m.exo_states) == 2
+
+
+def test_expression_without_printing_rule_is_a_model_error(tmp_path):
+    from regsym.codegen import generate
+    from regsym.derive import derive
+
+    path = write(tmp_path, GOOD + "\nf = [x2, sp.Piecewise((u1, x1 > 0), (-u1, True)) - a * x1]\n")
+    with pytest.raises(ModelError) as info:
+        generate(derive(load_model(path)))
+    assert info.value.item == "expressions" and "Piecewise" in info.value.problem

@@ -21,7 +21,8 @@ from .. import __version__
 from ..derive import RegulatorEquations
 from ..fsutil import write_tree_atomically
 from . import casadi_printer, markdown, torch_printer
-from .exprs import functions_for
+from ..errors import ModelError
+from .exprs import UnsupportedExpression, functions_for
 
 GENERATED_DIR = Path(__file__).resolve().parent.parent.parent / "generated"
 
@@ -57,8 +58,11 @@ def generate(eqs: RegulatorEquations) -> dict[str, bytes]:
     fns = functions_for(eqs)
     meta = _meta(eqs)
     files: dict[str, bytes] = {}
-    files["residuals_torch.py"] = torch_printer.module_source(f'"""{tag}"""', fns, meta).encode()
-    cfs = [casadi_printer.build_function(fn) for fn in fns]
+    try:
+        files["residuals_torch.py"] = torch_printer.module_source(f'"""{tag}"""', fns, meta).encode()
+        cfs = [casadi_printer.build_function(fn) for fn in fns]
+    except UnsupportedExpression as exc:
+        raise ModelError(m.path, "expressions", f"cannot generate code: {exc}") from None
     for f in cfs:
         files[f"casadi/{f.name()}.casadi"] = f.serialize().encode()
     files[f"casadi/{m.name}_regsym.c"] = (f"/* {tag} */\n" + casadi_printer.c_source(cfs, f"{m.name}_regsym")).encode()

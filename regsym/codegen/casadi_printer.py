@@ -4,7 +4,7 @@ from __future__ import annotations
 import casadi as ca
 import sympy as sp
 
-from .exprs import GenFunction
+from .exprs import GenFunction, UnsupportedExpression
 
 _FUNCS = {
     sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.exp: ca.exp, sp.log: ca.log,
@@ -57,7 +57,7 @@ class CasadiExpr:
         for fn, op in _FUNCS.items():
             if isinstance(e, fn):
                 return op(self(e.args[0]))
-        raise NotImplementedError(f"no CasADi rule for {type(e).__name__}: {e}")
+        raise UnsupportedExpression(f"no CasADi rule for {type(e).__name__}: {e}")
 
 
 def build_function(fn: GenFunction) -> ca.Function:

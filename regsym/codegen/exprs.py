@@ -15,6 +15,10 @@ import sympy as sp
 from ..derive import RegulatorEquations
 
 
+class UnsupportedExpression(ValueError):
+    """A sympy construct that a printer has no rule for (e.g. Piecewise)."""
+
+
 @dataclass(frozen=True)
 class GenFunction:
     name: str

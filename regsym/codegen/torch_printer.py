@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from .exprs import GenFunction
+from .exprs import GenFunction, UnsupportedExpression
 
 _FUNCS = {
     sp.sin: "torch.sin", sp.cos: "torch.cos", sp.tan: "torch.tan", sp.exp: "torch.exp",
@@ -65,7 +65,7 @@ class TorchExpr:
         for fn, name in _FUNCS.items():
             if isinstance(e, fn):
                 return f"{name}({self._tensor(e.args[0])})"
-        raise NotImplementedError(f"no torch printing rule for {type(e).__name__}: {e}")
+        raise UnsupportedExpression(f"no torch printing rule for {type(e).__name__}: {e}")
 
     def _tensor(self, e) -> str:
         s = self(e)
