@@ -123,7 +123,67 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    import sys
+
+    from .generated import load_generated
+    from .pinn.config import load_config
+    from .pinn.train import train
+
+    cfg = load_config(args.config, **{"optim.epochs": args.epochs, "optim.seed": args.seed})
+    gen = load_generated(args.model)
+    try:
+        from tqdm import tqdm
+        bar = tqdm(total=cfg["optim"]["epochs"], desc="train", file=sys.stderr)
+    except ImportError:  # tqdm is optional: plain lines instead
+        bar = None
+
+    def progress(h):
+        if bar is not None:
+            bar.set_postfix(loss=f"{h['loss']:.3e}", lr=f"{h.get('lr', 0):.1e}", phase=h["phase"])
+            bar.update(1 if h["phase"] == "adam" else 0)
+        else:
+            print(json.dumps(h), file=sys.stderr, flush=True)
+
+    try:
+        sol = train(gen, cfg, out=Path(args.out), resume=Path(args.resume) if args.resume else None,
+                    progress=progress)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: the last completed epoch is saved in {args.out} (continue with --resume {args.out})",
+              file=sys.stderr)
+        return 130
+    finally:
+        if bar is not None:
+            bar.close()
+    print(json.dumps({"out": args.out, "seconds": round(sol.stats["seconds"], 2), **sol.metrics}))
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from .compare import compare, markdown
+    from .solution import load_solution
+
+    result = compare(load_solution(args.dir), load_solution(args.reference))
+    print(json.dumps(result) if args.json else markdown(result))
+    return 0
+
+
 def add_solver_commands(sub) -> None:
+    t = sub.add_parser("train", help="train the PINN operator solver")
+    t.add_argument("model")
+    t.add_argument("--config", default=None, help="TOML file (see configs/)")
+    t.add_argument("--epochs", type=int, default=None)
+    t.add_argument("--seed", type=int, default=None)
+    t.add_argument("--resume", default=None, help="continue the training saved in this folder")
+    t.add_argument("--out", required=True)
+    t.set_defaults(func=cmd_train)
+
+    c = sub.add_parser("compare", help="errors of a Solution against a reference Solution")
+    c.add_argument("dir")
+    c.add_argument("--reference", required=True)
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_compare)
+
     b = sub.add_parser("baseline", help="solve the regulator equations by a classical method")
     b.add_argument("model")
     b.add_argument("--method", required=True, help="taylor | orbit | disc")

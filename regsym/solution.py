@@ -73,6 +73,10 @@ class Solution(abc.ABC):
     def describe_validity(self) -> str:
         return ""
 
+    def extra_files(self) -> dict:
+        """Further files of the folder ({name: bytes}), e.g. a training history."""
+        return {}
+
     # --- on disk -------------------------------------------------------------------
     def save(self, folder: Path) -> Path:
         folder = Path(folder)
@@ -86,7 +90,7 @@ class Solution(abc.ABC):
                          "python": platform.python_version()},
         }
         files = {SOLUTION_JSON: (json.dumps(_jsonable(meta), indent=2, sort_keys=True) + "\n").encode(),
-                 ARRAYS: buf.getvalue()}
+                 ARRAYS: buf.getvalue(), **self.extra_files()}
         write_tree_atomically(folder, files)
         return folder
 
@@ -142,6 +146,7 @@ def load_solution(folder: str | Path) -> Solution:
 
 def _import_solvers():
     from .baseline import disc, orbit, taylor  # noqa: F401  (registers their kinds)
+    from .pinn import train  # noqa: F401
 
 
 def steady_state(sol: Solution, w, mu) -> dict:

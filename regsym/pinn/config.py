@@ -1,0 +1,100 @@
+"""Training configuration: defaults (the paper's setting), TOML files, validation."""
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+
+from ..errors import InputError
+
+DEFAULTS = {
+    "network": {"hidden": [32, 256, 256, 32]},
+    "sampling": {
+        "radius_step": 0.5,          # r in {0, 0.5, ..., radius}
+        "radius": None,              # None: the model's exo_radius
+        "mu_values": None,           # None: the model's default training values (see sampling.py)
+        "n_samples": 24499,          # about the paper's count; angular samples grow with r
+        "resample": False,           # True: fresh uniform (w, mu) samples every epoch
+    },
+    "loss": {
+        "kind": "norm",              # "norm": sum of per-row mean |r| (the paper); "squared": mean r^2
+        "row_scaling": "none",       # "none" | "initial": divide each row by its RMS at initialisation
+        "lambda_bc": 0.1,            # weight of the input-bound penalty
+    },
+    "optim": {
+        "epochs": 100, "batch_size": 128, "lr_init": 1e-3, "lr_final": 1e-6,
+        "lbfgs_iterations": 0, "lbfgs_batch": 4096,
+        "dtype": "float64", "seed": 0, "threads": 1, "lie": "jet",
+    },
+}
+
+_CHOICES = {("loss", "kind"): ("norm", "squared"), ("loss", "row_scaling"): ("none", "initial"),
+            ("optim", "dtype"): ("float32", "float64"), ("optim", "lie"): ("jet", "jvp")}
+
+
+def merge(base: dict, override: dict, where: str) -> dict:
+    out = copy.deepcopy(base)
+    for section, values in override.items():
+        if section not in out or not isinstance(values, dict):
+            raise InputError(where, section, f"unknown config section (have {', '.join(out)})")
+        for key, v in values.items():
+            if key not in out[section]:
+                raise InputError(where, f"{section}.{key}", f"unknown key (have {', '.join(out[section])})")
+            out[section][key] = v
+    return out
+
+
+def load_config(path: str | Path | None = None, **overrides) -> dict:
+    cfg = copy.deepcopy(DEFAULTS)
+    where = "defaults"
+    if path is not None:
+        path = Path(path)
+        where = str(path)
+        if not path.is_file():
+            raise InputError(path, "file", "no such config file")
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(path, "toml", str(exc)) from None
+        cfg = merge(cfg, data, where)
+    for dotted, v in overrides.items():
+        if v is None:
+            continue
+        section, key = dotted.split(".")
+        cfg = merge(cfg, {section: {key: v}}, "command line")
+    validate(cfg, where)
+    return cfg
+
+
+def validate(cfg: dict, where: str) -> None:
+    for (section, key), choices in _CHOICES.items():
+        if cfg[section][key] not in choices:
+            raise InputError(where, f"{section}.{key}", f"{cfg[section][key]!r} is not one of {', '.join(choices)}")
+    o = cfg["optim"]
+    for key in ("epochs", "batch_size", "seed", "threads", "lbfgs_iterations", "lbfgs_batch"):
+        if not isinstance(o[key], int) or isinstance(o[key], bool) or o[key] < (0 if key in ("seed", "lbfgs_iterations") else 1):
+            raise InputError(where, f"optim.{key}", f"must be a {'non-negative' if key in ('seed', 'lbfgs_iterations') else 'positive'} integer, got {o[key]!r}")
+    if not (0 < o["lr_final"] <= o["lr_init"]):
+        raise InputError(where, "optim.lr_final", "need 0 < lr_final <= lr_init")
+    h = cfg["network"]["hidden"]
+    if not (isinstance(h, list) and h and all(isinstance(k, int) and k > 0 for k in h)):
+        raise InputError(where, "network.hidden", "must be a list of positive layer widths")
+    if not cfg["sampling"]["n_samples"] > 0:
+        raise InputError(where, "sampling.n_samples", "must be positive")
+
+
+def to_toml(cfg: dict) -> str:
+    lines = []
+    for section, values in cfg.items():
+        lines.append(f"[{section}]")
+        for k, v in values.items():
+            if v is None:
+                continue
+            if isinstance(v, bool):
+                lines.append(f"{k} = {'true' if v else 'false'}")
+            elif isinstance(v, str):
+                lines.append(f'{k} = "{v}"')
+            else:
+                lines.append(f"{k} = {v!r}")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,79 @@
+"""The network n_xi(w, mu) -> sigma, with a forward pass that carries a second-order jet.
+
+Inputs are scaled from the model's ranges (w by the domain radius, mu to [-1, 1]);
+outputs are ``sigma = offset + scale * mlp(x)`` with offset and scale derived from
+the trim and the linearised (degree-1 Taylor) steady state. ``forward_jet`` pushes
+(x, x', x'') through every layer -- linear maps carry all three, tanh applies the
+chain rule to second order -- which gives sigma, L_s sigma and L_s^2 sigma in one
+pass when x' = dx/dt and x'' = d2x/dt2 along the exosystem flow.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class RegulatorNet(nn.Module):
+    def __init__(self, n_in: int, n_out: int, hidden: list[int], *, in_shift, in_scale, out_offset, out_scale,
+                 dtype=torch.float64):
+        super().__init__()
+        sizes = [n_in, *hidden, n_out]
+        self.layers = nn.ModuleList(nn.Linear(a, b, dtype=dtype) for a, b in zip(sizes[:-1], sizes[1:]))
+        for name, v in (("in_shift", in_shift), ("in_scale", in_scale),
+                        ("out_offset", out_offset), ("out_scale", out_scale)):
+            self.register_buffer(name, torch.as_tensor(v, dtype=dtype))
+
+    def scale_inputs(self, w, mu):
+        return (torch.cat([w, mu], dim=-1) - self.in_shift) / self.in_scale
+
+    def forward(self, w, mu):
+        x = self.scale_inputs(w, mu)
+        for k, layer in enumerate(self.layers):
+            x = layer(x)
+            if k < len(self.layers) - 1:
+                x = torch.tanh(x)
+        return self.out_offset + self.out_scale * x
+
+    def forward_jet(self, w, mu, dw, ddw):
+        """(sigma, d sigma/dt, d2 sigma/dt2) along a curve with w' = dw, w'' = ddw, mu constant."""
+        x = self.scale_inputs(w, mu)
+        zeros = torch.zeros_like(mu)
+        x1 = torch.cat([dw, zeros], dim=-1) / self.in_scale
+        x2 = torch.cat([ddw, zeros], dim=-1) / self.in_scale
+        for k, layer in enumerate(self.layers):
+            x = layer(x)
+            x1 = x1 @ layer.weight.T
+            x2 = x2 @ layer.weight.T
+            if k < len(self.layers) - 1:
+                y = torch.tanh(x)
+                dy = 1 - y * y
+                x, x1, x2 = y, dy * x1, dy * x2 - 2 * y * dy * x1 * x1
+        return self.out_offset + self.out_scale * x, self.out_scale * x1, self.out_scale * x2
+
+
+def lie_jet(net: RegulatorNet, w, mu, s_field, method: str = "jet"):
+    """sigma, L_s sigma, L_s^2 sigma at (w, mu) for a linear exosystem field s(w, mu).
+
+    method "jet": one forward pass carrying (w, s(w), Ds s) -- the default, fastest;
+    method "jvp": nested torch.func.jvp along t of sigma(w(t)) with w(t) the quadratic
+    curve w + t s + t^2/2 Ds s (a checked alternative: the two agree to round-off).
+    """
+    s = s_field(w, mu)
+    ds = torch.func.jvp(lambda x: s_field(x, mu), (w,), (s,))[1]     # (D s) s
+    if method == "jet":
+        return net.forward_jet(w, mu, s, ds)
+    if method == "jvp":
+        def g(t):
+            return net(w + t[..., None] * s + 0.5 * (t * t)[..., None] * ds, mu)
+
+        t0 = torch.zeros(w.shape[:-1], dtype=w.dtype)
+        ones = torch.ones_like(t0)
+
+        def dg(t):
+            return torch.func.jvp(g, (t,), (ones,))[1]
+
+        sig = net(w, mu)
+        d1 = dg(t0)
+        d2 = torch.func.jvp(dg, (t0,), (ones,))[1]
+        return sig, d1, d2
+    raise ValueError(f"unknown Lie-derivative method {method!r} (jet or jvp)")

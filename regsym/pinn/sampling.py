@@ -1,0 +1,74 @@
+"""Training samples: the paper's polar grid over (w, mu), screened for feasibility."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..generated import Generated
+from ..steady import feasible_inputs, trim
+
+# fractions of each exosystem parameter's range used for training by default; 0.4 is held out
+# (for the helicopter, Omega in {0.25, 0.5, 1.0, 1.25, 1.5}; 0.75 is never seen)
+DEFAULT_MU_FRACTIONS = (0.0, 0.2, 0.6, 0.8, 1.0)
+
+
+def default_mu_values(gen: Generated) -> list[list[float]]:
+    ranges = [gen.meta["exo_param_ranges"][n] for n in gen.meta["exo_params"]]
+    if not ranges:
+        return [[]]
+    return [[lo + f * (hi - lo) for lo, hi in ranges] for f in DEFAULT_MU_FRACTIONS]
+
+
+def polar_grid(radius: float, step: float, n_total: int) -> np.ndarray:
+    """Points on circles r = 0, step, ..., radius; angular count proportional to r, about n_total in all."""
+    radii = np.arange(0.0, radius + 1e-9, step)
+    c = (n_total - 1) / max(radii[1:].sum(), 1e-12)
+    pts = [np.zeros((1, 2))]
+    for k, r in enumerate(radii[1:], start=1):
+        n = max(1, int(round(c * r)))
+        a = 2 * np.pi * (np.arange(n) + 0.5 * (k % 2)) / n
+        pts.append(np.column_stack([r * np.cos(a), r * np.sin(a)]))
+    return np.vstack(pts)
+
+
+def screen(gen: Generated, formulation: str, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """Keep points whose steady state is feasible with sigma at the trim (jets zero): a cheap,
+    model-independent test that removes e.g. orbits needing negative thrust."""
+    keep = np.ones(len(w), dtype=bool)
+    form = gen.formulation(formulation)
+    rec = gen.reconstruct_fn(formulation)
+    for m in np.unique(mu, axis=0):
+        rows = np.all(mu == m, axis=1)
+        t = trim(gen, dict(zip(gen.meta["exo_params"], m)), formulation)
+        sig = torch.tensor([t[n] for n in form["sigma"]], dtype=torch.float64).expand(int(rows.sum()), -1)
+        z = torch.zeros_like(sig)
+        with torch.no_grad():
+            pi, c = rec(sig, z, z, torch.as_tensor(w[rows]), torch.as_tensor(mu[rows]))
+        keep[rows] = feasible_inputs(gen, c.numpy()) & np.all(np.isfinite(pi.numpy()), axis=1)
+    return keep
+
+
+def training_set(gen: Generated, formulation: str, cfg: dict, *, rng: np.random.Generator | None = None):
+    """(w [N,2], mu [N,p], info) for the sampling config; uniform random points when rng is given."""
+    sc = cfg["sampling"]
+    radius = float(sc["radius"] or gen.meta.get("exo_radius") or 1.0)
+    mus = sc["mu_values"] if sc["mu_values"] is not None else default_mu_values(gen)
+    mus = [list(np.atleast_1d(np.asarray(m, dtype=float))) for m in mus]
+    per_mu = max(1, int(round(sc["n_samples"] / len(mus))))
+    ws, ms = [], []
+    for m in mus:
+        if rng is None:
+            w = polar_grid(radius, float(sc["radius_step"]), per_mu)
+            mm = np.repeat(np.array(m)[None], len(w), 0)
+        else:
+            r = radius * np.sqrt(rng.uniform(size=per_mu))
+            a = rng.uniform(0, 2 * np.pi, per_mu)
+            w = np.column_stack([r * np.cos(a), r * np.sin(a)])
+            ranges = [gen.meta["exo_param_ranges"][n] for n in gen.meta["exo_params"]]
+            mm = np.column_stack([rng.uniform(lo, hi, per_mu) for lo, hi in ranges]) if ranges else np.zeros((per_mu, 0))
+        ws.append(w)
+        ms.append(mm)
+    w, mu = np.vstack(ws), np.vstack(ms)
+    keep = screen(gen, formulation, w, mu) if rng is None else np.ones(len(w), dtype=bool)
+    info = {"radius": radius, "mu_values": mus, "n_generated": int(len(w)), "n_screened_out": int((~keep).sum())}
+    return w[keep], mu[keep], info

@@ -1,0 +1,281 @@
+"""PINN training: loss on the generated residual rows, Adam then optional L-BFGS, checkpoints.
+
+``train`` is pure numerics: progress goes to a callback, the only I/O is the
+optional checkpoint folder (written atomically after every epoch, so an
+interrupted or failed run leaves the last good state usable and resumable).
+"""
+from __future__ import annotations
+
+import io
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..baseline.common import check_square
+from ..errors import InputError, NumericalError
+from ..generated import Generated
+from ..solution import Solution, load_solution, register
+from ..steady import trim
+from .config import to_toml
+from .network import RegulatorNet, lie_jet
+from .sampling import training_set
+
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+def _scaling(gen: Generated, form: str, radius: float):
+    """Input shift/scale from the model's ranges; output offset = trim at mid-range, and output
+    scale = the size of the linearised steady state on the domain (at least 1e-3)."""
+    meta = gen.meta
+    ranges = [meta["exo_param_ranges"][n] for n in meta["exo_params"]]
+    in_shift = [0.0, 0.0] + [(lo + hi) / 2 for lo, hi in ranges]
+    in_scale = [radius, radius] + [max((hi - lo) / 2, 1e-12) for lo, hi in ranges]
+    t = trim(gen, None, form)
+    sigma = gen.formulation(form)["sigma"]
+    offset = np.array([t[n] for n in sigma])
+    scale = np.maximum(np.abs(offset), 1e-3)
+    try:
+        from ..baseline.taylor import solve_taylor
+
+        lin = solve_taylor(gen, order=1, formulation=form)
+        scale = np.maximum(np.abs(lin.arrays["sig_1"]).sum(axis=1) * radius, 1e-3)
+    except (InputError, NumericalError):
+        pass
+    return in_shift, in_scale, offset, scale
+
+
+def build_network(gen: Generated, form: str, cfg: dict, radius: float) -> RegulatorNet:
+    in_shift, in_scale, offset, scale = _scaling(gen, form, radius)
+    n_in = len(gen.meta["exo_states"]) + len(gen.meta["exo_params"])
+    n_out = len(gen.formulation(form)["sigma"])
+    return RegulatorNet(n_in, n_out, list(cfg["network"]["hidden"]), in_shift=in_shift, in_scale=in_scale,
+                        out_offset=offset, out_scale=scale, dtype=DTYPES[cfg["optim"]["dtype"]])
+
+
+class Loss:
+    """J = J_PDE + lambda J_BC on the generated rows, with the options of the config."""
+
+    def __init__(self, gen: Generated, form: str, cfg: dict):
+        self.res = gen.residual_fn(form)
+        self.s = gen.torch.exo_field
+        self.kind = cfg["loss"]["kind"]
+        self.lam = float(cfg["loss"]["lambda_bc"])
+        self.lie = cfg["optim"]["lie"]
+        self.row_scale = None
+        sigma_vars = gen.formulation(form)["sigma_vars"]
+        self.bounds = [(k, lo, hi) for k, n in enumerate(sigma_vars)
+                       for b_name, (lo, hi) in gen.meta["input_bounds"].items() if b_name == n]
+
+    def rows(self, net, w, mu):
+        sig, d1, d2 = lie_jet(net, w, mu, self.s, self.lie)
+        return self.res(sig, d1, d2, w, mu), sig
+
+    def __call__(self, net, w, mu):
+        r, sig = self.rows(net, w, mu)
+        if self.row_scale is not None:
+            r = r / self.row_scale
+        pde = r.abs().mean(dim=0).sum() if self.kind == "norm" else (r * r).sum(dim=1).mean()
+        bc = torch.zeros((), dtype=w.dtype)
+        for k, lo, hi in self.bounds:
+            if hi is not None:
+                bc = bc + torch.relu(sig[:, k] - hi).mean()
+            if lo is not None:
+                bc = bc + torch.relu(lo - sig[:, k]).mean()
+        return pde + self.lam * bc, pde, bc
+
+
+@register("pinn")
+class PINNSolution(Solution):
+    required_arrays = ("radius", "mu_lo", "mu_hi")
+    net: RegulatorNet | None = None
+
+    def network(self) -> RegulatorNet:
+        if self.net is None:
+            cfg = self.config
+            net = build_network_from_arrays(self, cfg)
+            self.net = net
+        return self.net
+
+    def jet(self, w, mu):
+        net = self.network()
+        dt = next(net.parameters()).dtype
+        W, MU = torch.as_tensor(w, dtype=dt), torch.as_tensor(mu, dtype=dt)
+        with torch.no_grad():
+            out = lie_jet(net, W, MU, self.gen.torch.exo_field)
+        return tuple(o.to(torch.float64).numpy() for o in out)
+
+    def valid(self, w, mu):
+        r = np.hypot(w[:, 0], w[:, 1])
+        lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
+        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & np.all((mu >= lo - 1e-12) & (mu <= hi + 1e-12), axis=1)
+
+    def describe_validity(self):
+        return (f"|w| <= {float(self.arrays['radius']):g}, mu in [{self.arrays['mu_lo'].tolist()}, "
+                f"{self.arrays['mu_hi'].tolist()}]")
+
+    def extra_files(self) -> dict:
+        files = {"config.toml": to_toml(self.config["train"]).encode()}
+        hist = self.stats.get("history", [])
+        files["history.jsonl"] = "".join(json.dumps(h) + "\n" for h in hist).encode()
+        extra = getattr(self, "checkpoint_state", None)
+        if extra is not None:
+            buf = io.BytesIO()
+            torch.save(extra, buf)
+            files["checkpoint.pt"] = buf.getvalue()
+        return files
+
+
+def build_network_from_arrays(sol: PINNSolution, cfg: dict) -> RegulatorNet:
+    state = {k[len("net."):]: torch.as_tensor(v) for k, v in sol.arrays.items() if k.startswith("net.")}
+    hidden = cfg["train"]["network"]["hidden"]
+    n_in = len(sol.gen.meta["exo_states"]) + len(sol.gen.meta["exo_params"])
+    n_out = len(sol.gen.formulation(sol.formulation)["sigma"])
+    dt = DTYPES[cfg["train"]["optim"]["dtype"]]
+    net = RegulatorNet(n_in, n_out, hidden, in_shift=state["in_shift"], in_scale=state["in_scale"],
+                       out_offset=state["out_offset"], out_scale=state["out_scale"], dtype=dt)
+    try:
+        net.load_state_dict({k: v.to(dt) for k, v in state.items()})
+    except RuntimeError as exc:
+        raise InputError(sol.gen.folder, "weights", f"do not fit the configured network ({exc})") from None
+    return net
+
+
+def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINNSolution:
+    arrays = {f"net.{k}": v.detach().cpu().numpy() for k, v in net.state_dict().items()}
+    ranges = [gen.meta["exo_param_ranges"][n] for n in gen.meta["exo_params"]]
+    arrays["radius"] = np.array(info["radius"])
+    arrays["mu_lo"] = np.array([lo for lo, _ in ranges])
+    arrays["mu_hi"] = np.array([hi for _, hi in ranges])
+    sol = PINNSolution(gen=gen, formulation=form, arrays=arrays,
+                       config={"method": "pinn", "train": cfg, "sampling": info},
+                       stats=dict(stats, history=history))
+    sol.metrics = {"final_loss": history[-1]["loss"] if history else None, "epochs": len(history)}
+    sol.checkpoint_state = {"optimizer": opt_state, "history": history} if opt_state is not None else None
+    sol.net = net
+    return sol
+
+
+def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Path | None = None,
+          resume: Path | None = None, progress=None) -> PINNSolution:
+    """Train the network; ``progress(dict)`` is called after every epoch (and L-BFGS phase)."""
+    t0 = time.perf_counter()
+    form = check_square(gen, formulation)["name"]
+    o = cfg["optim"]
+    torch.manual_seed(o["seed"])
+    torch.set_num_threads(o["threads"])
+    dt = DTYPES[o["dtype"]]
+    w_np, mu_np, info = training_set(gen, form, cfg)
+    net = build_network(gen, form, cfg, info["radius"])
+    opt = torch.optim.Adam(net.parameters(), lr=o["lr_init"])
+    loss_fn = Loss(gen, form, cfg)
+    history: list = []
+    start = 0
+    W = torch.as_tensor(w_np, dtype=dt)
+    MU = torch.as_tensor(mu_np, dtype=dt)
+    if cfg["loss"]["row_scaling"] == "initial":   # from the seeded initial network, also on resume
+        with torch.no_grad():
+            r, _ = loss_fn.rows(net, W, MU)
+            loss_fn.row_scale = r.pow(2).mean(0).sqrt().clamp_min(1e-12)
+    if resume is not None:
+        prev = load_solution(resume)
+        if not isinstance(prev, PINNSolution):
+            raise InputError(resume, "kind", "--resume needs a PINN Solution folder")
+        ck = Path(resume) / "checkpoint.pt"
+        if not ck.is_file():
+            raise InputError(ck, "checkpoint", "missing: cannot resume")
+        try:
+            state = torch.load(ck, weights_only=False)
+            net.load_state_dict(prev.network().state_dict())
+            opt.load_state_dict(state["optimizer"])
+        except Exception as exc:
+            raise InputError(ck, "checkpoint", f"corrupt or does not match this configuration ({exc})") from None
+        history = list(state["history"])
+        start = len(history)
+    n = len(W)
+    bs = min(o["batch_size"], n)
+    epochs = o["epochs"]
+    last_good = None
+
+    def checkpoint():
+        sol = _solution(gen, form, net, cfg, info, history, {"seconds": time.perf_counter() - t0},
+                        opt_state=opt.state_dict())
+        if out is not None:
+            sol.save(out)
+        return sol
+
+    for epoch in range(start, epochs):
+        lr = o["lr_init"] * (o["lr_final"] / o["lr_init"]) ** (epoch / max(epochs - 1, 1))
+        for g in opt.param_groups:
+            g["lr"] = lr
+        if cfg["sampling"]["resample"]:
+            w_np, mu_np, _ = training_set(gen, form, cfg, rng=np.random.default_rng(o["seed"] * 100003 + epoch))
+            W, MU = torch.as_tensor(w_np, dtype=dt), torch.as_tensor(mu_np, dtype=dt)
+            n = len(W)
+        perm = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] * 1000003 + epoch))
+        total, count = 0.0, 0
+        for i in range(0, n, bs):
+            idx = perm[i:i + bs]
+            opt.zero_grad()
+            loss, pde, bc = loss_fn(net, W[idx], MU[idx])
+            if not torch.isfinite(loss):
+                raise NumericalError(f"loss became {loss.item()} at epoch {epoch + 1}, batch {i // bs + 1}; "
+                                     + (f"the last good checkpoint (epoch {len(history)}) is in {out}"
+                                        if out is not None and last_good is not None else "no checkpoint kept"))
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+            count += len(idx)
+        history.append({"epoch": epoch + 1, "phase": "adam", "loss": total / count, "lr": lr,
+                        "seconds": time.perf_counter() - t0})
+        last_good = checkpoint()
+        if progress is not None:
+            progress(history[-1])
+    if o["lbfgs_iterations"] > 0:
+        _lbfgs(net, loss_fn, W, MU, o, history, t0, progress)
+        last_good = checkpoint()
+    if last_good is None:
+        last_good = checkpoint()
+    with torch.no_grad():
+        r, sig = loss_fn.rows(net, W, MU)
+    last_good.metrics.update({"train_residual_max": float(r.abs().max()), "train_residual_mean": float(r.abs().mean()),
+                              "n_train": int(n), "parameters": sum(p.numel() for p in net.parameters())})
+    last_good.stats["seconds"] = time.perf_counter() - t0
+    if out is not None:
+        last_good.save(out)
+    return last_good
+
+
+def _lbfgs(net, loss_fn, W, MU, o, history, t0, progress):
+    """Full-batch (or fixed-subset) L-BFGS polish with strong Wolfe line search; logs why it stopped."""
+    n = len(W)
+    m = min(n, o["lbfgs_batch"])
+    idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 7))[:m]
+    Wb, MUb = W[idx], MU[idx]
+    opt = torch.optim.LBFGS(net.parameters(), lr=1.0, max_iter=o["lbfgs_iterations"], history_size=50,
+                            tolerance_grad=1e-14, tolerance_change=1e-16, line_search_fn="strong_wolfe")
+    evals = {"n": 0}
+
+    def closure():
+        opt.zero_grad()
+        loss, _, _ = loss_fn(net, Wb, MUb)
+        if not torch.isfinite(loss):
+            raise NumericalError("loss became non-finite during L-BFGS")
+        loss.backward()
+        evals["n"] += 1
+        return loss
+
+    before = float(closure().detach())
+    opt.step(closure)
+    after = float(closure().detach())
+    state = opt.state[next(iter(net.parameters()))]
+    its = int(state.get("n_iter", 0))
+    reason = ("max_iter reached" if its >= o["lbfgs_iterations"] else
+              "gradient or change below tolerance")
+    history.append({"epoch": len(history) + 1, "phase": "lbfgs", "loss": after, "loss_before": before,
+                    "iterations": its, "evaluations": evals["n"], "stop": reason,
+                    "seconds": time.perf_counter() - t0})
+    if progress is not None:
+        progress(history[-1])
