@@ -46,7 +46,7 @@ def compare(sol: Solution, ref: Solution) -> dict:
     groups = []
     for key in sorted({(float(ri), tuple(np.round(mi, 12))) for ri, mi in zip(r, mu)}):
         sel = (r == key[0]) & np.all(np.round(mu, 12) == np.array(key[1]), axis=1)
-        groups.append({"radius": key[0], "mu": list(key[1]),
+        groups.append({"radius": key[0], "mu": [float(v) for v in key[1]],
                        "max_error": {n: float(err[sel, k].max()) for k, n in enumerate(names)}})
     out["by_orbit"] = groups
     for label, s in (("solution", sol), ("reference", ref)):

@@ -1,7 +1,8 @@
 """`make demo`: what regsym can do end to end on the helicopter today, with defaults.
 
-derive -> trim -> orbit, Taylor and disc baselines -> their agreement. (Training,
-closed-loop grid and report come with the PINN and simulation issues.)
+derive -> trim -> orbit, Taylor and disc baselines -> a short PINN training
+(configs/quick.toml) -> compare. (Closed-loop grid and report come with the
+simulation issue.)
 """
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ def main() -> int:
          "--out", str(OUT / "taylor")],
         ["baseline", "helicopter", "--method", "disc", "--radius", "6", "--set", "Omega=0.75",
          "--out", str(OUT / "disc")],
+        ["train", "helicopter", "--config", "configs/quick.toml", "--out", str(OUT / "pinn")],
+        ["compare", str(OUT / "pinn"), "--reference", str(OUT / "orbit")],
     ]
     for argv in steps:
         print(f"$ regsym {' '.join(argv)}", flush=True)
@@ -40,7 +43,7 @@ def main() -> int:
     mu = np.full((len(th), 1), 0.75)
     ref = orbit.jet(w, mu)[0]
     headline = {"orbit_residual_offgrid": orbit.metrics["residual_offgrid"]}
-    for kind in ("taylor", "disc"):
+    for kind in ("taylor", "disc", "pinn"):
         sol = load_solution(OUT / kind)
         headline[f"max_abs_{kind}_minus_orbit_on_r2.25"] = float(np.abs(sol.jet(w, mu)[0] - ref).max())
     (OUT / "headline.json").write_text(json.dumps(headline, indent=2) + "\n")
