@@ -8,7 +8,9 @@ from pathlib import Path
 from ..errors import InputError
 
 DEFAULTS = {
-    "network": {"hidden": [32, 256, 256, 32]},
+    "network": {"hidden": [32, 256, 256, 32],
+                "linear_skip": False},       # True: add a linear path from the inputs, started at the
+                                             # linearised (degree-1 Taylor) solution
     "sampling": {
         "radius_step": 0.5,          # r in {0, 0.5, ..., radius}
         "radius": None,              # None: the model's exo_radius

@@ -15,10 +15,16 @@ from torch import nn
 
 class RegulatorNet(nn.Module):
     def __init__(self, n_in: int, n_out: int, hidden: list[int], *, in_shift, in_scale, out_offset, out_scale,
-                 dtype=torch.float64):
+                 skip_init=None, dtype=torch.float64):
         super().__init__()
         sizes = [n_in, *hidden, n_out]
         self.layers = nn.ModuleList(nn.Linear(a, b, dtype=dtype) for a, b in zip(sizes[:-1], sizes[1:]))
+        # optional linear path from the scaled inputs, initialised at the linearised steady state
+        self.skip = None
+        if skip_init is not None:
+            self.skip = nn.Linear(n_in, n_out, bias=False, dtype=dtype)
+            with torch.no_grad():
+                self.skip.weight.copy_(torch.as_tensor(skip_init, dtype=dtype))
         for name, v in (("in_shift", in_shift), ("in_scale", in_scale),
                         ("out_offset", out_offset), ("out_scale", out_scale)):
             self.register_buffer(name, torch.as_tensor(v, dtype=dtype))
@@ -27,11 +33,13 @@ class RegulatorNet(nn.Module):
         return (torch.cat([w, mu], dim=-1) - self.in_shift) / self.in_scale
 
     def forward(self, w, mu):
-        x = self.scale_inputs(w, mu)
+        x0 = x = self.scale_inputs(w, mu)
         for k, layer in enumerate(self.layers):
             x = layer(x)
             if k < len(self.layers) - 1:
                 x = torch.tanh(x)
+        if self.skip is not None:
+            x = x + self.skip(x0)
         return self.out_offset + self.out_scale * x
 
     def forward_jet(self, w, mu, dw, ddw):
@@ -40,6 +48,7 @@ class RegulatorNet(nn.Module):
         zeros = torch.zeros_like(mu)
         x1 = torch.cat([dw, zeros], dim=-1) / self.in_scale
         x2 = torch.cat([ddw, zeros], dim=-1) / self.in_scale
+        skip = [self.skip(v) for v in (x, x1, x2)] if self.skip is not None else None
         for k, layer in enumerate(self.layers):
             x = layer(x)
             x1 = x1 @ layer.weight.T
@@ -48,6 +57,8 @@ class RegulatorNet(nn.Module):
                 y = torch.tanh(x)
                 dy = 1 - y * y
                 x, x1, x2 = y, dy * x1, dy * x2 - 2 * y * dy * x1 * x1
+        if skip is not None:
+            x, x1, x2 = x + skip[0], x1 + skip[1], x2 + skip[2]
         return self.out_offset + self.out_scale * x, self.out_scale * x1, self.out_scale * x2
 
 

@@ -37,22 +37,31 @@ def _scaling(gen: Generated, form: str, radius: float):
     sigma = gen.formulation(form)["sigma"]
     offset = np.array([t[n] for n in sigma])
     scale = np.maximum(np.abs(offset), 1e-3)
+    lin = None
     try:
         from ..baseline.taylor import solve_taylor
 
-        lin = solve_taylor(gen, order=1, formulation=form)
-        scale = np.maximum(np.abs(lin.arrays["sig_1"]).sum(axis=1) * radius, 1e-3)
+        lin = solve_taylor(gen, order=1, formulation=form).arrays["sig_1"]      # [K, 2]
+        scale = np.maximum(np.abs(lin).sum(axis=1) * radius, 1e-3)
     except (InputError, NumericalError):
         pass
-    return in_shift, in_scale, offset, scale
+    skip = None
+    if lin is not None:   # d sigma / d x_scaled of the linearised steady state, mu column zero
+        skip = np.zeros((len(sigma), len(in_shift)))
+        skip[:, :2] = lin * radius / scale[:, None]
+    return in_shift, in_scale, offset, scale, skip
 
 
 def build_network(gen: Generated, form: str, cfg: dict, radius: float) -> RegulatorNet:
-    in_shift, in_scale, offset, scale = _scaling(gen, form, radius)
+    in_shift, in_scale, offset, scale, skip = _scaling(gen, form, radius)
     n_in = len(gen.meta["exo_states"]) + len(gen.meta["exo_params"])
     n_out = len(gen.formulation(form)["sigma"])
+    if not cfg["network"]["linear_skip"]:
+        skip = None
+    elif skip is None:
+        skip = np.zeros((n_out, n_in))
     return RegulatorNet(n_in, n_out, list(cfg["network"]["hidden"]), in_shift=in_shift, in_scale=in_scale,
-                        out_offset=offset, out_scale=scale, dtype=DTYPES[cfg["optim"]["dtype"]])
+                        out_offset=offset, out_scale=scale, skip_init=skip, dtype=DTYPES[cfg["optim"]["dtype"]])
 
 
 class Loss:
@@ -134,8 +143,9 @@ def build_network_from_arrays(sol: PINNSolution, cfg: dict) -> RegulatorNet:
     n_in = len(sol.gen.meta["exo_states"]) + len(sol.gen.meta["exo_params"])
     n_out = len(sol.gen.formulation(sol.formulation)["sigma"])
     dt = DTYPES[cfg["train"]["optim"]["dtype"]]
+    skip = state.get("skip.weight")
     net = RegulatorNet(n_in, n_out, hidden, in_shift=state["in_shift"], in_scale=state["in_scale"],
-                       out_offset=state["out_offset"], out_scale=state["out_scale"], dtype=dt)
+                       out_offset=state["out_offset"], out_scale=state["out_scale"], skip_init=skip, dtype=dt)
     try:
         net.load_state_dict({k: v.to(dt) for k, v in state.items()})
     except RuntimeError as exc:
