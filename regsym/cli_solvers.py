@@ -168,7 +168,106 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _write_results(out: Path, files: dict) -> None:
+    from .fsutil import write_tree_atomically
+
+    write_tree_atomically(out, {k: (v if isinstance(v, bytes) else v.encode()) for k, v in files.items()})
+
+
+def cmd_simulate(args) -> int:
+    import io
+
+    import numpy as np
+
+    from .cli import _sets
+    from .sim import lqr_gain, simulate, solution_feedforward
+    from .solution import load_solution
+
+    sol = load_solution(args.dir)
+    meta = sol.gen.meta
+    sets = _sets(args.set)
+    w0 = [sets.pop(n, 0.0) for n in meta["exo_states"]]
+    missing = [n for n in meta["exo_params"] if n not in sets]
+    if missing:
+        raise InputError("--set", ", ".join(missing), "required (e.g. --set Omega=0.75)")
+    mu = [sets.pop(n) for n in meta["exo_params"]]
+    if sets:
+        raise InputError("--set", ", ".join(sets), "not an exosystem state or parameter")
+    if not (args.T > 0 and args.dt > 0):
+        raise InputError("--T/--dt", f"{args.T}/{args.dt}", "must be positive")
+    from .sim import LQR_Q, LQR_R
+
+    args.lqr_q = LQR_Q if args.lqr_q is None else args.lqr_q
+    args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r
+    L = lqr_gain(sol.gen, q=args.lqr_q, r=args.lqr_r)
+    every = max(1, int(round(0.05 / args.dt)))
+    res = simulate(sol.gen, solution_feedforward(sol), L.K, [w0], [mu], T=args.T, dt=args.dt, record_every=every)
+    e_names = [f"e{k + 1}" for k in range(meta["errors"])]
+    summary = {"model": sol.gen.name, "solution": sol.kind, "w0": w0, "mu": mu, "T": args.T, "dt": args.dt,
+               "diverged": bool(res.diverged[0]), "t_end": float(res.t_end[0]), "reason": res.reason[0],
+               "mean_abs_error": {n: (None if res.diverged[0] else float(v)) for n, v in zip(e_names, res.mean_abs_error[0])},
+               "max_abs_error": {n: float(v) for n, v in zip(e_names, res.max_abs_error[0])},
+               "lqr": {"q": args.lqr_q, "r": args.lqr_r}}
+    buf = io.StringIO()
+    buf.write("t,w1," + ",".join(e_names) + "," + ",".join(meta["inputs"]) + "\n")
+    for j, t in enumerate(res.times):
+        row = [t, res.traces["w1"][0, j], *res.traces["e"][0, j], *res.traces["u"][0, j]]
+        buf.write(",".join(f"{v:.17g}" for v in row) + "\n")
+    _write_results(Path(args.out), {"summary.json": json.dumps(summary, indent=2) + "\n", "trace.csv": buf.getvalue()})
+    print(json.dumps(summary) if args.json else f"wrote {args.out}: mean |e| = {summary['mean_abs_error']}")
+    if res.diverged[0]:
+        raise NumericalError(f"the closed loop diverged at t = {res.t_end[0]:.2f} s: {res.reason[0]}")
+    return 0
+
+
+def cmd_grid(args) -> int:
+    import io
+
+    from .grid import load_grid_config, run_grid
+    from .solution import load_solution
+
+    sol = load_solution(args.dir)
+    cfg = load_grid_config(args.config)
+    if args.reference not in (None, "orbit"):
+        raise InputError("--reference", args.reference, "only 'orbit' is supported")
+    training = None
+    if sol.kind == "pinn":
+        samp = sol.config.get("sampling", {})
+        radii = [round(0.5 * k, 6) for k in range(int(samp.get("radius", 0) / 0.5) + 1)]
+        training = [(r, m[0]) for r in radii for m in samp.get("mu_values", []) if m]
+    result = run_grid(sol.gen, sol, cfg, reference=args.reference, training_points=training)
+    buf = io.StringIO()
+    keys = list(result["cells"][0])
+    buf.write(",".join(keys) + "\n")
+    for c in result["cells"]:
+        buf.write(",".join("" if c[k] is None else str(c[k]) for k in keys) + "\n")
+    files = {"cells.csv": buf.getvalue(), "cells.json": json.dumps(result["cells"]) + "\n",
+             "summary.json": json.dumps(result["summary"], indent=2) + "\n",
+             "config.json": json.dumps({"grid": cfg, "solution": str(args.dir), "reference": args.reference}, indent=2) + "\n"}
+    _write_results(Path(args.out), files)
+    print(json.dumps(result["summary"]))
+    return 0
+
+
 def add_solver_commands(sub) -> None:
+    sm = sub.add_parser("simulate", help="one closed-loop run of the full plant")
+    sm.add_argument("dir")
+    sm.add_argument("--set", action="append", metavar="NAME=VALUE", help="w1=..., Omega=...")
+    sm.add_argument("--T", type=float, default=30.0)
+    sm.add_argument("--dt", type=float, default=0.01)
+    sm.add_argument("--lqr-q", type=float, default=None, help="LQR state weight (default regsym.sim.LQR_Q)")
+    sm.add_argument("--lqr-r", type=float, default=None, help="LQR input weight (default regsym.sim.LQR_R)")
+    sm.add_argument("--json", action="store_true")
+    sm.add_argument("--out", required=True)
+    sm.set_defaults(func=cmd_simulate)
+
+    gr = sub.add_parser("grid", help="the paper's grid of closed-loop runs over w1(0) x Omega")
+    gr.add_argument("dir")
+    gr.add_argument("--config", default=None)
+    gr.add_argument("--reference", default=None, help="orbit: grid the exact reference instead")
+    gr.add_argument("--out", required=True)
+    gr.set_defaults(func=cmd_grid)
+
     t = sub.add_parser("train", help="train the PINN operator solver")
     t.add_argument("model")
     t.add_argument("--config", default=None, help="TOML file (see configs/)")

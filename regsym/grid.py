@@ -1,0 +1,154 @@
+"""The paper's grid experiment: w1(0) x Omega cells, each a 30 s closed-loop run.
+
+Numerics only: returns the cells and a summary; the CLI writes them.
+"""
+from __future__ import annotations
+
+import copy
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .baseline.orbit import solve_orbit
+from .errors import InputError, NumericalError
+from .generated import Generated
+from .baseline.orbit import fourier_coefficients
+from .sim import LQR_Q, LQR_R, lqr_gain, simulate, solution_feedforward
+from .solution import Solution, steady_state
+
+GRID_DEFAULTS = {
+    "w1": {"start": 0.25, "stop": 6.0, "step": 0.25},
+    "Omega": {"start": 0.25, "stop": 1.5, "step": 0.125},
+    "sim": {"T": 30.0, "dt": 0.01, "state_bound": 1e3},
+    "lqr": {"q": LQR_Q, "r": LQR_R},
+}
+
+
+def load_grid_config(path: str | Path | None) -> dict:
+    cfg = copy.deepcopy(GRID_DEFAULTS)
+    if path is None:
+        return cfg
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "file", "no such grid config")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(path, "toml", str(exc)) from None
+    for sec, vals in data.items():
+        if sec not in cfg or not isinstance(vals, dict):
+            raise InputError(path, sec, f"unknown section (have {', '.join(cfg)})")
+        for k, v in vals.items():
+            if k not in cfg[sec]:
+                raise InputError(path, f"{sec}.{k}", "unknown key")
+            cfg[sec][k] = v
+    return cfg
+
+
+def _axis(spec) -> np.ndarray:
+    return np.round(np.arange(spec["start"], spec["stop"] + 1e-9, spec["step"]), 10)
+
+
+def stacked_orbit_feedforward(gen: Generated, orbits: list):
+    """Feedforward for a batch whose row b follows its own orbit Solution: all Fourier series
+    padded to the largest degree and evaluated at once."""
+    import torch
+
+    nmax = max((o.arrays["nodes"].shape[1] - 1) // 2 for o in orbits)
+    K = orbits[0].arrays["nodes"].shape[0]
+    C = np.zeros((len(orbits), K, 2 * nmax + 1), dtype=complex)
+    for b, o in enumerate(orbits):
+        k, c = fourier_coefficients(o.arrays["nodes"])
+        C[b][:, (k.astype(int) + nmax)] = c
+    ks = np.arange(-nmax, nmax + 1)
+    om = np.array([float(o.arrays["omega"]) for o in orbits])
+    rec = gen.reconstruct_fn(orbits[0].formulation)
+
+    def ff(w, mu):
+        theta = np.arctan2(-w[:, 1].numpy(), w[:, 0].numpy())
+        E = np.exp(1j * theta[:, None] * ks[None, :])                       # [B, 2N+1]
+        out = [np.real(np.einsum("bkn,bn->bk", C * (1j * ks) ** d, E)) * om[:, None] ** d for d in range(3)]
+        T = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
+        return rec(T(out[0]), T(out[1]), T(out[2]), w, mu)
+
+    return ff
+
+
+def orbit_feasible(sol: Solution, radius: float, mu: np.ndarray, n: int = 64) -> bool:
+    th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    w = np.column_stack([radius * np.cos(th), -radius * np.sin(th)])
+    with np.errstate(all="ignore"):
+        ss = steady_state(sol, w, np.repeat(np.atleast_2d(mu), n, 0))
+    return bool(np.all(ss["feasible"]))
+
+
+def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str | None = None,
+             training_points=None, progress=None) -> dict:
+    """Simulate every feasible cell; reference='orbit' uses an orbit collocation per cell instead of sol."""
+    t0 = time.perf_counter()
+    w1s, oms = _axis(cfg["w1"]), _axis(cfg["Omega"])
+    cells = [(a, b) for b in oms for a in w1s]
+    feasible = np.zeros(len(cells), dtype=bool)
+    groups = []
+    for i, (a, om) in enumerate(cells):
+        if reference == "orbit":
+            try:
+                orb = solve_orbit(gen, radius=float(a), mu={"Omega": float(om)})
+                feasible[i] = bool(orb.metrics["feasible"])
+                if feasible[i]:
+                    groups.append((np.array([i]), orb))
+            except NumericalError:
+                feasible[i] = False
+        else:
+            feasible[i] = orbit_feasible(sol, float(a), np.array([om]))
+        if progress is not None:
+            progress({"phase": "feasibility", "cell": i + 1, "of": len(cells)})
+    t_feas = time.perf_counter() - t0
+    idx = np.nonzero(feasible)[0]
+    L = lqr_gain(gen, q=cfg["lqr"]["q"], r=cfg["lqr"]["r"])
+    w0 = np.array([[cells[i][0], 0.0] for i in idx])
+    mu = np.array([[cells[i][1]] for i in idx])
+    if reference == "orbit":
+        ff = stacked_orbit_feedforward(gen, [orb for _, orb in groups])   # row k <-> feasible cell k
+    else:
+        ff = solution_feedforward(sol)
+    t1 = time.perf_counter()
+    res = simulate(gen, ff, L.K, w0, mu, T=cfg["sim"]["T"], dt=cfg["sim"]["dt"],
+                   state_bound=cfg["sim"]["state_bound"]) if len(idx) else None
+    t_sim = time.perf_counter() - t1
+    z = gen.meta["errors"] - 1          # the vertical error is the last component for the helicopter
+    out_cells = []
+    k_of = {int(i): k for k, i in enumerate(idx)}
+    train = {(round(a, 6), round(b, 6)) for a, b in (training_points or [])}
+    for i, (a, om) in enumerate(cells):
+        row = {"w1": float(a), "Omega": float(om), "feasible": bool(feasible[i]), "diverged": False,
+               "mean_abs_ez": None, "max_abs_ez": None, "t_end": None, "reason": "",
+               "training": (round(float(a), 6), round(float(om), 6)) in train}
+        if feasible[i]:
+            k = k_of[i]
+            row["diverged"] = bool(res.diverged[k])
+            row["t_end"] = float(res.t_end[k])
+            row["reason"] = res.reason[k]
+            if not res.diverged[k]:
+                row["mean_abs_ez"] = float(res.mean_abs_error[k, z])
+                row["max_abs_ez"] = float(res.max_abs_error[k, z])
+        else:
+            row["reason"] = "no feasible steady state on this orbit"
+        out_cells.append(row)
+    ok = [c["mean_abs_ez"] for c in out_cells if c["mean_abs_ez"] is not None]
+    n_feas = int(feasible.sum())
+    summary = {
+        "cells": len(cells), "feasible": n_feas, "simulated_ok": len(ok),
+        "median": float(np.median(ok)) if ok else None, "mean": float(np.mean(ok)) if ok else None,
+        "max": float(np.max(ok)) if ok else None,
+        "share_diverged": (sum(c["diverged"] for c in out_cells) / n_feas) if n_feas else None,
+        "share_infeasible": 1 - n_feas / len(cells),
+        "lqr": {"q": cfg["lqr"]["q"], "r": cfg["lqr"]["r"],
+                "slowest_closed_loop_eigenvalue_real": float(L.closed_loop_eigenvalues.real.max()),
+                "max_abs_eigenvalue_times_dt": float(np.abs(L.closed_loop_eigenvalues).max() * cfg["sim"]["dt"])},
+        "seconds": {"feasibility": t_feas, "simulation": t_sim, "total": time.perf_counter() - t0},
+        "reference": reference or "solution",
+    }
+    return {"cells": out_cells, "summary": summary}

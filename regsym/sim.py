@@ -1,0 +1,166 @@
+"""Closed loop on the full plant: batched RK4, LQR stabilizer, divergence detection.
+
+The plant is the model's own field ``f(x, u, w)`` from the generated code, the
+exosystem its field ``s(w, mu)``; both are integrated together by classical RK4.
+The controller is the paper's eq. (u): ``u = c(w) + K (x - pi(w))`` with (pi, c)
+from any Solution. A trajectory that goes non-finite, leaves the state bound or
+needs an input outside its bounds is frozen and marked diverged with the time
+and reason; the others go on unaffected.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from scipy.linalg import solve_continuous_are
+
+from .generated import Generated
+from .solution import Solution
+from .steady import feasible_inputs, trim
+
+
+def solution_feedforward(sol: Solution):
+    """(w, mu) -> (pi, c) as torch float64 tensors, from a Solution's jet and the generated reconstruction."""
+    rec = sol.gen.reconstruct_fn(sol.formulation)
+
+    def ff(w: torch.Tensor, mu: torch.Tensor):
+        sig, d1, d2 = sol.jet(w.numpy(), mu.numpy())
+        T = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
+        return rec(T(sig), T(d1), T(d2), w, mu)
+
+    return ff
+
+
+def grouped_feedforward(groups: list[tuple[np.ndarray, Solution]]):
+    """One feedforward over a batch whose rows are served by different Solutions (e.g. one orbit per cell)."""
+    parts = [(torch.as_tensor(idx), solution_feedforward(s)) for idx, s in groups]
+
+    def ff(w, mu):
+        pi = c = None
+        for idx, f in parts:
+            p, q = f(w[idx], mu[idx])
+            if pi is None:
+                pi = torch.full((len(w), p.shape[1]), float("nan"), dtype=torch.float64)
+                c = torch.full((len(w), q.shape[1]), float("nan"), dtype=torch.float64)
+            pi[idx], c[idx] = p, q
+        return pi, c
+
+    return ff
+
+
+@dataclass
+class LQR:
+    K: np.ndarray            # [m, n]: u = c + K (x - pi)
+    A: np.ndarray
+    B: np.ndarray
+    closed_loop_eigenvalues: np.ndarray
+
+
+LQR_Q, LQR_R = 1.0, 10.0   # defaults; for the helicopter they keep |lambda| dt ~ 0.9, well inside RK4's
+#                             stability region at dt = 0.01 (r = 1 puts it at the edge: slow numerical blow-up)
+
+
+def lqr_gain(gen: Generated, mu: dict | None = None, *, q: float | list = LQR_Q, r: float | list = LQR_R) -> LQR:
+    """LQR on the linearisation of the plant at the trim (w = 0), from the generated dynamics."""
+    t = trim(gen, mu)
+    meta = gen.meta
+    x0 = torch.tensor([t[n] for n in meta["states"]], dtype=torch.float64)
+    u0 = torch.tensor([t[n] for n in meta["inputs"]], dtype=torch.float64)
+    w0 = torch.zeros(len(meta["exo_states"]), dtype=torch.float64)
+    mu0 = torch.tensor([t[n] for n in meta["exo_params"]], dtype=torch.float64)
+    A = torch.func.jacrev(lambda x: gen.torch.dynamics(x, u0, w0, mu0))(x0).numpy()
+    B = torch.func.jacrev(lambda u: gen.torch.dynamics(x0, u, w0, mu0))(u0).numpy()
+    n, m = B.shape
+    Q = np.diag(np.broadcast_to(np.asarray(q, dtype=float), (n,)))
+    R = np.diag(np.broadcast_to(np.asarray(r, dtype=float), (m,)))
+    P = solve_continuous_are(A, B, Q, R)
+    K = -np.linalg.solve(R, B.T @ P)
+    return LQR(K=K, A=A, B=B, closed_loop_eigenvalues=np.linalg.eigvals(A + B @ K))
+
+
+@dataclass
+class SimResult:
+    t_end: np.ndarray                 # [B] time reached (T unless diverged)
+    diverged: np.ndarray              # [B] bool
+    reason: list                      # [B] '' or why
+    mean_abs_error: np.ndarray        # [B, p] mean over time of |e_k|
+    max_abs_error: np.ndarray         # [B, p]
+    times: np.ndarray | None = None   # recorded samples (simulate)
+    traces: dict = field(default_factory=dict)   # name -> [B, samples]
+
+
+def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 30.0, dt: float = 0.01,
+             x_offset=None, state_bound: float = 1e3, record_every: int = 0) -> SimResult:
+    """Batched RK4 of plant + exosystem under u = c(w) + K (x - pi(w)); x(0) = pi(w(0)) + offset."""
+    meta = gen.meta
+    w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float))        # a copy: integrated in place
+    mu = torch.tensor(np.array(np.atleast_2d(mu), dtype=float))
+    Bn = len(w)
+    Kt = torch.as_tensor(K, dtype=torch.float64)
+    f, s, h = gen.torch.dynamics, gen.torch.exo_field, gen.torch.output
+    pi0, _ = feedforward(w, mu)
+    x = pi0.clone()
+    if x_offset is not None:
+        x = x + torch.as_tensor(x_offset, dtype=torch.float64)
+    n = x.shape[1]
+
+    def control(x, w, mu):
+        pi, c = feedforward(w, mu)
+        return c + (x - pi) @ Kt.T
+
+    def rhs(x, w, mu):
+        u = control(x, w, mu)
+        return f(x, u, w, mu), s(w, mu), u
+
+    alive = torch.ones(Bn, dtype=torch.bool)
+    t_end = np.full(Bn, T)
+    reason = [""] * Bn
+    steps = int(round(T / dt))
+    p = int(meta["errors"])
+    sum_e = torch.zeros(Bn, p, dtype=torch.float64)
+    max_e = torch.zeros(Bn, p, dtype=torch.float64)
+    e = h(x, w, mu).abs()
+    sum_e += 0.5 * e
+    max_e = torch.maximum(max_e, e)
+    rec_t, rec = [], {"e": [], "w1": [], "u": []}
+    for k in range(1, steps + 1):
+        idx = alive.nonzero().squeeze(-1)
+        if len(idx) == 0:
+            break
+        xa, wa, ma = x[idx], w[idx], mu[idx]
+        k1x, k1w, u1 = rhs(xa, wa, ma)
+        k2x, k2w, _ = rhs(xa + 0.5 * dt * k1x, wa + 0.5 * dt * k1w, ma)
+        k3x, k3w, _ = rhs(xa + 0.5 * dt * k2x, wa + 0.5 * dt * k2w, ma)
+        k4x, k4w, _ = rhs(xa + dt * k3x, wa + dt * k3w, ma)
+        xn = xa + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        wn = wa + dt / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
+        # divergence: non-finite, out of bound, or an input outside its bounds
+        bad_state = ~torch.isfinite(xn).all(-1) | (xn.abs() > state_bound).any(-1)
+        bad_input = torch.as_tensor(~feasible_inputs(gen, u1.numpy()))
+        bad = bad_state | bad_input
+        for j, by_state in zip(idx[bad].tolist(), bad_state[bad].tolist()):
+            t_end[j] = (k - 1) * dt
+            reason[j] = f"state non-finite or beyond {state_bound:g}" if by_state else "input outside its bounds"
+        good = idx[~bad]
+        x[good], w[good] = xn[~bad], wn[~bad]
+        alive[idx[bad]] = False
+        e = h(x[good], w[good], mu[good]).abs()
+        weight = 0.5 if k == steps else 1.0          # trapezoidal mean over [0, T]
+        sum_e[good] += weight * e
+        max_e[good] = torch.maximum(max_e[good], e)
+        if record_every and k % record_every == 0:
+            rec_t.append(k * dt)
+            ee = h(x, w, mu)
+            rec["e"].append(ee.numpy().copy())
+            rec["w1"].append(w[:, 0].numpy().copy())
+            rec["u"].append(control(x, w, mu).numpy().copy())
+    diverged = ~alive.numpy()
+    mean = (sum_e / steps).numpy()
+    mean[diverged] = np.nan
+    res = SimResult(t_end=t_end, diverged=diverged, reason=reason, mean_abs_error=mean,
+                    max_abs_error=max_e.numpy())
+    if record_every:
+        res.times = np.array(rec_t)
+        res.traces = {k: np.stack(v, axis=1) for k, v in rec.items()}
+    return res

@@ -1,0 +1,112 @@
+"""Closed loop: exact feedforward tracks to RK4 level, a wrong one does not; batching;
+LQR stability; divergence detection; the grid command on a small grid."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from regsym.baseline.orbit import solve_orbit
+from regsym.sim import lqr_gain, simulate, solution_feedforward
+from regsym.solution import Solution
+
+P = {"g": 9.81, "l": 0.5, "M": 1.2, "b": 0.3}
+
+
+class PendulumClosedForm(Solution):
+    """The pendulum's exact steady state (independent of every solver)."""
+
+    kind = "closed-form"
+    scale_u = 1.0
+
+    def jet(self, w, mu):
+        w1, w2, om = w[:, 0], w[:, 1], mu[:, 0]
+        ml2 = P["M"] * P["l"] ** 2
+        u = self.scale_u * (ml2 * (-om**2 * w1 + P["g"] / P["l"] * np.sin(w1)) + P["b"] * om * w2)
+        sig = np.column_stack([w1, om * w2, u])
+        d1 = np.column_stack([om * w2, -om**2 * w1, np.zeros_like(u)])
+        d2 = np.column_stack([-om**2 * w1, -om**3 * w2, np.zeros_like(u)])
+        return sig, d1, d2
+
+    def valid(self, w, mu):
+        return np.ones(len(w), dtype=bool)
+
+
+def test_exact_feedforward_tracks_at_rk4_level_and_wrong_one_does_not(gen):
+    g = gen("pendulum")
+    L = lqr_gain(g)
+    exact = PendulumClosedForm(gen=g, formulation="general", arrays={})
+    r = simulate(g, solution_feedforward(exact), L.K, [[1.2, 0.0]], [[0.8]], T=30, dt=0.01)
+    assert not r.diverged[0] and r.max_abs_error[0, 0] < 1e-8
+    wrong = PendulumClosedForm(gen=g, formulation="general", arrays={})
+    wrong.scale_u = 1.01
+    r2 = simulate(g, solution_feedforward(wrong), L.K, [[1.2, 0.0]], [[0.8]], T=30, dt=0.01)
+    assert r2.mean_abs_error[0, 0] > 1e3 * max(r.mean_abs_error[0, 0], 1e-12)
+
+
+def test_batched_integration_equals_one_at_a_time(gen):
+    g = gen("helicopter")
+    orb = solve_orbit(g, radius=2.0, mu={"Omega": 0.75})
+    L = lqr_gain(g)
+    ff = solution_feedforward(orb)
+    phases = np.array([0.0, 1.0, 2.5])
+    w0 = np.column_stack([2 * np.cos(phases), -2 * np.sin(phases)])
+    mu = np.full((3, 1), 0.75)
+    off = np.zeros((3, 12))
+    off[:, 2] = [0.1, -0.05, 0.02]      # off the manifold in altitude
+    batch = simulate(g, ff, L.K, w0, mu, T=3, x_offset=off)
+    for i in range(3):
+        one = simulate(g, ff, L.K, w0[i:i + 1], mu[i:i + 1], T=3, x_offset=off[i:i + 1])
+        for a, b in ((one.mean_abs_error[0], batch.mean_abs_error[i]), (one.max_abs_error[0], batch.max_abs_error[i])):
+            assert np.all(np.abs(a - b) <= 1e-12 * (1 + np.abs(b)))
+
+
+def test_lqr_closes_a_stable_loop_on_the_helicopter_linearization(gen):
+    L = lqr_gain(gen("helicopter"))
+    assert L.closed_loop_eigenvalues.real.max() < 0
+    # and the open loop is not asymptotically stable (double integrators, undamped zero dynamics)
+    assert np.linalg.eigvals(L.A).real.max() >= -1e-9
+
+
+def test_divergence_is_detected_and_does_not_poison_the_batch(gen):
+    g = gen("helicopter")
+    orb = solve_orbit(g, radius=2.0, mu={"Omega": 0.75})
+    L = lqr_gain(g)
+    ff_good = solution_feedforward(orb)
+
+    def ff(w, mu):    # the second trajectory gets a feedforward with a thrust bias
+        pi, c = ff_good(w, mu)
+        c = c.clone()
+        c[1:, 0] += 30.0
+        return pi, c
+
+    r = simulate(g, ff, L.K, [[2.0, 0.0], [2.0, 0.0]], [[0.75], [0.75]], T=30, state_bound=50.0)
+    assert not r.diverged[0] and r.diverged[1]
+    assert 0 < r.t_end[1] < 30 and r.reason[1]
+    alone = simulate(g, ff_good, L.K, [[2.0, 0.0]], [[0.75]], T=30)
+    assert np.abs(alone.mean_abs_error[0] - r.mean_abs_error[0]).max() < 1e-12
+    assert np.isnan(r.mean_abs_error[1]).all()
+
+
+def test_grid_and_simulate_cli_on_a_small_grid(tmp_path):
+    run = lambda *a: subprocess.run([sys.executable, "-m", "regsym", *a], capture_output=True, text=True)  # noqa: E731
+    r = run("baseline", "helicopter", "--method", "orbit", "--radius", "1", "--set", "Omega=0.5",
+            "--out", str(tmp_path / "orb"))
+    assert r.returncode == 0, r.stderr
+    cfg = tmp_path / "grid.toml"
+    cfg.write_text("[w1]\nstart = 1.0\nstop = 1.0\nstep = 1.0\n[Omega]\nstart = 0.5\nstop = 0.5\nstep = 0.5\n"
+                   "[sim]\nT = 5.0\n")
+    r = run("grid", str(tmp_path / "orb"), "--config", str(cfg), "--out", str(tmp_path / "grid"))
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "grid" / "summary.json").read_text())
+    assert summary["cells"] == 1 and summary["feasible"] == 1 and summary["median"] < 1e-10
+    r = run("simulate", str(tmp_path / "orb"), "--set", "w1=1", "--set", "Omega=0.5", "--T", "5", "--json",
+            "--out", str(tmp_path / "sim"))
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert not s["diverged"] and s["max_abs_error"]["e3"] < 1e-10
+    assert (tmp_path / "sim" / "trace.csv").read_text().startswith("t,w1,e1,e2,e3,u_TM")
+    r = run("simulate", str(tmp_path / "orb"), "--set", "w1=1", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "Omega" in r.stderr
