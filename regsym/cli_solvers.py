@@ -174,6 +174,13 @@ def _write_results(out: Path, files: dict) -> None:
     write_tree_atomically(out, {k: (v if isinstance(v, bytes) else v.encode()) for k, v in files.items()})
 
 
+def _one_thread():
+    """Simulation batches are small: one thread is steadier on a shared machine (DESIGN.md)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def cmd_simulate(args) -> int:
     import io
 
@@ -183,6 +190,7 @@ def cmd_simulate(args) -> int:
     from .sim import lqr_gain, simulate, solution_feedforward
     from .solution import load_solution
 
+    _one_thread()
     sol = load_solution(args.dir)
     meta = sol.gen.meta
     sets = _sets(args.set)
@@ -226,6 +234,7 @@ def cmd_grid(args) -> int:
     from .grid import load_grid_config, run_grid
     from .solution import load_solution
 
+    _one_thread()
     sol = load_solution(args.dir)
     cfg = load_grid_config(args.config)
     if args.reference not in (None, "orbit"):
@@ -249,7 +258,21 @@ def cmd_grid(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from .report import make_report
+
+    _one_thread()
+    path = make_report(Path(args.dir), reference_grid=Path(args.reference_grid) if args.reference_grid else None)
+    print(f"wrote {path}")
+    return 0
+
+
 def add_solver_commands(sub) -> None:
+    rp = sub.add_parser("report", help="figures and a results table from a grid folder")
+    rp.add_argument("dir")
+    rp.add_argument("--reference-grid", default=None, help="a grid folder made with --reference orbit")
+    rp.set_defaults(func=cmd_report)
+
     sm = sub.add_parser("simulate", help="one closed-loop run of the full plant")
     sm.add_argument("dir")
     sm.add_argument("--set", action="append", metavar="NAME=VALUE", help="w1=..., Omega=...")

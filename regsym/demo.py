@@ -1,8 +1,7 @@
 """`make demo`: what regsym can do end to end on the helicopter today, with defaults.
 
 derive -> trim -> orbit, Taylor and disc baselines -> a short PINN training
-(configs/quick.toml) -> compare. (Closed-loop grid and report come with the
-simulation issue.)
+(configs/quick.toml) -> compare -> the closed-loop grid -> report.
 """
 from __future__ import annotations
 
@@ -29,6 +28,8 @@ def main() -> int:
          "--out", str(OUT / "disc")],
         ["train", "helicopter", "--config", "configs/quick.toml", "--out", str(OUT / "pinn")],
         ["compare", str(OUT / "pinn"), "--reference", str(OUT / "orbit")],
+        ["grid", str(OUT / "pinn"), "--out", str(OUT / "grid")],
+        ["report", str(OUT / "grid")],
     ]
     for argv in steps:
         print(f"$ regsym {' '.join(argv)}", flush=True)
@@ -46,8 +47,13 @@ def main() -> int:
     for kind in ("taylor", "disc", "pinn"):
         sol = load_solution(OUT / kind)
         headline[f"max_abs_{kind}_minus_orbit_on_r2.25"] = float(np.abs(sol.jet(w, mu)[0] - ref).max())
+    grid = json.loads((OUT / "grid" / "summary.json").read_text())
+    headline.update({"grid_median_mean_abs_ez_m": grid["median"], "grid_mean_m": grid["mean"],
+                     "grid_share_diverged": grid["share_diverged"], "grid_share_infeasible": grid["share_infeasible"],
+                     "paper_median_m": 1e-2})
     (OUT / "headline.json").write_text(json.dumps(headline, indent=2) + "\n")
-    print(f"\nresults in {OUT}/ ; headline figures ({OUT / 'headline.json'}):")
+    print(f"\nreport: {OUT / 'grid' / 'report' / 'report.md'}")
+    print(f"results in {OUT}/ ; headline figures ({OUT / 'headline.json'}):")
     print(json.dumps(headline, indent=2))
     return 0
 

@@ -110,3 +110,26 @@ def test_grid_and_simulate_cli_on_a_small_grid(tmp_path):
     assert (tmp_path / "sim" / "trace.csv").read_text().startswith("t,w1,e1,e2,e3,u_TM")
     r = run("simulate", str(tmp_path / "orb"), "--set", "w1=1", "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and "Omega" in r.stderr
+
+
+def test_report_produces_every_figure_from_a_small_grid(tmp_path):
+    run = lambda *a: subprocess.run([sys.executable, "-m", "regsym", *a], capture_output=True, text=True)  # noqa: E731
+    r = run("baseline", "helicopter", "--method", "disc", "--radius", "6", "--set", "Omega=1.0",
+            "--out", str(tmp_path / "disc"))
+    assert r.returncode == 0, r.stderr
+    cfg = tmp_path / "grid.toml"
+    cfg.write_text("[w1]\nstart = 2.0\nstop = 5.0\nstep = 1.5\n[Omega]\nstart = 1.0\nstop = 1.0\nstep = 0.5\n"
+                   "[sim]\nT = 2.0\n")
+    r = run("grid", str(tmp_path / "disc"), "--config", str(cfg), "--out", str(tmp_path / "grid"))
+    assert r.returncode == 0, r.stderr
+    r = run("report", str(tmp_path / "grid"))
+    assert r.returncode == 0, r.stderr
+    rep = tmp_path / "grid" / "report"
+    names = ["grid.png", "histogram.png", "learned_maps.png", "loss_landscape.png",
+             "trace_w1_5.0_Omega_1.0.png", "trace_w1_2.25_Omega_0.75.png", "report.md"]
+    for n in names:
+        assert (rep / n).is_file() and (rep / n).stat().st_size > 1000, n
+    text = (rep / "report.md").read_text()
+    for n in names[:-1]:
+        assert f"]({n})" in text
+    assert "paper" in text

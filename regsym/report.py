@@ -1,0 +1,124 @@
+"""`regsym report GRID_DIR`: the paper's figures and a results table, from a grid folder.
+
+Computation (this module) is separate from drawing (:mod:`regsym.plots`, which
+imports matplotlib lazily). The figures need the Solution the grid ran on; its
+folder is recorded in the grid's config.json.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .sim import lqr_gain, simulate, solution_feedforward
+from .solution import load_solution, residual
+
+PAPER_MEDIAN = 1e-2   # the paper's median of the mean absolute vertical error (m)
+
+
+def load_grid(folder: Path) -> dict:
+    folder = Path(folder)
+    out = {}
+    for name in ("summary.json", "cells.json", "config.json"):
+        p = folder / name
+        if not p.is_file():
+            raise InputError(folder, name, "missing: not a grid folder (run `regsym grid` first)")
+        try:
+            out[name.split(".")[0]] = json.loads(p.read_text())
+        except json.JSONDecodeError as exc:
+            raise InputError(p, "json", f"truncated or invalid ({exc})") from None
+    return out
+
+
+def traces(sol, cells, *, T=30.0, dt=0.01):
+    """Closed-loop time series for the paper's two showcase cells."""
+    L = lqr_gain(sol.gen)
+    w0 = np.array([[a, 0.0] for a, _ in cells])
+    mu = np.array([[om] for _, om in cells])
+    res = simulate(sol.gen, solution_feedforward(sol), L.K, w0, mu, T=T, dt=dt, record_every=1)
+    z = sol.gen.meta["errors"] - 1
+    return {"t": res.times, "w1": res.traces["w1"], "ez": res.traces["e"][:, :, z], "diverged": res.diverged}
+
+
+def learned_maps(sol, w1s, omega, T=30.0, n=600):
+    """sigma along the orbits that start at (w1, 0), against time."""
+    t = np.linspace(0, T, n)
+    out = {"t": t, "w1s": list(w1s), "sigma": sol.gen.formulation(sol.formulation)["sigma"], "values": []}
+    for a in w1s:
+        w = np.column_stack([a * np.cos(omega * t), -a * np.sin(omega * t)])
+        out["values"].append(sol.jet(w, np.full((n, 1), omega))[0])
+    return out
+
+
+def loss_landscape(sol, omega, radius, n=61):
+    """|residual| (2-norm over rows) of a Solution on a square of (w1, w2)."""
+    g = np.linspace(-radius, radius, n)
+    W1, W2 = np.meshgrid(g, g)
+    w = np.column_stack([W1.ravel(), W2.ravel()])
+    inside = np.hypot(w[:, 0], w[:, 1]) <= radius
+    val = np.full(len(w), np.nan)
+    with np.errstate(all="ignore"):
+        r = residual(sol, w[inside], np.full((inside.sum(), 1), omega))
+    val[inside] = np.linalg.norm(r, axis=1)
+    return {"w1": W1, "w2": W2, "residual": val.reshape(W1.shape), "omega": omega}
+
+
+def make_report(grid_dir: Path, *, reference_grid: Path | None = None) -> Path:
+    from . import plots
+
+    grid_dir = Path(grid_dir)
+    grid = load_grid(grid_dir)
+    sol = load_solution(grid["config"]["solution"])
+    ref = load_grid(reference_grid) if reference_grid is not None else None
+    out = grid_dir / "report"
+    out.mkdir(exist_ok=True)
+    files = {}
+    files["grid"] = plots.grid_heatmap(grid["cells"], out / "grid.png", title=f"{sol.kind}: mean |e_z| over 30 s")
+    files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png")
+    showcase = [(5.0, 1.0), (2.25, 0.75)]
+    tr = traces(sol, showcase)
+    for k, (a, om) in enumerate(showcase):
+        files[f"trace_{a}_{om}"] = plots.trace(tr, k, out / f"trace_w1_{a}_Omega_{om}.png",
+                                               title=f"(w1(0), Omega) = ({a}, {om})")
+    maps = learned_maps(sol, [1.0, 2.0, 3.0, 4.0, 5.0], 1.0)
+    files["maps"] = plots.maps(maps, out / "learned_maps.png")
+    radius = float(sol.arrays["radius"]) if "radius" in sol.arrays else 6.0
+    files["landscape"] = plots.landscape(loss_landscape(sol, 1.0, radius), out / "loss_landscape.png")
+    s = grid["summary"]
+    lines = [f"# regsym report: {sol.gen.name}, {sol.kind} Solution", "",
+             f"Grid: {s['cells']} cells (w1(0) x Omega), {s['feasible']} with a feasible steady state; "
+             f"T = {grid['config']['grid']['sim']['T']} s, dt = {grid['config']['grid']['sim']['dt']} s, "
+             f"LQR stabilizer (q = {s['lqr']['q']}, r = {s['lqr']['r']}).", "",
+             "| | median of mean abs vertical error (m) | mean (m) | max (m) | diverged | infeasible |",
+             "|---|---|---|---|---|---|"]
+
+    def row(label, sm):
+        fmt = lambda v: "n/a" if v is None else f"{v:.2e}"  # noqa: E731
+        lines.append(f"| {label} | {fmt(sm['median'])} | {fmt(sm['mean'])} | {fmt(sm['max'])} | "
+                     f"{sm['share_diverged']:.1%} | {sm['share_infeasible']:.1%} |")
+
+    row(sol.kind, s)
+    if ref is not None:
+        row("orbit collocation (exact reference)", ref["summary"])
+    lines.append(f"| paper (PINN, PD stabilizer) | about {PAPER_MEDIAN:.0e} | | | | |")
+    lines.append("")
+    if s["median"] is not None:
+        lines.append(f"The median is {PAPER_MEDIAN / s['median']:.0f} times below the paper's.")
+        if ref is not None and ref["summary"]["median"]:
+            lines.append(f"The exact reference is {s['median'] / ref['summary']['median']:.1e} times below this "
+                         "Solution: the limit the simulation itself imposes.")
+    lines.append("")
+    captions = {
+        "grid": "Grid of experiments: colour = log10 mean |e_z| over 30 s; white dots: training configurations; "
+                "x: diverged; grey: no feasible steady state.",
+        "histogram": "Histogram of the cells' mean |e_z| with mean (red) and median (black) lines.",
+        "maps": "Learned maps along orbits starting at w1(0) = 1..5, Omega = 1.",
+        "landscape": "Residual norm of the Solution over (w1, w2) at Omega = 1.",
+    }
+    for key, path in files.items():
+        cap = captions.get(key, "Reference w1 and vertical error e_z; bottom: the error x100 over a window.")
+        lines += [f"![{key}]({Path(path).name})", "", f"*{cap}*", ""]
+    (out / "report.md").write_text("\n".join(lines))
+    return out / "report.md"
