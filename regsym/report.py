@@ -107,8 +107,8 @@ def make_report(grid_dir: Path, *, reference_grid: Path | None = None) -> Path:
     if s["median"] is not None:
         lines.append(f"The median is {PAPER_MEDIAN / s['median']:.0f} times below the paper's.")
         if ref is not None and ref["summary"]["median"]:
-            lines.append(f"The exact reference is {s['median'] / ref['summary']['median']:.1e} times below this "
-                         "Solution: the limit the simulation itself imposes.")
+            lines.append(f"With the exact reference the median is {s['median'] / ref['summary']['median']:.1e} "
+                         "times smaller: the limit that the simulation itself imposes.")
     lines.append("")
     captions = {
         "grid": "Grid of experiments: colour = log10 mean |e_z| over 30 s; white dots: training configurations; "
