@@ -32,23 +32,6 @@ def solution_feedforward(sol: Solution):
     return ff
 
 
-def grouped_feedforward(groups: list[tuple[np.ndarray, Solution]]):
-    """One feedforward over a batch whose rows are served by different Solutions (e.g. one orbit per cell)."""
-    parts = [(torch.as_tensor(idx), solution_feedforward(s)) for idx, s in groups]
-
-    def ff(w, mu):
-        pi = c = None
-        for idx, f in parts:
-            p, q = f(w[idx], mu[idx])
-            if pi is None:
-                pi = torch.full((len(w), p.shape[1]), float("nan"), dtype=torch.float64)
-                c = torch.full((len(w), q.shape[1]), float("nan"), dtype=torch.float64)
-            pi[idx], c[idx] = p, q
-        return pi, c
-
-    return ff
-
-
 @dataclass
 class LQR:
     K: np.ndarray            # [m, n]: u = c + K (x - pi)
