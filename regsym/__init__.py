@@ -1,2 +1,24 @@
-"""regsym: nonlinear output regulation from symbolic models."""
+"""regsym: nonlinear output regulation from symbolic models.
+
+The handful of things a user calls (imported lazily, so `import regsym` stays cheap)::
+
+    from regsym import load_model, derive, load_generated, trim
+    from regsym import solve_taylor, solve_orbit, solve_disc, train, load_solution, steady_state
+"""
 __version__ = "0.1.0"
+
+_PUBLIC = {
+    "load_model": "regsym.model", "derive": "regsym.derive", "load_generated": "regsym.generated",
+    "trim": "regsym.steady", "solve_taylor": "regsym.baseline.taylor", "solve_orbit": "regsym.baseline.orbit",
+    "solve_disc": "regsym.baseline.disc", "train": "regsym.pinn.train", "load_solution": "regsym.solution",
+    "steady_state": "regsym.solution", "simulate": "regsym.sim", "lqr_gain": "regsym.sim",
+}
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name):
+    if name in _PUBLIC:
+        import importlib
+
+        return getattr(importlib.import_module(_PUBLIC[name]), name)
+    raise AttributeError(f"module 'regsym' has no attribute {name!r}")
