@@ -14,7 +14,7 @@ g = load_generated("helicopter")
 om = float(sys.argv[1]) if len(sys.argv) > 1 else 0.5
 orders = (3, 5, 7, 9)
 tays = {n: solve_taylor(g, order=n, mu={"Omega": om}, radius=6) for n in orders}
-print(f"| r | " + " | ".join(f"order {n}" for n in orders) + " | orbit harmonics |")
+print("| r | " + " | ".join(f"order {n}" for n in orders) + " | orbit harmonics |")
 print("|---|" + "---|" * (len(orders) + 1))
 th = np.linspace(0, 2 * np.pi, 64, endpoint=False)
 for r in (0.5, 1, 2, 3, 4, 5, 6):

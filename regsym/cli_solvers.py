@@ -184,7 +184,6 @@ def _one_thread():
 def cmd_simulate(args) -> int:
     import io
 
-    import numpy as np
 
     from .cli import _sets
     from .sim import lqr_gain, simulate, solution_feedforward

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from .errors import ModelError
-from .model import Model, Pin, Solve, row_names, sigma_name
+from .model import Model, Pin, row_names, sigma_name
 
 
 @dataclass(frozen=True)

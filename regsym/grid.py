@@ -6,17 +6,16 @@ from __future__ import annotations
 
 import copy
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from .baseline.orbit import solve_orbit
-from .errors import InputError, NumericalError
+from .baseline.orbit import fourier_coefficients, solve_orbit
+from .errors import NumericalError
 from .generated import Generated
-from .baseline.orbit import fourier_coefficients
 from .sim import LQR_Q, LQR_R, lqr_gain, simulate, solution_feedforward
 from .solution import Solution, steady_state
+from .tomlconfig import merge, read_toml
 
 GRID_DEFAULTS = {
     "w1": {"start": 0.25, "stop": 6.0, "step": 0.25},
@@ -27,24 +26,10 @@ GRID_DEFAULTS = {
 
 
 def load_grid_config(path: str | Path | None) -> dict:
-    cfg = copy.deepcopy(GRID_DEFAULTS)
+    """The grid's defaults, overridden by a TOML file's sections w1, Omega, sim, lqr."""
     if path is None:
-        return cfg
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "file", "no such grid config")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(path, "toml", str(exc)) from None
-    for sec, vals in data.items():
-        if sec not in cfg or not isinstance(vals, dict):
-            raise InputError(path, sec, f"unknown section (have {', '.join(cfg)})")
-        for k, v in vals.items():
-            if k not in cfg[sec]:
-                raise InputError(path, f"{sec}.{k}", "unknown key")
-            cfg[sec][k] = v
-    return cfg
+        return copy.deepcopy(GRID_DEFAULTS)
+    return merge(GRID_DEFAULTS, read_toml(path, "grid config"), str(path))
 
 
 def _axis(spec) -> np.ndarray:

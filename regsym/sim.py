@@ -86,7 +86,6 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
     x = pi0.clone()
     if x_offset is not None:
         x = x + torch.as_tensor(x_offset, dtype=torch.float64)
-    n = x.shape[1]
 
     def control(x, w, mu):
         pi, c = feedforward(w, mu)

@@ -118,12 +118,12 @@ def test_c_relations_equal_paper_eq_c(heli):
 
 def _pidot(p, s0, s1, TM, TT, ua, ub, printed: bool):
     """The paper's eq. (pidot), as printed or with the signs its own eq. (rot) implies."""
-    phi, th = s0[0], s0[1]
+    phi = s0[0]
     dphi, dth = s1[0], s1[1]
     Jx, Jy, Jz = p["J_x"], p["J_y"], p["J_z"]
     QM = p["c_MQ"] * TM**1.5 + p["D_MQ"]
     QT = p["c_TQ"] * TT**1.5 + p["D_TQ"]
-    ca, cb = np.cos(ua) * np.cos(ub), None
+    ca = np.cos(ua) * np.cos(ub)
     tau = np.array([
         p["c_bM"] * ub - QM * np.sin(ua) + TM * np.sin(ub) * p["h_M"] - TM * ca * p["y_M"] - TT * p["h_T"],
         p["c_aM"] * ua + QM * np.sin(ub) - QT + TM * np.sin(ua) * p["h_M"] - TM * ca * p["l_M"],

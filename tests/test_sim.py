@@ -5,8 +5,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
-import torch
 
 from regsym.baseline.orbit import solve_orbit
 from regsym.sim import lqr_gain, simulate, solution_feedforward

@@ -62,3 +62,20 @@ def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int 
     if norm < tol * 100:
         return x, max_iter, norm
     raise NumericalError(f"Newton did not converge in {max_iter} iterations (residual {norm:.3g})")
+
+
+def at_mu(arrays: dict, mu: np.ndarray) -> np.ndarray:
+    """[N] bool: the points' exosystem parameters equal the Solution's single mu."""
+    ref = arrays["mu"]
+    return np.all(np.abs(mu - ref[None, :]) <= 1e-12 * (1 + np.abs(ref)), axis=1)
+
+
+class DiscValidity:
+    """Mixin for Solutions valid on the disc |w| <= radius at one mu (Taylor, disc collocation)."""
+
+    def valid(self, w, mu):
+        r = np.hypot(w[:, 0], w[:, 1])
+        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & at_mu(self.arrays, mu)
+
+    def describe_validity(self):
+        return f"the disc |w| <= {float(self.arrays['radius']):g} at mu = {self.arrays['mu'].tolist()}"

@@ -20,7 +20,7 @@ from ..errors import InputError
 from ..generated import Generated
 from ..solution import Solution, register, steady_state
 from ..steady import mu_vector
-from .common import check_square, harmonic_frequency
+from .common import DiscValidity, check_square, harmonic_frequency
 from .orbit import interpolate, solve_orbit
 
 
@@ -51,16 +51,8 @@ def radial_interpolation_matrix(nodes: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 @register("disc")
-class DiscSolution(Solution):
+class DiscSolution(DiscValidity, Solution):
     required_arrays = ("radii", "nodes", "omega", "mu", "radius")
-
-    def valid(self, w, mu):
-        r = np.hypot(w[:, 0], w[:, 1])
-        ok_mu = np.all(np.abs(mu - self.arrays["mu"][None, :]) <= 1e-12 * (1 + np.abs(self.arrays["mu"])), axis=1)
-        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & ok_mu
-
-    def describe_validity(self):
-        return f"the disc |w| <= {float(self.arrays['radius']):g} at mu = {self.arrays['mu'].tolist()}"
 
     def jet(self, w, mu):
         r = np.hypot(w[:, 0], w[:, 1])

@@ -23,7 +23,7 @@ from ..errors import InputError, NumericalError
 from ..generated import Generated
 from ..solution import Solution, register, residual, steady_state
 from ..steady import mu_vector, trim
-from .common import check_square, harmonic_frequency, newton_solve
+from .common import at_mu, check_square, harmonic_frequency, newton_solve
 
 
 def diff_matrix(M: int) -> np.ndarray:
@@ -59,8 +59,7 @@ class OrbitSolution(Solution):
     def valid(self, w, mu):
         r = np.hypot(w[:, 0], w[:, 1])
         ok_r = np.abs(r - self.radius) <= 1e-9 * max(1.0, self.radius)
-        ok_mu = np.all(np.abs(mu - self.arrays["mu"][None, :]) <= 1e-12 * (1 + np.abs(self.arrays["mu"])), axis=1)
-        return ok_r & ok_mu
+        return ok_r & at_mu(self.arrays, mu)
 
     def describe_validity(self):
         return f"the orbit |w| = {self.radius:g} at mu = {self.arrays['mu'].tolist()}"

@@ -27,7 +27,7 @@ from ..errors import InputError
 from ..generated import Generated
 from ..solution import Solution, register, residual
 from ..steady import mu_vector, trim
-from .common import check_square, harmonic_frequency
+from .common import DiscValidity, check_square, harmonic_frequency
 
 
 def lie_matrix(d: int, omega: float) -> np.ndarray:
@@ -57,7 +57,7 @@ def evaluate(coefs: list, w: torch.Tensor) -> torch.Tensor:
 
 
 @register("taylor")
-class TaylorSolution(Solution):
+class TaylorSolution(DiscValidity, Solution):
     required_arrays = ("order", "omega", "mu", "radius")
 
     def _coefs(self, which: str):
@@ -67,14 +67,6 @@ class TaylorSolution(Solution):
     def jet(self, w, mu):
         W = torch.as_tensor(w, dtype=torch.float64)
         return tuple(evaluate(self._coefs(k), W).numpy() for k in ("sig", "d1", "d2"))
-
-    def valid(self, w, mu):
-        r = np.hypot(w[:, 0], w[:, 1])
-        ok_mu = np.all(np.abs(mu - self.arrays["mu"][None, :]) <= 1e-12 * (1 + np.abs(self.arrays["mu"])), axis=1)
-        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & ok_mu
-
-    def describe_validity(self):
-        return f"the disc |w| <= {float(self.arrays['radius']):g} at mu = {self.arrays['mu'].tolist()}"
 
 
 def _homogeneous_part(g, d: int, n_dirs: int, *, rho: float = 1.0, n_fft: int = 48) -> np.ndarray:

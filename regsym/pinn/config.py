@@ -2,10 +2,10 @@
 from __future__ import annotations
 
 import copy
-import tomllib
 from pathlib import Path
 
 from ..errors import InputError
+from ..tomlconfig import merge, read_toml
 
 DEFAULTS = {
     "network": {"hidden": [32, 256, 256, 32],
@@ -34,31 +34,12 @@ _CHOICES = {("loss", "kind"): ("norm", "squared"), ("loss", "row_scaling"): ("no
             ("optim", "dtype"): ("float32", "float64"), ("optim", "lie"): ("jet", "jvp")}
 
 
-def merge(base: dict, override: dict, where: str) -> dict:
-    out = copy.deepcopy(base)
-    for section, values in override.items():
-        if section not in out or not isinstance(values, dict):
-            raise InputError(where, section, f"unknown config section (have {', '.join(out)})")
-        for key, v in values.items():
-            if key not in out[section]:
-                raise InputError(where, f"{section}.{key}", f"unknown key (have {', '.join(out[section])})")
-            out[section][key] = v
-    return out
-
-
 def load_config(path: str | Path | None = None, **overrides) -> dict:
     cfg = copy.deepcopy(DEFAULTS)
     where = "defaults"
     if path is not None:
-        path = Path(path)
         where = str(path)
-        if not path.is_file():
-            raise InputError(path, "file", "no such config file")
-        try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(path, "toml", str(exc)) from None
-        cfg = merge(cfg, data, where)
+        cfg = merge(cfg, read_toml(path, "config"), where)
     for dotted, v in overrides.items():
         if v is None:
             continue
