@@ -266,7 +266,22 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from .export import export
+    from .solution import load_solution
+
+    out = export(load_solution(args.dir), Path(args.out), args.format)
+    print(f"wrote {out}")
+    return 0
+
+
 def add_solver_commands(sub) -> None:
+    ex = sub.add_parser("export", help="the learned regulator as CasADi Functions or C")
+    ex.add_argument("dir")
+    ex.add_argument("--format", required=True, help="casadi | c")
+    ex.add_argument("--out", required=True)
+    ex.set_defaults(func=cmd_export)
+
     rp = sub.add_parser("report", help="figures and a results table from a grid folder")
     rp.add_argument("dir")
     rp.add_argument("--reference-grid", default=None, help="a grid folder made with --reference orbit")
