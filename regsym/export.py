@@ -50,7 +50,7 @@ def regulator_functions(sol: Solution, K: np.ndarray | None = None):
                                              "(a baseline's coefficients are valid on one orbit or disc only)")
     gen = sol.gen
     nw, nmu = len(gen.meta["exo_states"]), len(gen.meta["exo_params"])
-    n, m = len(gen.meta["states"]), len(gen.meta["inputs"])
+    n = len(gen.meta["states"])
     w, mu, x = ca.SX.sym("w", nw), ca.SX.sym("mu", nmu), ca.SX.sym("x", n)
     field = gen.casadi("exo_field")
     s = field(w, mu)

@@ -4,7 +4,6 @@ import subprocess
 import casadi as ca
 import numpy as np
 import pytest
-import torch
 
 from regsym.errors import InputError
 from regsym.export import export
