@@ -1,4 +1,5 @@
-"""`make bench`: the DESIGN.md budgets that exist so far, measured on this machine.
+"""`make bench`: the DESIGN.md budgets that exist so far, measured on this machine
+(`--full`: train with configs/paper.toml instead of configs/quick.toml).
 
 Prints one JSON object and writes it to bench/results/<date>.json. Timings are
 medians of repeated runs after a warm-up, with min and max beside them.
@@ -61,6 +62,24 @@ def main() -> int:
                              "max_orbit_residual": sol.metrics["max_orbit_residual"], "floor_s": 120}
     sol, t = timed(lambda: solve_taylor(g, order=9, mu={"Omega": 0.5}), repeats=3)
     out["taylor_order9_Omega0.5"] = {**t, "residual_on_circles": sol.metrics["residual_on_circles"]["9"]}
+
+    # PINN: the quick config by default, the paper's with --full; then its grid
+    from regsym.compare import compare
+    from regsym.grid import load_grid_config, run_grid
+    from regsym.pinn.config import load_config
+    from regsym.pinn.train import train
+
+    cfg_name = "paper" if "--full" in sys.argv else "quick"
+    t0 = time.perf_counter()
+    pinn = train(g, load_config(ROOT / "configs" / f"{cfg_name}.toml"))
+    train_s = time.perf_counter() - t0
+    c = compare(pinn, solve_orbit(g, radius=2.25, mu={"Omega": 0.75}))
+    out["pinn_train"] = {"config": cfg_name, "seconds": train_s, "floor_s_paper": 600, "aim_s_paper": 180,
+                         "max_abs_error_vs_orbit_2.25_0.75": {k: v["max"] for k, v in c["error"].items()}}
+    t0 = time.perf_counter()
+    grid = run_grid(g, pinn, load_grid_config(None))
+    out["grid"] = {"seconds": time.perf_counter() - t0, "floor_s": 120, "aim_s": 15,
+                   **{k: grid["summary"][k] for k in ("cells", "median", "mean", "share_diverged", "share_infeasible")}}
     res_dir = ROOT / "bench" / "results"
     res_dir.mkdir(parents=True, exist_ok=True)
     text = json.dumps(out, indent=2)
