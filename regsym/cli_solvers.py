@@ -241,7 +241,8 @@ def cmd_grid(args) -> int:
     training = None
     if sol.kind == "pinn":
         samp = sol.config.get("sampling", {})
-        radii = [round(0.5 * k, 6) for k in range(int(samp.get("radius", 0) / 0.5) + 1)]
+        step = float(sol.config["train"]["sampling"]["radius_step"])
+        radii = [round(step * k, 6) for k in range(int(round(samp.get("radius", 0) / step)) + 1)]
         training = [(r, m[0]) for r in radii for m in samp.get("mu_values", []) if m]
     result = run_grid(sol.gen, sol, cfg, reference=args.reference, training_points=training)
     buf = io.StringIO()

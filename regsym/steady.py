@@ -8,10 +8,16 @@ from .errors import InputError, NumericalError
 from .generated import Generated
 
 
-def mu_vector(gen: Generated, values: dict | None = None) -> np.ndarray:
-    """Exosystem parameters in declared order; defaults at mid-range; unknown names refused."""
-    values = dict(values or {})
+def mu_vector(gen: Generated, values=None) -> np.ndarray:
+    """Exosystem parameters in declared order, from {name: value} (defaults at mid-range, unknown
+    names refused) or from a vector already in that order (returned as it is)."""
     meta = gen.meta
+    if values is not None and not isinstance(values, dict):
+        vec = np.asarray(values, dtype=float).ravel()
+        if len(vec) != len(meta["exo_params"]):
+            raise InputError("mu", str(vec.tolist()), f"needs {len(meta['exo_params'])} exosystem parameter(s)")
+        return vec
+    values = dict(values or {})
     out = []
     for name in meta["exo_params"]:
         lo, hi = meta["exo_param_ranges"][name]
@@ -53,7 +59,7 @@ def newton(fun, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 50) -> np
     raise NumericalError(f"Newton iteration did not converge (residual {float(r.abs().max()):.3g})")
 
 
-def trim(gen: Generated, mu: dict | None = None, formulation: str | None = None) -> dict:
+def trim(gen: Generated, mu=None, formulation: str | None = None) -> dict:
     """The steady state at w = 0 (jets vanish there since s(0) = 0), by name, with feasibility."""
     form = gen.formulation(formulation)
     k = len(form["sigma"])

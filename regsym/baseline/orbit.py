@@ -120,7 +120,7 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
     form = check_square(gen, formulation)["name"]
     mu_v = mu_vector(gen, mu)
     omega = harmonic_frequency(gen, mu_v)
-    sig_trim = np.array([trim(gen, dict(zip(gen.meta["exo_params"], mu_v)), form)[n]
+    sig_trim = np.array([trim(gen, mu_v, form)[n]
                          for n in gen.formulation(form)["sigma"]])
     N = n_start
     M = 2 * N + 1

@@ -95,7 +95,7 @@ def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulat
         raise InputError("--radius", "radius", f"must be positive, got {radius}")
     res_fn = gen.residual_fn(name)
     mu_t = torch.as_tensor(mu_v, dtype=torch.float64)
-    t = trim(gen, dict(zip(gen.meta["exo_params"], mu_v)), name)
+    t = trim(gen, mu_v, name)
     sig0 = torch.tensor([t[n] for n in form["sigma"]], dtype=torch.float64)
     z = torch.zeros(K, dtype=torch.float64)
     w0 = torch.zeros(2, dtype=torch.float64)

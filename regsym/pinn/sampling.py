@@ -39,7 +39,7 @@ def screen(gen: Generated, formulation: str, w: np.ndarray, mu: np.ndarray) -> n
     rec = gen.reconstruct_fn(formulation)
     for m in np.unique(mu, axis=0):
         rows = np.all(mu == m, axis=1)
-        t = trim(gen, dict(zip(gen.meta["exo_params"], m)), formulation)
+        t = trim(gen, m, formulation)
         sig = torch.tensor([t[n] for n in form["sigma"]], dtype=torch.float64).expand(int(rows.sum()), -1)
         z = torch.zeros_like(sig)
         with torch.no_grad():

@@ -163,7 +163,7 @@ def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINN
                        config={"method": "pinn", "train": cfg, "sampling": info},
                        stats=dict(stats, history=history))
     sol.metrics = {"final_loss": history[-1]["loss"] if history else None, "epochs": len(history)}
-    sol.checkpoint_state = {"optimizer": opt_state, "history": history} if opt_state is not None else None
+    sol.checkpoint_state = {"optimizer": opt_state} if opt_state is not None else None
     sol.net = net
     return sol
 
@@ -202,19 +202,19 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
             opt.load_state_dict(state["optimizer"])
         except Exception as exc:
             raise InputError(ck, "checkpoint", f"corrupt or does not match this configuration ({exc})") from None
-        history = list(state["history"])
+        history = list(prev.stats.get("history", []))
         start = len(history)
     n = len(W)
     bs = min(o["batch_size"], n)
     epochs = o["epochs"]
-    last_good = None
 
-    def checkpoint():
-        sol = _solution(gen, form, net, cfg, info, history, {"seconds": time.perf_counter() - t0},
-                        opt_state=opt.state_dict())
+    def snapshot():
+        return _solution(gen, form, net, cfg, info, history, {"seconds": time.perf_counter() - t0},
+                         opt_state=opt.state_dict())
+
+    def checkpoint():   # only where there is a folder to keep it in
         if out is not None:
-            sol.save(out)
-        return sol
+            snapshot().save(out)
 
     for epoch in range(start, epochs):
         lr = o["lr_init"] * (o["lr_final"] / o["lr_init"]) ** (epoch / max(epochs - 1, 1))
@@ -233,29 +233,27 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
             if not torch.isfinite(loss):
                 raise NumericalError(f"loss became {loss.item()} at epoch {epoch + 1}, batch {i // bs + 1}; "
                                      + (f"the last good checkpoint (epoch {len(history)}) is in {out}"
-                                        if out is not None and last_good is not None else "no checkpoint kept"))
+                                        if out is not None and history else "no checkpoint kept"))
             loss.backward()
             opt.step()
             total += float(loss.detach()) * len(idx)
             count += len(idx)
         history.append({"epoch": epoch + 1, "phase": "adam", "loss": total / count, "lr": lr,
                         "seconds": time.perf_counter() - t0})
-        last_good = checkpoint()
+        checkpoint()
         if progress is not None:
             progress(history[-1])
     if o["lbfgs_iterations"] > 0:
         _lbfgs(net, loss_fn, W, MU, o, history, t0, progress)
-        last_good = checkpoint()
-    if last_good is None:
-        last_good = checkpoint()
+    sol = snapshot()
     with torch.no_grad():
         r, sig = loss_fn.rows(net, W, MU)
-    last_good.metrics.update({"train_residual_max": float(r.abs().max()), "train_residual_mean": float(r.abs().mean()),
+    sol.metrics.update({"train_residual_max": float(r.abs().max()), "train_residual_mean": float(r.abs().mean()),
                               "n_train": int(n), "parameters": sum(p.numel() for p in net.parameters())})
-    last_good.stats["seconds"] = time.perf_counter() - t0
+    sol.stats["seconds"] = time.perf_counter() - t0
     if out is not None:
-        last_good.save(out)
-    return last_good
+        sol.save(out)
+    return sol
 
 
 def _lbfgs(net, loss_fn, W, MU, o, history, t0, progress):
