@@ -16,20 +16,14 @@ import torch
 from scipy.linalg import solve_continuous_are
 
 from .generated import Generated
-from .solution import Solution
+from .solution import Solution, apply_to_jet
 from .steady import feasible_inputs, trim
 
 
 def solution_feedforward(sol: Solution):
     """(w, mu) -> (pi, c) as torch float64 tensors, from a Solution's jet and the generated reconstruction."""
     rec = sol.gen.reconstruct_fn(sol.formulation)
-
-    def ff(w: torch.Tensor, mu: torch.Tensor):
-        sig, d1, d2 = sol.jet(w.numpy(), mu.numpy())
-        T = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
-        return rec(T(sig), T(d1), T(d2), w, mu)
-
-    return ff
+    return lambda w, mu: apply_to_jet(sol, rec, w, mu)
 
 
 @dataclass

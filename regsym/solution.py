@@ -149,14 +149,21 @@ def _import_solvers():
     from .pinn import train  # noqa: F401
 
 
+def apply_to_jet(sol: Solution, fn, w, mu):
+    """A generated function of (sigma, d1, d2, w, mu) applied to the Solution's jet at (w, mu)
+    [N, nw], [N, nmu] (numpy or torch); returns torch float64 tensors, no autograd."""
+    T = lambda a: torch.as_tensor(np.asarray(a, dtype=float))  # noqa: E731
+    w, mu = T(np.atleast_2d(w)), T(np.atleast_2d(mu))
+    sig, d1, d2 = sol.jet(w.numpy(), mu.numpy())
+    with torch.no_grad():
+        return fn(T(sig), T(d1), T(d2), w, mu)
+
+
 def steady_state(sol: Solution, w, mu) -> dict:
     """Every state and input by name at points (w, mu), with 'valid' and 'feasible' [N]."""
     w = np.atleast_2d(np.asarray(w, dtype=float))
     mu = np.atleast_2d(np.asarray(mu, dtype=float))
-    sig, d1, d2 = sol.jet(w, mu)
-    T = lambda a: torch.as_tensor(np.asarray(a, dtype=float))  # noqa: E731
-    with torch.no_grad():
-        pi, c = sol.gen.reconstruct_fn(sol.formulation)(T(sig), T(d1), T(d2), T(w), T(mu))
+    pi, c = apply_to_jet(sol, sol.gen.reconstruct_fn(sol.formulation), w, mu)
     pi, c = pi.numpy(), c.numpy()
     meta = sol.gen.meta
     out = {n: w[:, k] for k, n in enumerate(meta["exo_states"])}
@@ -170,8 +177,4 @@ def steady_state(sol: Solution, w, mu) -> dict:
 
 def residual(sol: Solution, w, mu) -> np.ndarray:
     """Residual rows [N, r] of the Solution's own formulation at (w, mu)."""
-    sig, d1, d2 = sol.jet(np.atleast_2d(w), np.atleast_2d(mu))
-    T = lambda a: torch.as_tensor(np.asarray(a, dtype=float))  # noqa: E731
-    with torch.no_grad():
-        return sol.gen.residual_fn(sol.formulation)(T(sig), T(d1), T(d2), T(np.atleast_2d(w)),
-                                                   T(np.atleast_2d(mu))).numpy()
+    return apply_to_jet(sol, sol.gen.residual_fn(sol.formulation), w, mu).numpy()
