@@ -277,9 +277,9 @@ def cmd_export(args) -> int:
 
 
 def add_solver_commands(sub) -> None:
-    ex = sub.add_parser("export", help="the learned regulator as CasADi Functions or C")
+    ex = sub.add_parser("export", help="the learned regulator and controller as C, torch.export or CasADi")
     ex.add_argument("dir")
-    ex.add_argument("--format", required=True, help="casadi | c")
+    ex.add_argument("--format", required=True, choices=["c", "torch", "casadi"])
     ex.add_argument("--out", required=True)
     ex.set_defaults(func=cmd_export)
 

@@ -68,8 +68,12 @@ class SimResult:
 
 
 def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 30.0, dt: float = 0.01,
-             x_offset=None, state_bound: float = 1e3, record_every: int = 0) -> SimResult:
-    """Batched RK4 of plant + exosystem under u = c(w) + K (x - pi(w)); x(0) = pi(w(0)) + offset."""
+             x_offset=None, state_bound: float = 1e3, record_every: int = 0, controller=None) -> SimResult:
+    """Batched RK4 of plant + exosystem under u = c(w) + K (x - pi(w)); x(0) = pi(w(0)) + offset.
+
+    ``controller(x, w, mu) -> u`` (float64 tensors), when given, replaces that law (e.g. an
+    exported C controller); ``feedforward`` then gives x(0) only.
+    """
     meta = gen.meta
     w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float))        # a copy: integrated in place
     mu = torch.tensor(np.array(np.atleast_2d(mu), dtype=float))
@@ -82,6 +86,8 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
         x = x + torch.as_tensor(x_offset, dtype=torch.float64)
 
     def control(x, w, mu):
+        if controller is not None:
+            return controller(x, w, mu)
         pi, c = feedforward(w, mu)
         return c + (x - pi) @ Kt.T
 

@@ -72,6 +72,20 @@ def test_torch_casadi_c_numpy_agree(name, derived, tmp_path):
                 assert np.max(np.abs(got - expected) / scale) < 1e-12, fn.name
 
 
+@pytest.mark.parametrize("name", ["helicopter", "pendulum", "linear_mimo"])
+def test_exo_jet_is_the_field_and_its_derivative_along_the_flow(name, gen):
+    g = gen(name)
+    nw, nmu = len(g.meta["exo_states"]), len(g.meta["exo_params"])
+    torch.manual_seed(1)
+    w = torch.randn(9, nw, dtype=torch.float64)
+    mu = torch.rand(9, nmu, dtype=torch.float64) + 0.25
+    s, ds = g.torch.exo_jet(w, mu)
+    assert torch.equal(s, g.torch.exo_field(w, mu))
+    # independent: forward-mode AD of the generated field along itself
+    ds_ad = torch.func.jvp(lambda x: g.torch.exo_field(x, mu), (w,), (s,))[1]
+    assert (ds - ds_ad).abs().max() < 1e-13 * (1 + ds_ad.abs().max())
+
+
 def test_torch_code_batches_float32_and_autograd(gen):
     g = gen("helicopter")
     res = g.torch.reduced_residual

@@ -1,48 +1,111 @@
-"""Exported C regulator and controller agree with the torch Solution to 1e-12."""
-import subprocess
-
+"""Exports (C, torch.export, CasADi) agree with the torch Solution they came from."""
 import casadi as ca
 import numpy as np
 import pytest
+import torch
 
 from regsym.errors import InputError
 from regsym.export import export
+from regsym.export.c_library import CRegulator, build_shared_library
 from regsym.pinn.config import load_config
 from regsym.pinn.train import train
-from regsym.sim import lqr_gain
+from regsym.sim import lqr_gain, simulate, solution_feedforward
 from regsym.solution import steady_state
 
 
-def test_c_export_matches_torch_solution(gen, tmp_path):
+@pytest.fixture(scope="module")
+def pinn(gen):
     g = gen("helicopter")
-    sol = train(g, load_config(None, **{"network.hidden": [16, 16], "sampling.n_samples": 300,
-                                        "optim.epochs": 2, "network.linear_skip": True}))
-    out = export(sol, tmp_path / "exp", "c")
-    so = tmp_path / "libreg.so"
-    subprocess.run(["gcc", "-O2", "-shared", "-fPIC", str(out / "regsym_export.c"), "-o", str(so), "-lm"], check=True)
-    reg = ca.external("regulator", str(so))
-    ctl = ca.external("controller", str(so))
-    rng = np.random.default_rng(0)
+    return train(g, load_config(None, **{"network.hidden": [16, 24], "sampling.n_samples": 300,
+                                         "optim.epochs": 2, "network.linear_skip": True}))
+
+
+def _points(n, seed=0):
+    rng = np.random.default_rng(seed)
+    r, a = rng.uniform(0, 6, n), rng.uniform(0, 2 * np.pi, n)
+    w = np.stack([r * np.cos(a), r * np.sin(a)], 1)
+    return w, rng.uniform(0.25, 1.5, (n, 1)), rng
+
+
+def _reference(sol, w, mu):
+    ss = steady_state(sol, w, mu)
+    meta = sol.gen.meta
+    return (np.stack([ss[k] for k in meta["states"]], 1), np.stack([ss[k] for k in meta["inputs"]], 1))
+
+
+def _close(a, b, tol):
+    return np.abs(a - b).max() <= tol * (1 + np.abs(b).max())
+
+
+def test_c_export_matches_torch_solution(pinn, tmp_path):
+    out = export(pinn, tmp_path / "exp", "c")
+    build_shared_library(out, flags=("-O2",))        # portable flags: no -march=native needed
+    lib = CRegulator(out)
+    w, mu, rng = _points(25)
+    pi_t, c_t = _reference(pinn, w, mu)
+    pi_c, c_c, bad = lib.regulator(w, mu)
+    assert bad == 0 and _close(pi_c, pi_t, 1e-12) and _close(c_c, c_t, 1e-12)
+    K = lqr_gain(pinn.gen).K
+    x = pi_t + rng.normal(scale=0.01, size=pi_t.shape)
+    u, bad = lib.controller(x, w, mu)
+    assert bad == 0 and _close(u, c_t + (x - pi_t) @ K.T, 1e-12)
+    # a non-finite input is reported, not hidden
+    w[3, 0] = np.nan
+    assert lib.regulator(w, mu)[2] == 1
+
+
+def test_torch_export_matches_with_any_batch_size(pinn, tmp_path):
+    out = export(pinn, tmp_path / "exp", "torch")
+    reg = torch.export.load(out / "regulator.pt2").module()
+    ctl = torch.export.load(out / "controller.pt2").module()
+    K = lqr_gain(pinn.gen).K
+    for n in (1, 7):
+        w, mu, rng = _points(n, seed=n)
+        pi_t, c_t = _reference(pinn, w, mu)
+        pi_e, c_e = (v.detach().numpy() for v in reg(torch.tensor(w), torch.tensor(mu)))
+        assert _close(pi_e, pi_t, 1e-12) and _close(c_e, c_t, 1e-12)
+        x = pi_t + rng.normal(scale=0.01, size=pi_t.shape)
+        u = ctl(torch.tensor(x), torch.tensor(w), torch.tensor(mu)).detach().numpy()
+        assert _close(u, c_t + (x - pi_t) @ K.T, 1e-12)
+
+
+def test_casadi_export_matches(pinn, tmp_path):
+    out = export(pinn, tmp_path / "exp", "casadi")
+    reg = ca.Function.deserialize((out / "regulator.casadi").read_text())
+    w, mu, _ = _points(5, seed=3)
+    pi_t, c_t = _reference(pinn, w, mu)
+    for k in range(len(w)):
+        pi_c, c_c = (np.array(v).ravel() for v in reg(w[k], mu[k]))
+        assert _close(pi_c, pi_t[k], 1e-12) and _close(c_c, c_t[k], 1e-12)
+
+
+def test_c_controller_in_the_closed_loop_gives_the_torch_error(pinn, tmp_path):
+    out = export(pinn, tmp_path / "exp", "c")
+    build_shared_library(out, flags=("-O2",))
+    lib = CRegulator(out)
+    g = pinn.gen
     K = lqr_gain(g).K
-    meta = g.meta
-    for _ in range(10):
-        r = rng.uniform(0, 6)
-        a = rng.uniform(0, 2 * np.pi)
-        w = np.array([r * np.cos(a), r * np.sin(a)])
-        mu = np.array([rng.uniform(0.25, 1.5)])
-        ss = steady_state(sol, w[None], mu[None])
-        pi_t = np.array([ss[n][0] for n in meta["states"]])
-        c_t = np.array([ss[n][0] for n in meta["inputs"]])
-        pi_c, c_c = (np.array(v).ravel() for v in reg(w, mu))
-        assert np.abs(pi_c - pi_t).max() < 1e-12 * (1 + np.abs(pi_t).max())
-        assert np.abs(c_c - c_t).max() < 1e-12 * (1 + np.abs(c_t).max())
-        x = pi_t + rng.normal(scale=0.01, size=len(pi_t))
-        u = np.array(ctl(x, w, mu)).ravel()
-        assert np.abs(u - (c_t + K @ (x - pi_t))).max() < 1e-11 * (1 + np.abs(c_t).max())
+
+    def c_controller(x, w, mu):
+        u, _ = lib.controller(x.numpy(), w.numpy(), mu.numpy())
+        return torch.from_numpy(u)
+
+    w0, mu = np.array([[2.25, 0.0]]), np.array([[0.75]])
+    ff = solution_feedforward(pinn)
+    with torch.no_grad():
+        ref = simulate(g, ff, K, w0, mu)
+        c = simulate(g, ff, K, w0, mu, controller=c_controller)
+    assert not ref.diverged[0] and not c.diverged[0]
+    assert np.abs(c.mean_abs_error - ref.mean_abs_error).max() < 1e-9
+    assert ref.mean_abs_error[0, 2] > 1e-7          # a real, nonzero error is being compared
 
 
-def test_export_refuses_a_baseline(gen, tmp_path):
+def test_export_refuses_a_baseline_and_bad_folders(gen, tmp_path):
     from regsym.baseline.orbit import solve_orbit
 
     with pytest.raises(InputError, match="only PINN"):
         export(solve_orbit(gen("helicopter"), radius=1.0, mu={"Omega": 0.5}), tmp_path / "x", "c")
+    with pytest.raises(InputError, match="export.json"):
+        CRegulator(tmp_path)
+    with pytest.raises(InputError, match="regsym_export.c"):
+        build_shared_library(tmp_path)

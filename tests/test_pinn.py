@@ -26,8 +26,8 @@ def test_lie_derivative_methods_agree_with_each_other_and_the_flow(gen):
                        out_offset=[0.04, 0.02, 0.006], out_scale=[1, 1, 1])
     w = torch.randn(20, 2, dtype=torch.float64) * 3
     mu = torch.rand(20, 1, dtype=torch.float64) + 0.25
-    a = lie_jet(net, w, mu, g.torch.exo_field, "jet")
-    b = lie_jet(net, w, mu, g.torch.exo_field, "jvp")
+    a = lie_jet(net, w, mu, g.torch.exo_jet, "jet")
+    b = lie_jet(net, w, mu, g.torch.exo_jet, "jvp")
     for x, y in zip(a, b):
         assert (x - y).abs().max() < 1e-12
     # independent: central differences along the exact exosystem flow (rotation by Omega t)

@@ -30,6 +30,18 @@ def exo_field(w, mu):
     return s
 
 
+def exo_jet(w, mu):
+    """Exosystem field s(w, mu) and its derivative along the flow, (D s) s."""
+    w1 = w[..., 0]
+    w2 = w[..., 1]
+    Omega = mu[..., 0]
+    _ref = _zeros(w, mu)
+    _t0 = (Omega*Omega)
+    s = torch.stack([_ref + w2*Omega, _ref + (-w1*Omega)], dim=-1)
+    ds = torch.stack([_ref + (-_t0*w1), _ref + (-_t0*w2)], dim=-1)
+    return s, ds
+
+
 def dynamics(x, u, w, mu):
     """Plant field f(x, u, w, mu)."""
     x1 = x[..., 0]

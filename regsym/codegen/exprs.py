@@ -43,12 +43,20 @@ def _numeric(model, exprs):
     return tuple(sp.sympify(e).xreplace(values) for e in exprs)
 
 
+def _field_derivative(model):
+    """(D_w s) s: the exosystem's acceleration w'' = ds/dt along its own flow."""
+    s = sp.Matrix(model.s)
+    return tuple(s.jacobian(sp.Matrix(model.exo_states)) * s)
+
+
 def functions_for(eqs: RegulatorEquations) -> list[GenFunction]:
     m = eqs.model
     w, mu = ("w", tuple(m.exo_states)), ("mu", tuple(m.exo_params))
     x, u = ("x", tuple(m.states)), ("u", tuple(m.inputs))
     fns = [
         GenFunction("exo_field", "Exosystem field s(w, mu).", (w, mu), (("s", _numeric(m, m.s)),)),
+        GenFunction("exo_jet", "Exosystem field s(w, mu) and its derivative along the flow, (D s) s.", (w, mu),
+                    (("s", _numeric(m, m.s)), ("ds", _numeric(m, _field_derivative(m))))),
         GenFunction("dynamics", "Plant field f(x, u, w, mu).", (x, u, w, mu), (("f", _numeric(m, m.f)),)),
         GenFunction("output", "Regulation error h(x, w, mu).", (x, w, mu), (("e", _numeric(m, m.h)),)),
     ]

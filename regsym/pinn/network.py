@@ -62,15 +62,15 @@ class RegulatorNet(nn.Module):
         return self.out_offset + self.out_scale * x, self.out_scale * x1, self.out_scale * x2
 
 
-def lie_jet(net: RegulatorNet, w, mu, s_field, method: str = "jet"):
-    """sigma, L_s sigma, L_s^2 sigma at (w, mu) for a linear exosystem field s(w, mu).
+def lie_jet(net: RegulatorNet, w, mu, exo_jet, method: str = "jet"):
+    """sigma, L_s sigma, L_s^2 sigma at (w, mu); ``exo_jet(w, mu) -> (s, (D s) s)`` is the
+    generated exosystem jet (w' and w'' along the flow).
 
     method "jet": one forward pass carrying (w, s(w), Ds s) -- the default, fastest;
     method "jvp": nested torch.func.jvp along t of sigma(w(t)) with w(t) the quadratic
     curve w + t s + t^2/2 Ds s (a checked alternative: the two agree to round-off).
     """
-    s = s_field(w, mu)
-    ds = torch.func.jvp(lambda x: s_field(x, mu), (w,), (s,))[1]     # (D s) s
+    s, ds = exo_jet(w, mu)
     if method == "jet":
         return net.forward_jet(w, mu, s, ds)
     if method == "jvp":

@@ -69,7 +69,7 @@ class Loss:
 
     def __init__(self, gen: Generated, form: str, cfg: dict):
         self.res = gen.residual_fn(form)
-        self.s = gen.torch.exo_field
+        self.exo_jet = gen.torch.exo_jet
         self.kind = cfg["loss"]["kind"]
         self.lam = float(cfg["loss"]["lambda_bc"])
         self.lie = cfg["optim"]["lie"]
@@ -79,7 +79,7 @@ class Loss:
                        for b_name, (lo, hi) in gen.meta["input_bounds"].items() if b_name == n]
 
     def rows(self, net, w, mu):
-        sig, d1, d2 = lie_jet(net, w, mu, self.s, self.lie)
+        sig, d1, d2 = lie_jet(net, w, mu, self.exo_jet, self.lie)
         return self.res(sig, d1, d2, w, mu), sig
 
     def __call__(self, net, w, mu):
@@ -113,7 +113,7 @@ class PINNSolution(Solution):
         dt = next(net.parameters()).dtype
         W, MU = torch.as_tensor(w, dtype=dt), torch.as_tensor(mu, dtype=dt)
         with torch.no_grad():
-            out = lie_jet(net, W, MU, self.gen.torch.exo_field)
+            out = lie_jet(net, W, MU, self.gen.torch.exo_jet)
         return tuple(o.to(torch.float64).numpy() for o in out)
 
     def valid(self, w, mu):

@@ -26,6 +26,7 @@
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
+#define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -156,8 +157,104 @@ CASADI_SYMBOL_EXPORT int exo_field_work_bytes(casadi_int *sz_arg, casadi_int* sz
   return 0;
 }
 
-/* dynamics:(x[12],u[4],w[2],mu)->(f[12]) */
+/* exo_jet:(w[2],mu)->(s[2],ds[2]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3;
+  a0=arg[1]? arg[1][0] : 0;
+  a1=arg[0]? arg[0][1] : 0;
+  a2=(a0*a1);
+  if (res[0]!=0) res[0][0]=a2;
+  a2=arg[0]? arg[0][0] : 0;
+  a3=(a0*a2);
+  a3=(-a3);
+  if (res[0]!=0) res[0][1]=a3;
+  a0=casadi_sq(a0);
+  a2=(a0*a2);
+  a2=(-a2);
+  if (res[1]!=0) res[1][0]=a2;
+  a0=(a0*a1);
+  a0=(-a0);
+  if (res[1]!=0) res[1][1]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int exo_jet(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f1(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int exo_jet_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void exo_jet_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void exo_jet_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void exo_jet_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int exo_jet_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int exo_jet_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real exo_jet_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* exo_jet_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "w";
+    case 1: return "mu";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* exo_jet_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "s";
+    case 1: return "ds";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* exo_jet_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* exo_jet_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int exo_jet_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int exo_jet_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* dynamics:(x[12],u[4],w[2],mu)->(f[12]) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26;
@@ -315,7 +412,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f1(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int dynamics_checkout(void) {
@@ -392,7 +489,7 @@ CASADI_SYMBOL_EXPORT int dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* output:(x[12],w[2],mu)->(e[3]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1;
   a0=arg[0]? arg[0][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -406,7 +503,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int output(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f2(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int output_checkout(void) {
@@ -481,7 +578,7 @@ CASADI_SYMBOL_EXPORT int output_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
 }
 
 /* general_residual:(sig[16],d1[16],d2[16],w[2],mu)->(r[15]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28;
@@ -673,7 +770,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int general_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f3(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int general_residual_checkout(void) {
@@ -752,7 +849,7 @@ CASADI_SYMBOL_EXPORT int general_residual_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* general_reconstruct:(sig[16],d1[16],d2[16],w[2],mu)->(pi[12],c[4]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0;
   a0=arg[0]? arg[0][0] : 0;
   if (res[0]!=0) res[0][0]=a0;
@@ -790,7 +887,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int general_reconstruct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int general_reconstruct_checkout(void) {
@@ -871,7 +968,7 @@ CASADI_SYMBOL_EXPORT int general_reconstruct_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* reduced_residual:(sig[3],d1[3],d2[3],w[2],mu)->(r[3]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32;
@@ -1069,7 +1166,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int reduced_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int reduced_residual_checkout(void) {
@@ -1148,7 +1245,7 @@ CASADI_SYMBOL_EXPORT int reduced_residual_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* reduced_reconstruct:(sig[3],d1[3],d2[3],w[2],mu)->(pi[12],c[4]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
   a00=0.;
@@ -1247,7 +1344,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int reduced_reconstruct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int reduced_reconstruct_checkout(void) {

@@ -1,0 +1,125 @@
+"""Regulator/controller evaluation: latency of one sample and throughput of a batch, in
+torch eager, torch.export and the exported C (ctypes for batches; a C timing loop,
+bench/latency.c, for one sample without Python in the way).
+
+Usage: python bench/export.py [SOLUTION_DIR]  (default: a paper-size network trained for
+one epoch -- evaluation cost does not depend on the weights' values). Prints JSON.
+Also imported by bench/run.py.
+"""
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+BATCH = 1000
+
+
+def _per_call(fn, calls: int, rounds: int = 15, warmup: int = 3) -> dict:
+    """Seconds per call: median (and min, max) over rounds of the mean over `calls` calls."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        times.append((time.perf_counter() - t0) / calls)
+    return {"median_us": 1e6 * statistics.median(times), "min_us": 1e6 * min(times), "max_us": 1e6 * max(times),
+            "rounds": rounds, "calls_per_round": calls}
+
+
+def paper_size_solution():
+    from regsym.generated import load_generated
+    from regsym.pinn.config import load_config
+    from regsym.pinn.train import train
+
+    cfg = load_config(ROOT / "configs" / "paper.toml", **{"optim.epochs": 1, "sampling.n_samples": 500,
+                                                           "optim.lbfgs_iterations": 0})
+    return train(load_generated("helicopter"), cfg)
+
+
+def measure(sol, workdir: Path) -> dict:
+    from regsym.export import export
+    from regsym.export.c_library import CRegulator, DEFAULT_FLAGS, build_shared_library
+    from regsym.sim import lqr_gain, solution_feedforward
+
+    torch.set_num_threads(1)
+    g = sol.gen
+    K = lqr_gain(g).K
+    Kt = torch.tensor(K)
+    rng = np.random.default_rng(0)
+    r, a = rng.uniform(0, 6, BATCH), rng.uniform(0, 2 * np.pi, BATCH)
+    w = np.stack([r * np.cos(a), r * np.sin(a)], 1)
+    mu = rng.uniform(0.25, 1.5, (BATCH, 1))
+    ff = solution_feedforward(sol)
+    pi0, _ = ff(torch.tensor(w), torch.tensor(mu))
+    x = pi0.numpy() + 1e-3
+    tw, tmu, tx = torch.tensor(w), torch.tensor(mu), torch.tensor(x)
+    n_params = sum(v.size for k, v in sol.arrays.items() if k.startswith("net.layers."))
+    out = {"network_parameters": int(n_params), "batch": BATCH, "torch_threads": torch.get_num_threads()}
+
+    def eager(xx, ww, mm):
+        pi, c = ff(ww, mm)
+        return c + (xx - pi) @ Kt.T
+
+    t_exp = export(sol, workdir / "torch", "torch")
+    ctl_export = torch.export.load(t_exp / "controller.pt2").module()
+    with torch.no_grad():
+        for name, fn in (("torch_eager", eager), ("torch_export", ctl_export)):
+            one = _per_call(lambda: fn(tx[:1], tw[:1], tmu[:1]), calls=50)
+            batch = _per_call(lambda: fn(tx, tw, tmu), calls=3, rounds=7)
+            out[name] = {"controller_one_sample": one,
+                         "controller_batch_per_sample_us": batch["median_us"] / BATCH,
+                         "controller_batch_throughput_per_s": BATCH / (1e-6 * batch["median_us"])}
+        u_ref = eager(tx, tw, tmu).numpy()
+        out["torch_export"]["max_abs_diff_vs_eager"] = float(np.abs(ctl_export(tx, tw, tmu).numpy() - u_ref).max())
+
+    c_dir = export(sol, workdir / "c", "c")
+    build_shared_library(c_dir)
+    lib = CRegulator(c_dir)
+    exe = workdir / "latency"
+    subprocess.run(["cc", *DEFAULT_FLAGS, "-I", str(c_dir), str(ROOT / "bench" / "latency.c"),
+                    str(c_dir / "regsym_export.c"), "-lm", "-o", str(exe)], check=True)
+    loop = json.loads(subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout)
+    one = _per_call(lambda: lib.controller(x[:1], w[:1], mu[:1]), calls=200)
+    batch = _per_call(lambda: lib.controller(x, w, mu), calls=5, rounds=9)
+    u_c, bad = lib.controller(x, w, mu)
+    out["c"] = {"flags": " ".join(DEFAULT_FLAGS),
+                "controller_one_sample_in_c": loop["controller_us"],
+                "regulator_one_sample_in_c": loop["regulator_us"],
+                "controller_one_sample_via_ctypes": one,
+                "controller_batch_per_sample_us": batch["median_us"] / BATCH,
+                "controller_batch_throughput_per_s": BATCH / (1e-6 * batch["median_us"]),
+                "max_abs_diff_vs_torch": float(np.abs(u_c - u_ref).max()), "non_finite_rows": bad,
+                "floor_us": 50, "aim_us": 5}
+    c_us = loop["controller_us"]["median"]
+    out["ratios_one_sample"] = {
+        "torch_eager_over_c": out["torch_eager"]["controller_one_sample"]["median_us"] / c_us,
+        "torch_export_over_c": out["torch_export"]["controller_one_sample"]["median_us"] / c_us}
+    return out
+
+
+def main() -> int:
+    if len(sys.argv) > 1:
+        from regsym.solution import load_solution
+        sol = load_solution(sys.argv[1])
+    else:
+        sol = paper_size_solution()
+    with tempfile.TemporaryDirectory() as d:
+        print(json.dumps(measure(sol, Path(d)), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

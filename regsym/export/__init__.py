@@ -1,0 +1,48 @@
+"""`regsym export`: a PINN Solution's regulator (w, mu) -> (pi, c) and controller
+u = c + K (x - pi) as CasADi Functions (``casadi``), plain C (``c``) or
+``torch.export`` programs (``torch``). K is the LQR gain of :mod:`regsym.sim`.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..fsutil import write_tree_atomically
+from ..sim import lqr_gain
+from ..solution import Solution
+from .casadi_fn import regulator_functions, require_pinn
+
+FORMATS = ("casadi", "c", "torch")
+
+
+def export_files(sol: Solution, fmt: str, K: np.ndarray | None = None) -> dict[str, bytes]:
+    """The files of an export ({name: bytes}), without writing them."""
+    if fmt not in FORMATS:
+        raise InputError("--format", fmt, f"choose one of {', '.join(FORMATS)}")
+    require_pinn(sol)
+    K = lqr_gain(sol.gen).K if K is None else np.asarray(K, dtype=float)
+    meta = sol.gen.meta
+    info = {"model": sol.gen.name, "formulation": sol.formulation, "format": fmt,
+            "generated_code_sha256": sol.gen.code_hash, "gain": K.tolist(),
+            "w": meta["exo_states"], "mu": meta["exo_params"], "x": meta["states"], "u": meta["inputs"]}
+    files = {"export.json": (json.dumps(info, indent=1) + "\n").encode()}
+    if fmt == "casadi":
+        reg, ctl = regulator_functions(sol, K)
+        files["regulator.casadi"] = reg.serialize().encode()
+        files["controller.casadi"] = ctl.serialize().encode()
+    elif fmt == "c":
+        from .c_kernel import c_files
+        files.update(c_files(sol, K))
+    else:
+        from .torch_module import torch_files
+        files.update(torch_files(sol, K))
+    return files
+
+
+def export(sol: Solution, out: Path, fmt: str, K: np.ndarray | None = None) -> Path:
+    """Write the export folder atomically; returns its path."""
+    write_tree_atomically(Path(out), export_files(sol, fmt, K))
+    return Path(out)
