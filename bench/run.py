@@ -1,8 +1,9 @@
-"""`make bench`: the DESIGN.md budgets that exist so far, measured on this machine
+"""`make bench`: every DESIGN.md budget, measured on this machine
 (`--full`: train with configs/paper.toml instead of configs/quick.toml).
 
-Prints one JSON object and writes it to bench/results/<date>.json. Timings are
-medians of repeated runs after a warm-up, with min and max beside them.
+Prints one JSON object and writes it to bench/results/<date>.json, with a Markdown
+summary beside it (<date>.md). Timings are medians of repeated runs after a warm-up,
+with min and max beside them; ratios come from the same run.
 """
 from __future__ import annotations
 
@@ -80,12 +81,56 @@ def main() -> int:
     grid = run_grid(g, pinn, load_grid_config(None))
     out["grid"] = {"seconds": time.perf_counter() - t0, "floor_s": 120, "aim_s": 15,
                    **{k: grid["summary"][k] for k in ("cells", "median", "mean", "share_diverged", "share_infeasible")}}
+    # evaluation latency and throughput: always on a paper-size network (the cost does not
+    # depend on the weights' values, so the quick run uses one trained for one epoch)
+    import tempfile
+
+    from bench.export import measure, paper_size_solution
+
+    with tempfile.TemporaryDirectory() as d:
+        out["evaluation"] = measure(pinn if cfg_name == "paper" else paper_size_solution(), Path(d))
     res_dir = ROOT / "bench" / "results"
     res_dir.mkdir(parents=True, exist_ok=True)
     text = json.dumps(out, indent=2)
     (res_dir / f"{out['date']}.json").write_text(text + "\n")
+    (res_dir / f"{out['date']}.md").write_text(summary_markdown(out))
     print(text)
     return 0
+
+
+def summary_markdown(out: dict) -> str:
+    ev = out["evaluation"]
+    rows = [
+        ("derive helicopter", f"{out['derive_helicopter']['median_s']:.2f} s", "< 60 s", "< 10 s"),
+        *((k, f"{v['median_s']:.3f} s (residual {v['residual_nodes']:.1e})", "< 5 s", "< 0.5 s")
+          for k, v in out.items() if k.startswith("orbit_")),
+        ("disc R=6, Omega=1", f"{out['disc_R6_Omega1']['median_s']:.2f} s", "", ""),
+        ("Taylor order 9", f"{out['taylor_order9_Omega0.5']['median_s']:.3f} s", "", ""),
+        (f"PINN training ({out['pinn_train']['config']})", f"{out['pinn_train']['seconds']:.0f} s",
+         "< 600 s (paper)", "< 180 s (paper)"),
+        ("PINN vs orbit (2.25, 0.75), max abs",
+         f"{max(out['pinn_train']['max_abs_error_vs_orbit_2.25_0.75'].values()):.1e}", "< 1e-3", "< 1e-6"),
+        ("grid median of mean |e_z|", f"{out['grid']['median']:.2e} m", "< 1e-2 m", "< 1e-5 m"),
+        ("whole grid", f"{out['grid']['seconds']:.1f} s ({out['grid']['cells']} cells)", "< 120 s", "< 15 s"),
+        ("C controller, one evaluation", f"{ev['c']['controller_one_sample_in_c']['median']:.1f} us", "< 50 us", "< 5 us"),
+        ("C controller, batch of 1000 (ctypes)", f"{ev['c']['controller_batch_per_sample_us']:.1f} us/sample", "", ""),
+        ("torch eager controller, one / batch",
+         f"{ev['torch_eager']['controller_one_sample']['median_us']:.0f} us / "
+         f"{ev['torch_eager']['controller_batch_per_sample_us']:.1f} us/sample", "", ""),
+        ("torch.export controller, one / batch",
+         f"{ev['torch_export']['controller_one_sample']['median_us']:.0f} us / "
+         f"{ev['torch_export']['controller_batch_per_sample_us']:.1f} us/sample", "", ""),
+    ]
+    m = out["machine"]
+    lines = [f"# make bench, {out['date']}", "",
+             f"{m['cores']} cores, torch {m['torch']} with {m['torch_threads']} thread(s), "
+             f"Python {m['python']}, {m['platform']}; C flags `{ev['c']['flags']}`; "
+             f"network of {ev['network_parameters']} parameters for the evaluation rows.", "",
+             "| what | measured | floor | aim |", "|---|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
+    lines += ["", f"One-sample ratios: torch eager / C = {ev['ratios_one_sample']['torch_eager_over_c']:.0f}x, "
+                  f"torch.export / C = {ev['ratios_one_sample']['torch_export_over_c']:.0f}x.", ""]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

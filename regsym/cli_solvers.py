@@ -208,13 +208,17 @@ def cmd_simulate(args) -> int:
     args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r
     L = lqr_gain(sol.gen, q=args.lqr_q, r=args.lqr_r)
     every = max(1, int(round(0.05 / args.dt)))
-    res = simulate(sol.gen, solution_feedforward(sol), L.K, [w0], [mu], T=args.T, dt=args.dt, record_every=every)
+    from .paper_pd import stabilizer_controller
+
+    ff = solution_feedforward(sol)
+    ctl = stabilizer_controller(args.stabilizer, sol.gen, ff)
+    res = simulate(sol.gen, ff, L.K, [w0], [mu], T=args.T, dt=args.dt, record_every=every, controller=ctl)
     e_names = [f"e{k + 1}" for k in range(meta["errors"])]
     summary = {"model": sol.gen.name, "solution": sol.kind, "w0": w0, "mu": mu, "T": args.T, "dt": args.dt,
                "diverged": bool(res.diverged[0]), "t_end": float(res.t_end[0]), "reason": res.reason[0],
                "mean_abs_error": {n: (None if res.diverged[0] else float(v)) for n, v in zip(e_names, res.mean_abs_error[0])},
                "max_abs_error": {n: float(v) for n, v in zip(e_names, res.max_abs_error[0])},
-               "lqr": {"q": args.lqr_q, "r": args.lqr_r}}
+               "stabilizer": args.stabilizer, "lqr": {"q": args.lqr_q, "r": args.lqr_r}}
     buf = io.StringIO()
     buf.write("t,w1," + ",".join(e_names) + "," + ",".join(meta["inputs"]) + "\n")
     for j, t in enumerate(res.times):
@@ -295,6 +299,9 @@ def add_solver_commands(sub) -> None:
     sm.add_argument("--dt", type=float, default=0.01)
     sm.add_argument("--lqr-q", type=float, default=None, help="LQR state weight (default regsym.sim.LQR_Q)")
     sm.add_argument("--lqr-r", type=float, default=None, help="LQR input weight (default regsym.sim.LQR_R)")
+    sm.add_argument("--stabilizer", default="lqr", choices=["lqr", "paper", "paper-relative"],
+                    help="u = c + K (x - pi) with the LQR gain (default), or the paper's section V law "
+                         "as printed / damping relative to the steady state (docs/closed-loop.md)")
     sm.add_argument("--json", action="store_true")
     sm.add_argument("--out", required=True)
     sm.set_defaults(func=cmd_simulate)

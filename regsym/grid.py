@@ -13,6 +13,7 @@ import numpy as np
 from .baseline.orbit import fourier_coefficients, solve_orbit
 from .errors import NumericalError
 from .generated import Generated
+from .paper_pd import stabilizer_controller
 from .sim import LQR_Q, LQR_R, lqr_gain, simulate, solution_feedforward
 from .solution import Solution, steady_state
 from .tomlconfig import merge, read_toml
@@ -22,11 +23,12 @@ GRID_DEFAULTS = {
     "Omega": {"start": 0.25, "stop": 1.5, "step": 0.125},
     "sim": {"T": 30.0, "dt": 0.01, "state_bound": 1e3},
     "lqr": {"q": LQR_Q, "r": LQR_R},
+    "stabilizer": {"kind": "lqr"},      # or "paper", "paper-relative" (regsym.paper_pd)
 }
 
 
 def load_grid_config(path: str | Path | None) -> dict:
-    """The grid's defaults, overridden by a TOML file's sections w1, Omega, sim, lqr."""
+    """The grid's defaults, overridden by a TOML file's sections w1, Omega, sim, lqr, stabilizer."""
     if path is None:
         return copy.deepcopy(GRID_DEFAULTS)
     return merge(GRID_DEFAULTS, read_toml(path, "grid config"), str(path))
@@ -58,6 +60,7 @@ def stacked_orbit_feedforward(gen: Generated, orbits: list):
         T = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
         return rec(T(out[0]), T(out[1]), T(out[2]), w, mu)
 
+    ff.row_aligned = True       # row b is orbit b: simulate() must call it on the whole batch
     return ff
 
 
@@ -99,9 +102,10 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
         ff = stacked_orbit_feedforward(gen, [orb for _, orb in groups])   # row k <-> feasible cell k
     else:
         ff = solution_feedforward(sol)
+    ctl = stabilizer_controller(cfg["stabilizer"]["kind"], gen, ff)
     t1 = time.perf_counter()
     res = simulate(gen, ff, L.K, w0, mu, T=cfg["sim"]["T"], dt=cfg["sim"]["dt"],
-                   state_bound=cfg["sim"]["state_bound"]) if len(idx) else None
+                   state_bound=cfg["sim"]["state_bound"], controller=ctl) if len(idx) else None
     t_sim = time.perf_counter() - t1
     z = gen.meta["errors"] - 1          # the vertical error is the last component for the helicopter
     out_cells = []
@@ -130,6 +134,7 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
         "max": float(np.max(ok)) if ok else None,
         "share_diverged": (sum(c["diverged"] for c in out_cells) / n_feas) if n_feas else None,
         "share_infeasible": 1 - n_feas / len(cells),
+        "stabilizer": cfg["stabilizer"]["kind"],
         "lqr": {"q": cfg["lqr"]["q"], "r": cfg["lqr"]["r"],
                 "slowest_closed_loop_eigenvalue_real": float(L.closed_loop_eigenvalues.real.max()),
                 "max_abs_eigenvalue_times_dt": float(np.abs(L.closed_loop_eigenvalues).max() * cfg["sim"]["dt"])},

@@ -72,8 +72,11 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
     """Batched RK4 of plant + exosystem under u = c(w) + K (x - pi(w)); x(0) = pi(w(0)) + offset.
 
     ``controller(x, w, mu) -> u`` (float64 tensors), when given, replaces that law (e.g. an
-    exported C controller); ``feedforward`` then gives x(0) only.
+    exported C controller); ``feedforward`` then gives x(0) only. A feedforward with the
+    attribute ``row_aligned = True`` (one Solution per row) is always called on the whole
+    batch, and the frozen rows' outputs are discarded.
     """
+    row_aligned = bool(getattr(feedforward, "row_aligned", False))
     meta = gen.meta
     w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float))        # a copy: integrated in place
     mu = torch.tensor(np.array(np.atleast_2d(mu), dtype=float))
@@ -110,6 +113,8 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
         idx = alive.nonzero().squeeze(-1)
         if len(idx) == 0:
             break
+        if row_aligned:          # the feedforward knows its rows by position: step them all, keep the live ones
+            idx = torch.arange(Bn)
         xa, wa, ma = x[idx], w[idx], mu[idx]
         k1x, k1w, u1 = rhs(xa, wa, ma)
         k2x, k2w, _ = rhs(xa + 0.5 * dt * k1x, wa + 0.5 * dt * k1w, ma)
@@ -120,12 +125,14 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
         # divergence: non-finite, out of bound, or an input outside its bounds
         bad_state = ~torch.isfinite(xn).all(-1) | (xn.abs() > state_bound).any(-1)
         bad_input = torch.as_tensor(~feasible_inputs(gen, u1.numpy()))
-        bad = bad_state | bad_input
+        live = alive[idx]
+        bad = (bad_state | bad_input) & live
         for j, by_state in zip(idx[bad].tolist(), bad_state[bad].tolist()):
             t_end[j] = (k - 1) * dt
             reason[j] = f"state non-finite or beyond {state_bound:g}" if by_state else "input outside its bounds"
-        good = idx[~bad]
-        x[good], w[good] = xn[~bad], wn[~bad]
+        keep = live & ~bad
+        good = idx[keep]
+        x[good], w[good] = xn[keep], wn[keep]
         alive[idx[bad]] = False
         e = h(x[good], w[good], mu[good]).abs()
         weight = 0.5 if k == steps else 1.0          # trapezoidal mean over [0, T]

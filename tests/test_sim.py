@@ -131,3 +131,58 @@ def test_report_produces_every_figure_from_a_small_grid(tmp_path):
     for n in names[:-1]:
         assert f"]({n})" in text
     assert "paper" in text
+
+
+def test_paper_stabilizer_allocation_and_its_printed_damping_floor(gen):
+    """The paper's section V law on the full plant with the exact (orbit) feedforward.
+
+    Relative damping: on the manifold the allocation returns c(w) itself. As printed
+    (K_l2 damps the absolute v), the vertical error obeys, to first order in the attitude,
+    m e'' + K_l2 e' + K_l1 e = -K_l2 w1'(t): checked against that linear ODE.
+    """
+    import torch
+    from scipy.integrate import solve_ivp
+
+    from regsym.paper_pd import PAPER_GAINS, paper_pd
+
+    g = gen("helicopter")
+    R, om = 2.25, 0.75
+    orb = solve_orbit(g, radius=R, mu={"Omega": om})
+    ff = solution_feedforward(orb)
+    th = np.linspace(0, 2 * np.pi, 7)
+    w = torch.tensor(np.stack([R * np.cos(th), -R * np.sin(th)], 1))
+    mu = torch.full((7, 1), om, dtype=torch.float64)
+    pi, c = ff(w, mu)
+    u = paper_pd(g, ff, relative=True)(pi, w, mu)
+    assert (u - c).abs().max() < 1e-9 * c.abs().max()
+
+    T, dt = 6.0, 0.01
+    with torch.no_grad():
+        res = simulate(g, ff, lqr_gain(g).K, [[R, 0.0]], [[om]], T=T, dt=dt, record_every=1,
+                       controller=paper_pd(g, ff, relative=False))
+    assert not res.diverged[0]
+    m, k1, k2 = 4.9, PAPER_GAINS["K_l1"], PAPER_GAINS["K_l2"]
+    ode = solve_ivp(lambda t, y: [y[1], (-k2 * y[1] - k1 * y[0] + k2 * R * om * np.sin(om * t)) / m],
+                    (0, T), [0.0, 0.0], t_eval=res.times, rtol=1e-10, atol=1e-13)
+    e_sim = res.traces["e"][0, :, 2]
+    assert np.abs(e_sim).max() > 1e-4                              # the printed law's floor is real
+    # 6 % here: the unregulated horizontal drift couples in through the thrust axis' tilt
+    assert np.abs(e_sim - ode.y[0]).max() < 0.1 * np.abs(ode.y[0]).max()
+
+
+def test_row_aligned_orbit_feedforward_survives_a_diverged_row(gen):
+    import torch
+
+    from regsym.grid import stacked_orbit_feedforward
+
+    g = gen("helicopter")
+    orbs = [solve_orbit(g, radius=1.0, mu={"Omega": 0.5}), solve_orbit(g, radius=2.0, mu={"Omega": 0.75})]
+    K = lqr_gain(g).K
+    offset = np.zeros((2, 12))
+    offset[0, 0] = 1e4                                  # row 0 leaves the state bound at once
+    with torch.no_grad():
+        both = simulate(g, stacked_orbit_feedforward(g, orbs), K, [[1.0, 0.0], [2.0, 0.0]], [[0.5], [0.75]],
+                        T=2.0, x_offset=offset)
+        alone = simulate(g, solution_feedforward(orbs[1]), K, [[2.0, 0.0]], [[0.75]], T=2.0)
+    assert both.diverged.tolist() == [True, False]
+    assert np.abs(both.mean_abs_error[1] - alone.mean_abs_error[0]).max() < 1e-12
