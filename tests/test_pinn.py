@@ -118,6 +118,50 @@ def test_bad_config_is_refused(tmp_path):
         load_config(p)
 
 
+def _random_disc(radius, n, seed):
+    rng = np.random.default_rng(seed)
+    r, a = radius * np.sqrt(rng.uniform(size=n)), rng.uniform(0, 2 * np.pi, n)
+    return np.column_stack([r * np.cos(a), r * np.sin(a)]), rng
+
+
+# Short trainings that reach 1e-3: Levenberg-Marquardt after L-BFGS (docs/pinn.md, "Short runs").
+SHORT = {"optim.epochs": 10, "optim.lbfgs_iterations": 300, "optim.lm_iterations": 300, "loss.kind": "squared",
+         "network.hidden": [24, 24]}
+TRAIN_OMEGAS = (0.25, 0.5, 1.0, 1.25, 1.5)        # the default training values (sampling.py)
+
+
+def test_short_training_on_the_pendulum_matches_its_closed_form(gen):
+    g = gen("pendulum")
+    sol = train(g, load_config(None, **SHORT, **{"sampling.n_samples": 1000, "optim.lbfgs_batch": 1000,
+                                                  "loss.row_weights": [10, 1, 30]}))
+    M, l, grav, b = 1.2, 0.5, 9.81, 0.3          # models/pendulum.py
+
+    def err(w, om):
+        exact = np.column_stack([w[:, 0], om * w[:, 1],
+                                 M * l * l * (-om ** 2 * w[:, 0] + grav / l * np.sin(w[:, 0])) + b * om * w[:, 1]])
+        return np.abs(sol.jet(w, om[:, None] if np.ndim(om) else np.full((len(w), 1), om))[0] - exact).max()
+
+    w, rng = _random_disc(1.5, 3000, 5)
+    assert max(err(w, om) for om in TRAIN_OMEGAS) < 1e-3          # the whole disc, off the training circles
+    assert err(w, rng.uniform(0.25, 1.5, len(w))) < 2e-3           # any Omega in the range
+
+
+def test_short_training_on_the_linear_model_matches_francis(gen):
+    from regsym.baseline.taylor import solve_taylor
+
+    g = gen("linear_mimo")
+    sol = train(g, load_config(None, **SHORT, **{"sampling.n_samples": 400, "optim.lbfgs_batch": 400,
+                                                  "network.linear_skip": True}))
+    w, _ = _random_disc(2.0, 1000, 6)
+
+    def err(om):      # Taylor order 1 of a linear plant is Francis' solution (tested in test_baselines)
+        mu = np.full((len(w), 1), om)
+        return np.abs(sol.jet(w, mu)[0] - solve_taylor(g, order=1, mu={"Omega": om}).jet(w, mu)[0]).max()
+
+    assert max(err(om) for om in TRAIN_OMEGAS) < 1e-3
+    assert err(0.75) < 2e-2                                       # held out: generalisation is weaker
+
+
 @pytest.fixture(scope="module")
 def heli_pinn(gen):
     cfg = load_config("configs/quick.toml")

@@ -22,10 +22,12 @@ DEFAULTS = {
         "kind": "norm",              # "norm": sum of per-row mean |r| (the paper); "squared": mean r^2
         "row_scaling": "none",       # "none" | "initial": divide each row by its RMS at initialisation
         "lambda_bc": 0.1,            # weight of the input-bound penalty
+        "row_weights": None,         # None, or one weight per generated row (after row_scaling)
     },
     "optim": {
         "epochs": 100, "batch_size": 128, "lr_init": 1e-3, "lr_final": 1e-6,
         "lbfgs_iterations": 0, "lbfgs_batch": 4096,
+        "lm_iterations": 0,          # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
         "dtype": "float64", "seed": 0, "threads": 1, "lie": "jet",
     },
 }
@@ -54,14 +56,18 @@ def validate(cfg: dict, where: str) -> None:
         if cfg[section][key] not in choices:
             raise InputError(where, f"{section}.{key}", f"{cfg[section][key]!r} is not one of {', '.join(choices)}")
     o = cfg["optim"]
-    for key in ("epochs", "batch_size", "seed", "threads", "lbfgs_iterations", "lbfgs_batch"):
-        if not isinstance(o[key], int) or isinstance(o[key], bool) or o[key] < (0 if key in ("seed", "lbfgs_iterations") else 1):
-            raise InputError(where, f"optim.{key}", f"must be a {'non-negative' if key in ('seed', 'lbfgs_iterations') else 'positive'} integer, got {o[key]!r}")
+    nonneg = ("seed", "lbfgs_iterations", "lm_iterations")
+    for key in ("epochs", "batch_size", "seed", "threads", "lbfgs_iterations", "lbfgs_batch", "lm_iterations"):
+        if not isinstance(o[key], int) or isinstance(o[key], bool) or o[key] < (0 if key in nonneg else 1):
+            raise InputError(where, f"optim.{key}", f"must be a {'non-negative' if key in nonneg else 'positive'} integer, got {o[key]!r}")
     if not (0 < o["lr_final"] <= o["lr_init"]):
         raise InputError(where, "optim.lr_final", "need 0 < lr_final <= lr_init")
     h = cfg["network"]["hidden"]
     if not (isinstance(h, list) and h and all(isinstance(k, int) and k > 0 for k in h)):
         raise InputError(where, "network.hidden", "must be a list of positive layer widths")
+    rw = cfg["loss"]["row_weights"]
+    if rw is not None and not (isinstance(rw, list) and rw and all(isinstance(v, (int, float)) and v > 0 for v in rw)):
+        raise InputError(where, "loss.row_weights", "must be a list of positive numbers, one per row")
     if not cfg["sampling"]["n_samples"] > 0:
         raise InputError(where, "sampling.n_samples", "must be positive")
 

@@ -74,6 +74,11 @@ class Loss:
         self.lam = float(cfg["loss"]["lambda_bc"])
         self.lie = cfg["optim"]["lie"]
         self.row_scale = None
+        rows = gen.formulation(form)["rows"]
+        rw = cfg["loss"]["row_weights"]
+        if rw is not None and len(rw) != len(rows):
+            raise InputError("config", "loss.row_weights", f"needs {len(rows)} weights (rows {', '.join(rows)}), got {len(rw)}")
+        self.row_weights = None if rw is None else torch.tensor(rw, dtype=torch.float64)
         sigma_vars = gen.formulation(form)["sigma_vars"]
         self.bounds = [(k, lo, hi) for k, n in enumerate(sigma_vars)
                        for b_name, (lo, hi) in gen.meta["input_bounds"].items() if b_name == n]
@@ -86,6 +91,8 @@ class Loss:
         r, sig = self.rows(net, w, mu)
         if self.row_scale is not None:
             r = r / self.row_scale
+        if self.row_weights is not None:
+            r = r * self.row_weights.to(r.dtype)
         pde = r.abs().mean(dim=0).sum() if self.kind == "norm" else (r * r).sum(dim=1).mean()
         bc = torch.zeros((), dtype=w.dtype)
         for k, lo, hi in self.bounds:
@@ -245,6 +252,8 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
             progress(history[-1])
     if o["lbfgs_iterations"] > 0:
         _lbfgs(net, loss_fn, W, MU, o, history, t0, progress)
+    if o["lm_iterations"] > 0:
+        _levenberg_marquardt(net, loss_fn, W, MU, o, history, t0, progress)
     sol = snapshot()
     with torch.no_grad():
         r, sig = loss_fn.rows(net, W, MU)
@@ -285,5 +294,85 @@ def _lbfgs(net, loss_fn, W, MU, o, history, t0, progress):
     history.append({"epoch": len(history) + 1, "phase": "lbfgs", "loss": after, "loss_before": before,
                     "iterations": its, "evaluations": evals["n"], "stop": reason,
                     "seconds": time.perf_counter() - t0})
+    if progress is not None:
+        progress(history[-1])
+
+
+def _levenberg_marquardt(net, loss_fn, W, MU, o, history, t0, progress):
+    """Levenberg-Marquardt on the weighted residual rows at a fixed subset (squared loss,
+    input-bound penalty left out). Per-point Jacobians by vmap(jacrev); the damped normal
+    equations (J^T J + lam diag(J^T J)) dp = -J^T r are solved by Cholesky. For small
+    networks only: the normal matrix is parameters x parameters."""
+    n = len(W)
+    m = min(n, o["lbfgs_batch"])
+    idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 11))[:m]
+    Wb, MUb = W[idx], MU[idx]
+    names = [k for k, _ in net.named_parameters()]
+    shapes = [p.shape for _, p in net.named_parameters()]
+    sizes = [p.numel() for _, p in net.named_parameters()]
+    buffers = dict(net.named_buffers())
+
+    def unflat(theta):
+        return {k: t.view(sh) for k, t, sh in zip(names, torch.split(theta, sizes), shapes)}
+
+    class _Rows(torch.nn.Module):              # forward = weighted residual rows, for functional_call
+        def __init__(self):
+            super().__init__()
+            self.net = net
+
+        def forward(self, w, mu):
+            r, _ = loss_fn.rows(self.net, w, mu)
+            if loss_fn.row_scale is not None:
+                r = r / loss_fn.row_scale
+            if loss_fn.row_weights is not None:
+                r = r * loss_fn.row_weights.to(r.dtype)
+            return r
+
+    rows_mod = _Rows()
+
+    def point_rows(theta, w, mu):
+        state = {f"net.{k}": v for k, v in unflat(theta).items()}
+        state.update({f"net.{k}": v for k, v in buffers.items()})
+        return torch.func.functional_call(rows_mod, state, (w[None], mu[None]))[0]
+
+    def residual(theta):
+        return torch.func.vmap(point_rows, in_dims=(None, 0, 0))(theta, Wb, MUb).reshape(-1)
+
+    jac = torch.func.vmap(torch.func.jacrev(point_rows), in_dims=(None, 0, 0))
+    theta = torch.cat([p.detach().reshape(-1) for p in net.parameters()])
+    with torch.no_grad():
+        r = residual(theta)
+    cost = float(r @ r) / m
+    before, lam, its, reason = cost, 1e-3, 0, "max_iter reached"
+    for its in range(1, o["lm_iterations"] + 1):
+        with torch.no_grad():
+            J = jac(theta, Wb, MUb).reshape(len(r), -1)
+            A = J.T @ J
+            g = J.T @ r
+            d = torch.diagonal(A).clamp_min(1e-12)
+            while True:
+                L, info = torch.linalg.cholesky_ex(A + lam * torch.diag(d))
+                if int(info) == 0:
+                    step = -torch.cholesky_solve(g[:, None], L)[:, 0]
+                    r_new = residual(theta + step)
+                    c_new = float(r_new @ r_new) / m
+                    if np.isfinite(c_new) and c_new < cost:
+                        break
+                lam *= 4.0
+                if lam > 1e12:
+                    break
+        if lam > 1e12:
+            reason = "no decrease at any damping"
+            break
+        rel = (cost - c_new) / cost
+        theta, r, cost, lam = theta + step, r_new, c_new, max(lam / 3.0, 1e-12)
+        if rel < 1e-12:
+            reason = "relative decrease below 1e-12"
+            break
+    with torch.no_grad():
+        for p, v in zip(net.parameters(), torch.split(theta, sizes)):
+            p.copy_(v.view(p.shape))
+    history.append({"epoch": len(history) + 1, "phase": "lm", "loss": cost, "loss_before": before,
+                    "iterations": its, "stop": reason, "damping": lam, "seconds": time.perf_counter() - t0})
     if progress is not None:
         progress(history[-1])
