@@ -201,3 +201,8 @@ def test_train_and_compare_cli(tmp_path):
     out = json.loads(r.stdout)
     assert set(out["error"]) == {"pi_phi", "pi_theta", "c_b"} and out["points"] == 128
     assert out["residual_reference"]["max"] < 1e-10 < out["residual_solution"]["max"]
+    r = run("export", str(tmp_path / "pinn"), "--format", "torch", "--out", str(tmp_path / "exp"))
+    assert r.returncode == 0, r.stderr
+    assert {p.name for p in (tmp_path / "exp").iterdir()} == {"export.json", "regulator.pt2", "controller.pt2"}
+    r = run("export", str(tmp_path / "orb"), "--format", "c", "--out", str(tmp_path / "exp2"))
+    assert r.returncode == 2 and "only PINN" in r.stderr and not (tmp_path / "exp2").exists()
