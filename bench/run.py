@@ -110,7 +110,7 @@ def summary_markdown(out: dict) -> str:
          "< 600 s (paper)", "< 180 s (paper)"),
         ("PINN vs orbit (2.25, 0.75), max abs",
          f"{max(out['pinn_train']['max_abs_error_vs_orbit_2.25_0.75'].values()):.1e}", "< 1e-3", "< 1e-6"),
-        ("grid median of mean |e_z|", f"{out['grid']['median']:.2e} m", "< 1e-2 m", "< 1e-5 m"),
+        ("grid median of mean abs e_z", f"{out['grid']['median']:.2e} m", "< 1e-2 m", "< 1e-5 m"),
         ("whole grid", f"{out['grid']['seconds']:.1f} s ({out['grid']['cells']} cells)", "< 120 s", "< 15 s"),
         ("C controller, one evaluation", f"{ev['c']['controller_one_sample_in_c']['median']:.1f} us", "< 50 us", "< 5 us"),
         ("C controller, batch of 1000 (ctypes)", f"{ev['c']['controller_batch_per_sample_us']:.1f} us/sample", "", ""),

@@ -56,7 +56,6 @@ class PaperPD:
     gains: dict
     relative: bool = False
     newton_iterations: int = 2
-    last_gap: float = float("nan")   # max |allocation residual| of the last call
 
     def __post_init__(self):
         names = self.gen.meta["states"]
@@ -104,7 +103,6 @@ class PaperPD:
             Jac = ((G[1:m + 1] - G[m + 1:]) / (2 * h.T[:, :, None])).permute(1, 2, 0)   # [B, rows, inputs]
             u = u - torch.linalg.solve_ex(Jac, G[0])[0]
         gap = self._gap(u, x, w, mu, *args).abs().amax(-1)
-        self.last_gap = gap.max().item()
         return torch.where((gap > ALLOCATION_TOL)[:, None], torch.nan, u)   # not allocatable: the run diverges
 
 
