@@ -164,8 +164,7 @@ def test_short_training_on_the_linear_model_matches_francis(gen):
 
 @pytest.fixture(scope="module")
 def heli_pinn(gen):
-    cfg = load_config("configs/quick.toml")
-    return train(gen("helicopter"), cfg)
+    return train(gen("helicopter"), load_config("configs/short_lm.toml"))
 
 
 def test_helicopter_short_training_reproduces_trim_and_orbit(gen, heli_pinn):
@@ -173,10 +172,8 @@ def test_helicopter_short_training_reproduces_trim_and_orbit(gen, heli_pinn):
     t = trim(g, {"Omega": 0.5})
     sig = heli_pinn.jet(np.zeros((1, 2)), np.array([[0.5]]))[0][0]
     for k, n in enumerate(["pi_phi", "pi_theta", "c_b"]):
-        # the paper's two significant digits (0.044, 0.018, 0.0061): within half a unit of the
-        # second digit. (The three digits are not reached by this short run: errors
-        # are 1e-5..5e-5 and vary with the machine, since a short L-BFGS run is sensitive to round-off.)
-        assert abs(sig[k] - t[n]) < 0.5 * 10 ** (np.floor(np.log10(abs(t[n]))) - 1), (n, sig[k], t[n])
+        # three significant digits: within half a unit of the third (0.0442, 0.0179, 0.00613)
+        assert abs(sig[k] - t[n]) < 0.5 * 10 ** (np.floor(np.log10(abs(t[n]))) - 2), (n, sig[k], t[n])
     orb = solve_orbit(g, radius=1.0, mu={"Omega": 0.5})
     th = np.linspace(0, 2 * np.pi, 64, endpoint=False)
     w = np.column_stack([np.cos(th), -np.sin(th)])
