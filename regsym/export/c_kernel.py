@@ -8,9 +8,10 @@ Two parts in one translation unit:
 * the network's second-order jet forward pass, hand-written: each layer's weights
   are packed in panels of ``BLOCK`` outputs ([n_in][BLOCK] contiguous, zero padded),
   so the inner loop is a fixed-length multiply-add over contiguous memory that the
-  compiler keeps in registers and vectorizes (``-O3 -march=native``). One panel pass
-  serves the value and both derivatives. CasADi's own code for these dense products
-  (scalar-expanded in SX, loops in MX) measured several times slower.
+  compiler keeps in registers and vectorizes (``-O3 -march=native``). One pass over a
+  panel serves the value and both derivatives, and four panels go together, so each
+  broadcast input feeds twelve independent accumulators. CasADi's own code for these
+  dense products (scalar-expanded in SX, loops in MX) measured several times slower.
 
 The API (``regsym_export.h``): ``regsym_regulator(w, mu, pi, c)``,
 ``regsym_controller(x, w, mu, u)`` and batched variants over row-major arrays; each
@@ -126,8 +127,11 @@ def source(sol: Solution, K: np.ndarray) -> str:
 """
     parts.append(f"""
 /* One layer on the jet (value, first, second derivative): y = W x + b, then tanh to second order.
- * vblock is a GCC/Clang vector of BLOCK doubles; the input loop is unrolled by four with separate
- * accumulators, so twelve independent multiply-add chains keep the FMA units busy. */
+ * vblock is a GCC/Clang vector of BLOCK doubles. Its helpers are static, so the vector ABI note
+ * GCC gives without AVX-512 (-Wpsabi) does not concern callers. */
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wpsabi"
+#endif
 typedef double vblock __attribute__((vector_size(BLOCK * sizeof(double))));
 typedef long long vlong __attribute__((vector_size(BLOCK * sizeof(long long))));
 
@@ -165,35 +169,45 @@ static inline vblock tanh_block(vblock x) {{
   return t;
 }}
 
+/* y = tanh(v) on the jet, or v itself for the output layer. */
+static inline void store_jet(double *o0, double *o1, double *o2, vblock v0, vblock v1, vblock v2, int activate) {{
+  if (activate) {{
+    const vblock t = tanh_block(v0), dt = 1.0 - t * t;
+    v0 = t; v2 = dt * v2 - 2.0 * t * dt * v1 * v1; v1 = dt * v1;
+  }}
+  __builtin_memcpy(o0, &v0, sizeof v0); __builtin_memcpy(o1, &v1, sizeof v1); __builtin_memcpy(o2, &v2, sizeof v2);
+}}
+
+/* GROUP panels at a time: each broadcast input feeds 3 * GROUP multiply-adds on independent
+ * accumulators (twelve chains in flight for GROUP = 4). */
+#define GROUP 4
 static void layer_jet(int n_in, int n_blocks, const double *restrict P, const double *restrict b,
                       const double *restrict x0, const double *restrict x1, const double *restrict x2,
                       double *restrict y0, double *restrict y1, double *restrict y2, int activate) {{
-  for (int blk = 0; blk < n_blocks; ++blk) {{
-    const double *restrict panel = P + (long)blk * n_in * BLOCK;
-    const vblock zero = load_block(b) * 0.0;
-    vblock a0[4] = {{load_block(b + blk * BLOCK), zero, zero, zero}};
-    vblock a1[4] = {{zero, zero, zero, zero}}, a2[4] = {{zero, zero, zero, zero}};
-    int j = 0;
-    for (; j + 4 <= n_in; j += 4)
-      for (int q = 0; q < 4; ++q) {{
-        const vblock col = load_block(panel + (long)(j + q) * BLOCK);
-        a0[q] += col * x0[j + q]; a1[q] += col * x1[j + q]; a2[q] += col * x2[j + q];
+  const vblock zero = load_block(b) * 0.0;
+  const long full = n_blocks - n_blocks % GROUP;
+  for (long blk = 0; blk < full; blk += GROUP) {{
+    const double *restrict pa = P + (long)blk * n_in * BLOCK;
+    vblock a0[GROUP], a1[GROUP], a2[GROUP];
+    for (int g = 0; g < GROUP; ++g) {{ a0[g] = load_block(b + (blk + g) * BLOCK); a1[g] = zero; a2[g] = zero; }}
+    for (int j = 0; j < n_in; ++j) {{
+      const double v0 = x0[j], v1 = x1[j], v2 = x2[j];
+      for (int g = 0; g < GROUP; ++g) {{
+        const vblock c = load_block(pa + ((long)g * n_in + j) * BLOCK);
+        a0[g] += c * v0; a1[g] += c * v1; a2[g] += c * v2;
       }}
-    for (; j < n_in; ++j) {{
-      const vblock col = load_block(panel + (long)j * BLOCK);
-      a0[0] += col * x0[j]; a1[0] += col * x1[j]; a2[0] += col * x2[j];
     }}
-    const vblock v0 = (a0[0] + a0[1]) + (a0[2] + a0[3]);
-    const vblock v1 = (a1[0] + a1[1]) + (a1[2] + a1[3]);
-    const vblock v2 = (a2[0] + a2[1]) + (a2[2] + a2[3]);
-    double *restrict o0 = y0 + blk * BLOCK, *restrict o1 = y1 + blk * BLOCK, *restrict o2 = y2 + blk * BLOCK;
-    if (activate) {{
-      const vblock t = tanh_block(v0), dt = 1.0 - t * t;
-      const vblock d1 = dt * v1, d2 = dt * v2 - 2.0 * t * dt * v1 * v1;
-      __builtin_memcpy(o0, &t, sizeof t); __builtin_memcpy(o1, &d1, sizeof d1); __builtin_memcpy(o2, &d2, sizeof d2);
-    }} else {{
-      __builtin_memcpy(o0, &v0, sizeof v0); __builtin_memcpy(o1, &v1, sizeof v1); __builtin_memcpy(o2, &v2, sizeof v2);
+    for (int g = 0; g < GROUP; ++g)
+      store_jet(y0 + (blk + g) * BLOCK, y1 + (blk + g) * BLOCK, y2 + (blk + g) * BLOCK, a0[g], a1[g], a2[g], activate);
+  }}
+  for (long blk = full; blk < n_blocks; ++blk) {{     /* the panels left over */
+    const double *restrict pa = P + (long)blk * n_in * BLOCK;
+    vblock a0 = load_block(b + blk * BLOCK), a1 = zero, a2 = zero;
+    for (int j = 0; j < n_in; ++j) {{
+      const vblock c = load_block(pa + (long)j * BLOCK);
+      a0 += c * x0[j]; a1 += c * x1[j]; a2 += c * x2[j];
     }}
+    store_jet(y0 + blk * BLOCK, y1 + blk * BLOCK, y2 + blk * BLOCK, a0, a1, a2, activate);
   }}
 }}
 
