@@ -283,7 +283,7 @@ def cmd_export(args) -> int:
 def add_solver_commands(sub) -> None:
     ex = sub.add_parser("export", help="the learned regulator and controller as C, torch.export or CasADi")
     ex.add_argument("dir")
-    ex.add_argument("--format", required=True, choices=["c", "torch", "casadi"])
+    ex.add_argument("--format", required=True, help="c | torch | casadi (regsym.export.FORMATS)")
     ex.add_argument("--out", required=True)
     ex.set_defaults(func=cmd_export)
 
@@ -299,8 +299,9 @@ def add_solver_commands(sub) -> None:
     sm.add_argument("--dt", type=float, default=0.01)
     sm.add_argument("--lqr-q", type=float, default=None, help="LQR state weight (default regsym.sim.LQR_Q)")
     sm.add_argument("--lqr-r", type=float, default=None, help="LQR input weight (default regsym.sim.LQR_R)")
-    sm.add_argument("--stabilizer", default="lqr", choices=["lqr", "paper", "paper-relative"],
-                    help="u = c + K (x - pi) with the LQR gain (default), or the paper's section V law "
+    sm.add_argument("--stabilizer", default="lqr",
+                    help="lqr | paper | paper-relative (regsym.paper_pd.STABILIZERS): u = c + K (x - pi) "
+                         "with the LQR gain (default), or the paper's section V law "
                          "as printed / damping relative to the steady state (docs/closed-loop.md)")
     sm.add_argument("--json", action="store_true")
     sm.add_argument("--out", required=True)

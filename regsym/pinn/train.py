@@ -87,12 +87,17 @@ class Loss:
         sig, d1, d2 = lie_jet(net, w, mu, self.exo_jet, self.lie)
         return self.res(sig, d1, d2, w, mu), sig
 
-    def __call__(self, net, w, mu):
+    def weighted_rows(self, net, w, mu):
+        """The rows as the loss sees them: scaled by row_scaling, then by row_weights."""
         r, sig = self.rows(net, w, mu)
         if self.row_scale is not None:
             r = r / self.row_scale
         if self.row_weights is not None:
             r = r * self.row_weights.to(r.dtype)
+        return r, sig
+
+    def __call__(self, net, w, mu):
+        r, sig = self.weighted_rows(net, w, mu)
         pde = r.abs().mean(dim=0).sum() if self.kind == "norm" else (r * r).sum(dim=1).mean()
         bc = torch.zeros((), dtype=w.dtype)
         for k, lo, hi in self.bounds:
@@ -321,12 +326,7 @@ def _levenberg_marquardt(net, loss_fn, W, MU, o, history, t0, progress):
             self.net = net
 
         def forward(self, w, mu):
-            r, _ = loss_fn.rows(self.net, w, mu)
-            if loss_fn.row_scale is not None:
-                r = r / loss_fn.row_scale
-            if loss_fn.row_weights is not None:
-                r = r * loss_fn.row_weights.to(r.dtype)
-            return r
+            return loss_fn.weighted_rows(self.net, w, mu)[0]
 
     rows_mod = _Rows()
 
