@@ -89,6 +89,27 @@ def test_corrupt_or_mismatched_checkpoint_is_a_clear_error(gen, tmp_path):
         train(g, load_config(None, **{**TINY, "network.hidden": [8]}), out=tmp_path / "run4", resume=tmp_path / "run3")
 
 
+class _RunsCode:
+    """A pickle payload that would create a file when unpickled (stands for any command)."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_crafted_checkpoint_runs_no_code_on_resume(gen, tmp_path):
+    g = gen("pendulum")
+    train(g, load_config(None, **TINY), out=tmp_path / "run")
+    marker = tmp_path / "code_ran"
+    torch.save({"optimizer": _RunsCode(marker)}, tmp_path / "run" / "checkpoint.pt")
+    with pytest.raises(InputError, match="checkpoint"):
+        train(g, load_config(None, **TINY), out=tmp_path / "run2", resume=tmp_path / "run")
+    assert not marker.exists()
+    assert not (tmp_path / "run2").exists()
+
+
 def test_nan_in_the_data_stops_training_with_a_message(gen, tmp_path, monkeypatch):
     import regsym.pinn.train as tr
 

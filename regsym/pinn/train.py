@@ -209,7 +209,9 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
         if not ck.is_file():
             raise InputError(ck, "checkpoint", "missing: cannot resume")
         try:
-            state = torch.load(ck, weights_only=False)
+            # weights_only: the optimizer state is tensors and numbers; a pickle that would
+            # construct anything else (and so could run code) is refused, not executed
+            state = torch.load(ck, weights_only=True)
             net.load_state_dict(prev.network().state_dict())
             opt.load_state_dict(state["optimizer"])
         except Exception as exc:
