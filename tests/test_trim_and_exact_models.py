@@ -12,6 +12,9 @@ from scipy.optimize import fsolve
 
 from regsym.derive import jet_symbol
 
+from references import francis as _francis  # noqa: F401  (test_baselines imports it from here)
+from references import linear_mimo_matrices, reference
+
 
 def test_cli_trim_reproduces_paper_values():
     out = subprocess.run([sys.executable, "-m", "regsym", "trim", "helicopter", "--json"],
@@ -57,31 +60,10 @@ def test_trim_equals_full_equations_solution_and_printed_sign_breaks_it(derived,
     assert round(printed["phi"], 3) != 0.044 and round(printed["u_b"], 4) != 0.0061
 
 
-def _francis(A, B, P, C, Q, S):
-    """Solve Pi S = A Pi + B Gamma + P, 0 = C Pi + Q by Kronecker products."""
-    n, m = B.shape
-    s = S.shape[0]
-    p = C.shape[0]
-    I_s = np.eye(s)
-    top = np.hstack([np.kron(I_s, A) - np.kron(S.T, np.eye(n)), np.kron(I_s, B)])
-    bot = np.hstack([np.kron(I_s, C), np.zeros((p * s, m * s))])
-    rhs = -np.concatenate([P.flatten(order="F"), Q.flatten(order="F")])
-    z = np.linalg.solve(np.vstack([top, bot]), rhs)
-    Pi = z[: n * s].reshape((n, s), order="F")
-    Gam = z[n * s:].reshape((m, s), order="F")
-    return Pi, Gam
-
-
 def test_linear_model_general_residual_linear_solve_equals_francis(derived, gen):
     eqs = derived("linear_mimo")
     m = eqs.model
-    num = lambda M: np.array(M.xreplace(m.params), dtype=float)  # noqa: E731
-    import importlib.util  # the model's own matrices, for the independent solve
-
-    spec = importlib.util.spec_from_file_location("lm", m.path)
-    lm = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(lm)
-    A, B, P, C, Q = (num(getattr(lm, k)) for k in "ABPCQ")
+    A, B, P, C, Q = linear_mimo_matrices()   # the model file's own matrices, for the independent solve
     om = 0.9
     S = np.array([[0, om], [-om, 0]])
     Pi, Gam = _francis(A, B, P, C, Q, S)
@@ -112,18 +94,16 @@ def test_linear_model_general_residual_linear_solve_equals_francis(derived, gen)
 
 def test_pendulum_closed_form_zeroes_generated_residual(gen):
     g = gen("pendulum")
-    p = {"g": 9.81, "l": 0.5, "M": 1.2, "b": 0.3}
     rng = np.random.default_rng(1)
-    W = torch.tensor(rng.uniform(-1.5, 1.5, (50, 2)))
-    om = torch.tensor(rng.uniform(0.25, 1.5, (50, 1)))
+    W = rng.uniform(-1.5, 1.5, (50, 2))
+    om = rng.uniform(0.25, 1.5, (50, 1))
+    ref = reference("pendulum", W, om)
+    W, om = torch.tensor(W), torch.tensor(om)
     w1, w2, O = W[:, 0], W[:, 1], om[:, 0]
-    ml2 = p["M"] * p["l"] ** 2
-    th, dth, d2th = w1, O * w2, -O**2 * w1
-    omg, domg = O * w2, -O**2 * w1
-    u = ml2 * (-O**2 * w1 + p["g"] / p["l"] * torch.sin(w1)) + p["b"] * O * w2
-    sig = torch.stack([th, omg, u], -1)
-    d1 = torch.stack([dth, domg, torch.zeros_like(u)], -1)
-    d2 = torch.stack([d2th, O**2 * (-O * w2), torch.zeros_like(u)], -1)
+    sig = torch.tensor(np.column_stack([ref["theta"], ref["omega"], ref["u_tau"]]))
+    dth, domg = O * w2, -O**2 * w1
+    d1 = torch.stack([dth, domg, torch.zeros_like(O)], -1)
+    d2 = torch.stack([domg, O**2 * (-O * w2), torch.zeros_like(O)], -1)
     r = g.torch.general_residual(sig, d1, d2, W, om)
     assert r.abs().max() < 1e-12
     wrong = g.torch.general_residual(sig * 1.01, d1, d2, W, om)
