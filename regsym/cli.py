@@ -3,9 +3,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import warnings
 
-from .errors import InputError, NumericalError
+from .errors import InputError, NumericalError, RangeWarning
+
+# the kind of output each command writes to its --out folder (regsym.fsutil)
+OUT_KINDS = {"baseline": "solution", "train": "solution", "simulate": "simulate", "grid": "grid",
+             "export": "export"}
+FORCE_HELP = ("replace DIR even if it is not regsym output of this kind: the old folder is moved aside "
+              "to DIR.old-<n>, never deleted")
 
 
 def _sets(items) -> dict:
@@ -15,23 +23,27 @@ def _sets(items) -> dict:
         if not sep or not name:
             raise InputError("--set", item, "expected NAME=VALUE")
         try:
-            out[name.strip()] = float(value)
+            v = float(value)
         except ValueError:
             raise InputError("--set", name, f"value {value!r} is not a number") from None
+        if not math.isfinite(v):
+            raise InputError("--set", name, f"value {value!r} is not finite")
+        out[name.strip()] = v
     return out
 
 
 def cmd_derive(args) -> int:
     import time
 
-    from .codegen import write_generated
+    from .codegen import check_generated_target, write_generated
     from .derive import derive
     from .model import load_model
 
     t0 = time.perf_counter()
     model = load_model(args.model)
+    check_generated_target(model, force=args.force)   # before the (slow) derivation
     eqs = derive(model)
-    folder = write_generated(eqs)
+    folder = write_generated(eqs, force=args.force)
     rows = ", ".join(f"{f.name}: {len(f.rows)} rows in {len(f.sigma)} unknowns" for f in eqs.formulations())
     print(f"wrote {folder} ({rows}) in {time.perf_counter() - t0:.1f} s")
     return 0
@@ -57,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("derive", help="derive regulator equations and write generated/MODEL/")
     d.add_argument("model")
+    d.add_argument("--force", action="store_true",
+                   help="replace generated/MODEL even if it was derived from another model file of that name")
     d.set_defaults(func=cmd_derive)
 
     t = sub.add_parser("trim", help="steady state at w = 0")
@@ -69,20 +83,58 @@ def build_parser() -> argparse.ArgumentParser:
     from .cli_solvers import add_solver_commands
 
     add_solver_commands(sub)
+    for name in (*OUT_KINDS, "report"):   # every command that writes a folder takes --force
+        if name in sub.choices:
+            try:
+                sub.choices[name].add_argument("--force", action="store_true", help=FORCE_HELP)
+            except argparse.ArgumentError:   # the command declares --force itself
+                pass
     return p
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """RangeWarnings as one 'regsym: warning:' line each, once per message (solvers call each other)."""
+    if issubclass(category, RangeWarning):
+        if str(message) not in _shown:
+            _shown.add(str(message))
+            print(f"regsym: warning: {message}", file=sys.stderr)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
+_default_showwarning = warnings.showwarning
+_shown: set = set()
+
+
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    from .errors import Interrupted
+    from .fsutil import check_output_folder, forcing
+
     try:
-        return args.func(args)
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        _shown.clear()
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", RangeWarning)
+            warnings.showwarning = _show_warning
+            with forcing(getattr(args, "force", False)):
+                if getattr(args, "out", None) is not None and args.command in OUT_KINDS:
+                    check_output_folder(args.out, OUT_KINDS[args.command])
+                return args.func(args)
     except InputError as exc:
         print(f"regsym: error: {exc}", file=sys.stderr)
         return 2
     except NumericalError as exc:
         print(f"regsym: numerical failure: {exc}", file=sys.stderr)
         return 3
+    except OSError as exc:   # a file or folder that cannot be read or written
+        where = exc.filename if exc.filename is not None else "file system"
+        print(f"regsym: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
+        what = f" {exc}" if isinstance(exc, Interrupted) and str(exc) else ""
+        print(f"\nregsym: interrupted{what} (output folders are written whole or not at all)", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -20,3 +20,11 @@ class ModelError(InputError):
 
 class NumericalError(Exception):
     """A computation that did not succeed: infeasible, diverged, not converged."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (KeyboardInterrupt) while regsym was doing something it can name."""
+
+
+class RangeWarning(UserWarning):
+    """A value outside the range the model declares (computed, but outside the model's domain)."""

@@ -21,13 +21,15 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
 import sympy as sp
 
-from .errors import ModelError
+from .errors import Interrupted, ModelError
 
 # names the generated code uses for its arguments, outputs and modules
 RESERVED = frozenset({"sig", "d1", "d2", "w", "mu", "x", "u", "r", "s", "f", "e", "pi", "c",
@@ -123,7 +125,12 @@ def _import_file(path: Path):
         spec.loader.exec_module(module)
     except ModelError:
         raise
-    except Exception as exc:  # the user's file failed: say where
+    except KeyboardInterrupt:   # Ctrl-C (or the file raising it): an interruption, named
+        raise Interrupted(f"while importing the model file {path}") from None
+    except SystemExit as exc:   # sys.exit()/exit() in a model file must not end regsym silently
+        raise ModelError(path, "file", f"called sys.exit({exc.code!r}) while being imported; a model "
+                                       "file only defines names") from None
+    except BaseException as exc:  # the user's file failed: say where
         raise ModelError(path, "file", f"raised {type(exc).__name__}: {exc}") from exc
     return module
 
@@ -135,6 +142,12 @@ def load_model(name_or_path: str | Path) -> Model:
         raise ModelError(path, "file", "no such model file")
     mod = _import_file(path)
     return build_model(mod, path)
+
+
+def _mapping(mod, path, item, value, example) -> Mapping:
+    if not isinstance(value, Mapping):
+        raise ModelError(path, item, f"must be a dict such as {example}, not a {type(value).__name__}")
+    return value
 
 
 def _required(mod, path, item):
@@ -172,8 +185,8 @@ def build_model(mod, path: Path) -> Model:
     states = _symbol_list(mod, path, "states")
     inputs = _symbol_list(mod, path, "inputs")
     exo_states = _symbol_list(mod, path, "exo_states")
-    exo_params = dict(getattr(mod, "exo_params", {}))
-    raw_params = dict(_required(mod, path, "params"))
+    exo_params = dict(_mapping(mod, path, "exo_params", getattr(mod, "exo_params", {}), "{Omega: (lo, hi)}"))
+    raw_params = _mapping(mod, path, "params", _required(mod, path, "params"), "{m: 4.9, g: 9.81}")
     f = _expr_list(mod, path, "f")
     h = _expr_list(mod, path, "h")
     s = _expr_list(mod, path, "s")
@@ -196,6 +209,8 @@ def build_model(mod, path: Path) -> Model:
             params[k] = float(v)
         except (TypeError, ValueError):
             raise ModelError(path, f"params[{k}]", f"value {v!r} is not a number") from None
+        if not math.isfinite(params[k]):
+            raise ModelError(path, f"params[{k}]", f"value {v!r} is not finite")
     for k, rng in exo_params.items():
         if not isinstance(k, sp.Symbol):
             raise ModelError(path, "exo_params", f"key {k!r} is not a sympy Symbol")
@@ -203,6 +218,8 @@ def build_model(mod, path: Path) -> Model:
             lo, hi = (float(r) for r in rng)
         except (TypeError, ValueError):
             raise ModelError(path, f"exo_params[{k}]", "range must be a pair (lo, hi) of numbers") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ModelError(path, f"exo_params[{k}]", f"range ({lo}, {hi}) is not finite")
         if not lo <= hi:
             raise ModelError(path, f"exo_params[{k}]", f"empty range ({lo}, {hi})")
         exo_params[k] = (lo, hi)
@@ -251,7 +268,7 @@ def build_model(mod, path: Path) -> Model:
                 raise ModelError(path, gname, f"{x} is declared but appears nowhere in f, h or s")
 
     bounds = {}
-    for k, b in dict(getattr(mod, "input_bounds", {})).items():
+    for k, b in _mapping(mod, path, "input_bounds", getattr(mod, "input_bounds", {}), "{u1: (lo, hi)}").items():
         if k not in inputs:
             raise ModelError(path, "input_bounds", f"{k} is not an input")
         try:
@@ -260,6 +277,8 @@ def build_model(mod, path: Path) -> Model:
             hi = None if hi is None else float(hi)
         except (TypeError, ValueError):
             raise ModelError(path, f"input_bounds[{k}]", "must be a pair (lo, hi), None for an open side") from None
+        if any(v is not None and not math.isfinite(v) for v in (lo, hi)):
+            raise ModelError(path, f"input_bounds[{k}]", f"({lo}, {hi}) is not finite: use None for an open side")
         if lo is not None and hi is not None and not lo < hi:
             raise ModelError(path, f"input_bounds[{k}]", f"empty interval ({lo}, {hi})")
         bounds[k] = (lo, hi)
@@ -270,8 +289,8 @@ def build_model(mod, path: Path) -> Model:
             radius = float(radius)
         except (TypeError, ValueError):
             raise ModelError(path, "exo_radius", "must be a number") from None
-        if radius <= 0:
-            raise ModelError(path, "exo_radius", "must be positive")
+        if not (math.isfinite(radius) and radius > 0):
+            raise ModelError(path, "exo_radius", f"must be a finite positive number, got {radius}")
 
     reduction = getattr(mod, "reduction", None)
     if reduction is not None:

@@ -7,11 +7,13 @@ folder is recorded in the grid's config.json.
 from __future__ import annotations
 
 import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .fsutil import check_output_folder, write_tree_atomically
 from .sim import lqr_gain, simulate, solution_feedforward
 from .solution import load_solution, residual
 
@@ -66,14 +68,28 @@ def loss_landscape(sol, omega, radius, n=61):
 
 
 def make_report(grid_dir: Path, *, reference_grid: Path | None = None) -> Path:
-    from . import plots
-
+    """Write ``GRID_DIR/report/`` (figures and report.md) atomically; returns report.md's path."""
     grid_dir = Path(grid_dir)
     grid = load_grid(grid_dir)
     sol = load_solution(grid["config"]["solution"])
     ref = load_grid(reference_grid) if reference_grid is not None else None
-    out = grid_dir / "report"
-    out.mkdir(exist_ok=True)
+    target = grid_dir / "report"
+    check_output_folder(target, "report", item="report folder")
+    # figures are drawn into a scratch folder and the whole report folder is swapped in at
+    # the end: an error or Ctrl-C leaves the previous report (or none) as it was
+    with tempfile.TemporaryDirectory(dir=grid_dir, prefix=".report.draw.") as scratch:
+        out = Path(scratch)
+        text = _draw(grid, sol, ref, out)
+        files = {p.name: p.read_bytes() for p in sorted(out.iterdir()) if p.is_file()}
+    files["report.md"] = text.encode()
+    write_tree_atomically(target, files, kind="report", item="report folder")
+    return target / "report.md"
+
+
+def _draw(grid, sol, ref, out: Path) -> str:
+    """Draw the figures into ``out``; the text of report.md."""
+    from . import plots
+
     files = {}
     files["grid"] = plots.grid_heatmap(grid["cells"], out / "grid.png", title=f"{sol.kind}: mean |e_z| over 30 s")
     files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png")
@@ -120,5 +136,4 @@ def make_report(grid_dir: Path, *, reference_grid: Path | None = None) -> Path:
     for key, path in files.items():
         cap = captions.get(key, "Reference w1 and vertical error e_z; bottom: the error x100 over a window.")
         lines += [f"![{key}]({Path(path).name})", "", f"*{cap}*", ""]
-    (out / "report.md").write_text("\n".join(lines))
-    return out / "report.md"
+    return "\n".join(lines)

@@ -9,12 +9,14 @@ and reason; the others go on unaffected.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from scipy.linalg import solve_continuous_are
 
+from .errors import InputError
 from .generated import Generated
 from .solution import Solution, apply_to_jet
 from .steady import feasible_inputs, trim
@@ -40,6 +42,10 @@ LQR_Q, LQR_R = 1.0, 10.0   # defaults; for the helicopter they keep |lambda| dt 
 
 def lqr_gain(gen: Generated, mu: dict | None = None, *, q: float | list = LQR_Q, r: float | list = LQR_R) -> LQR:
     """LQR on the linearisation of the plant at the trim (w = 0), from the generated dynamics."""
+    for flag, v in (("--lqr-q", q), ("--lqr-r", r)):
+        arr = np.asarray(v, dtype=float)
+        if not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
+            raise InputError(flag, flag[2:].replace("-", "_"), f"LQR weights must be finite and positive, got {v}")
     t = trim(gen, mu)
     meta = gen.meta
     x0 = torch.tensor([t[n] for n in meta["states"]], dtype=torch.float64)
@@ -54,6 +60,25 @@ def lqr_gain(gen: Generated, mu: dict | None = None, *, q: float | list = LQR_Q,
     P = solve_continuous_are(A, B, Q, R)
     K = -np.linalg.solve(R, B.T @ P)
     return LQR(K=K, A=A, B=B, closed_loop_eigenvalues=np.linalg.eigvals(A + B @ K))
+
+
+MAX_STEPS = 1_000_000   # the most RK4 steps T / dt (the default T = 30 s, dt = 0.01 s takes 3000)
+
+
+def check_horizon(T, dt) -> int:
+    """The number of RK4 steps for horizon T and step dt; InputError unless both are finite and
+    positive and the steps are between 1 and MAX_STEPS."""
+    try:
+        T, dt = float(T), float(dt)
+    except (TypeError, ValueError):
+        raise InputError("--T/--dt", f"{T}/{dt}", "must be numbers") from None
+    if not (math.isfinite(T) and math.isfinite(dt) and T > 0 and dt > 0):
+        raise InputError("--T/--dt", f"T = {T}, dt = {dt}", "must be finite and positive")
+    steps = int(round(T / dt))
+    if not 1 <= steps <= MAX_STEPS:
+        raise InputError("--T/--dt", f"T = {T}, dt = {dt}", f"give {T / dt:.3g} steps; between 1 and "
+                                                            f"{MAX_STEPS:.0e} are allowed")
+    return steps
 
 
 @dataclass
@@ -76,6 +101,7 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
     attribute ``row_aligned = True`` (one Solution per row) is always called on the whole
     batch, and the frozen rows' outputs are discarded.
     """
+    steps = check_horizon(T, dt)
     row_aligned = bool(getattr(feedforward, "row_aligned", False))
     meta = gen.meta
     w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float))        # a copy: integrated in place
@@ -101,7 +127,6 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
     alive = torch.ones(Bn, dtype=torch.bool)
     t_end = np.full(Bn, T)
     reason = [""] * Bn
-    steps = int(round(T / dt))
     p = int(meta["errors"])
     sum_e = torch.zeros(Bn, p, dtype=torch.float64)
     max_e = torch.zeros(Bn, p, dtype=torch.float64)

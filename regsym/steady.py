@@ -1,10 +1,12 @@
 """Steady-state helpers shared by every solver: trim, feasibility of inputs."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import torch
 
-from .errors import InputError, NumericalError
+from .errors import InputError, NumericalError, RangeWarning
 from .generated import Generated
 
 
@@ -16,16 +18,33 @@ def mu_vector(gen: Generated, values=None) -> np.ndarray:
         vec = np.asarray(values, dtype=float).ravel()
         if len(vec) != len(meta["exo_params"]):
             raise InputError("mu", str(vec.tolist()), f"needs {len(meta['exo_params'])} exosystem parameter(s)")
+        if not np.all(np.isfinite(vec)):
+            raise InputError("mu", str(vec.tolist()), "exosystem parameters must be finite")
         return vec
     values = dict(values or {})
     out = []
     for name in meta["exo_params"]:
         lo, hi = meta["exo_param_ranges"][name]
-        out.append(float(values.pop(name, (lo + hi) / 2)))
+        if name in values:
+            v = float(values.pop(name))
+            if not np.isfinite(v):
+                raise InputError("--set", f"{name}={v}", "must be a finite number")
+            if not lo <= v <= hi:
+                warn_out_of_range(gen, name, v)
+        else:
+            v = (lo + hi) / 2
+        out.append(v)
     if values:
         raise InputError("--set", ", ".join(values), f"not an exosystem parameter of {gen.name} "
                                                      f"(have {', '.join(meta['exo_params']) or 'none'})")
     return np.array(out)
+
+
+def warn_out_of_range(gen: Generated, name: str, value: float) -> None:
+    """A RangeWarning: computed, but outside the range the model file declares for ``name``."""
+    lo, hi = gen.meta["exo_param_ranges"][name]
+    warnings.warn(f"--set {name}={value:g} is outside the range [{lo:g}, {hi:g}] that {gen.name} declares "
+                  "for it: computed anyway, but the model is not meant for it there", RangeWarning, stacklevel=3)
 
 
 def feasible_inputs(gen: Generated, c: np.ndarray) -> np.ndarray:

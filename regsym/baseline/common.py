@@ -23,6 +23,17 @@ def harmonic_frequency(gen: Generated, mu: np.ndarray) -> float:
     return float(S[0, 1])
 
 
+def check_radius(radius) -> float:
+    """A finite positive radius of the w-domain (InputError naming --radius otherwise)."""
+    try:
+        r = float(radius)
+    except (TypeError, ValueError):
+        raise InputError("--radius", "radius", f"must be a number, got {radius!r}") from None
+    if not (np.isfinite(r) and r > 0):
+        raise InputError("--radius", "radius", f"must be a finite positive number, got {radius}")
+    return r
+
+
 def check_square(gen: Generated, formulation: str) -> dict:
     form = gen.formulation(formulation)
     if len(form["rows"]) != len(form["sigma"]):

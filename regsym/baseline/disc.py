@@ -20,8 +20,10 @@ from ..errors import InputError
 from ..generated import Generated
 from ..solution import Solution, register, steady_state
 from ..steady import mu_vector
-from .common import DiscValidity, check_square, harmonic_frequency
-from .orbit import interpolate, solve_orbit
+from .common import DiscValidity, check_radius, check_square, harmonic_frequency
+from .orbit import MAX_CONTINUATION_STEPS, interpolate, solve_orbit
+
+ORBIT_STEP = 0.5   # solve_orbit's default radius_step, which the disc's orbits use
 
 
 def lobatto(n: int, R: float) -> np.ndarray:
@@ -71,8 +73,10 @@ class DiscSolution(DiscValidity, Solution):
 def solve_disc(gen: Generated, *, radius: float, mu: dict | None = None, formulation: str | None = None,
                tol: float = 1e-9, n_start: int = 12, n_max: int = 48) -> DiscSolution:
     t0 = time.perf_counter()
-    if not radius > 0:
-        raise InputError("--radius", "radius", f"must be positive, got {radius}")
+    radius = check_radius(radius)
+    if radius / ORBIT_STEP > MAX_CONTINUATION_STEPS:   # the outermost orbit would be refused: say so first
+        raise InputError("--radius", "radius", f"{radius:g} is too large: its outermost orbit needs more than "
+                                               f"{MAX_CONTINUATION_STEPS} continuation steps of {ORBIT_STEP:g}")
     form = check_square(gen, formulation)["name"]
     mu_v = mu_vector(gen, mu)
     mu_d = dict(zip(gen.meta["exo_params"], mu_v.tolist()))

@@ -23,7 +23,9 @@ from ..errors import InputError, NumericalError
 from ..generated import Generated
 from ..solution import Solution, register, residual, steady_state
 from ..steady import mu_vector, trim
-from .common import at_mu, check_square, harmonic_frequency, newton_solve
+from .common import at_mu, check_radius, check_square, harmonic_frequency, newton_solve
+
+MAX_CONTINUATION_STEPS = 1000   # radius / radius_step: the orbit's radius is reached in at most this many steps
 
 
 def diff_matrix(M: int) -> np.ndarray:
@@ -115,8 +117,11 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
     when Newton or the harmonic refinement does not converge.
     """
     t0 = time.perf_counter()
-    if not radius > 0:
-        raise InputError("--radius", "radius", f"must be positive, got {radius}")
+    radius = check_radius(radius)
+    if radius / radius_step > MAX_CONTINUATION_STEPS:
+        raise InputError("--radius", "radius", f"{radius:g} is too large: the continuation from the trim in "
+                                               f"steps of {radius_step:g} would take more than "
+                                               f"{MAX_CONTINUATION_STEPS} steps")
     form = check_square(gen, formulation)["name"]
     mu_v = mu_vector(gen, mu)
     omega = harmonic_frequency(gen, mu_v)

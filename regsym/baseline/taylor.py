@@ -27,7 +27,9 @@ from ..errors import InputError
 from ..generated import Generated
 from ..solution import Solution, register, residual
 from ..steady import mu_vector, trim
-from .common import DiscValidity, check_square, harmonic_frequency
+from .common import DiscValidity, check_radius, check_square, harmonic_frequency
+
+MAX_ORDER = 40   # the highest --order accepted
 
 
 def lie_matrix(d: int, omega: float) -> np.ndarray:
@@ -85,14 +87,15 @@ def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulat
     t0 = time.perf_counter()
     if not isinstance(order, int) or isinstance(order, bool) or order < 1:
         raise InputError("--order", "order", f"must be a positive integer, got {order!r}")
+    if order > MAX_ORDER:
+        raise InputError("--order", "order", f"{order} is above the limit {MAX_ORDER} (the cost grows steeply "
+                                             "with the order: 30 takes about 20 s for the pendulum)")
     form = check_square(gen, formulation)
     name = form["name"]
     K = len(form["sigma"])
     mu_v = mu_vector(gen, mu)
     omega = harmonic_frequency(gen, mu_v)
-    radius = float(radius if radius is not None else (gen.meta.get("exo_radius") or 1.0))
-    if not radius > 0:
-        raise InputError("--radius", "radius", f"must be positive, got {radius}")
+    radius = check_radius(radius if radius is not None else (gen.meta.get("exo_radius") or 1.0))
     res_fn = gen.residual_fn(name)
     mu_t = torch.as_tensor(mu_v, dtype=torch.float64)
     t = trim(gen, mu_v, name)

@@ -76,8 +76,52 @@ def generate(eqs: RegulatorEquations) -> dict[str, bytes]:
     return files
 
 
-def write_generated(eqs: RegulatorEquations, root: Path | None = None) -> Path:
+def _source_label(path: Path) -> str:
+    """The model file as recorded in the marker: relative to the repository when inside it."""
+    path = Path(path).resolve()
+    try:
+        return path.relative_to(GENERATED_DIR.parent).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def generated_source(folder: Path) -> Path | None:
+    """The model file a generated folder was derived from (None if unknown)."""
+    from ..fsutil import read_marker
+
+    folder = Path(folder)
+    marker = read_marker(folder)
+    if marker is not None and isinstance(marker.get("source"), str):
+        src = Path(marker["source"])
+        return src if src.is_absolute() else GENERATED_DIR.parent / src
+    if folder.parent.resolve() == GENERATED_DIR.resolve() and (folder / "manifest.json").is_file():
+        return GENERATED_DIR.parent / "models" / f"{folder.name}.py"   # shipped before the marker existed
+    return None
+
+
+def write_generated(eqs: RegulatorEquations, root: Path | None = None, *, force: bool = False) -> Path:
+    """Write ``<root>/<model>/`` atomically. A folder derived from another model file of the
+    same name (e.g. the shipped ``generated/pendulum`` and ``~/work/pendulum.py``) is
+    refused unless ``force``."""
+    target = check_generated_target(eqs.model, root, force=force)
+    write_tree_atomically(target, generate(eqs), kind="generated",
+                          marker={"source": _source_label(eqs.model.path)}, force=force,
+                          item="generated folder")
+    return target
+
+
+def check_generated_target(model, root: Path | None = None, *, force: bool = False) -> Path:
+    """``<root>/<model>/``, refused (ModelError) when it was derived from another model file
+    of the same name, unless ``force``; cheap, so a derivation can check before it starts."""
+    from ..fsutil import check_output_folder
+
     root = Path(root) if root is not None else GENERATED_DIR
-    target = root / eqs.model.name
-    write_tree_atomically(target, generate(eqs))
+    target = root / model.name
+    src = generated_source(target) if target.is_dir() else None
+    here = Path(model.path).resolve()
+    if src is not None and src.resolve() != here and not force:
+        raise ModelError(here, "name", f"{target} holds the code generated from another model file of "
+                                       f"the same name ({src}); rename this model, or pass --force to "
+                                       "replace it")
+    check_output_folder(target, "generated", force=force, item="generated folder")
     return target

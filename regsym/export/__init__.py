@@ -44,5 +44,5 @@ def export_files(sol: Solution, fmt: str, K: np.ndarray | None = None) -> dict[s
 
 def export(sol: Solution, out: Path, fmt: str, K: np.ndarray | None = None) -> Path:
     """Write the export folder atomically; returns its path."""
-    write_tree_atomically(Path(out), export_files(sol, fmt, K))
+    write_tree_atomically(Path(out), export_files(sol, fmt, K), kind="export")
     return Path(out)
