@@ -10,7 +10,8 @@ refused with :class:`InputError`. With ``force`` (the CLI's ``--force``) such a
 folder is *moved aside* to ``<name>.old-<n>`` beside it, never deleted.
 
 A folder written before the marker existed is recognised as regsym's when every
-file in it is one that the new write also writes (the same kind of output).
+file in it is one that the new write also writes (the same kind of output); for a
+grid, its report/ of report.md and PNGs counts as regsym's too.
 """
 from __future__ import annotations
 
@@ -133,8 +134,15 @@ def why_not_replaceable(target: Path, kind: str, new_names=None) -> str | None:
     if new_names is None:
         ok = SIGNATURES.get(kind) in existing
     else:
-        ok = existing <= set(new_names)
+        ok = existing - (_legacy_report(existing) if kind == "grid" else set()) <= set(new_names)
     return None if ok else "is not empty and not a regsym output"
+
+
+def _legacy_report(existing: set[str]) -> set[str]:
+    """A grid's report/ written before the marker existed (report.md and PNGs only, complete or not)."""
+    files = {f for f in existing if f.startswith("report/")}
+    ok = all(f.count("/") == 1 and (f == "report/report.md" or f.endswith(".png")) for f in files)
+    return files if ok else set()
 
 
 def check_output_folder(target: Path, kind: str, *, force: bool | None = None, item: str = "--out") -> None:

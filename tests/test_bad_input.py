@@ -212,7 +212,20 @@ def test_fsutil_rules(tmp_path):
     write_tree_atomically(t / "report", {"report.md": b"# r"}, kind="report")
     write_tree_atomically(t, {"a.json": b"newer"})
     assert not (t / "report").exists() and (t / "a.json").read_bytes() == b"newer"
-    # ... but a folder of the user's regsym runs is not itself regsym's
+    # a grid folder and its report/ from before the marker existed: replaced by a new grid
+    g = tmp_path / "g"
+    (g / "report").mkdir(parents=True)
+    for rel in ("cells.json", "summary.json", "report/grid.png", "report/report.md"):
+        (g / rel).write_text("old")
+    write_tree_atomically(g, {"cells.json": b"[]", "summary.json": b"{}"})
+    assert read_marker(g)["kind"] == "grid" and not (g / "report").exists()
+    # ... but not when the user keeps something else in report/
+    (g / "report").mkdir()
+    (g / "report" / "notes.txt").write_text("mine")
+    (g / MARKER).unlink()
+    with pytest.raises(InputError, match="not a regsym output"):
+        write_tree_atomically(g, {"cells.json": b"[]", "summary.json": b"{}"})
+    # ... and a folder of the user's regsym runs is not itself regsym's
     runs = tmp_path / "runs"
     write_tree_atomically(runs / "run1", {"solution.json": b"{}"})
     with pytest.raises(InputError, match="not a regsym output"):
