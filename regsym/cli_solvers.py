@@ -97,11 +97,17 @@ def cmd_eval(args) -> int:
     from .solution import load_solution, steady_state
 
     sol = load_solution(args.dir)
+    if args.tol is not None:
+        if not (args.tol > 0 and np.isfinite(args.tol)):
+            raise InputError("--tol", "tol", f"must be a positive number, got {args.tol}")
+        sol.tol = args.tol
     meta = sol.gen.meta
     names = meta["exo_states"] + meta["exo_params"]
     pts = read_points(Path(args.points), names)
     nw = len(meta["exo_states"])
     ss = steady_state(sol, pts[:, :nw], pts[:, nw:])
+    reasons = sol.invalid_reason(pts[:, :nw], pts[:, nw:])
+    est = sol.error_estimate(pts[:, :nw], pts[:, nw:]) if hasattr(sol, "error_estimate") else None
     points = []
     for i in range(len(pts)):
         p = {n: float(pts[i, k]) for k, n in enumerate(names)}
@@ -111,10 +117,14 @@ def cmd_eval(args) -> int:
             v = float(ss[n][i])
             p[n] = v if valid and np.isfinite(v) else None
         p["feasible"] = bool(ss["feasible"][i]) if valid else False
+        if est is not None:
+            p["error_estimate"] = float(est[i]) if np.isfinite(est[i]) else None
         if not valid:
-            p["reason"] = f"outside the region this {sol.kind} Solution is valid for ({sol.describe_validity()})"
+            p["reason"] = reasons[i] or "non-finite steady state"
         points.append(p)
     out = {"model": sol.gen.name, "kind": sol.kind, "points": points}
+    if est is not None:
+        out["tol"] = sol.tol
     if args.json:
         print(json.dumps(out))
     else:
@@ -130,7 +140,8 @@ def cmd_train(args) -> int:
     from .pinn.config import load_config
     from .pinn.train import train
 
-    cfg = load_config(args.config, **{"optim.epochs": args.epochs, "optim.seed": args.seed})
+    cfg = load_config(args.config, **{"optim.epochs": args.epochs, "optim.seed": args.seed,
+                                      "validation.tol": args.tol})
     gen = load_generated(args.model)
     try:
         from tqdm import tqdm
@@ -139,7 +150,7 @@ def cmd_train(args) -> int:
         bar = None
 
     def progress(h):
-        if bar is not None:
+        if bar is not None and "loss" in h:
             bar.set_postfix(loss=f"{h['loss']:.3e}", lr=f"{h.get('lr', 0):.1e}", phase=h["phase"])
             bar.update(1 if h["phase"] == "adam" else 0)
         else:
@@ -155,15 +166,28 @@ def cmd_train(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    print(json.dumps({"out": args.out, "seconds": round(sol.stats["seconds"], 2), **sol.metrics}))
+    summary = {k: v for k, v in sol.metrics.items() if k != "error_map"}
+    print(json.dumps({"out": args.out, "seconds": round(sol.stats["seconds"], 2), **summary}))
+    v = sol.metrics.get("validation", {})
+    if v.get("status") == "above tolerance":
+        worst = ", ".join(f"{n} {e:.2e}" for n, e in v["worst_by_name"].items() if e is not None)
+        raise NumericalError(f"the trained network is above the tolerance {v['tol']:g} at "
+                             f"{v['nodes_with_reference'] - v['nodes_within_tol']} of {v['nodes_with_reference']} "
+                             f"error-map nodes (worst by name: {worst}); the Solution in {args.out} marks "
+                             "those regions invalid")
     return 0
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare, markdown
+    from .compare import compare, compare_held_out, markdown, markdown_held_out
     from .solution import load_solution
 
-    result = compare(load_solution(args.dir), load_solution(args.reference))
+    sol = load_solution(args.dir)
+    if args.reference is None:
+        result = compare_held_out(sol)
+        print(json.dumps(result) if args.json else markdown_held_out(result))
+        return 0
+    result = compare(sol, load_solution(args.reference))
     print(json.dumps(result) if args.json else markdown(result))
     return 0
 
@@ -320,12 +344,16 @@ def add_solver_commands(sub) -> None:
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--seed", type=int, default=None)
     t.add_argument("--resume", default=None, help="continue the training saved in this folder")
+    t.add_argument("--tol", type=float, default=None,
+                   help="error tolerance of the validation (default 1e-4): exit 3 if the network is above it "
+                        "over too much of its domain")
     t.add_argument("--out", required=True)
     t.set_defaults(func=cmd_train)
 
-    c = sub.add_parser("compare", help="errors of a Solution against a reference Solution")
+    c = sub.add_parser("compare", help="errors of every state and input against a reference Solution, "
+                                       "or (no --reference) against orbit collocation on held-out orbits")
     c.add_argument("dir")
-    c.add_argument("--reference", required=True)
+    c.add_argument("--reference", default=None)
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_compare)
 
@@ -342,5 +370,7 @@ def add_solver_commands(sub) -> None:
     e = sub.add_parser("eval", help="evaluate any Solution at points from a CSV")
     e.add_argument("dir")
     e.add_argument("--points", required=True)
+    e.add_argument("--tol", type=float, default=None,
+                   help="a PINN's points whose estimated error exceeds this are not valid (default: its training's, 1e-4)")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=cmd_eval)

@@ -1,10 +1,16 @@
-"""Errors of one Solution against another where both are valid, and residuals of each."""
+"""Errors of one Solution against another where both are defined, and residuals of each.
+
+Errors are on every state and input by name (what a controller applies), scaled as in
+:mod:`regsym.accuracy`: absolute, relative where the reference's magnitude exceeds 1.
+Without a reference Solution, :func:`compare_held_out` measures against orbit collocation on
+orbits spread over the Solution's domain, between the training circles and mu values."""
 from __future__ import annotations
 
 import numpy as np
 
 from .errors import InputError
-from .solution import Solution, residual
+from .accuracy import held_out_orbits, orbit_error, scaled_errors, steady_state_names, summarize
+from .solution import Solution, residual, steady_state
 
 
 def reference_points(sol: Solution, n_phase: int = 128) -> tuple[np.ndarray, np.ndarray]:
@@ -32,14 +38,15 @@ def compare(sol: Solution, ref: Solution) -> dict:
     if sol.formulation != ref.formulation:
         raise InputError("--reference", ref.formulation, f"formulation differs from {sol.formulation}")
     w, mu = reference_points(ref)
-    ok = sol.valid(w, mu) & ref.valid(w, mu)
+    ok = sol.in_domain(w, mu) & ref.in_domain(w, mu)
     if not ok.any():
         raise InputError("--reference", ref.kind, "no points where both Solutions are valid")
     w, mu = w[ok], mu[ok]
-    a, b = sol.jet(w, mu)[0], ref.jet(w, mu)[0]
-    err = np.abs(a - b)
-    names = sol.gen.formulation(sol.formulation)["sigma"]
+    names = steady_state_names(sol)
+    errs = scaled_errors(steady_state(sol, w, mu), steady_state(ref, w, mu), names)
+    err = np.column_stack([errs[n] for n in names])
     out = {"model": sol.gen.name, "solution": sol.kind, "reference": ref.kind, "points": int(len(w)),
+           "metric": "|v - ref| / max(1, |ref|)",
            "error": {n: {"max": float(err[:, k].max()), "median": float(np.median(err[:, k]))}
                      for k, n in enumerate(names)}}
     r = np.round(np.hypot(w[:, 0], w[:, 1]), 9)
@@ -53,6 +60,44 @@ def compare(sol: Solution, ref: Solution) -> dict:
         rr = np.abs(residual(s, w, mu))
         out[f"residual_{label}"] = {"max": float(np.nanmax(rr)), "median": float(np.nanmedian(rr))}
     return out
+
+
+def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=None) -> dict:
+    """Every state and input of a Solution valid over a range of mu against orbit collocation on
+    held-out orbits (:func:`regsym.accuracy.held_out_orbits`)."""
+    a = sol.arrays
+    if not {"radius", "mu_lo", "mu_hi"} <= set(a):
+        raise InputError("--reference", sol.kind, "a Solution valid at one orbit or mu needs --reference")
+    names = steady_state_names(sol)
+    entries = []
+    for r, m in held_out_orbits(float(a["radius"]), a["mu_lo"], a["mu_hi"], n_radius, n_mu):
+        e = orbit_error(sol, r, m)
+        if e["error"] is not None:
+            w = np.array([e["where"]["w"]])
+            est = sol.error_estimate(w, np.atleast_2d(m)) if hasattr(sol, "error_estimate") else None
+            e["estimate"] = None if est is None or not np.isfinite(est[0]) else float(est[0])
+        entries.append(e)
+        if progress is not None:
+            progress(e)
+    return {"model": sol.gen.name, "solution": sol.kind, "reference": "orbit collocation (held-out orbits)",
+            "metric": "|v - ref| / max(1, |ref|)", "orbits": entries, "summary": summarize(entries, names)}
+
+
+def markdown_held_out(result: dict) -> str:
+    names = [n for n, v in result["summary"]["worst"].items()]
+    lines = [f"# {result['solution']} vs {result['reference']} ({result['model']})", "",
+             f"Error: {result['metric']}, max over 96 phases of each orbit.", "",
+             "| r | mu | worst | where | " + " | ".join(names) + " |", "|---|---|---|---|" + "---|" * len(names)]
+    for e in result["orbits"]:
+        if e["error"] is None:
+            lines.append(f"| {e['radius']:g} | {e['mu']} | - | {e['reason'][:60]} |" + " |" * len(names))
+            continue
+        lines.append(f"| {e['radius']:g} | {e['mu']} | {e['worst']:.1e} | {e['where']['name']} | "
+                     + " | ".join(f"{e['error'][n]:.1e}" for n in names) + " |")
+    s = result["summary"]
+    lines += ["", f"Worst by name over {s['with_reference']} of {s['orbits']} orbits with a reference: "
+              + ", ".join(f"{n} {v:.1e}" for n, v in s["worst"].items() if v is not None)]
+    return "\n".join(lines) + "\n"
 
 
 def markdown(result: dict) -> str:

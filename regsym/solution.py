@@ -19,6 +19,7 @@ import zipfile
 import json
 import platform
 from dataclasses import dataclass, field
+from typing import ClassVar
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +56,7 @@ class Solution(abc.ABC):
     metrics: dict = field(default_factory=dict)
     stats: dict = field(default_factory=dict)
     kind = "abstract"
-    required_arrays: tuple = ()
+    required_arrays: ClassVar[tuple] = ()    # a class constant, not a field (else every instance gets ())
 
     def check_arrays(self, where) -> None:
         for k in self.required_arrays:
@@ -69,6 +70,17 @@ class Solution(abc.ABC):
     @abc.abstractmethod
     def valid(self, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
         """[N] bool: inside the region this Solution is valid for."""
+
+    def in_domain(self, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        """[N] bool: inside the region the Solution was computed for (comparisons use this; ``valid``
+        may be stricter, e.g. a PINN's measured error above its tolerance)."""
+        return self.valid(w, mu)
+
+    def invalid_reason(self, w: np.ndarray, mu: np.ndarray) -> list[str]:
+        """Per point, why it is not valid ('' where it is)."""
+        ok = self.valid(np.atleast_2d(w), np.atleast_2d(mu))
+        return ["" if v else f"outside the region this {self.kind} Solution is valid for ({self.describe_validity()})"
+                for v in ok]
 
     def describe_validity(self) -> str:
         return ""
@@ -146,7 +158,7 @@ def load_solution(folder: str | Path) -> Solution:
 
 def _import_solvers():
     from .baseline import disc, orbit, taylor  # noqa: F401  (registers their kinds)
-    from .pinn import train  # noqa: F401
+    from .pinn import solution  # noqa: F401
 
 
 def apply_to_jet(sol: Solution, fn, w, mu):

@@ -147,7 +147,7 @@ def _random_disc(radius, n, seed):
 
 # Short trainings that reach 1e-3: Levenberg-Marquardt after L-BFGS (docs/pinn.md, "Short runs").
 SHORT = {"optim.epochs": 10, "optim.lbfgs_iterations": 300, "optim.lm_iterations": 300, "loss.kind": "squared",
-         "network.hidden": [24, 24]}
+         "network.hidden": [24, 24], "sampling.kind": "polar", "validation.enabled": False}
 TRAIN_OMEGAS = (0.25, 0.5, 1.0, 1.25, 1.5)        # the default training values (sampling.py)
 
 
@@ -185,7 +185,7 @@ def test_short_training_on_the_linear_model_matches_francis(gen):
 
 @pytest.fixture(scope="module")
 def heli_pinn(gen):
-    return train(gen("helicopter"), load_config("configs/short_lm.toml"))
+    return train(gen("helicopter"), load_config("configs/short_lm.toml", **{"validation.enabled": False}))
 
 
 def test_helicopter_short_training_reproduces_trim_and_orbit(gen, heli_pinn):
@@ -204,10 +204,13 @@ def test_helicopter_short_training_reproduces_trim_and_orbit(gen, heli_pinn):
 
 def test_train_and_compare_cli(tmp_path):
     cfg = tmp_path / "c.toml"
-    cfg.write_text("[network]\nhidden = [16, 16]\n[sampling]\nn_samples = 400\n[optim]\nepochs = 2\n")
+    cfg.write_text("[network]\nhidden = [16, 16]\n[sampling]\nn_samples = 400\n[optim]\nepochs = 2\nlm_iterations = 0\n"
+                   "[validation]\nn_radius = 2\nn_mu = 2\n")
     run = lambda *a: subprocess.run([sys.executable, "-m", "regsym", *a], capture_output=True, text=True)  # noqa: E731
     r = run("train", "helicopter", "--config", str(cfg), "--out", str(tmp_path / "pinn"))
-    assert r.returncode == 0, r.stderr
+    # two Adam epochs are far from 1e-4: exit 3 with the measured error by name, the Solution kept
+    assert r.returncode == 3 and "above the tolerance" in r.stderr and "u_TT" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
     for f in ("solution.json", "arrays.npz", "config.toml", "history.jsonl", "checkpoint.pt"):
         assert (tmp_path / "pinn" / f).is_file()
     assert len((tmp_path / "pinn" / "history.jsonl").read_text().splitlines()) == 2
@@ -217,10 +220,63 @@ def test_train_and_compare_cli(tmp_path):
     r = run("compare", str(tmp_path / "pinn"), "--reference", str(tmp_path / "orb"), "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert set(out["error"]) == {"pi_phi", "pi_theta", "c_b"} and out["points"] == 128
+    assert {"phi", "theta", "u_TM", "u_TT", "u_a", "u_b", "px", "wx"} <= set(out["error"]) and out["points"] == 128
     assert out["residual_reference"]["max"] < 1e-10 < out["residual_solution"]["max"]
     r = run("export", str(tmp_path / "pinn"), "--format", "torch", "--out", str(tmp_path / "exp"))
     assert r.returncode == 0, r.stderr
-    assert {p.name for p in (tmp_path / "exp").iterdir()} == {"export.json", "regulator.pt2", "controller.pt2"}
+    assert {p.name for p in (tmp_path / "exp").iterdir()} == {"export.json", "regulator.pt2", "controller.pt2",
+                                                             ".regsym-output"}
     r = run("export", str(tmp_path / "orb"), "--format", "c", "--out", str(tmp_path / "exp2"))
     assert r.returncode == 2 and "only PINN" in r.stderr and not (tmp_path / "exp2").exists()
+
+
+def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path):
+    """The stored error map is measured against orbit collocation; checked here against the
+    pendulum's closed form (independent of both): the estimate bounds the true error, and eval
+    marks exactly the points above --tol invalid, with the reason."""
+    from references import reference
+
+    g = gen("pendulum")
+    cfg = load_config(None, **{"network.hidden": [16, 16], "sampling.n_samples": 600, "optim.lbfgs_batch": 600,
+                               "optim.epochs": 3, "optim.lm_iterations": 60, "validation.n_radius": 4,
+                               "validation.n_mu": 4})
+    sol = train(g, cfg, out=tmp_path / "run")
+    emap = sol.metrics["error_map"]
+    assert len(emap["radii"]) == 5 and len(emap["mu_axes"][0]) == 4
+    w, rng = _random_disc(1.5, 400, 11)
+    mu = rng.uniform(0.25, 1.5, (len(w), 1))
+    est = sol.error_estimate(w, mu)
+    ref = reference("pendulum", w, mu)
+    from regsym.solution import steady_state
+    ss = steady_state(sol, w, mu)
+    true = np.max([np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])) for n in ("theta", "omega", "u_tau")], axis=0)
+    assert np.all(np.isfinite(est)) and np.all(true <= est), float(np.max(true / est))
+    tol = float(np.median(est))                   # about half the points above it
+    pts = tmp_path / "p.csv"
+    pts.write_text("w1,w2,Omega\n" + "".join(f"{a},{b},{c}\n" for (a, b), (c,) in zip(w, mu)))
+    r = subprocess.run([sys.executable, "-m", "regsym", "eval", str(tmp_path / "run"), "--points", str(pts),
+                        "--tol", repr(tol), "--json"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)["points"]
+    valid = np.array([p["valid"] for p in out])
+    assert np.array_equal(valid, est <= tol) and 0 < valid.sum() < len(valid)
+    bad = [p for p in out if not p["valid"]]
+    assert all("above the tolerance" in p["reason"] and p["u_tau"] is None for p in bad)
+    assert all(p["error_estimate"] > tol for p in bad)
+
+
+def test_merged_stages_equal_their_sum():
+    from regsym.pinn.network import StagedNet, merge_stages
+
+    torch.manual_seed(3)
+    kw = dict(in_shift=[0, 0, 0.875], in_scale=[6, 6, 0.625])
+    base = RegulatorNet(3, 3, [8, 8], out_offset=[0.1, 0.2, 0.3], out_scale=[1, 2, 3], **kw)
+    corr = RegulatorNet(3, 3, [5, 5], out_offset=[0, 0, 0], out_scale=[1e-3, 2e-3, 5e-3], **kw)
+    w, dw, ddw = (torch.randn(10, 2, dtype=torch.float64) for _ in range(3))
+    mu = torch.rand(10, 1, dtype=torch.float64)
+    with torch.no_grad():
+        a = StagedNet(base, corr).forward_jet(w, mu, dw, ddw)
+        b = merge_stages(base, corr).forward_jet(w, mu, dw, ddw)
+    for x, y in zip(a, b):
+        assert (x - y).abs().max() < 1e-14
+    assert all(not p.requires_grad for p in base.parameters())

@@ -1,6 +1,8 @@
 """Training samples: the paper's polar grid over (w, mu), screened for feasibility."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import torch
 
@@ -31,14 +33,16 @@ def polar_grid(radius: float, step: float, n_total: int) -> np.ndarray:
     return np.vstack(pts)
 
 
-def screen(gen: Generated, formulation: str, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
+def screen(gen: Generated, formulation: str, w: np.ndarray, mu: np.ndarray, trim_at: np.ndarray | None = None) -> np.ndarray:
     """Keep points whose steady state is feasible with sigma at the trim (jets zero): a cheap,
-    model-independent test that removes e.g. orbits needing negative thrust."""
+    model-independent test that removes e.g. orbits needing negative thrust. ``trim_at`` [N, p]:
+    the mu at which each point's trim is taken (default: its own mu)."""
     keep = np.ones(len(w), dtype=bool)
     form = gen.formulation(formulation)
     rec = gen.reconstruct_fn(formulation)
-    for m in np.unique(mu, axis=0):
-        rows = np.all(mu == m, axis=1)
+    trim_at = mu if trim_at is None else trim_at
+    for m in np.unique(trim_at, axis=0):
+        rows = np.all(trim_at == m, axis=1)
         t = trim(gen, m, formulation)
         sig = torch.tensor([t[n] for n in form["sigma"]], dtype=torch.float64).expand(int(rows.sum()), -1)
         z = torch.zeros_like(sig)
@@ -48,10 +52,37 @@ def screen(gen: Generated, formulation: str, w: np.ndarray, mu: np.ndarray) -> n
     return keep
 
 
+def random_set(gen: Generated, formulation: str, radius: float, n: int, seed: int, margin: float = 0.0):
+    """n points uniform in the disc |w| <= radius (by area) and in the box of mu, from a scrambled
+    Sobol sequence (even coverage, seeded), screened like the polar grid; the centre w = 0 is added."""
+    from scipy.stats import qmc
+
+    ranges = [gen.meta["exo_param_ranges"][p] for p in gen.meta["exo_params"]]
+    with warnings.catch_warnings():   # n need not be a power of 2 here
+        warnings.simplefilter("ignore", UserWarning)
+        u = qmc.Sobol(2 + len(ranges), scramble=True, seed=seed).random(n)
+    r, a = radius * np.sqrt(u[:, 0]), 2 * np.pi * u[:, 1]
+    w = np.vstack([np.zeros((1, 2)), np.column_stack([r * np.cos(a), r * np.sin(a)])])
+    lo = np.array([lo for lo, _ in ranges]).reshape(1, -1)
+    hi = np.array([hi for _, hi in ranges]).reshape(1, -1)
+    mu = lo + u[:, 2:] * (hi - lo)
+    mu = np.vstack([(lo + hi) / 2, mu])
+    # the screen's trim per distinct mu: on a 9-value grid per parameter (a cheap test, not a solve)
+    grid = lo + np.round((mu - lo) / np.where(hi > lo, hi - lo, 1) * 8) / 8 * (hi - lo)
+    keep = screen(gen, formulation, w, mu, trim_at=grid)
+    if margin > 0:    # also feasible a margin further out: keeps away from where the steady state is singular
+        keep &= screen(gen, formulation, w * (1 + margin), mu, trim_at=grid)
+    return w[keep], mu[keep], int(len(w)), int((~keep).sum())
+
+
 def training_set(gen: Generated, formulation: str, cfg: dict, *, rng: np.random.Generator | None = None):
     """(w [N,2], mu [N,p], info) for the sampling config; uniform random points when rng is given."""
     sc = cfg["sampling"]
     radius = float(sc["radius"] or gen.meta.get("exo_radius") or 1.0)
+    if sc.get("kind", "polar") == "sobol" and rng is None:
+        w, mu, n_gen, n_out = random_set(gen, formulation, radius, int(sc["n_samples"]), int(cfg["optim"]["seed"]),
+                                         float(sc["margin"]))
+        return w, mu, {"radius": radius, "kind": "sobol", "n_generated": n_gen, "n_screened_out": n_out}
     mus = sc["mu_values"] if sc["mu_values"] is not None else default_mu_values(gen)
     mus = [list(np.atleast_1d(np.asarray(m, dtype=float))) for m in mus]
     per_mu = max(1, int(round(sc["n_samples"] / len(mus))))

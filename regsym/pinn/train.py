@@ -14,17 +14,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..accuracy import error_map
 from ..baseline.common import check_square
 from ..errors import InputError, NumericalError
 from ..generated import Generated
-from ..solution import Solution, load_solution, register
+from ..solution import load_solution
 from ..steady import trim
-from .config import to_toml
-from .network import RegulatorNet, lie_jet
-from .sampling import training_set
-
-DTYPES = {"float32": torch.float32, "float64": torch.float64}
-
+from .network import RegulatorNet, StagedNet, lie_jet, merge_stages
+from .solution import DTYPES, PINNSolution
+from .sampling import random_set, training_set
 
 def _scaling(gen: Generated, form: str, radius: float):
     """Input shift/scale from the model's ranges; output offset = trim at mid-range, and output
@@ -106,63 +104,6 @@ class Loss:
             if lo is not None:
                 bc = bc + torch.relu(lo - sig[:, k]).mean()
         return pde + self.lam * bc, pde, bc
-
-
-@register("pinn")
-class PINNSolution(Solution):
-    required_arrays = ("radius", "mu_lo", "mu_hi")
-    net: RegulatorNet | None = None
-
-    def network(self) -> RegulatorNet:
-        if self.net is None:
-            cfg = self.config
-            net = build_network_from_arrays(self, cfg)
-            self.net = net
-        return self.net
-
-    def jet(self, w, mu):
-        net = self.network()
-        dt = next(net.parameters()).dtype
-        W, MU = torch.as_tensor(w, dtype=dt), torch.as_tensor(mu, dtype=dt)
-        with torch.no_grad():
-            out = lie_jet(net, W, MU, self.gen.torch.exo_jet)
-        return tuple(o.to(torch.float64).numpy() for o in out)
-
-    def valid(self, w, mu):
-        r = np.hypot(w[:, 0], w[:, 1])
-        lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
-        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & np.all((mu >= lo - 1e-12) & (mu <= hi + 1e-12), axis=1)
-
-    def describe_validity(self):
-        return (f"|w| <= {float(self.arrays['radius']):g}, mu in [{self.arrays['mu_lo'].tolist()}, "
-                f"{self.arrays['mu_hi'].tolist()}]")
-
-    def extra_files(self) -> dict:
-        files = {"config.toml": to_toml(self.config["train"]).encode()}
-        hist = self.stats.get("history", [])
-        files["history.jsonl"] = "".join(json.dumps(h) + "\n" for h in hist).encode()
-        extra = getattr(self, "checkpoint_state", None)
-        if extra is not None:
-            buf = io.BytesIO()
-            torch.save(extra, buf)
-            files["checkpoint.pt"] = buf.getvalue()
-        return files
-
-
-def build_network_from_arrays(sol: PINNSolution, cfg: dict) -> RegulatorNet:
-    state = {k[len("net."):]: torch.as_tensor(v) for k, v in sol.arrays.items() if k.startswith("net.")}
-    hidden = cfg["train"]["network"]["hidden"]
-    n_in = len(sol.gen.meta["exo_states"]) + len(sol.gen.meta["exo_params"])
-    n_out = len(sol.gen.formulation(sol.formulation)["sigma"])
-    dt = DTYPES[cfg["train"]["optim"]["dtype"]]
-    skip = state.get("skip.weight")
-    net = RegulatorNet(n_in, n_out, hidden, in_shift=state["in_shift"], in_scale=state["in_scale"],
-                       out_offset=state["out_offset"], out_scale=state["out_scale"], skip_init=skip, dtype=dt)
-    try:
-        net.load_state_dict({k: v.to(dt) for k, v in state.items()})
-    except RuntimeError as exc:
-        raise InputError(sol.gen.folder, "weights", f"do not fit the configured network ({exc})") from None
-    return net
 
 
 def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINNSolution:
@@ -260,16 +201,88 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     if o["lbfgs_iterations"] > 0:
         _lbfgs(net, loss_fn, W, MU, o, history, t0, progress)
     if o["lm_iterations"] > 0:
-        _levenberg_marquardt(net, loss_fn, W, MU, o, history, t0, progress)
+        idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 11))[:min(n, o["lbfgs_batch"])]
+        _levenberg_marquardt(net, loss_fn, W[idx], MU[idx], o["lm_iterations"], history, t0, progress)
+    if o["stages"] > 0:
+        net = _correction_stages(gen, form, cfg, net, loss_fn, W, MU, info, history, t0, progress)
     sol = snapshot()
     with torch.no_grad():
         r, sig = loss_fn.rows(net, W, MU)
     sol.metrics.update({"train_residual_max": float(r.abs().max()), "train_residual_mean": float(r.abs().mean()),
                               "n_train": int(n), "parameters": sum(p.numel() for p in net.parameters())})
+    sol.stats["training_seconds"] = time.perf_counter() - t0
+    if cfg["validation"]["enabled"]:
+        validate(sol, cfg["validation"], progress)
     sol.stats["seconds"] = time.perf_counter() - t0
     if out is not None:
         sol.save(out)
     return sol
+
+
+def validate(sol: PINNSolution, vcfg: dict, progress=None) -> None:
+    """Measure the trained network against orbit collocation on the error-map grid and store the
+    map and its summary in ``sol.metrics`` (``error_map``, ``validation``)."""
+    t = time.perf_counter()
+    a = sol.arrays
+    try:
+        emap = error_map(sol, float(a["radius"]), a["mu_lo"], a["mu_hi"], vcfg["n_radius"], vcfg["n_mu"])
+    except InputError as exc:         # e.g. an exosystem without circular orbits: no reference
+        sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
+        return
+    node = np.array([[np.nan if v is None else v for v in row] for row in emap["worst"]], dtype=float)
+    have = np.isfinite(node)
+    within = have & (node <= vcfg["tol"])
+    sol.metrics["error_map"] = emap
+    sol.metrics["validation"] = {
+        "status": "ok" if have.any() and within.sum() >= vcfg["min_share"] * have.sum() else "above tolerance",
+        "tol": vcfg["tol"], "nodes": int(node.size), "nodes_with_reference": int(have.sum()),
+        "nodes_within_tol": int(within.sum()), "worst_by_name": emap["worst_by_name"],
+        "seconds": time.perf_counter() - t}
+    if progress is not None:
+        progress({"phase": "validation", **{k: v for k, v in sol.metrics["validation"].items() if k != "worst_by_name"}})
+
+
+def _rms_rows(net, loss_fn, W, MU) -> float:
+    with torch.no_grad():
+        r, _ = loss_fn.weighted_rows(net, W, MU)
+    return float(r.pow(2).mean().sqrt())
+
+
+def _correction_stages(gen, form, cfg, net, loss_fn, W, MU, info, history, t0, progress) -> RegulatorNet:
+    """Multi-stage training (after Wang and Lai, J. Comput. Phys. 2024): each stage adds a small
+    network, its output scaled to what the previous stages left (their residual relative to the
+    untrained network's) and its first layer's weights multiplied by ``optim.stage_frequency``
+    (the remainder is less smooth than the solution), trained by Levenberg-Marquardt on fresh
+    points with the earlier stages frozen, then merged into one network."""
+    o, nw = cfg["optim"], cfg["network"]
+    torch.manual_seed(o["seed"] + 1)
+    untrained = build_network(gen, form, cfg, info["radius"])
+    rms0 = max(_rms_rows(untrained, loss_fn, W, MU), 1e-300)
+    hidden = list(nw["stage_hidden"] or nw["hidden"])
+    dt = DTYPES[o["dtype"]]
+    for stage in range(1, o["stages"] + 1):
+        if cfg["sampling"]["kind"] == "sobol":
+            w_np, mu_np, _, _ = random_set(gen, form, info["radius"], int(o["stage_points"]), o["seed"] + 1000 * stage,
+                                         float(cfg["sampling"]["margin"]))
+            Ws, MUs = torch.as_tensor(w_np, dtype=dt), torch.as_tensor(mu_np, dtype=dt)
+        else:
+            Ws, MUs = W, MU
+        ratio = _rms_rows(net, loss_fn, Ws, MUs) / rms0
+        torch.manual_seed(o["seed"] + 100 + stage)
+        corr = RegulatorNet(net.layers[0].in_features, net.layers[-1].out_features, hidden,
+                            in_shift=net.in_shift, in_scale=net.in_scale,
+                            out_offset=torch.zeros_like(net.out_offset), out_scale=net.out_scale * ratio,
+                            dtype=dt)
+        with torch.no_grad():   # start next to the previous stages: a small output layer
+            corr.layers[0].weight.mul_(float(o["stage_frequency"]))
+            corr.layers[-1].weight.mul_(1e-3)
+            corr.layers[-1].bias.zero_()
+        staged = StagedNet(net, corr)
+        _levenberg_marquardt(staged, loss_fn, Ws, MUs, o["stage_lm_iterations"], history, t0, progress,
+                             phase=f"stage{stage + 1}")
+        history[-1]["output_scale_ratio"] = ratio
+        net = merge_stages(net, corr)
+    return net
 
 
 def _lbfgs(net, loss_fn, W, MU, o, history, t0, progress):
@@ -305,18 +318,17 @@ def _lbfgs(net, loss_fn, W, MU, o, history, t0, progress):
         progress(history[-1])
 
 
-def _levenberg_marquardt(net, loss_fn, W, MU, o, history, t0, progress):
-    """Levenberg-Marquardt on the weighted residual rows at a fixed subset (squared loss,
-    input-bound penalty left out). Per-point Jacobians by vmap(jacrev); the damped normal
+def _levenberg_marquardt(net, loss_fn, Wb, MUb, iterations, history, t0, progress, phase="lm"):
+    """Levenberg-Marquardt on the weighted residual rows at the points (Wb, MUb) (squared loss,
+    input-bound penalty left out), over the trainable parameters of ``net`` (frozen ones, such
+    as earlier stages, stay). Per-point Jacobians by vmap(jacrev); the damped normal
     equations (J^T J + lam diag(J^T J)) dp = -J^T r are solved by Cholesky. For small
     networks only: the normal matrix is parameters x parameters."""
-    n = len(W)
-    m = min(n, o["lbfgs_batch"])
-    idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 11))[:m]
-    Wb, MUb = W[idx], MU[idx]
-    names = [k for k, _ in net.named_parameters()]
-    shapes = [p.shape for _, p in net.named_parameters()]
-    sizes = [p.numel() for _, p in net.named_parameters()]
+    m = len(Wb)
+    trainable = [(k, p) for k, p in net.named_parameters() if p.requires_grad]
+    names = [k for k, _ in trainable]
+    shapes = [p.shape for _, p in trainable]
+    sizes = [p.numel() for _, p in trainable]
     buffers = dict(net.named_buffers())
 
     def unflat(theta):
@@ -341,12 +353,12 @@ def _levenberg_marquardt(net, loss_fn, W, MU, o, history, t0, progress):
         return torch.func.vmap(point_rows, in_dims=(None, 0, 0))(theta, Wb, MUb).reshape(-1)
 
     jac = torch.func.vmap(torch.func.jacrev(point_rows), in_dims=(None, 0, 0))
-    theta = torch.cat([p.detach().reshape(-1) for p in net.parameters()])
+    theta = torch.cat([p.detach().reshape(-1) for _, p in trainable])
     with torch.no_grad():
         r = residual(theta)
     cost = float(r @ r) / m
     before, lam, its, reason = cost, 1e-3, 0, "max_iter reached"
-    for its in range(1, o["lm_iterations"] + 1):
+    for its in range(1, iterations + 1):
         with torch.no_grad():
             J = jac(theta, Wb, MUb).reshape(len(r), -1)
             A = J.T @ J
@@ -372,9 +384,9 @@ def _levenberg_marquardt(net, loss_fn, W, MU, o, history, t0, progress):
             reason = "relative decrease below 1e-12"
             break
     with torch.no_grad():
-        for p, v in zip(net.parameters(), torch.split(theta, sizes)):
+        for (_, p), v in zip(trainable, torch.split(theta, sizes)):
             p.copy_(v.view(p.shape))
-    history.append({"epoch": len(history) + 1, "phase": "lm", "loss": cost, "loss_before": before,
+    history.append({"epoch": len(history) + 1, "phase": phase, "loss": cost, "points": m, "loss_before": before,
                     "iterations": its, "stop": reason, "damping": lam, "seconds": time.perf_counter() - t0})
     if progress is not None:
         progress(history[-1])

@@ -1,0 +1,143 @@
+"""The PINN Solution: a trained network, the region it was trained for, and its measured error.
+
+Loading a trained PINN (eval, compare, export, grid) needs this module only, not the trainer.
+``solution.json`` carries, besides the training config, an *error map* (``metrics.error_map``,
+see :mod:`regsym.accuracy`): the worst error of every state and input measured against orbit
+collocation on a grid of (r, mu) at the end of training. :meth:`PINNSolution.error_estimate`
+reads it, and :meth:`PINNSolution.valid` is true only where the estimate is within the
+tolerance asked for (``tol``), never where the error is known to be large or is unknown.
+"""
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import torch
+
+from ..accuracy import check_error_map, estimate
+from ..errors import InputError
+from ..solution import Solution, register
+from .config import to_toml
+from .network import RegulatorNet, lie_jet
+
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
+DEFAULT_TOL = 1e-4
+
+
+@register("pinn")
+class PINNSolution(Solution):
+    required_arrays = ("radius", "mu_lo", "mu_hi")
+    net: RegulatorNet | None = None
+    _tol: float | None = None
+
+    def network(self) -> RegulatorNet:
+        if self.net is None:
+            cfg = self.config
+            net = build_network_from_arrays(self, cfg)
+            self.net = net
+        return self.net
+
+    def jet(self, w, mu):
+        net = self.network()
+        dt = next(net.parameters()).dtype
+        W, MU = torch.as_tensor(w, dtype=dt), torch.as_tensor(mu, dtype=dt)
+        with torch.no_grad():
+            out = lie_jet(net, W, MU, self.gen.torch.exo_jet)
+        return tuple(o.to(torch.float64).numpy() for o in out)
+
+    def in_domain(self, w, mu):
+        """[N] bool: inside the (w, mu) region the network was trained for."""
+        r = np.hypot(w[:, 0], w[:, 1])
+        lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
+        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & np.all((mu >= lo - 1e-12) & (mu <= hi + 1e-12), axis=1)
+
+    @property
+    def tol(self) -> float:
+        """The tolerance on the estimated error (set by eval --tol; default: the validation's)."""
+        if self._tol is not None:
+            return self._tol
+        return float(self.metrics.get("validation", {}).get("tol", DEFAULT_TOL))
+
+    @tol.setter
+    def tol(self, value: float) -> None:
+        self._tol = float(value)
+
+    @property
+    def error_map(self) -> dict | None:
+        return self.metrics.get("error_map")
+
+    def error_estimate(self, w, mu):
+        """[N] estimated max error over states and inputs (nan: unknown), or None without a map."""
+        emap = self.error_map
+        if emap is None:
+            return None
+        return estimate(emap, np.atleast_2d(w), np.atleast_2d(mu))
+
+    def valid(self, w, mu):
+        ok = self.in_domain(w, mu)
+        est = self.error_estimate(w, mu)
+        if est is not None:
+            ok &= np.isfinite(est) & (est <= self.tol)
+        return ok
+
+    def invalid_reason(self, w, mu) -> list[str]:
+        """Why each point is not valid ('' where it is)."""
+        w, mu = np.atleast_2d(w), np.atleast_2d(mu)
+        dom = self.in_domain(w, mu)
+        est = self.error_estimate(w, mu)
+        out = []
+        for i in range(len(w)):
+            if not dom[i]:
+                out.append(f"outside the trained region ({self.describe_validity()})")
+            elif est is not None and not np.isfinite(est[i]):
+                out.append("error unknown here: no reference steady state at a neighbouring node of the error map "
+                           "(no steady state, or orbit collocation did not converge)")
+            elif est is not None and est[i] > self.tol:
+                out.append(f"estimated error {est[i]:.2e} above the tolerance {self.tol:g}")
+            else:
+                out.append("")
+        return out
+
+    def check_arrays(self, where) -> None:
+        super().check_arrays(where)
+        if self.error_map is not None:
+            check_error_map(self.error_map, where)
+
+    def describe_validity(self):
+        return (f"|w| <= {float(self.arrays['radius']):g}, mu in [{self.arrays['mu_lo'].tolist()}, "
+                f"{self.arrays['mu_hi'].tolist()}]")
+
+    def extra_files(self) -> dict:
+        files = {"config.toml": to_toml(self.config["train"]).encode()}
+        hist = self.stats.get("history", [])
+        files["history.jsonl"] = "".join(json.dumps(h) + "\n" for h in hist).encode()
+        extra = getattr(self, "checkpoint_state", None)
+        if extra is not None:
+            buf = io.BytesIO()
+            torch.save(extra, buf)
+            files["checkpoint.pt"] = buf.getvalue()
+        return files
+
+
+def build_network_from_arrays(sol: PINNSolution, cfg: dict) -> RegulatorNet:
+    state = {k[len("net."):]: torch.as_tensor(v) for k, v in sol.arrays.items() if k.startswith("net.")}
+    # widths from the stored weights: a multi-stage network's merged layers are wider than configured
+    n_layers = len([k for k in state if k.startswith("layers.") and k.endswith(".weight")])
+    try:
+        hidden = [int(state[f"layers.{k}.weight"].shape[0]) for k in range(n_layers - 1)]
+    except KeyError as exc:
+        raise InputError(sol.gen.folder, "weights", f"lack layer {exc}") from None
+    n_in = len(sol.gen.meta["exo_states"]) + len(sol.gen.meta["exo_params"])
+    n_out = len(sol.gen.formulation(sol.formulation)["sigma"])
+    dt = DTYPES[cfg["train"]["optim"]["dtype"]]
+    skip = state.get("skip.weight")
+    net = RegulatorNet(n_in, n_out, hidden, in_shift=state["in_shift"], in_scale=state["in_scale"],
+                       out_offset=state["out_offset"], out_scale=state["out_scale"], skip_init=skip, dtype=dt)
+    try:
+        net.load_state_dict({k: v.to(dt) for k, v in state.items()})
+    except RuntimeError as exc:
+        raise InputError(sol.gen.folder, "weights", f"do not fit the configured network ({exc})") from None
+    return net
+
+
