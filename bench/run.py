@@ -23,6 +23,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 
+# held-out helicopter orbits (r, Omega): between the training values, and (4, 1.5) next to the
+# singular band Omega^2 r -> g, where the main-rotor thrust vanishes
+HELD_OUT = [(1.0, 0.5), (2.25, 0.75), (5.0, 1.0), (6.0, 0.8), (3.0, 1.25), (4.0, 1.5), (5.5, 0.4), (3.75, 1.1),
+            (0.6, 1.4)]
+
+
 def timed(fn, repeats: int, warmup: int = 1):
     for _ in range(warmup):
         out = fn()
@@ -64,19 +70,24 @@ def main() -> int:
     sol, t = timed(lambda: solve_taylor(g, order=9, mu={"Omega": 0.5}), repeats=3)
     out["taylor_order9_Omega0.5"] = {**t, "residual_on_circles": sol.metrics["residual_on_circles"]["9"]}
 
-    # PINN: the quick config by default, the paper's with --full; then its grid
-    from regsym.compare import compare
+    # PINN: the default training (no config) unless --full (the paper's) or --quick; every state
+    # and input against orbit collocation on held-out orbits; then its grid
+    from regsym.accuracy import orbit_error
     from regsym.grid import load_grid_config, run_grid
     from regsym.pinn.config import load_config
     from regsym.pinn.train import train
 
-    cfg_name = "paper" if "--full" in sys.argv else "quick"
+    cfg_name = "paper" if "--full" in sys.argv else "quick" if "--quick" in sys.argv else "default"
     t0 = time.perf_counter()
-    pinn = train(g, load_config(ROOT / "configs" / f"{cfg_name}.toml"))
+    pinn = train(g, load_config(None if cfg_name == "default" else ROOT / "configs" / f"{cfg_name}.toml"))
     train_s = time.perf_counter() - t0
-    c = compare(pinn, solve_orbit(g, radius=2.25, mu={"Omega": 0.75}))
-    out["pinn_train"] = {"config": cfg_name, "seconds": train_s, "floor_s_paper": 600, "aim_s_paper": 180,
-                         "max_abs_error_vs_orbit_2.25_0.75": {k: v["max"] for k, v in c["error"].items()}}
+    orbits = [orbit_error(pinn, r, [om]) for r, om in HELD_OUT]
+    out["pinn_train"] = {"config": cfg_name, "seconds": train_s,
+                         "training_seconds": pinn.stats.get("training_seconds"),
+                         "floor_s": 600, "aim_s": 180, "metric": "|v - ref| / max(1, |ref|)",
+                         "validation": pinn.metrics.get("validation"),
+                         "held_out": [{k: e.get(k) for k in ("radius", "mu", "worst", "where", "error", "reason")}
+                                      for e in orbits]}
     t0 = time.perf_counter()
     grid = run_grid(g, pinn, load_grid_config(None))
     out["grid"] = {"seconds": time.perf_counter() - t0, "floor_s": 120, "aim_s": 15,
@@ -106,10 +117,11 @@ def summary_markdown(out: dict) -> str:
           for k, v in out.items() if k.startswith("orbit_")),
         ("disc R=6, Omega=1", f"{out['disc_R6_Omega1']['median_s']:.2f} s", "", ""),
         ("Taylor order 9", f"{out['taylor_order9_Omega0.5']['median_s']:.3f} s", "", ""),
-        (f"PINN training ({out['pinn_train']['config']})", f"{out['pinn_train']['seconds']:.0f} s",
-         "< 600 s (paper)", "< 180 s (paper)"),
-        ("PINN vs orbit (2.25, 0.75), max abs",
-         f"{max(out['pinn_train']['max_abs_error_vs_orbit_2.25_0.75'].values()):.1e}", "< 1e-3", "< 1e-6"),
+        (f"PINN training ({out['pinn_train']['config']}), with validation", f"{out['pinn_train']['seconds']:.0f} s",
+         "< 600 s", "< 180 s"),
+        *((f"PINN vs orbit ({e['radius']:g}, {e['mu'][0]:g}), worst state/input",
+           "no reference" if e["worst"] is None else f"{e['worst']:.1e} ({e['where']['name']})", "< 1e-4", "< 1e-6")
+          for e in out["pinn_train"]["held_out"]),
         ("grid median of mean abs e_z", f"{out['grid']['median']:.2e} m", "< 1e-2 m", "< 1e-5 m"),
         ("whole grid", f"{out['grid']['seconds']:.1f} s ({out['grid']['cells']} cells)", "< 120 s", "< 15 s"),
         ("C controller, one evaluation", f"{ev['c']['controller_one_sample_in_c']['median']:.1f} us", "< 50 us", "< 5 us"),
