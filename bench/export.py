@@ -45,7 +45,8 @@ def paper_size_solution():
     from regsym.pinn.train import train
 
     cfg = load_config(ROOT / "configs" / "paper.toml", **{"optim.epochs": 1, "sampling.n_samples": 500,
-                                                           "optim.lbfgs_iterations": 0})
+                                                           "optim.lbfgs_iterations": 0,
+                                                           "validation.enabled": False})
     return train(load_generated("helicopter"), cfg)
 
 

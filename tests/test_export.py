@@ -17,7 +17,10 @@ from regsym.solution import steady_state
 def pinn(gen):
     g = gen("helicopter")
     return train(g, load_config(None, **{"network.hidden": [16, 24], "sampling.n_samples": 300,
-                                         "optim.epochs": 2, "network.linear_skip": True}))
+                                         "optim.epochs": 2, "network.linear_skip": True,
+                                         # the earlier defaults: a short, inaccurate network (its error is what is compared)
+                                         "sampling.kind": "polar", "loss.kind": "norm", "optim.lm_iterations": 0,
+                                         "validation.enabled": False}))
 
 
 def _points(n, seed=0):
