@@ -1,5 +1,5 @@
-"""`make bench`: every DESIGN.md budget, measured on this machine
-(`--full`: train with configs/paper.toml instead of configs/quick.toml).
+"""`make bench`: every budget of docs/budgets.md, measured on this machine
+(the PINN with the default training; `--full`: configs/paper.toml, `--quick`: configs/quick.toml).
 
 Prints one JSON object and writes it to bench/results/<date>.json, with a Markdown
 summary beside it (<date>.md). Timings are medians of repeated runs after a warm-up,

@@ -73,8 +73,7 @@ def orbit_error(sol: Solution, radius: float, mu, n_phase: int = 96) -> dict:
     worst_name = max(names, key=lambda n: float(err[n].max()))
     k = int(np.argmax(err[worst_name]))
     entry.update(error={n: float(err[n].max()) for n in names}, worst=float(err[worst_name].max()),
-                 where={"name": worst_name, "w": w[k].tolist()},
-                 feasible=bool(np.all(np.isfinite([ref[n] for n in names]))))
+                 where={"name": worst_name, "w": w[k].tolist()})
     return entry
 
 
@@ -85,9 +84,13 @@ def held_out_orbits(radius: float, mu_lo, mu_hi, n_radius: int = 6, n_mu: int = 
     return [(r, m) for m in _mu_grid(mu_lo, mu_hi, n_mu) for r in radii]
 
 
-def _mu_grid(mu_lo, mu_hi, n: int) -> list[np.ndarray]:
+def _mu_axes(mu_lo, mu_hi, n: int) -> list[np.ndarray]:
     lo, hi = np.atleast_1d(mu_lo).astype(float), np.atleast_1d(mu_hi).astype(float)
-    axes = [np.linspace(a, b, n) if b > a else np.array([a]) for a, b in zip(lo, hi)]
+    return [np.linspace(a, b, n) if b > a else np.array([a]) for a, b in zip(lo, hi)]
+
+
+def _mu_grid(mu_lo, mu_hi, n: int) -> list[np.ndarray]:
+    axes = _mu_axes(mu_lo, mu_hi, n)
     return [np.array(p) for p in itertools.product(*axes)] if axes else [np.zeros(0)]
 
 
@@ -119,20 +122,23 @@ def error_map(sol: Solution, radius: float, mu_lo, mu_hi, n_radius: int = 8, n_m
             if progress is not None:
                 progress(e)
     names = steady_state_names(sol)
-    lo, hi = np.atleast_1d(mu_lo).astype(float), np.atleast_1d(mu_hi).astype(float)
-    return {"radii": radii, "mu_axes": [np.linspace(a, b, n_mu).tolist() if b > a else [float(a)]
-                                        for a, b in zip(lo, hi)],
+    return {"radii": radii, "mu_axes": [a.tolist() for a in _mu_axes(mu_lo, mu_hi, n_mu)],
             "worst": [[None if not np.isfinite(v) else float(v) for v in row] for row in worst],
             "worst_name": worst_name, "safety": SAFETY, "n_phase": n_phase,
             "worst_by_name": summarize(entries, names)["worst"],
             "metric": "max over states and inputs of |v - ref| / max(1, |ref|), ref = orbit collocation"}
 
 
+def node_errors(emap: dict) -> np.ndarray:
+    """The map's node errors [radii, mu nodes] as floats, nan where a node has no reference."""
+    return np.array([[np.nan if v is None else float(v) for v in row] for row in emap["worst"]], dtype=float)
+
+
 def check_error_map(emap, where) -> None:
     """Refuse an error map whose shape does not match its axes (a hand-edited or truncated file)."""
     try:
         shape = (len(emap["radii"]), int(np.prod([len(a) for a in emap["mu_axes"]])))
-        vals = np.array([[np.nan if v is None else float(v) for v in row] for row in emap["worst"]])
+        vals = node_errors(emap)
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(where, "error_map", f"malformed ({exc})") from None
     if vals.shape != shape or np.any(vals[np.isfinite(vals)] < 0) or not np.all(np.diff(emap["radii"]) > 0):
@@ -145,8 +151,7 @@ def estimate(emap: dict, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
     r = np.hypot(w[:, 0], w[:, 1])
     radii = np.asarray(emap["radii"], dtype=float)
     axes = [np.asarray(a, dtype=float) for a in emap["mu_axes"]]
-    vals = np.array([[np.nan if v is None else float(v) for v in row] for row in emap["worst"]])
-    vals = vals.reshape([len(radii)] + [len(a) for a in axes])
+    vals = node_errors(emap).reshape([len(radii)] + [len(a) for a in axes])
     coords = [r] + [mu[:, k] for k in range(len(axes))]
     grids = [radii] + axes
     corner_idx = []

@@ -107,7 +107,7 @@ def cmd_eval(args) -> int:
     nw = len(meta["exo_states"])
     ss = steady_state(sol, pts[:, :nw], pts[:, nw:])
     reasons = sol.invalid_reason(pts[:, :nw], pts[:, nw:])
-    est = sol.error_estimate(pts[:, :nw], pts[:, nw:]) if hasattr(sol, "error_estimate") else None
+    est = sol.error_estimate(pts[:, :nw], pts[:, nw:])
     points = []
     for i in range(len(pts)):
         p = {n: float(pts[i, k]) for k, n in enumerate(names)}
@@ -199,7 +199,7 @@ def _write_results(out: Path, files: dict) -> None:
 
 
 def _one_thread():
-    """Simulation batches are small: one thread is steadier on a shared machine (DESIGN.md)."""
+    """Simulation batches are small: one thread is steadier on a shared machine (docs/budgets.md)."""
     import torch
 
     torch.set_num_threads(1)

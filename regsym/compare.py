@@ -74,7 +74,7 @@ def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=N
         e = orbit_error(sol, r, m)
         if e["error"] is not None:
             w = np.array([e["where"]["w"]])
-            est = sol.error_estimate(w, np.atleast_2d(m)) if hasattr(sol, "error_estimate") else None
+            est = sol.error_estimate(w, np.atleast_2d(m))
             e["estimate"] = None if est is None or not np.isfinite(est[0]) else float(est[0])
         entries.append(e)
         if progress is not None:

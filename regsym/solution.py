@@ -76,6 +76,11 @@ class Solution(abc.ABC):
         may be stricter, e.g. a PINN's measured error above its tolerance)."""
         return self.valid(w, mu)
 
+    def error_estimate(self, w: np.ndarray, mu: np.ndarray) -> np.ndarray | None:
+        """[N] estimated max error over states and inputs (nan: unknown), or None where the
+        Solution carries no measured error (a baseline's accuracy is its solver tolerance)."""
+        return None
+
     def invalid_reason(self, w: np.ndarray, mu: np.ndarray) -> list[str]:
         """Per point, why it is not valid ('' where it is)."""
         ok = self.valid(np.atleast_2d(w), np.atleast_2d(mu))

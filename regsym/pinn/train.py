@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..accuracy import error_map
+from ..accuracy import error_map, node_errors
 from ..baseline.common import check_square
 from ..errors import InputError, NumericalError
 from ..generated import Generated
@@ -229,7 +229,7 @@ def validate(sol: PINNSolution, vcfg: dict, progress=None) -> None:
     except InputError as exc:         # e.g. an exosystem without circular orbits: no reference
         sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
         return
-    node = np.array([[np.nan if v is None else v for v in row] for row in emap["worst"]], dtype=float)
+    node = node_errors(emap)
     have = np.isfinite(node)
     within = have & (node <= vcfg["tol"])
     sol.metrics["error_map"] = emap
