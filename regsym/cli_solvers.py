@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 from pathlib import Path
 
@@ -67,28 +68,71 @@ def cmd_baseline(args) -> int:
 
 
 def read_points(path: Path, names: list[str]):
+    """Points [N, len(names)] from a CSV with a header naming exactly ``names`` (any order).
+    InputError naming the file and line for a binary file, a missing, unknown or repeated column,
+    a row with too many or too few values, or a value that is not a finite number."""
+    import math
+
     import numpy as np
 
     if not path.is_file():
         raise InputError(path, "file", "no such points file")
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        header = reader.fieldnames or []
+    data = path.read_bytes()
+    nul = data.find(bytes(1))
+    if nul >= 0:
+        raise InputError(path, "file", f"is binary (a NUL byte at offset {nul}), not a CSV of points")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(path, "file", f"is not UTF-8 text (byte {exc.start}): not a CSV of points") from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = [h.strip() for h in next(reader, [])]
+        dup = sorted({h for h in header if header.count(h) > 1})
+        if dup:
+            raise InputError(path, "header", f"column(s) {', '.join(dup)} given more than once")
         missing = [n for n in names if n not in header]
         if missing:
             raise InputError(path, "header", f"lacks column(s) {', '.join(missing)} (need {','.join(names)})")
         extra = [h for h in header if h not in names]
         if extra:
             raise InputError(path, "header", f"unknown column(s) {', '.join(extra)} (need {','.join(names)})")
+        col = [header.index(n) for n in names]
         rows = []
-        for i, row in enumerate(reader, start=2):
-            try:
-                rows.append([float(row[n]) for n in names])
-            except (TypeError, ValueError):
-                raise InputError(path, f"line {i}", f"not a number in {row}") from None
+        for row in reader:
+            i = reader.line_num
+            if not row or all(not v.strip() for v in row):
+                continue
+            if len(row) != len(header):
+                raise InputError(path, f"line {i}", f"has {len(row)} value(s), the header has {len(header)} columns")
+            vals = []
+            for n, k in zip(names, col):
+                try:
+                    v = float(row[k])
+                except ValueError:
+                    raise InputError(path, f"line {i}", f"{n}: {row[k]!r} is not a number") from None
+                if not math.isfinite(v):
+                    raise InputError(path, f"line {i}", f"{n}: {row[k]!r} is not finite")
+                vals.append(v)
+            rows.append(vals)
+    except csv.Error as exc:
+        raise InputError(path, f"line {reader.line_num}", f"not valid CSV ({exc})") from None
     if not rows:
         raise InputError(path, "rows", "no points")
     return np.array(rows)
+
+
+def _json_safe(x):
+    """x with every non-finite float as None: the output is strict JSON (no NaN, no Infinity)."""
+    import math
+
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
 
 
 def cmd_eval(args) -> int:
@@ -125,24 +169,38 @@ def cmd_eval(args) -> int:
     out = {"model": sol.gen.name, "kind": sol.kind, "points": points}
     if est is not None:
         out["tol"] = sol.tol
+    out = _json_safe(out)
     if args.json:
-        print(json.dumps(out))
+        print(json.dumps(out, allow_nan=False))
     else:
         for p in points:
             print(p)
     return 0
 
 
+def _saved_epochs(folder: Path):
+    """(bytes of solution.json, epochs in its history) of a training folder, or (None, 0)."""
+    try:
+        data = (folder / "solution.json").read_bytes()
+        return data, len(json.loads(data).get("stats", {}).get("history", []))
+    except (OSError, ValueError, AttributeError):
+        return None, 0
+
+
 def cmd_train(args) -> int:
     import sys
 
     from .generated import load_generated
-    from .pinn.config import load_config
+    from .pinn.config import check_against_model, load_config
+    from .pinn.health import divergence
     from .pinn.train import train
 
     cfg = load_config(args.config, **{"optim.epochs": args.epochs, "optim.seed": args.seed,
                                       "validation.tol": args.tol})
     gen = load_generated(args.model)
+    check_against_model(cfg, gen, args.config or "defaults")
+    out = Path(args.out)
+    before, _ = _saved_epochs(out)
     try:
         from tqdm import tqdm
         bar = tqdm(total=cfg["optim"]["epochs"], desc="train", file=sys.stderr)
@@ -157,15 +215,30 @@ def cmd_train(args) -> int:
             print(json.dumps(h), file=sys.stderr, flush=True)
 
     try:
-        sol = train(gen, cfg, out=Path(args.out), resume=Path(args.resume) if args.resume else None,
+        sol = train(gen, cfg, out=out, resume=Path(args.resume) if args.resume else None,
                     progress=progress)
     except KeyboardInterrupt:
-        print(f"\ninterrupted: the last completed epoch is saved in {args.out} (continue with --resume {args.out})",
-              file=sys.stderr)
+        if bar is not None:
+            bar.close()
+            bar = None
+        after, epochs = _saved_epochs(out)
+        if after is None or after == before:   # no epoch ended in this run: nothing was written
+            state = "it is as it was" if before is not None else "nothing was written there"
+            print(f"\ninterrupted before the first epoch ended: nothing was saved in {args.out} ({state})",
+                  file=sys.stderr)
+        else:
+            print(f"\ninterrupted: the last completed epoch ({epochs}) is saved in {args.out} "
+                  f"(continue with --resume {args.out})", file=sys.stderr)
         return 130
     finally:
         if bar is not None:
             bar.close()
+    why = divergence(sol)
+    if why is not None:   # marked in the folder: loading it is refused, so it is never used by mistake
+        sol.metrics["diverged"] = why
+        sol.save(out)
+        raise NumericalError(f"the training diverged: {why}; lower optim.lr_init (it is {cfg['optim']['lr_init']:g}). "
+                             f"{args.out} holds the diverged network, marked as such: eval and --resume refuse it")
     summary = {k: v for k, v in sol.metrics.items() if k != "error_map"}
     print(json.dumps({"out": args.out, "seconds": round(sol.stats["seconds"], 2), **summary}))
     v = sol.metrics.get("validation", {})

@@ -236,6 +236,9 @@ def load_solution(folder: str | Path) -> Solution:
     sol = cls(gen=gen, formulation=meta["formulation"], arrays=arrays, config=meta.get("config", {}),
               metrics=meta.get("metrics", {}), stats=meta.get("stats", {}))
     sol.check_arrays(meta_path)
+    if sol.metrics.get("diverged"):
+        raise InputError(meta_path, "metrics.diverged", f"the training that wrote this Solution diverged "
+                                                        f"({sol.metrics['diverged']}): train again")
     if "integrity" not in meta:
         _check_legacy_residual(sol, meta_path)
     return sol

@@ -23,7 +23,14 @@ def export_files(sol: Solution, fmt: str, K: np.ndarray | None = None) -> dict[s
     if fmt not in FORMATS:
         raise InputError("--format", fmt, f"choose one of {', '.join(FORMATS)}")
     require_pinn(sol)
+    for name, a in sol.arrays.items():   # C with nan/inf literals does not compile; nothing else works either
+        a = np.asarray(a)
+        if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
+            raise InputError("export", f"arrays: {name}", f"holds {int(a.size - np.isfinite(a).sum())} non-finite "
+                                                         "value(s): a Solution with NaN or inf weights is not exported")
     K = lqr_gain(sol.gen).K if K is None else np.asarray(K, dtype=float)
+    if not np.all(np.isfinite(K)):
+        raise InputError("export", "gain", "the feedback gain K holds non-finite values")
     meta = sol.gen.meta
     info = {"model": sol.gen.name, "formulation": sol.formulation, "format": fmt,
             "generated_code_sha256": sol.gen.code_hash, "gain": K.tolist(),

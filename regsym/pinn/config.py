@@ -7,6 +7,7 @@ Levenberg-Marquardt iterations, then the error map); the paper's setting is
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 
 from ..errors import InputError
@@ -68,36 +69,111 @@ def load_config(path: str | Path | None = None, **overrides) -> dict:
     return cfg
 
 
+MAX_SAMPLES = 10_000_000    # the most training points a config may ask for
+
+
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
 def validate(cfg: dict, where: str) -> None:
+    """Every key's type and range; InputError naming ``where`` and the key. What needs the
+    model (mu_values within its declared ranges) is :func:`check_against_model`."""
+    def bad(key, problem):
+        raise InputError(where, key, problem)
+
+    def finite(section, key, *, lo=0.0, strict=True, optional=False):
+        x = cfg[section][key]
+        if x is None and optional:
+            return
+        ok = _number(x) and math.isfinite(x) and (x > lo if strict else x >= lo)
+        if not ok:
+            bad(f"{section}.{key}", f"must be a finite number {'>' if strict else '>='} {lo:g}"
+                                    f"{' (or left out)' if optional else ''}, got {x!r}")
+
+    def flag(section, key):
+        if not isinstance(cfg[section][key], bool):
+            bad(f"{section}.{key}", f"must be true or false, got {cfg[section][key]!r}")
+
+    def widths(section, key, optional=False):
+        h = cfg[section][key]
+        if h is None and optional:
+            return
+        if not (isinstance(h, list) and h and all(_int(k) and k > 0 for k in h)):
+            bad(f"{section}.{key}", f"must be a list of positive layer widths, got {h!r}")
+
     for (section, key), choices in _CHOICES.items():
-        if cfg[section][key] not in choices:
-            raise InputError(where, f"{section}.{key}", f"{cfg[section][key]!r} is not one of {', '.join(choices)}")
+        if not isinstance(cfg[section][key], str) or cfg[section][key] not in choices:
+            bad(f"{section}.{key}", f"{cfg[section][key]!r} is not one of {', '.join(choices)}")
     o = cfg["optim"]
     nonneg = ("seed", "lbfgs_iterations", "lm_iterations", "stages")
     for key in ("epochs", "batch_size", "seed", "threads", "lbfgs_iterations", "lbfgs_batch", "lm_iterations",
                 "stages", "stage_lm_iterations", "stage_points"):
-        if not isinstance(o[key], int) or isinstance(o[key], bool) or o[key] < (0 if key in nonneg else 1):
-            raise InputError(where, f"optim.{key}", f"must be a {'non-negative' if key in nonneg else 'positive'} integer, got {o[key]!r}")
-    if not (0 < o["lr_final"] <= o["lr_init"]):
-        raise InputError(where, "optim.lr_final", "need 0 < lr_final <= lr_init")
-    h = cfg["network"]["hidden"]
-    if not (isinstance(h, list) and h and all(isinstance(k, int) and k > 0 for k in h)):
-        raise InputError(where, "network.hidden", "must be a list of positive layer widths")
+        if not _int(o[key]) or o[key] < (0 if key in nonneg else 1):
+            bad(f"optim.{key}", f"must be a {'non-negative' if key in nonneg else 'positive'} integer, got {o[key]!r}")
+    finite("optim", "lr_init")
+    finite("optim", "lr_final")
+    if not o["lr_final"] <= o["lr_init"]:
+        bad("optim.lr_final", f"need 0 < lr_final <= lr_init, got lr_final = {o['lr_final']!r}, "
+                              f"lr_init = {o['lr_init']!r}")
+    finite("optim", "stage_frequency")
+    widths("network", "hidden")
+    widths("network", "stage_hidden", optional=True)
+    flag("network", "linear_skip")
+    sc = cfg["sampling"]
+    if not _int(sc["n_samples"]) or not 1 <= sc["n_samples"] <= MAX_SAMPLES:
+        bad("sampling.n_samples", f"must be an integer between 1 and {MAX_SAMPLES:.0e}, got {sc['n_samples']!r}")
+    finite("sampling", "radius_step")
+    finite("sampling", "radius", optional=True)
+    finite("sampling", "margin", strict=False)
+    flag("sampling", "resample")
+    mus = sc["mu_values"]
+    if mus is not None:
+        entries = mus if isinstance(mus, list) else None
+        if not entries or not all(
+                (_number(m) and math.isfinite(m)) or
+                (isinstance(m, list) and all(_number(v) and math.isfinite(v) for v in m)) for m in entries):
+            bad("sampling.mu_values", f"must be a non-empty list of finite numbers (one parameter) or of lists "
+                                      f"of them (one value per exosystem parameter), got {mus!r}")
+    finite("loss", "lambda_bc", strict=False)
+    if "lie_weight" in cfg["loss"]:
+        finite("loss", "lie_weight", strict=False)
     rw = cfg["loss"]["row_weights"]
-    if rw is not None and not (isinstance(rw, list) and rw and all(isinstance(v, (int, float)) and v > 0 for v in rw)):
-        raise InputError(where, "loss.row_weights", "must be a list of positive numbers, one per row")
+    if rw is not None and not (isinstance(rw, list) and rw and all(_number(v) and math.isfinite(v) and v > 0
+                                                                   for v in rw)):
+        bad("loss.row_weights", f"must be a list of positive finite numbers, one per row, got {rw!r}")
     v = cfg["validation"]
     for key in ("n_radius", "n_mu"):
-        if not isinstance(v[key], int) or isinstance(v[key], bool) or v[key] < 1:
-            raise InputError(where, f"validation.{key}", f"must be a positive integer, got {v[key]!r}")
-    if not isinstance(v["enabled"], bool):
-        raise InputError(where, "validation.enabled", f"must be true or false, got {v['enabled']!r}")
-    for key, lo, hi in (("tol", 0.0, float("inf")), ("min_share", 0.0, 1.0)):
-        x = v[key]
-        if not isinstance(x, (int, float)) or isinstance(x, bool) or not (lo < x <= hi) or x != x:
-            raise InputError(where, f"validation.{key}", f"must be a number in ({lo:g}, {hi:g}], got {x!r}")
-    if not cfg["sampling"]["n_samples"] > 0:
-        raise InputError(where, "sampling.n_samples", "must be positive")
+        if not _int(v[key]) or v[key] < 1:
+            bad(f"validation.{key}", f"must be a positive integer, got {v[key]!r}")
+    flag("validation", "enabled")
+    finite("validation", "tol")
+    x = v["min_share"]
+    if not (_number(x) and 0 < x <= 1):
+        bad("validation.min_share", f"must be a number in (0, 1], got {x!r}")
+
+
+def check_against_model(cfg: dict, gen, where: str) -> None:
+    """What validate() cannot know: mu_values must have one value per exosystem parameter of the
+    model, each within the range the model declares (the network's domain is that range)."""
+    names = gen.meta["exo_params"]
+    mus = cfg["sampling"]["mu_values"]
+    if mus is None:
+        return
+    for m in mus:
+        vals = m if isinstance(m, list) else [m]
+        if len(vals) != len(names):
+            raise InputError(where, "sampling.mu_values", f"{m!r} has {len(vals)} value(s); {gen.name} has "
+                                                          f"{len(names)} exosystem parameter(s) ({', '.join(names)})")
+        for n, x in zip(names, vals):
+            lo, hi = gen.meta["exo_param_ranges"][n]
+            if not lo - 1e-12 * max(1.0, abs(lo)) <= x <= hi + 1e-12 * max(1.0, abs(hi)):
+                raise InputError(where, "sampling.mu_values", f"{n} = {x:g} is outside the range [{lo:g}, {hi:g}] "
+                                                              f"that {gen.name} declares (exo_params)")
 
 
 def to_toml(cfg: dict) -> str:
