@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .baseline.orbit import fourier_coefficients, solve_orbit
-from .errors import NumericalError
+from .errors import InputError, NumericalError
 from .generated import Generated
 from .paper_pd import stabilizer_controller
 from .sim import LQR_Q, LQR_R, lqr_gain, simulate, solution_feedforward
@@ -27,11 +27,58 @@ GRID_DEFAULTS = {
 }
 
 
+MAX_AXIS = 10_000     # the most values on one grid axis
+
+
 def load_grid_config(path: str | Path | None) -> dict:
-    """The grid's defaults, overridden by a TOML file's sections w1, Omega, sim, lqr, stabilizer."""
+    """The grid's defaults, overridden by a TOML file's sections w1, Omega, sim, lqr, stabilizer;
+    every value's type and range checked (InputError naming the file and the key)."""
     if path is None:
         return copy.deepcopy(GRID_DEFAULTS)
-    return merge(GRID_DEFAULTS, read_toml(path, "grid config"), str(path))
+    cfg = merge(GRID_DEFAULTS, read_toml(path, "grid config"), str(path))
+    check_grid_config(cfg, str(path))
+    return cfg
+
+
+def check_grid_config(cfg: dict, where: str) -> None:
+    import math
+
+    from .paper_pd import STABILIZERS
+    from .sim import MAX_STEPS
+
+    def num(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+    def bad(key, problem):
+        raise InputError(where, key, problem)
+
+    for axis in ("w1", "Omega"):
+        a = cfg[axis]
+        for key in ("start", "stop", "step"):
+            if not num(a[key]):
+                bad(f"{axis}.{key}", f"must be a finite number, got {a[key]!r}")
+        if not a["step"] > 0:
+            bad(f"{axis}.step", f"must be positive, got {a['step']!r}")
+        if not a["stop"] >= a["start"]:
+            bad(f"{axis}.stop", f"{a['stop']!r} is below start {a['start']!r}: the axis is empty")
+        n = (a["stop"] - a["start"]) / a["step"] + 1
+        if n > MAX_AXIS:
+            bad(f"{axis}.step", f"gives {n:.3g} values; at most {MAX_AXIS} are allowed")
+    sim = cfg["sim"]
+    for key in ("T", "dt", "state_bound"):
+        if not (num(sim[key]) and sim[key] > 0):
+            bad(f"sim.{key}", f"must be a finite positive number, got {sim[key]!r}")
+    steps = round(sim["T"] / sim["dt"])
+    if not 1 <= steps <= MAX_STEPS:
+        bad("sim.dt", f"T / dt gives {sim['T'] / sim['dt']:.3g} steps; between 1 and {MAX_STEPS:.0e} are allowed")
+    for key in ("q", "r"):
+        v = cfg["lqr"][key]
+        vals = v if isinstance(v, list) else [v]
+        if not vals or not all(num(x) and x > 0 for x in vals):
+            bad(f"lqr.{key}", f"must be a positive finite number or a list of them, got {v!r}")
+    kind = cfg["stabilizer"]["kind"]
+    if not isinstance(kind, str) or kind not in STABILIZERS:
+        bad("stabilizer.kind", f"{kind!r} is not one of {', '.join(STABILIZERS)}")
 
 
 def _axis(spec) -> np.ndarray:
