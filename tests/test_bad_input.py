@@ -435,3 +435,369 @@ def test_sigint_during_a_run(delay, tmp_path):
     assert p.returncode in (130, -signal.SIGINT), err
     assert "interrupted" in err and "Traceback" not in err, err
     assert tree(tmp_path) == before
+
+
+# --- item 7: points files -----------------------------------------------------------------------------
+
+POINTS = {
+    "binary": (b"w1,w2,Omega\n\x00\x01\x02\x7fELF\n", "file: is binary"),
+    "not_utf8": (b"w1,w2,Omega\n\xff\xfe,0,0.75\n", "file: is not UTF-8 text"),
+    "extra_value": (b"w1,w2,Omega\n1,0,0.75,9\n", "line 2: has 4 value(s), the header has 3 columns"),
+    "missing_value": (b"w1,w2,Omega\n1,0.75\n", "line 2: has 2 value(s), the header has 3 columns"),
+    "duplicated_column": (b"w1,w2,Omega,w1\n1,0,0.75,2\n", "header: column(s) w1 given more than once"),
+    "nan": (b"w1,w2,Omega\n1,0,0.75\nnan,0,0.75\n", "line 3: w1: 'nan' is not finite"),
+    "inf": (b"w1,w2,Omega\n1,inf,0.75\n", "line 2: w2: 'inf' is not finite"),
+    "minus_infinity": (b"w1,w2,Omega\n1,0,-Infinity\n", "line 2: Omega: '-Infinity' is not finite"),
+    "not_a_number": (b"w1,w2,Omega\n1,zero,0.75\n", "line 2: w2: 'zero' is not a number"),
+    "unknown_column": (b"w1,w2,Omega,t\n1,0,0.75,0\n", "header: unknown column(s) t"),
+    "no_rows": (b"w1,w2,Omega\n\n", "rows: no points"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(POINTS))
+def test_bad_points_file_is_one_line_exit_2(case, sol, tmp_path, capsys):
+    data, needle = POINTS[case]
+    pts = tmp_path / "pts.csv"
+    pts.write_bytes(data)
+    err = refused(["eval", sol, "--points", pts, "--json"], capsys, needle=needle, watch=[tmp_path, sol])
+    assert str(pts) in err
+
+
+def test_eval_output_is_strict_json(sol, tmp_path, capsys):
+    """Valid, out-of-region and reordered-column points: the output parses as strict JSON."""
+    import json
+
+    pts = tmp_path / "pts.csv"
+    pts.write_text("Omega,w2,w1\n0.75,0,1\n0.75,0,40\n1.0,0,1\n")
+    rc, out, err = run(["eval", sol, "--points", pts, "--json"], capsys)
+    assert rc == 0, err
+
+    def no_constants(name):
+        raise AssertionError(f"{name} in the output")
+
+    got = json.loads(out, parse_constant=no_constants)
+    assert [p["valid"] for p in got["points"]] == [True, False, False]
+    assert got["points"][0]["w1"] == 1.0 and got["points"][1]["theta"] is None
+
+
+# --- item 5 (and 4): training and grid configs ---------------------------------------------------------
+
+TRAIN_CONFIGS = [
+    ("[optim]\nlr_init = inf", "optim.lr_init: must be a finite number > 0"),
+    ("[optim]\nlr_init = nan", "optim.lr_init: must be a finite number > 0"),
+    ('[optim]\nlr_init = "fast"', "optim.lr_init: must be a finite number > 0, got 'fast'"),
+    ("[optim]\nlr_init = 1e-3\nlr_final = 1e-2", "optim.lr_final: need 0 < lr_final <= lr_init"),
+    ("[optim]\nlr_final = -inf", "optim.lr_final: must be a finite number > 0"),
+    ("[optim]\nstage_frequency = 0", "optim.stage_frequency"),
+    ("[optim]\nepochs = 2.5", "optim.epochs: must be a positive integer"),
+    ('[sampling]\nn_samples = "many"', "sampling.n_samples: must be an integer between 1 and"),
+    ("[sampling]\nn_samples = 1e12", "sampling.n_samples"),
+    ("[sampling]\nradius_step = 0", "sampling.radius_step: must be a finite number > 0"),
+    ("[sampling]\nradius = -1", "sampling.radius: must be a finite number > 0"),
+    ("[sampling]\nradius = inf", "sampling.radius"),
+    ("[sampling]\nmargin = nan", "sampling.margin"),
+    ('[sampling]\nresample = "no"', "sampling.resample: must be true or false"),
+    ('[sampling]\nmu_values = "x"', "sampling.mu_values: must be a non-empty list"),
+    ("[sampling]\nmu_values = [[0.5], [nan]]", "sampling.mu_values: must be a non-empty list of finite"),
+    ("[sampling]\nmu_values = [[0.5], [5.0]]", "sampling.mu_values: Omega = 5 is outside the range [0.25, 1.5]"),
+    ("[sampling]\nmu_values = [0.1]", "sampling.mu_values: Omega = 0.1 is outside the range"),
+    ("[sampling]\nmu_values = [[0.5, 1.0]]", "has 2 value(s); pendulum has 1 exosystem parameter(s)"),
+    ('[loss]\nlambda_bc = "x"', "loss.lambda_bc: must be a finite number >= 0, got 'x'"),
+    ("[loss]\nlambda_bc = inf", "loss.lambda_bc"),
+    ("[loss]\nrow_weights = [1.0, inf, 1.0]", "loss.row_weights: must be a list of positive finite numbers"),
+    ('[network]\nlinear_skip = "yes"', "network.linear_skip: must be true or false, got 'yes'"),
+    ("[network]\nhidden = [8, 0]", "network.hidden: must be a list of positive layer widths"),
+    ('[network]\nstage_hidden = "wide"', "network.stage_hidden"),
+    ("[validation]\ntol = inf", "validation.tol: must be a finite number > 0"),
+    ("[validation]\nmin_share = 2", "validation.min_share: must be a number in (0, 1]"),
+]
+
+
+@pytest.mark.parametrize("body, needle", TRAIN_CONFIGS, ids=[b.replace("\n", " ") for b, _ in TRAIN_CONFIGS])
+def test_bad_training_config_is_refused_before_training(body, needle, tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(body + "\n")
+    err = refused(["train", "pendulum", "--config", cfg, "--out", tmp_path / "out"], capsys, needle=needle,
+                  watch=[tmp_path])
+    assert str(cfg) in err
+
+
+GRID_CONFIGS = [
+    ("[w1]\nstep = 0", "w1.step: must be positive"),
+    ("[Omega]\nstep = -0.1", "Omega.step: must be positive"),
+    ("[w1]\nstart = 2.0\nstop = 1.0", "w1.stop: 1.0 is below start 2.0: the axis is empty"),
+    ('[w1]\nstop = "six"', "w1.stop: must be a finite number"),
+    ("[Omega]\nstart = nan", "Omega.start: must be a finite number"),
+    ("[w1]\nstep = 1e-9", "w1.step: gives"),
+    ('[sim]\ndt = "fast"', "sim.dt: must be a finite positive number, got 'fast'"),
+    ("[sim]\nT = inf", "sim.T: must be a finite positive number"),
+    ("[sim]\nT = 1e9", "between 1 and 1e+06"),
+    ("[sim]\nstate_bound = 0", "sim.state_bound"),
+    ("[lqr]\nr = -1", "lqr.r: must be a positive finite number"),
+    ('[stabilizer]\nkind = "pid"', "stabilizer.kind: 'pid' is not one of"),
+]
+
+
+@pytest.mark.parametrize("body, needle", GRID_CONFIGS, ids=[b.replace("\n", " ") for b, _ in GRID_CONFIGS])
+def test_bad_grid_config_is_refused(body, needle, sol, tmp_path, capsys):
+    cfg = tmp_path / "g.toml"
+    cfg.write_text(body + "\n")
+    err = refused(["grid", sol, "--config", cfg, "--out", tmp_path / "out"], capsys, needle=needle,
+                  watch=[tmp_path, sol])
+    assert str(cfg) in err
+
+
+# --- items 3 and 4: a Solution's arrays against the model and its own metadata -----------------------
+
+def _resign(folder: Path) -> None:
+    """Record the folder's current files in solution.json's digests, as regsym's own save would: the
+    array checks must hold even where the digests agree (a writer's bug, not a damaged file)."""
+    import json
+
+    from regsym.solution import _meta_digest, _sha256
+
+    meta = json.loads((folder / "solution.json").read_text())
+    files = {n: _sha256((folder / n).read_bytes()) for n in meta["integrity"]["files"] if (folder / n).is_file()}
+    meta["integrity"] = {"files": files, "metadata": _meta_digest(meta)}
+    (folder / "solution.json").write_text(json.dumps(meta))
+
+
+def _edit_arrays(folder: Path, fn, *, resign=True) -> None:
+    import numpy as np
+
+    with np.load(folder / "arrays.npz") as d:
+        arrays = {k: d[k] for k in d.files}
+    fn(arrays)
+    np.savez(folder / "arrays.npz", **arrays)
+    if resign:
+        _resign(folder)
+
+
+def _edit_meta(folder: Path, fn, *, resign=True) -> None:
+    import json
+
+    meta = json.loads((folder / "solution.json").read_text())
+    fn(meta)
+    (folder / "solution.json").write_text(json.dumps(meta))
+    if resign:
+        _resign(folder)
+
+
+def _drop_digests(folder: Path) -> None:
+    _edit_meta(folder, lambda m: m.pop("integrity"), resign=False)
+
+
+@pytest.fixture(scope="module")
+def heli_taylor(tmp_path_factory):
+    """The helicopter's Taylor Solution at the same Omega, radius and order as ``sol``: same shapes."""
+    from regsym.baseline.taylor import solve_taylor
+    from regsym.generated import load_generated
+
+    folder = tmp_path_factory.mktemp("heli") / "taylor"
+    solve_taylor(load_generated("helicopter"), order=2, mu={"Omega": 0.75}, radius=1.5).save(folder)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def orbit_sol(tmp_path_factory):
+    from regsym.baseline.orbit import solve_orbit
+    from regsym.generated import load_generated
+
+    folder = tmp_path_factory.mktemp("orbit") / "orbit"
+    solve_orbit(load_generated("pendulum"), radius=1.0, mu={"Omega": 0.75}).save(folder)
+    return folder
+
+
+TINY = ('[network]\nhidden = [4]\n[sampling]\nkind = "polar"\nn_samples = 60\n'
+        "[optim]\nepochs = 1\nlm_iterations = 0\n[validation]\nenabled = false\n")
+
+
+@pytest.fixture(scope="module")
+def tiny_pinn(tmp_path_factory):
+    """A PINN of the pendulum trained for one epoch on 60 points (about a second), with checkpoint."""
+    from regsym.generated import load_generated
+    from regsym.pinn.config import load_config
+    from regsym.pinn.train import train
+
+    root = tmp_path_factory.mktemp("pinn")
+    (root / "tiny.toml").write_text(TINY)
+    folder = root / "pinn"
+    train(load_generated("pendulum"), load_config(root / "tiny.toml"), out=folder)
+    return folder
+
+
+def _swap_from(other):
+    def prep(d, fixtures):
+        shutil.copy(fixtures[other] / "arrays.npz", d / "arrays.npz")
+    return prep
+
+
+def _set(name, fn):
+    return lambda d, fx: _edit_arrays(d, lambda a: a.__setitem__(name, fn(a[name])))
+
+
+def _del(name):
+    return lambda d, fx: _edit_arrays(d, lambda a: a.pop(name))
+
+
+def _legacy_swap(other):
+    def prep(d, fixtures):
+        _drop_digests(d)
+        shutil.copy(fixtures[other] / "arrays.npz", d / "arrays.npz")
+    return prep
+
+
+def _nan_at(a, idx=(0,)):
+    import numpy as np
+
+    a = np.array(a, dtype=float)
+    a.flat[idx[0]] = np.nan
+    return a
+
+
+ARRAY_CASES = {
+    # (Solution, preparation, message)
+    "heli_arrays_in_pendulum": ("sol", _swap_from("heli"), "do not match solution.json (sha256 differs)"),
+    "orbit_arrays_in_taylor": ("sol", _swap_from("orbit"), "copied from another Solution"),
+    "heli_arrays_legacy_folder": ("sol", _legacy_swap("heli"), "does not solve pendulum's equations"),
+    "orbit_arrays_legacy_folder": ("sol", _legacy_swap("orbit"), "lacks array 'order'"),
+    "missing_array": ("sol", _del("sig_2"), "lacks array 'sig_2' (order 2)"),
+    "missing_required": ("orbit", _del("omega"), "lacks array 'omega'"),
+    "wrong_shape": ("sol", _set("sig_1", lambda a: a[:2]), "sig_1: shape (2, 2) does not fit pendulum"),
+    "orbit_wrong_rows": ("orbit", _set("nodes", lambda a: a[:2]), "nodes: shape (2, 65) does not fit pendulum"),
+    "int_coefficients": ("sol", _set("sig_1", lambda a: a.astype(int)), "sig_1: dtype int64 is not a float"),
+    "complex_coefficients": ("sol", _set("sig_1", lambda a: a.astype(complex)), "dtype complex128 is not a real"),
+    "string_array": ("orbit", _set("mu", lambda a: a.astype(str)), "mu: dtype <U"),
+    "nan_coefficient": ("sol", _set("sig_2", _nan_at), "sig_2: holds 1 non-finite value(s)"),
+    "inf_omega": ("orbit", _set("omega", lambda a: a * float("inf")), "omega: holds 1 non-finite"),
+    "nan_nodes": ("orbit", _set("nodes", _nan_at), "nodes: holds 1 non-finite"),
+    "extra_array": ("sol", lambda d, fx: _edit_arrays(d, lambda a: a.__setitem__("sig_9", a["sig_2"])),
+                    "sig_9: unexpected array"),
+    "order_mismatch": ("sol", _set("order", lambda a: a + 5), "order: 7 does not match the Solution's config order 2"),
+    "mu_mismatch": ("sol", _set("mu", lambda a: a + 0.25), "does not match the Solution's config mu"),
+    "omega_mismatch": ("orbit", _set("omega", lambda a: a * 2), "is not pendulum's exosystem frequency"),
+    "radius_mismatch": ("orbit", _set("radius", lambda a: a * 2), "radius: 2 does not match the Solution's config"),
+    "metadata_edited": ("sol", lambda d, fx: _edit_meta(d, lambda m: m["config"].update(radius=9.0), resign=False),
+                        "solution.json was modified since regsym wrote it"),
+    "metadata_not_object": ("sol", lambda d, fx: (d / "solution.json").write_text("[1, 2]"), "must be an object"),
+    "kind_not_string": ("sol", lambda d, fx: _edit_meta(d, lambda m: m.update(kind=["taylor"])), "kind: must be a string"),
+    "object_array": ("sol", lambda d, fx: _edit_arrays(d, lambda a: a.__setitem__("omega", __import__("numpy").array(
+        [print], dtype=object))), "Object arrays cannot be loaded"),
+    # a PINN's network against the model and its config
+    "pinn_nan_weight": ("pinn", _set("net.layers.0.weight", _nan_at), "net.layers.0.weight: holds 1 non-finite"),
+    "pinn_inf_scale": ("pinn", _set("net.out_scale", lambda a: a * float("inf")), "net.out_scale: holds 3 non-finite"),
+    "pinn_wrong_inputs": ("pinn", _set("net.layers.0.weight", lambda a: a[:, :2]), "shape (4, 2) does not fit"),
+    "pinn_wrong_outputs": ("pinn", _set("net.layers.1.weight", lambda a: a[:2]), "expected (3, 4)"),
+    "pinn_missing_bias": ("pinn", _del("net.layers.1.bias"), "lacks array 'net.layers.1.bias'"),
+    "pinn_missing_scaling": ("pinn", _del("net.in_shift"), "lacks array 'net.in_shift'"),
+    "pinn_float32": ("pinn", _set("net.layers.0.bias", lambda a: a.astype("float32")),
+                     "dtype float32 does not match the configured float64"),
+    "pinn_mu_outside_model": ("pinn", _set("mu_hi", lambda a: a * 10), "is not within pendulum's range of Omega"),
+    "pinn_no_dtype": ("pinn", lambda d, fx: _edit_meta(d, lambda m: m["config"]["train"]["optim"].pop("dtype")),
+                      "config.train.optim.dtype"),
+    "pinn_diverged_mark": ("pinn", lambda d, fx: _edit_meta(d, lambda m: m["metrics"].update(diverged="loss 1e17")),
+                           "metrics.diverged: the training that wrote this Solution diverged"),
+    "checkpoint_modified": ("pinn", lambda d, fx: (d / "checkpoint.pt").write_bytes(
+        (d / "checkpoint.pt").read_bytes()[:-7]), "checkpoint.pt: file: modified since regsym wrote it"),
+}
+
+
+@pytest.mark.parametrize("case", list(ARRAY_CASES))
+def test_solution_arrays_not_fitting_the_model_are_refused(case, sol, heli_taylor, orbit_sol, tiny_pinn, tmp_path,
+                                                          capsys):
+    which, prep, needle = ARRAY_CASES[case]
+    fixtures = {"sol": sol, "heli": heli_taylor, "orbit": orbit_sol, "pinn": tiny_pinn}
+    d = tmp_path / "s"
+    shutil.copytree(fixtures[which], d)
+    prep(d, fixtures)
+    pts = tmp_path / "pts.csv"
+    pts.write_text("w1,w2,Omega\n1,0,0.75\n")
+    refused(["eval", d, "--points", pts, "--json"], capsys, needle=needle, watch=[tmp_path])
+
+
+def test_export_of_non_finite_weights_is_refused(tiny_pinn, tmp_path, capsys):
+    import numpy as np
+
+    from regsym.export import export_files
+    from regsym.solution import load_solution
+
+    d = tmp_path / "s"
+    shutil.copytree(tiny_pinn, d)
+    _edit_arrays(d, lambda a: a.__setitem__("net.layers.1.bias", a["net.layers.1.bias"] * np.inf))
+    refused(["export", d, "--format", "c", "--out", tmp_path / "c"], capsys, needle="non-finite", watch=[tmp_path])
+    s = load_solution(tiny_pinn)          # the library path: a Solution whose weights went bad in memory
+    s.arrays["net.layers.0.weight"] = s.arrays["net.layers.0.weight"] * np.nan
+    with pytest.raises(InputError, match="net.layers.0.weight: holds 12 non-finite"):
+        export_files(s, "c")
+
+
+def test_save_refuses_non_finite_arrays(sol, tmp_path):
+    import numpy as np
+
+    from regsym.errors import NumericalError
+    from regsym.solution import load_solution
+
+    s = load_solution(sol)
+    target = tmp_path / "copy"
+    shutil.copytree(sol, target)
+    before = tree(tmp_path)
+    s.arrays["sig_1"] = s.arrays["sig_1"] * np.nan
+    with pytest.raises(NumericalError, match="not saved: .*'sig_1' holds 6 non-finite"):
+        s.save(target)
+    assert tree(tmp_path) == before
+
+
+# --- item 9: interrupted and diverging trainings ---------------------------------------------------
+
+def _no_tqdm(monkeypatch):
+    """tqdm's bar on stderr would make the one-line check meaningless: plain progress lines instead."""
+    monkeypatch.setitem(sys.modules, "tqdm", None)
+
+
+def test_ctrl_c_before_the_first_epoch_says_nothing_was_saved(tmp_path, capsys, monkeypatch):
+    import regsym.pinn.train as tr
+
+    _no_tqdm(monkeypatch)
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY)
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tr, "training_set", interrupted)
+    err = refused(["train", "pendulum", "--config", cfg, "--out", tmp_path / "out"], capsys, code=130,
+                  needle="interrupted before the first epoch ended: nothing was saved", watch=[tmp_path])
+    assert "last completed epoch" not in err and "--resume" not in err
+
+
+def test_ctrl_c_after_an_epoch_names_the_saved_epoch(tmp_path, capsys, monkeypatch):
+    import regsym.pinn.train as tr
+
+    _no_tqdm(monkeypatch)
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY.replace("epochs = 1\nlm_iterations = 0", "epochs = 2\nlm_iterations = 5"))
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tr, "_levenberg_marquardt", interrupted)   # after both Adam epochs
+    rc, out, err = run(["train", "pendulum", "--config", cfg, "--out", tmp_path / "out"], capsys)
+    assert rc == 130 and "Traceback" not in err, err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("interrupted: the last completed epoch (2) is saved in") and "--resume" in last, err
+
+
+def test_diverging_training_is_exit_3_and_its_folder_is_refused(tmp_path, capsys, monkeypatch):
+    """lr_init = 1e8: the loss grows to about 1e18 (finite); exit 3, and the folder, marked, is refused."""
+    _no_tqdm(monkeypatch)
+    cfg = tmp_path / "div.toml"
+    cfg.write_text(TINY.replace("n_samples = 60", "n_samples = 400").replace(
+        "epochs = 1", "epochs = 5\nlr_init = 1e8\nlr_final = 1e7"))
+    out = tmp_path / "out"
+    rc, _, err = run(["train", "pendulum", "--config", cfg, "--out", out], capsys)
+    last = err.strip().splitlines()[-1]
+    assert rc == 3 and "Traceback" not in err, err
+    assert last.startswith("regsym: numerical failure: the training diverged:") and "optim.lr_init" in last, err
+    pts = tmp_path / "pts.csv"
+    pts.write_text("w1,w2,Omega\n1,0,0.75\n")
+    refused(["eval", out, "--points", pts], capsys, needle="metrics.diverged", watch=[tmp_path])
