@@ -106,6 +106,11 @@ _default_showwarning = warnings.showwarning
 _shown: set = set()
 
 
+def _one_line(exc) -> str:
+    """The message on one line (a library's multi-line text, e.g. torch.load's, joined)."""
+    return " ".join(part.strip() for part in str(exc).splitlines() if part.strip())
+
+
 def main(argv=None) -> int:
     from .errors import Interrupted
     from .fsutil import check_output_folder, forcing
@@ -122,10 +127,10 @@ def main(argv=None) -> int:
                     check_output_folder(args.out, OUT_KINDS[args.command])
                 return args.func(args)
     except InputError as exc:
-        print(f"regsym: error: {exc}", file=sys.stderr)
+        print(f"regsym: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except NumericalError as exc:
-        print(f"regsym: numerical failure: {exc}", file=sys.stderr)
+        print(f"regsym: numerical failure: {_one_line(exc)}", file=sys.stderr)
         return 3
     except OSError as exc:   # a file or folder that cannot be read or written
         where = exc.filename if exc.filename is not None else "file system"

@@ -74,7 +74,7 @@ class Solution(abc.ABC):
             if not isinstance(a, np.ndarray) or a.dtype.kind not in "fiu":
                 dt = a.dtype if isinstance(a, np.ndarray) else type(a).__name__
                 raise InputError(where, f"{ARRAYS}: {k}", f"dtype {dt} is not a real number type")
-            if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+            if a.dtype.kind == "f" and not np.all(np.isfinite(a) | _may_be_infinite(self.kind, k, a)):
                 bad = int(np.size(a) - np.isfinite(a).sum())
                 raise InputError(where, f"{ARRAYS}: {k}", f"holds {bad} non-finite value(s) of {a.size} "
                                                           "(NaN or inf): corrupt, or saved from a failed computation")
@@ -120,7 +120,7 @@ class Solution(abc.ABC):
         folder = Path(folder)
         for k, a in self.arrays.items():
             a = np.asarray(a)
-            if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
+            if a.dtype.kind in "fc" and not np.all(np.isfinite(a) | _may_be_infinite(self.kind, k, a)):
                 raise NumericalError(f"{folder}: not saved: the {self.kind} Solution's array {k!r} holds "
                                      f"{int(a.size - np.isfinite(a).sum())} non-finite value(s) of {a.size}; "
                                      "the folder keeps what it held")
@@ -140,6 +140,16 @@ class Solution(abc.ABC):
         files[SOLUTION_JSON] = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
         write_tree_atomically(folder, files)
         return folder
+
+
+# arrays where +inf is a value, not a failure: a Taylor series whose decay radius is unknown
+_INFINITE_OK = {("taylor", "decay_radius")}
+
+
+def _may_be_infinite(kind: str, name: str, a: np.ndarray) -> np.ndarray:
+    if (kind, name) in _INFINITE_OK and a.dtype.kind == "f":
+        return np.isposinf(a)
+    return np.zeros(a.shape, dtype=bool)
 
 
 def _jsonable(x):
@@ -302,7 +312,8 @@ def residual(sol: Solution, w, mu) -> np.ndarray:
 
 
 # --- what each kind's arrays must look like ---------------------------------------------------------
-# Kept here, beside check_arrays, so every kind's layout is checked in one place against the
+# Arrays a kind does not know are allowed for the baselines (a newer solver may store more), not
+# for a PINN, whose every weight must fit the network. Kept here, beside check_arrays, so every kind's layout is checked in one place against the
 # model's generated manifest (K unknowns, p exosystem parameters, n_in network inputs) and the
 # Solution's own metadata (its config: mu, radius, order; a PINN's dtype and parameter ranges).
 
@@ -375,15 +386,19 @@ def _check_taylor(sol, where) -> None:
     cfg_order = sol.config.get("order")
     if cfg_order is not None and cfg_order != n:
         raise _bad(where, "order", f"{n} does not match the Solution's config order {cfg_order!r}")
-    expected = ["order", "omega", "mu", "radius"]
     for d in range(n + 1):
         for which in ("sig", "d1", "d2"):
             name = f"{which}_{d}"
             if name not in sol.arrays:
                 raise InputError(where, ARRAYS, f"lacks array {name!r} (order {n}): truncated or not a taylor Solution")
-            _shape(sol, where, name, (K, d + 1))
-            expected.append(name)
-    _unexpected(sol, where, expected)
+    for name in sol.arrays:   # every coefficient array, also those beyond the order (an error estimate's)
+        which, _, deg = name.partition("_")
+        if which in ("sig", "d1", "d2") and deg.isdigit():
+            _shape(sol, where, name, (K, int(deg) + 1))
+    if "decay_radius" in sol.arrays:
+        _shape(sol, where, "decay_radius", ())
+        if not float(sol.arrays["decay_radius"]) >= 0:
+            raise _bad(where, "decay_radius", f"must be >= 0, got {float(sol.arrays['decay_radius'])}")
     for name, shape in (("omega", ()), ("mu", (p,)), ("radius", ())):
         _shape(sol, where, name, shape)
     _check_radius(sol, where, sol.config.get("radius"))
@@ -392,7 +407,6 @@ def _check_taylor(sol, where) -> None:
 
 def _check_orbit(sol, where) -> None:
     K, p, _ = _dims(sol)
-    _unexpected(sol, where, ("nodes", "radius", "omega", "mu"))
     M = sol.arrays["nodes"].shape[-1] if sol.arrays["nodes"].ndim else 0
     _shape(sol, where, "nodes", (K, M))
     if M < 1:
@@ -405,7 +419,6 @@ def _check_orbit(sol, where) -> None:
 
 def _check_disc(sol, where) -> None:
     K, p, _ = _dims(sol)
-    _unexpected(sol, where, ("radii", "nodes", "omega", "mu", "radius"))
     radii = sol.arrays["radii"]
     if radii.ndim != 1 or len(radii) < 2:
         raise _bad(where, "radii", f"shape {radii.shape}: expected at least two radial nodes")

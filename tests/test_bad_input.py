@@ -463,13 +463,13 @@ def test_bad_points_file_is_one_line_exit_2(case, sol, tmp_path, capsys):
     assert str(pts) in err
 
 
-def test_eval_output_is_strict_json(sol, tmp_path, capsys):
+def test_eval_output_is_strict_json(orbit_sol, tmp_path, capsys):
     """Valid, out-of-region and reordered-column points: the output parses as strict JSON."""
     import json
 
     pts = tmp_path / "pts.csv"
     pts.write_text("Omega,w2,w1\n0.75,0,1\n0.75,0,40\n1.0,0,1\n")
-    rc, out, err = run(["eval", sol, "--points", pts, "--json"], capsys)
+    rc, out, err = run(["eval", orbit_sol, "--points", pts, "--json"], capsys)
     assert rc == 0, err
 
     def no_constants(name):
@@ -672,7 +672,9 @@ ARRAY_CASES = {
     "inf_omega": ("orbit", _set("omega", lambda a: a * float("inf")), "omega: holds 1 non-finite"),
     "nan_nodes": ("orbit", _set("nodes", _nan_at), "nodes: holds 1 non-finite"),
     "extra_array": ("sol", lambda d, fx: _edit_arrays(d, lambda a: a.__setitem__("sig_9", a["sig_2"])),
-                    "sig_9: unexpected array"),
+                    "sig_9: shape (3, 3) does not fit pendulum"),
+    "pinn_extra_weight": ("pinn", lambda d, fx: _edit_arrays(d, lambda a: a.__setitem__("net.layers.5.weight", a[
+        "net.layers.0.weight"])), "net.layers.5.weight: unexpected array in a pinn Solution"),
     "order_mismatch": ("sol", _set("order", lambda a: a + 5), "order: 7 does not match the Solution's config order 2"),
     "mu_mismatch": ("sol", _set("mu", lambda a: a + 0.25), "does not match the Solution's config mu"),
     "omega_mismatch": ("orbit", _set("omega", lambda a: a * 2), "is not pendulum's exosystem frequency"),
@@ -801,3 +803,113 @@ def test_diverging_training_is_exit_3_and_its_folder_is_refused(tmp_path, capsys
     pts = tmp_path / "pts.csv"
     pts.write_text("w1,w2,Omega\n1,0,0.75\n")
     refused(["eval", out, "--points", pts], capsys, needle="metrics.diverged", watch=[tmp_path])
+
+
+# --- the corruption test: damaged Solution folders and checkpoints ------------------------------------
+
+class _Opens:
+    """Unpickling this creates a file: the proof that code ran on load."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def _corrupt(rng, d: Path, fixtures: dict) -> str:
+    """Damage one file of the Solution folder d at random; returns what was done."""
+    files = sorted(p.name for p in d.iterdir() if p.is_file())
+    name = rng.choice(files + ["arrays.npz", "solution.json"] * 2)   # the files eval reads, more often
+    p = d / name
+    data = p.read_bytes()
+    op = rng.choice(["truncate", "flip", "flip", "swap"])
+    if op == "truncate":
+        p.write_bytes(data[:rng.randrange(len(data))])
+    elif op == "flip":
+        b = bytearray(data)
+        for _ in range(rng.choice([1, 1, 2, 8])):
+            i = rng.randrange(len(b))
+            b[i] = b[i] ^ (1 << rng.randrange(8)) if rng.random() < 0.5 else rng.randrange(256)
+        p.write_bytes(bytes(b))
+    else:
+        other = rng.choice([k for k in fixtures if (fixtures[k] / name).is_file()])
+        shutil.copy(fixtures[other] / name, p)
+    return f"{op} {name}"
+
+
+def test_corrupted_solution_folders_never_give_a_traceback_or_a_wrong_answer(sol, heli_taylor, orbit_sol, tiny_pinn,
+                                                                            tmp_path, capsys, monkeypatch):
+    """Seeded: random truncations, byte flips and swapped files (arrays.npz, solution.json, checkpoint.pt,
+    the marker, ...) of Taylor, orbit and PINN folders, with digests and without (a folder from before
+    them). eval either refuses (exit 2, one line) or answers exactly what the intact folder answers;
+    a damaged checkpoint is refused by --resume; a pickle planted in arrays.npz or checkpoint.pt never runs."""
+    import random
+
+    _no_tqdm(monkeypatch)
+    legacy = {}
+    for k, src in (("taylor_legacy", sol), ("orbit_legacy", orbit_sol)):
+        legacy[k] = tmp_path / "fixtures" / k
+        shutil.copytree(src, legacy[k])
+        _drop_digests(legacy[k])
+    fixtures = {"taylor": sol, "heli": heli_taylor, "orbit": orbit_sol, "pinn": tiny_pinn, **legacy}
+    pts = tmp_path / "pts.csv"
+    pts.write_text("w1,w2,Omega\n1,0,0.75\n0,1,0.75\n")
+    intact = {}
+    for k in fixtures:
+        rc, out, err = run(["eval", fixtures[k], "--points", pts, "--json"], capsys)
+        assert rc == 0, (k, err)
+        intact[k] = out
+    rng = random.Random(20261214)
+    outcomes = {"refused": 0, "same answer": 0}
+    for trial in range(160):
+        k = rng.choice([k for k in fixtures if k != "heli"])
+        d = tmp_path / f"t{trial}"
+        shutil.copytree(fixtures[k], d)
+        what = _corrupt(rng, d, fixtures)
+        before = tree(d)
+        rc, out, err = run(["eval", d, "--points", pts, "--json"], capsys)
+        assert "Traceback" not in out + err, (k, what, err)
+        assert tree(d) == before, (k, what)
+        if rc == 0:
+            assert out == intact[k], (k, what, out)   # never a different answer from a damaged folder
+            outcomes["same answer"] += 1
+        else:
+            assert rc == 2 and err.startswith("regsym: error: ") and len(err.strip().splitlines()) == 1, (k, what, err)
+            outcomes["refused"] += 1
+        shutil.rmtree(d)
+    assert outcomes["refused"] > 100, outcomes
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY)
+    ran = tmp_path / "code-ran"
+    import pickle
+
+    import numpy as np
+    planted = {"checkpoint.pt": pickle.dumps({"optimizer": _Opens(ran)})}
+    for trial in range(10):
+        d = tmp_path / f"r{trial}"
+        shutil.copytree(tiny_pinn, d)
+        ck = d / "checkpoint.pt"
+        if trial < 6:
+            b = bytearray(ck.read_bytes())
+            i = rng.randrange(len(b))
+            b[i] ^= 0xFF
+            ck.write_bytes(bytes(b[:len(b) - rng.randrange(3) * 100]))
+        elif trial < 8:
+            ck.write_bytes(planted["checkpoint.pt"])
+            if trial == 7:   # digests that agree: torch.load(weights_only=True) must refuse it
+                _resign(d)
+        else:
+            with np.load(d / "arrays.npz") as a:
+                arrays = {n: a[n] for n in a.files}
+            arrays["radius"] = np.array([_Opens(ran)], dtype=object)
+            np.savez(d / "arrays.npz", **arrays)
+            if trial == 9:
+                _resign(d)
+        rc, out, err = run(["train", "pendulum", "--config", cfg, "--resume", d, "--out", tmp_path / f"o{trial}"],
+                           capsys)
+        last = err.strip().splitlines()[-1]   # (a solver's warning may come first)
+        assert rc == 2 and "Traceback" not in err and last.startswith("regsym: error: "), (trial, err)
+        assert not ran.exists(), "unpickling ran code"
+        assert not (tmp_path / f"o{trial}").exists()
