@@ -28,3 +28,8 @@ class Interrupted(KeyboardInterrupt):
 
 class RangeWarning(UserWarning):
     """A value outside the range the model declares (computed, but outside the model's domain)."""
+
+
+class SeriesWarning(RangeWarning):
+    """A series solution that does not converge (or not to its tolerance) on all of the requested
+    domain: computed, and the points where it does not are marked invalid."""

@@ -60,22 +60,92 @@ def feasible_inputs(gen: Generated, c: np.ndarray) -> np.ndarray:
     return ok
 
 
-def newton(fun, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 50) -> np.ndarray:
-    """Gauss-Newton on a torch function R^k -> R^r in float64 (r >= k); NumericalError if not converged."""
-    x = torch.tensor(x0, dtype=torch.float64)
+ROUNDOFF = 32 * np.finfo(float).eps   # a row's round-off level, relative to the size of its terms
+
+
+def _row_scale(J: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Size of each residual row's terms near x: 1 + sum_j |J_ij| max(1, |x_j|) (what round-off is relative to)."""
+    return 1.0 + np.abs(J) @ np.maximum(1.0, np.abs(x))
+
+
+def lm_step(J: np.ndarray, r: np.ndarray, damping: float = 0.0, rcond: float = 1e-13) -> np.ndarray:
+    """The (damped) least-squares step dx minimising |J dx + r|^2 + damping^2 |dx|^2, by SVD.
+
+    Rank-revealing: singular values below ``rcond * s_max`` are dropped, so a rank-deficient J
+    (a vanishing column, e.g. a thrust-like input at 0) gives the minimum-norm step, never a zero
+    or huge one. Deterministic (LAPACK gesdd through numpy), unlike torch's default gelsy driver."""
+    if J.size == 0:
+        return np.zeros(J.shape[1])
+    U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    keep = s > rcond * s[0] if s.size else s.astype(bool)
+    coef = np.zeros_like(s)
+    coef[keep] = s[keep] / (s[keep] ** 2 + damping ** 2)
+    return -(Vt.T * coef) @ (U.T @ r)
+
+
+def newton(fun, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 50, starts=None) -> np.ndarray:
+    """Least squares on a torch function R^k -> R^r in float64 (r >= k); NumericalError if not converged.
+
+    Levenberg-Marquardt: each step is the rank-revealing (SVD) Gauss-Newton step, damped until the
+    residual decreases. Converged when max |r| < ``tol`` or when every row is at its round-off level
+    relative to the size of its terms (``ROUNDOFF *`` :func:`_row_scale`: rows with large terms, which
+    an absolute 1e-13 would fail). If ``x0`` fails, the further ``starts`` (default: deterministic
+    perturbations of x0, scaled by each unknown's size) are tried in order."""
+    x0 = np.asarray(x0, dtype=float)
+    if starts is None:
+        rng = np.random.default_rng(0)
+        starts = [x0 + a * rng.standard_normal(x0.shape) * np.maximum(1.0, np.abs(x0)) for a in (0.1, 0.5, 1.0)]
+    failures = []
+    for start in [x0, *starts]:
+        try:
+            return _lm(fun, np.asarray(start, dtype=float), tol, max_iter)
+        except NumericalError as exc:
+            failures.append(str(exc))
+    raise NumericalError(f"Newton iteration did not converge from {len(failures)} start(s) "
+                         f"({'; '.join(dict.fromkeys(failures))})")
+
+
+def _lm(fun, x: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
+    def evaluate(z):
+        with torch.no_grad():
+            r = fun(torch.as_tensor(z, dtype=torch.float64)).numpy()
+        return r
+
+    jac = torch.func.jacrev(fun)
+    r = evaluate(x)
+    damping = 0.0
     for _ in range(max_iter):
-        r = fun(x)
-        if not torch.all(torch.isfinite(r)):
+        if not np.all(np.isfinite(r)):
             raise NumericalError("Newton iteration reached a point where the equations are not finite")
-        if float(r.abs().max()) < tol:
-            return x.numpy()
-        J = torch.func.jacrev(fun)(x)
-        dx = torch.linalg.lstsq(J, -r.unsqueeze(-1)).solution.squeeze(-1)
-        x = x + dx
-    r = fun(x)
-    if float(r.abs().max()) < tol * 100:
-        return x.numpy()
-    raise NumericalError(f"Newton iteration did not converge (residual {float(r.abs().max()):.3g})")
+        J = jac(torch.as_tensor(x, dtype=torch.float64)).numpy().reshape(len(r), len(x))
+        scale = _row_scale(J, x)
+        if r.size == 0 or np.max(np.abs(r)) < tol or np.all(np.abs(r) <= ROUNDOFF * scale):
+            return x
+        norm = float(np.linalg.norm(r))
+        s_max = float(np.linalg.norm(J, 2)) if J.size else 0.0
+        for _ in range(40):
+            dx = lm_step(J, r, damping)
+            xn = x + dx
+            rn = evaluate(xn)
+            nn = float(np.linalg.norm(rn))
+            if np.isfinite(nn) and nn < norm:
+                damping = damping / 10 if damping > 1e-8 * s_max else 0.0
+                break
+            if np.all(np.abs(dx) <= 1e-15 * np.maximum(1.0, np.abs(x))):
+                break      # no further progress is possible at this precision
+            damping = max(10 * damping, 1e-6 * s_max)
+        else:
+            raise NumericalError(f"Newton iteration stagnated (residual {np.max(np.abs(r)):.3g})")
+        if not (np.isfinite(nn) and nn < norm):    # stagnated at round-off: accept if nearly converged
+            if np.max(np.abs(r)) < 100 * tol or np.all(np.abs(r) <= 100 * ROUNDOFF * scale):
+                return x
+            raise NumericalError(f"Newton iteration stagnated (residual {np.max(np.abs(r)):.3g})")
+        x, r = xn, rn
+    J = jac(torch.as_tensor(x, dtype=torch.float64)).numpy().reshape(len(r), len(x))
+    if np.all(np.isfinite(r)) and (np.max(np.abs(r)) < 100 * tol
+                                   or np.all(np.abs(r) <= 100 * ROUNDOFF * _row_scale(J, x))):
+        return x
+    raise NumericalError(f"Newton iteration did not converge (residual {float(np.max(np.abs(r))):.3g})")
 
 
 def trim(gen: Generated, mu=None, formulation: str | None = None) -> dict:

@@ -7,6 +7,8 @@ import torch
 from ..errors import InputError, NumericalError
 from ..generated import Generated
 
+ROUNDOFF = 32 * np.finfo(float).eps   # a row's round-off level, relative to the size of its terms
+
 
 def harmonic_frequency(gen: Generated, mu: np.ndarray) -> float:
     """omega such that s(w) = [[0, omega], [-omega, 0]] w at these parameters, else InputError."""
@@ -43,16 +45,25 @@ def check_square(gen: Generated, formulation: str) -> dict:
 
 
 def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 60):
-    """Damped Newton for a square system; returns (x, iterations, residual max-norm)."""
+    """Damped Newton for a square system; returns (x, iterations, residual max-norm).
+
+    Converged when max |r| < ``tol``, or when every row is at its round-off level relative to the
+    size of its terms (``ROUNDOFF * (1 + sum_j |J_ij| max(1, |x_j|))``, a componentwise backward
+    error): rows whose terms are large (an input of size 10^4) cannot reach an absolute 1e-13, and
+    a Newton step from round-off only adds noise amplified by the Jacobian's conditioning."""
     x = np.array(x0, dtype=float)
     r = fun(x)
     norm = np.max(np.abs(r)) if r.size else 0.0
+    scale = None
     for it in range(1, max_iter + 1):
         if not np.all(np.isfinite(r)):
             raise NumericalError("Newton reached a point where the residual is not finite")
         if norm < tol:
             return x, it - 1, norm
         J = jac(x)
+        scale = 1.0 + np.abs(J) @ np.maximum(1.0, np.abs(x))
+        if np.all(np.abs(r) <= ROUNDOFF * scale):   # at round-off: a further step would only add noise
+            return x, it - 1, norm
         try:
             dx = np.linalg.solve(J, -r)
         except np.linalg.LinAlgError:
@@ -66,11 +77,11 @@ def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int 
                 break
             step /= 2
         else:
-            if norm < 1e3 * tol:   # stagnation at round-off level: converged
+            if norm < 1e3 * tol or np.all(np.abs(r) <= 1e3 * ROUNDOFF * scale):   # stagnation at round-off
                 return x, it - 1, norm
             raise NumericalError(f"Newton line search failed (residual {norm:.3g})")
         x, r, norm = xn, rn, nn
-    if norm < tol * 100:
+    if norm < tol * 100 or (scale is not None and np.all(np.abs(r) <= 100 * ROUNDOFF * scale)):
         return x, max_iter, norm
     raise NumericalError(f"Newton did not converge in {max_iter} iterations (residual {norm:.3g})")
 

@@ -18,10 +18,10 @@ import numpy as np
 
 from ..errors import InputError
 from ..generated import Generated
-from ..solution import Solution, register, steady_state
-from ..steady import mu_vector
+from ..solution import Solution, register, residual, steady_state
+from ..steady import mu_vector, trim
 from .common import DiscValidity, check_radius, check_square, harmonic_frequency
-from .orbit import MAX_CONTINUATION_STEPS, interpolate, solve_orbit
+from .orbit import MAX_CONTINUATION_STEPS, OrbitSolution, interpolate, solve_orbit
 
 ORBIT_STEP = 0.5   # solve_orbit's default radius_step, which the disc's orbits use
 
@@ -70,6 +70,18 @@ class DiscSolution(DiscValidity, Solution):
         return tuple(out)
 
 
+def _trim_orbit(gen: Generated, form: str, mu_v: np.ndarray, omega: float) -> OrbitSolution:
+    """The r = 0 node: the trim itself (every phase the same point w = 0, jets zero), solved at
+    r = 0 exactly, not on a small circle whose values differ from the trim by O(r)."""
+    sig = np.array([trim(gen, mu_v, form)[n] for n in gen.formulation(form)["sigma"]])
+    sol = OrbitSolution(gen=gen, formulation=form,
+                        arrays={"nodes": np.repeat(sig[:, None], 3, axis=1), "radius": np.array(0.0),
+                                "omega": np.array(omega), "mu": mu_v})
+    r0 = float(np.max(np.abs(residual(sol, np.zeros((1, 2)), mu_v[None])))) if sig.size else 0.0
+    sol.metrics = {"harmonics": 1, "nodes": 3, "residual_nodes": r0, "residual_offgrid": r0}
+    return sol
+
+
 def solve_disc(gen: Generated, *, radius: float, mu: dict | None = None, formulation: str | None = None,
                tol: float = 1e-9, n_start: int = 12, n_max: int = 48) -> DiscSolution:
     t0 = time.perf_counter()
@@ -86,7 +98,8 @@ def solve_disc(gen: Generated, *, radius: float, mu: dict | None = None, formula
     def orbit(r):
         key = round(float(r), 14)
         if key not in cache:
-            cache[key] = solve_orbit(gen, radius=max(float(r), 1e-9), mu=mu_d, formulation=form)
+            cache[key] = (_trim_orbit(gen, form, mu_v, omega) if float(r) == 0.0
+                          else solve_orbit(gen, radius=float(r), mu=mu_d, formulation=form))
         return cache[key]
 
     n = n_start

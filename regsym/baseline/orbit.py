@@ -9,7 +9,13 @@ interpolant. CasADi maps the generated residual over the nodes and gives the
 exact Jacobian by AD; the square system is solved by damped Newton (there is no
 objective to optimise, so Ipopt would only add overhead; Newton converges
 quadratically to ~1e-14). The radius is reached by continuation from the trim,
-and N is doubled until the interpolant changes by less than ``tol``.
+and N is doubled until the interpolant changes by less than ``tol`` relative to
+each unknown's size (max(1, max |sigma_k|) on the orbit). Where round-off, amplified
+by the spectral derivatives, grows faster than the truncation error falls (a deep
+chain of derivatives in the general formulation), the changes stop falling before
+``tol``: up to ``n_max`` the best-resolved N is kept if its change is below
+``NOISE_TOL_FACTOR * tol`` (metrics ``noise_limited``, ``relative_change``), else it
+is refused.
 """
 from __future__ import annotations
 
@@ -26,6 +32,7 @@ from ..steady import mu_vector, trim
 from .common import at_mu, check_radius, check_square, harmonic_frequency, newton_solve
 
 MAX_CONTINUATION_STEPS = 1000   # radius / radius_step: the orbit's radius is reached in at most this many steps
+NOISE_TOL_FACTOR = 1000         # a noise-limited orbit is accepted if its best relative change is below this x tol
 
 
 def diff_matrix(M: int) -> np.ndarray:
@@ -103,6 +110,13 @@ class _Collocation:
         return x.reshape((self.K, self.M), order="F"), its, res
 
 
+def relative_change(new: np.ndarray, old: np.ndarray) -> float:
+    """max over unknowns (columns) of max |new - old| / max(1, max |new|): each unknown's change
+    relative to its size, so an input of size 10^4 is judged like one of size 1."""
+    size = np.maximum(1.0, np.max(np.abs(new), axis=0))
+    return float(np.max(np.max(np.abs(new - old), axis=0) / size))
+
+
 def _resample(X: np.ndarray, M: int) -> np.ndarray:
     theta = 2 * np.pi * np.arange(M) / M
     return interpolate(X, theta, order=0)[0].T
@@ -143,20 +157,30 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
         last_r = r_i
     history = []
     fine = np.linspace(0, 2 * np.pi, 257)[:-1] + 0.0123
+    best = None            # (relative change, N, X) of the best-resolved pair: for a noise-limited orbit
+    noise_limited = False
     while True:
         N2 = 2 * N
         if N2 > n_max:
+            if best is not None and best[0] < NOISE_TOL_FACTOR * tol:
+                noise_limited = True   # refining only added round-off (amplified by derivatives): keep the best
+                _, N, X, res = best
+                break
             raise NumericalError(f"harmonics did not converge by N = {n_max} on the orbit r = {radius}, "
-                                 f"mu = {mu_v.tolist()} (last change {history[-1][1] if history else 'n/a'}); "
-                                 "the steady state may be nearly resonant")
+                                 f"mu = {mu_v.tolist()} (last change {history[-1][1] if history else 'n/a'}, "
+                                 f"relative to each unknown's size; best "
+                                 f"{best[0] if best else 'n/a'}); the steady state may be nearly resonant")
         M2 = 2 * N2 + 1
         X2, its, res = _Collocation(gen, form, M2, radius, omega, mu_v).solve(_resample(X, M2), newton_tol)
         newton_its += its
-        change = float(np.max(np.abs(interpolate(X2, fine, 0)[0] - interpolate(X, fine, 0)[0])))
+        change = relative_change(interpolate(X2, fine, 0)[0], interpolate(X, fine, 0)[0])
         history.append([N2, change])
+        if best is None or change < best[0]:
+            best = (change, N2, X2, res)
         X, N, M = X2, N2, M2
         if change < tol:
             break
+    M = 2 * N + 1
     sol = OrbitSolution(gen=gen, formulation=form,
                         arrays={"nodes": X, "radius": np.array(radius), "omega": np.array(omega), "mu": mu_v},
                         config={"method": "orbit", "radius": radius,
@@ -175,7 +199,8 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
     feasible = bool(np.all(ss["feasible"]))
     sol.metrics = {
         "harmonics": N, "nodes": M, "residual_nodes": float(res), "residual_offgrid": r_off,
-        "convergence": history, "feasible": feasible,
+        "convergence": history, "feasible": feasible, "noise_limited": noise_limited,
+        "relative_change": best[0] if noise_limited else history[-1][1],
         "amplitude_by_harmonic": {name: amp[i].tolist() for i, name in enumerate(gen.formulation(form)["sigma"])},
         "input_ranges": {u: [float(np.min(ss[u])), float(np.max(ss[u]))] for u in gen.meta["inputs"]},
     }

@@ -19,17 +19,20 @@ eigenfrequency of the zero dynamics.
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 import torch
 
-from ..errors import InputError
+from ..errors import InputError, NumericalError, SeriesWarning
 from ..generated import Generated
 from ..solution import Solution, register, residual
 from ..steady import mu_vector, trim
 from .common import DiscValidity, check_radius, check_square, harmonic_frequency
 
 MAX_ORDER = 40   # the highest --order accepted
+DEFAULT_TOL = 1e-4      # estimated truncation error (relative to max(1, |value|)) above which points are invalid
+SINGULAR_RTOL = 1e-11   # a degree's operator with s_min <= this * s_max is singular: refused
 
 
 def lie_matrix(d: int, omega: float) -> np.ndarray:
@@ -60,7 +63,12 @@ def evaluate(coefs: list, w: torch.Tensor) -> torch.Tensor:
 
 @register("taylor")
 class TaylorSolution(DiscValidity, Solution):
+    """Valid on the disc |w| <= radius at its mu where the series converges: inside ``decay_radius``
+    (where its neglected terms are smaller than its last kept ones) and where the estimated
+    truncation error (the first two neglected terms, each unknown relative to max(1, |value|)) is
+    within ``tol``. A Solution saved before these checks (no ``term_sizes``) is valid on the disc."""
     required_arrays = ("order", "omega", "mu", "radius")
+    _tol: float | None = None
 
     def _coefs(self, which: str):
         n = int(self.arrays["order"])
@@ -69,6 +77,121 @@ class TaylorSolution(DiscValidity, Solution):
     def jet(self, w, mu):
         W = torch.as_tensor(w, dtype=torch.float64)
         return tuple(evaluate(self._coefs(k), W).numpy() for k in ("sig", "d1", "d2"))
+
+    @property
+    def tol(self) -> float:
+        """The tolerance on the estimated truncation error (eval --tol; default the solve's, 1e-4)."""
+        if self._tol is not None:
+            return self._tol
+        return float(self.config.get("tol", DEFAULT_TOL))
+
+    @tol.setter
+    def tol(self, value: float) -> None:
+        self._tol = float(value)
+
+    def in_domain(self, w, mu):
+        return DiscValidity.valid(self, w, mu)
+
+    def describe_validity(self):
+        out = DiscValidity.describe_validity(self)
+        if "est_order" in self.arrays:
+            rho = min(float(self.arrays["decay_radius"]), float(self.arrays["radius"]))
+            out += (f", where the series' terms decay (|w| <= {rho:.4g}) and its estimated truncation error "
+                    f"is within {self.tol:g}")
+        return out
+
+    def error_estimate(self, w, mu):
+        """[N] estimated truncation error of every state and input (the series to two further
+        degrees minus this one, relative to max(1, |value|)); None for a Solution without them."""
+        if "est_order" not in self.arrays:
+            return None
+        w, mu = np.atleast_2d(np.asarray(w, dtype=float)), np.atleast_2d(np.asarray(mu, dtype=float))
+        n, hi = int(self.arrays["order"]), int(self.arrays["est_order"])
+        lo = n if hi > n else max(0, n - 2)      # without further degrees: the last two kept ones
+        rec = self.gen.reconstruct_fn(self.formulation)
+        W, MU = torch.as_tensor(w), torch.as_tensor(mu)
+
+        def outputs(top):
+            jets = [evaluate([self.arrays[f"{k}_{d}"] for d in range(top + 1)], W) for k in ("sig", "d1", "d2")]
+            with torch.no_grad():
+                pi, c = rec(*jets, W, MU)
+            return torch.cat([pi, c], dim=-1).numpy()
+
+        with np.errstate(all="ignore"):
+            a, b = outputs(hi), outputs(lo)
+            est = np.max(np.abs(a - b) / np.maximum(1.0, np.abs(a)), axis=1)
+        return np.where(np.isfinite(est), est, np.inf)
+
+    def valid(self, w, mu):
+        ok = self.in_domain(w, mu)
+        if "est_order" in self.arrays:
+            r = np.hypot(w[:, 0], w[:, 1])
+            est = self.error_estimate(w, mu)
+            ok &= (r <= float(self.arrays["decay_radius"]) * (1 + 1e-12)) & np.isfinite(est) & (est <= self.tol)
+        return ok
+
+    def invalid_reason(self, w, mu) -> list[str]:
+        w, mu = np.atleast_2d(w), np.atleast_2d(mu)
+        dom = self.in_domain(w, mu)
+        est = self.error_estimate(w, mu)
+        r = np.hypot(w[:, 0], w[:, 1])
+        out = []
+        for i in range(len(w)):
+            if not dom[i]:
+                out.append(f"outside the region this taylor Solution is valid for ({self.describe_validity()})")
+            elif est is None:
+                out.append("")
+            elif r[i] > float(self.arrays["decay_radius"]) * (1 + 1e-12):
+                out.append(f"the series' terms stop decaying beyond |w| = {float(self.arrays['decay_radius']):.4g}: "
+                           "outside its radius of convergence")
+            elif not (np.isfinite(est[i]) and est[i] <= self.tol):
+                out.append(f"estimated truncation error {est[i]:.2e} above the tolerance {self.tol:g}")
+            else:
+                out.append("")
+        return out
+
+
+def term_sizes(coefs: list, n_theta: int = 96) -> np.ndarray:
+    """[K, len(coefs)]: max over the unit circle of |sigma_d| for each degree d."""
+    th = np.linspace(0, 2 * np.pi, n_theta, endpoint=False)
+    U = torch.tensor(np.column_stack([np.cos(th), np.sin(th)]))
+    return np.stack([np.max(np.abs(monomials(U, d).numpy() @ np.asarray(c).T), axis=0)
+                     for d, c in enumerate(coefs)], axis=1)
+
+
+def decay_radius(sizes: np.ndarray, order: int, radius: float, n_r: int = 400) -> float:
+    """The largest r <= radius up to which, for every unknown (``sizes`` [K, D]), the first two neglected terms
+    are no larger than the last two kept ones (both at round-off level counts as decaying): beyond it
+    the terms stop decaying, the series diverges or is useless there. ``radius`` if they decay on
+    the whole disc; inf if the neglected terms are unknown."""
+    if sizes.shape[1] < order + 3:
+        return float("inf")
+    rs = np.linspace(0, radius, n_r + 1)[1:]
+    ok = np.ones(len(rs), dtype=bool)
+    for a in sizes:
+        kept = sum(a[d] * rs ** d for d in range(max(1, order - 1), order + 1))
+        nxt = sum(a[d] * rs ** d for d in range(order + 1, order + 3))
+        noise = 1e-13 * max(1.0, float(np.max(a[: order + 1]))) * np.maximum(1.0, rs) ** (order + 2)
+        ok &= (nxt <= kept) | (nxt <= noise)
+    bad = np.flatnonzero(~ok)
+    if bad.size == 0:
+        return float(radius)
+    return float(rs[bad[0] - 1]) if bad[0] > 0 else 0.0
+
+
+def _singular(d: int, op: np.ndarray, s: np.ndarray, Vt: np.ndarray, names: list) -> NumericalError:
+    """A NumericalError naming the degree, the null space's dimension and the unknowns it involves."""
+    null = s <= SINGULAR_RTOL * s[0]
+    V = Vt[null]                                             # [dim, K (d+1)], unknown-major
+    K = len(names)
+    weight = np.sqrt(np.sum(V.reshape(len(V), K, d + 1) ** 2, axis=(0, 2)))
+    involved = [n for n, wgt in zip(names, weight) if wgt > 1e-3]
+    what = ("the trim's Jacobian (degree 0)" if d == 0 else f"the degree-{d} operator")
+    return NumericalError(
+        f"Taylor series: {what} is singular (smallest singular value {s[-1]:.2e}, {s[-1] / s[0]:.1e} of the "
+        f"largest): null space of dimension {int(null.sum())} involving {', '.join(involved)}; the degree-{d} part "
+        f"of the steady state is not unique or does not exist (a non-isolated steady state, or a resonance: "
+        f"a frequency of the zero dynamics equal to k Omega, k <= {d})")
 
 
 def _homogeneous_part(g, d: int, n_dirs: int, *, rho: float = 1.0, n_fft: int = 48) -> np.ndarray:
@@ -82,8 +205,16 @@ def _homogeneous_part(g, d: int, n_dirs: int, *, rho: float = 1.0, n_fft: int = 
 
 
 def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulation: str | None = None,
-                 radius: float | None = None, report_radii=(0.5, 1, 2, 3, 4, 5, 6)) -> TaylorSolution:
-    """Power series of sigma about w = 0 up to ``order`` at the given exosystem parameters."""
+                 radius: float | None = None, report_radii=None, tol: float | None = None,
+                 warn: bool = True) -> TaylorSolution:
+    """Power series of sigma about w = 0 up to ``order`` at the given exosystem parameters.
+
+    NumericalError if a degree's operator is singular (naming the degree, the null space's
+    dimension and the unknowns involved). Two further degrees estimate the truncation error; where
+    the series' terms stop decaying or that estimate exceeds ``tol`` inside ``radius``, points are
+    marked invalid (metrics ``decay_radius``, ``valid_radius``) and, with ``warn``, a
+    :class:`SeriesWarning` says so. ``residual_on_circles`` is measured at 1/4, 1/2, 3/4 and 1 of
+    ``radius`` unless ``report_radii`` is given."""
     t0 = time.perf_counter()
     if not isinstance(order, int) or isinstance(order, bool) or order < 1:
         raise InputError("--order", "order", f"must be a positive integer, got {order!r}")
@@ -108,11 +239,16 @@ def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulat
         return res_fn(*jet, w0, mu_t)
 
     A = [torch.func.jacrev(lambda v, i=i: at_trim(i, v))(z).numpy() for i in range(3)]
+    s0 = np.linalg.svd(A[0], compute_uv=False) if K else np.zeros(0)
+    if K and s0[-1] <= SINGULAR_RTOL * s0[0]:
+        _, s0, Vt0 = np.linalg.svd(A[0])
+        raise _singular(0, A[0], s0, Vt0, form["sigma"])
     sig = [sig0.numpy()[:, None]]
     d1 = [np.zeros((K, 1))]
     d2 = [np.zeros((K, 1))]
     smin = []
-    for d in range(1, order + 1):
+    extra = 2            # two degrees beyond the order: the truncation error estimate, never evaluated
+    for d in range(1, order + extra + 1):
         ndir = 2 * (d + 1)
         ang = np.pi * np.arange(ndir) / ndir
         U = torch.tensor(np.column_stack([np.cos(ang), np.sin(ang)]))
@@ -129,21 +265,65 @@ def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulat
         L = lie_matrix(d, omega)
         I = np.eye(d + 1)
         op = np.kron(A[0], I) + np.kron(A[1], L) + np.kron(A[2], L @ L)
-        smin.append(float(np.linalg.svd(op, compute_uv=False).min()))
-        c = np.linalg.solve(op, -q.ravel()).reshape(K, d + 1)
+        Uo, so, Vto = np.linalg.svd(op)
+        if so[-1] <= SINGULAR_RTOL * so[0]:
+            if d > order:          # only the estimate needs this degree: it stays unknown
+                break
+            raise _singular(d, op, so, Vto, form["sigma"])
+        if d <= order:
+            smin.append(float(so[-1]))
+        c = (-(Vto.T / so) @ (Uo.T @ q.ravel())).reshape(K, d + 1)
         sig.append(c)
         d1.append(c @ L.T)
         d2.append(c @ (L @ L).T)
-    arrays = {"order": np.array(order), "omega": np.array(omega), "mu": mu_v, "radius": np.array(radius)}
-    for d in range(order + 1):
+    sizes = term_sizes(sig)                                         # [K, up to order + 3]
+    rho = decay_radius(sizes, order, radius)
+    arrays = {"order": np.array(order), "omega": np.array(omega), "mu": mu_v, "radius": np.array(radius),
+              "term_sizes": sizes, "decay_radius": np.array(rho), "est_order": np.array(len(sig) - 1)}
+    for d in range(len(sig)):      # degrees beyond the order only feed the error estimate
         arrays[f"sig_{d}"], arrays[f"d1_{d}"], arrays[f"d2_{d}"] = sig[d], d1[d], d2[d]
+    tol = DEFAULT_TOL if tol is None else float(tol)
     sol = TaylorSolution(gen=gen, formulation=name, arrays=arrays,
-                         config={"method": "taylor", "order": order, "radius": radius,
+                         config={"method": "taylor", "order": order, "radius": radius, "tol": tol,
                                  "mu": dict(zip(gen.meta["exo_params"], mu_v.tolist()))})
+    if report_radii is None:
+        report_radii = [radius * f for f in (0.25, 0.5, 0.75, 1.0)]
+    valid_radius = _valid_radius(sol, radius, mu_v)
     sol.metrics = {"smallest_singular_value_by_degree": smin,
-                   "residual_on_circles": _truncation_table(sol, order, report_radii, mu_v)}
+                   "residual_on_circles": _truncation_table(sol, order, report_radii, mu_v),
+                   "decay_radius": min(rho, radius), "valid_radius": valid_radius,
+                   "truncation_estimate_at_radius": _estimate_on_circle(sol, radius, mu_v),
+                   "converges_on_disc": bool(rho >= radius), "valid_on_disc": bool(valid_radius >= radius)}
+    if warn and valid_radius < radius:
+        why = (f"its terms stop decaying beyond |w| = {rho:.3g}" if rho < radius else
+               f"its estimated truncation error exceeds {tol:g} beyond |w| = {valid_radius:.3g}")
+        warnings.warn(f"Taylor series of order {order} at mu = {mu_v.tolist()}: {why}, inside the requested "
+                      f"radius {radius:g} (estimated error {sol.metrics['truncation_estimate_at_radius']:.2g} "
+                      f"at |w| = {radius:g}); points beyond |w| = {valid_radius:.3g} are marked invalid",
+                      SeriesWarning, stacklevel=2)
     sol.stats = {"seconds": time.perf_counter() - t0}
     return sol
+
+
+def _estimate_on_circle(sol: TaylorSolution, r: float, mu_v) -> float:
+    theta = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    w = np.column_stack([r * np.cos(theta), -r * np.sin(theta)])
+    with np.errstate(all="ignore"):
+        est = sol.error_estimate(w, np.repeat(mu_v[None], len(w), 0))
+    return float(np.max(est)) if np.all(np.isfinite(est)) else float("inf")
+
+
+def _valid_radius(sol: TaylorSolution, radius: float, mu_v, n_r: int = 200) -> float:
+    """The largest r <= radius such that every circle |w| <= r is valid (0 if only w = 0)."""
+    theta = np.linspace(0, 2 * np.pi, 36, endpoint=False)
+    last = 0.0
+    for r in np.linspace(0, radius, n_r + 1)[1:]:
+        w = np.column_stack([r * np.cos(theta), -r * np.sin(theta)])
+        with np.errstate(all="ignore"):
+            if not sol.valid(w, np.repeat(mu_v[None], len(w), 0)).all():
+                break
+        last = float(r)
+    return last
 
 
 def _truncation_table(sol: TaylorSolution, order: int, radii, mu_v) -> dict:
