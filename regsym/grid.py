@@ -1,6 +1,12 @@
 """The paper's grid experiment: w1(0) x Omega cells, each a 30 s closed-loop run.
 
 Numerics only: returns the cells and a summary; the CLI writes them.
+
+A cell (w1(0), Omega) follows the exosystem orbit that starts at (w1(0), 0): the circle
+|w| = w1(0) at mu = Omega. Where the Solution carries an error estimate (a PINN's error map, a
+Taylor series' truncation estimate), each cell records the largest estimate on that circle
+(``error_estimate``; empty where unknown) and whether the Solution is valid on all of it
+(``valid``); the summary counts the cells outside the validated region.
 """
 from __future__ import annotations
 
@@ -111,12 +117,44 @@ def stacked_orbit_feedforward(gen: Generated, orbits: list):
     return ff
 
 
-def orbit_feasible(sol: Solution, radius: float, mu: np.ndarray, n: int = 64) -> bool:
+def cell_points(radius: float, mu: np.ndarray, n: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """(w [n, 2], mu [n, nmu]): n points on the orbit of a cell, the circle |w| = radius."""
     th = np.linspace(0, 2 * np.pi, n, endpoint=False)
     w = np.column_stack([radius * np.cos(th), -radius * np.sin(th)])
+    return w, np.repeat(np.atleast_2d(np.asarray(mu, dtype=float)), n, 0)
+
+
+def orbit_feasible(sol: Solution, radius: float, mu: np.ndarray, n: int = 64) -> bool:
+    w, m = cell_points(radius, mu, n)
     with np.errstate(all="ignore"):
-        ss = steady_state(sol, w, np.repeat(np.atleast_2d(mu), n, 0))
+        ss = steady_state(sol, w, m)
     return bool(np.all(ss["feasible"]))
+
+
+def cell_error_estimate(sol: Solution, radius: float, mu: np.ndarray, n: int = 64) -> dict:
+    """{"error_estimate": max of the Solution's estimate over the cell's orbit (None where the
+    Solution has none, or it is unknown at some point), "valid": the Solution is valid on all of
+    it, "estimated": whether the Solution carries an estimate at all}."""
+    w, m = cell_points(radius, mu, n)
+    with np.errstate(all="ignore"):
+        est = sol.error_estimate(w, m)
+        valid = bool(np.all(sol.valid(w, m)))
+    if est is None:
+        return {"error_estimate": None, "valid": valid, "estimated": False}
+    est = np.asarray(est, dtype=float)
+    value = float(est.max()) if est.size and np.all(np.isfinite(est)) else None
+    return {"error_estimate": value, "valid": valid, "estimated": True}
+
+
+def validated_region_summary(cells: list[dict], tol: float | None) -> dict:
+    """How many cells lie outside the validated region: the estimate above ``tol`` or unknown."""
+    est = [c for c in cells if c.get("error_estimate") is not None]
+    above = [c for c in est if tol is not None and c["error_estimate"] > tol]
+    unknown = len(cells) - len(est)
+    return {"tol": tol, "cells": len(cells), "with_estimate": len(est), "above_tol": len(above),
+            "unknown": unknown, "outside_validated": len(above) + unknown,
+            "not_valid": sum(1 for c in cells if c.get("valid") is False),
+            "worst": max((c["error_estimate"] for c in est), default=None)}
 
 
 def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str | None = None,
@@ -127,7 +165,10 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
     cells = [(a, b) for b in oms for a in w1s]
     feasible = np.zeros(len(cells), dtype=bool)
     groups = []
+    estimates = [None] * len(cells)
     for i, (a, om) in enumerate(cells):
+        if reference is None:       # the Solution's own estimate; an orbit reference has none
+            estimates[i] = cell_error_estimate(sol, float(a), np.array([om]))
         if reference == "orbit":
             try:
                 orb = solve_orbit(gen, radius=float(a), mu={"Omega": float(om)})
@@ -172,6 +213,9 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
                 row["max_abs_ez"] = float(res.max_abs_error[k, z])
         else:
             row["reason"] = "no feasible steady state on this orbit"
+        est = estimates[i]
+        row["error_estimate"] = est["error_estimate"] if est is not None else None
+        row["valid"] = est["valid"] if est is not None else None
         out_cells.append(row)
     ok = [c["mean_abs_ez"] for c in out_cells if c["mean_abs_ez"] is not None]
     n_feas = int(feasible.sum())
@@ -188,4 +232,6 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
         "seconds": {"feasibility": t_feas, "simulation": t_sim, "total": time.perf_counter() - t0},
         "reference": reference or "solution",
     }
+    if any(e is not None and e["estimated"] for e in estimates):
+        summary["validated_region"] = validated_region_summary(out_cells, getattr(sol, "tol", None))
     return {"cells": out_cells, "summary": summary}

@@ -28,14 +28,19 @@ def grid_heatmap(cells, path, *, title):
     im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis",
                    extent=[w1s[0] - dw, w1s[-1] + dw, oms[0] - do, oms[-1] + do])
     fig.colorbar(im, ax=ax, label="log10 mean |e_z| (m)")
+    outside = False
     for c in cells:
+        if c.get("valid") is False:       # outside the region where the Solution is valid
+            ax.plot(c["w1"], c["Omega"], "s", mfc="none", mec="black", ms=8, mew=0.8)
+            outside = True
         if c["training"]:
             ax.plot(c["w1"], c["Omega"], "o", color="white", ms=4)
         if c["diverged"]:
             ax.plot(c["w1"], c["Omega"], "x", color="red", ms=7, mew=2)
     ax.set_xlabel("w1(0) (m)")
     ax.set_ylabel("Omega (rad/s)")
-    ax.set_title(title + "  (grey: no feasible steady state, x: diverged, o: training)")
+    ax.set_title(title + "  (grey: no feasible steady state, x: diverged, o: training"
+                 + (", square: not valid" if outside else "") + ")")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -109,6 +114,54 @@ def landscape(ls, path):
     ax.set_ylabel("w2")
     ax.set_aspect("equal")
     ax.set_title(f"Regulator-equation residual, Omega = {ls['omega']:g}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _edges(v):
+    """Cell edges around sorted node values: midway between nodes and half a step beyond the
+    ends, so each node sits at the centre of its cell; +-0.5 around a single node."""
+    v = np.asarray(v, dtype=float)
+    if len(v) == 1:
+        return np.array([v[0] - 0.5, v[0] + 0.5])
+    mid = (v[1:] + v[:-1]) / 2
+    return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+
+
+def error_map_heatmap(table, path, *, title):
+    """log10 of the node errors of an error map over (r, mu node); x: above tol, grey: no reference."""
+    plt = _plt()
+    radii, mus, E = np.asarray(table["radii"]), table["mu_nodes"], np.asarray(table["errors"], dtype=float)
+    tol = table["tol"]
+    one_mu = len(table["mu_names"]) == 1
+    x = np.array([m[0] for m in mus], dtype=float) if one_mu else np.arange(len(mus), dtype=float)
+    with np.errstate(all="ignore"):
+        Z = np.log10(np.maximum(E, 1e-16))
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.set_facecolor("0.75")
+    im = ax.pcolormesh(_edges(x), _edges(radii), np.ma.masked_invalid(Z),
+                       shading="flat", cmap="viridis")
+    fig.colorbar(im, ax=ax, label="log10 worst error over states and inputs")
+    if tol is not None:
+        above = np.isfinite(E) & (E > tol)
+        ii, jj = np.nonzero(above)
+        ax.plot(x[jj], radii[ii], "x", color="red", ms=7, mew=2, ls="none")
+    if E.size <= 150:                      # small maps: the numbers as well
+        for i, j in np.ndindex(E.shape):
+            ax.annotate("-" if not np.isfinite(E[i, j]) else f"{E[i, j]:.1e}", (x[j], radii[i]),
+                        xytext=(0, 5), textcoords="offset points", ha="center", va="bottom", fontsize=7,
+                        color="white")
+    if one_mu:
+        ax.set_xlabel(table["mu_names"][0])
+    else:
+        ax.set_xticks(x)
+        ax.set_xticklabels([", ".join(f"{v:g}" for v in m) for m in mus], rotation=90, fontsize=6)
+        ax.set_xlabel("(" + ", ".join(table["mu_names"]) + ")" if table["mu_names"] else "mu (none)")
+    ax.set_ylabel("r = |w|")
+    tol_text = "" if tol is None else f", x: above tol = {tol:g}"
+    ax.set_title(f"{title}\n(status {table['status']}{tol_text}, grey: no reference)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
