@@ -16,7 +16,8 @@ from regsym.pinn.train import train
 from regsym.solution import load_solution
 from regsym.steady import trim
 
-TINY = {"network.hidden": [16, 16], "sampling.n_samples": 300, "optim.epochs": 3, "optim.batch_size": 64}
+TINY = {"network.hidden": [16, 16], "sampling.n_samples": 300, "optim.epochs": 3, "optim.batch_size": 64,
+        "optim.method": "mlp"}
 
 
 def test_lie_derivative_methods_agree_with_each_other_and_the_flow(gen):
@@ -145,42 +146,33 @@ def _random_disc(radius, n, seed):
     return np.column_stack([r * np.cos(a), r * np.sin(a)]), rng
 
 
-# Short trainings that reach 1e-3: Levenberg-Marquardt after L-BFGS (docs/pinn.md, "Short runs").
-SHORT = {"optim.epochs": 10, "optim.lbfgs_iterations": 300, "optim.lm_iterations": 300, "loss.kind": "squared",
-         "network.hidden": [24, 24], "sampling.kind": "polar", "validation.enabled": False}
-TRAIN_OMEGAS = (0.25, 0.5, 1.0, 1.25, 1.5)        # the default training values (sampling.py)
 
 
-def test_short_training_on_the_pendulum_matches_its_closed_form(gen):
-    g = gen("pendulum")
-    sol = train(g, load_config(None, **SHORT, **{"sampling.n_samples": 1000, "optim.lbfgs_batch": 1000,
-                                                  "loss.row_weights": [10, 1, 30]}))
-    M, l, grav, b = 1.2, 0.5, 9.81, 0.3          # models/pendulum.py
+def _worst_by_name(sol, model, w, mu):
+    """max |v - ref| / max(1, |ref|) of every state and input against tests/references.py."""
+    from references import reference
 
-    def err(w, om):
-        exact = np.column_stack([w[:, 0], om * w[:, 1],
-                                 M * l * l * (-om ** 2 * w[:, 0] + grav / l * np.sin(w[:, 0])) + b * om * w[:, 1]])
-        return np.abs(sol.jet(w, om[:, None] if np.ndim(om) else np.full((len(w), 1), om))[0] - exact).max()
+    from regsym.solution import steady_state
 
-    w, rng = _random_disc(1.5, 3000, 5)
-    assert max(err(w, om) for om in TRAIN_OMEGAS) < 1e-3          # the whole disc, off the training circles
-    assert err(w, rng.uniform(0.25, 1.5, len(w))) < 2e-3           # any Omega in the range
+    ss, ref = steady_state(sol, w, mu), reference(model, w, mu)
+    return {n: float(np.max(np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])))) for n in ref}
 
 
-def test_short_training_on_the_linear_model_matches_francis(gen):
-    from regsym.baseline.taylor import solve_taylor
-
-    g = gen("linear_mimo")
-    sol = train(g, load_config(None, **SHORT, **{"sampling.n_samples": 400, "optim.lbfgs_batch": 400,
-                                                  "network.linear_skip": True}))
-    w, _ = _random_disc(2.0, 1000, 6)
-
-    def err(om):      # Taylor order 1 of a linear plant is Francis' solution (tested in test_baselines)
-        mu = np.full((len(w), 1), om)
-        return np.abs(sol.jet(w, mu)[0] - solve_taylor(g, order=1, mu={"Omega": om}).jet(w, mu)[0]).max()
-
-    assert max(err(om) for om in TRAIN_OMEGAS) < 1e-3
-    assert err(0.75) < 2e-2                                       # held out: generalisation is weaker
+@pytest.mark.parametrize("model, radius, options", [
+    ("pendulum", 1.5, {}),                                          # the default as it is
+    ("linear_mimo", 2.0, {"network.features": 1000, "sampling.n_samples": 2000})])   # default width: 5e-5
+def test_short_training_reaches_1e5_on_every_state_and_input_at_held_out_omega(gen, model, radius, options):
+    """The default training (random features, kept by its own validation) against the closed form
+    (pendulum) and Francis' equations (linear_mimo), at Omega values and points it never saw:
+    every state and input within 1e-5."""
+    g = gen(model)
+    sol = train(g, load_config(None, **{"validation.n_radius": 3, "validation.n_mu": 3}, **options))
+    assert sol.metrics["method"] == "features" and sol.metrics["validation"]["status"] == "ok"
+    w, rng = _random_disc(radius, 2000, 5)
+    mu = rng.uniform(0.25, 1.5, (len(w), 1))
+    err = _worst_by_name(sol, model, w, mu)
+    assert set(err) == set(g.meta["states"]) | set(g.meta["inputs"])
+    assert max(err.values()) < 1e-5, err
 
 
 @pytest.fixture(scope="module")
@@ -204,7 +196,7 @@ def test_helicopter_short_training_reproduces_trim_and_orbit(gen, heli_pinn):
 
 def test_train_and_compare_cli(tmp_path):
     cfg = tmp_path / "c.toml"
-    cfg.write_text("[network]\nhidden = [16, 16]\n[sampling]\nn_samples = 400\n[optim]\nepochs = 2\nlm_iterations = 0\n"
+    cfg.write_text("[network]\nhidden = [16, 16]\n[sampling]\nn_samples = 400\n[optim]\nmethod = \"mlp\"\nepochs = 2\nlm_iterations = 0\n"
                    "[validation]\nn_radius = 2\nn_mu = 2\n")
     run = lambda *a: subprocess.run([sys.executable, "-m", "regsym", *a], capture_output=True, text=True)  # noqa: E731
     r = run("train", "helicopter", "--config", str(cfg), "--out", str(tmp_path / "pinn"))
@@ -239,7 +231,7 @@ def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path
     g = gen("pendulum")
     cfg = load_config(None, **{"network.hidden": [16, 16], "sampling.n_samples": 600, "optim.lbfgs_batch": 600,
                                "optim.epochs": 3, "optim.lm_iterations": 60, "validation.n_radius": 4,
-                               "validation.n_mu": 4})
+                               "validation.n_mu": 4, "optim.method": "mlp"})
     sol = train(g, cfg, out=tmp_path / "run")
     emap = sol.metrics["error_map"]
     assert len(emap["radii"]) == 5 and len(emap["mu_axes"][0]) == 4

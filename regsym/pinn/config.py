@@ -17,7 +17,10 @@ DEFAULTS = {
     "network": {"hidden": [32, 32],
                 "linear_skip": False,        # True: add a linear path from the inputs, started at the
                                              # linearised (degree-1 Taylor) solution
-                "stage_hidden": None},       # hidden layers of each correction stage (None: as hidden)
+                "stage_hidden": None,        # hidden layers of each correction stage (None: as hidden)
+                "features": None,            # method features/auto: width of the random tanh layer
+                                             # (None: about 4000 / outputs, in [300, 1500])
+                "feature_scale": 1.0},       # its weights ~ N(0, scale^2), biases ~ U(-scale, scale)
     "sampling": {
         "kind": "sobol",             # "polar": the paper's circles at mu_values; "sobol": quasi-random
                                      # (w, mu) over the whole disc and mu box (continuous mu)
@@ -26,7 +29,8 @@ DEFAULTS = {
         "mu_values": None,           # None: the model's default training values (see sampling.py)
         "n_samples": 3000,           # polar: angular samples grow with r (the paper: 24 499)
         "resample": False,           # True: fresh uniform (w, mu) samples every epoch
-        "margin": 0.2,               # sobol: keep (w, mu) only if (1 + margin) w is feasible at the trim too
+        "margin": 0.3,               # sobol: keep (w, mu) only if (1 + margin) w is feasible at the trim too
+        "boundary": 0.1,             # sobol: this share of the points on the domain's boundary (|w| = R, mu faces)
     },
     "loss": {
         "kind": "squared",           # "norm": sum of per-row mean |r| (the paper); "squared": mean r^2
@@ -46,12 +50,17 @@ DEFAULTS = {
         "lm_iterations": 300,          # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
         "stages": 0,                 # correction stages after the first network (multi-stage training)
         "stage_lm_iterations": 200, "stage_points": 2000, "stage_frequency": 2.0,
-        "dtype": "float64", "seed": 0, "threads": 1, "lie": "jet",
+        "dtype": "float64", "seed": 0, "threads": 2, "lie": "jet",
+        "method": "auto",            # "mlp": Adam + LM on network.hidden; "features": random features
+                                     # solved by least squares; "auto": features, kept only if the
+                                     # validation finds every node within tol, else mlp
+        "feature_iterations": 16,    # Gauss-Newton steps of the features fit at most (it stops when converged)
     },
 }
 
 _CHOICES = {("sampling", "kind"): ("polar", "sobol"), ("loss", "kind"): ("norm", "squared"), ("loss", "row_scaling"): ("none", "initial"),
-            ("optim", "dtype"): ("float32", "float64"), ("optim", "lie"): ("jet", "jvp")}
+            ("optim", "dtype"): ("float32", "float64"), ("optim", "lie"): ("jet", "jvp"),
+            ("optim", "method"): ("auto", "mlp", "features")}
 
 
 def load_config(path: str | Path | None = None, **overrides) -> dict:
@@ -112,7 +121,7 @@ def validate(cfg: dict, where: str) -> None:
     o = cfg["optim"]
     nonneg = ("seed", "lbfgs_iterations", "lm_iterations", "stages")
     for key in ("epochs", "batch_size", "seed", "threads", "lbfgs_iterations", "lbfgs_batch", "lm_iterations",
-                "stages", "stage_lm_iterations", "stage_points"):
+                "stages", "stage_lm_iterations", "stage_points", "feature_iterations"):
         if not _int(o[key]) or o[key] < (0 if key in nonneg else 1):
             bad(f"optim.{key}", f"must be a {'non-negative' if key in nonneg else 'positive'} integer, got {o[key]!r}")
     finite("optim", "lr_init")
@@ -124,12 +133,19 @@ def validate(cfg: dict, where: str) -> None:
     widths("network", "hidden")
     widths("network", "stage_hidden", optional=True)
     flag("network", "linear_skip")
+    if cfg["network"]["features"] is not None and (not _int(cfg["network"]["features"])
+                                                   or not 1 <= cfg["network"]["features"] <= 20000):
+        bad("network.features", f"must be an integer between 1 and 20000, got {cfg['network']['features']!r}")
+    finite("network", "feature_scale")
     sc = cfg["sampling"]
     if not _int(sc["n_samples"]) or not 1 <= sc["n_samples"] <= MAX_SAMPLES:
         bad("sampling.n_samples", f"must be an integer between 1 and {MAX_SAMPLES:.0e}, got {sc['n_samples']!r}")
     finite("sampling", "radius_step")
     finite("sampling", "radius", optional=True)
     finite("sampling", "margin", strict=False)
+    b = sc["boundary"]
+    if not (_number(b) and 0 <= b <= 0.5):
+        bad("sampling.boundary", f"must be a number in [0, 0.5], got {b!r}")
     flag("sampling", "resample")
     mus = sc["mu_values"]
     if mus is not None:
@@ -140,8 +156,6 @@ def validate(cfg: dict, where: str) -> None:
             bad("sampling.mu_values", f"must be a non-empty list of finite numbers (one parameter) or of lists "
                                       f"of them (one value per exosystem parameter), got {mus!r}")
     finite("loss", "lambda_bc", strict=False)
-    if "lie_weight" in cfg["loss"]:
-        finite("loss", "lie_weight", strict=False)
     rw = cfg["loss"]["row_weights"]
     if rw is not None and not (isinstance(rw, list) and rw and all(_number(v) and math.isfinite(v) and v > 0
                                                                    for v in rw)):

@@ -52,20 +52,35 @@ def screen(gen: Generated, formulation: str, w: np.ndarray, mu: np.ndarray, trim
     return keep
 
 
-def random_set(gen: Generated, formulation: str, radius: float, n: int, seed: int, margin: float = 0.0):
+def random_set(gen: Generated, formulation: str, radius: float, n: int, seed: int, margin: float = 0.0,
+               boundary: float = 0.0):
     """n points uniform in the disc |w| <= radius (by area) and in the box of mu, from a scrambled
-    Sobol sequence (even coverage, seeded), screened like the polar grid; the centre w = 0 is added."""
+    Sobol sequence (even coverage, seeded), screened like the polar grid; the centre w = 0 is added.
+    A share ``boundary`` of the n points lies on the domain's boundary instead: half on the circle
+    |w| = radius, half on the faces of the mu box (where an interior sample is thinnest)."""
     from scipy.stats import qmc
 
     ranges = [gen.meta["exo_param_ranges"][p] for p in gen.meta["exo_params"]]
+    n_b = int(round(boundary * n)) if ranges else 0
     with warnings.catch_warnings():   # n need not be a power of 2 here
         warnings.simplefilter("ignore", UserWarning)
-        u = qmc.Sobol(2 + len(ranges), scramble=True, seed=seed).random(n)
+        u = qmc.Sobol(2 + len(ranges), scramble=True, seed=seed).random(n - n_b)
+        ub = qmc.Sobol(3 + len(ranges), scramble=True, seed=seed + 1).random(n_b)
     r, a = radius * np.sqrt(u[:, 0]), 2 * np.pi * u[:, 1]
-    w = np.vstack([np.zeros((1, 2)), np.column_stack([r * np.cos(a), r * np.sin(a)])])
     lo = np.array([lo for lo, _ in ranges]).reshape(1, -1)
     hi = np.array([hi for _, hi in ranges]).reshape(1, -1)
     mu = lo + u[:, 2:] * (hi - lo)
+    if n_b:
+        on_circle = np.arange(n_b) < n_b // 2
+        rb = np.where(on_circle, radius, radius * np.sqrt(ub[:, 0]))
+        mub = lo + ub[:, 2:2 + len(ranges)] * (hi - lo)
+        face = np.arange(n_b) % len(ranges)                     # which parameter sits on a face
+        side = np.where(ub[:, -1] < 0.5, lo[0, face], hi[0, face])
+        rows = np.flatnonzero(~on_circle)
+        mub[rows, face[rows]] = side[rows]
+        r, a = np.concatenate([r, rb]), np.concatenate([a, 2 * np.pi * ub[:, 1]])
+        mu = np.vstack([mu, mub])
+    w = np.vstack([np.zeros((1, 2)), np.column_stack([r * np.cos(a), r * np.sin(a)])])
     mu = np.vstack([(lo + hi) / 2, mu])
     # the screen's trim per distinct mu: on a 9-value grid per parameter (a cheap test, not a solve)
     grid = lo + np.round((mu - lo) / np.where(hi > lo, hi - lo, 1) * 8) / 8 * (hi - lo)
@@ -81,7 +96,7 @@ def training_set(gen: Generated, formulation: str, cfg: dict, *, rng: np.random.
     radius = float(sc["radius"] or gen.meta.get("exo_radius") or 1.0)
     if sc.get("kind", "polar") == "sobol" and rng is None:
         w, mu, n_gen, n_out = random_set(gen, formulation, radius, int(sc["n_samples"]), int(cfg["optim"]["seed"]),
-                                         float(sc["margin"]))
+                                         float(sc["margin"]), float(sc["boundary"]))
         return w, mu, {"radius": radius, "kind": "sobol", "n_generated": n_gen, "n_screened_out": n_out}
     mus = sc["mu_values"] if sc["mu_values"] is not None else default_mu_values(gen)
     mus = [list(np.atleast_1d(np.asarray(m, dtype=float))) for m in mus]

@@ -20,6 +20,7 @@ from ..errors import InputError, NumericalError
 from ..generated import Generated
 from ..solution import load_solution
 from ..steady import trim
+from .features import default_width, fit_output_layer, randomize_hidden_layer
 from .network import RegulatorNet, StagedNet, lie_jet, merge_stages
 from .solution import DTYPES, PINNSolution
 from .sampling import random_set, training_set
@@ -39,7 +40,7 @@ def _scaling(gen: Generated, form: str, radius: float):
     try:
         from ..baseline.taylor import solve_taylor
 
-        lin = solve_taylor(gen, order=1, formulation=form).arrays["sig_1"]      # [K, 2]
+        lin = solve_taylor(gen, order=1, formulation=form, warn=False).arrays["sig_1"]      # [K, 2]
         scale = np.maximum(np.abs(lin).sum(axis=1) * radius, 1e-3)
     except (InputError, NumericalError):
         pass
@@ -85,14 +86,21 @@ class Loss:
         sig, d1, d2 = lie_jet(net, w, mu, self.exo_jet, self.lie)
         return self.res(sig, d1, d2, w, mu), sig
 
+    def rows_from_jet(self, sig, d1, d2, w, mu):
+        """The weighted rows as a function of sigma, L_s sigma, L_s^2 sigma."""
+        return self._weigh(self.res(sig, d1, d2, w, mu))
+
     def weighted_rows(self, net, w, mu):
         """The rows as the loss sees them: scaled by row_scaling, then by row_weights."""
         r, sig = self.rows(net, w, mu)
+        return self._weigh(r), sig
+
+    def _weigh(self, r):
         if self.row_scale is not None:
             r = r / self.row_scale
         if self.row_weights is not None:
             r = r * self.row_weights.to(r.dtype)
-        return r, sig
+        return r
 
     def __call__(self, net, w, mu):
         r, sig = self.weighted_rows(net, w, mu)
@@ -162,6 +170,22 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     n = len(W)
     bs = min(o["batch_size"], n)
     epochs = o["epochs"]
+    fsol = None
+    if o["method"] == "features" or (o["method"] == "auto" and resume is None and cfg["validation"]["enabled"]):
+        fnet, fhist = _random_features(gen, form, cfg, info, loss_fn, W, MU, t0, progress)
+        fsol = _solution(gen, form, fnet, cfg, info, fhist, {"seconds": time.perf_counter() - t0})
+        fsol.net = fnet
+        if o["method"] == "features":
+            return _finish(fsol, fnet, loss_fn, W, MU, cfg, t0, progress, out, "features")
+        validate(fsol, cfg["validation"], progress)
+        _finish(fsol, fnet, loss_fn, W, MU, cfg, t0, progress, None, "features", validated=True)
+        if _all_within(fsol):
+            if out is not None:
+                fsol.save(out)
+            return fsol
+        torch.manual_seed(o["seed"])            # the network trained next is the one method "mlp" trains
+        net = build_network(gen, form, cfg, info["radius"])
+        opt = torch.optim.Adam(net.parameters(), lr=o["lr_init"])
 
     def snapshot():
         return _solution(gen, form, net, cfg, info, history, {"seconds": time.perf_counter() - t0},
@@ -206,12 +230,30 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     if o["stages"] > 0:
         net = _correction_stages(gen, form, cfg, net, loss_fn, W, MU, info, history, t0, progress)
     sol = snapshot()
+    if fsol is None:
+        return _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, out, "mlp")
+    # auto, and the features were not within tol everywhere: keep the better of the two error maps
+    _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, None, "mlp")
+    keep, other = (sol, fsol) if _better(sol, fsol) else (fsol, sol)
+    v = other.metrics["validation"]
+    keep.metrics["candidates"] = [{"method": other.metrics["method"], "kept": False,
+                                   "nodes_within_tol": v.get("nodes_within_tol"), "worst": v.get("worst"),
+                                   "final_loss": other.metrics.get("final_loss")}]
+    keep.stats["seconds"] = time.perf_counter() - t0
+    if out is not None:
+        keep.save(out)
+    return keep
+
+
+def _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, out, method, validated=False) -> PINNSolution:
+    """Training metrics, the validation (unless done already), and the save."""
     with torch.no_grad():
         r, sig = loss_fn.rows(net, W, MU)
-    sol.metrics.update({"train_residual_max": float(r.abs().max()), "train_residual_mean": float(r.abs().mean()),
-                              "n_train": int(n), "parameters": sum(p.numel() for p in net.parameters())})
+    sol.metrics.update({"method": method, "train_residual_max": float(r.abs().max()),
+                        "train_residual_mean": float(r.abs().mean()), "n_train": int(len(W)),
+                        "parameters": sum(p.numel() for p in net.parameters())})
     sol.stats["training_seconds"] = time.perf_counter() - t0
-    if cfg["validation"]["enabled"]:
+    if cfg["validation"]["enabled"] and not validated:
         validate(sol, cfg["validation"], progress)
     sol.stats["seconds"] = time.perf_counter() - t0
     if out is not None:
@@ -219,27 +261,54 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     return sol
 
 
-def validate(sol: PINNSolution, vcfg: dict, progress=None) -> None:
+def _random_features(gen, form, cfg, info, loss_fn, W, MU, t0, progress):
+    """The random-feature network (one wide tanh layer drawn at random, see features.py) with its
+    output layer solved by Gauss-Newton least squares on the training points."""
+    o, nw = cfg["optim"], cfg["network"]
+    width = nw["features"] or default_width(len(gen.formulation(form)["sigma"]))
+    fcfg = {**cfg, "network": {**nw, "hidden": [int(width)], "linear_skip": False}}
+    net = build_network(gen, form, fcfg, info["radius"])
+    randomize_hidden_layer(net, float(nw["feature_scale"]), int(o["seed"]))
+    history: list = []
+    fit_output_layer(net, loss_fn, W, MU, int(o["feature_iterations"]), history, t0, progress)
+    return net, history
+
+
+def validate(sol: PINNSolution, vcfg: dict, progress=None) -> str:
     """Measure the trained network against orbit collocation on the error-map grid and store the
-    map and its summary in ``sol.metrics`` (``error_map``, ``validation``)."""
+    map and its summary in ``sol.metrics`` (``error_map``, ``validation``); returns the status."""
     t = time.perf_counter()
     a = sol.arrays
     try:
         emap = error_map(sol, float(a["radius"]), a["mu_lo"], a["mu_hi"], vcfg["n_radius"], vcfg["n_mu"])
     except InputError as exc:         # e.g. an exosystem without circular orbits: no reference
         sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
-        return
+        return "not validated"
     node = node_errors(emap)
     have = np.isfinite(node)
     within = have & (node <= vcfg["tol"])
+    status = "ok" if have.any() and within.sum() >= vcfg["min_share"] * have.sum() else "above tolerance"
     sol.metrics["error_map"] = emap
     sol.metrics["validation"] = {
-        "status": "ok" if have.any() and within.sum() >= vcfg["min_share"] * have.sum() else "above tolerance",
-        "tol": vcfg["tol"], "nodes": int(node.size), "nodes_with_reference": int(have.sum()),
-        "nodes_within_tol": int(within.sum()), "worst_by_name": emap["worst_by_name"],
-        "seconds": time.perf_counter() - t}
+        "status": status, "tol": vcfg["tol"], "nodes": int(node.size), "nodes_with_reference": int(have.sum()),
+        "nodes_within_tol": int(within.sum()), "worst": float(np.nanmax(node)) if have.any() else None,
+        "worst_by_name": emap["worst_by_name"], "seconds": time.perf_counter() - t}
     if progress is not None:
         progress({"phase": "validation", **{k: v for k, v in sol.metrics["validation"].items() if k != "worst_by_name"}})
+    return status
+
+
+def _all_within(sol: PINNSolution) -> bool:
+    v = sol.metrics.get("validation", {})
+    return v.get("nodes_with_reference", 0) > 0 and v.get("nodes_within_tol") == v.get("nodes_with_reference")
+
+
+def _better(a: PINNSolution, b: PINNSolution) -> bool:
+    """Whether a's error map is better than b's: more nodes within tol, then a smaller worst node."""
+    va, vb = a.metrics.get("validation", {}), b.metrics.get("validation", {})
+    ka = (va.get("nodes_within_tol", -1), -(va.get("worst") if va.get("worst") is not None else np.inf))
+    kb = (vb.get("nodes_within_tol", -1), -(vb.get("worst") if vb.get("worst") is not None else np.inf))
+    return ka > kb
 
 
 def _rms_rows(net, loss_fn, W, MU) -> float:

@@ -1,0 +1,132 @@
+"""Random-feature training: one wide tanh layer fixed at random, the output layer solved by
+Gauss-Newton least squares on the residual rows.
+
+The network is the ordinary :class:`RegulatorNet` with one hidden layer; only its output
+layer is trained. Every row is then a function of sigma, L_s sigma and L_s^2 sigma, each of
+them linear in the output weights, so the Jacobian of the rows is exact and cheap
+(the rows' derivatives by sigma and its Lie derivatives, times the features' jet) and each
+Gauss-Newton step is one rank-revealing least-squares solve. On smooth steady states this
+converges in a few steps to round-off residuals (the random feature method / physics-informed
+extreme learning machine). It has no capacity to spare for sharp features: the trainer keeps
+it only where the validation says it is accurate (see ``optim.method`` in config.py).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from ..errors import NumericalError
+from .network import RegulatorNet
+
+
+def default_width(n_out: int) -> int:
+    """Features for n_out network outputs: about 4000 output weights in all (the least-squares
+    cost grows with their square), between 300 and 1500 features."""
+    return int(min(1500, max(300, round(4000 / max(n_out, 1)))))
+
+
+def randomize_hidden_layer(net: RegulatorNet, scale: float, seed: int) -> None:
+    """Draw the hidden layer: weights N(0, scale^2), biases U(-scale, scale) on the scaled
+    inputs (in [-1, 1]); zero output layer; only the output layer stays trainable."""
+    if len(net.layers) != 2:
+        raise ValueError("random features need exactly one hidden layer")
+    g = torch.Generator().manual_seed(seed)
+    first, last = net.layers
+    with torch.no_grad():
+        first.weight.copy_(torch.randn(first.weight.shape, generator=g, dtype=torch.float64) * scale)
+        first.bias.copy_((torch.rand(first.bias.shape, generator=g, dtype=torch.float64) * 2 - 1) * scale)
+        last.weight.zero_()
+        last.bias.zero_()
+    for p in first.parameters():
+        p.requires_grad_(False)
+    if net.skip is not None:
+        net.skip.weight.requires_grad_(False)
+
+
+def _feature_jet(net: RegulatorNet, loss_fn, w, mu):
+    """(phi, L_s phi, L_s^2 phi) of the hidden units plus a constant unit (the output bias)."""
+    s, ds = loss_fn.exo_jet(w, mu)
+    x = net.scale_inputs(w, mu)
+    zeros = torch.zeros_like(mu)
+    x1 = torch.cat([s, zeros], dim=-1) / net.in_scale
+    x2 = torch.cat([ds, zeros], dim=-1) / net.in_scale
+    first = net.layers[0]
+    z, z1, z2 = first(x), x1 @ first.weight.T, x2 @ first.weight.T
+    y = torch.tanh(z)
+    dy = 1 - y * y
+    phi, phi1, phi2 = y, dy * z1, dy * z2 - 2 * y * dy * z1 * z1
+    one = torch.ones_like(phi[:, :1])
+    return (torch.cat([phi, one], dim=1), torch.cat([phi1, 0 * one], dim=1), torch.cat([phi2, 0 * one], dim=1))
+
+
+def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history: list, t0: float,
+                     progress=None, phase: str = "features") -> None:
+    """Gauss-Newton on the output layer of a one-hidden-layer ``net``: each step solves
+    min |J d + r| by a rank-revealing least squares (columns scaled to unit norm, singular
+    values below 1e-13 of the largest dropped), backtracked until the loss decreases; the
+    history records the loss of every step and why it stopped."""
+    last = net.layers[1]
+    n_out, n_feat = last.weight.shape
+    m = len(W)
+    with torch.no_grad():
+        phi = _feature_jet(net, loss_fn, W, MU)                      # 3 x [N, M+1]
+
+    def theta_of():
+        return torch.cat([last.weight, last.bias[:, None]], dim=1)   # [n_out, M+1]
+
+    def put(theta):
+        with torch.no_grad():
+            last.weight.copy_(theta[:, :-1])
+            last.bias.copy_(theta[:, -1])
+
+    def rows_at(theta):
+        with torch.no_grad():
+            put(theta)
+            return loss_fn.weighted_rows(net, W, MU)[0]
+
+    def rows_of_jet(sig, d1, d2, w, mu):
+        return loss_fn.rows_from_jet(sig[None], d1[None], d2[None], w[None], mu[None])[0]
+
+    d_jet = torch.func.vmap(torch.func.jacrev(rows_of_jet, argnums=(0, 1, 2)))
+    theta = theta_of().detach().clone()
+    r = rows_at(theta)
+    cost = float(r.pow(2).sum()) / m
+    if not np.isfinite(cost):
+        raise NumericalError("random-feature fit: the residual of the starting network is not finite")
+    before, reason, its = cost, "max_iter reached", 0
+    losses = [cost]
+    for its in range(1, iterations + 1):
+        with torch.no_grad():
+            sig, d1, d2 = net.forward_jet(W, MU, *loss_fn.exo_jet(W, MU))
+        A = d_jet(sig, d1, d2, W, MU)                                   # 3 x [N, rows, n_out]
+        with torch.no_grad():
+            J = sum(torch.einsum("pik,k,pj->pikj", a, net.out_scale, f) for a, f in zip(A, phi))
+            J = J.reshape(r.numel(), n_out * (n_feat + 1))
+            norms = torch.linalg.norm(J, dim=0).clamp_min(1e-300)
+            sol = torch.linalg.lstsq(J / norms, -r.reshape(-1, 1), rcond=1e-13, driver="gelsy").solution[:, 0]
+            step = (sol / norms).reshape(n_out, n_feat + 1)
+            alpha = 1.0
+            while True:          # backtracking along the Gauss-Newton step: strongly nonlinear rows
+                r_new = rows_at(theta + alpha * step)
+                c_new = float(r_new.pow(2).sum()) / m
+                if np.isfinite(c_new) and c_new < cost:
+                    break
+                alpha /= 4
+                if alpha < 1e-4:
+                    break
+        if not (np.isfinite(c_new) and c_new < cost):
+            reason = "no decrease along the Gauss-Newton step"
+            break
+        theta, r, prev, cost = theta + alpha * step, r_new, cost, c_new
+        losses.append(cost)
+        if alpha == 1.0 and cost > 0.25 * prev and cost < 1e-6 * before:
+            reason = "converged"        # full steps no longer gain much, far below the start: round-off or capacity
+            break
+    put(theta)
+    history.append({"epoch": len(history) + 1, "phase": phase, "loss": cost, "loss_before": before,
+                    "points": m, "features": n_feat, "iterations": its, "stop": reason, "losses": losses,
+                    "seconds": time.perf_counter() - t0})
+    if progress is not None:
+        progress(history[-1])
