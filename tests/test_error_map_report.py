@@ -16,8 +16,8 @@ from regsym.cli import main
 from regsym.grid import load_grid_config, run_grid
 from regsym.solution import Solution, load_solution
 
-TRAIN = {"optim.method": "mlp", "network.hidden": [8], "sampling.n_samples": 200, "optim.epochs": 2,
-         "optim.lm_iterations": 20, "validation.n_radius": 2, "validation.n_mu": 2}
+TRAIN = {"network.hidden": [8], "sampling.n_samples": 200, "optim.epochs": 2, "optim.lm_iterations": 20,
+         "validation.n_radius": 2, "validation.n_mu": 2}
 # w1 = 2.0 lies beyond the pendulum's domain radius 1.5: off the map, its estimate is unknown
 GRID_TOML = ("[w1]\nstart = 0.5\nstop = 2.0\nstep = 0.5\n[Omega]\nstart = 0.5\nstop = 1.0\nstep = 0.5\n"
              "[sim]\nT = 1.0\n")
@@ -25,11 +25,12 @@ GRID_TOML = ("[w1]\nstart = 0.5\nstop = 2.0\nstep = 0.5\n[Omega]\nstart = 0.5\ns
 
 @pytest.fixture(scope="module")
 def pinn(gen, tmp_path_factory):
-    from regsym.pinn.config import load_config
+    from regsym.pinn.config import DEFAULTS, load_config
     from regsym.pinn.train import train
 
     folder = tmp_path_factory.mktemp("pinn") / "pinn"
-    train(gen("pendulum"), load_config(None, **TRAIN), out=folder)
+    extra = {"optim.method": "mlp"} if "method" in DEFAULTS["optim"] else {}   # a plain network, not features
+    train(gen("pendulum"), load_config(None, **TRAIN, **extra), out=folder)
     return folder
 
 
