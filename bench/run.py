@@ -82,7 +82,8 @@ def main() -> int:
     pinn = train(g, load_config(None if cfg_name == "default" else ROOT / "configs" / f"{cfg_name}.toml"))
     train_s = time.perf_counter() - t0
     orbits = [orbit_error(pinn, r, [om]) for r, om in HELD_OUT]
-    out["pinn_train"] = {"config": cfg_name, "seconds": train_s,
+    out["pinn_train"] = {"config": cfg_name, "seconds": train_s, "method": pinn.metrics.get("method"),
+                         "candidates": pinn.metrics.get("candidates"),
                          "training_seconds": pinn.stats.get("training_seconds"),
                          "floor_s": 600, "aim_s": 180, "metric": "|v - ref| / max(1, |ref|)",
                          "validation": pinn.metrics.get("validation"),

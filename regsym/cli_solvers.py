@@ -187,6 +187,25 @@ def _saved_epochs(folder: Path):
         return None, 0
 
 
+def _phase_line(h: dict) -> str:
+    """One line for a training phase: 'features: loss 0.56 -> 3.8e-16, 3 iterations (converged), 48 s'."""
+    phase = h.get("phase", "?")
+    if phase == "validation":
+        if "nodes" not in h:
+            return f"validation: {h.get('status')}"
+        worst = h.get("worst")
+        return (f"validation: {h.get('status')}; {h.get('nodes_within_tol')} of {h.get('nodes_with_reference')} "
+                f"error-map nodes within {h.get('tol'):g}" + (f", worst {worst:.2g}" if worst is not None else "")
+                + f" ({h.get('seconds', 0):.0f} s)")
+    parts = [f"loss {h['loss_before']:.3g} -> {h['loss']:.3g}" if "loss_before" in h else
+             f"loss {h['loss']:.3g}" if "loss" in h else ""]
+    if "iterations" in h:
+        parts.append(f"{h['iterations']} iterations" + (f" ({h['stop']})" if h.get("stop") else ""))
+    if "seconds" in h:
+        parts.append(f"at {h['seconds']:.0f} s")
+    return f"{phase}: " + ", ".join(p for p in parts if p)
+
+
 def cmd_train(args) -> int:
     import sys
 
@@ -203,24 +222,33 @@ def cmd_train(args) -> int:
     before, _ = _saved_epochs(out)
     try:
         from tqdm import tqdm
-        bar = tqdm(total=cfg["optim"]["epochs"], desc="train", file=sys.stderr)
     except ImportError:  # tqdm is optional: plain lines instead
-        bar = None
+        tqdm = None
+    bars: list = []      # the epoch bar, opened at the first Adam epoch (the features method has none)
+
+    def close_bar():
+        while bars:
+            bars.pop().close()
 
     def progress(h):
-        if bar is not None and "loss" in h:
-            bar.set_postfix(loss=f"{h['loss']:.3e}", lr=f"{h.get('lr', 0):.1e}", phase=h["phase"])
-            bar.update(1 if h["phase"] == "adam" else 0)
+        if tqdm is not None and h.get("phase") == "adam":
+            if not bars:
+                bars.append(tqdm(total=cfg["optim"]["epochs"], initial=h["epoch"] - 1, desc="train",
+                                 file=sys.stderr))
+            bars[0].set_postfix(loss=f"{h['loss']:.3e}", lr=f"{h.get('lr', 0):.1e}")
+            bars[0].update(1)
+            return
+        line = _phase_line(h) if h.get("phase") != "adam" else json.dumps(h)
+        if bars:
+            bars[0].write(line, file=sys.stderr)
         else:
-            print(json.dumps(h), file=sys.stderr, flush=True)
+            print(line, file=sys.stderr, flush=True)
 
     try:
         sol = train(gen, cfg, out=out, resume=Path(args.resume) if args.resume else None,
                     progress=progress)
     except KeyboardInterrupt:
-        if bar is not None:
-            bar.close()
-            bar = None
+        close_bar()
         after, epochs = _saved_epochs(out)
         if after is None or after == before:   # no epoch ended in this run: nothing was written
             state = "it is as it was" if before is not None else "nothing was written there"
@@ -231,8 +259,7 @@ def cmd_train(args) -> int:
                   f"(continue with --resume {args.out})", file=sys.stderr)
         return 130
     finally:
-        if bar is not None:
-            bar.close()
+        close_bar()
     why = divergence(sol)
     if why is not None:   # marked in the folder: loading it is refused, so it is never used by mistake
         sol.metrics["diverged"] = why

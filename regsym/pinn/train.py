@@ -1,4 +1,13 @@
-"""PINN training: loss on the generated residual rows, Adam then optional L-BFGS, checkpoints.
+"""PINN training: the loss on the generated residual rows, the two methods, the validation.
+
+``optim.method`` picks how the network is trained:
+
+* ``"features"``: one wide tanh layer drawn at random, the output layer solved by Gauss-Newton
+  least squares (features.py) -- seconds, and round-off residuals on smooth steady states;
+* ``"mlp"``: ``network.hidden`` trained by Adam, then optional L-BFGS and Levenberg-Marquardt
+  (and correction stages) -- slower, with the capacity for sharp steady states;
+* ``"auto"`` (default): features first, kept if the validation finds every node of its error map
+  within tol; otherwise mlp too, and the Solution whose map is better is kept.
 
 ``train`` is pure numerics: progress goes to a callback, the only I/O is the
 optional checkpoint folder (written atomically after every epoch, so an
@@ -20,6 +29,7 @@ from ..errors import InputError, NumericalError
 from ..generated import Generated
 from ..solution import load_solution
 from ..steady import trim
+from .config import check_against_model
 from .features import default_width, fit_output_layer, randomize_hidden_layer
 from .network import RegulatorNet, StagedNet, lie_jet, merge_stages
 from .solution import DTYPES, PINNSolution
@@ -131,9 +141,11 @@ def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINN
 
 def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Path | None = None,
           resume: Path | None = None, progress=None) -> PINNSolution:
-    """Train the network; ``progress(dict)`` is called after every epoch (and L-BFGS phase)."""
+    """Train the network by ``optim.method``; ``progress(dict)`` is called after every epoch and
+    every later phase (features fit, L-BFGS, LM, validation)."""
     t0 = time.perf_counter()
     form = check_square(gen, formulation)["name"]
+    check_against_model(cfg, gen, "config")
     o = cfg["optim"]
     torch.manual_seed(o["seed"])
     torch.set_num_threads(o["threads"])
@@ -219,6 +231,10 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
             count += len(idx)
         history.append({"epoch": epoch + 1, "phase": "adam", "loss": total / count, "lr": lr,
                         "seconds": time.perf_counter() - t0})
+        if not all(bool(torch.isfinite(p).all()) for p in net.parameters()):   # never checkpoint it as good
+            raise NumericalError(f"the network's weights became non-finite in epoch {epoch + 1}; "
+                                 + (f"the last good checkpoint (epoch {len(history) - 1}) is in {out}"
+                                    if out is not None and len(history) > 1 else "nothing was saved"))
         checkpoint()
         if progress is not None:
             progress(history[-1])
