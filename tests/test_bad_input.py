@@ -124,7 +124,7 @@ PREP = {"user_dir": _user_dir, "models_like": _models_like, "regsym_plus_user": 
         "file": _regular_file, "symlink": _symlink, "bad_marker": _bad_marker,
         "legacy_with_user_file": _legacy_with_user_file}
 
-BASELINE = ["baseline", "pendulum", "--method", "taylor", "--order", "2", "--set", "Omega=0.75"]
+BASELINE = ["baseline", "pendulum", "--method", "orbit", "--radius", "1", "--set", "Omega=0.75"]
 SIMULATE = ["simulate", "{sol}", "--set", "Omega=0.75", "--T", "1"]
 
 
@@ -426,7 +426,9 @@ def test_sigint_during_a_run(delay, tmp_path):
     before = tree(tmp_path)
     p = subprocess.Popen([sys.executable, "-m", "regsym", "baseline", "pendulum", "--method", "taylor",
                           "--order", "30", "--set", "Omega=0.75", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                         # a background job inherits SIGINT ignored, and Python then keeps it ignored
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)

@@ -48,6 +48,7 @@ DEFAULTS = {
         "epochs": 10, "batch_size": 128, "lr_init": 1e-3, "lr_final": 1e-6,
         "lbfgs_iterations": 0, "lbfgs_batch": 3000,
         "lm_iterations": 300,          # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
+        "lm_rows": 9000,             # LM on at most this many residual rows (points x rows of the model)
         "stages": 0,                 # correction stages after the first network (multi-stage training)
         "stage_lm_iterations": 200, "stage_points": 2000, "stage_frequency": 2.0,
         "dtype": "float64", "seed": 0, "threads": 2, "lie": "jet",
@@ -121,7 +122,7 @@ def validate(cfg: dict, where: str) -> None:
     o = cfg["optim"]
     nonneg = ("seed", "lbfgs_iterations", "lm_iterations", "stages")
     for key in ("epochs", "batch_size", "seed", "threads", "lbfgs_iterations", "lbfgs_batch", "lm_iterations",
-                "stages", "stage_lm_iterations", "stage_points", "feature_iterations"):
+                "stages", "stage_lm_iterations", "stage_points", "feature_iterations", "lm_rows"):
         if not _int(o[key]) or o[key] < (0 if key in nonneg else 1):
             bad(f"optim.{key}", f"must be a {'non-negative' if key in nonneg else 'positive'} integer, got {o[key]!r}")
     finite("optim", "lr_init")

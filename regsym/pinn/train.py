@@ -241,7 +241,10 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     if o["lbfgs_iterations"] > 0:
         _lbfgs(net, loss_fn, W, MU, o, history, t0, progress)
     if o["lm_iterations"] > 0:
-        idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 11))[:min(n, o["lbfgs_batch"])]
+        # at most lm_rows residual rows in all: J^T J costs rows x parameters^2
+        n_rows = len(gen.formulation(form)["rows"])
+        m = min(n, o["lbfgs_batch"], max(200, o["lm_rows"] // n_rows))
+        idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 11))[:m]
         _levenberg_marquardt(net, loss_fn, W[idx], MU[idx], o["lm_iterations"], history, t0, progress)
     if o["stages"] > 0:
         net = _correction_stages(gen, form, cfg, net, loss_fn, W, MU, info, history, t0, progress)
