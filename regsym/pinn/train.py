@@ -239,7 +239,8 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
         if progress is not None:
             progress(history[-1])
     if o["lbfgs_iterations"] > 0:
-        _lbfgs(net, loss_fn, W, MU, o, history, t0, progress)
+        idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 7))[:min(n, o["lbfgs_batch"])]
+        _lbfgs(net, loss_fn, W[idx], MU[idx], o["lbfgs_iterations"], history, t0, progress)
     if o["lm_iterations"] > 0:
         # at most lm_rows residual rows in all: J^T J costs rows x parameters^2
         n_rows = len(gen.formulation(form)["rows"])
@@ -373,13 +374,11 @@ def _correction_stages(gen, form, cfg, net, loss_fn, W, MU, info, history, t0, p
     return net
 
 
-def _lbfgs(net, loss_fn, W, MU, o, history, t0, progress):
-    """Full-batch (or fixed-subset) L-BFGS polish with strong Wolfe line search; logs why it stopped."""
-    n = len(W)
-    m = min(n, o["lbfgs_batch"])
-    idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 7))[:m]
-    Wb, MUb = W[idx], MU[idx]
-    opt = torch.optim.LBFGS(net.parameters(), lr=1.0, max_iter=o["lbfgs_iterations"], history_size=50,
+def _lbfgs(net, loss_fn, Wb, MUb, iterations, history, t0, progress, phase="lbfgs"):
+    """Full-batch L-BFGS polish on the points (Wb, MUb) with strong Wolfe line search; logs why
+    it stopped. (Every phase after Adam has this signature: the network, the loss, the points,
+    the iterations, then the history, the start time and the progress callback.)"""
+    opt = torch.optim.LBFGS(net.parameters(), lr=1.0, max_iter=iterations, history_size=50,
                             tolerance_grad=1e-14, tolerance_change=1e-16, line_search_fn="strong_wolfe")
     evals = {"n": 0}
 
@@ -397,9 +396,8 @@ def _lbfgs(net, loss_fn, W, MU, o, history, t0, progress):
     after = float(closure().detach())
     state = opt.state[next(iter(net.parameters()))]
     its = int(state.get("n_iter", 0))
-    reason = ("max_iter reached" if its >= o["lbfgs_iterations"] else
-              "gradient or change below tolerance")
-    history.append({"epoch": len(history) + 1, "phase": "lbfgs", "loss": after, "loss_before": before,
+    reason = "max_iter reached" if its >= iterations else "gradient or change below tolerance"
+    history.append({"epoch": len(history) + 1, "phase": phase, "loss": after, "loss_before": before,
                     "iterations": its, "evaluations": evals["n"], "stop": reason,
                     "seconds": time.perf_counter() - t0})
     if progress is not None:
