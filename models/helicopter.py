@@ -100,6 +100,15 @@ omega_dot = J.inv() * (tau - omega.cross(J * omega))
 f = [vx, vy, vz, *v_dot, *q_dot, *omega_dot]
 h = [px, py, pz - w1]
 s = [Omega * w2, -Omega * w1]
+error_names = ["ex", "ey", "ez"]          # the rows of h; ez is the vertical error the paper reports
+
+# The paper's result that `regsym report` compares with (docs/new-model.md): over its grid of
+# 264 runs, the median of each run's mean |e_z| is about 1e-2 m; and its figures' settings.
+reference_figures = {
+    "error": "ez", "median_mean_abs_error": 1e-2, "quantity": "vertical error", "unit": "m",
+    "label": "paper (PINN, PD stabilizer)", "source": "the paper",
+    "showcase": [(5.0, 1.0), (2.25, 0.75)], "maps_w1": [1.0, 2.0, 3.0, 4.0, 5.0], "maps_Omega": 1.0,
+}
 
 # |u_b| <= 0.3491 (paper, eq. boundary); thrusts positive (the model's T^(3/2) needs it).
 input_bounds = {u_b: (-0.3491, 0.3491), u_TM: (0.0, None), u_TT: (0.0, None)}

@@ -206,6 +206,25 @@ def _phase_line(h: dict) -> str:
     return f"{phase}: " + ", ".join(p for p in parts if p)
 
 
+def _epochs_and_phases(history: list) -> dict:
+    """{"epochs": the Adam epochs, "phases": each phase in order, with its epochs or iterations}:
+    the history holds one entry per Adam epoch and one per L-BFGS, LM or features run."""
+    phases: list = []
+    for h in history:
+        name = h.get("phase", "?")
+        if name == "adam":
+            if phases and phases[-1]["phase"] == "adam":
+                phases[-1]["epochs"] += 1
+            else:
+                phases.append({"phase": "adam", "epochs": 1})
+        else:
+            entry = {"phase": name}
+            if "iterations" in h:
+                entry["iterations"] = h["iterations"]
+            phases.append(entry)
+    return {"epochs": sum(p.get("epochs", 0) for p in phases), "phases": phases}
+
+
 def cmd_train(args) -> int:
     import sys
 
@@ -267,6 +286,7 @@ def cmd_train(args) -> int:
         raise NumericalError(f"the training diverged: {why}; lower optim.lr_init (it is {cfg['optim']['lr_init']:g}). "
                              f"{args.out} holds the diverged network, marked as such: eval and --resume refuse it")
     summary = {k: v for k, v in sol.metrics.items() if k != "error_map"}
+    summary.update(_epochs_and_phases(sol.stats.get("history", [])))
     print(json.dumps({"out": args.out, "seconds": round(sol.stats["seconds"], 2), **summary}))
     v = sol.metrics.get("validation", {})
     if v.get("status") == "above tolerance":
@@ -305,6 +325,33 @@ def _one_thread():
     torch.set_num_threads(1)
 
 
+def _check_point_valid(sol, args, meta, w0, mu) -> None:
+    """Refuse (InputError naming the Solution's folder, the point and why) to simulate where the
+    Solution is not valid on the orbit through w0, unless --allow-invalid (then one warning)."""
+    import math
+    import warnings
+
+    import numpy as np
+
+    from .errors import RangeWarning
+    from .grid import validity_problem
+
+    if len(w0) == 2:      # a harmonic exosystem: the run follows the circle |w| = |w0|
+        problem = validity_problem(sol, math.hypot(*w0), np.array(mu))
+    else:
+        w, m = np.array([w0], dtype=float), np.array([mu], dtype=float)
+        problem = None if bool(sol.valid(w, m)[0]) else (sol.invalid_reason(w, m)[0] or "not valid there")
+    if problem is None:
+        return
+    names = meta["exo_states"] + meta["exo_params"]
+    point = "point (" + ", ".join(f"{n} = {v:g}" for n, v in zip(names, [*w0, *mu])) + ")"
+    if not args.allow_invalid:
+        raise InputError(args.dir, point, f"the Solution is not valid on this run's orbit: {problem} "
+                                          "(pass --allow-invalid to simulate anyway)")
+    warnings.warn(f"{args.dir}: {point}: the Solution is not valid on this run's orbit: {problem}; "
+                  "simulated anyway (--allow-invalid)", RangeWarning, stacklevel=2)
+
+
 def cmd_simulate(args) -> int:
     import io
 
@@ -326,6 +373,7 @@ def cmd_simulate(args) -> int:
         raise InputError("--set", ", ".join(sets), "not an exosystem state or parameter")
     if not (args.T > 0 and args.dt > 0):
         raise InputError("--T/--dt", f"{args.T}/{args.dt}", "must be positive")
+    _check_point_valid(sol, args, meta, w0, mu)
     from .sim import LQR_Q, LQR_R
 
     args.lqr_q = LQR_Q if args.lqr_q is None else args.lqr_q
@@ -337,7 +385,9 @@ def cmd_simulate(args) -> int:
     ff = solution_feedforward(sol)
     ctl = stabilizer_controller(args.stabilizer, sol.gen, ff)
     res = simulate(sol.gen, ff, L.K, [w0], [mu], T=args.T, dt=args.dt, record_every=every, controller=ctl)
-    e_names = [f"e{k + 1}" for k in range(meta["errors"])]
+    from .grid import error_names
+
+    e_names = error_names(meta)
     summary = {"model": sol.gen.name, "solution": sol.kind, "w0": w0, "mu": mu, "T": args.T, "dt": args.dt,
                "diverged": bool(res.diverged[0]), "t_end": float(res.t_end[0]), "reason": res.reason[0],
                "mean_abs_error": {n: (None if res.diverged[0] else float(v)) for n, v in zip(e_names, res.mean_abs_error[0])},
@@ -355,24 +405,38 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _reference_axes(sol) -> dict:
+    """Default axes of a --reference orbit grid: the model's domain (the Solution's radius where
+    the model declares no exo_radius)."""
+    from .grid import default_axes
+
+    if sol.gen.meta.get("exo_radius"):
+        return default_axes(sol.gen)
+    return {"w1": default_axes(sol.gen, sol)["w1"], "Omega": default_axes(sol.gen, None)["Omega"]}
+
+
 def cmd_grid(args) -> int:
     import io
 
-    from .grid import load_grid_config, run_grid
+    from .grid import default_axes, load_grid_config, run_grid
     from .solution import load_solution
 
     _one_thread()
     sol = load_solution(args.dir)
-    cfg = load_grid_config(args.config)
     if args.reference not in (None, "orbit"):
         raise InputError("--reference", args.reference, "only 'orbit' is supported")
+    # default axes: the model's domain, within the Solution's region unless the grid is of the
+    # exact reference (which does not use the Solution's steady state)
+    axes = default_axes(sol.gen, sol) if args.reference is None else _reference_axes(sol)
+    cfg = load_grid_config(args.config, axes=axes)
     training = None
     if sol.kind == "pinn":
         samp = sol.config.get("sampling", {})
         step = float(sol.config["train"]["sampling"]["radius_step"])
         radii = [round(step * k, 6) for k in range(int(round(samp.get("radius", 0) / step)) + 1)]
         training = [(r, m[0]) for r in radii for m in samp.get("mu_values", []) if m]
-    result = run_grid(sol.gen, sol, cfg, reference=args.reference, training_points=training)
+    result = run_grid(sol.gen, sol, cfg, reference=args.reference, training_points=training,
+                      invalid="warn" if args.allow_invalid else "refuse", where=str(args.dir))
     buf = io.StringIO()
     keys = list(result["cells"][0])
     buf.write(",".join(keys) + "\n")
@@ -428,6 +492,8 @@ def add_solver_commands(sub) -> None:
                          "with the LQR gain (default), or the paper's section V law "
                          "as printed / damping relative to the steady state (docs/closed-loop.md)")
     sm.add_argument("--json", action="store_true")
+    sm.add_argument("--allow-invalid", action="store_true",
+                    help="run the Solution where it is not valid (outside its region, or its error estimate above tol): a warning instead of a refusal")
     sm.add_argument("--out", required=True)
     sm.set_defaults(func=cmd_simulate)
 
@@ -435,6 +501,9 @@ def add_solver_commands(sub) -> None:
     gr.add_argument("dir")
     gr.add_argument("--config", default=None)
     gr.add_argument("--reference", default=None, help="orbit: grid the exact reference instead")
+    gr.add_argument("--allow-invalid", action="store_true",
+                    help="simulate cells where the Solution is not valid (outside its region, or its error "
+                         "estimate above tol or unknown): a warning instead of a refusal")
     gr.add_argument("--out", required=True)
     gr.set_defaults(func=cmd_grid)
 

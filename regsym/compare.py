@@ -32,12 +32,23 @@ def reference_points(sol: Solution, n_phase: int = 128) -> tuple[np.ndarray, np.
     return np.vstack(w), np.vstack(mu)
 
 
+def _unique_points(w: np.ndarray, mu: np.ndarray):
+    """The distinct points (w, mu), in their first order."""
+    _, first = np.unique(np.round(np.column_stack([w, mu]), 12), axis=0, return_index=True)
+    keep = np.sort(first)
+    return w[keep], mu[keep]
+
+
 def compare(sol: Solution, ref: Solution) -> dict:
     if sol.gen.name != ref.gen.name:
         raise InputError("--reference", ref.gen.name, f"is a Solution of another model than {sol.gen.name}")
     if sol.formulation != ref.formulation:
         raise InputError("--reference", ref.formulation, f"formulation differs from {sol.formulation}")
-    w, mu = reference_points(ref)
+    # points over both Solutions' regions (a baseline at one mu and radius, a PINN over its
+    # range), kept where both are defined: a baseline's own orbit or mu lies within the PINN's
+    # range whichever of the two is the reference
+    w, mu = (np.vstack(p) for p in zip(reference_points(ref), reference_points(sol)))
+    w, mu = _unique_points(w, mu)
     ok = sol.in_domain(w, mu) & ref.in_domain(w, mu)
     if not ok.any():
         raise InputError("--reference", ref.kind, "no points where both Solutions are valid")

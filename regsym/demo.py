@@ -28,7 +28,9 @@ def main() -> int:
          "--out", str(OUT / "disc")],
         ["train", "helicopter", "--config", "configs/quick.toml", "--out", str(OUT / "pinn")],
         ["compare", str(OUT / "pinn"), "--reference", str(OUT / "orbit")],
-        ["grid", str(OUT / "pinn"), "--out", str(OUT / "grid")],
+        # the whole domain, the cells where the short training's error map is above its tol too
+        # (warned about, marked valid: false and outlined in the report)
+        ["grid", str(OUT / "pinn"), "--allow-invalid", "--out", str(OUT / "grid")],
         ["report", str(OUT / "grid")],
     ]
     for argv in steps:

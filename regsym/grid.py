@@ -1,6 +1,10 @@
 """The paper's grid experiment: w1(0) x Omega cells, each a 30 s closed-loop run.
 
-Numerics only: returns the cells and a summary; the CLI writes them.
+Numerics only: returns the cells and a summary; the CLI writes them. The default axes come
+from the model (its ``exo_radius`` and ``exo_params`` range, :func:`default_axes`), within the
+Solution's region; each cell records every error of the model by name (:func:`error_names`) and
+the summary one of them (:func:`headline_error`). With ``invalid="refuse"`` a cell to simulate
+where the Solution is not valid is an InputError (:func:`validity_problem` says why).
 
 A cell (w1(0), Omega) follows the exosystem orbit that starts at (w1(0), 0): the circle
 |w| = w1(0) at mu = Omega. Where the Solution carries an error estimate (a PINN's error map, a
@@ -36,14 +40,105 @@ GRID_DEFAULTS = {
 MAX_AXIS = 10_000     # the most values on one grid axis
 
 
-def load_grid_config(path: str | Path | None) -> dict:
+def load_grid_config(path: str | Path | None, *, axes: dict | None = None) -> dict:
     """The grid's defaults, overridden by a TOML file's sections w1, Omega, sim, lqr, stabilizer;
-    every value's type and range checked (InputError naming the file and the key)."""
+    every value's type and range checked (InputError naming the file and the key). ``axes``
+    ({"w1": ..., "Omega": ...}, e.g. from :func:`default_axes`) replaces the default axes
+    (GRID_DEFAULTS' are the helicopter's)."""
+    base = copy.deepcopy(GRID_DEFAULTS)
+    if axes is not None:
+        base.update(copy.deepcopy(axes))
     if path is None:
-        return copy.deepcopy(GRID_DEFAULTS)
-    cfg = merge(GRID_DEFAULTS, read_toml(path, "grid config"), str(path))
+        return base
+    cfg = merge(base, read_toml(path, "grid config"), str(path))
     check_grid_config(cfg, str(path))
     return cfg
+
+
+W1_CELLS, OMEGA_CELLS = 24, 11     # default axis lengths (the helicopter's 264 cells)
+
+
+def default_axes(gen: Generated, sol: Solution | None = None) -> dict:
+    """The grid's default axes for a model: w1(0) = R/24 .. R (24 values) with R the model's
+    ``exo_radius``, and Omega over the range its ``exo_params`` declare (11 values); both within
+    the region of ``sol`` where one is given (its radius, its single mu or its mu range; an orbit
+    Solution gives its one circle). For the helicopter these are the paper's 264 cells."""
+    meta = gen.meta
+    if list(meta["exo_params"]) != ["Omega"]:
+        raise InputError(gen.folder, "exo_params", "the grid needs exactly one exosystem parameter, named Omega "
+                                                   f"(this model has {', '.join(meta['exo_params']) or 'none'})")
+    lo, hi = (float(v) for v in meta["exo_param_ranges"]["Omega"])
+    R = meta.get("exo_radius")
+    orbit_r = None
+    if sol is not None:
+        a = sol.arrays
+        if "radius" in a:
+            r = float(a["radius"])
+            if sol.kind == "orbit":
+                orbit_r = r
+            R = r if R is None else min(float(R), r)
+        if "mu" in a:
+            lo = hi = float(np.ravel(a["mu"])[0])
+        elif "mu_lo" in a and "mu_hi" in a:
+            lo, hi = max(lo, float(np.ravel(a["mu_lo"])[0])), min(hi, float(np.ravel(a["mu_hi"])[0]))
+    if orbit_r is not None:
+        w1 = {"start": orbit_r, "stop": orbit_r, "step": orbit_r}
+    elif R is None:
+        raise InputError(gen.folder, "exo_radius", "the model declares none: give the grid's [w1] axis in --config")
+    else:
+        R = float(R)
+        w1 = {"start": R / W1_CELLS, "stop": R, "step": R / W1_CELLS}
+    om = {"start": lo, "stop": hi, "step": (hi - lo) / (OMEGA_CELLS - 1) if hi > lo else 1.0}
+    return {"w1": w1, "Omega": om}
+
+
+def error_names(meta: dict) -> list[str]:
+    """The names of a model's errors (rows of h): its ``error_names``, else e1..ep."""
+    return list(meta.get("error_names") or [f"e{k + 1}" for k in range(int(meta["errors"]))])
+
+
+def headline_error(meta: dict) -> str:
+    """The error a grid summarises: the one the model's reference figures are about, else the
+    model's only error, else ``worst`` (per run, the largest of the errors' mean |e|)."""
+    fig = meta.get("reference_figures")
+    if fig:
+        return fig["error"]
+    names = error_names(meta)
+    return names[0] if len(names) == 1 else "worst"
+
+
+def validity_problem(sol: Solution, radius: float, mu, n: int = 64) -> str | None:
+    """Why ``sol`` is not valid on the orbit |w| = radius at ``mu`` (its first invalid point), or
+    None where it is valid on all of it: the radius or mu outside its region, or its error
+    estimate above tol or unknown."""
+    mu = np.atleast_1d(np.asarray(mu, dtype=float))
+    w, m = cell_points(radius, mu, n)
+    with np.errstate(all="ignore"):
+        ok = np.asarray(sol.valid(w, m), dtype=bool)
+    if ok.all():
+        return None
+    i = int(np.argmin(ok))
+    why = sol.invalid_reason(w[i:i + 1], m[i:i + 1])[0] or f"not valid there ({sol.describe_validity()})"
+    if bool(sol.in_domain(w[i:i + 1], m[i:i + 1])[0]):
+        return why
+    a, names, detail = sol.arrays, sol.gen.meta["exo_params"], []
+    if "radius" in a:
+        R = float(a["radius"])
+        if sol.kind == "orbit" and abs(radius - R) > 1e-9 * max(1.0, R):
+            detail.append(f"|w| = {radius:g} is not the orbit's radius {R:g}")
+        elif sol.kind != "orbit" and radius > R * (1 + 1e-12):
+            detail.append(f"|w| = {radius:g} is beyond the radius {R:g} it is valid for")
+    if "mu" in a:
+        ref = np.ravel(a["mu"])
+        for k, nm in enumerate(names):
+            if abs(mu[k] - ref[k]) > 1e-12 * (1 + abs(ref[k])):
+                detail.append(f"{nm} = {mu[k]:g} is not the Solution's {nm} = {ref[k]:g}")
+    elif "mu_lo" in a and "mu_hi" in a:
+        lo, hi = np.ravel(a["mu_lo"]), np.ravel(a["mu_hi"])
+        for k, nm in enumerate(names):
+            if not lo[k] - 1e-12 <= mu[k] <= hi[k] + 1e-12:
+                detail.append(f"{nm} = {mu[k]:g} is outside the trained range [{lo[k]:g}, {hi[k]:g}]")
+    return (", ".join(detail) + f" (its region: {sol.describe_validity()})") if detail else why
 
 
 def check_grid_config(cfg: dict, where: str) -> None:
@@ -157,9 +252,34 @@ def validated_region_summary(cells: list[dict], tol: float | None) -> dict:
             "worst": max((c["error_estimate"] for c in est), default=None)}
 
 
+def _check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str) -> None:
+    """Refuse (InputError) or warn (RangeWarning) about the feasible cells where ``sol`` is not valid."""
+    import warnings
+
+    from .errors import RangeWarning
+
+    bad = [i for i in range(len(cells)) if feasible[i] and estimates[i] is not None and not estimates[i]["valid"]]
+    if not bad:
+        return
+    a, om = cells[bad[0]]
+    why = validity_problem(sol, float(a), np.array([om])) or "not valid there"
+    cell = f"cell (w1(0), Omega) = ({a:g}, {om:g})"
+    count = f"{len(bad)} of the {int(np.sum(feasible))} cells to simulate are outside the Solution's validity"
+    if invalid == "refuse":
+        raise InputError(where, cell, f"{why}; {count} (pass --allow-invalid to simulate them anyway, or give "
+                                      "axes within it in --config)")
+    warnings.warn(f"{where}: {count}, simulated anyway (--allow-invalid) and marked valid: false; the first, "
+                  f"{cell}: {why}", RangeWarning, stacklevel=3)
+
+
 def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str | None = None,
-             training_points=None, progress=None) -> dict:
-    """Simulate every feasible cell; reference='orbit' uses an orbit collocation per cell instead of sol."""
+             training_points=None, progress=None, invalid: str = "ignore", where: str = "solution") -> dict:
+    """Simulate every feasible cell; reference='orbit' uses an orbit collocation per cell instead of sol.
+
+    ``invalid`` says what to do with cells to simulate where ``sol`` is not valid (outside its
+    region, or its error estimate above tol or unknown): "ignore", "refuse" (InputError naming
+    ``where`` (the Solution's folder), the first such cell and why, before any simulation) or
+    "warn" (a RangeWarning, then simulated). They are recorded ``valid: false`` either way."""
     t0 = time.perf_counter()
     w1s, oms = _axis(cfg["w1"]), _axis(cfg["Omega"])
     cells = [(a, b) for b in oms for a in w1s]
@@ -182,6 +302,8 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
         if progress is not None:
             progress({"phase": "feasibility", "cell": i + 1, "of": len(cells)})
     t_feas = time.perf_counter() - t0
+    if reference is None and invalid != "ignore":
+        _check_cells_valid(sol, cells, feasible, estimates, invalid, where)
     idx = np.nonzero(feasible)[0]
     L = lqr_gain(gen, q=cfg["lqr"]["q"], r=cfg["lqr"]["r"])
     w0 = np.array([[cells[i][0], 0.0] for i in idx])
@@ -195,29 +317,38 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
     res = simulate(gen, ff, L.K, w0, mu, T=cfg["sim"]["T"], dt=cfg["sim"]["dt"],
                    state_bound=cfg["sim"]["state_bound"], controller=ctl) if len(idx) else None
     t_sim = time.perf_counter() - t1
-    z = gen.meta["errors"] - 1          # the vertical error is the last component for the helicopter
+    names = error_names(gen.meta)
+    head = headline_error(gen.meta)
+    col = f"mean_abs_{head}"
     out_cells = []
     k_of = {int(i): k for k, i in enumerate(idx)}
     train = {(round(a, 6), round(b, 6)) for a, b in (training_points or [])}
+    others = [n for n in names if n != head]
     for i, (a, om) in enumerate(cells):
         row = {"w1": float(a), "Omega": float(om), "feasible": bool(feasible[i]), "diverged": False,
-               "mean_abs_ez": None, "max_abs_ez": None, "t_end": None, "reason": "",
+               col: None, f"max_abs_{head}": None, "t_end": None, "reason": "",
                "training": (round(float(a), 6), round(float(om), 6)) in train}
+        for n in others:
+            row[f"mean_abs_{n}"] = row[f"max_abs_{n}"] = None
         if feasible[i]:
             k = k_of[i]
             row["diverged"] = bool(res.diverged[k])
             row["t_end"] = float(res.t_end[k])
             row["reason"] = res.reason[k]
             if not res.diverged[k]:
-                row["mean_abs_ez"] = float(res.mean_abs_error[k, z])
-                row["max_abs_ez"] = float(res.max_abs_error[k, z])
+                for j, n in enumerate(names):
+                    row[f"mean_abs_{n}"] = float(res.mean_abs_error[k, j])
+                    row[f"max_abs_{n}"] = float(res.max_abs_error[k, j])
+                if head == "worst":
+                    row[col] = float(res.mean_abs_error[k].max())
+                    row["max_abs_worst"] = float(res.max_abs_error[k].max())
         else:
             row["reason"] = "no feasible steady state on this orbit"
         est = estimates[i]
         row["error_estimate"] = est["error_estimate"] if est is not None else None
         row["valid"] = est["valid"] if est is not None else None
         out_cells.append(row)
-    ok = [c["mean_abs_ez"] for c in out_cells if c["mean_abs_ez"] is not None]
+    ok = [c[col] for c in out_cells if c[col] is not None]
     n_feas = int(feasible.sum())
     summary = {
         "cells": len(cells), "feasible": n_feas, "simulated_ok": len(ok),
@@ -231,6 +362,7 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
                 "max_abs_eigenvalue_times_dt": float(np.abs(L.closed_loop_eigenvalues).max() * cfg["sim"]["dt"])},
         "seconds": {"feasibility": t_feas, "simulation": t_sim, "total": time.perf_counter() - t0},
         "reference": reference or "solution",
+        "error": head, "column": col, "error_names": names,
     }
     if any(e is not None and e["estimated"] for e in estimates):
         summary["validated_region"] = validated_region_summary(out_cells, getattr(sol, "tol", None))

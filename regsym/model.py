@@ -87,6 +87,8 @@ class Model:
     input_bounds: dict        # symbol -> (lo | None, hi | None)
     exo_radius: float | None
     reduction: Reduction | None
+    error_names: tuple | None = None        # optional names of the rows of h (default e1..ep)
+    reference_figures: dict | None = None   # optional published figures the report compares with
 
     @property
     def n(self) -> int:
@@ -295,11 +297,80 @@ def build_model(mod, path: Path) -> Model:
     reduction = getattr(mod, "reduction", None)
     if reduction is not None:
         _check_reduction(reduction, path, states, inputs, f, h)
+    error_names = _error_names(mod, path, len(h))
+    figures = _reference_figures(mod, path, error_names or [f"e{k + 1}" for k in range(len(h))])
 
     return Model(name=path.stem, path=path, description=(mod.__doc__ or "").strip(),
                  states=states, inputs=inputs, exo_states=exo_states, exo_params=exo_params,
                  params=params, f=f, h=h, s=s, input_bounds=bounds, exo_radius=radius,
-                 reduction=reduction)
+                 reduction=reduction, error_names=error_names, reference_figures=figures)
+
+
+# what a model's optional ``reference_figures`` may hold: key -> (required, description)
+REFERENCE_FIGURE_KEYS = {
+    "error": (True, "the error (a name of error_names, default e1..ep) the figures are about"),
+    "median_mean_abs_error": (True, "the reference's median over its grid of each run's mean |error|"),
+    "label": (False, "the reference's row in the report's table"),
+    "source": (False, "how the report names the reference ('the paper')"),
+    "quantity": (False, "what the error is ('vertical error')"),
+    "unit": (False, "its unit ('m')"),
+    "showcase": (False, "(w1(0), Omega) cells of the report's time-trace figures"),
+    "maps_w1": (False, "w1(0) of the orbits in the learned-maps figure"),
+    "maps_Omega": (False, "Omega of the learned-maps and residual figures"),
+}
+RESERVED_ERROR_NAMES = ("worst",)   # the grid's column for the largest of several errors
+
+
+def _error_names(mod, path, p: int) -> tuple | None:
+    names = getattr(mod, "error_names", None)
+    if names is None:
+        return None
+    if not isinstance(names, (list, tuple)) or len(names) != p:
+        raise ModelError(path, "error_names", f"must be a list of {p} names, one per row of h")
+    for n in names:
+        if not (isinstance(n, str) and n.isidentifier()) or n in RESERVED_ERROR_NAMES:
+            raise ModelError(path, "error_names", f"{n!r} is not a valid name (an identifier, not "
+                                                  f"{', '.join(RESERVED_ERROR_NAMES)})")
+    if len(set(names)) != p:
+        raise ModelError(path, "error_names", "names must be distinct")
+    return tuple(names)
+
+
+def _reference_figures(mod, path, error_names) -> dict | None:
+    fig = getattr(mod, "reference_figures", None)
+    if fig is None:
+        return None
+    if not isinstance(fig, dict):
+        raise ModelError(path, "reference_figures", "must be a dict (see docs/new-model.md)")
+    for k in fig:
+        if k not in REFERENCE_FIGURE_KEYS:
+            raise ModelError(path, f"reference_figures[{k!r}]", f"unknown key (have {', '.join(REFERENCE_FIGURE_KEYS)})")
+    for k, (required, _) in REFERENCE_FIGURE_KEYS.items():
+        if required and k not in fig:
+            raise ModelError(path, "reference_figures", f"lacks {k!r}")
+    if fig["error"] not in error_names:
+        raise ModelError(path, "reference_figures['error']", f"{fig['error']!r} is not one of {', '.join(error_names)}")
+
+    def number(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+    out = {}
+    for k, v in fig.items():
+        if k == "median_mean_abs_error" or k == "maps_Omega":
+            ok = number(v) and v > 0
+        elif k == "showcase":
+            ok = isinstance(v, (list, tuple)) and all(isinstance(c, (list, tuple)) and len(c) == 2
+                                                      and all(number(x) for x in c) for c in v)
+            v = [[float(a), float(b)] for a, b in v] if ok else v
+        elif k == "maps_w1":
+            ok = isinstance(v, (list, tuple)) and len(v) > 0 and all(number(x) for x in v)
+            v = [float(x) for x in v] if ok else v
+        else:
+            ok = isinstance(v, str)
+        if not ok:
+            raise ModelError(path, f"reference_figures[{k!r}]", f"{v!r} is not valid: {REFERENCE_FIGURE_KEYS[k][1]}")
+        out[k] = float(v) if k in ("median_mean_abs_error", "maps_Omega") else v
+    return out
 
 
 def row_names(states, h) -> list[str]:

@@ -13,21 +13,27 @@ def _plt():
     return plt
 
 
-def grid_heatmap(cells, path, *, title):
+# the helicopter's error, the labels' default (grids written before the error was named)
+HELI_LABEL = {"column": "mean_abs_ez", "symbol": "|e_z|", "unit": " (m)", "what": "vertical error"}
+
+
+def grid_heatmap(cells, path, *, title, label=None):
+    label = label or HELI_LABEL
+    col = label["column"]
     plt = _plt()
     w1s = sorted({c["w1"] for c in cells})
     oms = sorted({c["Omega"] for c in cells})
     Z = np.full((len(oms), len(w1s)), np.nan)
     fig, ax = plt.subplots(figsize=(10, 4.8))
     for c in cells:
-        if c["mean_abs_ez"] is not None:
-            Z[oms.index(c["Omega"]), w1s.index(c["w1"])] = np.log10(max(c["mean_abs_ez"], 1e-16))
+        if c.get(col) is not None:
+            Z[oms.index(c["Omega"]), w1s.index(c["w1"])] = np.log10(max(c[col], 1e-16))
     dw = (w1s[1] - w1s[0]) / 2 if len(w1s) > 1 else 0.5
     do = (oms[1] - oms[0]) / 2 if len(oms) > 1 else 0.5
     ax.set_facecolor("0.75")
     im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis",
                    extent=[w1s[0] - dw, w1s[-1] + dw, oms[0] - do, oms[-1] + do])
-    fig.colorbar(im, ax=ax, label="log10 mean |e_z| (m)")
+    fig.colorbar(im, ax=ax, label=f"log10 mean {label['symbol']}{label['unit']}")
     outside = False
     for c in cells:
         if c.get("valid") is False:       # outside the region where the Solution is valid
@@ -37,7 +43,7 @@ def grid_heatmap(cells, path, *, title):
             ax.plot(c["w1"], c["Omega"], "o", color="white", ms=4)
         if c["diverged"]:
             ax.plot(c["w1"], c["Omega"], "x", color="red", ms=7, mew=2)
-    ax.set_xlabel("w1(0) (m)")
+    ax.set_xlabel("w1(0)")
     ax.set_ylabel("Omega (rad/s)")
     ax.set_title(title + "  (grey: no feasible steady state, x: diverged, o: training"
                  + (", square: not valid" if outside else "") + ")")
@@ -47,41 +53,50 @@ def grid_heatmap(cells, path, *, title):
     return path
 
 
-def histogram(cells, path):
+def histogram(cells, path, *, label=None, T=30.0):
+    label = label or HELI_LABEL
+    col, unit = label["column"], label["unit"].strip(" ()")
+    unit = f" {unit}" if unit else ""
     plt = _plt()
-    vals = np.array([c["mean_abs_ez"] for c in cells if c["mean_abs_ez"] is not None])
+    vals = np.array([c[col] for c in cells if c.get(col) is not None])
     fig, ax = plt.subplots(figsize=(7, 4))
     bins = np.logspace(np.log10(max(vals.min(), 1e-16)), np.log10(vals.max()) + 1e-9, 30)
     ax.hist(vals, bins=bins, color="tab:blue", alpha=0.8)
-    ax.axvline(vals.mean(), color="red", ls="--", label=f"mean {vals.mean():.2e} m")
-    ax.axvline(np.median(vals), color="black", ls="--", label=f"median {np.median(vals):.2e} m")
+    ax.axvline(vals.mean(), color="red", ls="--", label=f"mean {vals.mean():.2e}{unit}")
+    ax.axvline(np.median(vals), color="black", ls="--", label=f"median {np.median(vals):.2e}{unit}")
     ax.set_xscale("log")
-    ax.set_xlabel("mean |e_z| over 30 s (m)")
+    ax.set_xlabel(f"mean {label['symbol']} over {T:g} s{label['unit']}")
     ax.set_ylabel("cells")
     ax.legend()
-    ax.set_title(f"Vertical tracking error over {len(vals)} grid experiments")
+    ax.set_title(f"{label['what'][:1].upper()}{label['what'][1:]} over {len(vals)} grid experiments")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def trace(tr, k, path, *, title):
+def trace(tr, k, path, *, title, label=None):
+    label = label or HELI_LABEL
+    sym, unit = label["symbol"], label["unit"]
+    sym = sym[1:-1] if sym.startswith("|") and sym.endswith("|") else sym
     plt = _plt()
     t, w1, ez = tr["t"], tr["w1"][k], tr["ez"][k]
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5))
-    a1.plot(t, w1, label="reference w1 (m)")
-    a1.plot(t, ez, label="vertical error e_z (m)")
-    lo, hi = 20.0, 24.0
+    a1.plot(t, w1, label=f"reference w1{unit}")
+    a1.plot(t, ez, label=f"{label['what']} {sym}{unit}")
+    lo, hi = t[-1] * 2 / 3, t[-1] * 0.8     # [20, 24] s of a 30 s run
     a1.axvspan(lo, hi, color="0.85")
     a1.set_xlabel("t (s)")
     a1.legend(loc="upper right")
     a1.set_title(title)
     sel = (t >= lo) & (t <= hi)
+    if not sel.any():                       # a run of a few steps: all of it
+        sel = np.ones(len(t), dtype=bool)
     a2.plot(t[sel], 100 * ez[sel], color="tab:orange")
     a2.set_xlabel("t (s)")
-    a2.set_ylabel("100 x e_z (m)")
-    a2.set_title(f"error magnified 100x on [{lo:g}, {hi:g}] s (max |e_z| there {np.abs(ez[sel]).max():.2e} m)")
+    a2.set_ylabel(f"100 x {sym}{unit}")
+    a2.set_title(f"error magnified 100x on [{lo:g}, {hi:g}] s (max |{sym}| there {np.abs(ez[sel]).max():.2e}"
+                 f"{unit.strip(' ()') and ' ' + unit.strip(' ()')})")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

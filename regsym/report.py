@@ -21,7 +21,7 @@ from .fsutil import check_output_folder, write_tree_atomically
 from .sim import lqr_gain, simulate, solution_feedforward
 from .solution import load_solution, residual
 
-PAPER_MEDIAN = 1e-2   # the paper's median of the mean absolute vertical error (m)
+PAPER_MEDIAN = 1e-2   # the paper's median of the mean absolute vertical error (m); models/helicopter.py declares it
 ERROR_MAP_CAPTION = ("Error map: colour = log10 of the worst error over states and inputs at each (r, mu) node "
                      "against orbit collocation; x: above tol; grey: no reference.")
 
@@ -40,14 +40,20 @@ def load_grid(folder: Path) -> dict:
     return out
 
 
-def traces(sol, cells, *, T=30.0, dt=0.01):
-    """Closed-loop time series for the paper's two showcase cells."""
+def traces(sol, cells, *, T=30.0, dt=0.01, error=None):
+    """Closed-loop time series for the showcase cells, over the grid's horizon; ``error`` names the error traced
+    (default: the grid's headline error; ``worst``: the largest |e_k| at each time)."""
+    from .grid import error_names, headline_error
+
     L = lqr_gain(sol.gen)
     w0 = np.array([[a, 0.0] for a, _ in cells])
     mu = np.array([[om] for _, om in cells])
     res = simulate(sol.gen, solution_feedforward(sol), L.K, w0, mu, T=T, dt=dt, record_every=1)
-    z = sol.gen.meta["errors"] - 1
-    return {"t": res.times, "w1": res.traces["w1"], "ez": res.traces["e"][:, :, z], "diverged": res.diverged}
+    error = error or headline_error(sol.gen.meta)
+    names = error_names(sol.gen.meta)
+    e = res.traces["e"]
+    ez = np.abs(e).max(axis=2) if error not in names else e[:, :, names.index(error)]
+    return {"t": res.times, "w1": res.traces["w1"], "ez": ez, "diverged": res.diverged, "error": error}
 
 
 def learned_maps(sol, w1s, omega, T=30.0, n=600):
@@ -156,48 +162,123 @@ def make_report(grid_dir: Path, *, reference_grid: Path | None = None) -> Path:
     return target / "report.md"
 
 
+def headline(grid: dict, meta: dict) -> dict:
+    """What the report says about the grid's summarised error: its name, cell column, a label
+    and, where the model declares reference figures about this error, those figures."""
+    from .grid import headline_error
+
+    s = grid["summary"]
+    name = s.get("error") or ("ez" if "mean_abs_ez" in (grid["cells"][0] if grid["cells"] else {}) else
+                              headline_error(meta))
+    column = s.get("column") or f"mean_abs_{name}"
+    fig = meta.get("reference_figures")
+    if fig is not None and fig.get("error") != name:
+        fig = None
+    unit = f" ({fig['unit']})" if fig and fig.get("unit") else ""
+    what = fig.get("quantity", f"error {name}") if fig else (
+        "largest error" if name == "worst" else f"error {name}")
+    return {"name": name, "column": column, "what": what, "unit": unit, "figures": fig,
+            "symbol": "max_k |e_k|" if name == "worst" else f"|{name}|"}
+
+
+def _showcase(grid: dict, hl: dict) -> list:
+    """The (w1(0), Omega) cells of the trace figures: the reference figures', else the cells with
+    the median and the largest error among those simulated."""
+    fig = hl["figures"]
+    if fig and fig.get("showcase"):
+        return [tuple(c) for c in fig["showcase"]]
+    ok = sorted((c for c in grid["cells"] if c.get(hl["column"]) is not None), key=lambda c: c[hl["column"]])
+    picks = [ok[len(ok) // 2], ok[-1]] if ok else []
+    out = []
+    for c in picks:
+        if (c["w1"], c["Omega"]) not in out:
+            out.append((c["w1"], c["Omega"]))
+    return out
+
+
+def _figure_omega(sol, grid: dict, hl: dict) -> float:
+    """Omega of the learned-maps and residual figures: the reference figures', else the
+    Solution's own mu, else the grid's Omega nearest the middle of its axis."""
+    fig = hl["figures"]
+    if fig and "maps_Omega" in fig:
+        return float(fig["maps_Omega"])
+    if "mu" in sol.arrays:
+        return float(np.ravel(sol.arrays["mu"])[0])
+    oms = sorted({c["Omega"] for c in grid["cells"]}) or [1.0]
+    mid = (oms[0] + oms[-1]) / 2
+    return float(min(oms, key=lambda v: abs(v - mid)))
+
+
+def _maps_w1(sol, grid: dict, hl: dict) -> list:
+    fig = hl["figures"]
+    if fig and fig.get("maps_w1"):
+        return list(fig["maps_w1"])
+    w1s = sorted({c["w1"] for c in grid["cells"]})
+    if "radius" in sol.arrays:
+        w1s = [a for a in w1s if a <= float(sol.arrays["radius"]) * (1 + 1e-12)] or w1s
+    if len(w1s) <= 5:
+        return w1s
+    return [w1s[int(round(k))] for k in np.linspace(0, len(w1s) - 1, 5)]
+
+
 def _draw(grid, sol, ref, out: Path) -> str:
     """Draw the figures into ``out``; the text of report.md."""
     from . import plots
 
+    hl = headline(grid, sol.gen.meta)
+    fig = hl["figures"]
+    T = grid["config"]["grid"]["sim"]["T"]
+    label = {"column": hl["column"], "symbol": hl["symbol"], "unit": hl["unit"], "what": hl["what"]}
     files = {}
-    files["grid"] = plots.grid_heatmap(grid["cells"], out / "grid.png", title=f"{sol.kind}: mean |e_z| over 30 s")
-    files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png")
-    showcase = [(5.0, 1.0), (2.25, 0.75)]
-    tr = traces(sol, showcase)
-    for k, (a, om) in enumerate(showcase):
-        files[f"trace_{a}_{om}"] = plots.trace(tr, k, out / f"trace_w1_{a}_Omega_{om}.png",
-                                               title=f"(w1(0), Omega) = ({a}, {om})")
-    maps = learned_maps(sol, [1.0, 2.0, 3.0, 4.0, 5.0], 1.0)
+    files["grid"] = plots.grid_heatmap(grid["cells"], out / "grid.png",
+                                       title=f"{sol.kind}: mean {hl['symbol']} over {T:g} s", label=label)
+    if any(c.get(hl["column"]) is not None for c in grid["cells"]):
+        files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, T=T)
+    showcase = _showcase(grid, hl)
+    if showcase:
+        tr = traces(sol, showcase, T=T, dt=grid["config"]["grid"]["sim"]["dt"], error=hl["name"])
+        for k, (a, om) in enumerate(showcase):
+            files[f"trace_{a}_{om}"] = plots.trace(tr, k, out / f"trace_w1_{a}_Omega_{om}.png",
+                                                   title=f"(w1(0), Omega) = ({a}, {om})", label=label)
+    omega = _figure_omega(sol, grid, hl)
+    maps = learned_maps(sol, _maps_w1(sol, grid, hl), omega)
     files["maps"] = plots.maps(maps, out / "learned_maps.png")
-    radius = float(sol.arrays["radius"]) if "radius" in sol.arrays else 6.0
-    files["landscape"] = plots.landscape(loss_landscape(sol, 1.0, radius), out / "loss_landscape.png")
+    radius = float(sol.arrays["radius"]) if "radius" in sol.arrays else max(c["w1"] for c in grid["cells"])
+    files["landscape"] = plots.landscape(loss_landscape(sol, omega, radius), out / "loss_landscape.png")
     table = error_map_table(sol)
     if table is not None:
         files["error_map"] = plots.error_map_heatmap(table, out / "error_map.png",
                                                      title=f"{sol.gen.name} PINN: error map vs orbit collocation")
     s = grid["summary"]
+    stab = s.get("stabilizer", "lqr")
+    stab_text = (f"LQR stabilizer (q = {s['lqr']['q']}, r = {s['lqr']['r']})" if stab == "lqr" else
+                 f"stabilizer {stab}")
     lines = [f"# regsym report: {sol.gen.name}, {sol.kind} Solution", "",
              f"Grid: {s['cells']} cells (w1(0) x Omega), {s['feasible']} with a feasible steady state; "
-             f"T = {grid['config']['grid']['sim']['T']} s, dt = {grid['config']['grid']['sim']['dt']} s, "
-             f"LQR stabilizer (q = {s['lqr']['q']}, r = {s['lqr']['r']}).", "",
-             "| | median of mean abs vertical error (m) | mean (m) | max (m) | diverged | infeasible |",
+             f"T = {T} s, dt = {grid['config']['grid']['sim']['dt']} s, {stab_text}.", "",
+             f"| | median of mean abs {hl['what']}{hl['unit']} | mean{hl['unit']} | max{hl['unit']} | diverged | "
+             "infeasible |",
              "|---|---|---|---|---|---|"]
 
     def row(label, sm):
         fmt = lambda v: "n/a" if v is None else f"{v:.2e}"  # noqa: E731
+        pct = lambda v: "n/a" if v is None else f"{v:.1%}"  # noqa: E731
         lines.append(f"| {label} | {fmt(sm['median'])} | {fmt(sm['mean'])} | {fmt(sm['max'])} | "
-                     f"{sm['share_diverged']:.1%} | {sm['share_infeasible']:.1%} |")
+                     f"{pct(sm['share_diverged'])} | {pct(sm['share_infeasible'])} |")
 
     row(sol.kind, s)
     if ref is not None:
         row("orbit collocation (exact reference)", ref["summary"])
-    lines.append(f"| paper (PINN, PD stabilizer) | about {PAPER_MEDIAN:.0e} | | | | |")
+    if fig is not None:
+        ref_median = float(fig["median_mean_abs_error"])
+        source = fig.get("source", "the reference")
+        lines.append(f"| {fig.get('label', source)} | about {ref_median:.0e} | | | | |")
     lines.append("")
     if s["median"] is not None:
-        ratio = PAPER_MEDIAN / s["median"]
-        lines.append(f"The median is {ratio:.0f} times below the paper's." if ratio >= 1 else
-                     f"The median is {1 / ratio:.1f} times above the paper's.")
+        if fig is not None:
+            ratio = ref_median / s["median"]
+            lines.append(f"The median is {ratio:.0f} times below {source}'s." if ratio >= 1 else
+                         f"The median is {1 / ratio:.1f} times above {source}'s.")
         if ref is not None and ref["summary"]["median"]:
             lines.append(f"With the exact reference the median is {s['median'] / ref['summary']['median']:.1e} "
                          "times smaller: the limit that the simulation itself imposes.")
@@ -205,17 +286,19 @@ def _draw(grid, sol, ref, out: Path) -> str:
     if table is not None:
         lines += error_map_lines(table, s.get("validated_region"))
         lines += [f"![error_map]({Path(files.pop('error_map')).name})", "", f"*{ERROR_MAP_CAPTION}*", ""]
+    sym = hl["symbol"]
     captions = {
-        "grid": "Grid of experiments: colour = log10 mean |e_z| over 30 s; white dots: training configurations; "
+        "grid": f"Grid of experiments: colour = log10 mean {sym} over {T:g} s; white dots: training configurations; "
                 "x: diverged; grey: no feasible steady state"
                 + ("; black squares: cells where the Solution is not valid (outside its region, or its "
                    "estimated error above tol or unknown)." if any(c.get("valid") is False for c in grid["cells"])
                    else "."),
-        "histogram": "Histogram of the cells' mean |e_z| with mean (red) and median (black) lines.",
-        "maps": "Learned maps along orbits starting at w1(0) = 1..5, Omega = 1.",
-        "landscape": "Residual norm of the Solution over (w1, w2) at Omega = 1.",
+        "histogram": f"Histogram of the cells' mean {sym} with mean (red) and median (black) lines.",
+        "maps": f"Learned maps along orbits starting at w1(0) = {', '.join(f'{a:g}' for a in maps['w1s'])}, "
+                f"Omega = {omega:g}.",
+        "landscape": f"Residual norm of the Solution over (w1, w2) at Omega = {omega:g}.",
     }
     for key, path in files.items():
-        cap = captions.get(key, "Reference w1 and vertical error e_z; bottom: the error x100 over a window.")
+        cap = captions.get(key, f"Reference w1 and the {hl['what']} {sym}; bottom: the error x100 over a window.")
         lines += [f"![{key}]({Path(path).name})", "", f"*{cap}*", ""]
     return "\n".join(lines)

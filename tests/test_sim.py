@@ -104,8 +104,8 @@ def test_grid_and_simulate_cli_on_a_small_grid(tmp_path):
             "--out", str(tmp_path / "sim"))
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert not s["diverged"] and s["max_abs_error"]["e3"] < 1e-10
-    assert (tmp_path / "sim" / "trace.csv").read_text().startswith("t,w1,e1,e2,e3,u_TM")
+    assert not s["diverged"] and s["max_abs_error"]["ez"] < 1e-10     # the model's error_names
+    assert (tmp_path / "sim" / "trace.csv").read_text().startswith("t,w1,ex,ey,ez,u_TM")
     r = run("simulate", str(tmp_path / "orb"), "--set", "w1=1", "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and "Omega" in r.stderr
 

@@ -33,7 +33,7 @@ def _meta(eqs: RegulatorEquations) -> dict:
     for f in eqs.formulations():
         forms[f.name] = {"sigma": list(f.sigma_names), "sigma_vars": [str(x) for x in f.sigma],
                          "rows": list(f.row_names), "jet_order": f.jet_order}
-    return {
+    meta = {
         "model": m.name,
         "states": [str(x) for x in m.states], "inputs": [str(x) for x in m.inputs],
         "exo_states": [str(x) for x in m.exo_states], "exo_params": [str(x) for x in m.exo_params],
@@ -44,6 +44,12 @@ def _meta(eqs: RegulatorEquations) -> dict:
         "default": eqs.default.name,
         "formulations": forms,
     }
+    # optional, recorded only where the model file declares them
+    if m.error_names is not None:
+        meta["error_names"] = list(m.error_names)
+    if m.reference_figures is not None:
+        meta["reference_figures"] = m.reference_figures
+    return meta
 
 
 def generate(eqs: RegulatorEquations) -> dict[str, bytes]:
