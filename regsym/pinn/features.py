@@ -47,16 +47,7 @@ def randomize_hidden_layer(net: RegulatorNet, scale: float, seed: int) -> None:
 
 def _feature_jet(net: RegulatorNet, loss_fn, w, mu):
     """(phi, L_s phi, L_s^2 phi) of the hidden units plus a constant unit (the output bias)."""
-    s, ds = loss_fn.exo_jet(w, mu)
-    x = net.scale_inputs(w, mu)
-    zeros = torch.zeros_like(mu)
-    x1 = torch.cat([s, zeros], dim=-1) / net.in_scale
-    x2 = torch.cat([ds, zeros], dim=-1) / net.in_scale
-    first = net.layers[0]
-    z, z1, z2 = first(x), x1 @ first.weight.T, x2 @ first.weight.T
-    y = torch.tanh(z)
-    dy = 1 - y * y
-    phi, phi1, phi2 = y, dy * z1, dy * z2 - 2 * y * dy * z1 * z1
+    phi, phi1, phi2 = net.hidden_jet(w, mu, *loss_fn.exo_jet(w, mu))
     one = torch.ones_like(phi[:, :1])
     return (torch.cat([phi, one], dim=1), torch.cat([phi1, 0 * one], dim=1), torch.cat([phi2, 0 * one], dim=1))
 

@@ -44,22 +44,29 @@ class RegulatorNet(nn.Module):
 
     def forward_jet(self, w, mu, dw, ddw):
         """(sigma, d sigma/dt, d2 sigma/dt2) along a curve with w' = dw, w'' = ddw, mu constant."""
-        x = self.scale_inputs(w, mu)
-        zeros = torch.zeros_like(mu)
-        x1 = torch.cat([dw, zeros], dim=-1) / self.in_scale
-        x2 = torch.cat([ddw, zeros], dim=-1) / self.in_scale
-        skip = [self.skip(v) for v in (x, x1, x2)] if self.skip is not None else None
-        for k, layer in enumerate(self.layers):
-            x = layer(x)
-            x1 = x1 @ layer.weight.T
-            x2 = x2 @ layer.weight.T
-            if k < len(self.layers) - 1:
-                y = torch.tanh(x)
-                dy = 1 - y * y
-                x, x1, x2 = y, dy * x1, dy * x2 - 2 * y * dy * x1 * x1
-        if skip is not None:
-            x, x1, x2 = x + skip[0], x1 + skip[1], x2 + skip[2]
+        x, x1, x2 = self.hidden_jet(w, mu, dw, ddw)
+        last = self.layers[-1]
+        x, x1, x2 = last(x), x1 @ last.weight.T, x2 @ last.weight.T
+        if self.skip is not None:
+            inputs = self._input_jet(w, mu, dw, ddw)
+            x, x1, x2 = (v + self.skip(u) for v, u in zip((x, x1, x2), inputs))
         return self.out_offset + self.out_scale * x, self.out_scale * x1, self.out_scale * x2
+
+    def _input_jet(self, w, mu, dw, ddw):
+        zeros = torch.zeros_like(mu)
+        return (self.scale_inputs(w, mu), torch.cat([dw, zeros], dim=-1) / self.in_scale,
+                torch.cat([ddw, zeros], dim=-1) / self.in_scale)
+
+    def hidden_jet(self, w, mu, dw, ddw):
+        """The last hidden layer's (value, first, second derivative) along the curve: linear maps
+        carry all three, tanh applies the chain rule to second order."""
+        x, x1, x2 = self._input_jet(w, mu, dw, ddw)
+        for layer in self.layers[:-1]:
+            x, x1, x2 = layer(x), x1 @ layer.weight.T, x2 @ layer.weight.T
+            y = torch.tanh(x)
+            dy = 1 - y * y
+            x, x1, x2 = y, dy * x1, dy * x2 - 2 * y * dy * x1 * x1
+        return x, x1, x2
 
 
 class StagedNet(nn.Module):
