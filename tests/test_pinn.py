@@ -272,3 +272,21 @@ def test_merged_stages_equal_their_sum():
     for x, y in zip(a, b):
         assert (x - y).abs().max() < 1e-14
     assert all(not p.requires_grad for p in base.parameters())
+
+
+def test_random_features_solution_loads_and_cannot_be_resumed(gen, tmp_path):
+    """A random-feature Solution (one hidden layer, wider than network.hidden) saves and loads as
+    the same network; --resume of it is a clear error, since it has no epochs."""
+    from regsym.errors import InputError
+
+    g = gen("pendulum")
+    cfg = load_config(None, **{"optim.method": "features", "network.features": 60, "sampling.n_samples": 300,
+                               "validation.n_radius": 1, "validation.n_mu": 1})
+    sol = train(g, cfg, out=tmp_path / "f")
+    back = load_solution(tmp_path / "f")
+    w, rng = _random_disc(1.5, 50, 2)
+    mu = rng.uniform(0.25, 1.5, (len(w), 1))
+    assert back.metrics["method"] == "features" and back.network().layers[0].out_features == 60
+    assert np.array_equal(back.jet(w, mu)[0], sol.jet(w, mu)[0])
+    with pytest.raises(InputError, match="nothing to resume"):
+        train(g, load_config(None, **TINY), out=tmp_path / "g", resume=tmp_path / "f")

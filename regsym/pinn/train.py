@@ -166,6 +166,9 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
         prev = load_solution(resume)
         if not isinstance(prev, PINNSolution):
             raise InputError(resume, "kind", "--resume needs a PINN Solution folder")
+        if o["method"] == "features" or prev.metrics.get("method") == "features":
+            raise InputError(resume, "optim.method", "random features are solved, not trained by epochs: "
+                                                     "there is nothing to resume; train again")
         ck = Path(resume) / "checkpoint.pt"
         if not ck.is_file():
             raise InputError(ck, "checkpoint", "missing: cannot resume")
