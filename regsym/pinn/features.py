@@ -56,8 +56,11 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
                      progress=None, phase: str = "features") -> None:
     """Gauss-Newton on the output layer of a one-hidden-layer ``net``: each step solves
     min |J d + r| by a rank-revealing least squares (columns scaled to unit norm, singular
-    values below 1e-13 of the largest dropped), backtracked until the loss decreases; the
-    history records the loss of every step and why it stopped."""
+    values below 1e-13 of the largest dropped). A step that raises the loss is kept once if the
+    next full step from it ends below the start (a watchdog: the first linearisation about the
+    trim may overshoot and still lead straight to the solution); otherwise, and afterwards, each
+    step is backtracked until the loss decreases. The history records the loss of every step
+    and why it stopped."""
     last = net.layers[1]
     n_out, n_feat = last.weight.shape
     m = len(W)
@@ -81,15 +84,11 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
         return loss_fn.rows_from_jet(sig[None], d1[None], d2[None], w[None], mu[None])[0]
 
     d_jet = torch.func.vmap(torch.func.jacrev(rows_of_jet, argnums=(0, 1, 2)))
-    theta = theta_of().detach().clone()
-    r = rows_at(theta)
-    cost = float(r.pow(2).sum()) / m
-    if not np.isfinite(cost):
-        raise NumericalError("random-feature fit: the residual of the starting network is not finite")
-    before, reason, its = cost, "max_iter reached", 0
-    losses = [cost]
-    for its in range(1, iterations + 1):
+
+    def gauss_newton_step(theta, r):
+        """The least-squares step at theta (residual r): min |J d + r|."""
         with torch.no_grad():
+            put(theta)
             sig, d1, d2 = net.forward_jet(W, MU, *loss_fn.exo_jet(W, MU))
         A = d_jet(sig, d1, d2, W, MU)                                   # 3 x [N, rows, n_out]
         with torch.no_grad():
@@ -97,16 +96,37 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
             J = J.reshape(r.numel(), n_out * (n_feat + 1))
             norms = torch.linalg.norm(J, dim=0).clamp_min(1e-300)
             sol = torch.linalg.lstsq(J / norms, -r.reshape(-1, 1), rcond=1e-13, driver="gelsy").solution[:, 0]
-            step = (sol / norms).reshape(n_out, n_feat + 1)
-            alpha = 1.0
-            while True:          # backtracking along the Gauss-Newton step: strongly nonlinear rows
-                r_new = rows_at(theta + alpha * step)
-                c_new = float(r_new.pow(2).sum()) / m
-                if np.isfinite(c_new) and c_new < cost:
-                    break
-                alpha /= 4
-                if alpha < 1e-4:
-                    break
+            return (sol / norms).reshape(n_out, n_feat + 1)
+
+    def loss_of(r):
+        return float(r.pow(2).sum()) / m
+
+    theta = theta_of().detach().clone()
+    r = rows_at(theta)
+    cost = loss_of(r)
+    if not np.isfinite(cost):
+        raise NumericalError("random-feature fit: the residual of the starting network is not finite")
+    before, reason, its = cost, "max_iter reached", 0
+    losses = [cost]
+    watchdog = True          # once: a full step that raises the loss is kept if the next full step recovers
+    for its in range(1, iterations + 1):
+        step = gauss_newton_step(theta, r)
+        r_new = rows_at(theta + step)
+        c_new, alpha = loss_of(r_new), 1.0
+        if not c_new < cost and watchdog and np.isfinite(c_new):
+            watchdog = False     # the linearisation overshoots: look one full step further before damping
+            step2 = gauss_newton_step(theta + step, r_new)
+            r2 = rows_at(theta + step + step2)
+            if loss_of(r2) < cost:
+                theta, r_new, c_new = theta + step, r2, loss_of(r2)
+                losses.append(loss_of(rows_at(theta)))
+                step = step2
+        while not (np.isfinite(c_new) and c_new < cost):   # backtracking along the step
+            alpha /= 4
+            if alpha < 1e-4:
+                break
+            r_new = rows_at(theta + alpha * step)
+            c_new = loss_of(r_new)
         if not (np.isfinite(c_new) and c_new < cost):
             reason = "no decrease along the Gauss-Newton step"
             break
