@@ -52,6 +52,8 @@ def test_short_training_decreases_loss_and_is_bit_reproducible(gen):
     s2 = train(g, cfg)
     h1 = [h["loss"] for h in s1.stats["history"]]
     assert h1[-1] < h1[0]
+    # metrics count the Adam epochs asked for; the history also holds the LM phase
+    assert s1.metrics["epochs"] == 3 and [h["phase"] for h in s1.stats["history"]] == ["adam"] * 3 + ["lm"]
     assert h1 == [h["loss"] for h in s2.stats["history"]]
     for k, v in s1.arrays.items():
         assert np.array_equal(v, s2.arrays[k])

@@ -133,7 +133,8 @@ def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINN
     sol = PINNSolution(gen=gen, formulation=form, arrays=arrays,
                        config={"method": "pinn", "train": cfg, "sampling": info},
                        stats=dict(stats, history=history))
-    sol.metrics = {"final_loss": history[-1]["loss"] if history else None, "epochs": len(history)}
+    sol.metrics = {"final_loss": history[-1]["loss"] if history else None,
+                   "epochs": sum(1 for h in history if h.get("phase") == "adam")}   # Adam epochs; phases in stats
     sol.checkpoint_state = {"optimizer": opt_state} if opt_state is not None else None
     sol.net = net
     return sol
