@@ -206,9 +206,10 @@ def _phase_line(h: dict) -> str:
     return f"{phase}: " + ", ".join(p for p in parts if p)
 
 
-def _epochs_and_phases(history: list) -> dict:
-    """{"epochs": the Adam epochs, "phases": each phase in order, with its epochs or iterations}:
-    the history holds one entry per Adam epoch and one per L-BFGS, LM or features run."""
+def _phases(history: list) -> list:
+    """Each training phase in order, with its epochs or iterations: the history holds one entry
+    per Adam epoch and one per L-BFGS, LM or features run (the Adam epochs' count is
+    ``metrics.epochs``)."""
     phases: list = []
     for h in history:
         name = h.get("phase", "?")
@@ -222,7 +223,7 @@ def _epochs_and_phases(history: list) -> dict:
             if "iterations" in h:
                 entry["iterations"] = h["iterations"]
             phases.append(entry)
-    return {"epochs": sum(p.get("epochs", 0) for p in phases), "phases": phases}
+    return phases
 
 
 def cmd_train(args) -> int:
@@ -286,7 +287,7 @@ def cmd_train(args) -> int:
         raise NumericalError(f"the training diverged: {why}; lower optim.lr_init (it is {cfg['optim']['lr_init']:g}). "
                              f"{args.out} holds the diverged network, marked as such: eval and --resume refuse it")
     summary = {k: v for k, v in sol.metrics.items() if k != "error_map"}
-    summary.update(_epochs_and_phases(sol.stats.get("history", [])))
+    summary["phases"] = _phases(sol.stats.get("history", []))
     print(json.dumps({"out": args.out, "seconds": round(sol.stats["seconds"], 2), **summary}))
     v = sol.metrics.get("validation", {})
     if v.get("status") == "above tolerance":

@@ -74,8 +74,8 @@ class Solution(abc.ABC):
             if not isinstance(a, np.ndarray) or a.dtype.kind not in "fiu":
                 dt = a.dtype if isinstance(a, np.ndarray) else type(a).__name__
                 raise InputError(where, f"{ARRAYS}: {k}", f"dtype {dt} is not a real number type")
-            if a.dtype.kind == "f" and not np.all(np.isfinite(a) | _may_be_infinite(self.kind, k, a)):
-                bad = int(np.size(a) - np.isfinite(a).sum())
+            bad = _non_finite(self.kind, k, a)
+            if bad:
                 raise InputError(where, f"{ARRAYS}: {k}", f"holds {bad} non-finite value(s) of {a.size} "
                                                           "(NaN or inf): corrupt, or saved from a failed computation")
         check = _ARRAY_CHECKS.get(self.kind)
@@ -119,11 +119,10 @@ class Solution(abc.ABC):
         held) if an array holds a non-finite number: a failed state is never saved as a Solution."""
         folder = Path(folder)
         for k, a in self.arrays.items():
-            a = np.asarray(a)
-            if a.dtype.kind in "fc" and not np.all(np.isfinite(a) | _may_be_infinite(self.kind, k, a)):
+            bad = _non_finite(self.kind, k, np.asarray(a))
+            if bad:
                 raise NumericalError(f"{folder}: not saved: the {self.kind} Solution's array {k!r} holds "
-                                     f"{int(a.size - np.isfinite(a).sum())} non-finite value(s) of {a.size}; "
-                                     "the folder keeps what it held")
+                                     f"{bad} non-finite value(s) of {np.size(a)}; the folder keeps what it held")
         buf = io.BytesIO()
         np.savez(buf, **self.arrays)
         meta = {
@@ -146,10 +145,14 @@ class Solution(abc.ABC):
 _INFINITE_OK = {("taylor", "decay_radius")}
 
 
-def _may_be_infinite(kind: str, name: str, a: np.ndarray) -> np.ndarray:
+def _non_finite(kind: str, name: str, a: np.ndarray) -> int:
+    """How many values of a float array are NaN or inf (+inf not counted where it is a value)."""
+    if a.dtype.kind not in "fc":
+        return 0
+    ok = np.isfinite(a)
     if (kind, name) in _INFINITE_OK and a.dtype.kind == "f":
-        return np.isposinf(a)
-    return np.zeros(a.shape, dtype=bool)
+        ok |= np.isposinf(a)
+    return int(a.size - ok.sum())
 
 
 def _jsonable(x):

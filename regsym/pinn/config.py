@@ -1,9 +1,9 @@
 """Training configuration: defaults, TOML files, validation.
 
-The defaults are the accurate setting measured in docs/pinn.md (a [32, 32] network, 3000
-quasi-random points over the whole (w, mu) domain, 10 Adam epochs, then 300
-Levenberg-Marquardt iterations, then the error map); the paper's setting is
-``configs/paper.toml``."""
+The defaults are the accurate setting measured in docs/pinn.md: 3000 quasi-random points over
+the whole (w, mu) domain; method "auto" (random features, kept where the validation finds them
+within tol, else a [32, 32] network by 10 Adam epochs and 300 Levenberg-Marquardt iterations);
+then the error map. The paper's setting is ``configs/paper.toml``."""
 from __future__ import annotations
 
 import copy

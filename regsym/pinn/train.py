@@ -190,7 +190,6 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     if o["method"] == "features" or (o["method"] == "auto" and resume is None and cfg["validation"]["enabled"]):
         fnet, fhist = _random_features(gen, form, cfg, info, loss_fn, W, MU, t0, progress)
         fsol = _solution(gen, form, fnet, cfg, info, fhist, {"seconds": time.perf_counter() - t0})
-        fsol.net = fnet
         if o["method"] == "features":
             return _finish(fsol, fnet, loss_fn, W, MU, cfg, t0, progress, out, "features")
         validate(fsol, cfg["validation"], progress)
@@ -329,10 +328,12 @@ def _all_within(sol: PINNSolution) -> bool:
 
 def _better(a: PINNSolution, b: PINNSolution) -> bool:
     """Whether a's error map is better than b's: more nodes within tol, then a smaller worst node."""
-    va, vb = a.metrics.get("validation", {}), b.metrics.get("validation", {})
-    ka = (va.get("nodes_within_tol", -1), -(va.get("worst") if va.get("worst") is not None else np.inf))
-    kb = (vb.get("nodes_within_tol", -1), -(vb.get("worst") if vb.get("worst") is not None else np.inf))
-    return ka > kb
+    def rank(sol):
+        v = sol.metrics.get("validation", {})
+        worst = v.get("worst")
+        return v.get("nodes_within_tol", -1), -(np.inf if worst is None else worst)
+
+    return rank(a) > rank(b)
 
 
 def _rms_rows(net, loss_fn, W, MU) -> float:
