@@ -25,8 +25,15 @@ every Omega. At w = 0 (trim): z = -q_0/a_z, u = g_0 q_0 / a_z.
 This is harmonic balance done exactly in the complex monomial basis; regsym
 instead solves a real collocation problem by Newton on CasADi-generated
 residuals, so agreement checks the derivation, code generation and solver.
+
+Reduction: the error row gives x1 = w1, the first kinematic row x2 = L_s x1 and the
+second the input, so one unknown function is left, sigma = pi_z, with the one row
+L_s pi_z = a_z pi_z + g (regsym derives and checks each step). The general
+formulation (every state and input an unknown) is kept for the classical solvers.
 """
 import sympy as sp
+
+from regsym.model import Reduction, Solve
 
 x1, x2, z = sp.symbols("x1 x2 z", real=True)
 u = sp.Symbol("u_f", real=True)
@@ -48,3 +55,10 @@ f = [x2,
      a_z * z + q_0 + q_1 * x1 + q_2 * x1 * x2 + q_3 * x1**3]
 h = [x1 - w1]
 s = [Omega * w2, -Omega * w1]
+
+reduction = Reduction(
+    unknowns=[z],
+    steps=[Solve(["h1"], [x1]),            # zero error
+           Solve(["dot_x1"], [x2]),        # kinematics
+           Solve(["dot_x2"], [u])],        # the input from the force row
+)

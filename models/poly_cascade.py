@@ -24,8 +24,15 @@ zeta^j conj(zeta)^l is an eigenfunction of L_s (eigenvalue i (j - l) Omega), so 
 cascade stage divides its forcing's coefficients by i (j - l) Omega + lam_k, the
 product z1^2 being an exact polynomial product; the inputs by Cramer's rule.
 Trim (w = 0): x3 = q_0, z1 = q_0/lam_1, z2 = z1^2/lam_2, and the 2x2 solve.
+
+Reduction: the error rows give x1 and x3, the kinematic rows x2 and x4, and the two force
+rows the inputs (the 2x2 system above); the unknown functions left are sigma = (pi_z1,
+pi_z2), with the cascade's two rows. The general formulation is kept for the classical
+solvers.
 """
 import sympy as sp
+
+from regsym.model import Reduction, Solve
 
 x1, x2, x3, x4, z1, z2 = sp.symbols("x1 x2 x3 x4 z1 z2", real=True)
 u1, u2 = sp.symbols("u1 u2", real=True)
@@ -49,3 +56,10 @@ f = [x2,
      -lam_2 * z2 + z1**2 + x1 * z1 + x4]
 h = [x1 - w1, x3 - (q_0 + q_1 * w2 + q_2 * w1**2)]
 s = [Omega * w2, -Omega * w1]
+
+reduction = Reduction(
+    unknowns=[z1, z2],
+    steps=[Solve(["h1", "h2"], [x1, x3]),              # zero error
+           Solve(["dot_x1", "dot_x3"], [x2, x4]),      # kinematics
+           Solve(["dot_x2", "dot_x4"], [u1, u2])],     # the inputs from the force rows (det B > 0)
+)

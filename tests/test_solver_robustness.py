@@ -285,10 +285,11 @@ def test_taylor_singular_degree_operator_is_a_clear_numerical_error(plants):
 def test_taylor_divergent_series_is_marked_invalid_at_the_requested_radius(gen, tmp_path):
     """poly_cascade at Omega = 1.5: the inputs (Cramer's rule, det = 2 + x1^2 + x3^2) have complex
     poles; order 7 at |w| = 1.5 is off by 1.1 in u1. It warns, and marks invalid every point where
-    its error exceeds the tolerance; the points it keeps are within it."""
+    its error exceeds the tolerance; the points it keeps are within it. (In the general
+    formulation: the reduced one's unknowns z1, z2 are polynomials in w, and its series is exact.)"""
     g = gen("poly_cascade")
     with pytest.warns(SeriesWarning, match="stop decaying beyond"):
-        sol = solve_taylor(g, order=7, mu={"Omega": 1.5}, radius=1.5)
+        sol = solve_taylor(g, order=7, mu={"Omega": 1.5}, radius=1.5, formulation="general")
     m = sol.metrics
     assert 1.0 < m["decay_radius"] < 1.5 and m["converges_on_disc"] is False
     assert 0.2 < m["valid_radius"] < 0.6 and m["valid_on_disc"] is False
