@@ -160,3 +160,26 @@ def test_c_feedforward_is_the_torch_feedforward(pinn, tmp_path):
         (pi_c, c_c), (pi_t, c_t) = ff_c(torch.tensor(w), torch.tensor(mu)), ff_t(w, mu)
         assert isinstance(pi_c, torch.Tensor) and pi_c.shape == pi_t.shape and c_c.shape == c_t.shape
         assert _close(pi_c.numpy(), pi_t.numpy(), 1e-12) and _close(c_c.numpy(), c_t.numpy(), 1e-12)
+
+
+def test_c_export_of_odd_widths_matches_and_regenerates_byte_identical(gen, tmp_path):
+    """Widths that leave remainders in the kernel's panels, passes and interleaved input parts
+    (hidden 17, 26: 17 inputs in 2 parts, 26 in 3) match torch to 1e-12 (float32 within its
+    rounding), and exporting again writes the same bytes."""
+    from regsym.export import export_files
+
+    sol = train(gen("helicopter"), load_config(None, **{
+        "network.hidden": [17, 26], "sampling.n_samples": 200, "optim.epochs": 1, "optim.method": "mlp",
+        "optim.lm_iterations": 0, "validation.enabled": False}))
+    w, mu, _ = _points(40, seed=6)
+    pi_t, c_t = _reference(sol, w, mu)
+    out = {}
+    for prec in ("float64", "float32"):
+        files = export_files(sol, "c", precision=prec)
+        assert files == export_files(sol, "c", precision=prec)
+        folder = export(sol, tmp_path / prec, "c", precision=prec)
+        build_shared_library(folder, flags=("-O2",))
+        out[prec] = CRegulator(folder).regulator(w, mu)
+    (p64, c64, bad64), (p32, c32, bad32) = out["float64"], out["float32"]
+    assert bad64 == bad32 == 0 and _close(p64, pi_t, 1e-12) and _close(c64, c_t, 1e-12)
+    assert max(np.max(np.abs(a - b) / np.maximum(1, np.abs(b))) for a, b in ((p32, p64), (c32, c64))) < 1e-5

@@ -10,8 +10,12 @@ Two parts in one translation unit:
   and the panels are read in passes of up to 8, interleaved ([n_in][g][BLOCK] contiguous),
   so a pass is one stream over memory and each broadcast input feeds 3 g independent
   multiply-adds (value and both derivatives; 24 accumulators for g = 8) that the compiler
-  keeps in registers (``-O3 -march=native``). CasADi's own code for these dense products
-  (scalar-expanded in SX, loops in MX) measured several times slower.
+  keeps in registers (``-O3 -march=native``). A narrow pass (the 32- and 3-output layers) sums
+  its inputs in interleaved parts, so that it too has about 24 independent chains instead of
+  waiting on the multiply-add latency. The weights (657 KB in float64 for the paper network)
+  stream from L2 at each call: every step prefetches the line ``PREFETCH`` bytes ahead.
+  CasADi's own code for these dense products (scalar-expanded in SX, loops in MX) measured
+  several times slower.
 * ``precision = "float32"`` runs the network (weights, jet and tanh) in float32, 16 lanes
   per vector; inputs, outputs, the model's parts and the gain stay float64.
 
@@ -77,6 +81,8 @@ long regsym_controller_batch(long n, const double *x, const double *w, const dou
 
 PRECISIONS = ("float64", "float32")
 GROUPS = (8, 4, 2, 1)      # panels per pass over the inputs: 3 * 8 accumulators for the big layers
+CHAINS = 24                # a narrow pass (3 g < CHAINS) splits its inputs into parts to get near this many
+PREFETCH = 2048            # bytes ahead of the weights being read, prefetched into L1 (0: none)
 
 
 def _chunks(n_blocks: int) -> list[int]:
@@ -87,6 +93,12 @@ def _chunks(n_blocks: int) -> list[int]:
             out.append(g)
             n_blocks -= g
     return out
+
+
+def _split(g: int, n_in: int) -> int:
+    """Parts the inputs of a pass of g panels are summed in: enough for about CHAINS independent
+    accumulator chains (3 g s), and at least 8 inputs per part."""
+    return max(1, min(CHAINS // (3 * g), n_in // 8))
 
 
 def _pack(W: np.ndarray, b: np.ndarray, block: int):
@@ -158,26 +170,68 @@ static inline vblock tanh_block(vblock x) {{
 """
 
 
-def _passes(groups) -> str:
-    """One function per pass size g: g panels read as one interleaved stream, each broadcast input
-    feeding 3 g multiply-adds on independent accumulators."""
+def _passes(specs) -> str:
+    """One function per (g, s) used: g panels read as one interleaved stream, each broadcast input
+    feeding 3 g multiply-adds; s > 1 (narrow layers) sums the inputs in s interleaved parts, so
+    that 3 g s chains are independent, then adds the parts. Each step prefetches the weights
+    PREFETCH bytes ahead into L1 (the layers stream from L2)."""
     out = []
-    for g in sorted(set(groups), reverse=True):
-        out.append(f"""static inline void pass_{g}(int n_in, const net_t *restrict P, const net_t *restrict b,
+    for g, s in sorted(set(specs), reverse=True):
+        if s == 1:
+            out.append(f"""/* {g} panel(s) of outputs from n_in inputs, weights P [n_in][{g}][BLOCK]: {3 * g} accumulator chains. */
+static inline void pass_{g}(int n_in, const net_t *restrict P, const net_t *restrict b,
                           const net_t *restrict x0, const net_t *restrict x1, const net_t *restrict x2,
                           net_t *restrict y0, net_t *restrict y1, net_t *restrict y2, int activate) {{
   vblock a0[{g}], a1[{g}], a2[{g}];
   for (int g = 0; g < {g}; ++g) {{ a0[g] = load_block(b + g * BLOCK); a1[g] = a0[g] * 0; a2[g] = a1[g]; }}
   for (int j = 0; j < n_in; ++j) {{
     const net_t v0 = x0[j], v1 = x1[j], v2 = x2[j];
+    const net_t *p = P + (long)j * {g} * BLOCK;
 #pragma GCC unroll {g}
     for (int g = 0; g < {g}; ++g) {{
-      const vblock c = load_block(P + ((long)j * {g} + g) * BLOCK);
+      PREFETCH_LINE(p + g * BLOCK);
+      const vblock c = load_block(p + g * BLOCK);
       a0[g] += c * v0; a1[g] += c * v1; a2[g] += c * v2;
     }}
   }}
   for (int g = 0; g < {g}; ++g)
     store_jet(y0 + g * BLOCK, y1 + g * BLOCK, y2 + g * BLOCK, a0[g], a1[g], a2[g], activate);
+}}
+""")
+            continue
+        out.append(f"""/* {g} panel(s) of outputs from n_in inputs, weights P [n_in][{g}][BLOCK], the inputs summed in {s}
+ * interleaved parts (part j mod {s}): {3 * g * s} accumulator chains, the parts added at the end. */
+static inline void pass_{g}x{s}(int n_in, const net_t *restrict P, const net_t *restrict b,
+                            const net_t *restrict x0, const net_t *restrict x1, const net_t *restrict x2,
+                            net_t *restrict y0, net_t *restrict y1, net_t *restrict y2, int activate) {{
+  vblock a0[{s}][{g}], a1[{s}][{g}], a2[{s}][{g}];      /* [part][panel] */
+  for (int g = 0; g < {g}; ++g) {{
+    a0[0][g] = load_block(b + g * BLOCK); a1[0][g] = a0[0][g] * 0; a2[0][g] = a1[0][g];
+    for (int s = 1; s < {s}; ++s) {{ a0[s][g] = a1[0][g]; a1[s][g] = a1[0][g]; a2[s][g] = a1[0][g]; }}
+  }}
+  int j = 0;
+  for (; j + {s} <= n_in; j += {s}) {{
+#pragma GCC unroll {s}
+    for (int s = 0; s < {s}; ++s) {{
+      const net_t v0 = x0[j + s], v1 = x1[j + s], v2 = x2[j + s];
+      const net_t *p = P + (long)(j + s) * {g} * BLOCK;
+#pragma GCC unroll {g}
+      for (int g = 0; g < {g}; ++g) {{
+        PREFETCH_LINE(p + g * BLOCK);
+        const vblock c = load_block(p + g * BLOCK);
+        a0[s][g] += c * v0; a1[s][g] += c * v1; a2[s][g] += c * v2;
+      }}
+    }}
+  }}
+  for (; j < n_in; ++j)
+    for (int g = 0; g < {g}; ++g) {{
+      const vblock c = load_block(P + ((long)j * {g} + g) * BLOCK);
+      a0[0][g] += c * x0[j]; a1[0][g] += c * x1[j]; a2[0][g] += c * x2[j];
+    }}
+  for (int g = 0; g < {g}; ++g) {{
+    for (int s = 1; s < {s}; ++s) {{ a0[0][g] += a0[s][g]; a1[0][g] += a1[s][g]; a2[0][g] += a2[s][g]; }}
+    store_jet(y0 + g * BLOCK, y1 + g * BLOCK, y2 + g * BLOCK, a0[0][g], a1[0][g], a2[0][g], activate);
+  }}
 }}
 """)
     return "\n".join(out)
@@ -220,10 +274,12 @@ def source(sol: Solution, K: np.ndarray, precision: str = "float64") -> str:
         act = 0 if k == len(layers) - 1 else 1
         p0 = 0
         for g in chunks:
-            calls.append(f"  pass_{g}({W.shape[1]}, W{k} + {p0 * block * W.shape[1]}, B{k} + {p0 * block}, x0, x1, x2, "
+            sp = _split(g, W.shape[1])
+            used.append((g, sp))
+            name = f"pass_{g}" if sp == 1 else f"pass_{g}x{sp}"
+            calls.append(f"  {name}({W.shape[1]}, W{k} + {p0 * block * W.shape[1]}, B{k} + {p0 * block}, x0, x1, x2, "
                          f"y0 + {p0 * block}, y1 + {p0 * block}, y2 + {p0 * block}, {act});")
             p0 += g
-        used += chunks
         calls.append("  swap(&x0, &y0); swap(&x1, &y1); swap(&x2, &y2);")
     has_skip = "net.skip.weight" in a
     if has_skip:
@@ -248,6 +304,12 @@ def source(sol: Solution, K: np.ndarray, precision: str = "float64") -> str:
 typedef net_t vblock __attribute__((vector_size(VBYTES)));
 
 static inline vblock load_block(const net_t *p) {{ vblock v; __builtin_memcpy(&v, p, sizeof v); return v; }}
+#define PREFETCH {PREFETCH}   /* bytes: the weights stream from L2; each step asks for the line this far ahead */
+#if PREFETCH
+#define PREFETCH_LINE(p) __builtin_prefetch((const char *)(p) + PREFETCH, 0, 3)
+#else
+#define PREFETCH_LINE(p) ((void)0)
+#endif
 
 {_tanh(precision)}
 /* y = tanh(v) on the jet, or v itself for the output layer. */
