@@ -1,7 +1,8 @@
 """Regulator/controller evaluation: latency of one sample and throughput of a batch, in
 torch eager, torch.export and the exported C in float64 and float32 (ctypes for batches and for
 Python's one sample; a C timing loop, bench/latency.c, for one sample without Python in the way),
-the C regulator's GFLOP/s against the machine's peak (bench/peak.c) and float32's error.
+the C regulator's GFLOP/s against the machine's peak (bench/peak.c) and float32's error. The C
+timing loops and the peak run LATENCY_RUNS times in turn, so that they see the same load.
 
 Usage: python bench/export.py [SOLUTION_DIR]  (default: a paper-size network trained for
 one epoch -- evaluation cost does not depend on the weights' values). Prints JSON.
@@ -40,6 +41,26 @@ def _per_call(fn, calls: int, rounds: int = 15, warmup: int = 3) -> dict:
         times.append((time.thread_time() - t0) / calls)
     return {"median_us": 1e6 * statistics.median(times), "min_us": 1e6 * min(times), "max_us": 1e6 * max(times),
             "rounds": rounds, "calls_per_round": calls}
+
+
+LATENCY_RUNS = 5
+
+
+def _pooled(rs: list, key: str) -> dict:
+    """One figure of several runs' JSON: the median of the runs' medians, the least minimum, the
+    greatest maximum and each run's median."""
+    return {"median": statistics.median(r[key]["median"] for r in rs), "min": min(r[key]["min"] for r in rs),
+            "max": max(r[key]["max"] for r in rs), "run_medians": [r[key]["median"] for r in rs], "runs": len(rs)}
+
+
+def _runs_in_turn(exes: dict) -> dict:
+    """Each executable (bench/latency.c of an export, bench/peak.c) run LATENCY_RUNS times in turn,
+    so that every variant and the peak see the same load on a shared machine: {name: [JSON, ...]}."""
+    runs = {k: [] for k in exes}
+    for _ in range(LATENCY_RUNS):
+        for k, exe in exes.items():
+            runs[k].append(json.loads(subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout))
+    return runs
 
 
 def paper_size_solution():
@@ -99,18 +120,23 @@ def measure(sol, workdir: Path) -> dict:
     # the machine's peak multiply-add rate (bench/peak.c), against which the C network is rated
     peak_exe = workdir / "peak"
     subprocess.run(["cc", "-O2", "-march=native", str(ROOT / "bench" / "peak.c"), "-o", str(peak_exe)], check=True)
-    peak = json.loads(subprocess.run([str(peak_exe)], check=True, capture_output=True, text=True).stdout)
     macs = sum(v.size for k, v in sol.arrays.items() if k.startswith("net.layers.") and k.endswith(".weight"))
     jet_flops = 2 * 3 * macs                # value and two derivatives: one multiply-add each per weight
-    libs, u_c = {}, {}
+    libs, u_c, exes = {}, {}, {}
     for prec in ("float64", "float32"):
         c_dir = export(sol, workdir / f"c_{prec}", "c", precision=prec)
         build_shared_library(c_dir)
-        lib = libs[prec] = CRegulator(c_dir)
-        exe = workdir / f"latency_{prec}"
+        libs[prec] = CRegulator(c_dir)
+        exes[prec] = workdir / f"latency_{prec}"
         subprocess.run(["cc", *DEFAULT_FLAGS, "-I", str(c_dir), str(ROOT / "bench" / "latency.c"),
-                        str(c_dir / "regsym_export.c"), "-lm", "-o", str(exe)], check=True)
-        loop = json.loads(subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout)
+                        str(c_dir / "regsym_export.c"), "-lm", "-o", str(exes[prec])], check=True)
+    runs = _runs_in_turn({**exes, "peak": peak_exe})
+    peak = {f"{p}_gflops": _pooled(runs["peak"], f"{p}_gflops") for p in ("float64", "float32")}
+    peak["chains"] = runs["peak"][0]["chains"]
+    for prec in ("float64", "float32"):
+        lib, rs = libs[prec], runs[prec]
+        loop = {k: {**_pooled(rs, k), "rounds_per_run": rs[0]["rounds"], "calls_per_round": rs[0]["calls_per_round"]}
+                for k in ("controller_us", "regulator_us")}
         one = _per_call(lambda: lib.controller(x[:1], w[:1], mu[:1]), calls=200)
         batch = _per_call(lambda: lib.controller(x, w, mu), calls=5, rounds=9)
         u_c[prec], bad = lib.controller(x, w, mu)
@@ -125,9 +151,11 @@ def measure(sol, workdir: Path) -> dict:
             "controller_batch_per_sample_us": batch["median_us"] / BATCH,
             "controller_batch_throughput_per_s": BATCH / (1e-6 * batch["median_us"]),
             "network_jet_flops": jet_flops,
-            "regulator_gflops": gflops, "peak_gflops": peak_g, "share_of_peak": gflops / peak_g,
+            "regulator_gflops": gflops, "regulator_gflops_at_min": jet_flops / loop["regulator_us"]["min"] * 1e-3,
+            "peak_gflops": peak_g, "share_of_peak": gflops / peak_g,
+            "share_of_peak_at_min": jet_flops / loop["regulator_us"]["min"] * 1e-3 / peak_g,
             "max_abs_diff_vs_torch": float(np.abs(u_c[prec] - u_ref).max()), "non_finite_rows": bad,
-            "floor_us": 50, "aim_us": 5}
+            "floor_us": 5, "aim_us": 4}
     # float32's error, against float64, over every state and input of the regulator
     (p64, c64, _), (p32, c32, _) = libs["float64"].regulator(w, mu), libs["float32"].regulator(w, mu)
     out["c_float32"]["max_rel_error_vs_float64"] = float(max(

@@ -1,5 +1,8 @@
 /* The machine's peak multiply-add rate on one core: 24 independent chains of 8-wide float64 (and
- * 16-wide float32) vector FMAs, as many as the register file holds, timed over a long loop.
+ * 16-wide float32) vector FMAs, as many as the register file holds, timed over a long loop. Both
+ * operands stay in registers (the asm statement hides their values from the compiler): with the
+ * addend read from memory by every FMA, as here before, the loop was bound by the loads and
+ * measured 53 GFLOP/s in float64 where the FMA units give about 87.
  * Build (bench/export.py does this): cc -O2 -march=native -ffp-contract=fast peak.c -o peak
  * Prints one JSON object: GFLOP/s (2 flops per multiply-add), median over rounds. */
 #include <stdio.h>
@@ -30,7 +33,7 @@ static int cmp(const void *a, const void *b) {
     double t0 = now();                                                          \
     for (long k = 0; k < ITERS; ++k) {                                          \
       _Pragma("GCC unroll 24") for (int c = 0; c < CHAINS; ++c) acc[c] = acc[c] * m + a; \
-      __asm__ volatile("" : "+v"(m));                                           \
+      __asm__ volatile("" : "+v"(m), "+v"(a));                                           \
     }                                                                           \
     double t = now() - t0;                                                      \
     T sink = 0;                                                                 \

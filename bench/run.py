@@ -137,14 +137,16 @@ def summary_markdown(out: dict) -> str:
          f"{out['grid']['per-stage']['median_s']:.1f} s wall, {out['grid']['per-stage']['cpu_median_s']:.1f} s CPU: "
          f"{out['grid']['ratio_old_over_new']:.1f}x the new ({out['grid']['cpu_ratio_old_over_new']:.1f}x in CPU); "
          f"errors within {out['grid']['max_abs_error_difference']:.1e}", "", ""),
-        ("C controller, one evaluation (float64)", f"{ev['c']['controller_one_sample_in_c']['median']:.1f} us, "
+        ("C controller, one evaluation (float64)", f"{ev['c']['controller_one_sample_in_c']['median']:.2f} us "
+         f"(min {ev['c']['controller_one_sample_in_c']['min']:.2f}), "
          f"{ev['c']['regulator_gflops']:.0f} GFLOP/s = {100 * ev['c']['share_of_peak']:.0f} % of the peak "
-         f"{ev['c']['peak_gflops']:.0f}", "< 50 us", "< 5 us"),
+         f"{ev['c']['peak_gflops']:.0f}", "< 5 us", "< 4 us"),
         ("C controller, one evaluation (float32 network)",
-         f"{ev['c_float32']['controller_one_sample_in_c']['median']:.1f} us, "
+         f"{ev['c_float32']['controller_one_sample_in_c']['median']:.2f} us "
+         f"(min {ev['c_float32']['controller_one_sample_in_c']['min']:.2f}), "
          f"{ev['c_float32']['regulator_gflops']:.0f} GFLOP/s = {100 * ev['c_float32']['share_of_peak']:.0f} % of "
          f"the peak {ev['c_float32']['peak_gflops']:.0f}; error vs float64 "
-         f"{ev['c_float32']['max_rel_error_vs_float64']:.1e}", "< 50 us", "< 5 us"),
+         f"{ev['c_float32']['max_rel_error_vs_float64']:.1e}", "< 5 us", "< 4 us"),
         ("C controller from Python (ctypes), one sample",
          f"{ev['c']['controller_one_sample_via_ctypes']['median_us']:.0f} us", "< 50 us", ""),
         ("orbit series controller (simulate's, outside its batched stages), one sample",
