@@ -26,7 +26,7 @@ from regsym.fsutil import write_bytes_atomically  # noqa: E402
 from regsym.grid import _axis, default_axes, error_names, headline_error, orbit_feasible  # noqa: E402
 from regsym.sim import LQR_Q, LQR_R, lqr_gain, solution_feedforward  # noqa: E402
 from regsym.sim_estimated import omega_range, simulate_estimated  # noqa: E402
-from regsym.solution import load_solution  # noqa: E402
+from regsym.loader import load_solution  # noqa: E402
 
 NOISE = 1e-3
 

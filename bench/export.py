@@ -173,7 +173,7 @@ def measure(sol, workdir: Path) -> dict:
 
 def main() -> int:
     if len(sys.argv) > 1:
-        from regsym.solution import load_solution
+        from regsym.loader import load_solution
         sol = load_solution(sys.argv[1])
     else:
         sol = paper_size_solution()

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from regsym.grid import load_grid_config, run_grid  # noqa: E402
-from regsym.solution import load_solution  # noqa: E402
+from regsym.loader import load_solution  # noqa: E402
 
 
 def grid_errors_diff(a: dict, b: dict) -> float:

@@ -66,7 +66,7 @@ def orbit_error(sol: Solution, radius: float, mu, n_phase: int = 96) -> dict:
     entry = {"radius": float(radius), "mu": mu.tolist()}
     try:
         w, m, ref = reference_on_orbit(sol.gen, sol.formulation, float(radius), mu, n_phase,
-                                       anchor=getattr(sol, "anchor", "refuse"))
+                                       anchor=sol.anchor)
     except NumericalError as exc:
         entry.update(error=None, worst=None, reason=f"no reference: {exc}")
         return entry

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import warnings
 
+from .cli_common import parse_sets
 from .errors import InputError, NumericalError, RangeWarning
 
 # the kind of output each command writes to its --out folder (regsym.fsutil)
@@ -14,22 +14,6 @@ OUT_KINDS = {"baseline": "solution", "train": "solution", "simulate": "simulate"
              "export": "export"}
 FORCE_HELP = ("replace DIR even if it is not regsym output of this kind: the old folder is moved aside "
               "to DIR.old-<n>, never deleted")
-
-
-def _sets(items) -> dict:
-    out = {}
-    for item in items or []:
-        name, sep, value = item.partition("=")
-        if not sep or not name:
-            raise InputError("--set", item, "expected NAME=VALUE")
-        try:
-            v = float(value)
-        except ValueError:
-            raise InputError("--set", name, f"value {value!r} is not a number") from None
-        if not math.isfinite(v):
-            raise InputError("--set", name, f"value {value!r} is not finite")
-        out[name.strip()] = v
-    return out
 
 
 def cmd_derive(args) -> int:
@@ -54,7 +38,7 @@ def cmd_trim(args) -> int:
     from .steady import trim
 
     gen = load_generated(args.model)
-    result = trim(gen, _sets(args.set), formulation=args.formulation, anchor=args.anchor)
+    result = trim(gen, parse_sets(args.set), formulation=args.formulation, anchor=args.anchor)
     if args.json:
         print(json.dumps(result))
     else:
@@ -82,11 +66,15 @@ def build_parser() -> argparse.ArgumentParser:
                    "or min-norm (the trim of least norm; regsym.solvability)")
     t.set_defaults(func=cmd_trim)
 
-    from .cli_solvers import add_solver_commands
-
-    add_solver_commands(sub)
+    from .cli_closed_loop import add_closed_loop_commands
+    from .cli_solvers import add_export_command, add_solver_commands
     from .cli_sweep import add_sweep_command
+    from .cli_train import add_train_command
 
+    add_export_command(sub)          # in this order: regsym --help lists them so
+    add_closed_loop_commands(sub)    # report, simulate, grid
+    add_train_command(sub)
+    add_solver_commands(sub)         # compare, baseline, eval
     add_sweep_command(sub)
     for name in (*OUT_KINDS, "report"):   # every command that writes a folder takes --force
         if name in sub.choices:

@@ -38,7 +38,7 @@ def main() -> int:
         rc = cli(argv)
         if rc != 0:
             return rc
-    from .solution import load_solution
+    from .loader import load_solution
 
     orbit = load_solution(OUT / "orbit")
     th = np.linspace(0, 2 * np.pi, 200, endpoint=False)

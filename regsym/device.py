@@ -2,8 +2,8 @@
 
 The RK4 loop, the plant, the stabilizer and the grid's Fourier feedforward run on the chosen
 device; a Solution itself is evaluated where it is (numpy and CPU torch) and only while a
-feedforward is built or for points outside its Fourier band (:func:`on_device` moves those
-values). The plant through the generated C (``sim.c_plant``) is the CPU's; on another device the
+feedforward is built or for points outside its Fourier band (:func:`regsym.feedforward.on_device`
+moves those values). The plant through the generated C (``sim.c_plant``) is the CPU's; on another device the
 plant is the generated torch code.
 """
 from __future__ import annotations
@@ -28,34 +28,3 @@ def resolve_device(name: str, flag: str = "--device"):
         raise InputError(flag, "cuda", f"no CUDA device here (torch {torch.__version__}, CUDA build: "
                                        f"{torch.version.cuda or 'none'}); use --device cpu or auto")
     return torch.device("cpu")
-
-
-def on_device(fn, device):
-    """``fn(w, mu) -> (pi, c)`` that computes on the CPU, called with and returning tensors on ``device``."""
-    import torch
-
-    device = torch.device(device)
-    if device.type == "cpu":
-        return fn
-
-    def moved(w, mu):
-        pi, c = fn(w.cpu(), mu.cpu())
-        return pi.to(device), c.to(device)
-
-    return moved
-
-
-def feedforward_on(ff, device):
-    """A feedforward whose tensors are on ``device``: a Fourier feedforward moved (its ``to``), any
-    other one (a Solution's, evaluated per stage) wrapped by :func:`on_device`."""
-    import torch
-
-    device = torch.device(device)
-    if hasattr(ff, "to"):
-        return ff.to(device)
-    if device.type == "cpu":
-        return ff
-    moved = on_device(ff, device)
-    if hasattr(ff, "row_aligned"):
-        moved.row_aligned = ff.row_aligned
-    return moved

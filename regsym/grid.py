@@ -15,6 +15,7 @@ Taylor series' truncation estimate), each cell records the largest estimate on t
 from __future__ import annotations
 
 import copy
+import math
 import time
 from pathlib import Path
 
@@ -22,6 +23,7 @@ import numpy as np
 
 from .baseline.orbit import fourier_coefficients, solve_orbit
 from .errors import InputError, NumericalError
+from .feedforward import Feedforward, feedforward_on, on_device
 from .generated import Generated
 from .grid_estimated import ESTIMATOR_DEFAULTS
 from .paper_pd import stabilizer_controller
@@ -112,6 +114,16 @@ def headline_error(meta: dict) -> str:
     return names[0] if len(names) == 1 else "worst"
 
 
+def run_validity_problem(sol: Solution, w0, mu) -> str | None:
+    """Why ``sol`` is not valid for a run from ``w0`` at ``mu``, or None where it is: a harmonic
+    exosystem's run follows the circle |w| = |w0| (:func:`validity_problem`), any other is judged
+    at w0 itself."""
+    if len(w0) == 2:
+        return validity_problem(sol, math.hypot(*w0), np.array(mu))
+    w, m = np.array([w0], dtype=float), np.array([mu], dtype=float)
+    return None if bool(sol.valid(w, m)[0]) else (sol.invalid_reason(w, m)[0] or "not valid there")
+
+
 def validity_problem(sol: Solution, radius: float, mu, n: int = 64) -> str | None:
     """Why ``sol`` is not valid on the orbit |w| = radius at ``mu`` (its first invalid point), or
     None where it is valid on all of it: the radius or mu outside its region, or its error
@@ -147,8 +159,6 @@ def validity_problem(sol: Solution, radius: float, mu, n: int = 64) -> str | Non
 
 
 def check_grid_config(cfg: dict, where: str) -> None:
-    import math
-
     from .paper_pd import STABILIZERS
     from .sim import MAX_STEPS
 
@@ -235,7 +245,7 @@ def fourier_basis(theta, N: int):
     return torch.cat([torch.ones_like(a[..., :1]), torch.cos(a), torch.sin(a)], dim=-1)
 
 
-class StackedFourierFeedforward:
+class StackedFourierFeedforward(Feedforward):
     """A row-aligned feedforward whose row b is a Fourier series in the phase theta of its own orbit
     (w = r (cos theta, -sin theta), :func:`cell_points`) of K values, with J terms in t = (e - mid) / half,
     e = |w| / radii[b] - 1 and (mid - half, mid + half) the row's ``band`` [B, 2]:
@@ -257,6 +267,7 @@ class StackedFourierFeedforward:
                         np.shape(C)[1], (np.shape(C)[-1] - 1) // 2) for rows, C in groups if len(rows)]
         self.K = K
         self.radii = None if radii is None else torch.as_tensor(np.asarray(radii, dtype=float))
+        self.mid = self.half = None
         if radii is not None:
             band = torch.as_tensor(np.asarray(band, dtype=float)).reshape(-1, 2)
             self.mid, self.half = band.mean(1)[:, None], (band[:, 1:] - band[:, :1]) / 2
@@ -297,13 +308,11 @@ class StackedFourierFeedforward:
 
     def to(self, device) -> "StackedFourierFeedforward":
         """A copy whose tensors are on ``device``; its direct points are evaluated on the CPU
-        (the Solution's) and moved (:func:`regsym.device.on_device`)."""
-        from .device import on_device
-
+        (the Solution's) and moved (:func:`regsym.feedforward.on_device`)."""
         out = copy.copy(self)
         out.groups = [(rows.to(device), CT.to(device), J, N) for rows, CT, J, N in self.groups]
         for name in ("radii", "mid", "half", "direct"):
-            if getattr(self, name, None) is not None:
+            if getattr(self, name) is not None:
                 setattr(out, name, getattr(self, name).to(device))
         if self.direct_fn is not None:
             out.direct_fn = on_device(self.direct_fn, device)
@@ -563,8 +572,6 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
         ff, ff_info = solution_feedforward(sol), {"kind": "per-stage"}
     else:
         raise InputError("feedforward", feedforward, "choose fourier or per-stage")
-    from .device import feedforward_on
-
     ff = feedforward_on(ff, device)
     ctl = stabilizer_controller(cfg["stabilizer"]["kind"], gen, ff)
     t1 = time.perf_counter()
@@ -635,5 +642,5 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
     if est_on:
         summary["estimator"] = est_summary
     if any(e is not None and e["estimated"] for e in estimates):
-        summary["validated_region"] = validated_region_summary(out_cells, getattr(sol, "tol", None))
+        summary["validated_region"] = validated_region_summary(out_cells, sol.tol)
     return {"cells": out_cells, "summary": summary}

@@ -1,5 +1,5 @@
 """A grid folder's files (cells.csv, cells.json, summary.json, config.json), a PINN's training
-points and a reference grid's default axes; used by ``regsym grid`` and by the sweep's grid jobs alike."""
+points and a grid's default axes; used by ``regsym grid`` and by the sweep's grid jobs alike."""
 from __future__ import annotations
 
 import io
@@ -14,6 +14,15 @@ def reference_axes(sol) -> dict:
     if sol.gen.meta.get("exo_radius"):
         return default_axes(sol.gen)
     return {"w1": default_axes(sol.gen, sol)["w1"], "Omega": default_axes(sol.gen, None)["Omega"]}
+
+
+def grid_axes(sol, reference) -> dict:
+    """Default axes of a grid of ``sol``: the model's domain, within the Solution's region unless the
+    grid is of the exact reference (``reference`` "orbit", which does not use the Solution's steady
+    state: :func:`reference_axes`)."""
+    from .grid import default_axes
+
+    return default_axes(sol.gen, sol) if reference is None else reference_axes(sol)
 
 
 def training_points(sol) -> list | None:

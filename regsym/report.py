@@ -18,8 +18,9 @@ import numpy as np
 from .accuracy import node_errors
 from .errors import InputError
 from .fsutil import check_output_folder, write_tree_atomically
+from .loader import load_solution
 from .sim import lqr_gain, simulate, solution_feedforward
-from .solution import load_solution, residual
+from .solution import residual
 
 ERROR_MAP_CAPTION = ("Error map: colour = log10 of the worst error over states and inputs at each (r, mu) node "
                      "against orbit collocation; x: above tol; grey: no reference.")
@@ -84,7 +85,7 @@ def error_map_table(sol) -> dict | None:
     None for a Solution without an error map."""
     import itertools
 
-    emap = getattr(sol, "error_map", None)
+    emap = sol.error_map
     if emap is None:
         return None
     validation = sol.metrics.get("validation", {})

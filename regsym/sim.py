@@ -17,15 +17,16 @@ import torch
 from scipy.linalg import solve_continuous_are
 
 from .errors import InputError, NumericalError
+from .feedforward import FunctionFeedforward, as_feedforward
 from .generated import Generated
 from .solution import Solution, apply_to_jet
 from .steady import trim
 
 
-def solution_feedforward(sol: Solution):
+def solution_feedforward(sol: Solution) -> FunctionFeedforward:
     """(w, mu) -> (pi, c) as torch float64 tensors, from a Solution's jet and the generated reconstruction."""
     rec = sol.gen.reconstruct_fn(sol.formulation)
-    return lambda w, mu: apply_to_jet(sol, rec, w, mu)
+    return FunctionFeedforward(lambda w, mu: apply_to_jet(sol, rec, w, mu))
 
 
 @dataclass
@@ -210,20 +211,21 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
     """Batched RK4 of plant + exosystem under u = c(w) + K (x - pi(w)); x(0) = pi(w(0)) + offset.
 
     ``controller(x, w, mu) -> u`` (float64 tensors), when given, replaces that law (e.g. an
-    exported C controller); ``feedforward`` then gives x(0) only. A feedforward with the
-    attribute ``row_aligned = True`` (one Solution per row) is always called on the whole
-    batch, and the frozen rows' outputs are discarded. Such a feedforward with a method
+    exported C controller); ``feedforward`` (a :class:`regsym.feedforward.Feedforward` or a function)
+    then gives x(0) only. A row-aligned feedforward (``row_aligned``: one Solution per row) is always
+    called on the whole batch, and the frozen rows' outputs are discarded. Such a feedforward with
     ``along(W [B, P, nw], mu) -> (pi [B, P, nx], c [B, P, nu])`` is asked once per CHUNK steps
     for every RK4 stage of them (w(t) does not depend on the state: :func:`exo_stages`), and the
     steps then integrate only the plant. ``plant``: "c" evaluates the plant's field through the
     generated C (:func:`c_plant`; the torch code where it cannot be built), "torch" the torch code.
 
     ``device``: where every tensor of the loop lives (``feedforward`` and ``controller`` must give
-    tensors there: :func:`regsym.device.feedforward_on`); the C plant is the CPU's, so on another
+    tensors there: :func:`regsym.feedforward.feedforward_on`); the C plant is the CPU's, so on another
     device the plant is the torch code. The results are numpy arrays either way.
     """
     steps = check_horizon(T, dt)
-    row_aligned = bool(getattr(feedforward, "row_aligned", False))
+    feedforward = as_feedforward(feedforward)
+    row_aligned = feedforward.row_aligned
     meta = gen.meta
     dev = torch.device(device)
     w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float), device=dev)   # a copy: integrated in place
@@ -240,7 +242,7 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
     if x_offset is not None:
         x = x + torch.as_tensor(x_offset, dtype=torch.float64, device=dev)
 
-    ahead = row_aligned and controller is None and hasattr(feedforward, "along")
+    ahead = row_aligned and controller is None and feedforward.along is not None
     table = {}      # when ahead: the chunk's stage points' fields and feedforward, [B, 4 CHUNK, .]
 
     def control(x, w, mu, j=None):

@@ -23,6 +23,7 @@ import torch
 
 from .errors import InputError
 from .estimator import FrequencyEstimator
+from .feedforward import as_feedforward
 from .sim import check_horizon
 from .steady import feasible_inputs
 
@@ -80,7 +81,7 @@ def simulate_estimated(gen, feedforward, K, w0, mu, *, omega_range: tuple, estim
     and is called with the estimate (w_hat, Omega_c)."""
     steps = check_horizon(T, dt)
     estimator = estimator or FrequencyEstimator()
-    if getattr(feedforward, "row_aligned", False):
+    if as_feedforward(feedforward).row_aligned:
         raise InputError("feedforward", "row-aligned", "one Solution per row has one Omega per row: it cannot follow "
                                                        "an estimate of Omega")
     meta = gen.meta

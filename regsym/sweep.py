@@ -5,13 +5,13 @@ yet are submitted to a Dask cluster (a LocalCluster, or ``scheduler``'s), each w
 :func:`regsym.sweep_jobs.run_job` and records its job in ``DIR/records/NAME.json``, and the table
 ``DIR/table.csv`` / ``DIR/table.json`` is rewritten (atomically) as jobs end.
 
-Layout of ``DIR``: ``sweep.json`` (what made the folder a sweep's), ``jobs/NAME/`` (each job's own
-output: a Solution folder or a grid folder), ``records/NAME.json`` (each job's status, error and
-figures), ``table.csv`` and ``table.json``. A job is finished when its record says ``ok``, was made
-from the same job description (its keys and the digests of the files it names) and its output
-folder still holds the file the record names with the same sha256; a grid job also needs its
-Solution unchanged (and its upstream job finished). Anything else (no record: interrupted; failed;
-changed) is run again. docs/sweep.md describes the file format.
+Layout of ``DIR`` (:mod:`regsym.sweep_folder`): ``sweep.json`` (what made the folder a sweep's),
+``jobs/NAME/`` (each job's own output: a Solution folder or a grid folder), ``records/NAME.json``
+(each job's status, error and figures), ``table.csv`` and ``table.json``. A job is finished when
+its record says ``ok``, was made from the same job description (its keys and the digests of the
+files it names) and its output folder still holds the file the record names with the same sha256;
+a grid job also needs its Solution unchanged (and its upstream job finished). Anything else (no
+record: interrupted; failed; changed) is run again. docs/sweep.md describes the file format.
 """
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ import tomllib
 from pathlib import Path
 
 from .errors import InputError, NumericalError
+from .sweep_folder import SIGNATURE, clean, file_sha256, job_folder, read_record, solution_folder, write_record
 
 COMMANDS = ("baseline", "train", "grid")
 METHODS = ("taylor", "orbit", "disc")
@@ -40,7 +41,6 @@ KEYS = {
              "device": _STR},
 }
 REQUIRED = {"baseline": ("model", "method"), "train": ("model",), "grid": ()}
-SIGNATURE = {"baseline": "solution.json", "train": "solution.json", "grid": "summary.json"}
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
 FIXED_COLUMNS = ["job", "command", "model", "status", "this_run", "runs", "seconds", "error", "warnings",
                  "output"]
@@ -49,13 +49,6 @@ SWEEP_JSON = "sweep.json"
 
 def _ordinal(i: int) -> str:
     return f"job {i + 1}"
-
-
-def _sha256(path: Path) -> str | None:
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    except OSError:
-        return None
 
 
 def _check_type(value, kind: str) -> bool:
@@ -215,38 +208,17 @@ def _digest(job: dict, by_name: dict) -> str:
     upstream job's description (a grid's Solution's content is checked apart, at resume)."""
     desc = {k: v for k, v in job.items() if k != "digest"}
     if "config" in job:
-        desc["config_sha256"] = _sha256(Path(job["config"]))
+        desc["config_sha256"] = file_sha256(Path(job["config"]))
     if "model" in job:
         from .paths import resolve_model_path
 
-        desc["model_sha256"] = _sha256(resolve_model_path(job["model"]))
+        desc["model_sha256"] = file_sha256(resolve_model_path(job["model"]))
     if "from_job" in job:
         desc["upstream"] = _digest(by_name[job["from_job"]], by_name)
     return hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()
 
 
 # --- the sweep folder --------------------------------------------------------------------------
-
-def job_folder(out: Path, name: str) -> Path:
-    return Path(out) / "jobs" / name
-
-
-def record_path(out: Path, name: str) -> Path:
-    return Path(out) / "records" / f"{name}.json"
-
-
-def read_record(out: Path, name: str) -> dict | None:
-    try:
-        rec = json.loads(record_path(out, name).read_text())
-    except (OSError, ValueError):
-        return None
-    return rec if isinstance(rec, dict) else None
-
-
-def solution_folder(out: Path, job: dict) -> Path:
-    """The Solution a grid job simulates."""
-    return job_folder(out, job["from_job"]) if "from_job" in job else Path(job["solution"])
-
 
 def is_finished(out: Path, job: dict, finished: set[str]) -> bool:
     """True when the job's output folder holds the complete result of this very job (see the module
@@ -255,12 +227,12 @@ def is_finished(out: Path, job: dict, finished: set[str]) -> bool:
     if rec is None or rec.get("status") != "ok" or rec.get("digest") != job["digest"]:
         return False
     sig = job_folder(out, job["name"]) / SIGNATURE[job["command"]]
-    if rec.get("output_sha256") is None or _sha256(sig) != rec["output_sha256"]:
+    if rec.get("output_sha256") is None or file_sha256(sig) != rec["output_sha256"]:
         return False
     if job["command"] == "grid":
         if "from_job" in job and job["from_job"] not in finished:
             return False
-        if _sha256(solution_folder(out, job) / "solution.json") != rec.get("solution_sha256"):
+        if file_sha256(solution_folder(out, job) / "solution.json") != rec.get("solution_sha256"):
             return False
     return True
 
@@ -288,10 +260,6 @@ def row(job: dict, rec: dict | None, this_run: str, out: Path) -> dict:
     return r
 
 
-def _clean(v):
-    return None if isinstance(v, float) and not math.isfinite(v) else v
-
-
 def write_table(out: Path, rows: list[dict]) -> None:
     """table.csv and table.json (the same rows and columns), each written atomically."""
     import csv
@@ -302,7 +270,7 @@ def write_table(out: Path, rows: list[dict]) -> None:
     cols = list(FIXED_COLUMNS)
     for r in rows:
         cols += [k for k in r if k not in cols]
-    full = [{c: _clean(r.get(c)) for c in cols} for r in rows]
+    full = [{c: clean(r.get(c)) for c in cols} for r in rows]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
@@ -396,8 +364,6 @@ def run_sweep(sweep_path: str | Path, out: str | Path, *, scheduler: str | None 
 
 
 def _lost_record(out: Path, job: dict, fut) -> dict:
-    from .sweep_jobs import write_record
-
     try:
         exc = fut.exception()
         why = f"{type(exc).__name__}: {exc}"

@@ -14,21 +14,7 @@ import warnings
 from pathlib import Path
 
 from .errors import InputError, NumericalError
-
-
-def write_record(out, rec: dict) -> None:
-    from .fsutil import write_bytes_atomically
-    from .sweep import _clean, record_path
-
-    def clean(x):
-        if isinstance(x, dict):
-            return {k: clean(v) for k, v in x.items()}
-        if isinstance(x, list):
-            return [clean(v) for v in x]
-        return _clean(x)
-
-    write_bytes_atomically(record_path(Path(out), rec["job"]),
-                           (json.dumps(clean(rec), indent=1, allow_nan=False) + "\n").encode())
+from .sweep_folder import SIGNATURE, file_sha256, job_folder, read_record, solution_folder, write_record
 
 
 def flatten(d: dict, prefix: str = "") -> dict:
@@ -76,7 +62,7 @@ def _baseline(job: dict, folder: Path) -> tuple[dict, str]:
 def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
     from .generated import load_generated
     from .pinn.config import check_against_model, load_config
-    from .pinn.health import divergence
+    from .pinn.health import mark_diverged
     from .pinn.train import train
 
     cfg = load_config(job.get("config"), **{"optim.epochs": job.get("epochs"), "optim.seed": job.get("seed"),
@@ -85,10 +71,8 @@ def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
     gen = load_generated(job["model"])
     check_against_model(cfg, gen, job.get("config") or "defaults")
     sol = train(gen, cfg, out=folder)
-    why = divergence(sol)
-    if why is not None:       # marked in the folder, as `regsym train` does: loading it is refused
-        sol.metrics["diverged"] = why
-        sol.save(folder)
+    why = mark_diverged(sol, folder)     # marked in the folder, as `regsym train` does: loading it is refused
+    if why is not None:
         return flatten({k: v for k, v in sol.metrics.items() if k != "error_map"}), f"the training diverged: {why}"
     figures = flatten({k: v for k, v in sol.metrics.items() if k != "error_map"})
     v = sol.metrics.get("validation", {})
@@ -102,15 +86,14 @@ def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
 def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
     from .device import resolve_device
     from .fsutil import write_tree_atomically
-    from .grid import default_axes, load_grid_config, run_grid
-    from .grid_output import grid_files, reference_axes, training_points
-    from .solution import load_solution
+    from .grid import load_grid_config, run_grid
+    from .grid_output import grid_axes, grid_files, training_points
+    from .loader import load_solution
 
     sol = load_solution(solution)
     reference = job.get("reference")
     device = resolve_device(job.get("device", "cpu"), "device")     # the worker's own GPU, if any
-    axes = default_axes(sol.gen, sol) if reference is None else reference_axes(sol)
-    cfg = load_grid_config(job.get("config"), axes=axes)
+    cfg = load_grid_config(job.get("config"), axes=grid_axes(sol, reference))
     result = run_grid(sol.gen, sol, cfg, reference=reference, training_points=training_points(sol),
                       invalid="warn" if job.get("allow_invalid") else "refuse", where=str(solution),
                       device=device)
@@ -122,8 +105,6 @@ def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
 def run_job(job: dict, out: str, threads: int = 1, upstream: dict | None = None) -> dict:
     """Run one job and record it; the record (also written to ``DIR/records/NAME.json``)."""
     import torch
-
-    from .sweep import SIGNATURE, _sha256, job_folder, read_record, solution_folder
 
     torch.set_num_threads(threads)
     out = Path(out)
@@ -143,7 +124,7 @@ def run_job(job: dict, out: str, threads: int = 1, upstream: dict | None = None)
                 figures, problem = _train(job, folder, threads)
             else:
                 sol_dir = solution_folder(out, job)
-                rec["solution_sha256"] = _sha256(sol_dir / "solution.json")
+                rec["solution_sha256"] = file_sha256(sol_dir / "solution.json")
                 figures, problem = _grid(job, folder, sol_dir)
                 if rec["model"] is None:
                     rec["model"] = json.loads((sol_dir / "solution.json").read_text()).get("model")
@@ -158,7 +139,7 @@ def run_job(job: dict, out: str, threads: int = 1, upstream: dict | None = None)
     rec["warnings"] = sorted({_one_line(w.message) for w in caught
                               if issubclass(w.category, UserWarning)})
     rec["seconds"] = time.perf_counter() - t0
-    rec["output_sha256"] = _sha256(folder / SIGNATURE[job["command"]]) if rec["status"] == "ok" else None
+    rec["output_sha256"] = file_sha256(folder / SIGNATURE[job["command"]]) if rec["status"] == "ok" else None
     write_record(out, rec)
     return rec
 

@@ -133,7 +133,7 @@ def test_simulate_a_pinn_outside_its_trained_range_is_refused(pinn, tmp_path, ca
 def test_grid_default_axes_come_from_the_model_within_the_solution(sols):
     from regsym.generated import load_generated
     from regsym.grid import GRID_DEFAULTS, _axis, default_axes
-    from regsym.solution import load_solution
+    from regsym.loader import load_solution
 
     heli = default_axes(load_generated("helicopter"))
     for k in ("w1", "Omega"):         # the helicopter's rule gives the paper's 24 x 11 cells

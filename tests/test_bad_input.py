@@ -723,7 +723,7 @@ def test_export_of_non_finite_weights_is_refused(tiny_pinn, tmp_path, capsys):
     import numpy as np
 
     from regsym.export import export_files
-    from regsym.solution import load_solution
+    from regsym.loader import load_solution
 
     d = tmp_path / "s"
     shutil.copytree(tiny_pinn, d)
@@ -739,7 +739,7 @@ def test_save_refuses_non_finite_arrays(sol, tmp_path):
     import numpy as np
 
     from regsym.errors import NumericalError
-    from regsym.solution import load_solution
+    from regsym.loader import load_solution
 
     s = load_solution(sol)
     target = tmp_path / "copy"

@@ -14,7 +14,8 @@ import pytest
 
 from regsym.cli import main
 from regsym.grid import load_grid_config, run_grid
-from regsym.solution import Solution, load_solution
+from regsym.loader import load_solution
+from regsym.solution import Solution
 
 TRAIN = {"network.hidden": [8], "sampling.n_samples": 200, "optim.epochs": 2, "optim.lm_iterations": 20,
          "validation.n_radius": 2, "validation.n_mu": 2}

@@ -10,7 +10,8 @@ from regsym.export.c_library import CRegulator, build_shared_library
 from regsym.pinn.config import load_config
 from regsym.pinn.train import train
 from regsym.sim import lqr_gain, simulate, solution_feedforward
-from regsym.solution import load_solution, steady_state
+from regsym.loader import load_solution
+from regsym.solution import steady_state
 
 
 @pytest.fixture(scope="module")

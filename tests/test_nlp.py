@@ -15,7 +15,8 @@ from regsym.baseline.disc import solve_disc
 from regsym.baseline.nlp import ipopt, solve_collocation
 from regsym.baseline.orbit import _Collocation, solve_orbit
 from regsym.errors import InputError, NumericalError
-from regsym.solution import load_solution, steady_state
+from regsym.loader import load_solution
+from regsym.solution import steady_state
 
 from references import reference, underactuated_family
 

@@ -13,7 +13,7 @@ from regsym.errors import InputError, NumericalError
 from regsym.pinn.config import load_config
 from regsym.pinn.network import RegulatorNet, lie_jet
 from regsym.pinn.train import train
-from regsym.solution import load_solution
+from regsym.loader import load_solution
 from regsym.steady import trim
 
 TINY = {"network.hidden": [16, 16], "sampling.n_samples": 300, "optim.epochs": 3, "optim.batch_size": 64,

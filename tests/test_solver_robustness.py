@@ -25,7 +25,8 @@ from regsym.baseline.disc import solve_disc
 from regsym.baseline.orbit import solve_orbit
 from regsym.baseline.taylor import solve_taylor
 from regsym.errors import NumericalError, SeriesWarning
-from regsym.solution import load_solution, steady_state
+from regsym.loader import load_solution
+from regsym.solution import steady_state
 from regsym.steady import lm_step, newton, trim
 
 from references import reference

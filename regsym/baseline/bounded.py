@@ -37,8 +37,9 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError, NumericalError
+from ..feedforward import FunctionFeedforward
 from ..generated import Generated
-from ..solution import _check_orbit, register, steady_state
+from ..solution import register, steady_state
 from ..steady import mu_vector, trim
 from .common import check_radius, harmonic_frequency
 from .nlp import ipopt
@@ -71,8 +72,7 @@ class BoundedOrbitSolution(OrbitSolution):
         return super().describe_validity() + " (a bounded periodic trajectory, not a steady state)"
 
     def check_arrays(self, where) -> None:
-        super().check_arrays(where)
-        _check_orbit(self, where)
+        super().check_arrays(where)      # an orbit's arrays (OrbitSolution.check_layout), then the bounds
         names = self.gen.formulation(self.formulation)["sigma_vars"]
         bounds = self.config.get("bounds", {})
         if self.formulation != "general" or not isinstance(bounds, dict) or any(n not in names for n in bounds):
@@ -238,28 +238,6 @@ def _achieved(gen, X, radius, omega, mu_v) -> dict:
             "max_abs": np.max(np.abs(e), axis=0).tolist()}
 
 
-def cmd_bounded(args, gen: Generated, sets: dict) -> int:
-    """``regsym baseline MODEL --method orbit --solver ipopt --bounded``: solve, save, print a summary."""
-    import json
-
-    if args.method != "orbit":
-        raise InputError("--bounded", args.method, "only with --method orbit")
-    if args.solver != "ipopt":
-        raise InputError("--bounded", f"--solver {args.solver}", "needs --solver ipopt (an NLP with bounds)")
-    if args.radius is None:
-        raise InputError("--radius", "radius", "required for --method orbit")
-    sol = solve_bounded(gen, radius=args.radius, mu=sets)
-    if not sol.metrics["feasible"]:   # the clipped interpolant is within the bounds: this is a failure
-        raise NumericalError(f"the bounded trajectory on r = {args.radius:g} breaks an input bound")
-    folder = sol.save(Path(args.out))
-    m = sol.metrics
-    print(json.dumps({"out": str(folder), "kind": sol.kind, "seconds": round(sol.stats["seconds"], 3),
-                      "achievable_error": m["achievable_error"], "resolution_change": m["resolution_change"],
-                      "harmonics": m["harmonics"], "dynamics_residual": m["dynamics_residual"],
-                      "feasible": m["feasible"], "input_ranges": m["input_ranges"], "ipopt": m["ipopt"]}))
-    return 0
-
-
 def clipped_feedforward(ff, gen: Generated, sols: list):
     """A row-aligned feedforward whose inputs are clipped to each row's bounds (``config.bounds``
     of its BoundedOrbitSolution), as :meth:`BoundedOrbitSolution.jet` clips them."""
@@ -279,8 +257,7 @@ def clipped_feedforward(ff, gen: Generated, sols: list):
         pi, c = ff(w, mu)
         return pi, torch.maximum(torch.minimum(c, HI), LO)
 
-    out.row_aligned = True
-    return out
+    return FunctionFeedforward(out, row_aligned=True)
 
 
 def fill_bounded_cells(gen: Generated, result: dict, cfg: dict, progress=None) -> dict:

@@ -6,6 +6,7 @@ import torch
 
 from ..errors import InputError, NumericalError
 from ..generated import Generated
+from ..solution import array_error, check_radius_array, check_shape, close, layout_dims
 from ..solvability import SINGULAR_RTOL
 
 ROUNDOFF = 32 * np.finfo(float).eps   # a row's round-off level, relative to the size of its terms
@@ -106,3 +107,32 @@ class DiscValidity:
 
     def describe_validity(self):
         return f"the disc |w| <= {float(self.arrays['radius']):g} at mu = {self.arrays['mu'].tolist()}"
+
+
+# --- the arrays every baseline stores (its check_layout's part) ------------------------------------
+
+def check_baseline_arrays(sol, where) -> None:
+    """omega, mu and radius by shape, and radius against the Solution's config radius."""
+    _, p, _ = layout_dims(sol)
+    for name, shape in (("omega", ()), ("mu", (p,)), ("radius", ())):
+        check_shape(sol, where, name, shape)
+    check_radius_array(sol, where, sol.config.get("radius"))
+
+
+def check_mu_arrays(sol, where) -> None:
+    """mu (the one exosystem parameter vector of a baseline) against config.mu and the model's exosystem."""
+    names = sol.gen.meta["exo_params"]
+    mu = sol.arrays["mu"]
+    cfg_mu = sol.config.get("mu")
+    if isinstance(cfg_mu, dict):
+        if sorted(cfg_mu) != sorted(names):
+            raise InputError(where, "config.mu", f"names {sorted(cfg_mu)} are not {sol.gen.name}'s exosystem "
+                                                 f"parameters {names}")
+        for k, n in enumerate(names):
+            v = cfg_mu[n]
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not close(v, mu[k]):
+                raise array_error(where, "mu", f"{mu.tolist()} does not match the Solution's config mu {cfg_mu}")
+    omega = harmonic_frequency(sol.gen, mu)
+    if not close(sol.arrays["omega"], omega):
+        raise array_error(where, "omega", f"{float(sol.arrays['omega']):g} is not {sol.gen.name}'s exosystem "
+                                          f"frequency {omega:g} at mu = {mu.tolist()}: not this model's Solution")

@@ -18,9 +18,10 @@ import numpy as np
 
 from ..errors import InputError
 from ..generated import Generated
-from ..solution import Solution, register, residual, steady_state
+from ..solution import Solution, array_error, check_shape, close, layout_dims, register, residual, steady_state
 from ..steady import mu_vector, trim
-from .common import DiscValidity, check_radius, check_square, harmonic_frequency
+from .common import (DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square,
+                     harmonic_frequency)
 from .orbit import MAX_CONTINUATION_STEPS, OrbitSolution, interpolate, solve_orbit
 
 ORBIT_STEP = 0.5   # solve_orbit's default radius_step, which the disc's orbits use
@@ -68,6 +69,19 @@ class DiscSolution(DiscValidity, Solution):
             for k in range(3):
                 out[k] += C[:, i:i + 1] * vals[k] * om ** k
         return tuple(out)
+
+    def check_layout(self, where) -> None:
+        K, _, _ = layout_dims(self)
+        radii = self.arrays["radii"]
+        if radii.ndim != 1 or len(radii) < 2:
+            raise array_error(where, "radii", f"shape {radii.shape}: expected at least two radial nodes")
+        nodes = self.arrays["nodes"]
+        M = nodes.shape[-1] if nodes.ndim == 3 else 0
+        check_shape(self, where, "nodes", (len(radii), K, M))
+        check_baseline_arrays(self, where)
+        if not (np.all(np.diff(radii) > 0) and close(radii[0] + 1.0, 1.0) and close(radii[-1], self.arrays["radius"])):
+            raise array_error(where, "radii", f"must rise from 0 to the radius {float(self.arrays['radius']):g}")
+        check_mu_arrays(self, where)
 
 
 def _trim_orbit(gen: Generated, form: str, mu_v: np.ndarray, omega: float, anchor: str) -> OrbitSolution:

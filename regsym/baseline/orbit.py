@@ -27,10 +27,11 @@ import numpy as np
 
 from ..errors import InputError, NumericalError
 from ..generated import Generated
-from ..solution import Solution, register, residual, steady_state
+from ..solution import Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import NotUnique, anchored, check_anchor, not_unique, null_space
 from ..steady import mu_vector, trim
-from .common import at_mu, check_radius, check_square, harmonic_frequency, newton_solve
+from .common import (at_mu, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency,
+                     newton_solve)
 
 MAX_CONTINUATION_STEPS = 1000   # radius / radius_step: the orbit's radius is reached in at most this many steps
 NOISE_TOL_FACTOR = 1000         # a noise-limited orbit is accepted if its best relative change is below this x tol
@@ -80,6 +81,15 @@ class OrbitSolution(Solution):
         om = float(self.arrays["omega"])
         s, ds, dds = interpolate(self.arrays["nodes"], theta)
         return s, om * ds, om * om * dds
+
+    def check_layout(self, where) -> None:
+        K, _, _ = layout_dims(self)
+        M = self.arrays["nodes"].shape[-1] if self.arrays["nodes"].ndim else 0
+        check_shape(self, where, "nodes", (K, M))
+        if M < 1:
+            raise array_error(where, "nodes", "has no collocation nodes")
+        check_baseline_arrays(self, where)
+        check_mu_arrays(self, where)
 
 
 class _Collocation:

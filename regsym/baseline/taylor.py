@@ -26,10 +26,11 @@ import torch
 
 from ..errors import InputError, NumericalError, SeriesWarning
 from ..generated import Generated
-from ..solution import Solution, register, residual
+from ..solution import ARRAYS, Solution, array_error, check_shape, layout_dims, register, residual
 from ..solvability import check_anchor, involved, not_unique
 from ..steady import mu_vector, trim
-from .common import DiscValidity, check_radius, check_square, harmonic_frequency
+from .common import (DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square,
+                     harmonic_frequency)
 
 MAX_ORDER = 40   # the highest --order accepted
 DEFAULT_TOL = 1e-4      # estimated truncation error (relative to max(1, |value|)) above which points are invalid
@@ -122,6 +123,32 @@ class TaylorSolution(DiscValidity, Solution):
             a, b = outputs(hi), outputs(lo)
             est = np.max(np.abs(a - b) / np.maximum(1.0, np.abs(a)), axis=1)
         return np.where(np.isfinite(est), est, np.inf)
+
+    def check_layout(self, where) -> None:
+        K, _, _ = layout_dims(self)
+        check_shape(self, where, "order", (), "i")
+        n = int(self.arrays["order"])
+        if not 1 <= n <= MAX_ORDER:
+            raise array_error(where, "order", f"{n} is not between 1 and {MAX_ORDER}")
+        cfg_order = self.config.get("order")
+        if cfg_order is not None and cfg_order != n:
+            raise array_error(where, "order", f"{n} does not match the Solution's config order {cfg_order!r}")
+        for d in range(n + 1):
+            for which in ("sig", "d1", "d2"):
+                name = f"{which}_{d}"
+                if name not in self.arrays:
+                    raise InputError(where, ARRAYS, f"lacks array {name!r} (order {n}): truncated or not a taylor "
+                                                    "Solution")
+        for name in self.arrays:   # every coefficient array, also those beyond the order (an error estimate's)
+            which, _, deg = name.partition("_")
+            if which in ("sig", "d1", "d2") and deg.isdigit():
+                check_shape(self, where, name, (K, int(deg) + 1))
+        if "decay_radius" in self.arrays:
+            check_shape(self, where, "decay_radius", ())
+            if not float(self.arrays["decay_radius"]) >= 0:
+                raise array_error(where, "decay_radius", f"must be >= 0, got {float(self.arrays['decay_radius'])}")
+        check_baseline_arrays(self, where)
+        check_mu_arrays(self, where)
 
     def orbit_estimate(self, w, mu, n_phase: int = 24) -> np.ndarray:
         """[N] the largest :meth:`error_estimate` on the exosystem's orbit through each point (the

@@ -55,3 +55,14 @@ def divergence(sol) -> str | None:
     if len(adam) >= 2 and not adam[-1] <= DIVERGED * adam[0]:
         return f"the loss grew from {adam[0]:.3g} (epoch 1) to {adam[-1]:.3g} (epoch {len(adam)})"
     return None
+
+
+def mark_diverged(sol, folder) -> str | None:
+    """Why the training that made ``sol`` diverged (:func:`divergence`), then also recorded as its
+    ``metrics.diverged`` and saved to ``folder``, so that loading the folder is refused (it is never
+    used by mistake); None where it did not diverge."""
+    why = divergence(sol)
+    if why is not None:
+        sol.metrics["diverged"] = why
+        sol.save(folder)
+    return why

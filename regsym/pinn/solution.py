@@ -17,7 +17,8 @@ import torch
 
 from ..accuracy import check_error_map, estimate
 from ..errors import InputError
-from ..solution import Solution, register
+from ..solution import (ARRAYS, Solution, array_error, check_radius_array, check_shape, layout_dims, register,
+                        refuse_unexpected)
 from .config import to_toml
 from .network import RegulatorNet, lie_jet
 
@@ -31,6 +32,7 @@ class PINNSolution(Solution):
     required_arrays = ("radius", "mu_lo", "mu_hi")
     net: RegulatorNet | None = None
     _tol: float | None = None
+    checkpoint_state: dict | None = None     # the optimizer's state a training leaves (checkpoint.pt), if any
 
     def network(self) -> RegulatorNet:
         if self.net is None:
@@ -120,6 +122,73 @@ class PINNSolution(Solution):
                 out.append("")
         return out
 
+    def check_layout(self, where) -> None:
+        K, p, nw = layout_dims(self)
+        n_in = nw + p
+        train = self.config.get("train")
+        optim = train.get("optim") if isinstance(train, dict) else None
+        dtype = optim.get("dtype") if isinstance(optim, dict) else None
+        if dtype not in ("float32", "float64"):
+            raise InputError(where, "config.train.optim.dtype", f"{dtype!r} is not float32 or float64: corrupt or "
+                                                                "not a PINN Solution")
+        net = {k[len("net."):]: k for k in self.arrays if k.startswith("net.")}
+        n_layers = 0
+        while f"layers.{n_layers}.weight" in net:
+            n_layers += 1
+        if n_layers == 0:
+            raise InputError(where, ARRAYS, "lacks the network's weights (net.layers.0.weight): truncated or not a "
+                                            "PINN Solution")
+        expected = {"radius", "mu_lo", "mu_hi"} | {f"net.{k}" for k in ("in_shift", "in_scale", "out_offset",
+                                                                        "out_scale")}
+        fan_in = n_in
+        for k in range(n_layers):
+            wname = f"net.layers.{k}.weight"
+            W = self.arrays[wname]
+            out = K if k == n_layers - 1 else (W.shape[0] if W.ndim == 2 else 0)
+            check_shape(self, where, wname, (out, fan_in))
+            if f"net.layers.{k}.bias" not in self.arrays:
+                raise InputError(where, ARRAYS, f"lacks array 'net.layers.{k}.bias': truncated or not a PINN "
+                                                "Solution")
+            check_shape(self, where, f"net.layers.{k}.bias", (out,))
+            expected |= {wname, f"net.layers.{k}.bias"}
+            fan_in = out
+        if "net.skip.weight" in self.arrays:
+            check_shape(self, where, "net.skip.weight", (K, n_in))
+            expected.add("net.skip.weight")
+        if "net.in_log" in self.arrays:   # which inputs enter as their logarithm: 0/1, mu columns only
+            check_shape(self, where, "net.in_log", (n_in,))
+            flags = self.arrays["net.in_log"]
+            if not (np.all((flags == 0) | (flags == 1)) and not np.any(flags[:n_in - p])):
+                raise array_error(where, "net.in_log", f"{flags.tolist()} is not 0/1 on the exosystem parameters "
+                                                       "only: corrupt")
+            if np.any(flags[n_in - p:] * (self.arrays["mu_lo"] <= 0)):
+                raise array_error(where, "net.in_log", "takes the logarithm of a parameter whose range is not "
+                                                       "positive: corrupt")
+            expected.add("net.in_log")
+        for name, n in (("in_shift", n_in), ("in_scale", n_in), ("out_offset", K), ("out_scale", K)):
+            if f"net.{name}" not in self.arrays:
+                raise InputError(where, ARRAYS, f"lacks array 'net.{name}': truncated or not a PINN Solution")
+            check_shape(self, where, f"net.{name}", (n,))
+        refuse_unexpected(self, where, expected)
+        want = np.dtype(dtype)
+        for k in expected:
+            if k.startswith("net.") and self.arrays[k].dtype != want:
+                raise array_error(where, k, f"dtype {self.arrays[k].dtype} does not match the configured {dtype}")
+        for name, shape in (("radius", ()), ("mu_lo", (p,)), ("mu_hi", (p,))):
+            check_shape(self, where, name, shape)
+        samp = self.config.get("sampling")
+        check_radius_array(self, where, samp.get("radius") if isinstance(samp, dict) else None)
+        ranges = [self.gen.meta["exo_param_ranges"][n] for n in self.gen.meta["exo_params"]]
+        lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
+        for k, (a, b) in enumerate(ranges):   # the trained box lies in the model's declared range
+            tol = 1e-9 * max(1.0, abs(a), abs(b))
+            if not (a - tol <= lo[k] <= hi[k] <= b + tol):
+                raise array_error(where, "mu_lo/mu_hi", f"[{lo.tolist()}, {hi.tolist()}] is not within "
+                                                        f"{self.gen.name}'s range of {self.gen.meta['exo_params'][k]} "
+                                                        f"[{a:g}, {b:g}]: not this model's Solution")
+        if np.any(self.arrays["net.in_scale"] == 0):
+            raise array_error(where, "net.in_scale", "holds a zero: corrupt")
+
     def check_arrays(self, where) -> None:
         super().check_arrays(where)
         if self.error_map is not None:
@@ -133,10 +202,9 @@ class PINNSolution(Solution):
         files = {"config.toml": to_toml(self.config["train"]).encode()}
         hist = self.stats.get("history", [])
         files["history.jsonl"] = "".join(json.dumps(h) + "\n" for h in hist).encode()
-        extra = getattr(self, "checkpoint_state", None)
-        if extra is not None:
+        if self.checkpoint_state is not None:
             buf = io.BytesIO()
-            torch.save(extra, buf)
+            torch.save(self.checkpoint_state, buf)
             files["checkpoint.pt"] = buf.getvalue()
         return files
 

@@ -27,7 +27,7 @@ from ..accuracy import error_map, node_errors
 from ..baseline.common import check_square
 from ..errors import InputError, NumericalError
 from ..generated import Generated
-from ..solution import load_solution
+from ..loader import load_solution
 from ..steady import trim, trim_null_space
 from .config import check_against_model
 from .features import default_width, fit_output_layer, randomize_hidden_layer

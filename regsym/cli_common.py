@@ -1,0 +1,121 @@
+"""What the ``regsym`` subcommands share: parsing ``--set`` and numbers, reading points files,
+strict JSON, writing result folders, the help texts of shared flags. No numerics here."""
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+from .errors import InputError
+
+DEVICE_HELP = ("cpu (default), cuda or auto (cuda where there is one): where the closed loop's tensors live "
+               "(regsym.device)")
+ANCHOR_HELP = ("where the steady state is not unique (a singular linearisation): refuse (default, exit 3) "
+               "or min-norm (the member of least norm; regsym.solvability)")
+
+
+def parse_sets(items) -> dict:
+    """{NAME: value} of ``--set NAME=VALUE`` items (finite numbers)."""
+    out = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise InputError("--set", item, "expected NAME=VALUE")
+        try:
+            v = float(value)
+        except ValueError:
+            raise InputError("--set", name, f"value {value!r} is not a number") from None
+        if not math.isfinite(v):
+            raise InputError("--set", name, f"value {value!r} is not finite")
+        out[name.strip()] = v
+    return out
+
+
+def positive_int(text: str) -> int:
+    """``--order``'s value as a positive integer."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise InputError("--order", "order", f"must be a positive integer, got {text!r}") from None
+    if v < 1:
+        raise InputError("--order", "order", f"must be a positive integer, got {text!r}")
+    return v
+
+
+def read_points(path: Path, names: list[str]):
+    """Points [N, len(names)] from a CSV with a header naming exactly ``names`` (any order).
+    InputError naming the file and line for a binary file, a missing, unknown or repeated column,
+    a row with too many or too few values, or a value that is not a finite number."""
+    import numpy as np
+
+    if not path.is_file():
+        raise InputError(path, "file", "no such points file")
+    data = path.read_bytes()
+    nul = data.find(bytes(1))
+    if nul >= 0:
+        raise InputError(path, "file", f"is binary (a NUL byte at offset {nul}), not a CSV of points")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(path, "file", f"is not UTF-8 text (byte {exc.start}): not a CSV of points") from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = [h.strip() for h in next(reader, [])]
+        dup = sorted({h for h in header if header.count(h) > 1})
+        if dup:
+            raise InputError(path, "header", f"column(s) {', '.join(dup)} given more than once")
+        missing = [n for n in names if n not in header]
+        if missing:
+            raise InputError(path, "header", f"lacks column(s) {', '.join(missing)} (need {','.join(names)})")
+        extra = [h for h in header if h not in names]
+        if extra:
+            raise InputError(path, "header", f"unknown column(s) {', '.join(extra)} (need {','.join(names)})")
+        col = [header.index(n) for n in names]
+        rows = []
+        for row in reader:
+            i = reader.line_num
+            if not row or all(not v.strip() for v in row):
+                continue
+            if len(row) != len(header):
+                raise InputError(path, f"line {i}", f"has {len(row)} value(s), the header has {len(header)} columns")
+            vals = []
+            for n, k in zip(names, col):
+                try:
+                    v = float(row[k])
+                except ValueError:
+                    raise InputError(path, f"line {i}", f"{n}: {row[k]!r} is not a number") from None
+                if not math.isfinite(v):
+                    raise InputError(path, f"line {i}", f"{n}: {row[k]!r} is not finite")
+                vals.append(v)
+            rows.append(vals)
+    except csv.Error as exc:
+        raise InputError(path, f"line {reader.line_num}", f"not valid CSV ({exc})") from None
+    if not rows:
+        raise InputError(path, "rows", "no points")
+    return np.array(rows)
+
+
+def json_safe(x):
+    """x with every non-finite float as None: the output is strict JSON (no NaN, no Infinity)."""
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def write_results(out: Path, files: dict) -> None:
+    """{name: text or bytes} written as the folder ``out``, atomically (regsym.fsutil)."""
+    from .fsutil import write_tree_atomically
+
+    write_tree_atomically(out, {k: (v if isinstance(v, bytes) else v.encode()) for k, v in files.items()})
+
+
+def one_thread():
+    """Simulation batches are small: one thread is steadier on a shared machine (docs/budgets.md)."""
+    import torch
+
+    torch.set_num_threads(1)

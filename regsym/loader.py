@@ -1,0 +1,136 @@
+"""Loading a Solution folder: :func:`load_solution` for every kind regsym writes.
+
+The kinds (the baselines' and the PINN's Solution classes) import :mod:`regsym.solution` for
+the base class; this module imports the kinds, so that ``solution`` never imports a solver.
+
+:func:`load_solution` refuses a missing, truncated, modified or mismatched folder: a file whose
+digest differs from what ``solution.json`` records (a flipped byte, an ``arrays.npz`` copied from
+another Solution), arrays whose names, shapes or dtypes do not fit the model's generated manifest
+and the Solution's own metadata (each kind's :meth:`~regsym.solution.Solution.check_layout`), or
+non-finite numbers. A folder written before the digests existed gets every check but the digests,
+and a baseline there must solve its own equations where it is exact.
+"""
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .generated import load_generated
+from .solution import ARRAYS, SOLUTION_JSON, Solution, _meta_digest, _sha256, residual, solution_class
+
+
+def solution_kinds() -> tuple[type[Solution], ...]:
+    """The Solution classes regsym ships, imported (which registers their kinds): the baselines'
+    and the PINN's. Imported on first use: they pull in CasADi and the network."""
+    from .baseline.bounded import BoundedOrbitSolution
+    from .baseline.disc import DiscSolution
+    from .baseline.orbit import OrbitSolution
+    from .baseline.taylor import TaylorSolution
+    from .pinn.solution import PINNSolution
+
+    return TaylorSolution, OrbitSolution, DiscSolution, BoundedOrbitSolution, PINNSolution
+
+
+def load_solution(folder: str | Path) -> Solution:
+    """The Solution in ``folder`` (any kind), checked whole; InputError naming the file and item
+    for anything that does not fit."""
+    folder = Path(folder)
+    meta_path = folder / SOLUTION_JSON
+    if not folder.is_dir():
+        raise InputError(folder, "folder", "no such Solution folder")
+    if not meta_path.is_file():
+        raise InputError(folder, SOLUTION_JSON, "missing: not a Solution folder")
+    try:
+        meta = json.loads(meta_path.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise InputError(meta_path, "json", f"truncated or invalid ({exc})") from None
+    _check_meta_types(meta_path, meta)
+    cls = solution_class(meta["kind"])
+    if cls is None:
+        solution_kinds()
+        cls = solution_class(meta["kind"])
+    if cls is None:
+        raise InputError(meta_path, "kind", f"unknown Solution kind {meta['kind']!r}")
+    gen = load_generated(meta["model"])
+    if gen.code_hash != meta["code_hash"]:
+        raise InputError(meta_path, "code_hash", f"the generated code of {meta['model']} changed since this "
+                                                 "Solution was made; solve again")
+    if not (folder / ARRAYS).is_file():
+        raise InputError(folder / ARRAYS, "arrays", "missing or truncated (no such file)")
+    raw = (folder / ARRAYS).read_bytes()
+    _check_integrity(folder, meta_path, meta, raw)
+    try:   # allow_pickle=False: an object array is refused, never unpickled
+        with np.load(io.BytesIO(raw), allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except Exception as exc:   # a damaged zip or .npy header raises any of several types
+        raise InputError(folder / ARRAYS, "arrays", f"missing or truncated ({type(exc).__name__}: {exc})") from None
+    sol = cls(gen=gen, formulation=meta["formulation"], arrays=arrays, config=meta.get("config", {}),
+              metrics=meta.get("metrics", {}), stats=meta.get("stats", {}))
+    sol.check_arrays(meta_path)
+    if sol.metrics.get("diverged"):
+        raise InputError(meta_path, "metrics.diverged", f"the training that wrote this Solution diverged "
+                                                        f"({sol.metrics['diverged']}): train again")
+    if "integrity" not in meta:
+        _check_legacy_residual(sol, meta_path)
+    return sol
+
+
+def _check_integrity(folder: Path, meta_path: Path, meta: dict, arrays_bytes: bytes) -> None:
+    """The digests solution.json records (absent in folders written before they existed)."""
+    rec = meta.get("integrity")
+    if rec is None:
+        return
+    if not (isinstance(rec, dict) and isinstance(rec.get("files"), dict) and isinstance(rec.get("metadata"), str)):
+        raise InputError(meta_path, "integrity", "malformed record of the folder's digests: corrupt")
+    if _meta_digest(meta) != rec["metadata"]:
+        raise InputError(meta_path, "integrity", "solution.json was modified since regsym wrote it (its content "
+                                                 "does not match its recorded digest): corrupt or edited; solve again")
+    files = rec["files"]
+    if files.get(ARRAYS) != _sha256(arrays_bytes):
+        raise InputError(folder / ARRAYS, "arrays", "do not match solution.json (sha256 differs): truncated, "
+                                                    "modified, or copied from another Solution; solve again")
+    for name, digest in files.items():   # the other files regsym wrote (e.g. checkpoint.pt), where present
+        p = folder / name
+        if name == ARRAYS or not isinstance(name, str) or "/" in name or not p.is_file():
+            continue
+        if _sha256(p.read_bytes()) != digest:
+            raise InputError(p, "file", "modified since regsym wrote it (sha256 differs from solution.json's "
+                                        "record): truncated or corrupt")
+
+
+def _check_meta_types(meta_path: Path, meta) -> None:
+    if not isinstance(meta, dict):
+        raise InputError(meta_path, "json", f"must be an object, not {type(meta).__name__}: corrupt")
+    for key in ("kind", "model", "formulation", "code_hash"):
+        if key not in meta:
+            raise InputError(meta_path, key, "missing")
+        if not isinstance(meta[key], str):
+            raise InputError(meta_path, key, f"must be a string, got {meta[key]!r}: corrupt")
+    for key in ("config", "metrics", "stats"):
+        if not isinstance(meta.get(key, {}), dict):
+            raise InputError(meta_path, key, f"must be an object, got {type(meta[key]).__name__}: corrupt")
+
+
+def _check_legacy_residual(sol: Solution, where) -> None:
+    """A folder without digests: a baseline must still solve its own equations where it is exact
+    (the trim w = 0 for Taylor and disc, the nodes for an orbit); arrays copied from another
+    model's Solution of the same shapes do not."""
+    if sol.kind not in ("taylor", "orbit", "disc"):
+        return
+    mu = sol.arrays["mu"]
+    if sol.kind == "orbit":
+        th = 2 * np.pi * np.arange(8) / 8
+        r = float(sol.arrays["radius"])
+        w = np.column_stack([r * np.cos(th), -r * np.sin(th)])
+    else:
+        w = np.zeros((1, 2))
+    with np.errstate(all="ignore"):
+        res = residual(sol, w, np.repeat(mu[None], len(w), 0))
+    worst = float(np.max(np.abs(res))) if res.size else 0.0
+    if not worst <= 1e-6:
+        raise InputError(where, ARRAYS, f"the {sol.kind} Solution does not solve {sol.gen.name}'s equations "
+                                        f"(residual {worst:.3g} where it is exact): arrays from another Solution")
