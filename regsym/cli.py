@@ -6,7 +6,7 @@ import json
 import sys
 import warnings
 
-from .cli_common import parse_sets
+from .cli_common import cli_message, parse_sets
 from .errors import InputError, NumericalError, RangeWarning
 
 # the kind of output each command writes to its --out folder (regsym.fsutil)
@@ -99,9 +99,9 @@ _default_showwarning = warnings.showwarning
 _shown: set = set()
 
 
-def _one_line(exc) -> str:
+def _one_line(text: str) -> str:
     """The message on one line (a library's multi-line text, e.g. torch.load's, joined)."""
-    return " ".join(part.strip() for part in str(exc).splitlines() if part.strip())
+    return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
 def main(argv=None) -> int:
@@ -120,10 +120,10 @@ def main(argv=None) -> int:
                     check_output_folder(args.out, OUT_KINDS[args.command])
                 return args.func(args)
     except InputError as exc:
-        print(f"regsym: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"regsym: error: {_one_line(cli_message(exc))}", file=sys.stderr)
         return 2
     except NumericalError as exc:
-        print(f"regsym: numerical failure: {_one_line(exc)}", file=sys.stderr)
+        print(f"regsym: numerical failure: {_one_line(cli_message(exc))}", file=sys.stderr)
         return 3
     except OSError as exc:   # a file or folder that cannot be read or written
         where = exc.filename if exc.filename is not None else "file system"

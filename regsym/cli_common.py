@@ -1,5 +1,6 @@
 """What the ``regsym`` subcommands share: parsing ``--set`` and numbers, reading points files,
-strict JSON, writing result folders, the help texts of shared flags. No numerics here."""
+strict JSON, writing result folders, the help texts of shared flags, and errors in the command
+line's terms (the library names options, not flags: :mod:`regsym.errors`). No numerics here."""
 from __future__ import annotations
 
 import csv
@@ -7,12 +8,34 @@ import io
 import math
 from pathlib import Path
 
-from .errors import InputError
+from .errors import InputError, NumericalError, OptionError
 
 DEVICE_HELP = ("cpu (default), cuda or auto (cuda where there is one): where the closed loop's tensors live "
                "(regsym.device)")
 ANCHOR_HELP = ("where the steady state is not unique (a singular linearisation): refuse (default, exit 3) "
                "or min-norm (the member of least norm; regsym.solvability)")
+
+# the flag of each library option an OptionError names (where the command line takes it)
+FLAGS = {"mu": "--set", "radius": "--radius", "order": "--order", "solver": "--solver", "anchor": "--anchor",
+         "T/dt": "--T/--dt", "q": "--lqr-q", "r": "--lqr-r", "reference": "--reference", "device": "--device",
+         "noise": "--noise", "scheduler": "--scheduler", "format": "--format", "precision": "--precision"}
+# the flag of an item the library names (every command's output folder is its --out)
+ITEM_FLAGS = {"output folder": "--out"}
+# the flags that set an error's remedy (option: value) on the command line
+REMEDY_FLAGS = {("anchor", "min-norm"): "--anchor min-norm", ("invalid", "warn"): "--allow-invalid",
+                ("force", True): "--force"}
+
+
+def cli_message(exc: InputError | NumericalError) -> str:
+    """The error's message in the command line's terms: the flag instead of the option an
+    OptionError names (or of an item such as the output folder), and the flags of its remedy appended."""
+    if isinstance(exc, InputError):
+        where = FLAGS.get(exc.where, exc.where) if isinstance(exc, OptionError) else exc.where
+        text = f"{where}: {ITEM_FLAGS.get(exc.item, exc.item)}: {exc.problem}"
+    else:
+        text = str(exc)
+    flags = [REMEDY_FLAGS[k, v] for k, v in exc.remedy.items() if (k, v) in REMEDY_FLAGS]
+    return text + (f" (on the command line: {' '.join(flags)})" if flags else "")
 
 
 def parse_sets(items) -> dict:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from .errors import OptionError
 from .accuracy import held_out_orbits, orbit_error, scaled_errors, steady_state_names, summarize
 from .solution import Solution, residual, steady_state
 
@@ -41,9 +41,9 @@ def _unique_points(w: np.ndarray, mu: np.ndarray):
 
 def compare(sol: Solution, ref: Solution) -> dict:
     if sol.gen.name != ref.gen.name:
-        raise InputError("--reference", ref.gen.name, f"is a Solution of another model than {sol.gen.name}")
+        raise OptionError("reference", ref.gen.name, f"is a Solution of another model than {sol.gen.name}")
     if sol.formulation != ref.formulation:
-        raise InputError("--reference", ref.formulation, f"formulation differs from {sol.formulation}")
+        raise OptionError("reference", ref.formulation, f"formulation differs from {sol.formulation}")
     # points over both Solutions' regions (a baseline at one mu and radius, a PINN over its
     # range), kept where both are defined: a baseline's own orbit or mu lies within the PINN's
     # range whichever of the two is the reference
@@ -51,7 +51,7 @@ def compare(sol: Solution, ref: Solution) -> dict:
     w, mu = _unique_points(w, mu)
     ok = sol.in_domain(w, mu) & ref.in_domain(w, mu)
     if not ok.any():
-        raise InputError("--reference", ref.kind, "no points where both Solutions are valid")
+        raise OptionError("reference", ref.kind, "no points where both Solutions are valid")
     w, mu = w[ok], mu[ok]
     names = steady_state_names(sol)
     errs = scaled_errors(steady_state(sol, w, mu), steady_state(ref, w, mu), names)
@@ -78,7 +78,8 @@ def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=N
     held-out orbits (:func:`regsym.accuracy.held_out_orbits`)."""
     a = sol.arrays
     if not {"radius", "mu_lo", "mu_hi"} <= set(a):
-        raise InputError("--reference", sol.kind, "a Solution valid at one orbit or mu needs --reference")
+        raise OptionError("reference", sol.kind, "a Solution valid at one orbit or mu is compared with a reference "
+                                                 "Solution (compare), not on held-out orbits")
     names = steady_state_names(sol)
     entries = []
     for r, m in held_out_orbits(float(a["radius"]), a["mu_lo"], a["mu_hi"], n_radius, n_mu):

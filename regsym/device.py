@@ -11,20 +11,20 @@ from __future__ import annotations
 DEVICES = ("cpu", "cuda", "auto")
 
 
-def resolve_device(name: str, flag: str = "--device"):
+def resolve_device(name: str):
     """cpu, cuda or auto (cuda where torch sees a CUDA device, else cpu) as a torch.device;
-    InputError for another name or cuda without a CUDA device."""
+    OptionError (the option "device") for another name or cuda without a CUDA device."""
     import torch
 
-    from .errors import InputError
+    from .errors import OptionError
 
     if name not in DEVICES:
-        raise InputError(flag, name, f"unknown device (choose from {', '.join(DEVICES)})")
+        raise OptionError("device", name, f"unknown device (choose from {', '.join(DEVICES)})")
     if name == "cpu":
         return torch.device("cpu")
     if torch.cuda.is_available():
         return torch.device("cuda")
     if name == "cuda":
-        raise InputError(flag, "cuda", f"no CUDA device here (torch {torch.__version__}, CUDA build: "
-                                       f"{torch.version.cuda or 'none'}); use --device cpu or auto")
+        raise OptionError("device", "cuda", f"no CUDA device here (torch {torch.__version__}, CUDA build: "
+                                            f"{torch.version.cuda or 'none'}); use cpu or auto")
     return torch.device("cpu")

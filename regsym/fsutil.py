@@ -145,21 +145,23 @@ def _legacy_report(existing: set[str]) -> set[str]:
     return files if ok else set()
 
 
-def check_output_folder(target: Path, kind: str, *, force: bool | None = None, item: str = "--out") -> None:
+def check_output_folder(target: Path, kind: str, *, force: bool | None = None,
+                        item: str = "output folder") -> None:
     """Refuse early (before a long computation) an output folder that cannot be written or replaced.
-    ``item`` names it in the message (the CLI flag, or e.g. 'report folder')."""
+    ``item`` names it in the message (e.g. 'report folder'; the CLI gives its flag)."""
     target = Path(os.path.abspath(target))
     _check_parent_writable(target, item)
     _check_not_cwd(target, item)
     force = _FORCE.get() if force is None else force
     problem = why_not_replaceable(target, kind)
     if problem and not force:
-        raise InputError(target, item, _refusal(problem))
+        raise _refusal(target, item, problem)
 
 
-def _refusal(problem: str) -> str:
-    return (f"{problem}; regsym does not replace it (name another folder, or pass --force to move "
-            "it aside to <name>.old-<n>; nothing is deleted)")
+def _refusal(target: Path, item: str, problem: str) -> InputError:
+    return InputError(target, item, f"{problem}; regsym does not replace it (name another folder, or force it "
+                                    "to move it aside to <name>.old-<n>; nothing is deleted)",
+                      remedy={"force": True})
 
 
 def _check_not_cwd(target: Path, item: str) -> None:
@@ -200,7 +202,7 @@ def _aside_name(target: Path) -> Path:
 
 def write_tree_atomically(target: Path, files: dict[str, bytes], *, kind: str | None = None,
                           marker: dict | None = None, force: bool | None = None,
-                          item: str = "--out") -> Path | None:
+                          item: str = "output folder") -> Path | None:
     """Replace folder ``target`` by one holding exactly ``files`` ({relative path: bytes}) and the marker.
 
     The new tree is written beside the target and swapped in by renames, so an
@@ -209,7 +211,7 @@ def write_tree_atomically(target: Path, files: dict[str, bytes], *, kind: str | 
     file list and ``marker``'s extra entries. A target that is not replaceable
     (see the module docstring) raises InputError, or with ``force`` (default:
     the CLI's --force) is moved aside; returns where it was moved, else None. ``item``
-    names the folder in messages (the CLI flag by default).
+    names the folder in messages (e.g. 'report folder'; the CLI gives its flag).
     """
     target = Path(os.path.abspath(target))
     if MARKER in files:
@@ -219,7 +221,7 @@ def write_tree_atomically(target: Path, files: dict[str, bytes], *, kind: str | 
     _check_not_cwd(target, item)
     problem = why_not_replaceable(target, kind, set(files))
     if problem and not force:
-        raise InputError(target, item, _refusal(problem))
+        raise _refusal(target, item, problem)
     _make_parent(target, item)
     try:
         staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.new."))
@@ -255,5 +257,5 @@ def write_tree_atomically(target: Path, files: dict[str, bytes], *, kind: str | 
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     if aside is not None:
-        print(f"regsym: note: {target} {problem}: moved it to {aside} (--force)", file=sys.stderr)
+        print(f"regsym: note: {target} {problem}: moved it to {aside} (forced)", file=sys.stderr)
     return aside

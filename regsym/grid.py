@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .baseline.orbit import fourier_coefficients, solve_orbit
-from .errors import InputError, NumericalError
+from .errors import InputError, NumericalError, OptionError
 from .feedforward import Feedforward, feedforward_on, on_device
 from .generated import Generated
 from .grid_estimated import ESTIMATOR_DEFAULTS
@@ -91,7 +91,7 @@ def default_axes(gen: Generated, sol: Solution | None = None) -> dict:
     if orbit_r is not None:
         w1 = {"start": orbit_r, "stop": orbit_r, "step": orbit_r}
     elif R is None:
-        raise InputError(gen.folder, "exo_radius", "the model declares none: give the grid's [w1] axis in --config")
+        raise InputError(gen.folder, "exo_radius", "the model declares none: give the grid config's [w1] axis")
     else:
         R = float(R)
         w1 = {"start": R / W1_CELLS, "stop": R, "step": R / W1_CELLS}
@@ -502,9 +502,9 @@ def _check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str
     cell = f"cell (w1(0), Omega) = ({a:g}, {om:g})"
     count = f"{len(bad)} of the {int(np.sum(feasible))} cells to simulate are outside the Solution's validity"
     if invalid == "refuse":
-        raise InputError(where, cell, f"{why}; {count} (pass --allow-invalid to simulate them anyway, or give "
-                                      "axes within it in --config)")
-    warnings.warn(f"{where}: {count}, simulated anyway (--allow-invalid) and marked valid: false; the first, "
+        raise InputError(where, cell, f"{why}; {count} (invalid = \"warn\" simulates them anyway; or give "
+                                      "axes within it in the grid config)", remedy={"invalid": "warn"})
+    warnings.warn(f"{where}: {count}, simulated anyway and marked valid: false; the first, "
                   f"{cell}: {why}", RangeWarning, stacklevel=3)
 
 
@@ -529,7 +529,7 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
 
     device = torch.device(device)
     if cfg.get("estimator", {}).get("enabled") and device.type != "cpu":
-        raise InputError("--device", str(device), "the grid's [estimator] section runs on the CPU only")
+        raise OptionError("device", str(device), "the grid's [estimator] section runs on the CPU only")
     t0 = time.perf_counter()
     w1s, oms = _axis(cfg["w1"]), _axis(cfg["Omega"])
     cells = [(a, b) for b in oms for a in w1s]

@@ -76,8 +76,8 @@ def simulate_cells(gen, sol, cfg: dict, K, w0, mu, feedforward, controller, *, r
     ``headline`` is the index of the error the columns report (None: the largest of the errors)."""
     est = cfg["estimator"]
     if reference is not None:
-        raise InputError(where, "[estimator]", f"not with --reference {reference}: that reference is one Solution "
-                                               "per cell, valid at the cell's Omega only")
+        raise InputError(where, "[estimator]", f"not with the reference {reference!r}: that reference is one "
+                                               "Solution per cell, valid at the cell's Omega only")
     lo, hi = omega_range(sol, where)
     n = len(w0)
     om0 = initial_guesses(est, mu[:, 0], lo, hi)

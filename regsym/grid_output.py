@@ -7,7 +7,7 @@ import json
 
 
 def reference_axes(sol) -> dict:
-    """Default axes of a --reference orbit grid: the model's domain (the Solution's radius where
+    """Default axes of a reference grid (``reference="orbit"``): the model's domain (the Solution's radius where
     the model declares no exo_radius)."""
     from .grid import default_axes
 

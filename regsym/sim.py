@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from scipy.linalg import solve_continuous_are
 
-from .errors import InputError, NumericalError
+from .errors import NumericalError, OptionError
 from .feedforward import FunctionFeedforward, as_feedforward
 from .generated import Generated
 from .solution import Solution, apply_to_jet
@@ -43,10 +43,10 @@ LQR_Q, LQR_R = 1.0, 10.0   # defaults; for the helicopter they keep |lambda| dt 
 
 def lqr_gain(gen: Generated, mu: dict | None = None, *, q: float | list = LQR_Q, r: float | list = LQR_R) -> LQR:
     """LQR on the linearisation of the plant at the trim (w = 0), from the generated dynamics."""
-    for flag, v in (("--lqr-q", q), ("--lqr-r", r)):
+    for name, v in (("q", q), ("r", r)):
         arr = np.asarray(v, dtype=float)
         if not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
-            raise InputError(flag, flag[2:].replace("-", "_"), f"LQR weights must be finite and positive, got {v}")
+            raise OptionError(name, f"lqr_{name}", f"LQR weights must be finite and positive, got {v}")
     t = trim(gen, mu, anchor="min-norm")     # the linearisation point: any member of a family serves
     meta = gen.meta
     cpu = torch.device("cpu")                # once, with numpy in and out: the CPU's on any --device
@@ -78,13 +78,13 @@ def check_horizon(T, dt) -> int:
     try:
         T, dt = float(T), float(dt)
     except (TypeError, ValueError):
-        raise InputError("--T/--dt", f"{T}/{dt}", "must be numbers") from None
+        raise OptionError("T/dt", f"{T}/{dt}", "must be numbers") from None
     if not (math.isfinite(T) and math.isfinite(dt) and T > 0 and dt > 0):
-        raise InputError("--T/--dt", f"T = {T}, dt = {dt}", "must be finite and positive")
+        raise OptionError("T/dt", f"T = {T}, dt = {dt}", "must be finite and positive")
     steps = int(round(T / dt))
     if not 1 <= steps <= MAX_STEPS:
-        raise InputError("--T/--dt", f"T = {T}, dt = {dt}", f"give {T / dt:.3g} steps; between 1 and "
-                                                            f"{MAX_STEPS:.0e} are allowed")
+        raise OptionError("T/dt", f"T = {T}, dt = {dt}", f"give {T / dt:.3g} steps; between 1 and "
+                                                          f"{MAX_STEPS:.0e} are allowed")
     return steps
 
 
@@ -236,7 +236,7 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
     if plant == "c":
         f = (c_plant(gen) if dev.type == "cpu" else None) or f
     elif plant != "torch":
-        raise InputError("plant", plant, "choose c or torch")
+        raise OptionError("plant", plant, "choose c or torch")
     pi0, _ = feedforward(w, mu)
     x = pi0.clone()
     if x_offset is not None:

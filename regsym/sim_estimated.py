@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from .errors import InputError
+from .errors import InputError, OptionError
 from .estimator import FrequencyEstimator
 from .feedforward import as_feedforward
 from .sim import check_horizon
@@ -93,7 +93,7 @@ def simulate_estimated(gen, feedforward, K, w0, mu, *, omega_range: tuple, estim
     lo, hi = (float(v) for v in omega_range)
     sigma = np.broadcast_to(np.asarray(noise, dtype=float), (Bn,)).copy()
     if not np.all(np.isfinite(sigma) & (sigma >= 0)):
-        raise InputError("--noise", str(noise), "must be a finite number >= 0 (metres)")
+        raise OptionError("noise", str(noise), "must be a finite number >= 0 (metres)")
     known = torch.as_tensor(np.broadcast_to(np.asarray(known, dtype=bool), (Bn,)).copy())
     rng = np.random.default_rng(seed)
     draw = (lambda: torch.as_tensor(sigma * rng.standard_normal(Bn))) if sigma.any() else (lambda: torch.zeros(Bn))

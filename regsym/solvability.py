@@ -7,7 +7,7 @@ disc collocation, the PINN's validation through them) checks it with :func:`scre
 by ``anchor``:
 
 * ``"refuse"`` (the default): :class:`NotUnique`, a NumericalError (exit 3) naming where, the
-  null space's dimension and the unknowns it involves, and the ``--anchor`` option;
+  null space's dimension and the unknowns it involves, and the ``anchor`` option;
 * ``"min-norm"``: the minimum-norm member, the solution of least sum of squares of the solver's
   unknowns (node values on an orbit, series coefficients, the trim's unknowns). Its first-order
   condition is that the solution be orthogonal to the null space of the Jacobian there, which
@@ -28,10 +28,10 @@ class NotUnique(NumericalError):
 
 
 def check_anchor(anchor: str) -> str:
-    from .errors import InputError
+    from .errors import OptionError
 
     if anchor not in ANCHORS:
-        raise InputError("--anchor", anchor, f"unknown anchor (choose from {', '.join(ANCHORS)})")
+        raise OptionError("anchor", anchor, f"unknown anchor (choose from {', '.join(ANCHORS)})")
     return anchor
 
 
@@ -70,8 +70,9 @@ def not_unique(where: str, N: np.ndarray, names: list[str], layout: str = "unkno
                extra: str = "") -> NotUnique:
     dim = N.shape[1]
     return NotUnique(f"steady state not unique: {dim}-dimensional null space in {', '.join(involved(N, names, layout))} "
-                     f"({where}){extra}; pass --anchor min-norm to take the minimum-norm member, or pin "
-                     "the free part by an output or a reduction (docs/new-model.md)")
+                     f"({where}){extra}; the anchor \"min-norm\" takes the minimum-norm member, or pin "
+                     "the free part by an output or a reduction (docs/new-model.md)",
+                     remedy={"anchor": "min-norm"})
 
 
 def project_out(x: np.ndarray, N: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import torch
 
-from .errors import InputError, NumericalError, RangeWarning
+from .errors import NumericalError, OptionError, RangeWarning
 from .generated import Generated
 
 
@@ -17,9 +17,9 @@ def mu_vector(gen: Generated, values=None) -> np.ndarray:
     if values is not None and not isinstance(values, dict):
         vec = np.asarray(values, dtype=float).ravel()
         if len(vec) != len(meta["exo_params"]):
-            raise InputError("mu", str(vec.tolist()), f"needs {len(meta['exo_params'])} exosystem parameter(s)")
+            raise OptionError("mu", str(vec.tolist()), f"needs {len(meta['exo_params'])} exosystem parameter(s)")
         if not np.all(np.isfinite(vec)):
-            raise InputError("mu", str(vec.tolist()), "exosystem parameters must be finite")
+            raise OptionError("mu", str(vec.tolist()), "exosystem parameters must be finite")
         return vec
     values = dict(values or {})
     out = []
@@ -28,22 +28,22 @@ def mu_vector(gen: Generated, values=None) -> np.ndarray:
         if name in values:
             v = float(values.pop(name))
             if not np.isfinite(v):
-                raise InputError("--set", f"{name}={v}", "must be a finite number")
+                raise OptionError("mu", f"{name}={v}", "must be a finite number")
             if not lo <= v <= hi:
                 warn_out_of_range(gen, name, v)
         else:
             v = (lo + hi) / 2
         out.append(v)
     if values:
-        raise InputError("--set", ", ".join(values), f"not an exosystem parameter of {gen.name} "
-                                                     f"(have {', '.join(meta['exo_params']) or 'none'})")
+        raise OptionError("mu", ", ".join(values), f"not an exosystem parameter of {gen.name} "
+                                                   f"(have {', '.join(meta['exo_params']) or 'none'})")
     return np.array(out)
 
 
 def warn_out_of_range(gen: Generated, name: str, value: float) -> None:
     """A RangeWarning: computed, but outside the range the model file declares for ``name``."""
     lo, hi = gen.meta["exo_param_ranges"][name]
-    warnings.warn(f"--set {name}={value:g} is outside the range [{lo:g}, {hi:g}] that {gen.name} declares "
+    warnings.warn(f"{name} = {value:g} is outside the range [{lo:g}, {hi:g}] that {gen.name} declares "
                   "for it: computed anyway, but the model is not meant for it there", RangeWarning, stacklevel=3)
 
 

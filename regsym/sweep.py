@@ -25,7 +25,7 @@ import time
 import tomllib
 from pathlib import Path
 
-from .errors import InputError, NumericalError
+from .errors import InputError, NumericalError, OptionError
 from .sweep_folder import SIGNATURE, clean, file_sha256, job_folder, read_record, solution_folder, write_record
 
 COMMANDS = ("baseline", "train", "grid")
@@ -241,9 +241,10 @@ def check_sweep_folder(out: Path) -> None:
     """DIR must be new, empty or a sweep's folder (holding sweep.json)."""
     out = Path(out)
     if out.is_symlink() or (out.exists() and not out.is_dir()):
-        raise InputError(out, "--out", "is not a folder")
+        raise InputError(out, "output folder", "is not a folder")
     if out.is_dir() and any(out.iterdir()) and not (out / SWEEP_JSON).is_file():
-        raise InputError(out, "--out", f"is not empty and not a sweep's folder (no {SWEEP_JSON}); name another folder")
+        raise InputError(out, "output folder", f"is not empty and not a sweep's folder (no {SWEEP_JSON}); name "
+                                               "another folder")
 
 
 # --- the table ---------------------------------------------------------------------------------
@@ -295,7 +296,7 @@ def _client(scheduler: str | None, n_workers: int):
         try:
             return Client(scheduler, timeout=30), None
         except (OSError, TimeoutError, ValueError) as exc:
-            raise InputError("--scheduler", scheduler, f"cannot connect ({exc})") from None
+            raise OptionError("scheduler", scheduler, f"cannot connect ({exc})") from None
     cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
                            silence_logs=logging.ERROR)
     return Client(cluster), cluster

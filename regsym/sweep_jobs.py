@@ -92,7 +92,7 @@ def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
 
     sol = load_solution(solution)
     reference = job.get("reference")
-    device = resolve_device(job.get("device", "cpu"), "device")     # the worker's own GPU, if any
+    device = resolve_device(job.get("device", "cpu"))     # the worker's own GPU, if any
     cfg = load_grid_config(job.get("config"), axes=grid_axes(sol, reference))
     result = run_grid(sol.gen, sol, cfg, reference=reference, training_points=training_points(sol),
                       invalid="warn" if job.get("allow_invalid") else "refuse", where=str(solution),

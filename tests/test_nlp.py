@@ -70,7 +70,7 @@ def test_a_status_other_than_success_is_refused_with_the_status():
 
 
 def test_unknown_solver_and_ipopt_for_taylor_are_input_errors(gen, tmp_path):
-    with pytest.raises(InputError, match="--solver"):
+    with pytest.raises(InputError, match="^solver: lbfgs: unknown solver"):
         solve_orbit(gen("pendulum"), radius=1.0, mu={"Omega": 0.8}, solver="lbfgs")
     proc = subprocess.run([sys.executable, "-m", "regsym", "baseline", "pendulum", "--method", "taylor",
                            "--solver", "ipopt", "--set", "Omega=0.8", "--out", str(tmp_path / "t")],

@@ -79,7 +79,7 @@ def max_err(ss, w, om):
 
 def test_trim_refuses_the_continuum_and_anchors_the_minimum_norm_trim(gen):
     g = gen(NAME)
-    with pytest.raises(NotUnique, match=r"not unique: 1-dimensional null space in pi_psi .*--anchor min-norm"):
+    with pytest.raises(NotUnique, match=r'not unique: 1-dimensional null space in pi_psi .*the anchor "min-norm"'):
         trim(g, {"Omega": 1.0})
     t = trim(g, {"Omega": 1.0}, anchor="min-norm")
     assert t["null_dim"] == 1 and all(t[k] == 0.0 for k in NAMES)     # every trim has psi free: least norm psi = 0

@@ -261,9 +261,9 @@ def clipped_feedforward(ff, gen: Generated, sols: list):
 
 
 def fill_bounded_cells(gen: Generated, result: dict, cfg: dict, progress=None) -> dict:
-    """Give the cells of a ``--reference orbit`` grid that have no feasible steady state the best
-    bounded trajectory (:func:`solve_bounded`) instead of no value: each is simulated in closed
-    loop like the others (one batch, the grid's stabiliser and horizon), its row records the
+    """Give the cells of a reference grid (``reference="orbit"``) that have no feasible steady
+    state the best bounded trajectory (:func:`solve_bounded`) instead of no value: each is
+    simulated in closed loop like the others (one batch, the grid's stabiliser and horizon), its row records the
     closed loop's errors, ``bounded: true`` and the trajectory's own ``achievable_<error>``; the
     summary gets ``bounded`` (how many of those cells got a finite error, their median)."""
     from ..grid import stacked_orbit_feedforward
@@ -304,7 +304,7 @@ def fill_bounded_cells(gen: Generated, result: dict, cfg: dict, progress=None) -
         c["bounded"] = True
         c[f"achievable_{head}"] = max(ach.values()) if head == "worst" else ach[head]
         c["diverged"], c["t_end"], c["reason"] = bool(res.diverged[k]), float(res.t_end[k]), (
-            res.reason[k] or "no feasible steady state: the best bounded trajectory (--bounded)")
+            res.reason[k] or "no feasible steady state: the best bounded trajectory")
         if not res.diverged[k]:
             for j, n in enumerate(names):
                 c[f"mean_abs_{n}"] = float(res.mean_abs_error[k, j])

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..errors import InputError, NumericalError
+from ..errors import InputError, NumericalError, OptionError
 from ..generated import Generated
 from ..solution import array_error, check_radius_array, check_shape, close, layout_dims
 from ..solvability import SINGULAR_RTOL
@@ -28,13 +28,13 @@ def harmonic_frequency(gen: Generated, mu: np.ndarray) -> float:
 
 
 def check_radius(radius) -> float:
-    """A finite positive radius of the w-domain (InputError naming --radius otherwise)."""
+    """A finite positive radius of the w-domain (OptionError naming the option "radius" otherwise)."""
     try:
         r = float(radius)
     except (TypeError, ValueError):
-        raise InputError("--radius", "radius", f"must be a number, got {radius!r}") from None
+        raise OptionError("radius", "radius", f"must be a number, got {radius!r}") from None
     if not (np.isfinite(r) and r > 0):
-        raise InputError("--radius", "radius", f"must be a finite positive number, got {radius}")
+        raise OptionError("radius", "radius", f"must be a finite positive number, got {radius}")
     return r
 
 
@@ -51,7 +51,7 @@ def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int 
 
     ``min_norm``: minimum-norm least-squares steps (SVD, singular values below
     ``solvability.SINGULAR_RTOL`` dropped), which never move along the Jacobian's null space: the
-    steps of the ``--anchor min-norm`` rule (:mod:`regsym.solvability`) where the system is singular.
+    steps of the anchor "min-norm" rule (:mod:`regsym.solvability`) where the system is singular.
 
     Converged when max |r| < ``tol``, or when every row is at its round-off level relative to the
     size of its terms (``ROUNDOFF * (1 + sum_j |J_ij| max(1, |x_j|))``, a componentwise backward

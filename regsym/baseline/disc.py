@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, OptionError
 from ..generated import Generated
 from ..solution import Solution, array_error, check_shape, close, layout_dims, register, residual, steady_state
 from ..steady import mu_vector, trim
@@ -105,8 +105,8 @@ def solve_disc(gen: Generated, *, radius: float, mu: dict | None = None, formula
     t0 = time.perf_counter()
     radius = check_radius(radius)
     if radius / ORBIT_STEP > MAX_CONTINUATION_STEPS:   # the outermost orbit would be refused: say so first
-        raise InputError("--radius", "radius", f"{radius:g} is too large: its outermost orbit needs more than "
-                                               f"{MAX_CONTINUATION_STEPS} continuation steps of {ORBIT_STEP:g}")
+        raise OptionError("radius", "radius", f"{radius:g} is too large: its outermost orbit needs more than "
+                                              f"{MAX_CONTINUATION_STEPS} continuation steps of {ORBIT_STEP:g}")
     form = check_square(gen, formulation)["name"]
     mu_v = mu_vector(gen, mu)
     mu_d = dict(zip(gen.meta["exo_params"], mu_v.tolist()))

@@ -25,7 +25,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError, NumericalError
+from ..errors import InputError, NumericalError, OptionError
 from ..generated import Generated
 from ..solution import Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import NotUnique, anchored, check_anchor, not_unique, null_space
@@ -186,11 +186,11 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
     t0 = time.perf_counter()
     radius = check_radius(radius)
     if radius / radius_step > MAX_CONTINUATION_STEPS:
-        raise InputError("--radius", "radius", f"{radius:g} is too large: the continuation from the trim in "
-                                               f"steps of {radius_step:g} would take more than "
-                                               f"{MAX_CONTINUATION_STEPS} steps")
+        raise OptionError("radius", "radius", f"{radius:g} is too large: the continuation from the trim in "
+                                              f"steps of {radius_step:g} would take more than "
+                                              f"{MAX_CONTINUATION_STEPS} steps")
     if solver not in SOLVERS:
-        raise InputError("--solver", solver, f"unknown solver (choose from {', '.join(SOLVERS)})")
+        raise OptionError("solver", solver, f"unknown solver (choose from {', '.join(SOLVERS)})")
     form = check_square(gen, formulation)["name"]
     mu_v = mu_vector(gen, mu)
     omega = harmonic_frequency(gen, mu_v)

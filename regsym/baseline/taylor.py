@@ -24,7 +24,7 @@ import warnings
 import numpy as np
 import torch
 
-from ..errors import InputError, NumericalError, SeriesWarning
+from ..errors import InputError, NumericalError, OptionError, SeriesWarning
 from ..generated import Generated
 from ..solution import ARRAYS, Solution, array_error, check_shape, layout_dims, register, residual
 from ..solvability import check_anchor, involved, not_unique
@@ -32,7 +32,7 @@ from ..steady import mu_vector, trim
 from .common import (DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square,
                      harmonic_frequency)
 
-MAX_ORDER = 40   # the highest --order accepted
+MAX_ORDER = 40   # the highest order accepted
 DEFAULT_TOL = 1e-4      # estimated truncation error (relative to max(1, |value|)) above which points are invalid
 SINGULAR_RTOL = 1e-11   # a degree's operator with s_min <= this * s_max is singular: refused
 
@@ -82,7 +82,7 @@ class TaylorSolution(DiscValidity, Solution):
 
     @property
     def tol(self) -> float:
-        """The tolerance on the estimated truncation error (eval --tol; default the solve's, 1e-4)."""
+        """The tolerance on the estimated truncation error (eval's tol; default the solve's, 1e-4)."""
         if self._tol is not None:
             return self._tol
         return float(self.config.get("tol", DEFAULT_TOL))
@@ -223,7 +223,7 @@ def decay_radius(sizes: np.ndarray, order: int, radius: float, n_r: int = 400) -
 
 def _singular(d: int, s: np.ndarray, Vt: np.ndarray, names: list, consistent: bool = False) -> NumericalError:
     """A NumericalError naming the degree, the null space's dimension and the unknowns it involves:
-    NotUnique where the degree's equations are consistent (a family: ``--anchor min-norm`` picks a
+    NotUnique where the degree's equations are consistent (a family: the anchor "min-norm" picks a
     member), a plain NumericalError where they are not (no steady state: a resonance)."""
     null = s <= SINGULAR_RTOL * s[0]
     V = Vt[null].T                                           # [K (d+1), dim], unknown-major
@@ -266,10 +266,10 @@ def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulat
     component along any degree's null space (metrics ``null_dims``)."""
     t0 = time.perf_counter()
     if not isinstance(order, int) or isinstance(order, bool) or order < 1:
-        raise InputError("--order", "order", f"must be a positive integer, got {order!r}")
+        raise OptionError("order", "order", f"must be a positive integer, got {order!r}")
     if order > MAX_ORDER:
-        raise InputError("--order", "order", f"{order} is above the limit {MAX_ORDER} (the cost grows steeply "
-                                             "with the order: 30 takes about 20 s for the pendulum)")
+        raise OptionError("order", "order", f"{order} is above the limit {MAX_ORDER} (the cost grows steeply "
+                                            "with the order: 30 takes about 20 s for the pendulum)")
     form = check_square(gen, formulation)
     name = form["name"]
     K = len(form["sigma"])

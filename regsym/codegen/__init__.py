@@ -126,7 +126,7 @@ def check_generated_target(model, root: Path | None = None, *, force: bool = Fal
     here = Path(model.path).resolve()
     if src is not None and src.resolve() != here and not force:
         raise ModelError(here, "name", f"{target} holds the code generated from another model file of "
-                                       f"the same name ({src}); rename this model, or pass --force to "
-                                       "replace it")
+                                       f"the same name ({src}); rename this model, or force it to replace "
+                                       "it", remedy={"force": True})
     check_output_folder(target, "generated", force=force, item="generated folder")
     return target

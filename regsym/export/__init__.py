@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, OptionError
 from ..fsutil import write_tree_atomically
 from ..sim import lqr_gain
 from ..solution import Solution
@@ -20,12 +20,12 @@ FORMATS = ("casadi", "c", "torch")
 
 def export_files(sol: Solution, fmt: str, K: np.ndarray | None = None, precision: str = "float64") -> dict[str, bytes]:
     """The files of an export ({name: bytes}), without writing them. ``precision`` ("float64" or
-    "float32") is the C network's arithmetic (``--format c`` only)."""
+    "float32") is the C network's arithmetic (``fmt`` "c" only)."""
     if fmt not in FORMATS:
-        raise InputError("--format", fmt, f"choose one of {', '.join(FORMATS)}")
+        raise OptionError("format", fmt, f"choose one of {', '.join(FORMATS)}")
     require_pinn(sol)
     if precision != "float64" and fmt != "c":
-        raise InputError("--precision", precision, "only --format c has a float32 network")
+        raise OptionError("precision", precision, "only the format c has a float32 network")
     for name, a in sol.arrays.items():   # C with nan/inf literals does not compile; nothing else works either
         a = np.asarray(a)
         if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):

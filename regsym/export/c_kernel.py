@@ -28,7 +28,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
+from ..errors import OptionError
 from ..solution import Solution
 from .casadi_fn import exo_jet_function, input_log_flags, network_layers, reconstruct_function
 
@@ -239,7 +239,7 @@ static inline void pass_{g}x{s}(int n_in, const net_t *restrict P, const net_t *
 
 def source(sol: Solution, K: np.ndarray, precision: str = "float64") -> str:
     if precision not in PRECISIONS:
-        raise InputError("--precision", precision, f"choose one of {', '.join(PRECISIONS)}")
+        raise OptionError("precision", precision, f"choose one of {', '.join(PRECISIONS)}")
     meta = sol.gen.meta
     n, m = len(meta["states"]), len(meta["inputs"])
     nw, nmu = len(meta["exo_states"]), len(meta["exo_params"])

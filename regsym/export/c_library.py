@@ -20,7 +20,7 @@ def build_shared_library(folder: Path, cc: str | None = None, flags=DEFAULT_FLAG
     folder = Path(folder)
     src = folder / "regsym_export.c"
     if not src.is_file():
-        raise InputError(folder, "regsym_export.c", "missing: not a `regsym export --format c` folder")
+        raise InputError(folder, "regsym_export.c", "missing: not a C export folder (format c)")
     cc = cc or shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         raise InputError(folder, "compiler", "no C compiler (cc or gcc) on PATH")

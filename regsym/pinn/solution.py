@@ -76,7 +76,7 @@ class PINNSolution(Solution):
 
     @property
     def tol(self) -> float:
-        """The tolerance on the estimated error (set by eval --tol; default: the validation's)."""
+        """The tolerance on the estimated error (eval sets it; default: the validation's)."""
         if self._tol is not None:
             return self._tol
         return float(self.metrics.get("validation", {}).get("tol", DEFAULT_TOL))

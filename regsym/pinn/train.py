@@ -193,7 +193,7 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     if resume is not None:
         prev = load_solution(resume)
         if not isinstance(prev, PINNSolution):
-            raise InputError(resume, "kind", "--resume needs a PINN Solution folder")
+            raise InputError(resume, "kind", "resuming needs a PINN Solution folder")
         if o["method"] == "features" or prev.metrics.get("method") == "features":
             raise InputError(resume, "optim.method", "random features are solved, not trained by epochs: "
                                                      "there is nothing to resume; train again")
