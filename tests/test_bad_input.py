@@ -490,7 +490,7 @@ TRAIN_CONFIGS = [
     ('[optim]\nlr_init = "fast"', "optim.lr_init: must be a finite number > 0, got 'fast'"),
     ("[optim]\nlr_init = 1e-3\nlr_final = 1e-2", "optim.lr_final: need 0 < lr_final <= lr_init"),
     ("[optim]\nlr_final = -inf", "optim.lr_final: must be a finite number > 0"),
-    ('[network]\nmu_input = "sqrt"', "network.mu_input: 'sqrt' is not one of log, linear"),
+    ('[network]\nmu_input = "sqrt"', "network.mu_input: 'sqrt' is not one of auto, log, linear"),
     ("[optim]\nepochs = 2.5", "optim.epochs: must be a positive integer"),
     ('[sampling]\nn_samples = "many"', "sampling.n_samples: must be an integer between 1 and"),
     ("[sampling]\nn_samples = 1e12", "sampling.n_samples"),

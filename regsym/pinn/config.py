@@ -21,8 +21,10 @@ DEFAULTS = {
                 "features": None,            # method features/auto: width of the random tanh layer
                                              # (None: about 4000 / outputs, in [300, 1500])
                 "feature_scale": 1.0,        # its weights ~ N(0, scale^2), biases ~ U(-scale, scale)
-                "mu_input": "linear"},       # "log": each exosystem parameter with a positive range enters
-                                             # as log(mu) scaled to [-1, 1]; "linear": as mu itself
+                "mu_input": "auto"},         # "log": each exosystem parameter with a positive range enters
+                                             # as log(mu) scaled to [-1, 1]; "linear": as mu itself;
+                                             # "auto": the random features are fitted with both and the
+                                             # validation keeps the better (the mlp: linear)
     "sampling": {
         "kind": "sobol",             # "polar": the paper's circles at mu_values; "sobol": quasi-random
                                      # (w, mu) over the whole disc and mu box (continuous mu)
@@ -64,7 +66,7 @@ DEFAULTS = {
 
 _CHOICES = {("sampling", "kind"): ("polar", "sobol"), ("loss", "kind"): ("norm", "squared"), ("loss", "row_scaling"): ("none", "initial"),
             ("optim", "dtype"): ("float32", "float64"), ("optim", "lie"): ("jet", "jvp"),
-            ("optim", "method"): ("auto", "mlp", "features"), ("network", "mu_input"): ("log", "linear"), ("validation", "anchor"): ANCHORS}
+            ("optim", "method"): ("auto", "mlp", "features"), ("network", "mu_input"): ("auto", "log", "linear"), ("validation", "anchor"): ANCHORS}
 
 
 def load_config(path: str | Path | None = None, **overrides) -> dict:

@@ -55,8 +55,12 @@ def _feature_jet(net: RegulatorNet, loss_fn, w, mu):
 def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history: list, t0: float,
                      progress=None) -> None:
     """Gauss-Newton on the output layer of a one-hidden-layer ``net``: each step solves
-    min |J d + r| by a rank-revealing least squares (columns scaled to unit norm, singular
-    values below 1e-13 of the largest dropped). A step that raises the loss is kept once if the
+    min |J d + r| by a least squares through the SVD (LAPACK gelsd; columns scaled to unit norm,
+    singular values below 1e-13 of the largest dropped). The features' columns are nearly
+    dependent, and the pivoted QR of gelsy decided their rank differently from run to run with
+    2 threads: on poly_cascade its steps then did not lower even the linearised residual (the fit
+    stalled at loss 5e-5 or 2e-9 in different runs; the SVD: 4e-14 every time), and on the
+    pendulum it took 4 to 9 steps to the loss the SVD reaches in 2. A step that raises the loss is kept once if the
     next full step from it ends below the start (a watchdog: the first linearisation about the
     trim may overshoot and still lead straight to the solution); otherwise, and afterwards, each
     step is backtracked until the loss decreases. The history records the loss of every step
@@ -94,9 +98,14 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
         with torch.no_grad():
             J = sum(torch.einsum("pik,k,pj->pikj", a, net.out_scale, f) for a, f in zip(A, phi))
             J = J.reshape(r.numel(), n_out * (n_feat + 1))
-            norms = torch.linalg.norm(J, dim=0).clamp_min(1e-300)
-            sol = torch.linalg.lstsq(J / norms, -r.reshape(-1, 1), rcond=1e-13, driver="gelsy").solution[:, 0]
-            return (sol / norms).reshape(n_out, n_feat + 1)
+            norms = torch.linalg.norm(J, dim=0)
+            # columns that do not act on the rows (e.g. the constant unit of an unknown that enters only
+            # through its Lie derivatives) stay out: scaled to unit norm, their round-off would be blown up
+            keep = norms > 1e-12 * norms.max()
+            sol = torch.zeros_like(norms)
+            sol[keep] = torch.linalg.lstsq(J[:, keep] / norms[keep], -r.reshape(-1, 1), rcond=1e-13,
+                                           driver="gelsd").solution[:, 0] / norms[keep]
+            return sol.reshape(n_out, n_feat + 1)
 
     def loss_of(r):
         return float(r.pow(2).sum()) / m

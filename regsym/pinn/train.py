@@ -43,6 +43,7 @@ def input_log_flags(gen: Generated, mu_input: str) -> list[float]:
     log Omega they lie at distance pi/2 from the real axis whatever lambda is: a smoother input."""
     ranges = [gen.meta["exo_param_ranges"][n] for n in gen.meta["exo_params"]]
     return [0.0] * len(gen.meta["exo_states"]) + [float(mu_input == "log" and lo > 0) for lo, _ in ranges]
+    # "auto" builds a linear-input network here; the features fit tries both (_features_solution)
 
 
 def _scaling(gen: Generated, form: str, radius: float, in_log: list[float]):
@@ -215,13 +216,9 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     epochs = o["epochs"]
     fsol = None
     if o["method"] == "features" or (o["method"] == "auto" and resume is None and cfg["validation"]["enabled"]):
-        fnet, fhist = _random_features(gen, form, cfg, info, loss_fn, W, MU, t0, progress)
-        fsol = _solution(gen, form, fnet, cfg, info, fhist, {"seconds": time.perf_counter() - t0})
-        if o["method"] == "features":
-            return _finish(fsol, fnet, loss_fn, W, MU, cfg, t0, progress, out, "features")
-        validate(fsol, cfg["validation"], progress)
-        _finish(fsol, fnet, loss_fn, W, MU, cfg, t0, progress, None, "features", validated=True)
-        if _all_within(fsol):
+        fsol, others = _features_solution(gen, form, cfg, info, loss_fn, W, MU, t0, progress)
+        if o["method"] == "features" or _all_within(fsol):
+            _record_candidates(fsol, others, t0)
             if out is not None:
                 fsol.save(out)
             return fsol
@@ -280,17 +277,48 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     sol = snapshot()
     if fsol is None:
         return _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, out, "mlp")
-    # auto, and the features were not within tol everywhere: keep the better of the two error maps
+    # auto, and the features were not within tol everywhere: keep the better error map
     _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, None, "mlp")
     keep, other = (sol, fsol) if _better(sol, fsol) else (fsol, sol)
-    v = other.metrics["validation"]
-    keep.metrics["candidates"] = [{"method": other.metrics["method"], "kept": False,
-                                   "nodes_within_tol": v.get("nodes_within_tol"), "worst": v.get("worst"),
-                                   "final_loss": other.metrics.get("final_loss")}]
-    keep.stats["seconds"] = time.perf_counter() - t0
+    _record_candidates(keep, [other] + others, t0)
     if out is not None:
         keep.save(out)
     return keep
+
+
+def _record_candidates(keep: PINNSolution, others: list, t0: float) -> None:
+    """The trainings that were validated and not kept, in ``metrics.candidates``."""
+    if others:
+        keep.metrics["candidates"] = [
+            {"method": c.metrics["method"], "mu_input": c.config["train"]["network"]["mu_input"], "kept": False,
+             "nodes_within_tol": c.metrics["validation"].get("nodes_within_tol"),
+             "worst": c.metrics["validation"].get("worst"), "final_loss": c.metrics.get("final_loss")}
+            for c in others]
+    keep.stats["seconds"] = time.perf_counter() - t0
+
+
+def _features_solution(gen, form, cfg, info, loss_fn, W, MU, t0, progress):
+    """The random-feature Solution, finished (metrics, validation if enabled), and the other
+    candidates. With ``network.mu_input = "auto"`` and the validation on, the features are fitted
+    with the linear and the log input (where a parameter's range is positive) and the better
+    error map is kept; without the validation there is nothing to choose by: linear."""
+    choice = cfg["network"]["mu_input"]
+    validated = cfg["validation"]["enabled"]
+    inputs = [choice]
+    if choice == "auto":
+        inputs = ["linear"]
+        if validated and any(input_log_flags(gen, "log")):
+            inputs.append("log")
+    sols = []
+    for mu_input in inputs:
+        ccfg = {**cfg, "network": {**cfg["network"], "mu_input": mu_input}}
+        fnet, fhist = _random_features(gen, form, ccfg, info, loss_fn, W, MU, t0, progress)
+        fsol = _solution(gen, form, fnet, ccfg, info, fhist, {"seconds": time.perf_counter() - t0})
+        sols.append(_finish(fsol, fnet, loss_fn, W, MU, ccfg, t0, progress, None, "features"))
+    best = sols[0]
+    for c in sols[1:]:
+        best = c if _better(c, best) else best
+    return best, [c for c in sols if c is not best]
 
 
 def _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, out, method, validated=False) -> PINNSolution:
