@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 REGSYM  := .venv/bin/regsym
 MODEL   ?= helicopter
 
-.PHONY: install derive test demo bench clean
+.PHONY: install derive test test-quick lint demo bench clean
 
 install: .venv/.installed
 
@@ -21,6 +21,16 @@ derive: install
 
 test: install
 	$(PY) -m pytest tests
+
+# the tests not marked slow (pyproject.toml: the slow marker), for the edit-test loop
+test-quick: install
+	$(PY) -m pytest tests -m "not slow"
+
+# ruff (rules and format) and basedpyright, configured in pyproject.toml; .ci/run runs it first
+lint: install
+	.venv/bin/ruff check .
+	.venv/bin/ruff format --check .
+	.venv/bin/basedpyright
 
 demo: install
 	$(PY) -m regsym.demo
