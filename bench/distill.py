@@ -171,7 +171,7 @@ def c_source(student, K: np.ndarray, precision: str, nw: int, nmu: int) -> str:
     """The student as a regsym_export.c (the export's API; bench/latency.c builds on it): the
     export's panels and tanh, one stream (the value) per pass, the inputs in parts for about 16
     chains."""
-    from regsym.export.c_kernel import PREFETCH, _chunks, _floats, _pack, _tanh
+    from regsym.export.c_kernel import PREFETCH, _floats, _pack, _tanh
 
     f32 = precision == "float32"
     net_t, block = ("float", 16) if f32 else ("double", 8)

@@ -24,9 +24,9 @@ sys.path.insert(0, str(ROOT))
 from regsym.estimator import FrequencyEstimator  # noqa: E402
 from regsym.fsutil import write_bytes_atomically  # noqa: E402
 from regsym.grid import _axis, default_axes, error_names, headline_error, orbit_feasible  # noqa: E402
+from regsym.loader import load_solution  # noqa: E402
 from regsym.sim import LQR_Q, LQR_R, lqr_gain, solution_feedforward  # noqa: E402
 from regsym.sim_estimated import omega_range, simulate_estimated  # noqa: E402
-from regsym.loader import load_solution  # noqa: E402
 
 NOISE = 1e-3
 
@@ -75,7 +75,7 @@ def main() -> None:
            "lqr": {"q": q, "r": LQR_R, "slowest_closed_loop_eigenvalue_real": float(L.closed_loop_eigenvalues.real.max())},
            "validity": "not checked: every feasible cell is run, as grid --allow-invalid does",
            "seconds": {"simulation": t_sim, "total": time.perf_counter() - t0}, "groups": {}}
-    for g, (name, _, guess, sigma) in enumerate(groups):
+    for g, (name, _, _guess, sigma) in enumerate(groups):
         sl = slice(g * n, (g + 1) * n)
         last = res.mean_abs_error_last[sl, j]
         ok = np.isfinite(last)

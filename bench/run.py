@@ -60,7 +60,7 @@ def main() -> int:
                                 "max_s": max(derive_times), "runs": 3, "floor_s": 60, "aim_s": 10}
     g = load_generated("helicopter")
     for R, om in ((2.25, 0.75), (4.0, 1.5)):
-        sol, t = timed(lambda: solve_orbit(g, radius=R, mu={"Omega": om}), repeats=5)
+        sol, t = timed(lambda R=R, om=om: solve_orbit(g, radius=R, mu={"Omega": om}), repeats=5)
         out[f"orbit_r{R}_Omega{om}"] = {**t, "residual_nodes": sol.metrics["residual_nodes"],
                                         "residual_offgrid": sol.metrics["residual_offgrid"],
                                         "harmonics": sol.metrics["harmonics"], "floor_s": 5, "aim_s": 0.5}
@@ -69,7 +69,7 @@ def main() -> int:
                              "max_orbit_residual": sol.metrics["max_orbit_residual"], "floor_s": 120}
     sol, t = timed(lambda: solve_taylor(g, order=9, mu={"Omega": 0.5}), repeats=3)
     out["taylor_order9_Omega0.5"] = {**t, "residual_on_circles": sol.metrics["residual_on_circles"]["9"]}
-    from bench.solvers import measure_solvers   # Newton and Ipopt on the same orbits, in this run
+    from bench.solvers import measure_solvers  # Newton and Ipopt on the same orbits, in this run
 
     out["orbit_newton_vs_ipopt"] = measure_solvers()
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import OptionError
 from .accuracy import held_out_orbits, orbit_error, scaled_errors, steady_state_names, summarize
+from .errors import OptionError
 from .solution import Solution, residual, steady_state
 
 

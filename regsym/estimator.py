@@ -115,7 +115,7 @@ def run_on_signal(est: FrequencyEstimator, y_of_t, w_hat0, omega0, *, T: float, 
     for k in range(steps):
         t = k * dt
         n = 0.0 if noise is None else torch.as_tensor(noise[k], dtype=torch.float64)
-        y = lambda s: torch.as_tensor(y_of_t(s), dtype=torch.float64) + n  # noqa: E731
+        y = lambda s, n=n: torch.as_tensor(y_of_t(s), dtype=torch.float64) + n  # noqa: E731
         k1 = est.rhs(eta, y(t))
         k2 = est.rhs(eta + 0.5 * dt * k1, y(t + 0.5 * dt))
         k3 = est.rhs(eta + 0.5 * dt * k2, y(t + 0.5 * dt))

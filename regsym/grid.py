@@ -306,7 +306,7 @@ class StackedFourierFeedforward(Feedforward):
         pi, c = self.along(w[:, None, :], mu)
         return pi[:, 0], c[:, 0]
 
-    def to(self, device) -> "StackedFourierFeedforward":
+    def to(self, device) -> StackedFourierFeedforward:
         """A copy whose tensors are on ``device``; its direct points are evaluated on the CPU
         (the Solution's) and moved (:func:`regsym.feedforward.on_device`)."""
         out = copy.copy(self)
@@ -337,6 +337,18 @@ def stacked_orbit_feedforward(gen: Generated, orbits: list) -> StackedFourierFee
 
 FOURIER_TOL = 1e-12                    # the interpolation error the grid's Fourier feedforward must reach
 FOURIER_HARMONICS = (24, 48, 96, 192, 384)
+
+
+def _check_error(E, S, N: int, n: int, t_check, ref) -> float:
+    """The largest relative error ``|v - ref| / max(1, |ref|)`` of the series S [3 terms, K, 2N+1]
+    cut to n harmonics, evaluated by the basis E [M, 2N+1] on the circles t_check [2], against ref
+    [2 circles, M, K]."""
+    cols = np.r_[0:n + 1, N + 1:N + 1 + n]
+    V = E[:, cols] @ S[:, :, cols].transpose(0, 2, 1)            # [3 terms, M, K]
+    e = t_check[:, None, None]
+    with np.errstate(all="ignore"):
+        v = V[0] + e * (V[1] + e * V[2])                        # [2 circles, M, K]
+        return float(np.max(np.abs(v - ref) / np.maximum(1.0, np.abs(ref))))
 
 
 def solution_orbit_feedforward(sol: Solution, radii, mu, band, *, tol: float = FOURIER_TOL,
@@ -385,21 +397,12 @@ def solution_orbit_feedforward(sol: Solution, radii, mu, band, *, tol: float = F
         for j, b in enumerate(todo):
             A = np.stack([real_fourier_coefficients(X[j, i].T) for i in range(3)])   # [3 rings, K, 2N+1]
             S = np.tensordot(L, A, axes=1)                                  # v = S0 + t S1 + t^2 S2
-            e = t_check[:, None, None]
-
-            def error(n):
-                cols = np.r_[0:n + 1, N + 1:N + 1 + n]
-                V = E[:, cols] @ S[:, :, cols].transpose(0, 2, 1)            # [3 terms, M, K]
-                with np.errstate(all="ignore"):
-                    v = V[0] + e * (V[1] + e * V[2])                        # [2 circles, M, K]
-                    return float(np.max(np.abs(v - ref[j]) / np.maximum(1.0, np.abs(ref[j]))))
-
-            err = error(N)
+            err = _check_error(E, S, N, N, t_check, ref[j])
             if not (np.isfinite(err) and err < 0.75 * tol):
                 left.append(b)
                 continue
             for n in sorted({max(1, (N * k) // 8) for k in range(1, 8)}):
-                e_n = error(n)
+                e_n = _check_error(E, S, N, n, t_check, ref[j])
                 if e_n < 0.75 * tol:
                     N_b, err = n, e_n
                     break

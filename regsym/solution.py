@@ -22,8 +22,8 @@ import io
 import json
 import platform
 from dataclasses import dataclass, field
-from typing import ClassVar
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -93,7 +93,7 @@ class Solution(abc.ABC):
                                                           "(NaN or inf): corrupt, or saved from a failed computation")
         self.check_layout(where)
 
-    def check_layout(self, where) -> None:
+    def check_layout(self, where) -> None:  # noqa: B027 (a hook: the base class has no layout to check)
         """Refuse arrays whose names, shapes or dtypes do not fit this kind's layout for the model
         and the Solution's metadata (InputError naming ``where`` and the array); each kind its own."""
 

@@ -6,7 +6,7 @@ import torch
 torch.set_num_threads(1)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _eqs(name):
     from regsym.derive import derive
     from regsym.model import load_model

@@ -29,7 +29,7 @@ import numpy as np
 MODELS = Path(__file__).resolve().parent.parent / "models"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def model_module(name: str):
     """The model file itself, imported as a plain module (sympy only)."""
     spec = importlib.util.spec_from_file_location(f"_ref_{name}", MODELS / f"{name}.py")

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 from scipy.integrate import solve_ivp
+from test_trim_and_exact_models import _francis
 
 from regsym.baseline.disc import solve_disc
 from regsym.baseline.orbit import solve_orbit
@@ -16,8 +17,6 @@ from regsym.errors import InputError
 from regsym.loader import load_solution
 from regsym.solution import steady_state
 from regsym.steady import trim
-
-from test_trim_and_exact_models import _francis
 
 
 def circle(r, n=40, phase=0.1):

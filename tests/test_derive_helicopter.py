@@ -76,7 +76,7 @@ def test_zero_reduced_residual_zeroes_all_fifteen_rows_and_map_is_invertible(hel
     for _ in range(10):
         s0, s1, s2, w, om = random_jet()
 
-        def F(cb, s2=s2):
+        def F(cb, s0=s0, s1=s1, s2=s2, w=w, om=om):
             return call(heli["F"], [s0[0], s0[1], cb], s1, s2, w, om)
 
         # choose the second derivatives from F1, F2 and c_b from F3 = 0
@@ -149,7 +149,8 @@ def test_derived_rows_match_pidot_with_signs_of_eq_rot_not_as_printed(heli):
         assert s2[0] - r[0] == pytest.approx(corr[0], rel=1e-11, abs=1e-11)
         assert r[2] == pytest.approx(-(s1[0] * s1[1] - corr[2]) / np.cos(s0[0]), rel=1e-10, abs=1e-11)
         # where F3 = 0 (c_b chosen so), F2 is eq. (pidot)'s second row
-        cb = newton(lambda z: call(heli["F"], [s0[0], s0[1], z], s1, s2, w, om)[2], 0.006, tol=1e-15)
+        cb = newton(lambda z, s0=s0, s1=s1, s2=s2, w=w, om=om: call(heli["F"], [s0[0], s0[1], z], s1, s2, w, om)[2],
+                    0.006, tol=1e-15)
         sig = np.array([s0[0], s0[1], cb])
         r = call(heli["F"], sig, s1, s2, w, om)
         TM, TT, ua, ub = call(heli["c"], sig, s1, s2, w, om)

@@ -58,8 +58,8 @@ def orbit(tmp_path_factory):
 def test_every_tensor_of_simulate_and_grid_is_made_on_the_chosen_device(orbit):
     from regsym.feedforward import feedforward_on
     from regsym.grid import load_grid_config, orbit_feedforward, run_grid
-    from regsym.sim import lqr_gain, simulate
     from regsym.loader import load_solution
+    from regsym.sim import lqr_gain, simulate
 
     sol = load_solution(orbit)
     dev = torch.device("cpu")

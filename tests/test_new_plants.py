@@ -5,13 +5,12 @@ model files' equations (sympy, lambdified: no regsym)."""
 import numpy as np
 import pytest
 import sympy as sp
+from references import model_module, reference
 from scipy.integrate import solve_ivp
 
 from regsym.baseline.orbit import solve_orbit
 from regsym.solution import steady_state
 from regsym.steady import trim
-
-from references import model_module, reference
 
 NEW = ("nmp_scalar", "poly_cascade")
 ORBITS = {  # (radius, Omega): the exo_radius, both ends of the Omega range

@@ -7,7 +7,7 @@ import sys
 import casadi as ca
 import numpy as np
 import pytest
-import torch
+from references import reference, underactuated_family
 from scipy.integrate import solve_ivp
 
 from regsym.baseline.bounded import solve_bounded
@@ -17,8 +17,6 @@ from regsym.baseline.orbit import _Collocation, solve_orbit
 from regsym.errors import InputError, NumericalError
 from regsym.loader import load_solution
 from regsym.solution import steady_state
-
-from references import reference, underactuated_family
 
 
 def circle(r, n=101, phase=0.1):

@@ -10,10 +10,10 @@ import torch
 
 from regsym.baseline.orbit import solve_orbit
 from regsym.errors import InputError, NumericalError
+from regsym.loader import load_solution
 from regsym.pinn.config import load_config
 from regsym.pinn.network import RegulatorNet, lie_jet
 from regsym.pinn.train import train
-from regsym.loader import load_solution
 from regsym.steady import trim
 
 TINY = {"network.hidden": [16, 16], "sampling.n_samples": 300, "optim.epochs": 3, "optim.batch_size": 64,

@@ -20,6 +20,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from references import reference
 
 from regsym.baseline.disc import solve_disc
 from regsym.baseline.orbit import solve_orbit
@@ -28,8 +29,6 @@ from regsym.errors import NumericalError, SeriesWarning
 from regsym.loader import load_solution
 from regsym.solution import steady_state
 from regsym.steady import lm_step, newton, trim
-
-from references import reference
 
 PVTOL = """
 import sympy as sp

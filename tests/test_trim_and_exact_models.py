@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 import sympy as sp
 import torch
+from references import francis as _francis  # noqa: F401  (test_baselines imports it from here)
+from references import linear_mimo_matrices, reference
 from scipy.optimize import fsolve
 
 from regsym.derive import jet_symbol
-
-from references import francis as _francis  # noqa: F401  (test_baselines imports it from here)
-from references import linear_mimo_matrices, reference
 
 
 def test_cli_trim_reproduces_paper_values():

@@ -4,7 +4,6 @@ orbits of radius below a_t / Omega^2. Its reference (tests/references.py) is che
 against the model file's equations (sympy, lambdified: no regsym)."""
 import numpy as np
 import pytest
-
 from references import reference, underactuated_family, underactuated_limit
 from test_new_plants import exo_flow, model_field
 

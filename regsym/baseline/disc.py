@@ -16,12 +16,11 @@ import time
 
 import numpy as np
 
-from ..errors import InputError, OptionError
+from ..errors import OptionError
 from ..generated import Generated
 from ..solution import Solution, array_error, check_shape, close, layout_dims, register, residual, steady_state
 from ..steady import mu_vector, trim
-from .common import (DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square,
-                     harmonic_frequency)
+from .common import DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency
 from .orbit import MAX_CONTINUATION_STEPS, OrbitSolution, interpolate, solve_orbit
 
 ORBIT_STEP = 0.5   # solve_orbit's default radius_step, which the disc's orbits use

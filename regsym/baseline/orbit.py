@@ -25,13 +25,20 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError, NumericalError, OptionError
+from ..errors import NumericalError, OptionError
 from ..generated import Generated
 from ..solution import Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import NotUnique, anchored, check_anchor, not_unique, null_space
 from ..steady import mu_vector, trim
-from .common import (at_mu, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency,
-                     newton_solve)
+from .common import (
+    at_mu,
+    check_baseline_arrays,
+    check_mu_arrays,
+    check_radius,
+    check_square,
+    harmonic_frequency,
+    newton_solve,
+)
 
 MAX_CONTINUATION_STEPS = 1000   # radius / radius_step: the orbit's radius is reached in at most this many steps
 NOISE_TOL_FACTOR = 1000         # a noise-limited orbit is accepted if its best relative change is below this x tol

@@ -29,8 +29,7 @@ from ..generated import Generated
 from ..solution import ARRAYS, Solution, array_error, check_shape, layout_dims, register, residual
 from ..solvability import check_anchor, involved, not_unique
 from ..steady import mu_vector, trim
-from .common import (DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square,
-                     harmonic_frequency)
+from .common import DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency
 
 MAX_ORDER = 40   # the highest order accepted
 DEFAULT_TOL = 1e-4      # estimated truncation error (relative to max(1, |value|)) above which points are invalid

@@ -19,10 +19,10 @@ import sympy
 
 from .. import __version__
 from ..derive import RegulatorEquations
-from ..fsutil import write_tree_atomically
-from . import casadi_printer, markdown, torch_printer
 from ..errors import ModelError
+from ..fsutil import write_tree_atomically
 from ..paths import GENERATED_DIR, MODELS_DIR, REPO_ROOT
+from . import casadi_printer, markdown, torch_printer
 from .exprs import UnsupportedExpression, functions_for
 
 
