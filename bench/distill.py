@@ -22,6 +22,7 @@ mean nothing for an untrained one; --quick shortens every fit, for a smoke test;
 C folders and timing executables in DIR). Prints JSON. Not part of `make bench`: a full run fits
 for several minutes. Measured: docs/export.md.
 """
+
 from __future__ import annotations
 
 import json
@@ -40,9 +41,11 @@ sys.path.insert(0, str(ROOT))
 from bench.export import LATENCY_RUNS, _pooled, _runs_in_turn  # noqa: E402
 from bench.run import HELD_OUT  # noqa: E402
 
-STUDENTS = [{"kind": "mlp", "hidden": [64, 64], "epochs": 200, "lbfgs": 500},
-            {"kind": "mlp", "hidden": [128, 128], "epochs": 200, "lbfgs": 500},
-            {"kind": "features", "hidden": [1500]}]
+STUDENTS = [
+    {"kind": "mlp", "hidden": [64, 64], "epochs": 200, "lbfgs": 500},
+    {"kind": "mlp", "hidden": [128, 128], "epochs": 200, "lbfgs": 500},
+    {"kind": "features", "hidden": [1500]},
+]
 QUICK = [{"kind": "mlp", "hidden": [16], "epochs": 2, "lbfgs": 5}, {"kind": "features", "hidden": [64]}]
 N_FIT, N_CHECK = 20000, 20000
 
@@ -75,7 +78,7 @@ class Student:
         lo, hi = a["mu_lo"], a["mu_hi"]
         self.in_shift = np.concatenate([np.zeros(2), (lo + hi) / 2])
         self.in_scale = np.concatenate([np.full(2, float(a["radius"])), (hi - lo) / 2])
-        self.layers, self.off, self.scale = layers, off, scale       # [(W [out, in], b)], numpy
+        self.layers, self.off, self.scale = layers, off, scale  # [(W [out, in], b)], numpy
 
     def inputs(self, w, mu):
         return (np.concatenate([w, mu], 1) - self.in_shift) / self.in_scale
@@ -121,18 +124,26 @@ def fit_mlp(sol, w, mu, Y, hidden, epochs, lbfgs, seed=0) -> Student:
         perm = torch.randperm(len(X), generator=gen)
         for i in range(0, len(X), 256):
             opt.zero_grad()
-            loss(perm[i:i + 256]).backward()
+            loss(perm[i : i + 256]).backward()
             opt.step()
         sched.step()
     if lbfgs:
-        opt2 = torch.optim.LBFGS(params, lr=1, max_iter=lbfgs, history_size=50, line_search_fn="strong_wolfe",
-                                 tolerance_grad=1e-14, tolerance_change=1e-16)
+        opt2 = torch.optim.LBFGS(
+            params,
+            lr=1,
+            max_iter=lbfgs,
+            history_size=50,
+            line_search_fn="strong_wolfe",
+            tolerance_grad=1e-14,
+            tolerance_change=1e-16,
+        )
 
         def closure():
             opt2.zero_grad()
             value = loss()
             value.backward()
             return value
+
         opt2.step(closure)
     shell.layers = [(m.weight.detach().numpy().copy(), m.bias.detach().numpy().copy()) for m in lin]
     return shell
@@ -179,15 +190,22 @@ def c_source(student, K: np.ndarray, precision: str, nw: int, nmu: int) -> str:
     n_in, n_out = student.layers[0][0].shape[1], student.layers[-1][0].shape[0]
     m = K.shape[0]
     n = n_out - m
-    parts = ['#include <math.h>', '#include "regsym_export.h"', f"typedef {net_t} net_t;", f"#define BLOCK {block}",
-             "#define VBYTES (BLOCK * sizeof(net_t))", "typedef net_t vblock __attribute__((vector_size(VBYTES)));",
-             "static inline vblock load_block(const net_t *p) { vblock v; __builtin_memcpy(&v, p, sizeof v); return v; }",
-             f"#define PREFETCH_LINE(p) __builtin_prefetch((const char *)(p) + {PREFETCH}, 0, 3)", _tanh(precision),
-             f"static const double IN_SHIFT[{n_in}] = {_floats(student.in_shift)};",
-             f"static const double IN_SCALE[{n_in}] = {_floats(student.in_scale)};",
-             f"static const double OUT_OFFSET[{n_out}] = {_floats(student.off)};",
-             f"static const double OUT_SCALE[{n_out}] = {_floats(student.scale)};",
-             f"static const double GAIN[{m * n}] = {_floats(K)};"]
+    parts = [
+        "#include <math.h>",
+        '#include "regsym_export.h"',
+        f"typedef {net_t} net_t;",
+        f"#define BLOCK {block}",
+        "#define VBYTES (BLOCK * sizeof(net_t))",
+        "typedef net_t vblock __attribute__((vector_size(VBYTES)));",
+        "static inline vblock load_block(const net_t *p) { vblock v; __builtin_memcpy(&v, p, sizeof v); return v; }",
+        f"#define PREFETCH_LINE(p) __builtin_prefetch((const char *)(p) + {PREFETCH}, 0, 3)",
+        _tanh(precision),
+        f"static const double IN_SHIFT[{n_in}] = {_floats(student.in_shift)};",
+        f"static const double IN_SCALE[{n_in}] = {_floats(student.in_scale)};",
+        f"static const double OUT_OFFSET[{n_out}] = {_floats(student.off)};",
+        f"static const double OUT_SCALE[{n_out}] = {_floats(student.scale)};",
+        f"static const double GAIN[{m * n}] = {_floats(K)};",
+    ]
     calls, used, widths = [], set(), [n_in]
     for k, (W, b) in enumerate(student.layers):
         Wp, bp, chunks = _pack(W, b, block)
@@ -198,15 +216,19 @@ def c_source(student, K: np.ndarray, precision: str, nw: int, nmu: int) -> str:
         for g in chunks:
             s = max(1, min(16 // g, W.shape[1] // 8))
             used.add((g, s))
-            calls.append(f"  vpass_{g}x{s}({W.shape[1]}, W{k} + {p0 * block * W.shape[1]}, B{k} + {p0 * block}, x, "
-                         f"y + {p0 * block}, {int(k < len(student.layers) - 1)});")
+            calls.append(
+                f"  vpass_{g}x{s}({W.shape[1]}, W{k} + {p0 * block * W.shape[1]}, B{k} + {p0 * block}, x, "
+                f"y + {p0 * block}, {int(k < len(student.layers) - 1)});"
+            )
             p0 += g
         calls.append("  { net_t *t = x; x = y; y = t; }")
     for g, s in sorted(used, reverse=True):
         parts.append(f"""static inline void vpass_{g}x{s}(int n_in, const net_t *restrict P, const net_t *restrict b,
                                const net_t *restrict x, net_t *restrict y, int activate) {{
   vblock a[{s}][{g}];
-  for (int g = 0; g < {g}; ++g) {{ a[0][g] = load_block(b + g * BLOCK); for (int s = 1; s < {s}; ++s) a[s][g] = a[0][g] * 0; }}
+  for (int g = 0; g < {g}; ++g) {{
+    a[0][g] = load_block(b + g * BLOCK); for (int s = 1; s < {s}; ++s) a[s][g] = a[0][g] * 0;
+  }}
   int j = 0;
   for (; j + {s} <= n_in; j += {s}) {{
 #pragma GCC unroll {s}
@@ -281,15 +303,32 @@ def measure(sol, workdir: Path, students=STUDENTS) -> dict:
     Yc = _teacher(sol, wc, muc)
     keep = np.all(np.isfinite(Yc), 1)
     wc, muc, Yc = wc[keep], muc[keep], Yc[keep]
-    out = {"solution_parameters": int(sum(v.size for k, v in sol.arrays.items() if k.startswith("net.layers."))),
-           "fit_points": len(Y), "check_points": len(Yc), "teacher_seconds": time.perf_counter() - t0,
-           "metric": "|v - ref| / max(1, |ref|), worst state or input", "students": []}
+    out = {
+        "solution_parameters": int(sum(v.size for k, v in sol.arrays.items() if k.startswith("net.layers."))),
+        "fit_points": len(Y),
+        "check_points": len(Yc),
+        "teacher_seconds": time.perf_counter() - t0,
+        "metric": "|v - ref| / max(1, |ref|), worst state or input",
+        "students": [],
+    }
     exes = {}
     for prec in ("float64", "float32"):
         d = export(sol, workdir / f"jet_{prec}", "c", precision=prec)
         exes[f"jet_{prec}"] = workdir / f"latency_jet_{prec}"
-        subprocess.run(["cc", *DEFAULT_FLAGS, "-I", str(d), str(ROOT / "bench" / "latency.c"), str(d / "regsym_export.c"),
-                        "-lm", "-o", str(exes[f"jet_{prec}"])], check=True)
+        subprocess.run(
+            [
+                "cc",
+                *DEFAULT_FLAGS,
+                "-I",
+                str(d),
+                str(ROOT / "bench" / "latency.c"),
+                str(d / "regsym_export.c"),
+                "-lm",
+                "-o",
+                str(exes[f"jet_{prec}"]),
+            ],
+            check=True,
+        )
     for spec in students:
         t0 = time.perf_counter()
         if spec["kind"] == "mlp":
@@ -300,28 +339,53 @@ def measure(sol, workdir: Path, students=STUDENTS) -> dict:
         e = np.abs(st(wc, muc) - Yc) / np.maximum(1, np.abs(Yc))
         orbits = orbit_errors(sol, st)
         ordinary = [o for o in orbits if (o["radius"], o["Omega"]) != (4.0, 1.5)]
-        entry = {**spec, "parameters": st.parameters, "fit_seconds": fit_s,
-                 "vs_solution_fresh_points": {"max": float(e.max()), "p99": float(np.quantile(e.max(1), 0.99)),
-                                              "median": float(np.median(e.max(1)))},
-                 "vs_orbit_collocation": orbits,
-                 "worst_ordinary_orbit": {"solution": max(o["solution"]["worst"] for o in ordinary),
-                                          "student": max(o["student"]["worst"] for o in ordinary)}}
+        entry = {
+            **spec,
+            "parameters": st.parameters,
+            "fit_seconds": fit_s,
+            "vs_solution_fresh_points": {
+                "max": float(e.max()),
+                "p99": float(np.quantile(e.max(1), 0.99)),
+                "median": float(np.median(e.max(1))),
+            },
+            "vs_orbit_collocation": orbits,
+            "worst_ordinary_orbit": {
+                "solution": max(o["solution"]["worst"] for o in ordinary),
+                "student": max(o["student"]["worst"] for o in ordinary),
+            },
+        }
         tag = f"{spec['kind']}_{'x'.join(map(str, spec['hidden']))}"
         for prec in ("float64", "float32"):
             d = workdir / f"{tag}_{prec}"
             d.mkdir()
             (d / "regsym_export.h").write_text(header(sol))
             (d / "regsym_export.c").write_text(c_source(st, K, prec, nw, nmu))
-            (d / "export.json").write_text(json.dumps({"w": meta["exo_states"], "mu": meta["exo_params"],
-                                                       "x": meta["states"], "u": meta["inputs"]}))
+            (d / "export.json").write_text(
+                json.dumps(
+                    {"w": meta["exo_states"], "mu": meta["exo_params"], "x": meta["states"], "u": meta["inputs"]}
+                )
+            )
             build_shared_library(d)
             pi, c, bad = CRegulator(d).regulator(wc[:200], muc[:200])
             ref = st(wc[:200], muc[:200])
-            entry[f"c_{prec}_vs_torch_student"] = float(np.max(np.abs(np.concatenate([pi, c], 1) - ref)
-                                                               / np.maximum(1, np.abs(ref))))
+            entry[f"c_{prec}_vs_torch_student"] = float(
+                np.max(np.abs(np.concatenate([pi, c], 1) - ref) / np.maximum(1, np.abs(ref)))
+            )
             exes[f"{tag}_{prec}"] = workdir / f"latency_{tag}_{prec}"
-            subprocess.run(["cc", *DEFAULT_FLAGS, "-I", str(d), str(ROOT / "bench" / "latency.c"),
-                            str(d / "regsym_export.c"), "-lm", "-o", str(exes[f"{tag}_{prec}"])], check=True)
+            subprocess.run(
+                [
+                    "cc",
+                    *DEFAULT_FLAGS,
+                    "-I",
+                    str(d),
+                    str(ROOT / "bench" / "latency.c"),
+                    str(d / "regsym_export.c"),
+                    "-lm",
+                    "-o",
+                    str(exes[f"{tag}_{prec}"]),
+                ],
+                check=True,
+            )
         entry["tag"] = tag
         out["students"].append(entry)
     runs = _runs_in_turn(exes)

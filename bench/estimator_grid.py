@@ -1,4 +1,5 @@
-"""The paper's grid with Omega unknown (issue 15): python bench/estimator_grid.py SOLUTION_DIR [--T 60] [--dt 0.01] [--lqr-q Q[,Q...]] [--tag TAG]
+"""The paper's grid with Omega unknown (issue 15):
+python bench/estimator_grid.py SOLUTION_DIR [--T 60] [--dt 0.01] [--lqr-q Q[,Q...]] [--tag TAG]
 
 Every feasible cell of the default grid (the model's axes within the Solution's region) runs in
 ONE batch, in five groups measured the same way: Omega known; Omega estimated from the middle
@@ -8,6 +9,7 @@ Per group: the share of cells whose estimate converges (|Omega_hat - Omega| < 1e
 time to the end), the median over cells of mean_abs_error_last (the headline error's mean |e|
 over the last third) and the share diverged. Writes bench/results/estimator_grid_<date><TAG>.json.
 """
+
 import argparse
 import datetime
 import json
@@ -51,9 +53,13 @@ def main() -> None:
     w0 = np.array([[a, 0.0] for a, _ in feas])
     om = np.array([b for _, b in feas])
     middle = (lo + hi) / 2
-    groups = [("known", True, om, 0.0), ("middle", False, np.full(n, middle), 0.0),
-              ("50% above", False, 1.5 * om, 0.0), ("middle, noise 1e-3 m", False, np.full(n, middle), NOISE),
-              ("50% above, noise 1e-3 m", False, 1.5 * om, NOISE)]
+    groups = [
+        ("known", True, om, 0.0),
+        ("middle", False, np.full(n, middle), 0.0),
+        ("50% above", False, 1.5 * om, 0.0),
+        ("middle, noise 1e-3 m", False, np.full(n, middle), NOISE),
+        ("50% above, noise 1e-3 m", False, 1.5 * om, NOISE),
+    ]
     W = np.concatenate([w0] * len(groups) + [[[2.25, 0.0]]])
     MU = np.concatenate([om] * len(groups) + [[0.75]])[:, None]
     known = np.concatenate([np.full(n, g[1]) for g in groups] + [[False]])
@@ -63,25 +69,47 @@ def main() -> None:
     q = LQR_Q if q is None else (q[0] if len(q) == 1 else q)
     L = lqr_gain(gen, q=q)
     t1 = time.perf_counter()
-    res = simulate_estimated(gen, solution_feedforward(sol), L.K, W, MU, omega_range=(lo, hi),
-                             estimator=FrequencyEstimator(), omega0=om0, noise=noise, known=known,
-                             T=args.T, dt=args.dt)
+    res = simulate_estimated(
+        gen,
+        solution_feedforward(sol),
+        L.K,
+        W,
+        MU,
+        omega_range=(lo, hi),
+        estimator=FrequencyEstimator(),
+        omega0=om0,
+        noise=noise,
+        known=known,
+        T=args.T,
+        dt=args.dt,
+    )
     t_sim = time.perf_counter() - t1
     names = error_names(gen.meta)
     head = headline_error(gen.meta)
     j = names.index(head)
-    out = {"solution": args.solution, "model": gen.name, "T": args.T, "dt": args.dt, "cells": len(cells),
-           "feasible": n, "omega_range": [lo, hi], "error": head, "rows": len(W),
-           "lqr": {"q": q, "r": LQR_R, "slowest_closed_loop_eigenvalue_real": float(L.closed_loop_eigenvalues.real.max())},
-           "validity": "not checked: every feasible cell is run, as grid --allow-invalid does",
-           "seconds": {"simulation": t_sim, "total": time.perf_counter() - t0}, "groups": {}}
+    out = {
+        "solution": args.solution,
+        "model": gen.name,
+        "T": args.T,
+        "dt": args.dt,
+        "cells": len(cells),
+        "feasible": n,
+        "omega_range": [lo, hi],
+        "error": head,
+        "rows": len(W),
+        "lqr": {"q": q, "r": LQR_R, "slowest_closed_loop_eigenvalue_real": float(L.closed_loop_eigenvalues.real.max())},
+        "validity": "not checked: every feasible cell is run, as grid --allow-invalid does",
+        "seconds": {"simulation": t_sim, "total": time.perf_counter() - t0},
+        "groups": {},
+    }
     for g, (name, _, _guess, sigma) in enumerate(groups):
         sl = slice(g * n, (g + 1) * n)
         last = res.mean_abs_error_last[sl, j]
         ok = np.isfinite(last)
         tc = res.t_converged[sl]
         out["groups"][name] = {
-            "noise": sigma, "share_converged": float(np.mean(np.isfinite(tc))),
+            "noise": sigma,
+            "share_converged": float(np.mean(np.isfinite(tc))),
             "median_t_converged": float(np.nanmedian(tc)) if np.isfinite(tc).any() else None,
             "max_t_converged": float(np.nanmax(tc)) if np.isfinite(tc).any() else None,
             "median_mean_abs_error_last": float(np.median(last[ok])) if ok.any() else None,
@@ -96,11 +124,15 @@ def main() -> None:
         m = v["median_mean_abs_error_last"]
         v["ratio_to_known"] = m / known_med if m is not None and known_med else None
     k = len(W) - 1
-    out["floor_cell"] = {"w1": 2.25, "Omega": 0.75, "omega0": 1.0,
-                         "omega_error_final": float(abs(res.omega_final[k] - 0.75)),
-                         "t_converged": None if np.isnan(res.t_converged[k]) else float(res.t_converged[k]),
-                         "mean_abs_error_last": float(res.mean_abs_error_last[k, j]),
-                         "diverged": bool(res.diverged[k])}
+    out["floor_cell"] = {
+        "w1": 2.25,
+        "Omega": 0.75,
+        "omega0": 1.0,
+        "omega_error_final": float(abs(res.omega_final[k] - 0.75)),
+        "t_converged": None if np.isnan(res.t_converged[k]) else float(res.t_converged[k]),
+        "mean_abs_error_last": float(res.mean_abs_error_last[k, j]),
+        "diverged": bool(res.diverged[k]),
+    }
     path = ROOT / "bench" / "results" / f"estimator_grid_{datetime.date.today().isoformat()}{args.tag}.json"
     write_bytes_atomically(path, (json.dumps(out, indent=2) + "\n").encode())
     print(json.dumps(out, indent=2))

@@ -5,6 +5,7 @@ same run, with the Solution evaluated at every RK4 stage and the plant in torch 
 earlier path): wall and CPU-time medians over the repeats, their ratios and the largest difference
 between the two grids' errors. Writes
 bench/results/grid_<date>.json."""
+
 import json
 import os
 import statistics
@@ -42,7 +43,7 @@ def compare(sol, repeats: int = 1, old: bool = True) -> dict:
     cpu = {"per-stage": [], "fourier": []}
     last = {}
     for _ in range(repeats):
-        for kind in (("per-stage", "fourier") if old else ("fourier",)):
+        for kind in ("per-stage", "fourier") if old else ("fourier",):
             t0, c0 = time.perf_counter(), time.thread_time()
             last[kind] = run_grid(sol.gen, sol, cfg, feedforward=kind)
             runs[kind].append(time.perf_counter() - t0)
@@ -50,9 +51,14 @@ def compare(sol, repeats: int = 1, old: bool = True) -> dict:
     out = {}
     for kind, t in runs.items():
         if t:
-            out[kind] = {"median_s": statistics.median(t), "min_s": min(t), "max_s": max(t), "runs": len(t),
-                         "cpu_median_s": statistics.median(cpu[kind]),     # this thread's CPU time
-                         "seconds": last[kind]["summary"]["seconds"]}
+            out[kind] = {
+                "median_s": statistics.median(t),
+                "min_s": min(t),
+                "max_s": max(t),
+                "runs": len(t),
+                "cpu_median_s": statistics.median(cpu[kind]),  # this thread's CPU time
+                "seconds": last[kind]["summary"]["seconds"],
+            }
     new = last["fourier"]["summary"]
     out["fourier"]["feedforward"] = new["feedforward"]
     out.update({k: new[k] for k in ("cells", "feasible", "median", "mean", "max", "share_diverged")})
@@ -73,10 +79,16 @@ def main() -> int:
     folder = Path(args[0]) if args else ROOT / "runs" / "bench_pinn"
     sol = load_solution(folder)
     with torch.no_grad():
-        result = {"solution": str(folder), "kind": sol.kind, "threads": torch.get_num_threads(),
-                  **compare(sol, repeats, old="--no-old" not in sys.argv)}
+        result = {
+            "solution": str(folder),
+            "kind": sol.kind,
+            "threads": torch.get_num_threads(),
+            **compare(sol, repeats, old="--no-old" not in sys.argv),
+        }
     (ROOT / "bench" / "results").mkdir(parents=True, exist_ok=True)
-    (ROOT / "bench" / "results" / f"grid_{time.strftime('%Y-%m-%d')}.json").write_text(json.dumps(result, indent=2) + "\n")
+    (ROOT / "bench" / "results" / f"grid_{time.strftime('%Y-%m-%d')}.json").write_text(
+        json.dumps(result, indent=2) + "\n"
+    )
     print(json.dumps(result, indent=2))
     return 0
 

@@ -1,4 +1,5 @@
 """Newton against Ipopt on the same orbit collocation, measured in one run (`make bench`)."""
+
 from __future__ import annotations
 
 import statistics
@@ -21,7 +22,7 @@ def measure_solvers(repeats: int = 3) -> list[dict]:
         g = load_generated(model)
         sols, row = {}, {"model": model, "radius": R, "Omega": om}
         for solver in ("newton", "ipopt"):
-            solve_orbit(g, radius=R, mu={"Omega": om}, solver=solver)      # warm-up
+            solve_orbit(g, radius=R, mu={"Omega": om}, solver=solver)  # warm-up
             times = []
             for _ in range(repeats):
                 t0 = time.perf_counter()
@@ -29,12 +30,19 @@ def measure_solvers(repeats: int = 3) -> list[dict]:
                 times.append(time.perf_counter() - t0)
             sols[solver] = sol
             its = sol.stats.get("newton_iterations", sol.stats.get("ipopt_iterations"))
-            row[solver] = {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times),
-                           "runs": repeats, "iterations": its, "harmonics": sol.metrics["harmonics"],
-                           "residual_nodes": sol.metrics["residual_nodes"]}
+            row[solver] = {
+                "median_s": statistics.median(times),
+                "min_s": min(times),
+                "max_s": max(times),
+                "runs": repeats,
+                "iterations": its,
+                "harmonics": sol.metrics["harmonics"],
+                "residual_nodes": sol.metrics["residual_nodes"],
+            }
             if solver == "ipopt":
-                row[solver].update(solves=sol.metrics["ipopt"]["solves"],
-                                   return_status=sol.metrics["ipopt"]["return_status"])
+                row[solver].update(
+                    solves=sol.metrics["ipopt"]["solves"], return_status=sol.metrics["ipopt"]["return_status"]
+                )
         th = np.linspace(0, 2 * np.pi, 257)[:-1] + 0.01
         w = np.column_stack([R * np.cos(th), -R * np.sin(th)])
         mu = np.full((len(th), 1), om)
@@ -44,9 +52,16 @@ def measure_solvers(repeats: int = 3) -> list[dict]:
 
 
 def markdown_rows(rows: list[dict]) -> list[tuple]:
-    return [(f"orbit {r['model']} ({r['radius']:g}, {r['Omega']:g}): Newton / Ipopt",
-             f"{r['newton']['median_s']:.2f} s, {r['newton']['iterations']} it / {r['ipopt']['median_s']:.2f} s, "
-             f"{r['ipopt']['iterations']} it (difference {r['max_difference']:.1e})", "", "") for r in rows]
+    return [
+        (
+            f"orbit {r['model']} ({r['radius']:g}, {r['Omega']:g}): Newton / Ipopt",
+            f"{r['newton']['median_s']:.2f} s, {r['newton']['iterations']} it / {r['ipopt']['median_s']:.2f} s, "
+            f"{r['ipopt']['iterations']} it (difference {r['max_difference']:.1e})",
+            "",
+            "",
+        )
+        for r in rows
+    ]
 
 
 if __name__ == "__main__":

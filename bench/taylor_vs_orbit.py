@@ -1,4 +1,5 @@
 """The table in docs/baselines.md: Taylor (orders 3..9) against orbit collocation, by radius."""
+
 import sys
 from pathlib import Path
 

@@ -5,13 +5,22 @@ The handful of things a user calls (imported lazily, so `import regsym` stays ch
     from regsym import load_model, derive, load_generated, trim
     from regsym import solve_taylor, solve_orbit, solve_disc, train, load_solution, steady_state
 """
+
 __version__ = "0.1.0"
 
 _PUBLIC = {
-    "load_model": "regsym.model", "derive": "regsym.derive", "load_generated": "regsym.generated",
-    "trim": "regsym.steady", "solve_taylor": "regsym.baseline.taylor", "solve_orbit": "regsym.baseline.orbit",
-    "solve_disc": "regsym.baseline.disc", "train": "regsym.pinn.train", "load_solution": "regsym.loader",
-    "steady_state": "regsym.solution", "simulate": "regsym.sim", "lqr_gain": "regsym.sim",
+    "load_model": "regsym.model",
+    "derive": "regsym.derive",
+    "load_generated": "regsym.generated",
+    "trim": "regsym.steady",
+    "solve_taylor": "regsym.baseline.taylor",
+    "solve_orbit": "regsym.baseline.orbit",
+    "solve_disc": "regsym.baseline.disc",
+    "train": "regsym.pinn.train",
+    "load_solution": "regsym.loader",
+    "steady_state": "regsym.solution",
+    "simulate": "regsym.sim",
+    "lqr_gain": "regsym.sim",
 }
 __all__ = sorted(_PUBLIC)
 

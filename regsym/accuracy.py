@@ -11,6 +11,7 @@ corners of the grid cell the point lies in, times a safety factor. A node whose 
 could not be computed (no steady state there, or not converged) has an unknown error, so
 points next to it get no estimate and are reported as such.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -21,7 +22,7 @@ from .errors import InputError, NumericalError
 from .solution import Solution, steady_state
 from .steady import trim
 
-SAFETY = 3.0          # estimate = SAFETY * max error at the enclosing cell's corners
+SAFETY = 3.0  # estimate = SAFETY * max error at the enclosing cell's corners
 
 
 def steady_state_names(sol: Solution) -> list[str]:
@@ -54,8 +55,13 @@ def reference_on_orbit(gen, form: str, radius: float, mu: np.ndarray, n_phase: i
     if radius == 0:
         t = trim(gen, mu, form, anchor=anchor)
         return w, m, {k: np.array([v]) for k, v in t.items() if k not in ("feasible", "null_dim")}
-    ref = solve_orbit(gen, radius=radius, mu=dict(zip(gen.meta["exo_params"], np.atleast_1d(mu).tolist())),
-                      formulation=form, anchor=anchor)
+    ref = solve_orbit(
+        gen,
+        radius=radius,
+        mu=dict(zip(gen.meta["exo_params"], np.atleast_1d(mu).tolist())),
+        formulation=form,
+        anchor=anchor,
+    )
     return w, m, steady_state(ref, w, m)
 
 
@@ -65,8 +71,7 @@ def orbit_error(sol: Solution, radius: float, mu, n_phase: int = 96) -> dict:
     mu = np.atleast_1d(np.asarray(mu, dtype=float))
     entry = {"radius": float(radius), "mu": mu.tolist()}
     try:
-        w, m, ref = reference_on_orbit(sol.gen, sol.formulation, float(radius), mu, n_phase,
-                                       anchor=sol.anchor)
+        w, m, ref = reference_on_orbit(sol.gen, sol.formulation, float(radius), mu, n_phase, anchor=sol.anchor)
     except NumericalError as exc:
         entry.update(error=None, worst=None, reason=f"no reference: {exc}")
         return entry
@@ -74,8 +79,11 @@ def orbit_error(sol: Solution, radius: float, mu, n_phase: int = 96) -> dict:
     err = scaled_errors(steady_state(sol, w, m), ref, names)
     worst_name = max(names, key=lambda n: float(err[n].max()))
     k = int(np.argmax(err[worst_name]))
-    entry.update(error={n: float(err[n].max()) for n in names}, worst=float(err[worst_name].max()),
-                 where={"name": worst_name, "w": w[k].tolist()})
+    entry.update(
+        error={n: float(err[n].max()) for n in names},
+        worst=float(err[worst_name].max()),
+        where={"name": worst_name, "w": w[k].tolist()},
+    )
     return entry
 
 
@@ -100,14 +108,20 @@ def summarize(entries: list[dict], names: list[str]) -> dict:
     """Worst error by name over the orbits that have a reference, and the orbits without one."""
     ok = [e for e in entries if e["error"] is not None]
     worst = {n: max((e["error"][n] for e in ok), default=None) for n in names}
-    return {"orbits": len(entries), "with_reference": len(ok), "worst": worst,
-            "worst_overall": max((v for v in worst.values() if v is not None), default=None)}
+    return {
+        "orbits": len(entries),
+        "with_reference": len(ok),
+        "worst": worst,
+        "worst_overall": max((v for v in worst.values() if v is not None), default=None),
+    }
 
 
 # --- the error map -----------------------------------------------------------------------
 
-def error_map(sol: Solution, radius: float, mu_lo, mu_hi, n_radius: int = 8, n_mu: int = 8,
-              n_phase: int = 96, progress=None) -> dict:
+
+def error_map(
+    sol: Solution, radius: float, mu_lo, mu_hi, n_radius: int = 8, n_mu: int = 8, n_phase: int = 96, progress=None
+) -> dict:
     """Worst error over all names at the nodes r in {0, R/n, ..., R} x the mu grid."""
     radii = [radius * k / n_radius for k in range(n_radius + 1)]
     mus = _mu_grid(mu_lo, mu_hi, n_mu)
@@ -124,11 +138,16 @@ def error_map(sol: Solution, radius: float, mu_lo, mu_hi, n_radius: int = 8, n_m
             if progress is not None:
                 progress(e)
     names = steady_state_names(sol)
-    return {"radii": radii, "mu_axes": [a.tolist() for a in _mu_axes(mu_lo, mu_hi, n_mu)],
-            "worst": [[None if not np.isfinite(v) else float(v) for v in row] for row in worst],
-            "worst_name": worst_name, "safety": SAFETY, "n_phase": n_phase,
-            "worst_by_name": summarize(entries, names)["worst"],
-            "metric": "max over states and inputs of |v - ref| / max(1, |ref|), ref = orbit collocation"}
+    return {
+        "radii": radii,
+        "mu_axes": [a.tolist() for a in _mu_axes(mu_lo, mu_hi, n_mu)],
+        "worst": [[None if not np.isfinite(v) else float(v) for v in row] for row in worst],
+        "worst_name": worst_name,
+        "safety": SAFETY,
+        "n_phase": n_phase,
+        "worst_by_name": summarize(entries, names)["worst"],
+        "metric": "max over states and inputs of |v - ref| / max(1, |ref|), ref = orbit collocation",
+    }
 
 
 def node_errors(emap: dict) -> np.ndarray:

@@ -1,4 +1,5 @@
 """The ``regsym`` command: parse, call the library, print or write. No numerics here."""
+
 from __future__ import annotations
 
 import argparse
@@ -10,10 +11,11 @@ from .cli_common import cli_message, parse_sets
 from .errors import InputError, NumericalError, RangeWarning
 
 # the kind of output each command writes to its --out folder (regsym.fsutil)
-OUT_KINDS = {"baseline": "solution", "train": "solution", "simulate": "simulate", "grid": "grid",
-             "export": "export"}
-FORCE_HELP = ("replace DIR even if it is not regsym output of this kind: the old folder is moved aside "
-              "to DIR.old-<n>, never deleted")
+OUT_KINDS = {"baseline": "solution", "train": "solution", "simulate": "simulate", "grid": "grid", "export": "export"}
+FORCE_HELP = (
+    "replace DIR even if it is not regsym output of this kind: the old folder is moved aside "
+    "to DIR.old-<n>, never deleted"
+)
 
 
 def cmd_derive(args) -> int:
@@ -25,7 +27,7 @@ def cmd_derive(args) -> int:
 
     t0 = time.perf_counter()
     model = load_model(args.model)
-    check_generated_target(model, force=args.force)   # before the (slow) derivation
+    check_generated_target(model, force=args.force)  # before the (slow) derivation
     eqs = derive(model)
     folder = write_generated(eqs, force=args.force)
     rows = ", ".join(f"{f.name}: {len(f.rows)} rows in {len(f.sigma)} unknowns" for f in eqs.formulations())
@@ -53,8 +55,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("derive", help="derive regulator equations and write generated/MODEL/")
     d.add_argument("model")
-    d.add_argument("--force", action="store_true",
-                   help="replace generated/MODEL even if it was derived from another model file of that name")
+    d.add_argument(
+        "--force",
+        action="store_true",
+        help="replace generated/MODEL even if it was derived from another model file of that name",
+    )
     d.set_defaults(func=cmd_derive)
 
     t = sub.add_parser("trim", help="steady state at w = 0")
@@ -62,8 +67,12 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--set", action="append", metavar="NAME=VALUE", help="exosystem parameter value")
     t.add_argument("--formulation", default=None, help="general or reduced (default: the model's default)")
     t.add_argument("--json", action="store_true")
-    t.add_argument("--anchor", default="refuse", help="where the trim is not unique: refuse (default, exit 3) "
-                   "or min-norm (the trim of least norm; regsym.solvability)")
+    t.add_argument(
+        "--anchor",
+        default="refuse",
+        help="where the trim is not unique: refuse (default, exit 3) "
+        "or min-norm (the trim of least norm; regsym.solvability)",
+    )
     t.set_defaults(func=cmd_trim)
 
     from .cli_closed_loop import add_closed_loop_commands
@@ -71,16 +80,16 @@ def build_parser() -> argparse.ArgumentParser:
     from .cli_sweep import add_sweep_command
     from .cli_train import add_train_command
 
-    add_export_command(sub)          # in this order: regsym --help lists them so
-    add_closed_loop_commands(sub)    # report, simulate, grid
+    add_export_command(sub)  # in this order: regsym --help lists them so
+    add_closed_loop_commands(sub)  # report, simulate, grid
     add_train_command(sub)
-    add_solver_commands(sub)         # compare, baseline, eval
+    add_solver_commands(sub)  # compare, baseline, eval
     add_sweep_command(sub)
-    for name in (*OUT_KINDS, "report"):   # every command that writes a folder takes --force
+    for name in (*OUT_KINDS, "report"):  # every command that writes a folder takes --force
         if name in sub.choices:
             try:
                 sub.choices[name].add_argument("--force", action="store_true", help=FORCE_HELP)
-            except argparse.ArgumentError:   # the command declares --force itself
+            except argparse.ArgumentError:  # the command declares --force itself
                 pass
     return p
 
@@ -125,7 +134,7 @@ def main(argv=None) -> int:
     except NumericalError as exc:
         print(f"regsym: numerical failure: {_one_line(cli_message(exc))}", file=sys.stderr)
         return 3
-    except OSError as exc:   # a file or folder that cannot be read or written
+    except OSError as exc:  # a file or folder that cannot be read or written
         where = exc.filename if exc.filename is not None else "file system"
         print(f"regsym: error: {where}: {exc.strerror or exc}", file=sys.stderr)
         return 2

@@ -1,4 +1,5 @@
 """Closed-loop subcommands (simulate, grid, report); registered by regsym.cli. Parse, call, print."""
+
 from __future__ import annotations
 
 import json
@@ -22,10 +23,17 @@ def _check_point_valid(sol, args, meta, w0, mu) -> None:
     names = meta["exo_states"] + meta["exo_params"]
     point = "point (" + ", ".join(f"{n} = {v:g}" for n, v in zip(names, [*w0, *mu])) + ")"
     if not args.allow_invalid:
-        raise InputError(args.dir, point, f"the Solution is not valid on this run's orbit: {problem} "
-                                          "(pass --allow-invalid to simulate anyway)")
-    warnings.warn(f"{args.dir}: {point}: the Solution is not valid on this run's orbit: {problem}; "
-                  "simulated anyway (--allow-invalid)", RangeWarning, stacklevel=2)
+        raise InputError(
+            args.dir,
+            point,
+            f"the Solution is not valid on this run's orbit: {problem} (pass --allow-invalid to simulate anyway)",
+        )
+    warnings.warn(
+        f"{args.dir}: {point}: the Solution is not valid on this run's orbit: {problem}; "
+        "simulated anyway (--allow-invalid)",
+        RangeWarning,
+        stacklevel=2,
+    )
 
 
 def cmd_simulate(args) -> int:
@@ -53,7 +61,7 @@ def cmd_simulate(args) -> int:
         raise InputError("--set", ", ".join(sets), "not an exosystem state or parameter")
     if not (args.T > 0 and args.dt > 0):
         raise InputError("--T/--dt", f"{args.T}/{args.dt}", "must be positive")
-    if cli_estimated.wanted(args):     # Omega unknown: refuse a Solution for one Omega before anything else
+    if cli_estimated.wanted(args):  # Omega unknown: refuse a Solution for one Omega before anything else
         from .sim_estimated import omega_range
 
         omega_range(sol, args.dir)
@@ -62,22 +70,33 @@ def cmd_simulate(args) -> int:
     args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r
     cli_estimated.check_weights(args.lqr_q, meta["states"], "--lqr-q")
     L = lqr_gain(sol.gen, q=args.lqr_q, r=args.lqr_r)
-    if cli_estimated.wanted(args):     # Omega unknown, estimated online
+    if cli_estimated.wanted(args):  # Omega unknown, estimated online
         if device.type != "cpu":
             raise InputError("--device", args.device, "--estimate-omega runs on the CPU only")
         return cli_estimated.run(args, sol, L, w0, mu, write_results)
     every = max(1, int(round(0.05 / args.dt)))
-    ff, _ = orbit_feedforward(sol, [w0], [mu], args.T, args.dt)    # w(t) is exogenous: computed once
+    ff, _ = orbit_feedforward(sol, [w0], [mu], args.T, args.dt)  # w(t) is exogenous: computed once
     ff = feedforward_on(ff, device)
     ctl = stabilizer_controller(args.stabilizer, sol.gen, ff)
-    res = simulate(sol.gen, ff, L.K, [w0], [mu], T=args.T, dt=args.dt, record_every=every, controller=ctl,
-                   device=device)
+    res = simulate(
+        sol.gen, ff, L.K, [w0], [mu], T=args.T, dt=args.dt, record_every=every, controller=ctl, device=device
+    )
     e_names = error_names(meta)
-    summary = {"model": sol.gen.name, "solution": sol.kind, "w0": w0, "mu": mu, "T": args.T, "dt": args.dt,
-               "diverged": bool(res.diverged[0]), "t_end": float(res.t_end[0]), "reason": res.reason[0],
-               "mean_abs_error": {n: (None if res.diverged[0] else float(v)) for n, v in zip(e_names, res.mean_abs_error[0])},
-               "max_abs_error": {n: float(v) for n, v in zip(e_names, res.max_abs_error[0])},
-               "stabilizer": args.stabilizer, "lqr": {"q": args.lqr_q, "r": args.lqr_r}}
+    summary = {
+        "model": sol.gen.name,
+        "solution": sol.kind,
+        "w0": w0,
+        "mu": mu,
+        "T": args.T,
+        "dt": args.dt,
+        "diverged": bool(res.diverged[0]),
+        "t_end": float(res.t_end[0]),
+        "reason": res.reason[0],
+        "mean_abs_error": {n: (None if res.diverged[0] else float(v)) for n, v in zip(e_names, res.mean_abs_error[0])},
+        "max_abs_error": {n: float(v) for n, v in zip(e_names, res.max_abs_error[0])},
+        "stabilizer": args.stabilizer,
+        "lqr": {"q": args.lqr_q, "r": args.lqr_r},
+    }
     buf = io.StringIO()
     buf.write("t,w1," + ",".join(e_names) + "," + ",".join(meta["inputs"]) + "\n")
     for j, t in enumerate(res.times):
@@ -102,11 +121,22 @@ def cmd_grid(args) -> int:
     if args.reference not in (None, "orbit"):
         raise InputError("--reference", args.reference, "only 'orbit' is supported")
     if args.bounded and args.reference != "orbit":
-        raise InputError("--bounded", "--reference", "needs --reference orbit (the cells without a feasible "
-                                                     "steady state get the best bounded trajectory)")
+        raise InputError(
+            "--bounded",
+            "--reference",
+            "needs --reference orbit (the cells without a feasible steady state get the best bounded trajectory)",
+        )
     cfg = load_grid_config(args.config, axes=grid_axes(sol, args.reference))
-    result = run_grid(sol.gen, sol, cfg, reference=args.reference, training_points=training_points(sol),
-                      invalid="warn" if args.allow_invalid else "refuse", where=str(args.dir), device=device)
+    result = run_grid(
+        sol.gen,
+        sol,
+        cfg,
+        reference=args.reference,
+        training_points=training_points(sol),
+        invalid="warn" if args.allow_invalid else "refuse",
+        where=str(args.dir),
+        device=device,
+    )
     if args.bounded:
         from .baseline.bounded import fill_bounded_cells
 
@@ -138,16 +168,27 @@ def add_closed_loop_commands(sub) -> None:
     sm.add_argument("--set", action="append", metavar="NAME=VALUE", help="w1=..., Omega=...")
     sm.add_argument("--T", type=float, default=30.0)
     sm.add_argument("--dt", type=float, default=0.01)
-    sm.add_argument("--lqr-q", type=weights, default=None,
-                    help="LQR state weight: one number, or one per state comma-separated (default regsym.sim.LQR_Q)")
+    sm.add_argument(
+        "--lqr-q",
+        type=weights,
+        default=None,
+        help="LQR state weight: one number, or one per state comma-separated (default regsym.sim.LQR_Q)",
+    )
     sm.add_argument("--lqr-r", type=float, default=None, help="LQR input weight (default regsym.sim.LQR_R)")
-    sm.add_argument("--stabilizer", default="lqr",
-                    help="lqr | paper | paper-relative (regsym.paper_pd.STABILIZERS): u = c + K (x - pi) "
-                         "with the LQR gain (default), or the paper's section V law "
-                         "as printed / damping relative to the steady state (docs/closed-loop.md)")
+    sm.add_argument(
+        "--stabilizer",
+        default="lqr",
+        help="lqr | paper | paper-relative (regsym.paper_pd.STABILIZERS): u = c + K (x - pi) "
+        "with the LQR gain (default), or the paper's section V law "
+        "as printed / damping relative to the steady state (docs/closed-loop.md)",
+    )
     sm.add_argument("--json", action="store_true")
-    sm.add_argument("--allow-invalid", action="store_true",
-                    help="run the Solution where it is not valid (outside its region, or its error estimate above tol): a warning instead of a refusal")
+    sm.add_argument(
+        "--allow-invalid",
+        action="store_true",
+        help="run the Solution where it is not valid (outside its region, or its error estimate above tol): "
+        "a warning instead of a refusal",
+    )
     sm.add_argument("--device", default="cpu", help=DEVICE_HELP)
     sm.add_argument("--out", required=True)
     add_flags(sm)
@@ -157,12 +198,18 @@ def add_closed_loop_commands(sub) -> None:
     gr.add_argument("dir")
     gr.add_argument("--config", default=None)
     gr.add_argument("--reference", default=None, help="orbit: grid the exact reference instead")
-    gr.add_argument("--bounded", action="store_true",
-                    help="with --reference orbit: cells without a feasible steady state get the best bounded "
-                         "trajectory (regsym.baseline.bounded) instead of no value")
-    gr.add_argument("--allow-invalid", action="store_true",
-                    help="simulate cells where the Solution is not valid (outside its region, or its error "
-                         "estimate above tol or unknown): a warning instead of a refusal")
+    gr.add_argument(
+        "--bounded",
+        action="store_true",
+        help="with --reference orbit: cells without a feasible steady state get the best bounded "
+        "trajectory (regsym.baseline.bounded) instead of no value",
+    )
+    gr.add_argument(
+        "--allow-invalid",
+        action="store_true",
+        help="simulate cells where the Solution is not valid (outside its region, or its error "
+        "estimate above tol or unknown): a warning instead of a refusal",
+    )
     gr.add_argument("--device", default="cpu", help=DEVICE_HELP)
     gr.add_argument("--out", required=True)
     gr.set_defaults(func=cmd_grid)

@@ -1,6 +1,7 @@
 """What the ``regsym`` subcommands share: parsing ``--set`` and numbers, reading points files,
 strict JSON, writing result folders, the help texts of shared flags, and errors in the command
 line's terms (the library names options, not flags: :mod:`regsym.errors`). No numerics here."""
+
 from __future__ import annotations
 
 import csv
@@ -10,20 +11,39 @@ from pathlib import Path
 
 from .errors import InputError, NumericalError, OptionError
 
-DEVICE_HELP = ("cpu (default), cuda or auto (cuda where there is one): where the closed loop's tensors live "
-               "(regsym.device)")
-ANCHOR_HELP = ("where the steady state is not unique (a singular linearisation): refuse (default, exit 3) "
-               "or min-norm (the member of least norm; regsym.solvability)")
+DEVICE_HELP = (
+    "cpu (default), cuda or auto (cuda where there is one): where the closed loop's tensors live (regsym.device)"
+)
+ANCHOR_HELP = (
+    "where the steady state is not unique (a singular linearisation): refuse (default, exit 3) "
+    "or min-norm (the member of least norm; regsym.solvability)"
+)
 
 # the flag of each library option an OptionError names (where the command line takes it)
-FLAGS = {"mu": "--set", "radius": "--radius", "order": "--order", "solver": "--solver", "anchor": "--anchor",
-         "T/dt": "--T/--dt", "q": "--lqr-q", "r": "--lqr-r", "reference": "--reference", "device": "--device",
-         "noise": "--noise", "scheduler": "--scheduler", "format": "--format", "precision": "--precision"}
+FLAGS = {
+    "mu": "--set",
+    "radius": "--radius",
+    "order": "--order",
+    "solver": "--solver",
+    "anchor": "--anchor",
+    "T/dt": "--T/--dt",
+    "q": "--lqr-q",
+    "r": "--lqr-r",
+    "reference": "--reference",
+    "device": "--device",
+    "noise": "--noise",
+    "scheduler": "--scheduler",
+    "format": "--format",
+    "precision": "--precision",
+}
 # the flag of an item the library names (every command's output folder is its --out)
 ITEM_FLAGS = {"output folder": "--out"}
 # the flags that set an error's remedy (option: value) on the command line
-REMEDY_FLAGS = {("anchor", "min-norm"): "--anchor min-norm", ("invalid", "warn"): "--allow-invalid",
-                ("force", True): "--force"}
+REMEDY_FLAGS = {
+    ("anchor", "min-norm"): "--anchor min-norm",
+    ("invalid", "warn"): "--allow-invalid",
+    ("force", True): "--force",
+}
 
 
 def cli_message(exc: InputError | NumericalError) -> str:

@@ -2,6 +2,7 @@
 
 Parse and write only; the numerics are :mod:`regsym.sim_estimated` and :mod:`regsym.estimator`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,13 +16,24 @@ from .errors import InputError, NumericalError, RangeWarning
 
 
 def add_flags(sm) -> None:
-    sm.add_argument("--estimate-omega", action="store_true",
-                    help="Omega unknown: the controller uses an online estimate of (w1, w2, Omega) from the "
-                         "measured w1 alone (docs/estimator.md); needs a Solution over a range of Omega (a PINN)")
-    sm.add_argument("--omega0", type=float, default=None,
-                    help="with --estimate-omega: the initial guess of Omega (default: the middle of the Solution's range)")
-    sm.add_argument("--noise", type=float, default=0.0,
-                    help="with --estimate-omega: standard deviation of the noise on the measured w1 (m; default 0)")
+    sm.add_argument(
+        "--estimate-omega",
+        action="store_true",
+        help="Omega unknown: the controller uses an online estimate of (w1, w2, Omega) from the "
+        "measured w1 alone (docs/estimator.md); needs a Solution over a range of Omega (a PINN)",
+    )
+    sm.add_argument(
+        "--omega0",
+        type=float,
+        default=None,
+        help="with --estimate-omega: the initial guess of Omega (default: the middle of the Solution's range)",
+    )
+    sm.add_argument(
+        "--noise",
+        type=float,
+        default=0.0,
+        help="with --estimate-omega: standard deviation of the noise on the measured w1 (m; default 0)",
+    )
     sm.add_argument("--seed", type=int, default=0, help="with --noise: the noise's random seed")
 
 
@@ -37,15 +49,25 @@ def weights(text: str):
 def check_weights(q, names: list, flag: str) -> None:
     """InputError unless ``q`` is one number or one per name."""
     if isinstance(q, list) and len(q) != len(names):
-        raise InputError(flag, ",".join(f"{v:g}" for v in q),
-                         f"give one weight or {len(names)}, one per state ({', '.join(names)}); got {len(q)}")
+        raise InputError(
+            flag,
+            ",".join(f"{v:g}" for v in q),
+            f"give one weight or {len(names)}, one per state ({', '.join(names)}); got {len(q)}",
+        )
 
 
 def wanted(args) -> bool:
     """Whether the run estimates Omega; InputError for an estimator flag without --estimate-omega."""
     if not args.estimate_omega:
-        given = [f for f, v in (("--omega0", args.omega0 is not None), ("--noise", bool(args.noise)),
-                                ("--seed", bool(args.seed))) if v]
+        given = [
+            f
+            for f, v in (
+                ("--omega0", args.omega0 is not None),
+                ("--noise", bool(args.noise)),
+                ("--seed", bool(args.seed)),
+            )
+            if v
+        ]
         if given:
             raise InputError(", ".join(given), "flag", "only with --estimate-omega")
     return bool(args.estimate_omega)
@@ -74,9 +96,22 @@ def run(args, sol, L, w0: list, mu: list, write) -> int:
     ctl = stabilizer_controller(args.stabilizer, sol.gen, ff)
     est = FrequencyEstimator()
     every = max(1, int(round(0.05 / args.dt)))
-    res = simulate_estimated(sol.gen, ff, L.K, [w0], [mu], omega_range=(lo, hi), estimator=est, omega0=omega0,
-                             noise=args.noise, seed=args.seed, T=args.T, dt=args.dt, controller=ctl,
-                             record_every=every)
+    res = simulate_estimated(
+        sol.gen,
+        ff,
+        L.K,
+        [w0],
+        [mu],
+        omega_range=(lo, hi),
+        estimator=est,
+        omega0=omega0,
+        noise=args.noise,
+        seed=args.seed,
+        T=args.T,
+        dt=args.dt,
+        controller=ctl,
+        record_every=every,
+    )
     names = error_names(meta)
     head = headline_error(meta)
     div = bool(res.diverged[0])
@@ -84,36 +119,62 @@ def run(args, sol, L, w0: list, mu: list, write) -> int:
     head_last = None if div else float(last.max() if head not in names else last[names.index(head)])
     tc = res.t_converged[0]
     summary = {
-        "model": sol.gen.name, "solution": sol.kind, "w0": w0, "mu": mu, "T": args.T, "dt": args.dt,
-        "estimate_omega": True, "omega0": omega0, "noise": args.noise, "seed": args.seed,
-        "omega_range": [lo, hi], "omega_estimate_final": float(res.omega_final[0]),
+        "model": sol.gen.name,
+        "solution": sol.kind,
+        "w0": w0,
+        "mu": mu,
+        "T": args.T,
+        "dt": args.dt,
+        "estimate_omega": True,
+        "omega0": omega0,
+        "noise": args.noise,
+        "seed": args.seed,
+        "omega_range": [lo, hi],
+        "omega_estimate_final": float(res.omega_final[0]),
         "omega_error_final": float(abs(res.omega_final[0] - mu[0])),
-        "t_converged": None if np.isnan(tc) else float(tc), "converged_tol": CONVERGED_TOL,
+        "t_converged": None if np.isnan(tc) else float(tc),
+        "converged_tol": CONVERGED_TOL,
         "time_clamped": float(res.time_clamped[0]),
-        "error": head, "mean_abs_error_last": head_last,
+        "error": head,
+        "mean_abs_error_last": head_last,
         "mean_abs_error_last_by_name": {n: (None if div else float(v)) for n, v in zip(names, last)},
-        "diverged": div, "t_end": float(res.t_end[0]), "reason": res.reason[0],
+        "diverged": div,
+        "t_end": float(res.t_end[0]),
+        "reason": res.reason[0],
         "mean_abs_error": {n: (None if div else float(v)) for n, v in zip(names, res.mean_abs_error[0])},
         "max_abs_error": {n: float(v) for n, v in zip(names, res.max_abs_error[0])},
-        "stabilizer": args.stabilizer, "lqr": {"q": args.lqr_q, "r": args.lqr_r},
+        "stabilizer": args.stabilizer,
+        "lqr": {"q": args.lqr_q, "r": args.lqr_r},
         "estimator_gains": {k: getattr(est.g, k) for k in ("gain", "filter_bandwidth", "observer_bandwidth")},
     }
     if res.time_clamped[0] > 0:
-        summary["clamped"] = (f"Omega_hat was outside the Solution's range [{lo:g}, {hi:g}] for "
-                              f"{res.time_clamped[0]:.2f} s; the controller used the nearest end of the range there")
+        summary["clamped"] = (
+            f"Omega_hat was outside the Solution's range [{lo:g}, {hi:g}] for "
+            f"{res.time_clamped[0]:.2f} s; the controller used the nearest end of the range there"
+        )
         warnings.warn(f"{args.dir}: {summary['clamped']}", RangeWarning, stacklevel=2)
     buf = io.StringIO()
     w_names = meta["exo_states"]
-    buf.write("t,w1," + ",".join(names) + "," + ",".join(meta["inputs"]) + ",Omega_hat,"
-              + ",".join(f"{n}_hat" for n in w_names) + "\n")
+    buf.write(
+        "t,w1,"
+        + ",".join(names)
+        + ","
+        + ",".join(meta["inputs"])
+        + ",Omega_hat,"
+        + ",".join(f"{n}_hat" for n in w_names)
+        + "\n"
+    )
     tr = res.traces
     for j, t in enumerate(res.times):
         row = [t, tr["w1"][0, j], *tr["e"][0, j], *tr["u"][0, j], tr["omega_hat"][0, j], *tr["w_hat"][0, j]]
         buf.write(",".join(f"{v:.17g}" for v in row) + "\n")
     write(Path(args.out), {"summary.json": json.dumps(summary, indent=2) + "\n", "trace.csv": buf.getvalue()})
-    print(json.dumps(summary) if args.json else
-          f"wrote {args.out}: Omega_hat(T) = {summary['omega_estimate_final']:.6g}, mean |{head}| over the last "
-          f"third = {head_last}")
+    print(
+        json.dumps(summary)
+        if args.json
+        else f"wrote {args.out}: Omega_hat(T) = {summary['omega_estimate_final']:.6g}, mean |{head}| over the last "
+        f"third = {head_last}"
+    )
     if div:
         raise NumericalError(f"the closed loop diverged at t = {res.t_end[0]:.2f} s: {res.reason[0]}")
     return 0

@@ -1,4 +1,5 @@
 """Solution subcommands (baseline, eval, compare, export); registered by regsym.cli. Parse, call, print."""
+
 from __future__ import annotations
 
 import json
@@ -31,33 +32,48 @@ def cmd_baseline(args) -> int:
     if args.method == "taylor":
         from .baseline.taylor import solve_taylor
 
-        sol = solve_taylor(gen, order=positive_int(args.order or "7"), mu=sets, radius=args.radius,
-                           formulation=args.formulation, anchor=args.anchor)
-        summary = {"order": sol.config["order"], "residual_on_circles": sol.metrics["residual_on_circles"][
-            str(sol.config["order"])]}
+        sol = solve_taylor(
+            gen,
+            order=positive_int(args.order or "7"),
+            mu=sets,
+            radius=args.radius,
+            formulation=args.formulation,
+            anchor=args.anchor,
+        )
+        summary = {
+            "order": sol.config["order"],
+            "residual_on_circles": sol.metrics["residual_on_circles"][str(sol.config["order"])],
+        }
     elif args.method == "orbit":
         from .baseline.orbit import solve_orbit
 
         if args.radius is None:
             raise InputError("--radius", "radius", "required for --method orbit")
-        sol = solve_orbit(gen, radius=args.radius, mu=sets, formulation=args.formulation, anchor=args.anchor,
-                          solver=args.solver)
+        sol = solve_orbit(
+            gen, radius=args.radius, mu=sets, formulation=args.formulation, anchor=args.anchor, solver=args.solver
+        )
         summary = {k: sol.metrics[k] for k in ("harmonics", "residual_nodes", "residual_offgrid", "feasible")}
         if not sol.metrics["feasible"]:
-            raise NumericalError(f"no feasible steady state on the orbit r = {args.radius}: "
-                                 f"{sol.metrics['infeasible_reason']}")
+            raise NumericalError(
+                f"no feasible steady state on the orbit r = {args.radius}: {sol.metrics['infeasible_reason']}"
+            )
     else:
         from .baseline.disc import solve_disc
 
         if args.radius is None:
             raise InputError("--radius", "radius", "required for --method disc")
-        sol = solve_disc(gen, radius=args.radius, mu=sets, formulation=args.formulation, anchor=args.anchor,
-                         solver=args.solver)
-        summary = {k: sol.metrics[k] for k in ("radial_nodes", "harmonics", "interpolation_error",
-                                               "feasible_fraction", "max_orbit_residual")}
+        sol = solve_disc(
+            gen, radius=args.radius, mu=sets, formulation=args.formulation, anchor=args.anchor, solver=args.solver
+        )
+        summary = {
+            k: sol.metrics[k]
+            for k in ("radial_nodes", "harmonics", "interpolation_error", "feasible_fraction", "max_orbit_residual")
+        }
         if not sol.metrics["converged"]:
-            raise NumericalError(f"disc collocation did not converge radially (interpolation error "
-                                 f"{sol.metrics['interpolation_error']:.3g})")
+            raise NumericalError(
+                f"disc collocation did not converge radially (interpolation error "
+                f"{sol.metrics['interpolation_error']:.3g})"
+            )
     if "ipopt" in sol.metrics:
         summary["ipopt"] = sol.metrics["ipopt"]
     folder = sol.save(Path(args.out))
@@ -76,14 +92,26 @@ def _bounded(args, gen, sets: dict) -> int:
     if args.radius is None:
         raise InputError("--radius", "radius", "required for --method orbit")
     sol = solve_bounded(gen, radius=args.radius, mu=sets)
-    if not sol.metrics["feasible"]:   # the clipped interpolant is within the bounds: this is a failure
+    if not sol.metrics["feasible"]:  # the clipped interpolant is within the bounds: this is a failure
         raise NumericalError(f"the bounded trajectory on r = {args.radius:g} breaks an input bound")
     folder = sol.save(Path(args.out))
     m = sol.metrics
-    print(json.dumps({"out": str(folder), "kind": sol.kind, "seconds": round(sol.stats["seconds"], 3),
-                      "achievable_error": m["achievable_error"], "resolution_change": m["resolution_change"],
-                      "harmonics": m["harmonics"], "dynamics_residual": m["dynamics_residual"],
-                      "feasible": m["feasible"], "input_ranges": m["input_ranges"], "ipopt": m["ipopt"]}))
+    print(
+        json.dumps(
+            {
+                "out": str(folder),
+                "kind": sol.kind,
+                "seconds": round(sol.stats["seconds"], 3),
+                "achievable_error": m["achievable_error"],
+                "resolution_change": m["resolution_change"],
+                "harmonics": m["harmonics"],
+                "dynamics_residual": m["dynamics_residual"],
+                "feasible": m["feasible"],
+                "input_ranges": m["input_ranges"],
+                "ipopt": m["ipopt"],
+            }
+        )
+    )
     return 0
 
 
@@ -161,14 +189,20 @@ def add_export_command(sub) -> None:
     ex.add_argument("dir")
     ex.add_argument("--format", required=True, help="c | torch | casadi (regsym.export.FORMATS)")
     ex.add_argument("--out", required=True)
-    ex.add_argument("--precision", default="float64", help="float64 | float32: the C network's arithmetic "
-                                                          "(float32: about twice as fast, about 1e-6 relative)")
+    ex.add_argument(
+        "--precision",
+        default="float64",
+        help="float64 | float32: the C network's arithmetic (float32: about twice as fast, about 1e-6 relative)",
+    )
     ex.set_defaults(func=cmd_export)
 
 
 def add_solver_commands(sub) -> None:
-    c = sub.add_parser("compare", help="errors of every state and input against a reference Solution, "
-                                       "or (no --reference) against orbit collocation on held-out orbits")
+    c = sub.add_parser(
+        "compare",
+        help="errors of every state and input against a reference Solution, "
+        "or (no --reference) against orbit collocation on held-out orbits",
+    )
     c.add_argument("dir")
     c.add_argument("--reference", default=None)
     c.add_argument("--json", action="store_true")
@@ -182,18 +216,28 @@ def add_solver_commands(sub) -> None:
     b.add_argument("--order", default=None, help="Taylor order (default 7)")
     b.add_argument("--formulation", default=None)
     b.add_argument("--anchor", default="refuse", help=ANCHOR_HELP)
-    b.add_argument("--solver", default="newton",
-                   help="orbit/disc: newton (default) or ipopt (the same collocation as an NLP; docs/baselines.md)")
-    b.add_argument("--bounded", action="store_true",
-                   help="orbit with --solver ipopt: the best periodic trajectory within the input bounds where "
-                        "exact regulation is infeasible (regsym.baseline.bounded)")
+    b.add_argument(
+        "--solver",
+        default="newton",
+        help="orbit/disc: newton (default) or ipopt (the same collocation as an NLP; docs/baselines.md)",
+    )
+    b.add_argument(
+        "--bounded",
+        action="store_true",
+        help="orbit with --solver ipopt: the best periodic trajectory within the input bounds where "
+        "exact regulation is infeasible (regsym.baseline.bounded)",
+    )
     b.add_argument("--out", required=True, help="Solution folder to write")
     b.set_defaults(func=cmd_baseline)
 
     e = sub.add_parser("eval", help="evaluate any Solution at points from a CSV")
     e.add_argument("dir")
     e.add_argument("--points", required=True)
-    e.add_argument("--tol", type=float, default=None,
-                   help="a PINN's points whose estimated error exceeds this are not valid (default: its training's, 1e-4)")
+    e.add_argument(
+        "--tol",
+        type=float,
+        default=None,
+        help="a PINN's points whose estimated error exceeds this are not valid (default: its training's, 1e-4)",
+    )
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=cmd_eval)

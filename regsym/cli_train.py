@@ -1,5 +1,6 @@
 """The ``train`` subcommand; registered by regsym.cli. Parse, call regsym.pinn.train, report the
 phases as they end, say what Ctrl-C left saved."""
+
 from __future__ import annotations
 
 import json
@@ -26,11 +27,19 @@ def _phase_line(h: dict) -> str:
         if "nodes" not in h:
             return f"validation: {h.get('status')}"
         worst = h.get("worst")
-        return (f"validation: {h.get('status')}; {h.get('nodes_within_tol')} of {h.get('nodes_with_reference')} "
-                f"error-map nodes within {h.get('tol'):g}" + (f", worst {worst:.2g}" if worst is not None else "")
-                + f" ({h.get('seconds', 0):.0f} s)")
-    parts = [f"loss {h['loss_before']:.3g} -> {h['loss']:.3g}" if "loss_before" in h else
-             f"loss {h['loss']:.3g}" if "loss" in h else ""]
+        return (
+            f"validation: {h.get('status')}; {h.get('nodes_within_tol')} of {h.get('nodes_with_reference')} "
+            f"error-map nodes within {h.get('tol'):g}"
+            + (f", worst {worst:.2g}" if worst is not None else "")
+            + f" ({h.get('seconds', 0):.0f} s)"
+        )
+    parts = [
+        f"loss {h['loss_before']:.3g} -> {h['loss']:.3g}"
+        if "loss_before" in h
+        else f"loss {h['loss']:.3g}"
+        if "loss" in h
+        else ""
+    ]
     if "iterations" in h:
         parts.append(f"{h['iterations']} iterations" + (f" ({h['stop']})" if h.get("stop") else ""))
     if "seconds" in h:
@@ -64,8 +73,15 @@ def cmd_train(args) -> int:
     from .pinn.health import mark_diverged
     from .pinn.train import train
 
-    cfg = load_config(args.config, **{"optim.epochs": args.epochs, "optim.seed": args.seed,
-                                      "validation.tol": args.tol, "validation.anchor": args.anchor})
+    cfg = load_config(
+        args.config,
+        **{
+            "optim.epochs": args.epochs,
+            "optim.seed": args.seed,
+            "validation.tol": args.tol,
+            "validation.anchor": args.anchor,
+        },
+    )
     gen = load_generated(args.model)
     check_against_model(cfg, gen, args.config or "defaults")
     out = Path(args.out)
@@ -74,7 +90,7 @@ def cmd_train(args) -> int:
         from tqdm import tqdm
     except ImportError:  # tqdm is optional: plain lines instead
         tqdm = None
-    bars: list = []      # the epoch bar, opened at the first Adam epoch (the features method has none)
+    bars: list = []  # the epoch bar, opened at the first Adam epoch (the features method has none)
 
     def close_bar():
         while bars:
@@ -83,8 +99,7 @@ def cmd_train(args) -> int:
     def progress(h):
         if tqdm is not None and h.get("phase") == "adam":
             if not bars:
-                bars.append(tqdm(total=cfg["optim"]["epochs"], initial=h["epoch"] - 1, desc="train",
-                                 file=sys.stderr))
+                bars.append(tqdm(total=cfg["optim"]["epochs"], initial=h["epoch"] - 1, desc="train", file=sys.stderr))
             bars[0].set_postfix(loss=f"{h['loss']:.3e}", lr=f"{h.get('lr', 0):.1e}")
             bars[0].update(1)
             return
@@ -95,35 +110,43 @@ def cmd_train(args) -> int:
             print(line, file=sys.stderr, flush=True)
 
     try:
-        sol = train(gen, cfg, out=out, resume=Path(args.resume) if args.resume else None,
-                    progress=progress)
+        sol = train(gen, cfg, out=out, resume=Path(args.resume) if args.resume else None, progress=progress)
     except KeyboardInterrupt:
         close_bar()
         after, epochs = _saved_epochs(out)
-        if after is None or after == before:   # no epoch ended in this run: nothing was written
+        if after is None or after == before:  # no epoch ended in this run: nothing was written
             state = "it is as it was" if before is not None else "nothing was written there"
-            print(f"\ninterrupted before the first epoch ended: nothing was saved in {args.out} ({state})",
-                  file=sys.stderr)
+            print(
+                f"\ninterrupted before the first epoch ended: nothing was saved in {args.out} ({state})",
+                file=sys.stderr,
+            )
         else:
-            print(f"\ninterrupted: the last completed epoch ({epochs}) is saved in {args.out} "
-                  f"(continue with --resume {args.out})", file=sys.stderr)
+            print(
+                f"\ninterrupted: the last completed epoch ({epochs}) is saved in {args.out} "
+                f"(continue with --resume {args.out})",
+                file=sys.stderr,
+            )
         return 130
     finally:
         close_bar()
-    why = mark_diverged(sol, out)   # marked in the folder: loading it is refused, so it is never used by mistake
+    why = mark_diverged(sol, out)  # marked in the folder: loading it is refused, so it is never used by mistake
     if why is not None:
-        raise NumericalError(f"the training diverged: {why}; lower optim.lr_init (it is {cfg['optim']['lr_init']:g}). "
-                             f"{args.out} holds the diverged network, marked as such: eval and --resume refuse it")
+        raise NumericalError(
+            f"the training diverged: {why}; lower optim.lr_init (it is {cfg['optim']['lr_init']:g}). "
+            f"{args.out} holds the diverged network, marked as such: eval and --resume refuse it"
+        )
     summary = {k: v for k, v in sol.metrics.items() if k != "error_map"}
     summary["phases"] = _phases(sol.stats.get("history", []))
     print(json.dumps({"out": args.out, "seconds": round(sol.stats["seconds"], 2), **summary}))
     v = sol.metrics.get("validation", {})
     if v.get("status") == "above tolerance":
         worst = ", ".join(f"{n} {e:.2e}" for n, e in v["worst_by_name"].items() if e is not None)
-        raise NumericalError(f"the trained network is above the tolerance {v['tol']:g} at "
-                             f"{v['nodes_with_reference'] - v['nodes_within_tol']} of {v['nodes_with_reference']} "
-                             f"error-map nodes (worst by name: {worst}); the Solution in {args.out} marks "
-                             "those regions invalid")
+        raise NumericalError(
+            f"the trained network is above the tolerance {v['tol']:g} at "
+            f"{v['nodes_with_reference'] - v['nodes_within_tol']} of {v['nodes_with_reference']} "
+            f"error-map nodes (worst by name: {worst}); the Solution in {args.out} marks "
+            "those regions invalid"
+        )
     return 0
 
 
@@ -134,9 +157,13 @@ def add_train_command(sub) -> None:
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--seed", type=int, default=None)
     t.add_argument("--resume", default=None, help="continue the training saved in this folder")
-    t.add_argument("--tol", type=float, default=None,
-                   help="error tolerance of the validation (default 1e-4): exit 3 if the network is above it "
-                        "over too much of its domain")
+    t.add_argument(
+        "--tol",
+        type=float,
+        default=None,
+        help="error tolerance of the validation (default 1e-4): exit 3 if the network is above it "
+        "over too much of its domain",
+    )
     t.add_argument("--anchor", default=None, help=ANCHOR_HELP + " (the config's validation.anchor)")
     t.add_argument("--out", required=True)
     t.set_defaults(func=cmd_train)

@@ -4,6 +4,7 @@ Errors are on every state and input by name (what a controller applies), scaled 
 :mod:`regsym.accuracy`: absolute, relative where the reference's magnitude exceeds 1.
 Without a reference Solution, :func:`compare_held_out` measures against orbit collocation on
 orbits spread over the Solution's domain, between the training circles and mu values."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -56,16 +57,27 @@ def compare(sol: Solution, ref: Solution) -> dict:
     names = steady_state_names(sol)
     errs = scaled_errors(steady_state(sol, w, mu), steady_state(ref, w, mu), names)
     err = np.column_stack([errs[n] for n in names])
-    out = {"model": sol.gen.name, "solution": sol.kind, "reference": ref.kind, "points": int(len(w)),
-           "metric": "|v - ref| / max(1, |ref|)",
-           "error": {n: {"max": float(err[:, k].max()), "median": float(np.median(err[:, k]))}
-                     for k, n in enumerate(names)}}
+    out = {
+        "model": sol.gen.name,
+        "solution": sol.kind,
+        "reference": ref.kind,
+        "points": int(len(w)),
+        "metric": "|v - ref| / max(1, |ref|)",
+        "error": {
+            n: {"max": float(err[:, k].max()), "median": float(np.median(err[:, k]))} for k, n in enumerate(names)
+        },
+    }
     r = np.round(np.hypot(w[:, 0], w[:, 1]), 9)
     groups = []
     for key in sorted({(float(ri), tuple(np.round(mi, 12))) for ri, mi in zip(r, mu)}):
         sel = (r == key[0]) & np.all(np.round(mu, 12) == np.array(key[1]), axis=1)
-        groups.append({"radius": key[0], "mu": [float(v) for v in key[1]],
-                       "max_error": {n: float(err[sel, k].max()) for k, n in enumerate(names)}})
+        groups.append(
+            {
+                "radius": key[0],
+                "mu": [float(v) for v in key[1]],
+                "max_error": {n: float(err[sel, k].max()) for k, n in enumerate(names)},
+            }
+        )
     out["by_orbit"] = groups
     for label, s in (("solution", sol), ("reference", ref)):
         rr = np.abs(residual(s, w, mu))
@@ -78,8 +90,12 @@ def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=N
     held-out orbits (:func:`regsym.accuracy.held_out_orbits`)."""
     a = sol.arrays
     if not {"radius", "mu_lo", "mu_hi"} <= set(a):
-        raise OptionError("reference", sol.kind, "a Solution valid at one orbit or mu is compared with a reference "
-                                                 "Solution (compare), not on held-out orbits")
+        raise OptionError(
+            "reference",
+            sol.kind,
+            "a Solution valid at one orbit or mu is compared with a reference "
+            "Solution (compare), not on held-out orbits",
+        )
     names = steady_state_names(sol)
     entries = []
     for r, m in held_out_orbits(float(a["radius"]), a["mu_lo"], a["mu_hi"], n_radius, n_mu):
@@ -91,38 +107,64 @@ def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=N
         entries.append(e)
         if progress is not None:
             progress(e)
-    return {"model": sol.gen.name, "solution": sol.kind, "reference": "orbit collocation (held-out orbits)",
-            "metric": "|v - ref| / max(1, |ref|)", "orbits": entries, "summary": summarize(entries, names)}
+    return {
+        "model": sol.gen.name,
+        "solution": sol.kind,
+        "reference": "orbit collocation (held-out orbits)",
+        "metric": "|v - ref| / max(1, |ref|)",
+        "orbits": entries,
+        "summary": summarize(entries, names),
+    }
 
 
 def markdown_held_out(result: dict) -> str:
     names = [n for n, v in result["summary"]["worst"].items()]
-    lines = [f"# {result['solution']} vs {result['reference']} ({result['model']})", "",
-             f"Error: {result['metric']}, max over 96 phases of each orbit.", "",
-             "| r | mu | worst | where | " + " | ".join(names) + " |", "|---|---|---|---|" + "---|" * len(names)]
+    lines = [
+        f"# {result['solution']} vs {result['reference']} ({result['model']})",
+        "",
+        f"Error: {result['metric']}, max over 96 phases of each orbit.",
+        "",
+        "| r | mu | worst | where | " + " | ".join(names) + " |",
+        "|---|---|---|---|" + "---|" * len(names),
+    ]
     for e in result["orbits"]:
         if e["error"] is None:
             lines.append(f"| {e['radius']:g} | {e['mu']} | - | {e['reason'][:60]} |" + " |" * len(names))
             continue
-        lines.append(f"| {e['radius']:g} | {e['mu']} | {e['worst']:.1e} | {e['where']['name']} | "
-                     + " | ".join(f"{e['error'][n]:.1e}" for n in names) + " |")
+        lines.append(
+            f"| {e['radius']:g} | {e['mu']} | {e['worst']:.1e} | {e['where']['name']} | "
+            + " | ".join(f"{e['error'][n]:.1e}" for n in names)
+            + " |"
+        )
     s = result["summary"]
-    lines += ["", f"Worst by name over {s['with_reference']} of {s['orbits']} orbits with a reference: "
-              + ", ".join(f"{n} {v:.1e}" for n, v in s["worst"].items() if v is not None)]
+    lines += [
+        "",
+        f"Worst by name over {s['with_reference']} of {s['orbits']} orbits with a reference: "
+        + ", ".join(f"{n} {v:.1e}" for n, v in s["worst"].items() if v is not None),
+    ]
     return "\n".join(lines) + "\n"
 
 
 def markdown(result: dict) -> str:
-    lines = [f"# {result['solution']} vs {result['reference']} ({result['model']}, {result['points']} points)", "",
-             "| output | max abs error | median abs error |", "|---|---|---|"]
+    lines = [
+        f"# {result['solution']} vs {result['reference']} ({result['model']}, {result['points']} points)",
+        "",
+        "| output | max abs error | median abs error |",
+        "|---|---|---|",
+    ]
     for n, e in result["error"].items():
         lines.append(f"| {n} | {e['max']:.3e} | {e['median']:.3e} |")
     lines += ["", "| residual | max | median |", "|---|---|---|"]
     for label in ("solution", "reference"):
         rr = result[f"residual_{label}"]
         lines.append(f"| {label} ({result[label]}) | {rr['max']:.3e} | {rr['median']:.3e} |")
-    lines += ["", "| radius | mu | " + " | ".join(f"max err {n}" for n in result["error"]) + " |",
-              "|---|---|" + "---|" * len(result["error"])]
+    lines += [
+        "",
+        "| radius | mu | " + " | ".join(f"max err {n}" for n in result["error"]) + " |",
+        "|---|---|" + "---|" * len(result["error"]),
+    ]
     for g in result["by_orbit"]:
-        lines.append(f"| {g['radius']:g} | {g['mu']} | " + " | ".join(f"{v:.2e}" for v in g["max_error"].values()) + " |")
+        lines.append(
+            f"| {g['radius']:g} | {g['mu']} | " + " | ".join(f"{v:.2e}" for v in g["max_error"].values()) + " |"
+        )
     return "\n".join(lines) + "\n"

@@ -3,6 +3,7 @@
 derive -> trim -> orbit, Taylor and disc baselines -> a short PINN training
 (configs/quick.toml) -> compare -> the closed-loop grid -> report.
 """
+
 from __future__ import annotations
 
 import json
@@ -20,12 +21,42 @@ def main() -> int:
     steps = [
         ["derive", "helicopter"],
         ["trim", "helicopter", "--json"],
-        ["baseline", "helicopter", "--method", "orbit", "--radius", "2.25", "--set", "Omega=0.75",
-         "--out", str(OUT / "orbit")],
-        ["baseline", "helicopter", "--method", "taylor", "--order", "9", "--set", "Omega=0.75",
-         "--out", str(OUT / "taylor")],
-        ["baseline", "helicopter", "--method", "disc", "--radius", "6", "--set", "Omega=0.75",
-         "--out", str(OUT / "disc")],
+        [
+            "baseline",
+            "helicopter",
+            "--method",
+            "orbit",
+            "--radius",
+            "2.25",
+            "--set",
+            "Omega=0.75",
+            "--out",
+            str(OUT / "orbit"),
+        ],
+        [
+            "baseline",
+            "helicopter",
+            "--method",
+            "taylor",
+            "--order",
+            "9",
+            "--set",
+            "Omega=0.75",
+            "--out",
+            str(OUT / "taylor"),
+        ],
+        [
+            "baseline",
+            "helicopter",
+            "--method",
+            "disc",
+            "--radius",
+            "6",
+            "--set",
+            "Omega=0.75",
+            "--out",
+            str(OUT / "disc"),
+        ],
         ["train", "helicopter", "--config", "configs/quick.toml", "--out", str(OUT / "pinn")],
         ["compare", str(OUT / "pinn"), "--reference", str(OUT / "orbit")],
         # the whole domain, the cells where the short training's error map is above its tol too
@@ -50,9 +81,15 @@ def main() -> int:
         sol = load_solution(OUT / kind)
         headline[f"max_abs_{kind}_minus_orbit_on_r2.25"] = float(np.abs(sol.jet(w, mu)[0] - ref).max())
     grid = json.loads((OUT / "grid" / "summary.json").read_text())
-    headline.update({"grid_median_mean_abs_ez_m": grid["median"], "grid_mean_m": grid["mean"],
-                     "grid_share_diverged": grid["share_diverged"], "grid_share_infeasible": grid["share_infeasible"],
-                     "paper_median_m": 1e-2})
+    headline.update(
+        {
+            "grid_median_mean_abs_ez_m": grid["median"],
+            "grid_mean_m": grid["mean"],
+            "grid_share_diverged": grid["share_diverged"],
+            "grid_share_infeasible": grid["share_infeasible"],
+            "paper_median_m": 1e-2,
+        }
+    )
     (OUT / "headline.json").write_text(json.dumps(headline, indent=2) + "\n")
     print(f"\nreport: {OUT / 'grid' / 'report' / 'report.md'}")
     print(f"results in {OUT}/ ; headline figures ({OUT / 'headline.json'}):")

@@ -14,6 +14,7 @@ stands for -- and in ``w``, ``mu`` and the plant parameters.
   ``s``; what remains are the residual rows, and the eliminated quantities give
   the reconstruction of the full steady state from the jet of sigma.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -32,15 +33,15 @@ class Formulation:
     """One set of regulator equations in the jet of its unknowns."""
 
     name: str
-    sigma: tuple          # the state/input symbols the unknown functions stand for
-    sigma_names: tuple    # pi_<x> / c_<u>
-    d1: tuple             # Ls_<x> symbols
-    d2: tuple             # Ls2_<x> symbols
-    rows: tuple           # residual expressions (plant parameters symbolic)
+    sigma: tuple  # the state/input symbols the unknown functions stand for
+    sigma_names: tuple  # pi_<x> / c_<u>
+    d1: tuple  # Ls_<x> symbols
+    d2: tuple  # Ls2_<x> symbols
+    rows: tuple  # residual expressions (plant parameters symbolic)
     row_names: tuple
-    pi: tuple             # reconstruction of every state
-    c: tuple              # reconstruction of every input
-    jet_order: int        # highest Lie derivative of sigma the rows use
+    pi: tuple  # reconstruction of every state
+    c: tuple  # reconstruction of every input
+    jet_order: int  # highest Lie derivative of sigma the rows use
 
     @property
     def jet_symbols(self):
@@ -50,11 +51,11 @@ class Formulation:
 @dataclass(frozen=True)
 class RegulatorEquations:
     model: Model
-    full_rows: tuple       # the general rows, kept for cross-checks
+    full_rows: tuple  # the general rows, kept for cross-checks
     full_row_names: tuple
     general: Formulation
     reduced: Formulation | None
-    steps_log: tuple       # per elimination step: (description, {var: expr})
+    steps_log: tuple  # per elimination step: (description, {var: expr})
 
     @property
     def default(self) -> Formulation:
@@ -95,14 +96,23 @@ def derive(model: Model) -> RegulatorEquations:
     full = tuple([jet_symbol(x, 1) - fx for x, fx in zip(model.states, model.f)] + list(model.h))
     sigma = tuple(model.states) + tuple(model.inputs)
     general = Formulation(
-        name="general", sigma=sigma, sigma_names=tuple(sigma_name(x, model) for x in sigma),
-        d1=tuple(jet_symbol(x, 1) for x in sigma), d2=tuple(jet_symbol(x, 2) for x in sigma),
-        rows=full, row_names=tuple(names), pi=tuple(model.states), c=tuple(model.inputs), jet_order=1)
+        name="general",
+        sigma=sigma,
+        sigma_names=tuple(sigma_name(x, model) for x in sigma),
+        d1=tuple(jet_symbol(x, 1) for x in sigma),
+        d2=tuple(jet_symbol(x, 2) for x in sigma),
+        rows=full,
+        row_names=tuple(names),
+        pi=tuple(model.states),
+        c=tuple(model.inputs),
+        jet_order=1,
+    )
     reduced, log = (None, ())
     if model.reduction is not None:
         reduced, log = _reduce(model, full, names)
-    return RegulatorEquations(model=model, full_rows=full, full_row_names=tuple(names),
-                              general=general, reduced=reduced, steps_log=log)
+    return RegulatorEquations(
+        model=model, full_rows=full, full_row_names=tuple(names), general=general, reduced=reduced, steps_log=log
+    )
 
 
 def _reference_point(model: Model, sigma) -> dict:
@@ -140,7 +150,7 @@ def _reduce(model: Model, full, names):
     allowed = set(model.exo_states) | set(model.exo_params) | set(model.params)
     allowed |= {jet_symbol(x, k) for x in sigma for k in range(3)}
     unknown_vars = (set(model.states) | set(model.inputs)) - set(sigma)
-    known: dict = {}        # eliminated state/input -> expression in the jet of sigma
+    known: dict = {}  # eliminated state/input -> expression in the jet of sigma
     jet_solutions: dict = {}  # Ls2_x -> F
     normal_rows: list = []
     used: set = set()
@@ -191,13 +201,13 @@ def _reduce(model: Model, full, names):
         for r, e in zip(step.rows, exprs):
             bad = [z for z in undetermined(e) if z not in {str(t) for t in tset}]
             if bad:
-                raise ModelError(path, where, f"row {r} still depends on {', '.join(bad)}, "
-                                              "which no earlier step determines")
+                raise ModelError(
+                    path, where, f"row {r} still depends on {', '.join(bad)}, which no earlier step determines"
+                )
         present = set().union(*(e.free_symbols for e in exprs))
         for t in targets:
             if t not in present:
-                raise ModelError(path, where, f"does not solve for {t}: rows {', '.join(step.rows)} "
-                                              f"do not contain it")
+                raise ModelError(path, where, f"does not solve for {t}: rows {', '.join(step.rows)} do not contain it")
         sols = _solve(exprs, targets, path, where)
         sol = _pick(sols, targets, step.near, model, sigma, path, where)
         sol = {t: _tidy(e) for t, e in sol.items()}
@@ -217,8 +227,7 @@ def _reduce(model: Model, full, names):
     for r, e in leftover:
         bad = undetermined(e)
         if bad:
-            raise ModelError(path, "reduction", f"row {r} still depends on {', '.join(bad)}, "
-                                                "which no step determines")
+            raise ModelError(path, "reduction", f"row {r} still depends on {', '.join(bad)}, which no step determines")
     for x in sorted(unknown_vars, key=str):
         if x not in known:
             raise ModelError(path, "reduction", f"{x} is neither an unknown nor determined by a step")
@@ -228,9 +237,17 @@ def _reduce(model: Model, full, names):
     pi = tuple(x if x in sigma else known[x] for x in model.states)
     c = tuple(u if u in sigma else known[u] for u in model.inputs)
     formulation = Formulation(
-        name="reduced", sigma=sigma, sigma_names=tuple(sigma_name(x, model) for x in sigma),
-        d1=tuple(jet_symbol(x, 1) for x in sigma), d2=tuple(jet_symbol(x, 2) for x in sigma),
-        rows=rows, row_names=tuple(f"F{k + 1}" for k in range(len(rows))), pi=pi, c=c, jet_order=order)
+        name="reduced",
+        sigma=sigma,
+        sigma_names=tuple(sigma_name(x, model) for x in sigma),
+        d1=tuple(jet_symbol(x, 1) for x in sigma),
+        d2=tuple(jet_symbol(x, 2) for x in sigma),
+        rows=rows,
+        row_names=tuple(f"F{k + 1}" for k in range(len(rows))),
+        pi=pi,
+        c=c,
+        jet_order=order,
+    )
     return formulation, tuple(log)
 
 
@@ -249,8 +266,11 @@ def _verify(rows, exprs, targets, sol, model, sigma, rng, path, where, needed=3)
         scale = 1 + max(abs(v) for v in vals.values())
         for r, e in zip(rows, errs):
             if abs(e) > 1e-12 * scale:
-                raise ModelError(path, where, f"the solution for {targets} does not satisfy row {r} "
-                                              f"(residual {abs(e):.3g} at a random point)")
+                raise ModelError(
+                    path,
+                    where,
+                    f"the solution for {targets} does not satisfy row {r} (residual {abs(e):.3g} at a random point)",
+                )
         checked += 1
         if checked == needed:
             return
@@ -277,8 +297,7 @@ def _solve(exprs, targets, path, where):
         raise ModelError(path, where, f"sympy cannot solve for {targets}: {exc}") from None
     sols = [s for s in sols if all(t in s for t in targets)]
     if not sols:
-        raise ModelError(path, where, f"does not solve for {', '.join(map(str, targets))}: "
-                                      "sympy finds no solution")
+        raise ModelError(path, where, f"does not solve for {', '.join(map(str, targets))}: sympy finds no solution")
     return sols
 
 
@@ -338,12 +357,12 @@ def _solve_by_monomials(exprs, targets):
     if chosen is None:
         return None
     free = [k for k in range(len(monos)) if k not in chosen]
-    mono_expr = [sp.Mul(*[g ** k for g, k in zip(gens, mo)]) for mo in monos]
+    mono_expr = [sp.Mul(*[g**k for g, k in zip(gens, mo)]) for mo in monos]
     A = A_full[:, list(chosen)]
     rhs = b - A_full[:, free] * sp.Matrix([mono_expr[k] for k in free]) if free else b
     values = [_drop_numeric_zeros(sp.expand(v), gens, probe) for v in A.LUsolve(rhs)]
     system = [mono_expr[k] - v for k, v in zip(chosen, values)]
-    system += [S ** 2 + C ** 2 - 1 for S, C in trig.values()]
+    system += [S**2 + C**2 - 1 for S, C in trig.values()]
     small = sp.solve(system, gens, dict=True, simplify=False, check=False)
     out = []
     for sol in small:
@@ -401,5 +420,5 @@ def _drop_numeric_zeros(expr, gens, probe):
         coeff = sp.together(coeff)
         if all(abs(complex(coeff.xreplace(pt).evalf())) < 1e-12 for pt in probe):
             continue
-        out += coeff * sp.Mul(*[g ** k for g, k in zip(gens, mo)])
+        out += coeff * sp.Mul(*[g**k for g, k in zip(gens, mo)])
     return out

@@ -6,6 +6,7 @@ feedforward is built or for points outside its Fourier band (:func:`regsym.feedf
 moves those values). The plant through the generated C (``sim.c_plant``) is the CPU's; on another device the
 plant is the generated torch code.
 """
+
 from __future__ import annotations
 
 DEVICES = ("cpu", "cuda", "auto")
@@ -25,6 +26,10 @@ def resolve_device(name: str):
     if torch.cuda.is_available():
         return torch.device("cuda")
     if name == "cuda":
-        raise OptionError("device", "cuda", f"no CUDA device here (torch {torch.__version__}, CUDA build: "
-                                            f"{torch.version.cuda or 'none'}); use cpu or auto")
+        raise OptionError(
+            "device",
+            "cuda",
+            f"no CUDA device here (torch {torch.__version__}, CUDA build: "
+            f"{torch.version.cuda or 'none'}); use cpu or auto",
+        )
     return torch.device("cpu")

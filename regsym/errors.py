@@ -6,6 +6,7 @@
 library function is an :class:`OptionError` naming the option, and an error that an option would
 let through says so in ``remedy`` ({option: value}); a front end names its own flags for them.
 """
+
 from __future__ import annotations
 
 

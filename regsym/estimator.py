@@ -28,6 +28,7 @@ have for the sinusoid that the guess describes (``z_k(0) = Re((j Omega0)^(k-1) F
 the phasor ``A = w1_hat(0) - j w2_hat(0)``), so a correct guess starts without a transient.
 docs/estimator.md gives the gains, the conditions and the measured convergence.
 """
+
 from __future__ import annotations
 
 import math
@@ -36,17 +37,17 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-N_STATE = 6          # z1, z2, z3, theta_hat, w1_hat, w2_hat
+N_STATE = 6  # z1, z2, z3, theta_hat, w1_hat, w2_hat
 
 
 @dataclass(frozen=True)
 class EstimatorGains:
-    filter_bandwidth: float = 1.0      # lam (rad/s)
-    gain: float = 1.0                  # gamma (1/s): mean rate of theta_hat's convergence is gamma / 2
-    observer_bandwidth: float = 1.0    # lam_obs (rad/s)
-    omega_min: float = 0.05            # projection interval of Omega_hat (rad/s)
+    filter_bandwidth: float = 1.0  # lam (rad/s)
+    gain: float = 1.0  # gamma (1/s): mean rate of theta_hat's convergence is gamma / 2
+    observer_bandwidth: float = 1.0  # lam_obs (rad/s)
+    omega_min: float = 0.05  # projection interval of Omega_hat (rad/s)
     omega_max: float = 10.0
-    rho: float = 1e-8                  # normalisation floor (m^2): below it the estimate barely moves
+    rho: float = 1e-8  # normalisation floor (m^2): below it the estimate barely moves
 
     def check(self, where: str = "estimator") -> None:
         from .errors import InputError
@@ -73,15 +74,15 @@ class FrequencyEstimator:
         om = torch.as_tensor(omega0, dtype=torch.float64).reshape(-1).clamp(g.omega_min, g.omega_max)
         lam = g.filter_bandwidth
         jw = 1j * om.to(torch.complex128)
-        F = lam ** 3 / (jw + lam) ** 3
+        F = lam**3 / (jw + lam) ** 3
         A = w[:, 0].to(torch.complex128) - 1j * w[:, 1].to(torch.complex128)
-        z = [torch.real(jw ** k * F * A) for k in range(3)]
-        return torch.stack([*z, om ** 2, w[:, 0], w[:, 1]], dim=1)
+        z = [torch.real(jw**k * F * A) for k in range(3)]
+        return torch.stack([*z, om**2, w[:, 0], w[:, 1]], dim=1)
 
     def omega(self, eta: torch.Tensor) -> torch.Tensor:
         """Omega_hat [B]."""
         g = self.g
-        return eta[:, 3].clamp(g.omega_min ** 2, g.omega_max ** 2).sqrt()
+        return eta[:, 3].clamp(g.omega_min**2, g.omega_max**2).sqrt()
 
     @staticmethod
     def w_hat(eta: torch.Tensor) -> torch.Tensor:
@@ -91,21 +92,20 @@ class FrequencyEstimator:
     def rhs(self, eta: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """eta' [B, 6] given the measurement y [B]."""
         g = self.g
-        lam, lo, hi = g.filter_bandwidth, g.omega_min ** 2, g.omega_max ** 2
+        lam, lo, hi = g.filter_bandwidth, g.omega_min**2, g.omega_max**2
         z1, z2, z3, th, w1h, w2h = eta.unbind(1)
         om = self.omega(eta)
-        dz3 = lam ** 3 * (y - z1) - 3 * lam ** 2 * z2 - 3 * lam * z3
-        m2 = g.rho + z1 ** 2 + (z2 / om) ** 2
+        dz3 = lam**3 * (y - z1) - 3 * lam**2 * z2 - 3 * lam * z3
+        m2 = g.rho + z1**2 + (z2 / om) ** 2
         dth = -g.gain * z1 * (z3 + th * z1) / m2
         dth = torch.where(((th <= lo) & (dth < 0)) | ((th >= hi) & (dth > 0)), torch.zeros_like(dth), dth)
         l1 = 2 * g.observer_bandwidth
-        l2 = g.observer_bandwidth ** 2 / om - om
+        l2 = g.observer_bandwidth**2 / om - om
         innov = y - w1h
         return torch.stack([z2, z3, dz3, dth, om * w2h + l1 * innov, -om * w1h + l2 * innov], dim=1)
 
 
-def run_on_signal(est: FrequencyEstimator, y_of_t, w_hat0, omega0, *, T: float, dt: float,
-                  noise=None) -> dict:
+def run_on_signal(est: FrequencyEstimator, y_of_t, w_hat0, omega0, *, T: float, dt: float, noise=None) -> dict:
     """The estimator alone, by RK4 on a measured signal ``y_of_t(t) -> [B]`` (a function of time);
     ``noise`` [steps, B] is added to y, held over each step. Returns times [S+1] and Omega_hat,
     w_hat [S+1, B(, 2)]."""

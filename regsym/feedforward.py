@@ -8,14 +8,15 @@ function (a Solution's jet through the generated reconstruction, an exported C c
 through :func:`as_feedforward`. A Solution itself is evaluated where it is (numpy and CPU torch):
 :func:`on_device` moves its values to the closed loop's device (``--device`` of simulate and grid).
 """
+
 from __future__ import annotations
 
 
 class Feedforward:
     """Base class: subclasses implement ``__call__`` and may override what is declared here."""
 
-    row_aligned = False     # row b is orbit b: simulate() must call it on the whole batch
-    along = None            # or a method along(W [B, P, nw], mu [B, nmu]) -> (pi [B, P, nx], c [B, P, nu])
+    row_aligned = False  # row b is orbit b: simulate() must call it on the whole batch
+    along = None  # or a method along(W [B, P, nw], mu [B, nmu]) -> (pi [B, P, nx], c [B, P, nu])
 
     def __call__(self, w, mu):
         raise NotImplementedError

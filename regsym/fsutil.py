@@ -13,6 +13,7 @@ A folder written before the marker existed is recognised as regsym's when every
 file in it is one that the new write also writes (the same kind of output); for a
 grid, its report/ of report.md and PNGs counts as regsym's too.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -29,8 +30,14 @@ from .errors import InputError
 MARKER = ".regsym-output"
 
 # the file that identifies each kind of output (and the kind inferred from the files written)
-SIGNATURES = {"solution": "solution.json", "generated": "manifest.json", "export": "export.json",
-              "grid": "cells.json", "simulate": "trace.csv", "report": "report.md"}
+SIGNATURES = {
+    "solution": "solution.json",
+    "generated": "manifest.json",
+    "export": "export.json",
+    "grid": "cells.json",
+    "simulate": "trace.csv",
+    "report": "report.md",
+}
 
 _FORCE = contextvars.ContextVar("regsym_force", default=False)
 
@@ -145,8 +152,7 @@ def _legacy_report(existing: set[str]) -> set[str]:
     return files if ok else set()
 
 
-def check_output_folder(target: Path, kind: str, *, force: bool | None = None,
-                        item: str = "output folder") -> None:
+def check_output_folder(target: Path, kind: str, *, force: bool | None = None, item: str = "output folder") -> None:
     """Refuse early (before a long computation) an output folder that cannot be written or replaced.
     ``item`` names it in the message (e.g. 'report folder'; the CLI gives its flag)."""
     target = Path(os.path.abspath(target))
@@ -159,9 +165,13 @@ def check_output_folder(target: Path, kind: str, *, force: bool | None = None,
 
 
 def _refusal(target: Path, item: str, problem: str) -> InputError:
-    return InputError(target, item, f"{problem}; regsym does not replace it (name another folder, or force it "
-                                    "to move it aside to <name>.old-<n>; nothing is deleted)",
-                      remedy={"force": True})
+    return InputError(
+        target,
+        item,
+        f"{problem}; regsym does not replace it (name another folder, or force it "
+        "to move it aside to <name>.old-<n>; nothing is deleted)",
+        remedy={"force": True},
+    )
 
 
 def _check_not_cwd(target: Path, item: str) -> None:
@@ -200,9 +210,15 @@ def _aside_name(target: Path) -> Path:
     return target.parent / f"{target.name}.old-{n}"
 
 
-def write_tree_atomically(target: Path, files: dict[str, bytes], *, kind: str | None = None,
-                          marker: dict | None = None, force: bool | None = None,
-                          item: str = "output folder") -> Path | None:
+def write_tree_atomically(
+    target: Path,
+    files: dict[str, bytes],
+    *,
+    kind: str | None = None,
+    marker: dict | None = None,
+    force: bool | None = None,
+    item: str = "output folder",
+) -> Path | None:
     """Replace folder ``target`` by one holding exactly ``files`` ({relative path: bytes}) and the marker.
 
     The new tree is written beside the target and swapped in by renames, so an
@@ -249,10 +265,11 @@ def write_tree_atomically(target: Path, files: dict[str, bytes], *, kind: str | 
         shutil.rmtree(staging, ignore_errors=True)
         moved = old or aside
         if moved is not None and not os.path.lexists(target):
-            os.replace(moved, target)   # interrupted between the two renames: put the old one back
-        if isinstance(exc, OSError):   # disk full, permissions, a name the file system refuses
-            raise InputError(target, item, f"cannot be written: {exc.strerror or exc}; the previous "
-                                           "contents (if any) are unchanged") from None
+            os.replace(moved, target)  # interrupted between the two renames: put the old one back
+        if isinstance(exc, OSError):  # disk full, permissions, a name the file system refuses
+            raise InputError(
+                target, item, f"cannot be written: {exc.strerror or exc}; the previous contents (if any) are unchanged"
+            ) from None
         raise
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)

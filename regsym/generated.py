@@ -1,4 +1,5 @@
 """Loading ``generated/<model>/``: the torch module, CasADi Functions, manifest; stale checks."""
+
 from __future__ import annotations
 
 import hashlib
@@ -82,6 +83,9 @@ def load_generated(model: str | Path, root: Path | None = None, check_stale: boo
     if check_stale and model_path.is_file():
         current = hashlib.sha256(model_path.read_bytes()).hexdigest()
         if current != manifest.get("model_sha256"):
-            raise InputError(folder, "manifest.json", f"stale: {model_path.name} changed since generation; "
-                                                      f"run `regsym derive {name}`")
+            raise InputError(
+                folder,
+                "manifest.json",
+                f"stale: {model_path.name} changed since generation; run `regsym derive {name}`",
+            )
     return Generated(folder=folder, manifest=manifest)

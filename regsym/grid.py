@@ -12,6 +12,7 @@ Taylor series' truncation estimate), each cell records the largest estimate on t
 (``error_estimate``; empty where unknown) and whether the Solution is valid on all of it
 (``valid``); the summary counts the cells outside the validated region.
 """
+
 from __future__ import annotations
 
 import copy
@@ -36,12 +37,12 @@ GRID_DEFAULTS = {
     "Omega": {"start": 0.25, "stop": 1.5, "step": 0.125},
     "sim": {"T": 30.0, "dt": 0.01, "state_bound": 1e3},
     "lqr": {"q": LQR_Q, "r": LQR_R},
-    "stabilizer": {"kind": "lqr"},      # or "paper", "paper-relative" (regsym.paper_pd)
-    "estimator": ESTIMATOR_DEFAULTS,   # Omega unknown, estimated online (regsym.grid_estimated)
+    "stabilizer": {"kind": "lqr"},  # or "paper", "paper-relative" (regsym.paper_pd)
+    "estimator": ESTIMATOR_DEFAULTS,  # Omega unknown, estimated online (regsym.grid_estimated)
 }
 
 
-MAX_AXIS = 10_000     # the most values on one grid axis
+MAX_AXIS = 10_000  # the most values on one grid axis
 
 
 def load_grid_config(path: str | Path | None, *, axes: dict | None = None) -> dict:
@@ -57,12 +58,12 @@ def load_grid_config(path: str | Path | None, *, axes: dict | None = None) -> di
     raw = read_toml(path, "grid config")
     cfg = merge(base, raw, str(path))
     if isinstance(raw.get("estimator"), dict) and "enabled" not in raw["estimator"]:
-        cfg["estimator"]["enabled"] = True      # an [estimator] section turns the estimator on
+        cfg["estimator"]["enabled"] = True  # an [estimator] section turns the estimator on
     check_grid_config(cfg, str(path))
     return cfg
 
 
-W1_CELLS, OMEGA_CELLS = 24, 11     # default axis lengths (the helicopter's 264 cells)
+W1_CELLS, OMEGA_CELLS = 24, 11  # default axis lengths (the helicopter's 264 cells)
 
 
 def default_axes(gen: Generated, sol: Solution | None = None) -> dict:
@@ -72,8 +73,12 @@ def default_axes(gen: Generated, sol: Solution | None = None) -> dict:
     Solution gives its one circle). For the helicopter these are the paper's 264 cells."""
     meta = gen.meta
     if list(meta["exo_params"]) != ["Omega"]:
-        raise InputError(gen.folder, "exo_params", "the grid needs exactly one exosystem parameter, named Omega "
-                                                   f"(this model has {', '.join(meta['exo_params']) or 'none'})")
+        raise InputError(
+            gen.folder,
+            "exo_params",
+            "the grid needs exactly one exosystem parameter, named Omega "
+            f"(this model has {', '.join(meta['exo_params']) or 'none'})",
+        )
     lo, hi = (float(v) for v in meta["exo_param_ranges"]["Omega"])
     R = meta.get("exo_radius")
     orbit_r = None
@@ -135,8 +140,8 @@ def validity_problem(sol: Solution, radius: float, mu, n: int = 64) -> str | Non
     if ok.all():
         return None
     i = int(np.argmin(ok))
-    why = sol.invalid_reason(w[i:i + 1], m[i:i + 1])[0] or f"not valid there ({sol.describe_validity()})"
-    if bool(sol.in_domain(w[i:i + 1], m[i:i + 1])[0]):
+    why = sol.invalid_reason(w[i : i + 1], m[i : i + 1])[0] or f"not valid there ({sol.describe_validity()})"
+    if bool(sol.in_domain(w[i : i + 1], m[i : i + 1])[0]):
         return why
     a, names, detail = sol.arrays, sol.gen.meta["exo_params"], []
     if "radius" in a:
@@ -210,7 +215,7 @@ def real_fourier_coefficients(X: np.ndarray) -> np.ndarray:
     A[:, N + n] sin(n theta), n = 1..N (from :func:`regsym.baseline.orbit.fourier_coefficients`)."""
     N = (X.shape[1] - 1) // 2
     _, c = fourier_coefficients(X)
-    cn = c[:, 1:N + 1]                       # k = 1..N; c_{-k} is their conjugate
+    cn = c[:, 1 : N + 1]  # k = 1..N; c_{-k} is their conjugate
     return np.concatenate([c[:, :1].real, 2 * cn.real, -2 * cn.imag], axis=1)
 
 
@@ -219,7 +224,7 @@ def fourier_derivative(A: np.ndarray, order: int) -> np.ndarray:
     theta-derivative of the series A."""
     N = (A.shape[-1] - 1) // 2
     n = np.arange(1, N + 1)
-    a, b = A[..., 1:N + 1], A[..., N + 1:]
+    a, b = A[..., 1 : N + 1], A[..., N + 1 :]
     for _ in range(order):
         a, b = n * b, -n * a
     return np.concatenate([np.zeros_like(A[..., :1]), a, b], axis=-1)
@@ -230,8 +235,8 @@ def truncate_harmonics(A: np.ndarray, N: int) -> np.ndarray:
     n = (A.shape[-1] - 1) // 2
     m = min(n, N)
     out = np.zeros(A.shape[:-1] + (2 * N + 1,))
-    out[..., :m + 1] = A[..., :m + 1]
-    out[..., N + 1:N + 1 + m] = A[..., n + 1:n + 1 + m]
+    out[..., : m + 1] = A[..., : m + 1]
+    out[..., N + 1 : N + 1 + m] = A[..., n + 1 : n + 1 + m]
     return out
 
 
@@ -239,8 +244,11 @@ def fourier_basis(theta, N: int):
     """Phases [...] (numpy or torch) -> [..., 2N + 1]: 1, cos(n theta), sin(n theta), n = 1..N."""
     import torch
 
-    th = torch.as_tensor(theta, dtype=torch.float64,     # numpy phases: the CPU's (a feedforward being built)
-                         device=theta.device if isinstance(theta, torch.Tensor) else "cpu")
+    th = torch.as_tensor(
+        theta,
+        dtype=torch.float64,  # numpy phases: the CPU's (a feedforward being built)
+        device=theta.device if isinstance(theta, torch.Tensor) else "cpu",
+    )
     a = th[..., None] * torch.arange(1, N + 1, dtype=torch.float64, device=th.device)
     return torch.cat([torch.ones_like(a[..., :1]), torch.cos(a), torch.sin(a)], dim=-1)
 
@@ -257,14 +265,21 @@ class StackedFourierFeedforward(Feedforward):
     ``along(W [B, P, nw], mu [B, nmu])`` evaluates P points per row at once (simulate asks for a
     chunk of RK4 stages); ``__call__(w, mu)`` one point per row."""
 
-    row_aligned = True       # row b is orbit b: simulate() must call it on the whole batch
+    row_aligned = True  # row b is orbit b: simulate() must call it on the whole batch
 
     def __init__(self, groups, K: int, finish, *, radii=None, band=None, direct=(), direct_fn=None):
         import torch
 
-        self.groups = [(torch.as_tensor(np.asarray(rows, dtype=np.int64)),
-                        torch.as_tensor(np.asarray(C, dtype=float)).flatten(1, 2).transpose(1, 2).contiguous(),
-                        np.shape(C)[1], (np.shape(C)[-1] - 1) // 2) for rows, C in groups if len(rows)]
+        self.groups = [
+            (
+                torch.as_tensor(np.asarray(rows, dtype=np.int64)),
+                torch.as_tensor(np.asarray(C, dtype=float)).flatten(1, 2).transpose(1, 2).contiguous(),
+                np.shape(C)[1],
+                (np.shape(C)[-1] - 1) // 2,
+            )
+            for rows, C in groups
+            if len(rows)
+        ]
         self.K = K
         self.radii = None if radii is None else torch.as_tensor(np.asarray(radii, dtype=float))
         self.mid = self.half = None
@@ -279,14 +294,17 @@ class StackedFourierFeedforward(Feedforward):
         import torch
 
         B, P = W.shape[:2]
-        th = torch.atan2(-W[..., 1], W[..., 0])                            # [B, P]
+        th = torch.atan2(-W[..., 1], W[..., 0])  # [B, P]
         vals = torch.zeros(B, P, self.K, dtype=torch.float64, device=W.device)
-        t = None if self.radii is None else \
-            (torch.linalg.vector_norm(W, dim=-1) / self.radii[:, None] - 1 - self.mid) / self.half   # [B, P]
+        t = (
+            None
+            if self.radii is None
+            else (torch.linalg.vector_norm(W, dim=-1) / self.radii[:, None] - 1 - self.mid) / self.half
+        )  # [B, P]
         for rows, CT, J, N in self.groups:
             V = (fourier_basis(th[rows], N) @ CT).unflatten(-1, (J, self.K))  # [G, P, J, K]
             v = V[:, :, J - 1]
-            for j in range(J - 2, -1, -1):                                 # Horner in t
+            for j in range(J - 2, -1, -1):  # Horner in t
                 v = V[:, :, j] + t[rows][..., None] * v
             vals[rows] = v
         flat = lambda a: a.reshape(B * P, a.shape[-1])  # noqa: E731
@@ -328,14 +346,17 @@ def stacked_orbit_feedforward(gen: Generated, orbits: list) -> StackedFourierFee
     for o in orbits:
         A = truncate_harmonics(real_fourier_coefficients(o.arrays["nodes"]), nmax)
         om = float(o.arrays["omega"])
-        C.append(np.concatenate([A, om * fourier_derivative(A, 1), om ** 2 * fourier_derivative(A, 2)])[None])
+        C.append(np.concatenate([A, om * fourier_derivative(A, 1), om**2 * fourier_derivative(A, 2)])[None])
     k = orbits[0].arrays["nodes"].shape[0]
     rec = gen.reconstruct_fn(orbits[0].formulation)
-    return StackedFourierFeedforward([(np.arange(len(orbits)), np.stack(C))], 3 * k,
-                                     lambda v, w, mu: rec(v[:, :k], v[:, k:2 * k], v[:, 2 * k:], w, mu))
+    return StackedFourierFeedforward(
+        [(np.arange(len(orbits)), np.stack(C))],
+        3 * k,
+        lambda v, w, mu: rec(v[:, :k], v[:, k : 2 * k], v[:, 2 * k :], w, mu),
+    )
 
 
-FOURIER_TOL = 1e-12                    # the interpolation error the grid's Fourier feedforward must reach
+FOURIER_TOL = 1e-12  # the interpolation error the grid's Fourier feedforward must reach
 FOURIER_HARMONICS = (24, 48, 96, 192, 384)
 
 
@@ -343,16 +364,17 @@ def _check_error(E, S, N: int, n: int, t_check, ref) -> float:
     """The largest relative error ``|v - ref| / max(1, |ref|)`` of the series S [3 terms, K, 2N+1]
     cut to n harmonics, evaluated by the basis E [M, 2N+1] on the circles t_check [2], against ref
     [2 circles, M, K]."""
-    cols = np.r_[0:n + 1, N + 1:N + 1 + n]
-    V = E[:, cols] @ S[:, :, cols].transpose(0, 2, 1)            # [3 terms, M, K]
+    cols = np.r_[0 : n + 1, N + 1 : N + 1 + n]
+    V = E[:, cols] @ S[:, :, cols].transpose(0, 2, 1)  # [3 terms, M, K]
     e = t_check[:, None, None]
     with np.errstate(all="ignore"):
-        v = V[0] + e * (V[1] + e * V[2])                        # [2 circles, M, K]
+        v = V[0] + e * (V[1] + e * V[2])  # [2 circles, M, K]
         return float(np.max(np.abs(v - ref) / np.maximum(1.0, np.abs(ref))))
 
 
-def solution_orbit_feedforward(sol: Solution, radii, mu, band, *, tol: float = FOURIER_TOL,
-                               harmonics=FOURIER_HARMONICS) -> tuple[StackedFourierFeedforward, dict]:
+def solution_orbit_feedforward(
+    sol: Solution, radii, mu, band, *, tol: float = FOURIER_TOL, harmonics=FOURIER_HARMONICS
+) -> tuple[StackedFourierFeedforward, dict]:
     """The Solution's feedforward (pi, c) near each row's orbit |w| = radii[b] at mu[b], computed
     once (w(t) is exogenous). ``band`` [B, 2]: the range (lo, hi) of e = |w| / radii[b] - 1 the
     row's points will take (:func:`stage_band`). The Solution on the three circles e = lo, mid, hi
@@ -372,8 +394,8 @@ def solution_orbit_feedforward(sol: Solution, radii, mu, band, *, tol: float = F
     rec = sol.gen.reconstruct_fn(sol.formulation)
     mid, half = band.mean(1)[:, None], (band[:, 1:] - band[:, :1]) / 2
     t_ring, t_check = np.array([-1.0, 0.0, 1.0]), np.array([-0.5, 0.5])
-    rings, checks = mid + half * t_ring, mid + half * t_check               # e: [B, 3], [B, 2]
-    L = np.linalg.inv(np.vander(t_ring, 3, increasing=True))                # ring values -> S0, S1, S2
+    rings, checks = mid + half * t_ring, mid + half * t_check  # e: [B, 3], [B, 2]
+    L = np.linalg.inv(np.vander(t_ring, 3, increasing=True))  # ring values -> S0, S1, S2
 
     def values(th, e, rows):
         """The Solution at phases th [P] on the circles radii (1 + e[rows]) [rows, R]: [rows, R, P, K]."""
@@ -391,12 +413,12 @@ def solution_orbit_feedforward(sol: Solution, radii, mu, band, *, tol: float = F
             break
         M = 2 * N + 1
         th = 2 * np.pi * np.arange(M) / M
-        X, ref = values(th, rings, todo), values(th + np.pi / M, checks, todo)   # [rows, 3 | 2, M, K]
-        E = fourier_basis(th + np.pi / M, N).numpy()                          # [M, 2N+1]
+        X, ref = values(th, rings, todo), values(th + np.pi / M, checks, todo)  # [rows, 3 | 2, M, K]
+        E = fourier_basis(th + np.pi / M, N).numpy()  # [M, 2N+1]
         left = []
         for j, b in enumerate(todo):
-            A = np.stack([real_fourier_coefficients(X[j, i].T) for i in range(3)])   # [3 rings, K, 2N+1]
-            S = np.tensordot(L, A, axes=1)                                  # v = S0 + t S1 + t^2 S2
+            A = np.stack([real_fourier_coefficients(X[j, i].T) for i in range(3)])  # [3 rings, K, 2N+1]
+            S = np.tensordot(L, A, axes=1)  # v = S0 + t S1 + t^2 S2
             err = _check_error(E, S, N, N, t_check, ref[j])
             if not (np.isfinite(err) and err < 0.75 * tol):
                 left.append(b)
@@ -411,14 +433,28 @@ def solution_orbit_feedforward(sol: Solution, radii, mu, band, *, tol: float = F
             coeffs[b], order[b], errs[b] = truncate_harmonics(S, N_b), N_b, err
         todo = left
     done = [b for b in range(B) if coeffs[b] is not None]
-    groups = [(np.array(rows), np.stack([coeffs[b] for b in rows]))
-              for n in sorted(set(order[done].tolist())) for rows in [[b for b in done if order[b] == n]]]
-    ff = StackedFourierFeedforward(groups, K, lambda v, w, m: (v[:, :nx], v[:, nx:]), radii=radii, band=band,
-                                   direct=todo, direct_fn=lambda w, m: apply_to_jet(sol, rec, w, m))
+    groups = [
+        (np.array(rows), np.stack([coeffs[b] for b in rows]))
+        for n in sorted(set(order[done].tolist()))
+        for rows in [[b for b in done if order[b] == n]]
+    ]
+    ff = StackedFourierFeedforward(
+        groups,
+        K,
+        lambda v, w, m: (v[:, :nx], v[:, nx:]),
+        radii=radii,
+        band=band,
+        direct=todo,
+        direct_fn=lambda w, m: apply_to_jet(sol, rec, w, m),
+    )
     n_done = order[done]
-    return ff, {"kind": "fourier", "tol": tol,
-                "harmonics": [int(n_done.min()), int(np.median(n_done)), int(n_done.max())] if done else None,
-                "max_interpolation_error": float(np.nanmax(errs)) if done else None, "rows_direct": len(todo)}
+    return ff, {
+        "kind": "fourier",
+        "tol": tol,
+        "harmonics": [int(n_done.min()), int(np.median(n_done)), int(n_done.max())] if done else None,
+        "max_interpolation_error": float(np.nanmax(errs)) if done else None,
+        "rows_direct": len(todo),
+    }
 
 
 def orbit_feedforward(sol: Solution, w0, mu, T: float, dt: float) -> tuple[StackedFourierFeedforward, dict]:
@@ -443,7 +479,7 @@ def stage_band(gen: Generated, w0, mu, dt: float, steps: int) -> np.ndarray:
     w, m = torch.as_tensor(np.asarray(w0, dtype=float)), torch.as_tensor(np.asarray(mu, dtype=float))
     W, _, end = exo_stages(gen, w, m, dt, 1)
     r = torch.linalg.vector_norm(w, dim=-1)
-    e = (torch.linalg.vector_norm(W, dim=-1) / r[:, None] - 1).numpy()       # [B, 4]
+    e = (torch.linalg.vector_norm(W, dim=-1) / r[:, None] - 1).numpy()  # [B, 4]
     drift = ((torch.linalg.vector_norm(end, dim=-1) / r - 1) * steps).numpy()
     lo = np.minimum(0, drift) + e.min(1)
     hi = np.maximum(0, drift) + e.max(1)
@@ -485,10 +521,16 @@ def validated_region_summary(cells: list[dict], tol: float | None) -> dict:
     est = [c for c in cells if c.get("error_estimate") is not None]
     above = [c for c in est if tol is not None and c["error_estimate"] > tol]
     unknown = len(cells) - len(est)
-    return {"tol": tol, "cells": len(cells), "with_estimate": len(est), "above_tol": len(above),
-            "unknown": unknown, "outside_validated": len(above) + unknown,
-            "not_valid": sum(1 for c in cells if c.get("valid") is False),
-            "worst": max((c["error_estimate"] for c in est), default=None)}
+    return {
+        "tol": tol,
+        "cells": len(cells),
+        "with_estimate": len(est),
+        "above_tol": len(above),
+        "unknown": unknown,
+        "outside_validated": len(above) + unknown,
+        "not_valid": sum(1 for c in cells if c.get("valid") is False),
+        "worst": max((c["error_estimate"] for c in est), default=None),
+    }
 
 
 def _check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str) -> None:
@@ -505,15 +547,32 @@ def _check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str
     cell = f"cell (w1(0), Omega) = ({a:g}, {om:g})"
     count = f"{len(bad)} of the {int(np.sum(feasible))} cells to simulate are outside the Solution's validity"
     if invalid == "refuse":
-        raise InputError(where, cell, f"{why}; {count} (invalid = \"warn\" simulates them anyway; or give "
-                                      "axes within it in the grid config)", remedy={"invalid": "warn"})
-    warnings.warn(f"{where}: {count}, simulated anyway and marked valid: false; the first, "
-                  f"{cell}: {why}", RangeWarning, stacklevel=3)
+        raise InputError(
+            where,
+            cell,
+            f'{why}; {count} (invalid = "warn" simulates them anyway; or give axes within it in the grid config)',
+            remedy={"invalid": "warn"},
+        )
+    warnings.warn(
+        f"{where}: {count}, simulated anyway and marked valid: false; the first, {cell}: {why}",
+        RangeWarning,
+        stacklevel=3,
+    )
 
 
-def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str | None = None,
-             training_points=None, progress=None, invalid: str = "ignore", where: str = "solution",
-             feedforward: str = "fourier", device="cpu") -> dict:
+def run_grid(
+    gen: Generated,
+    sol: Solution | None,
+    cfg: dict,
+    *,
+    reference: str | None = None,
+    training_points=None,
+    progress=None,
+    invalid: str = "ignore",
+    where: str = "solution",
+    feedforward: str = "fourier",
+    device="cpu",
+) -> dict:
     """Simulate every feasible cell; reference='orbit' uses an orbit collocation per cell instead of sol.
 
     ``feedforward``: "fourier" computes the Solution's (pi, c) once per cell along its orbit (w(t)
@@ -540,7 +599,7 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
     groups = []
     estimates = [None] * len(cells)
     for i, (a, om) in enumerate(cells):
-        if reference is None:       # the Solution's own estimate; an orbit reference has none
+        if reference is None:  # the Solution's own estimate; an orbit reference has none
             estimates[i] = cell_error_estimate(sol, float(a), np.array([om]))
         if reference == "orbit":
             try:
@@ -565,12 +624,13 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
     ff_info = {"kind": "orbit"}
     est_on = bool(cfg.get("estimator", {}).get("enabled"))
     if est_on and reference is None:
-        feedforward = "per-stage"     # the estimate leaves the cells' orbits: the Solution at every stage
+        feedforward = "per-stage"  # the estimate leaves the cells' orbits: the Solution at every stage
     if reference == "orbit":
-        ff = stacked_orbit_feedforward(gen, [orb for _, orb in groups])   # row k <-> feasible cell k
+        ff = stacked_orbit_feedforward(gen, [orb for _, orb in groups])  # row k <-> feasible cell k
     elif feedforward == "fourier":
-        ff, ff_info = orbit_feedforward(sol, w0.reshape(-1, 2), mu.reshape(-1, 1), cfg["sim"]["T"],
-                                        cfg["sim"]["dt"])                # row k <-> feasible cell k
+        ff, ff_info = orbit_feedforward(
+            sol, w0.reshape(-1, 2), mu.reshape(-1, 1), cfg["sim"]["T"], cfg["sim"]["dt"]
+        )  # row k <-> feasible cell k
     elif feedforward == "per-stage":
         ff, ff_info = solution_feedforward(sol), {"kind": "per-stage"}
     else:
@@ -580,16 +640,44 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
     t1 = time.perf_counter()
     names = error_names(gen.meta)
     head = headline_error(gen.meta)
-    if est_on:        # Omega unknown: the estimator's closed loop (regsym.grid_estimated)
+    if est_on:  # Omega unknown: the estimator's closed loop (regsym.grid_estimated)
         from .grid_estimated import COLUMNS, simulate_cells
 
-        res, est_rows, est_summary = simulate_cells(
-            gen, sol, cfg, L.K, w0, mu, ff, ctl, reference=reference, where=where,
-            headline=names.index(head) if head in names else None) if len(idx) else (None, [], {})
+        res, est_rows, est_summary = (
+            simulate_cells(
+                gen,
+                sol,
+                cfg,
+                L.K,
+                w0,
+                mu,
+                ff,
+                ctl,
+                reference=reference,
+                where=where,
+                headline=names.index(head) if head in names else None,
+            )
+            if len(idx)
+            else (None, [], {})
+        )
     else:
-        res = simulate(gen, ff, L.K, w0, mu, T=cfg["sim"]["T"], dt=cfg["sim"]["dt"],
-                       state_bound=cfg["sim"]["state_bound"], controller=ctl,
-                       plant="torch" if feedforward == "per-stage" else "c", device=device) if len(idx) else None
+        res = (
+            simulate(
+                gen,
+                ff,
+                L.K,
+                w0,
+                mu,
+                T=cfg["sim"]["T"],
+                dt=cfg["sim"]["dt"],
+                state_bound=cfg["sim"]["state_bound"],
+                controller=ctl,
+                plant="torch" if feedforward == "per-stage" else "c",
+                device=device,
+            )
+            if len(idx)
+            else None
+        )
     t_sim = time.perf_counter() - t1
     col = f"mean_abs_{head}"
     out_cells = []
@@ -597,9 +685,17 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
     train = {(round(a, 6), round(b, 6)) for a, b in (training_points or [])}
     others = [n for n in names if n != head]
     for i, (a, om) in enumerate(cells):
-        row = {"w1": float(a), "Omega": float(om), "feasible": bool(feasible[i]), "diverged": False,
-               col: None, f"max_abs_{head}": None, "t_end": None, "reason": "",
-               "training": (round(float(a), 6), round(float(om), 6)) in train}
+        row = {
+            "w1": float(a),
+            "Omega": float(om),
+            "feasible": bool(feasible[i]),
+            "diverged": False,
+            col: None,
+            f"max_abs_{head}": None,
+            "t_end": None,
+            "reason": "",
+            "training": (round(float(a), 6), round(float(om), 6)) in train,
+        }
         if est_on:
             row.update(dict.fromkeys(COLUMNS))
         for n in others:
@@ -627,20 +723,32 @@ def run_grid(gen: Generated, sol: Solution | None, cfg: dict, *, reference: str 
     ok = [c[col] for c in out_cells if c[col] is not None]
     n_feas = int(feasible.sum())
     summary = {
-        "cells": len(cells), "feasible": n_feas, "simulated_ok": len(ok),
-        "median": float(np.median(ok)) if ok else None, "mean": float(np.mean(ok)) if ok else None,
+        "cells": len(cells),
+        "feasible": n_feas,
+        "simulated_ok": len(ok),
+        "median": float(np.median(ok)) if ok else None,
+        "mean": float(np.mean(ok)) if ok else None,
         "max": float(np.max(ok)) if ok else None,
         "share_diverged": (sum(c["diverged"] for c in out_cells) / n_feas) if n_feas else None,
         "share_infeasible": 1 - n_feas / len(cells),
         "stabilizer": cfg["stabilizer"]["kind"],
-        "lqr": {"q": cfg["lqr"]["q"], "r": cfg["lqr"]["r"],
-                "slowest_closed_loop_eigenvalue_real": float(L.closed_loop_eigenvalues.real.max()),
-                "max_abs_eigenvalue_times_dt": float(np.abs(L.closed_loop_eigenvalues).max() * cfg["sim"]["dt"])},
-        "seconds": {"feasibility": t_feas, "feedforward": t1 - t_ff, "simulation": t_sim,
-                    "total": time.perf_counter() - t0},
+        "lqr": {
+            "q": cfg["lqr"]["q"],
+            "r": cfg["lqr"]["r"],
+            "slowest_closed_loop_eigenvalue_real": float(L.closed_loop_eigenvalues.real.max()),
+            "max_abs_eigenvalue_times_dt": float(np.abs(L.closed_loop_eigenvalues).max() * cfg["sim"]["dt"]),
+        },
+        "seconds": {
+            "feasibility": t_feas,
+            "feedforward": t1 - t_ff,
+            "simulation": t_sim,
+            "total": time.perf_counter() - t0,
+        },
         "feedforward": ff_info,
         "reference": reference or "solution",
-        "error": head, "column": col, "error_names": names,
+        "error": head,
+        "column": col,
+        "error_names": names,
     }
     if est_on:
         summary["estimator"] = est_summary

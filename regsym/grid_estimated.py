@@ -5,6 +5,7 @@ when the section is enabled. Each feasible cell is run with the online estimate
 (:mod:`regsym.sim_estimated`); with ``compare_known`` (the default) the same cells also run with
 Omega known, in the same batch and measured the same way, so the summary compares the two.
 """
+
 from __future__ import annotations
 
 import math
@@ -16,22 +17,30 @@ from .estimator import EstimatorGains, FrequencyEstimator
 from .sim_estimated import CONVERGED_TOL, omega_range, simulate_estimated
 
 ESTIMATOR_DEFAULTS = {
-    "enabled": False,          # true as soon as the config has an [estimator] section (unless it says false)
-    "omega0": None,            # the initial guess of Omega; none: the middle of the Solution's range
-    "omega0_factor": None,     # or a guess relative to each cell's Omega: omega0 = factor * Omega
-    "noise": 0.0,              # standard deviation of the noise on the measured w1 (m)
+    "enabled": False,  # true as soon as the config has an [estimator] section (unless it says false)
+    "omega0": None,  # the initial guess of Omega; none: the middle of the Solution's range
+    "omega0_factor": None,  # or a guess relative to each cell's Omega: omega0 = factor * Omega
+    "noise": 0.0,  # standard deviation of the noise on the measured w1 (m)
     "seed": 0,
-    "compare_known": True,     # also run every cell with Omega known (the comparison)
+    "compare_known": True,  # also run every cell with Omega known (the comparison)
     "gain": EstimatorGains.gain,
     "filter_bandwidth": EstimatorGains.filter_bandwidth,
     "observer_bandwidth": EstimatorGains.observer_bandwidth,
 }
-COLUMNS = ("omega0", "omega_estimate_final", "t_converged", "converged", "time_clamped", "mean_abs_error_last",
-           "known_mean_abs_error_last")
+COLUMNS = (
+    "omega0",
+    "omega_estimate_final",
+    "t_converged",
+    "converged",
+    "time_clamped",
+    "mean_abs_error_last",
+    "known_mean_abs_error_last",
+)
 
 
 def check_config(est: dict, where: str) -> None:
     """Types and ranges of the [estimator] section (InputError naming ``where`` and the key)."""
+
     def num(x):
         return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
@@ -51,8 +60,9 @@ def check_config(est: dict, where: str) -> None:
 
 
 def gains(est: dict, where: str = "estimator") -> EstimatorGains:
-    g = EstimatorGains(gain=est["gain"], filter_bandwidth=est["filter_bandwidth"],
-                       observer_bandwidth=est["observer_bandwidth"])
+    g = EstimatorGains(
+        gain=est["gain"], filter_bandwidth=est["filter_bandwidth"], observer_bandwidth=est["observer_bandwidth"]
+    )
     g.check(f"{where}: estimator")
     return g
 
@@ -69,25 +79,53 @@ def _median(values) -> float | None:
     return float(np.median(v)) if v else None
 
 
-def simulate_cells(gen, sol, cfg: dict, K, w0, mu, feedforward, controller, *, reference=None,
-                   where: str = "solution", headline: int | None = None):
+def simulate_cells(
+    gen,
+    sol,
+    cfg: dict,
+    K,
+    w0,
+    mu,
+    feedforward,
+    controller,
+    *,
+    reference=None,
+    where: str = "solution",
+    headline: int | None = None,
+):
     """The feasible cells (rows of w0 [n, 2], mu [n, 1]) with Omega estimated. Returns
     (result for :func:`regsym.grid.run_grid`, one dict of :data:`COLUMNS` per row, a summary);
     ``headline`` is the index of the error the columns report (None: the largest of the errors)."""
     est = cfg["estimator"]
     if reference is not None:
-        raise InputError(where, "[estimator]", f"not with the reference {reference!r}: that reference is one "
-                                               "Solution per cell, valid at the cell's Omega only")
+        raise InputError(
+            where,
+            "[estimator]",
+            f"not with the reference {reference!r}: that reference is one "
+            "Solution per cell, valid at the cell's Omega only",
+        )
     lo, hi = omega_range(sol, where)
     n = len(w0)
     om0 = initial_guesses(est, mu[:, 0], lo, hi)
     copies = 2 if est["compare_known"] else 1
     known = np.repeat([False, True][:copies], n)
-    res = simulate_estimated(gen, feedforward, K, np.tile(w0, (copies, 1)), np.tile(mu, (copies, 1)),
-                             omega_range=(lo, hi), estimator=FrequencyEstimator(gains(est, where)),
-                             omega0=np.tile(om0, copies), noise=est["noise"], known=known, seed=est["seed"],
-                             T=cfg["sim"]["T"], dt=cfg["sim"]["dt"], state_bound=cfg["sim"]["state_bound"],
-                             controller=controller)
+    res = simulate_estimated(
+        gen,
+        feedforward,
+        K,
+        np.tile(w0, (copies, 1)),
+        np.tile(mu, (copies, 1)),
+        omega_range=(lo, hi),
+        estimator=FrequencyEstimator(gains(est, where)),
+        omega0=np.tile(om0, copies),
+        noise=est["noise"],
+        known=known,
+        seed=est["seed"],
+        T=cfg["sim"]["T"],
+        dt=cfg["sim"]["dt"],
+        state_bound=cfg["sim"]["state_bound"],
+        controller=controller,
+    )
 
     def last(k):
         v = res.mean_abs_error_last[k]
@@ -97,31 +135,53 @@ def simulate_cells(gen, sol, cfg: dict, K, w0, mu, feedforward, controller, *, r
     rows = []
     for k in range(n):
         tc = res.t_converged[k]
-        rows.append({"omega0": float(om0[k]), "omega_estimate_final": float(res.omega_final[k]),
-                     "t_converged": None if np.isnan(tc) else float(tc), "converged": bool(np.isfinite(tc)),
-                     "time_clamped": float(res.time_clamped[k]), "mean_abs_error_last": last(k),
-                     "known_mean_abs_error_last": last(n + k) if copies == 2 else None})
-    med, known_med = _median(r["mean_abs_error_last"] for r in rows), _median(r["known_mean_abs_error_last"] for r in rows)
+        rows.append(
+            {
+                "omega0": float(om0[k]),
+                "omega_estimate_final": float(res.omega_final[k]),
+                "t_converged": None if np.isnan(tc) else float(tc),
+                "converged": bool(np.isfinite(tc)),
+                "time_clamped": float(res.time_clamped[k]),
+                "mean_abs_error_last": last(k),
+                "known_mean_abs_error_last": last(n + k) if copies == 2 else None,
+            }
+        )
+    med, known_med = (
+        _median(r["mean_abs_error_last"] for r in rows),
+        _median(r["known_mean_abs_error_last"] for r in rows),
+    )
     summary = {
         "omega_range": [lo, hi],
         "omega0": float(om0[0]) if n and est["omega0_factor"] is None else None,
-        "omega0_used": "factor" if est["omega0_factor"] is not None else ("middle" if est["omega0"] is None else "given"),
-        "omega0_factor": est["omega0_factor"], "noise": est["noise"], "seed": est["seed"],
+        "omega0_used": "factor"
+        if est["omega0_factor"] is not None
+        else ("middle" if est["omega0"] is None else "given"),
+        "omega0_factor": est["omega0_factor"],
+        "noise": est["noise"],
+        "seed": est["seed"],
         "gains": {k: est[k] for k in ("gain", "filter_bandwidth", "observer_bandwidth")},
         "converged_tol": CONVERGED_TOL,
         "share_converged": (sum(r["converged"] for r in rows) / n) if n else None,
         "median_t_converged": _median(r["t_converged"] for r in rows),
-        "median_mean_abs_error_last": med, "known_median_mean_abs_error_last": known_med,
+        "median_mean_abs_error_last": med,
+        "known_median_mean_abs_error_last": known_med,
         "ratio_to_known": (med / known_med) if med is not None and known_med else None,
         "share_diverged": float(np.mean(res.diverged[:n])) if n else None,
         "known_share_diverged": float(np.mean(res.diverged[n:])) if n and copies == 2 else None,
         "cells_clamped": int(sum(r["time_clamped"] > 0 for r in rows)),
     }
     keep = np.arange(n)
-    part = type(res)(t_end=res.t_end[keep], diverged=res.diverged[keep], reason=[res.reason[k] for k in keep],
-                     mean_abs_error=res.mean_abs_error[keep], max_abs_error=res.max_abs_error[keep],
-                     mean_abs_error_last=res.mean_abs_error_last[keep], omega_final=res.omega_final[keep],
-                     t_converged=res.t_converged[keep], time_clamped=res.time_clamped[keep])
+    part = type(res)(
+        t_end=res.t_end[keep],
+        diverged=res.diverged[keep],
+        reason=[res.reason[k] for k in keep],
+        mean_abs_error=res.mean_abs_error[keep],
+        max_abs_error=res.max_abs_error[keep],
+        mean_abs_error_last=res.mean_abs_error_last[keep],
+        omega_final=res.omega_final[keep],
+        t_converged=res.t_converged[keep],
+        time_clamped=res.time_clamped[keep],
+    )
     return part, rows, summary
 
 
@@ -135,34 +195,68 @@ def traces(sol, cells, cfg: dict, *, error: int | None = None) -> dict:
     w0 = np.array([[a, 0.0] for a, _ in cells])
     mu = np.array([[om] for _, om in cells])
     L = lqr_gain(sol.gen, q=cfg["lqr"]["q"], r=cfg["lqr"]["r"])
-    res = simulate_estimated(sol.gen, solution_feedforward(sol), L.K, w0, mu, omega_range=(lo, hi),
-                             estimator=FrequencyEstimator(gains(est)), omega0=initial_guesses(est, mu[:, 0], lo, hi),
-                             noise=est["noise"], seed=est["seed"], T=cfg["sim"]["T"], dt=cfg["sim"]["dt"],
-                             state_bound=cfg["sim"]["state_bound"], record_every=max(1, int(round(0.05 / cfg["sim"]["dt"]))))
+    res = simulate_estimated(
+        sol.gen,
+        solution_feedforward(sol),
+        L.K,
+        w0,
+        mu,
+        omega_range=(lo, hi),
+        estimator=FrequencyEstimator(gains(est)),
+        omega0=initial_guesses(est, mu[:, 0], lo, hi),
+        noise=est["noise"],
+        seed=est["seed"],
+        T=cfg["sim"]["T"],
+        dt=cfg["sim"]["dt"],
+        state_bound=cfg["sim"]["state_bound"],
+        record_every=max(1, int(round(0.05 / cfg["sim"]["dt"]))),
+    )
     e = res.traces["e"]
     e = np.abs(e).max(axis=2) if error is None else e[:, :, error]
-    return {"t": res.times, "omega_hat": res.traces["omega_hat"], "omega": mu[:, 0], "e": e,
-            "t_converged": res.t_converged, "diverged": res.diverged, "omega_range": (lo, hi)}
+    return {
+        "t": res.times,
+        "omega_hat": res.traces["omega_hat"],
+        "omega": mu[:, 0],
+        "e": e,
+        "t_converged": res.t_converged,
+        "diverged": res.diverged,
+        "omega_range": (lo, hi),
+    }
 
 
 def report_lines(s: dict, unit: str = "") -> list[str]:
     """The report's paragraph on a grid run with Omega unknown (its summary's ``estimator``)."""
     fmt = lambda v: "n/a" if v is None else f"{v:.2e}"  # noqa: E731
-    guess = (f"omega0 = {s['omega0_factor']:g} x Omega" if s.get("omega0_factor") is not None else
-             f"omega0 = {s['omega0']:g}" if s.get("omega0") is not None else "omega0: none")
-    lines = ["## Omega unknown: the online estimator", "",
-             f"Initial guess {guess}, noise {s['noise']:g} m on the measured w1, gains {s['gains']}; "
-             f"Omega_hat clamped to the Solution's range [{s['omega_range'][0]:g}, {s['omega_range'][1]:g}].", "",
-             "| | share converged (abs(Omega_hat - Omega) < 1e-3 to the end) | median t_converged (s) | "
-             f"median mean abs error, last third{unit} | diverged |", "|---|---|---|---|---|",
-             f"| Omega estimated | {s['share_converged']:.1%} | {fmt(s['median_t_converged'])} | "
-             f"{fmt(s['median_mean_abs_error_last'])} | {s['share_diverged']:.1%} |"]
+    guess = (
+        f"omega0 = {s['omega0_factor']:g} x Omega"
+        if s.get("omega0_factor") is not None
+        else f"omega0 = {s['omega0']:g}"
+        if s.get("omega0") is not None
+        else "omega0: none"
+    )
+    lines = [
+        "## Omega unknown: the online estimator",
+        "",
+        f"Initial guess {guess}, noise {s['noise']:g} m on the measured w1, gains {s['gains']}; "
+        f"Omega_hat clamped to the Solution's range [{s['omega_range'][0]:g}, {s['omega_range'][1]:g}].",
+        "",
+        "| | share converged (abs(Omega_hat - Omega) < 1e-3 to the end) | median t_converged (s) | "
+        f"median mean abs error, last third{unit} | diverged |",
+        "|---|---|---|---|---|",
+        f"| Omega estimated | {s['share_converged']:.1%} | {fmt(s['median_t_converged'])} | "
+        f"{fmt(s['median_mean_abs_error_last'])} | {s['share_diverged']:.1%} |",
+    ]
     if s.get("known_median_mean_abs_error_last") is not None:
-        lines.append(f"| Omega known (same run) | | | {fmt(s['known_median_mean_abs_error_last'])} | "
-                     f"{s['known_share_diverged']:.1%} |")
+        lines.append(
+            f"| Omega known (same run) | | | {fmt(s['known_median_mean_abs_error_last'])} | "
+            f"{s['known_share_diverged']:.1%} |"
+        )
     if s.get("ratio_to_known") is not None:
         lines += ["", f"The median with Omega estimated is {s['ratio_to_known']:.2g} times the known-Omega median."]
     if s.get("cells_clamped"):
-        lines += ["", f"In {s['cells_clamped']} cells Omega_hat left the Solution's range for a while; the "
-                      "controller used the nearest end of the range there."]
+        lines += [
+            "",
+            f"In {s['cells_clamped']} cells Omega_hat left the Solution's range for a while; the "
+            "controller used the nearest end of the range there.",
+        ]
     return lines + [""]

@@ -1,5 +1,6 @@
 """A grid folder's files (cells.csv, cells.json, summary.json, config.json), a PINN's training
 points and a grid's default axes; used by ``regsym grid`` and by the sweep's grid jobs alike."""
+
 from __future__ import annotations
 
 import io
@@ -42,7 +43,12 @@ def grid_files(result: dict, cfg: dict, solution: str, reference, bounded: bool)
     buf.write(",".join(keys) + "\n")
     for c in result["cells"]:
         buf.write(",".join("" if c[k] is None else str(c[k]) for k in keys) + "\n")
-    return {"cells.csv": buf.getvalue(), "cells.json": json.dumps(result["cells"]) + "\n",
-            "summary.json": json.dumps(result["summary"], indent=2) + "\n",
-            "config.json": json.dumps({"grid": cfg, "solution": solution, "reference": reference,
-                                       "bounded": bool(bounded)}, indent=2) + "\n"}
+    return {
+        "cells.csv": buf.getvalue(),
+        "cells.json": json.dumps(result["cells"]) + "\n",
+        "summary.json": json.dumps(result["summary"], indent=2) + "\n",
+        "config.json": json.dumps(
+            {"grid": cfg, "solution": solution, "reference": reference, "bounded": bool(bounded)}, indent=2
+        )
+        + "\n",
+    }

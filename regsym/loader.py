@@ -10,6 +10,7 @@ and the Solution's own metadata (each kind's :meth:`~regsym.solution.Solution.ch
 non-finite numbers. A folder written before the digests existed gets every check but the digests,
 and a baseline there must solve its own equations where it is exact.
 """
+
 from __future__ import annotations
 
 import io
@@ -57,23 +58,35 @@ def load_solution(folder: str | Path) -> Solution:
         raise InputError(meta_path, "kind", f"unknown Solution kind {meta['kind']!r}")
     gen = load_generated(meta["model"])
     if gen.code_hash != meta["code_hash"]:
-        raise InputError(meta_path, "code_hash", f"the generated code of {meta['model']} changed since this "
-                                                 "Solution was made; solve again")
+        raise InputError(
+            meta_path,
+            "code_hash",
+            f"the generated code of {meta['model']} changed since this Solution was made; solve again",
+        )
     if not (folder / ARRAYS).is_file():
         raise InputError(folder / ARRAYS, "arrays", "missing or truncated (no such file)")
     raw = (folder / ARRAYS).read_bytes()
     _check_integrity(folder, meta_path, meta, raw)
-    try:   # allow_pickle=False: an object array is refused, never unpickled
+    try:  # allow_pickle=False: an object array is refused, never unpickled
         with np.load(io.BytesIO(raw), allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except Exception as exc:   # a damaged zip or .npy header raises any of several types
+    except Exception as exc:  # a damaged zip or .npy header raises any of several types
         raise InputError(folder / ARRAYS, "arrays", f"missing or truncated ({type(exc).__name__}: {exc})") from None
-    sol = cls(gen=gen, formulation=meta["formulation"], arrays=arrays, config=meta.get("config", {}),
-              metrics=meta.get("metrics", {}), stats=meta.get("stats", {}))
+    sol = cls(
+        gen=gen,
+        formulation=meta["formulation"],
+        arrays=arrays,
+        config=meta.get("config", {}),
+        metrics=meta.get("metrics", {}),
+        stats=meta.get("stats", {}),
+    )
     sol.check_arrays(meta_path)
     if sol.metrics.get("diverged"):
-        raise InputError(meta_path, "metrics.diverged", f"the training that wrote this Solution diverged "
-                                                        f"({sol.metrics['diverged']}): train again")
+        raise InputError(
+            meta_path,
+            "metrics.diverged",
+            f"the training that wrote this Solution diverged ({sol.metrics['diverged']}): train again",
+        )
     if "integrity" not in meta:
         _check_legacy_residual(sol, meta_path)
     return sol
@@ -87,19 +100,30 @@ def _check_integrity(folder: Path, meta_path: Path, meta: dict, arrays_bytes: by
     if not (isinstance(rec, dict) and isinstance(rec.get("files"), dict) and isinstance(rec.get("metadata"), str)):
         raise InputError(meta_path, "integrity", "malformed record of the folder's digests: corrupt")
     if _meta_digest(meta) != rec["metadata"]:
-        raise InputError(meta_path, "integrity", "solution.json was modified since regsym wrote it (its content "
-                                                 "does not match its recorded digest): corrupt or edited; solve again")
+        raise InputError(
+            meta_path,
+            "integrity",
+            "solution.json was modified since regsym wrote it (its content "
+            "does not match its recorded digest): corrupt or edited; solve again",
+        )
     files = rec["files"]
     if files.get(ARRAYS) != _sha256(arrays_bytes):
-        raise InputError(folder / ARRAYS, "arrays", "do not match solution.json (sha256 differs): truncated, "
-                                                    "modified, or copied from another Solution; solve again")
-    for name, digest in files.items():   # the other files regsym wrote (e.g. checkpoint.pt), where present
+        raise InputError(
+            folder / ARRAYS,
+            "arrays",
+            "do not match solution.json (sha256 differs): truncated, "
+            "modified, or copied from another Solution; solve again",
+        )
+    for name, digest in files.items():  # the other files regsym wrote (e.g. checkpoint.pt), where present
         p = folder / name
         if name == ARRAYS or not isinstance(name, str) or "/" in name or not p.is_file():
             continue
         if _sha256(p.read_bytes()) != digest:
-            raise InputError(p, "file", "modified since regsym wrote it (sha256 differs from solution.json's "
-                                        "record): truncated or corrupt")
+            raise InputError(
+                p,
+                "file",
+                "modified since regsym wrote it (sha256 differs from solution.json's record): truncated or corrupt",
+            )
 
 
 def _check_meta_types(meta_path: Path, meta) -> None:
@@ -132,5 +156,9 @@ def _check_legacy_residual(sol: Solution, where) -> None:
         res = residual(sol, w, np.repeat(mu[None], len(w), 0))
     worst = float(np.max(np.abs(res))) if res.size else 0.0
     if not worst <= 1e-6:
-        raise InputError(where, ARRAYS, f"the {sol.kind} Solution does not solve {sol.gen.name}'s equations "
-                                        f"(residual {worst:.3g} where it is exact): arrays from another Solution")
+        raise InputError(
+            where,
+            ARRAYS,
+            f"the {sol.kind} Solution does not solve {sol.gen.name}'s equations "
+            f"(residual {worst:.3g} where it is exact): arrays from another Solution",
+        )

@@ -17,6 +17,7 @@ A model file under ``models/`` defines module-level names::
 :func:`load_model` imports the file and validates it, raising :class:`ModelError`
 naming the file, the item and the problem.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -32,8 +33,7 @@ from .errors import Interrupted, ModelError
 from .paths import resolve_model_path
 
 # names the generated code uses for its arguments, outputs and modules
-RESERVED = frozenset({"sig", "d1", "d2", "w", "mu", "x", "u", "r", "s", "f", "e", "pi", "c",
-                      "torch", "math", "ca"})
+RESERVED = frozenset({"sig", "d1", "d2", "w", "mu", "x", "u", "r", "s", "f", "e", "pi", "c", "torch", "math", "ca"})
 
 
 @dataclass(frozen=True)
@@ -77,16 +77,16 @@ class Model:
     states: tuple
     inputs: tuple
     exo_states: tuple
-    exo_params: dict          # symbol -> (lo, hi)
-    params: dict              # symbol -> float
+    exo_params: dict  # symbol -> (lo, hi)
+    params: dict  # symbol -> float
     f: tuple
     h: tuple
     s: tuple
-    input_bounds: dict        # symbol -> (lo | None, hi | None)
+    input_bounds: dict  # symbol -> (lo | None, hi | None)
     exo_radius: float | None
     reduction: Reduction | None
-    error_names: tuple | None = None        # optional names of the rows of h (default e1..ep)
-    reference_figures: dict | None = None   # optional published figures the report compares with
+    error_names: tuple | None = None  # optional names of the rows of h (default e1..ep)
+    reference_figures: dict | None = None  # optional published figures the report compares with
 
     @property
     def n(self) -> int:
@@ -118,11 +118,12 @@ def _import_file(path: Path):
         spec.loader.exec_module(module)
     except ModelError:
         raise
-    except KeyboardInterrupt:   # Ctrl-C (or the file raising it): an interruption, named
+    except KeyboardInterrupt:  # Ctrl-C (or the file raising it): an interruption, named
         raise Interrupted(f"while importing the model file {path}") from None
-    except SystemExit as exc:   # sys.exit()/exit() in a model file must not end regsym silently
-        raise ModelError(path, "file", f"called sys.exit({exc.code!r}) while being imported; a model "
-                                       "file only defines names") from None
+    except SystemExit as exc:  # sys.exit()/exit() in a model file must not end regsym silently
+        raise ModelError(
+            path, "file", f"called sys.exit({exc.code!r}) while being imported; a model file only defines names"
+        ) from None
     except BaseException as exc:  # the user's file failed: say where
         raise ModelError(path, "file", f"raised {type(exc).__name__}: {exc}") from exc
     return module
@@ -187,8 +188,9 @@ def build_model(mod, path: Path) -> Model:
     if len(f) != len(states):
         raise ModelError(path, "f", f"has {len(f)} entries but there are {len(states)} states")
     if len(s) != len(exo_states):
-        raise ModelError(path, "s", f"the exosystem field has {len(s)} entries but there are "
-                                    f"{len(exo_states)} exosystem states")
+        raise ModelError(
+            path, "s", f"the exosystem field has {len(s)} entries but there are {len(exo_states)} exosystem states"
+        )
     if not h:
         raise ModelError(path, "h", "the regulation error has no entries")
 
@@ -217,8 +219,13 @@ def build_model(mod, path: Path) -> Model:
             raise ModelError(path, f"exo_params[{k}]", f"empty range ({lo}, {hi})")
         exo_params[k] = (lo, hi)
 
-    groups = {"states": states, "inputs": inputs, "exo_states": exo_states,
-              "exo_params": tuple(exo_params), "params": tuple(params)}
+    groups = {
+        "states": states,
+        "inputs": inputs,
+        "exo_states": exo_states,
+        "exo_params": tuple(exo_params),
+        "params": tuple(params),
+    }
     seen = {}
     for gname, syms in groups.items():
         for x in syms:
@@ -229,9 +236,13 @@ def build_model(mod, path: Path) -> Model:
     for x, gname in seen.items():
         name = str(x)
         if not name.isidentifier() or name.startswith("_") or name.startswith("Ls") or name in RESERVED:
-            raise ModelError(path, gname, f"symbol name {name!r} is reserved or not an identifier "
-                                          f"(reserved: {', '.join(sorted(RESERVED))}, names starting "
-                                          "with '_' or 'Ls')")
+            raise ModelError(
+                path,
+                gname,
+                f"symbol name {name!r} is reserved or not an identifier "
+                f"(reserved: {', '.join(sorted(RESERVED))}, names starting "
+                "with '_' or 'Ls')",
+            )
 
     for item, exprs in (("f", f), ("h", h), ("s", s)):
         for i, e in enumerate(exprs):
@@ -243,8 +254,12 @@ def build_model(mod, path: Path) -> Model:
     for i, e in enumerate(s):
         bad = e.free_symbols - allowed_s
         if bad:
-            raise ModelError(path, f"s[{i}]", "the exosystem field may depend only on exosystem states "
-                                              f"and parameters, not on {', '.join(sorted(map(str, bad)))}")
+            raise ModelError(
+                path,
+                f"s[{i}]",
+                "the exosystem field may depend only on exosystem states "
+                f"and parameters, not on {', '.join(sorted(map(str, bad)))}",
+            )
 
     used_f = set().union(*(e.free_symbols for e in f))
     used_h = set().union(*(e.free_symbols for e in h))
@@ -294,10 +309,24 @@ def build_model(mod, path: Path) -> Model:
     error_names = _error_names(mod, path, len(h))
     figures = _reference_figures(mod, path, error_names or [f"e{k + 1}" for k in range(len(h))])
 
-    return Model(name=path.stem, path=path, description=(mod.__doc__ or "").strip(),
-                 states=states, inputs=inputs, exo_states=exo_states, exo_params=exo_params,
-                 params=params, f=f, h=h, s=s, input_bounds=bounds, exo_radius=radius,
-                 reduction=reduction, error_names=error_names, reference_figures=figures)
+    return Model(
+        name=path.stem,
+        path=path,
+        description=(mod.__doc__ or "").strip(),
+        states=states,
+        inputs=inputs,
+        exo_states=exo_states,
+        exo_params=exo_params,
+        params=params,
+        f=f,
+        h=h,
+        s=s,
+        input_bounds=bounds,
+        exo_radius=radius,
+        reduction=reduction,
+        error_names=error_names,
+        reference_figures=figures,
+    )
 
 
 # what a model's optional ``reference_figures`` may hold: key -> (required, description)
@@ -312,7 +341,7 @@ REFERENCE_FIGURE_KEYS = {
     "maps_w1": (False, "w1(0) of the orbits in the learned-maps figure"),
     "maps_Omega": (False, "Omega of the learned-maps and residual figures"),
 }
-RESERVED_ERROR_NAMES = ("worst",)   # the grid's column for the largest of several errors
+RESERVED_ERROR_NAMES = ("worst",)  # the grid's column for the largest of several errors
 
 
 def _error_names(mod, path, p: int) -> tuple | None:
@@ -323,8 +352,9 @@ def _error_names(mod, path, p: int) -> tuple | None:
         raise ModelError(path, "error_names", f"must be a list of {p} names, one per row of h")
     for n in names:
         if not (isinstance(n, str) and n.isidentifier()) or n in RESERVED_ERROR_NAMES:
-            raise ModelError(path, "error_names", f"{n!r} is not a valid name (an identifier, not "
-                                                  f"{', '.join(RESERVED_ERROR_NAMES)})")
+            raise ModelError(
+                path, "error_names", f"{n!r} is not a valid name (an identifier, not {', '.join(RESERVED_ERROR_NAMES)})"
+            )
     if len(set(names)) != p:
         raise ModelError(path, "error_names", "names must be distinct")
     return tuple(names)
@@ -338,7 +368,9 @@ def _reference_figures(mod, path, error_names) -> dict | None:
         raise ModelError(path, "reference_figures", "must be a dict (see docs/new-model.md)")
     for k in fig:
         if k not in REFERENCE_FIGURE_KEYS:
-            raise ModelError(path, f"reference_figures[{k!r}]", f"unknown key (have {', '.join(REFERENCE_FIGURE_KEYS)})")
+            raise ModelError(
+                path, f"reference_figures[{k!r}]", f"unknown key (have {', '.join(REFERENCE_FIGURE_KEYS)})"
+            )
     for k, (required, _) in REFERENCE_FIGURE_KEYS.items():
         if required and k not in fig:
             raise ModelError(path, "reference_figures", f"lacks {k!r}")
@@ -353,8 +385,9 @@ def _reference_figures(mod, path, error_names) -> dict | None:
         if k == "median_mean_abs_error" or k == "maps_Omega":
             ok = number(v) and v > 0
         elif k == "showcase":
-            ok = isinstance(v, (list, tuple)) and all(isinstance(c, (list, tuple)) and len(c) == 2
-                                                      and all(number(x) for x in c) for c in v)
+            ok = isinstance(v, (list, tuple)) and all(
+                isinstance(c, (list, tuple)) and len(c) == 2 and all(number(x) for x in c) for c in v
+            )
             v = [[float(a), float(b)] for a, b in v] if ok else v
         elif k == "maps_w1":
             ok = isinstance(v, (list, tuple)) and len(v) > 0 and all(number(x) for x in v)

@@ -23,6 +23,7 @@ exactly on the manifold. As printed (relative=False), K_l2 v acts on the steady 
 velocity and leaves a forced error of about K_l2 |v| / |K_l1 - m Omega^2| even with the
 exact regulator (docs/closed-loop.md).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -33,25 +34,35 @@ from .errors import InputError
 from .generated import Generated
 
 STABILIZERS = ("lqr", "paper", "paper-relative")
-ALLOCATION_TOL = 1e-8      # max |angular / thrust-axis acceleration| miss accepted from the allocation
+ALLOCATION_TOL = 1e-8  # max |angular / thrust-axis acceleration| miss accepted from the allocation
 PAPER_GAINS = {"K_r1": 2.0, "K_r2": 0.1, "K_l1": 20.0, "K_l2": 0.01}
 _NEEDED = ["px", "py", "pz", "vx", "vy", "vz", "phi", "theta", "psi", "wx", "wy", "wz"]
 
 
 def _rotation_zyx(phi, theta, psi):
     """Body -> inertial, R = Rz(psi) Ry(theta) Rx(phi), as models/helicopter.py builds it: [B, 3, 3]."""
-    cf, sf, ct, st, cp, sp = (torch.cos(phi), torch.sin(phi), torch.cos(theta), torch.sin(theta),
-                              torch.cos(psi), torch.sin(psi))
-    return torch.stack([
-        torch.stack([cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf], -1),
-        torch.stack([sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf], -1),
-        torch.stack([-st, ct * sf, ct * cf], -1)], -2)
+    cf, sf, ct, st, cp, sp = (
+        torch.cos(phi),
+        torch.sin(phi),
+        torch.cos(theta),
+        torch.sin(theta),
+        torch.cos(psi),
+        torch.sin(psi),
+    )
+    return torch.stack(
+        [
+            torch.stack([cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf], -1),
+            torch.stack([sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf], -1),
+            torch.stack([-st, ct * sf, ct * cf], -1),
+        ],
+        -2,
+    )
 
 
 @dataclass
 class PaperPD:
     gen: Generated
-    feedforward: object            # (w, mu) -> (pi, c)
+    feedforward: object  # (w, mu) -> (pi, c)
     mass: float
     gains: dict
     relative: bool = False
@@ -61,8 +72,11 @@ class PaperPD:
         names = self.gen.meta["states"]
         missing = [n for n in _NEEDED if n not in names]
         if missing or len(self.gen.meta["inputs"]) != 4:
-            raise InputError(self.gen.name, "stabilizer", "the paper's law needs the helicopter's 12 states "
-                                                          f"and 4 inputs (missing: {', '.join(missing) or '-'})")
+            raise InputError(
+                self.gen.name,
+                "stabilizer",
+                f"the paper's law needs the helicopter's 12 states and 4 inputs (missing: {', '.join(missing) or '-'})",
+            )
         ix = {n: names.index(n) for n in _NEEDED}
         self.ip = [ix["px"], ix["py"], ix["pz"]]
         self.iv = [ix["vx"], ix["vy"], ix["vz"]]
@@ -72,7 +86,7 @@ class PaperPD:
     def _targets(self, x, w, mu, pi, c):
         k = self.gains
         f = self.gen.torch.dynamics
-        ss = f(pi, c, w, mu)                                            # steady accelerations
+        ss = f(pi, c, w, mu)  # steady accelerations
         q, q_ss = x[:, self.iq], pi[:, self.iq]
         om, v = x[:, self.iw], x[:, self.iv]
         if self.relative:
@@ -81,7 +95,7 @@ class PaperPD:
         R, R_ss = _rotation_zyx(*q.unbind(-1)), _rotation_zyx(*q_ss.unbind(-1))
         a_ff = (R @ R_ss.transpose(-1, -2) @ ss[:, self.iv, None]).squeeze(-1)
         a = a_ff + (-k["K_l1"] * (x[:, self.ip] - pi[:, self.ip]) - k["K_l2"] * v) / self.mass
-        return alpha, a, R[:, :, 2]                                     # b3 = R e3
+        return alpha, a, R[:, :, 2]  # b3 = R e3
 
     def _gap(self, u, x, w, mu, alpha, a, b3):
         acc = self.gen.torch.dynamics(x, u, w, mu)
@@ -92,18 +106,18 @@ class PaperPD:
         pi, c = self.feedforward(w, mu)
         args = self._targets(x, w, mu, pi, c)
         B, m = c.shape
-        rep = lambda t: t.repeat(2 * m + 1, *([1] * (t.dim() - 1)))      # noqa: E731
+        rep = lambda t: t.repeat(2 * m + 1, *([1] * (t.dim() - 1)))  # noqa: E731
         big = (rep(x), rep(w), rep(mu), *(rep(t) for t in args))
         u = c.clone()
         for _ in range(self.newton_iterations):
-            h = 1e-6 * torch.clamp(u.abs(), min=1.0)                       # [B, m]
-            E = torch.diag_embed(h)                                        # [B, m, m]
+            h = 1e-6 * torch.clamp(u.abs(), min=1.0)  # [B, m]
+            E = torch.diag_embed(h)  # [B, m, m]
             U = torch.cat([u, *(u + E[:, k] for k in range(m)), *(u - E[:, k] for k in range(m))])
             G = self._gap(U, *big).reshape(2 * m + 1, B, m)
-            Jac = ((G[1:m + 1] - G[m + 1:]) / (2 * h.T[:, :, None])).permute(1, 2, 0)   # [B, rows, inputs]
+            Jac = ((G[1 : m + 1] - G[m + 1 :]) / (2 * h.T[:, :, None])).permute(1, 2, 0)  # [B, rows, inputs]
             u = u - torch.linalg.solve_ex(Jac, G[0])[0]
         gap = self._gap(u, x, w, mu, *args).abs().amax(-1)
-        return torch.where((gap > ALLOCATION_TOL)[:, None], torch.nan, u)   # not allocatable: the run diverges
+        return torch.where((gap > ALLOCATION_TOL)[:, None], torch.nan, u)  # not allocatable: the run diverges
 
 
 def paper_pd(gen: Generated, feedforward, *, relative: bool = False, gains: dict | None = None) -> PaperPD:

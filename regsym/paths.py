@@ -5,6 +5,7 @@ By default the repository's ``models/`` and ``generated/``; the environment vari
 repository, or a user's own collection of models). This module imports nothing heavy: every
 command reads it, and loading a Solution must not pay for sympy or CasADi.
 """
+
 from __future__ import annotations
 
 import os

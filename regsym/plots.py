@@ -1,4 +1,5 @@
 """Figures for the report; matplotlib is imported only when a figure is drawn."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,15 +32,16 @@ def grid_heatmap(cells, path, *, title, label=None):
     dw = (w1s[1] - w1s[0]) / 2 if len(w1s) > 1 else 0.5
     do = (oms[1] - oms[0]) / 2 if len(oms) > 1 else 0.5
     ax.set_facecolor("0.75")
-    im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis",
-                   extent=[w1s[0] - dw, w1s[-1] + dw, oms[0] - do, oms[-1] + do])
+    im = ax.imshow(
+        Z, origin="lower", aspect="auto", cmap="viridis", extent=[w1s[0] - dw, w1s[-1] + dw, oms[0] - do, oms[-1] + do]
+    )
     fig.colorbar(im, ax=ax, label=f"log10 mean {label['symbol']}{label['unit']}")
     outside = bounded = False
     for c in cells:
-        if c.get("bounded"):              # no feasible steady state: the best bounded trajectory
+        if c.get("bounded"):  # no feasible steady state: the best bounded trajectory
             ax.plot(c["w1"], c["Omega"], "^", mfc="none", mec="white", ms=7, mew=1.2)
             bounded = True
-        if c.get("valid") is False:       # outside the region where the Solution is valid
+        if c.get("valid") is False:  # outside the region where the Solution is valid
             ax.plot(c["w1"], c["Omega"], "s", mfc="none", mec="black", ms=8, mew=0.8)
             outside = True
         if c["training"]:
@@ -48,9 +50,13 @@ def grid_heatmap(cells, path, *, title, label=None):
             ax.plot(c["w1"], c["Omega"], "x", color="red", ms=7, mew=2)
     ax.set_xlabel("w1(0)")
     ax.set_ylabel("Omega (rad/s)")
-    ax.set_title(title + "  (grey: no feasible steady state, x: diverged, o: training"
-                 + (", square: not valid" if outside else "")
-                 + (",\ntriangle: no feasible steady state, best bounded trajectory (--bounded)" if bounded else "") + ")")
+    ax.set_title(
+        title
+        + "  (grey: no feasible steady state, x: diverged, o: training"
+        + (", square: not valid" if outside else "")
+        + (",\ntriangle: no feasible steady state, best bounded trajectory (--bounded)" if bounded else "")
+        + ")"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -88,19 +94,21 @@ def trace(tr, k, path, *, title, label=None):
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5))
     a1.plot(t, w1, label=f"reference w1{unit}")
     a1.plot(t, ez, label=f"{label['what']} {sym}{unit}")
-    lo, hi = t[-1] * 2 / 3, t[-1] * 0.8     # [20, 24] s of a 30 s run
+    lo, hi = t[-1] * 2 / 3, t[-1] * 0.8  # [20, 24] s of a 30 s run
     a1.axvspan(lo, hi, color="0.85")
     a1.set_xlabel("t (s)")
     a1.legend(loc="upper right")
     a1.set_title(title)
     sel = (t >= lo) & (t <= hi)
-    if not sel.any():                       # a run of a few steps: all of it
+    if not sel.any():  # a run of a few steps: all of it
         sel = np.ones(len(t), dtype=bool)
     a2.plot(t[sel], 100 * ez[sel], color="tab:orange")
     a2.set_xlabel("t (s)")
     a2.set_ylabel(f"100 x {sym}{unit}")
-    a2.set_title(f"error magnified 100x on [{lo:g}, {hi:g}] s (max |{sym}| there {np.abs(ez[sel]).max():.2e}"
-                 f"{unit.strip(' ()') and ' ' + unit.strip(' ()')})")
+    a2.set_title(
+        f"error magnified 100x on [{lo:g}, {hi:g}] s (max |{sym}| there {np.abs(ez[sel]).max():.2e}"
+        f"{unit.strip(' ()') and ' ' + unit.strip(' ()')})"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -160,18 +168,24 @@ def error_map_heatmap(table, path, *, title):
         Z = np.log10(np.maximum(E, 1e-16))
     fig, ax = plt.subplots(figsize=(7, 5))
     ax.set_facecolor("0.75")
-    im = ax.pcolormesh(_edges(x), _edges(radii), np.ma.masked_invalid(Z),
-                       shading="flat", cmap="viridis")
+    im = ax.pcolormesh(_edges(x), _edges(radii), np.ma.masked_invalid(Z), shading="flat", cmap="viridis")
     fig.colorbar(im, ax=ax, label="log10 worst error over states and inputs")
     if tol is not None:
         above = np.isfinite(E) & (E > tol)
         ii, jj = np.nonzero(above)
         ax.plot(x[jj], radii[ii], "x", color="red", ms=7, mew=2, ls="none")
-    if E.size <= 150:                      # small maps: the numbers as well
+    if E.size <= 150:  # small maps: the numbers as well
         for i, j in np.ndindex(E.shape):
-            ax.annotate("-" if not np.isfinite(E[i, j]) else f"{E[i, j]:.1e}", (x[j], radii[i]),
-                        xytext=(0, 5), textcoords="offset points", ha="center", va="bottom", fontsize=7,
-                        color="white")
+            ax.annotate(
+                "-" if not np.isfinite(E[i, j]) else f"{E[i, j]:.1e}",
+                (x[j], radii[i]),
+                xytext=(0, 5),
+                textcoords="offset points",
+                ha="center",
+                va="bottom",
+                fontsize=7,
+                color="white",
+            )
     if one_mu:
         ax.set_xlabel(table["mu_names"][0])
     else:

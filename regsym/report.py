@@ -7,6 +7,7 @@ trained PINN, :mod:`regsym.accuracy`), the report shows it: the validation, the 
 name, the node errors as a table and as a heat map, and the grid cells outside the validated
 region.
 """
+
 from __future__ import annotations
 
 import json
@@ -22,8 +23,10 @@ from .loader import load_solution
 from .sim import lqr_gain, simulate, solution_feedforward
 from .solution import residual
 
-ERROR_MAP_CAPTION = ("Error map: colour = log10 of the worst error over states and inputs at each (r, mu) node "
-                     "against orbit collocation; x: above tol; grey: no reference.")
+ERROR_MAP_CAPTION = (
+    "Error map: colour = log10 of the worst error over states and inputs at each (r, mu) node "
+    "against orbit collocation; x: above tol; grey: no reference."
+)
 
 
 def load_grid(folder: Path) -> dict:
@@ -91,11 +94,19 @@ def error_map_table(sol) -> dict | None:
     validation = sol.metrics.get("validation", {})
     tol = validation.get("tol")
     mu_nodes = [list(p) for p in itertools.product(*emap["mu_axes"])]
-    return {"radii": [float(r) for r in emap["radii"]], "mu_names": list(sol.gen.meta["exo_params"]),
-            "mu_nodes": mu_nodes, "errors": node_errors(emap), "worst_name": emap.get("worst_name"),
-            "worst_by_name": emap.get("worst_by_name") or validation.get("worst_by_name") or {},
-            "tol": None if tol is None else float(tol), "status": validation.get("status", "not recorded"),
-            "validation": validation, "safety": emap.get("safety"), "metric": emap.get("metric", "")}
+    return {
+        "radii": [float(r) for r in emap["radii"]],
+        "mu_names": list(sol.gen.meta["exo_params"]),
+        "mu_nodes": mu_nodes,
+        "errors": node_errors(emap),
+        "worst_name": emap.get("worst_name"),
+        "worst_by_name": emap.get("worst_by_name") or validation.get("worst_by_name") or {},
+        "tol": None if tol is None else float(tol),
+        "status": validation.get("status", "not recorded"),
+        "validation": validation,
+        "safety": emap.get("safety"),
+        "metric": emap.get("metric", ""),
+    }
 
 
 def _fmt_error(v: float, tol: float | None) -> str:
@@ -110,16 +121,23 @@ def error_map_lines(table: dict, validated: dict | None) -> list[str]:
     """The report's section on the error map (markdown lines)."""
     v, tol = table["validation"], table["tol"]
     tol_text = "not recorded" if tol is None else f"{tol:g}"
-    lines = ["## Error map of the PINN", "",
-             f"Validation against orbit collocation: status **{table['status']}**, tol = {tol_text}."]
+    lines = [
+        "## Error map of the PINN",
+        "",
+        f"Validation against orbit collocation: status **{table['status']}**, tol = {tol_text}.",
+    ]
     if "nodes_with_reference" in v:
-        lines.append(f"{v.get('nodes_within_tol')} of the {v['nodes_with_reference']} nodes with a reference "
-                     f"({v.get('nodes')} nodes in all) are within tol.")
+        lines.append(
+            f"{v.get('nodes_within_tol')} of the {v['nodes_with_reference']} nodes with a reference "
+            f"({v.get('nodes')} nodes in all) are within tol."
+        )
     if table["metric"]:
         lines.append(f"Error: {table['metric']}.")
     if table["safety"] is not None:
-        lines.append(f"The error estimate at a point is {table['safety']:g} x the largest node error at the "
-                     "corners of its (r, mu) cell.")
+        lines.append(
+            f"The error estimate at a point is {table['safety']:g} x the largest node error at the "
+            "corners of its (r, mu) cell."
+        )
     lines.append("")
     lines += ["| name | worst error |", "|---|---|"]
     for name, worst in table["worst_by_name"].items():
@@ -129,16 +147,21 @@ def error_map_lines(table: dict, validated: dict | None) -> list[str]:
     label = lambda m: ", ".join(f"{x:g}" for x in m)  # noqa: E731
     head = names[0] if len(names) == 1 else "(" + ", ".join(names) + ")" if names else "mu (none)"
     lines.append(f"Node errors (rows: radius r, columns: {head}; bold: above tol, -: no reference):")
-    lines += ["", "| r | " + " | ".join(label(m) for m in table["mu_nodes"]) + " |",
-              "|---|" + "---|" * len(table["mu_nodes"])]
+    lines += [
+        "",
+        "| r | " + " | ".join(label(m) for m in table["mu_nodes"]) + " |",
+        "|---|" + "---|" * len(table["mu_nodes"]),
+    ]
     for r, row in zip(table["radii"], table["errors"]):
         lines.append(f"| {r:g} | " + " | ".join(_fmt_error(x, tol) for x in row) + " |")
     lines.append("")
     if validated is not None:
         vt = "not recorded" if validated.get("tol") is None else f"{validated['tol']:g}"
-        lines.append(f"Grid cells outside the validated region (estimate above tol = {vt} or "
-                     f"unknown): {validated['outside_validated']} of {validated['cells']} "
-                     f"({validated['above_tol']} above tol, {validated['unknown']} unknown).")
+        lines.append(
+            f"Grid cells outside the validated region (estimate above tol = {vt} or "
+            f"unknown): {validated['outside_validated']} of {validated['cells']} "
+            f"({validated['above_tol']} above tol, {validated['unknown']} unknown)."
+        )
         lines.append("")
     return lines
 
@@ -168,17 +191,23 @@ def headline(grid: dict, meta: dict) -> dict:
     from .grid import headline_error
 
     s = grid["summary"]
-    name = s.get("error") or ("ez" if "mean_abs_ez" in (grid["cells"][0] if grid["cells"] else {}) else
-                              headline_error(meta))
+    name = s.get("error") or (
+        "ez" if "mean_abs_ez" in (grid["cells"][0] if grid["cells"] else {}) else headline_error(meta)
+    )
     column = s.get("column") or f"mean_abs_{name}"
     fig = meta.get("reference_figures")
     if fig is not None and fig.get("error") != name:
         fig = None
     unit = f" ({fig['unit']})" if fig and fig.get("unit") else ""
-    what = fig.get("quantity", f"error {name}") if fig else (
-        "largest error" if name == "worst" else f"error {name}")
-    return {"name": name, "column": column, "what": what, "unit": unit, "figures": fig,
-            "symbol": "max_k |e_k|" if name == "worst" else f"|{name}|"}
+    what = fig.get("quantity", f"error {name}") if fig else ("largest error" if name == "worst" else f"error {name}")
+    return {
+        "name": name,
+        "column": column,
+        "what": what,
+        "unit": unit,
+        "figures": fig,
+        "symbol": "max_k |e_k|" if name == "worst" else f"|{name}|",
+    }
 
 
 def _showcase(grid: dict, hl: dict) -> list:
@@ -230,30 +259,41 @@ def _draw(grid, sol, ref, out: Path) -> str:
     T = grid["config"]["grid"]["sim"]["T"]
     label = {"column": hl["column"], "symbol": hl["symbol"], "unit": hl["unit"], "what": hl["what"]}
     files = {}
-    files["grid"] = plots.grid_heatmap(grid["cells"], out / "grid.png",
-                                       title=f"{sol.kind}: mean {hl['symbol']} over {T:g} s", label=label)
-    if ref is not None and ref["summary"].get("bounded"):     # a reference grid made with --bounded
-        files["grid_reference"] = plots.grid_heatmap(ref["cells"], out / "grid_reference.png", label=label,
-                                                     title=f"orbit collocation, --bounded: mean {hl['symbol']}")
+    files["grid"] = plots.grid_heatmap(
+        grid["cells"], out / "grid.png", title=f"{sol.kind}: mean {hl['symbol']} over {T:g} s", label=label
+    )
+    if ref is not None and ref["summary"].get("bounded"):  # a reference grid made with --bounded
+        files["grid_reference"] = plots.grid_heatmap(
+            ref["cells"],
+            out / "grid_reference.png",
+            label=label,
+            title=f"orbit collocation, --bounded: mean {hl['symbol']}",
+        )
     if any(c.get(hl["column"]) is not None for c in grid["cells"]):
         files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, T=T)
     showcase = _showcase(grid, hl)
     if showcase:
         tr = traces(sol, showcase, T=T, dt=grid["config"]["grid"]["sim"]["dt"], error=hl["name"])
         for k, (a, om) in enumerate(showcase):
-            files[f"trace_{a}_{om}"] = plots.trace(tr, k, out / f"trace_w1_{a}_Omega_{om}.png",
-                                                   title=f"(w1(0), Omega) = ({a}, {om})", label=label)
-    if showcase and grid["config"]["grid"].get("estimator", {}).get("enabled"):   # Omega unknown
+            files[f"trace_{a}_{om}"] = plots.trace(
+                tr, k, out / f"trace_w1_{a}_Omega_{om}.png", title=f"(w1(0), Omega) = ({a}, {om})", label=label
+            )
+    if showcase and grid["config"]["grid"].get("estimator", {}).get("enabled"):  # Omega unknown
         from .grid import error_names
         from .grid_estimated import traces as estimator_traces
 
         names = error_names(sol.gen.meta)
-        et = estimator_traces(sol, showcase, grid["config"]["grid"],
-                              error=names.index(hl["name"]) if hl["name"] in names else None)
+        et = estimator_traces(
+            sol, showcase, grid["config"]["grid"], error=names.index(hl["name"]) if hl["name"] in names else None
+        )
         for k, (a, om) in enumerate(showcase):
             files[f"estimate_{a}_{om}"] = plots.estimator_trace(
-                et, k, out / f"estimate_w1_{a}_Omega_{om}.png",
-                title=f"Omega unknown: (w1(0), Omega) = ({a}, {om})", label=label)
+                et,
+                k,
+                out / f"estimate_w1_{a}_Omega_{om}.png",
+                title=f"Omega unknown: (w1(0), Omega) = ({a}, {om})",
+                label=label,
+            )
     omega = _figure_omega(sol, grid, hl)
     maps = learned_maps(sol, _maps_w1(sol, grid, hl), omega)
     files["maps"] = plots.maps(maps, out / "learned_maps.png")
@@ -261,24 +301,30 @@ def _draw(grid, sol, ref, out: Path) -> str:
     files["landscape"] = plots.landscape(loss_landscape(sol, omega, radius), out / "loss_landscape.png")
     table = error_map_table(sol)
     if table is not None:
-        files["error_map"] = plots.error_map_heatmap(table, out / "error_map.png",
-                                                     title=f"{sol.gen.name} PINN: error map vs orbit collocation")
+        files["error_map"] = plots.error_map_heatmap(
+            table, out / "error_map.png", title=f"{sol.gen.name} PINN: error map vs orbit collocation"
+        )
     s = grid["summary"]
     stab = s.get("stabilizer", "lqr")
-    stab_text = (f"LQR stabilizer (q = {s['lqr']['q']}, r = {s['lqr']['r']})" if stab == "lqr" else
-                 f"stabilizer {stab}")
-    lines = [f"# regsym report: {sol.gen.name}, {sol.kind} Solution", "",
-             f"Grid: {s['cells']} cells (w1(0) x Omega), {s['feasible']} with a feasible steady state; "
-             f"T = {T} s, dt = {grid['config']['grid']['sim']['dt']} s, {stab_text}.", "",
-             f"| | median of mean abs {hl['what']}{hl['unit']} | mean{hl['unit']} | max{hl['unit']} | diverged | "
-             "infeasible |",
-             "|---|---|---|---|---|---|"]
+    stab_text = f"LQR stabilizer (q = {s['lqr']['q']}, r = {s['lqr']['r']})" if stab == "lqr" else f"stabilizer {stab}"
+    lines = [
+        f"# regsym report: {sol.gen.name}, {sol.kind} Solution",
+        "",
+        f"Grid: {s['cells']} cells (w1(0) x Omega), {s['feasible']} with a feasible steady state; "
+        f"T = {T} s, dt = {grid['config']['grid']['sim']['dt']} s, {stab_text}.",
+        "",
+        f"| | median of mean abs {hl['what']}{hl['unit']} | mean{hl['unit']} | max{hl['unit']} | diverged | "
+        "infeasible |",
+        "|---|---|---|---|---|---|",
+    ]
 
     def row(label, sm):
         fmt = lambda v: "n/a" if v is None else f"{v:.2e}"  # noqa: E731
         pct = lambda v: "n/a" if v is None else f"{v:.1%}"  # noqa: E731
-        lines.append(f"| {label} | {fmt(sm['median'])} | {fmt(sm['mean'])} | {fmt(sm['max'])} | "
-                     f"{pct(sm['share_diverged'])} | {pct(sm['share_infeasible'])} |")
+        lines.append(
+            f"| {label} | {fmt(sm['median'])} | {fmt(sm['mean'])} | {fmt(sm['max'])} | "
+            f"{pct(sm['share_diverged'])} | {pct(sm['share_infeasible'])} |"
+        )
 
     row(sol.kind, s)
     if ref is not None:
@@ -291,19 +337,27 @@ def _draw(grid, sol, ref, out: Path) -> str:
     b = ref["summary"].get("bounded") if ref is not None else None
     if b:
         fmt = lambda v: "n/a" if v is None else f"{v:.2e}{hl['unit']}"  # noqa: E731
-        lines += [f"Without a feasible steady state: {b['infeasible_cells']} cells of the reference grid; with "
-                  f"--bounded, {b['finite_error']} of them get a finite error from the best bounded trajectory "
-                  f"(closed-loop median of mean abs {hl['what']} {fmt(b['median'])}, the trajectories' own "
-                  f"{fmt(b['median_achievable'])}; triangles in grid_reference.png), {b['diverged']} diverged, "
-                  f"{b['failed']} without a trajectory. They are not in the table's median.", ""]
+        lines += [
+            f"Without a feasible steady state: {b['infeasible_cells']} cells of the reference grid; with "
+            f"--bounded, {b['finite_error']} of them get a finite error from the best bounded trajectory "
+            f"(closed-loop median of mean abs {hl['what']} {fmt(b['median'])}, the trajectories' own "
+            f"{fmt(b['median_achievable'])}; triangles in grid_reference.png), {b['diverged']} diverged, "
+            f"{b['failed']} without a trajectory. They are not in the table's median.",
+            "",
+        ]
     if s["median"] is not None:
         if fig is not None:
             ratio = ref_median / s["median"]
-            lines.append(f"The median is {ratio:.0f} times below {source}'s." if ratio >= 1 else
-                         f"The median is {1 / ratio:.1f} times above {source}'s.")
+            lines.append(
+                f"The median is {ratio:.0f} times below {source}'s."
+                if ratio >= 1
+                else f"The median is {1 / ratio:.1f} times above {source}'s."
+            )
         if ref is not None and ref["summary"]["median"]:
-            lines.append(f"With the exact reference the median is {s['median'] / ref['summary']['median']:.1e} "
-                         "times smaller: the limit that the simulation itself imposes.")
+            lines.append(
+                f"With the exact reference the median is {s['median'] / ref['summary']['median']:.1e} "
+                "times smaller: the limit that the simulation itself imposes."
+            )
     lines.append("")
     if s.get("estimator"):
         from .grid_estimated import report_lines
@@ -315,18 +369,26 @@ def _draw(grid, sol, ref, out: Path) -> str:
     sym = hl["symbol"]
     captions = {
         "grid": f"Grid of experiments: colour = log10 mean {sym} over {T:g} s; white dots: training configurations; "
-                "x: diverged; grey: no feasible steady state"
-                + ("; black squares: cells where the Solution is not valid (outside its region, or its "
-                   "estimated error above tol or unknown)." if any(c.get("valid") is False for c in grid["cells"])
-                   else "."),
+        "x: diverged; grey: no feasible steady state"
+        + (
+            "; black squares: cells where the Solution is not valid (outside its region, or its "
+            "estimated error above tol or unknown)."
+            if any(c.get("valid") is False for c in grid["cells"])
+            else "."
+        ),
         "histogram": f"Histogram of the cells' mean {sym} with mean (red) and median (black) lines.",
         "maps": f"Learned maps along orbits starting at w1(0) = {', '.join(f'{a:g}' for a in maps['w1s'])}, "
-                f"Omega = {omega:g}.",
+        f"Omega = {omega:g}.",
         "landscape": f"Residual norm of the Solution over (w1, w2) at Omega = {omega:g}.",
     }
-    captions.update({k: f"Omega unknown: the estimate Omega_hat(t) (top; grey: the Solution's range) and "
-                         f"{sym} (bottom, log scale; grey: the last third, where mean_abs_error_last is measured)."
-                     for k in files if k.startswith("estimate_")})
+    captions.update(
+        {
+            k: f"Omega unknown: the estimate Omega_hat(t) (top; grey: the Solution's range) and "
+            f"{sym} (bottom, log scale; grey: the last third, where mean_abs_error_last is measured)."
+            for k in files
+            if k.startswith("estimate_")
+        }
+    )
     for key, path in files.items():
         cap = captions.get(key, f"Reference w1 and the {hl['what']} {sym}; bottom: the error x100 over a window.")
         lines += [f"![{key}]({Path(path).name})", "", f"*{cap}*", ""]

@@ -7,6 +7,7 @@ from any Solution. A trajectory that goes non-finite, leaves the state bound or
 needs an input outside its bounds is frozen and marked diverged with the time
 and reason; the others go on unaffected.
 """
+
 from __future__ import annotations
 
 import math
@@ -31,13 +32,13 @@ def solution_feedforward(sol: Solution) -> FunctionFeedforward:
 
 @dataclass
 class LQR:
-    K: np.ndarray            # [m, n]: u = c + K (x - pi)
+    K: np.ndarray  # [m, n]: u = c + K (x - pi)
     A: np.ndarray
     B: np.ndarray
     closed_loop_eigenvalues: np.ndarray
 
 
-LQR_Q, LQR_R = 1.0, 10.0   # defaults; for the helicopter they keep |lambda| dt ~ 0.9, well inside RK4's
+LQR_Q, LQR_R = 1.0, 10.0  # defaults; for the helicopter they keep |lambda| dt ~ 0.9, well inside RK4's
 #                             stability region at dt = 0.01 (r = 1 puts it at the edge: slow numerical blow-up)
 
 
@@ -47,9 +48,9 @@ def lqr_gain(gen: Generated, mu: dict | None = None, *, q: float | list = LQR_Q,
         arr = np.asarray(v, dtype=float)
         if not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
             raise OptionError(name, f"lqr_{name}", f"LQR weights must be finite and positive, got {v}")
-    t = trim(gen, mu, anchor="min-norm")     # the linearisation point: any member of a family serves
+    t = trim(gen, mu, anchor="min-norm")  # the linearisation point: any member of a family serves
     meta = gen.meta
-    cpu = torch.device("cpu")                # once, with numpy in and out: the CPU's on any --device
+    cpu = torch.device("cpu")  # once, with numpy in and out: the CPU's on any --device
     x0 = torch.tensor([t[n] for n in meta["states"]], dtype=torch.float64, device=cpu)
     u0 = torch.tensor([t[n] for n in meta["inputs"]], dtype=torch.float64, device=cpu)
     w0 = torch.zeros(len(meta["exo_states"]), dtype=torch.float64, device=cpu)
@@ -62,14 +63,16 @@ def lqr_gain(gen: Generated, mu: dict | None = None, *, q: float | list = LQR_Q,
     try:
         P = solve_continuous_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
-        raise NumericalError(f"LQR: no stabilizing gain for {gen.name}'s linearisation at the trim ({exc}): a mode "
-                             "that the inputs cannot move (e.g. a state that acts on nothing) is not stabilizable; "
-                             "leave it out of the model or pin it") from None
+        raise NumericalError(
+            f"LQR: no stabilizing gain for {gen.name}'s linearisation at the trim ({exc}): a mode "
+            "that the inputs cannot move (e.g. a state that acts on nothing) is not stabilizable; "
+            "leave it out of the model or pin it"
+        ) from None
     K = -np.linalg.solve(R, B.T @ P)
     return LQR(K=K, A=A, B=B, closed_loop_eigenvalues=np.linalg.eigvals(A + B @ K))
 
 
-MAX_STEPS = 1_000_000   # the most RK4 steps T / dt (the default T = 30 s, dt = 0.01 s takes 3000)
+MAX_STEPS = 1_000_000  # the most RK4 steps T / dt (the default T = 30 s, dt = 0.01 s takes 3000)
 
 
 def check_horizon(T, dt) -> int:
@@ -83,20 +86,21 @@ def check_horizon(T, dt) -> int:
         raise OptionError("T/dt", f"T = {T}, dt = {dt}", "must be finite and positive")
     steps = int(round(T / dt))
     if not 1 <= steps <= MAX_STEPS:
-        raise OptionError("T/dt", f"T = {T}, dt = {dt}", f"give {T / dt:.3g} steps; between 1 and "
-                                                          f"{MAX_STEPS:.0e} are allowed")
+        raise OptionError(
+            "T/dt", f"T = {T}, dt = {dt}", f"give {T / dt:.3g} steps; between 1 and {MAX_STEPS:.0e} are allowed"
+        )
     return steps
 
 
 @dataclass
 class SimResult:
-    t_end: np.ndarray                 # [B] time reached (T unless diverged)
-    diverged: np.ndarray              # [B] bool
-    reason: list                      # [B] '' or why
-    mean_abs_error: np.ndarray        # [B, p] mean over time of |e_k|
-    max_abs_error: np.ndarray         # [B, p]
-    times: np.ndarray | None = None   # recorded samples (simulate)
-    traces: dict = field(default_factory=dict)   # name -> [B, samples]
+    t_end: np.ndarray  # [B] time reached (T unless diverged)
+    diverged: np.ndarray  # [B] bool
+    reason: list  # [B] '' or why
+    mean_abs_error: np.ndarray  # [B, p] mean over time of |e_k|
+    max_abs_error: np.ndarray  # [B, p]
+    times: np.ndarray | None = None  # recorded samples (simulate)
+    traces: dict = field(default_factory=dict)  # name -> [B, samples]
 
 
 def exo_stages(gen: Generated, w, mu, dt: float, n: int):
@@ -118,7 +122,7 @@ def exo_stages(gen: Generated, w, mu, dt: float, n: int):
     return torch.stack(pts, 1), torch.stack(ks, 1), w
 
 
-CHUNK = 250     # RK4 steps whose feedforward a row-aligned feedforward with along() gives in one call
+CHUNK = 250  # RK4 steps whose feedforward a row-aligned feedforward with along() gives in one call
 
 _PLANT_WRAPPER = r"""
 #include "%(source)s"
@@ -156,8 +160,12 @@ def c_plant(gen: Generated):
     from pathlib import Path
 
     meta = gen.meta
-    dims = {"nx": len(meta["states"]), "nu": len(meta["inputs"]), "nw": len(meta["exo_states"]),
-            "nmu": len(meta["exo_params"])}
+    dims = {
+        "nx": len(meta["states"]),
+        "nu": len(meta["inputs"]),
+        "nw": len(meta["exo_states"]),
+        "nmu": len(meta["exo_params"]),
+    }
     src = gen.c_source()
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None or not src.is_file():
@@ -167,7 +175,7 @@ def c_plant(gen: Generated):
     folder = Path(tempfile.gettempdir()) / f"regsym-plant-{os.getuid()}"
     folder.mkdir(mode=0o700, exist_ok=True)
     if folder.stat().st_uid != os.getuid() or folder.stat().st_mode & 0o022:
-        folder = Path(tempfile.mkdtemp(prefix="regsym-plant-"))     # not ours alone: no cache
+        folder = Path(tempfile.mkdtemp(prefix="regsym-plant-"))  # not ours alone: no cache
     lib = folder / f"{gen.name}-{key}.so"
     if not lib.is_file():
         fd, tmp = tempfile.mkstemp(dir=folder, suffix=".c")
@@ -186,7 +194,7 @@ def c_plant(gen: Generated):
 
     def f(x, u, w, mu):
         x, u, w, mu = (a.to(torch.float64).contiguous() for a in (x, u, w, mu))
-        out = torch.empty(len(x), nx, dtype=torch.float64, device="cpu")   # C: the CPU's only (simulate)
+        out = torch.empty(len(x), nx, dtype=torch.float64, device="cpu")  # C: the CPU's only (simulate)
         fn(len(x), x.data_ptr(), u.data_ptr(), w.data_ptr(), mu.data_ptr(), out.data_ptr())
         return out
 
@@ -205,9 +213,22 @@ def feasible_inputs_torch(gen: Generated, u):
     return ok
 
 
-def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 30.0, dt: float = 0.01,
-             x_offset=None, state_bound: float = 1e3, record_every: int = 0, controller=None,
-             plant: str = "c", device="cpu") -> SimResult:
+def simulate(
+    gen: Generated,
+    feedforward,
+    K: np.ndarray,
+    w0,
+    mu,
+    *,
+    T: float = 30.0,
+    dt: float = 0.01,
+    x_offset=None,
+    state_bound: float = 1e3,
+    record_every: int = 0,
+    controller=None,
+    plant: str = "c",
+    device="cpu",
+) -> SimResult:
     """Batched RK4 of plant + exosystem under u = c(w) + K (x - pi(w)); x(0) = pi(w(0)) + offset.
 
     ``controller(x, w, mu) -> u`` (float64 tensors), when given, replaces that law (e.g. an
@@ -228,7 +249,7 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
     row_aligned = feedforward.row_aligned
     meta = gen.meta
     dev = torch.device(device)
-    w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float), device=dev)   # a copy: integrated in place
+    w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float), device=dev)  # a copy: integrated in place
     mu = torch.tensor(np.array(np.atleast_2d(mu), dtype=float), device=dev)
     Bn = len(w)
     Kt = torch.as_tensor(K, dtype=torch.float64, device=dev)
@@ -243,7 +264,7 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
         x = x + torch.as_tensor(x_offset, dtype=torch.float64, device=dev)
 
     ahead = row_aligned and controller is None and feedforward.along is not None
-    table = {}      # when ahead: the chunk's stage points' fields and feedforward, [B, 4 CHUNK, .]
+    table = {}  # when ahead: the chunk's stage points' fields and feedforward, [B, 4 CHUNK, .]
 
     def control(x, w, mu, j=None):
         if controller is not None:
@@ -269,7 +290,7 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
         idx = alive.nonzero().squeeze(-1)
         if len(idx) == 0:
             break
-        if row_aligned:          # the feedforward knows its rows by position: step them all, keep the live ones
+        if row_aligned:  # the feedforward knows its rows by position: step them all, keep the live ones
             idx = torch.arange(Bn, device=dev)
         xa, wa, ma = x[idx], w[idx], mu[idx]
         j = None
@@ -297,7 +318,7 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
         x[good], w[good] = xn[keep], wn[keep]
         alive[idx[bad]] = False
         e = h(x[good], w[good], mu[good]).abs()
-        weight = 0.5 if k == steps else 1.0          # trapezoidal mean over [0, T]
+        weight = 0.5 if k == steps else 1.0  # trapezoidal mean over [0, T]
         sum_e[good] += weight * e
         max_e[good] = torch.maximum(max_e[good], e)
         if record_every and k % record_every == 0:
@@ -309,8 +330,9 @@ def simulate(gen: Generated, feedforward, K: np.ndarray, w0, mu, *, T: float = 3
     diverged = ~alive.cpu().numpy()
     mean = (sum_e / steps).cpu().numpy()
     mean[diverged] = np.nan
-    res = SimResult(t_end=t_end, diverged=diverged, reason=reason, mean_abs_error=mean,
-                    max_abs_error=max_e.cpu().numpy())
+    res = SimResult(
+        t_end=t_end, diverged=diverged, reason=reason, mean_abs_error=mean, max_abs_error=max_e.cpu().numpy()
+    )
     if record_every:
         res.times = np.array(rec_t)
         res.traces = {k: np.stack(v, axis=1) for k, v in rec.items()}

@@ -13,6 +13,7 @@ Divergence is detected as in :mod:`regsym.sim` (non-finite state, beyond the sta
 input outside its bounds): the plant's row is frozen; its exosystem and estimator go on, so
 the estimate's convergence is recorded for every row.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,7 +28,7 @@ from .feedforward import as_feedforward
 from .sim import check_horizon
 from .steady import feasible_inputs
 
-CONVERGED_TOL = 1e-3     # |Omega_hat - Omega| below this from some time to the end: converged
+CONVERGED_TOL = 1e-3  # |Omega_hat - Omega| below this from some time to the end: converged
 
 
 def omega_range(sol, where) -> tuple[float, float]:
@@ -36,44 +37,76 @@ def omega_range(sol, where) -> tuple[float, float]:
     Omega only (an orbit, disc or Taylor baseline) cannot follow an estimate of Omega."""
     names = list(sol.gen.meta["exo_params"])
     if names != ["Omega"]:
-        raise InputError(where, "exo_params", "estimating Omega needs exactly one exosystem parameter, named Omega "
-                                              f"(this model has {', '.join(names) or 'none'})")
+        raise InputError(
+            where,
+            "exo_params",
+            "estimating Omega needs exactly one exosystem parameter, named Omega "
+            f"(this model has {', '.join(names) or 'none'})",
+        )
     if list(sol.gen.meta["exo_states"]) and len(sol.gen.meta["exo_states"]) != 2:
         raise InputError(where, "exo_states", "the estimator needs the two-state harmonic exosystem (w1, w2)")
     a = sol.arrays
     if "mu" in a:
         om = float(np.ravel(a["mu"])[0])
-        raise InputError(where, f"{sol.kind} Solution", f"valid at Omega = {om:g} only: with Omega estimated online "
-                                                        "the controller needs a Solution over a range of Omega (a PINN)")
+        raise InputError(
+            where,
+            f"{sol.kind} Solution",
+            f"valid at Omega = {om:g} only: with Omega estimated online "
+            "the controller needs a Solution over a range of Omega (a PINN)",
+        )
     if "mu_lo" not in a or "mu_hi" not in a:
-        raise InputError(where, f"{sol.kind} Solution", "declares no range of Omega (arrays mu_lo, mu_hi): with Omega "
-                                                        "estimated online the controller needs a Solution over a range")
+        raise InputError(
+            where,
+            f"{sol.kind} Solution",
+            "declares no range of Omega (arrays mu_lo, mu_hi): with Omega "
+            "estimated online the controller needs a Solution over a range",
+        )
     lo, hi = float(np.ravel(a["mu_lo"])[0]), float(np.ravel(a["mu_hi"])[0])
     if not hi > lo:
-        raise InputError(where, f"{sol.kind} Solution", f"its range of Omega [{lo:g}, {hi:g}] is a single value: "
-                                                        "the controller needs a Solution over a range of Omega")
+        raise InputError(
+            where,
+            f"{sol.kind} Solution",
+            f"its range of Omega [{lo:g}, {hi:g}] is a single value: "
+            "the controller needs a Solution over a range of Omega",
+        )
     return lo, hi
 
 
 @dataclass
 class EstimatedResult:
-    t_end: np.ndarray                     # [B] time the plant reached (T unless diverged)
-    diverged: np.ndarray                  # [B] bool
-    reason: list                          # [B]
-    mean_abs_error: np.ndarray            # [B, p] mean |e_k| over [0, T] (nan: diverged)
-    max_abs_error: np.ndarray             # [B, p]
-    mean_abs_error_last: np.ndarray       # [B, p] mean |e_k| over the last third [2T/3, T] (nan: diverged)
-    omega_final: np.ndarray               # [B] Omega_hat(T) (the true Omega when known)
-    t_converged: np.ndarray               # [B] first time after which |Omega_hat - Omega| < tol to the end; nan: never
-    time_clamped: np.ndarray              # [B] seconds with Omega_hat outside the Solution's range (clamped)
+    t_end: np.ndarray  # [B] time the plant reached (T unless diverged)
+    diverged: np.ndarray  # [B] bool
+    reason: list  # [B]
+    mean_abs_error: np.ndarray  # [B, p] mean |e_k| over [0, T] (nan: diverged)
+    max_abs_error: np.ndarray  # [B, p]
+    mean_abs_error_last: np.ndarray  # [B, p] mean |e_k| over the last third [2T/3, T] (nan: diverged)
+    omega_final: np.ndarray  # [B] Omega_hat(T) (the true Omega when known)
+    t_converged: np.ndarray  # [B] first time after which |Omega_hat - Omega| < tol to the end; nan: never
+    time_clamped: np.ndarray  # [B] seconds with Omega_hat outside the Solution's range (clamped)
     times: np.ndarray | None = None
     traces: dict = field(default_factory=dict)
 
 
-def simulate_estimated(gen, feedforward, K, w0, mu, *, omega_range: tuple, estimator: FrequencyEstimator | None = None,
-                       omega0=1.0, noise=0.0, known=False, seed: int = 0, T: float = 60.0, dt: float = 0.01,
-                       state_bound: float = 1e3, controller=None, record_every: int = 0,
-                       tol: float = CONVERGED_TOL) -> EstimatedResult:
+def simulate_estimated(
+    gen,
+    feedforward,
+    K,
+    w0,
+    mu,
+    *,
+    omega_range: tuple,
+    estimator: FrequencyEstimator | None = None,
+    omega0=1.0,
+    noise=0.0,
+    known=False,
+    seed: int = 0,
+    T: float = 60.0,
+    dt: float = 0.01,
+    state_bound: float = 1e3,
+    controller=None,
+    record_every: int = 0,
+    tol: float = CONVERGED_TOL,
+) -> EstimatedResult:
     """Batched RK4 of plant + exosystem + estimator. ``w0`` [B, 2], ``mu`` [B, 1] the true
     exosystem; ``omega0`` the initial guesses, ``noise`` the measurement's standard deviation (m)
     and ``known`` (rows whose controller is given the true w and Omega: the comparison), each a
@@ -82,8 +115,11 @@ def simulate_estimated(gen, feedforward, K, w0, mu, *, omega_range: tuple, estim
     steps = check_horizon(T, dt)
     estimator = estimator or FrequencyEstimator()
     if as_feedforward(feedforward).row_aligned:
-        raise InputError("feedforward", "row-aligned", "one Solution per row has one Omega per row: it cannot follow "
-                                                       "an estimate of Omega")
+        raise InputError(
+            "feedforward",
+            "row-aligned",
+            "one Solution per row has one Omega per row: it cannot follow an estimate of Omega",
+        )
     meta = gen.meta
     f, s, h = gen.torch.dynamics, gen.torch.exo_field, gen.torch.output
     w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float))
@@ -101,12 +137,11 @@ def simulate_estimated(gen, feedforward, K, w0, mu, *, omega_range: tuple, estim
     y0 = w[:, 0] + draw()
     eta = estimator.initial_state(torch.stack([y0, torch.zeros(Bn, dtype=torch.float64)], 1), om0)
 
-    def omega_hat(eta):      # [B]; the true Omega on the known rows
+    def omega_hat(eta):  # [B]; the true Omega on the known rows
         return torch.where(known, mu[:, 0], estimator.omega(eta))
 
-    def belief(eta, w):      # what the controller uses: (w_hat, Omega_c), or (w, Omega) on the known rows
-        return (torch.where(known.unsqueeze(1), w, estimator.w_hat(eta)),
-                omega_hat(eta).clamp(lo, hi).unsqueeze(1))
+    def belief(eta, w):  # what the controller uses: (w_hat, Omega_c), or (w, Omega) on the known rows
+        return (torch.where(known.unsqueeze(1), w, estimator.w_hat(eta)), omega_hat(eta).clamp(lo, hi).unsqueeze(1))
 
     def control(x, eta, w):
         wh, mh = belief(eta, w)
@@ -176,9 +211,17 @@ def simulate_estimated(gen, feedforward, K, w0, mu, *, omega_range: tuple, estim
     mean[diverged] = np.nan
     mean_last[diverged] = np.nan
     t_conv = np.where(last_bad >= steps, np.nan, (last_bad + 1) * dt)
-    res = EstimatedResult(t_end=t_end, diverged=diverged, reason=reason, mean_abs_error=mean,
-                          max_abs_error=max_e.numpy(), mean_abs_error_last=mean_last,
-                          omega_final=omega_hat(eta).numpy().copy(), t_converged=t_conv, time_clamped=clamped)
+    res = EstimatedResult(
+        t_end=t_end,
+        diverged=diverged,
+        reason=reason,
+        mean_abs_error=mean,
+        max_abs_error=max_e.numpy(),
+        mean_abs_error_last=mean_last,
+        omega_final=omega_hat(eta).numpy().copy(),
+        t_converged=t_conv,
+        time_clamped=clamped,
+    )
     if record_every:
         res.times = np.array(rec_t)
         res.traces = {k: np.stack(v, axis=1) for k, v in rec.items()}

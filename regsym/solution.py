@@ -14,6 +14,7 @@ of its own content (``integrity``). Loading a folder is :func:`regsym.loader.loa
 (which imports every kind); this module imports no solver: each kind's class registers itself
 (:func:`register`) and checks its own arrays (:meth:`Solution.check_layout`).
 """
+
 from __future__ import annotations
 
 import abc
@@ -41,10 +42,12 @@ _KINDS: dict = {}
 
 def register(kind: str):
     """Class decorator: make a Solution class loadable by its kind."""
+
     def deco(cls):
         cls.kind = kind
         _KINDS[kind] = cls
         return cls
+
     return deco
 
 
@@ -64,7 +67,7 @@ class Solution(abc.ABC):
     metrics: dict = field(default_factory=dict)
     stats: dict = field(default_factory=dict)
     kind = "abstract"
-    required_arrays: ClassVar[tuple] = ()    # a class constant, not a field (else every instance gets ())
+    required_arrays: ClassVar[tuple] = ()  # a class constant, not a field (else every instance gets ())
     # the tolerance on the estimated error of a kind that estimates it (a PINN, a Taylor series; eval
     # sets it), and a PINN's measured error map: none by default (class attributes, not fields)
     tol = None
@@ -89,8 +92,12 @@ class Solution(abc.ABC):
                 raise InputError(where, f"{ARRAYS}: {k}", f"dtype {dt} is not a real number type")
             bad = _non_finite(self.kind, k, a)
             if bad:
-                raise InputError(where, f"{ARRAYS}: {k}", f"holds {bad} non-finite value(s) of {a.size} "
-                                                          "(NaN or inf): corrupt, or saved from a failed computation")
+                raise InputError(
+                    where,
+                    f"{ARRAYS}: {k}",
+                    f"holds {bad} non-finite value(s) of {a.size} "
+                    "(NaN or inf): corrupt, or saved from a failed computation",
+                )
         self.check_layout(where)
 
     def check_layout(self, where) -> None:  # noqa: B027 (a hook: the base class has no layout to check)
@@ -118,8 +125,10 @@ class Solution(abc.ABC):
     def invalid_reason(self, w: np.ndarray, mu: np.ndarray) -> list[str]:
         """Per point, why it is not valid ('' where it is)."""
         ok = self.valid(np.atleast_2d(w), np.atleast_2d(mu))
-        return ["" if v else f"outside the region this {self.kind} Solution is valid for ({self.describe_validity()})"
-                for v in ok]
+        return [
+            "" if v else f"outside the region this {self.kind} Solution is valid for ({self.describe_validity()})"
+            for v in ok
+        ]
 
     def describe_validity(self) -> str:
         return ""
@@ -136,21 +145,31 @@ class Solution(abc.ABC):
         for k, a in self.arrays.items():
             bad = _non_finite(self.kind, k, np.asarray(a))
             if bad:
-                raise NumericalError(f"{folder}: not saved: the {self.kind} Solution's array {k!r} holds "
-                                     f"{bad} non-finite value(s) of {np.size(a)}; the folder keeps what it held")
+                raise NumericalError(
+                    f"{folder}: not saved: the {self.kind} Solution's array {k!r} holds "
+                    f"{bad} non-finite value(s) of {np.size(a)}; the folder keeps what it held"
+                )
         buf = io.BytesIO()
         np.savez(buf, **self.arrays)
         meta = {
-            "kind": self.kind, "model": self.gen.name, "formulation": self.formulation,
-            "code_hash": self.gen.code_hash, "config": self.config, "metrics": self.metrics,
-            "stats": self.stats, "validity": self.describe_validity(),
-            "versions": {"regsym": __version__, "torch": torch.__version__, "numpy": np.__version__,
-                         "python": platform.python_version()},
+            "kind": self.kind,
+            "model": self.gen.name,
+            "formulation": self.formulation,
+            "code_hash": self.gen.code_hash,
+            "config": self.config,
+            "metrics": self.metrics,
+            "stats": self.stats,
+            "validity": self.describe_validity(),
+            "versions": {
+                "regsym": __version__,
+                "torch": torch.__version__,
+                "numpy": np.__version__,
+                "python": platform.python_version(),
+            },
         }
         files = {ARRAYS: buf.getvalue(), **self.extra_files()}
         meta = _jsonable(meta)
-        meta["integrity"] = {"files": {n: _sha256(b) for n, b in sorted(files.items())},
-                             "metadata": _meta_digest(meta)}
+        meta["integrity"] = {"files": {n: _sha256(b) for n, b in sorted(files.items())}, "metadata": _meta_digest(meta)}
         files[SOLUTION_JSON] = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
         write_tree_atomically(folder, files)
         return folder
@@ -231,6 +250,7 @@ def residual(sol: Solution, w, mu) -> np.ndarray:
 # radius, order; a PINN's dtype and parameter ranges). Arrays a kind does not know are allowed for
 # the baselines (a newer solver may store more), not for a PINN, whose every weight must fit the network.
 
+
 def array_error(where, name, problem) -> InputError:
     """The InputError for array ``name`` of the folder's arrays.npz."""
     return InputError(where, f"{ARRAYS}: {name}", problem)
@@ -242,8 +262,12 @@ def check_shape(sol: Solution, where, name: str, shape, kind: str = "f") -> None
     if a.dtype.kind not in ("iu" if kind == "i" else "f"):
         raise array_error(where, name, f"dtype {a.dtype} is not {'an integer' if kind == 'i' else 'a float'} type")
     if tuple(a.shape) != tuple(shape):
-        raise array_error(where, name, f"shape {tuple(a.shape)} does not fit {sol.gen.name} ({sol.formulation}): "
-                                       f"expected {tuple(shape)}; not this model's {sol.kind} Solution")
+        raise array_error(
+            where,
+            name,
+            f"shape {tuple(a.shape)} does not fit {sol.gen.name} ({sol.formulation}): "
+            f"expected {tuple(shape)}; not this model's {sol.kind} Solution",
+        )
 
 
 def close(a, b, rel: float = 1e-9) -> bool:
@@ -260,8 +284,11 @@ def refuse_unexpected(sol: Solution, where, expected) -> None:
     """InputError for an array outside ``expected``."""
     extra = sorted(set(sol.arrays) - set(expected))
     if extra:
-        raise array_error(where, extra[0], f"unexpected array in a {sol.kind} Solution (has {', '.join(extra)}): "
-                                           "not this kind's arrays")
+        raise array_error(
+            where,
+            extra[0],
+            f"unexpected array in a {sol.kind} Solution (has {', '.join(extra)}): not this kind's arrays",
+        )
 
 
 def check_radius_array(sol: Solution, where, cfg_radius) -> None:

@@ -13,6 +13,7 @@ by ``anchor``:
   condition is that the solution be orthogonal to the null space of the Jacobian there, which
   :func:`project_out` imposes (with Newton's minimum-norm steps, which never move along it).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -20,7 +21,7 @@ import numpy as np
 from .errors import NumericalError
 
 ANCHORS = ("refuse", "min-norm")
-SINGULAR_RTOL = 1e-10   # s_min <= this * s_max: the linearisation is singular (its null space is reported)
+SINGULAR_RTOL = 1e-10  # s_min <= this * s_max: the linearisation is singular (its null space is reported)
 
 
 class NotUnique(NumericalError):
@@ -42,7 +43,7 @@ def null_space(J: np.ndarray, rtol: float = SINGULAR_RTOL, info: dict | None = N
     J = np.atleast_2d(J)
     if J.size == 0:
         return np.zeros((J.shape[1], 0))
-    s = np.linalg.svd(J, compute_uv=False)       # the cheap test first: most Jacobians are regular
+    s = np.linalg.svd(J, compute_uv=False)  # the cheap test first: most Jacobians are regular
     if info is not None:
         info["conditioning"] = float(s[-1] / s[0]) if J.shape[0] >= J.shape[1] and s[0] > 0 else 0.0
     if J.shape[0] >= J.shape[1] and s[-1] > rtol * s[0]:
@@ -62,17 +63,20 @@ def involved(N: np.ndarray, names: list[str], layout: str = "unknown-major") -> 
         return []
     n = N.shape[0] // K
     V = N.reshape(K, n, -1) if layout == "unknown-major" else N.reshape(n, K, -1).transpose(1, 0, 2)
-    weight = np.sqrt(np.sum(V ** 2, axis=(1, 2)))
+    weight = np.sqrt(np.sum(V**2, axis=(1, 2)))
     return [nm for nm, wgt in zip(names, weight) if wgt > 1e-3]
 
 
-def not_unique(where: str, N: np.ndarray, names: list[str], layout: str = "unknown-major",
-               extra: str = "") -> NotUnique:
+def not_unique(
+    where: str, N: np.ndarray, names: list[str], layout: str = "unknown-major", extra: str = ""
+) -> NotUnique:
     dim = N.shape[1]
-    return NotUnique(f"steady state not unique: {dim}-dimensional null space in {', '.join(involved(N, names, layout))} "
-                     f"({where}){extra}; the anchor \"min-norm\" takes the minimum-norm member, or pin "
-                     "the free part by an output or a reduction (docs/new-model.md)",
-                     remedy={"anchor": "min-norm"})
+    return NotUnique(
+        f"steady state not unique: {dim}-dimensional null space in {', '.join(involved(N, names, layout))} "
+        f'({where}){extra}; the anchor "min-norm" takes the minimum-norm member, or pin '
+        "the free part by an output or a reduction (docs/new-model.md)",
+        remedy={"anchor": "min-norm"},
+    )
 
 
 def project_out(x: np.ndarray, N: np.ndarray) -> np.ndarray:
@@ -80,8 +84,16 @@ def project_out(x: np.ndarray, N: np.ndarray) -> np.ndarray:
     return x - N @ (N.T @ x) if N.shape[1] else x
 
 
-def anchored(solve, jac, x: np.ndarray, anchor: str, where: str, names: list[str], layout: str = "unknown-major",
-             max_rounds: int = 8) -> tuple[np.ndarray, dict]:
+def anchored(
+    solve,
+    jac,
+    x: np.ndarray,
+    anchor: str,
+    where: str,
+    names: list[str],
+    layout: str = "unknown-major",
+    max_rounds: int = 8,
+) -> tuple[np.ndarray, dict]:
     """Screen the converged ``x`` of ``solve`` (a function x0 -> x) by the Jacobian ``jac`` there.
 
     Regular: (x, {"null_dim": 0}). Singular: NotUnique with ``anchor`` "refuse"; with "min-norm",
@@ -96,11 +108,17 @@ def anchored(solve, jac, x: np.ndarray, anchor: str, where: str, names: list[str
     for _ in range(max_rounds):
         comp = float(np.max(np.abs(N.T @ x)))
         if comp <= 1e-12 * max(1.0, float(np.max(np.abs(x)))):
-            return x, {"null_dim": int(N.shape[1]), "null_unknowns": involved(N, names, layout),
-                       "anchor": "min-norm", "null_component": comp}
+            return x, {
+                "null_dim": int(N.shape[1]),
+                "null_unknowns": involved(N, names, layout),
+                "anchor": "min-norm",
+                "null_component": comp,
+            }
         x = solve(project_out(x, N))
         N = null_space(jac(x))
-        if N.shape[1] == 0:      # the family ended here (the null space was only at the old point)
+        if N.shape[1] == 0:  # the family ended here (the null space was only at the old point)
             return x, {"null_dim": 0}
-    raise NumericalError(f"minimum-norm anchor did not settle ({where}): the null space turns with the solution "
-                         f"(last component {comp:.2e})")
+    raise NumericalError(
+        f"minimum-norm anchor did not settle ({where}): the null space turns with the solution "
+        f"(last component {comp:.2e})"
+    )

@@ -1,4 +1,5 @@
 """Steady-state helpers shared by every solver: trim, feasibility of inputs."""
+
 from __future__ import annotations
 
 import warnings
@@ -35,16 +36,23 @@ def mu_vector(gen: Generated, values=None) -> np.ndarray:
             v = (lo + hi) / 2
         out.append(v)
     if values:
-        raise OptionError("mu", ", ".join(values), f"not an exosystem parameter of {gen.name} "
-                                                   f"(have {', '.join(meta['exo_params']) or 'none'})")
+        raise OptionError(
+            "mu",
+            ", ".join(values),
+            f"not an exosystem parameter of {gen.name} (have {', '.join(meta['exo_params']) or 'none'})",
+        )
     return np.array(out)
 
 
 def warn_out_of_range(gen: Generated, name: str, value: float) -> None:
     """A RangeWarning: computed, but outside the range the model file declares for ``name``."""
     lo, hi = gen.meta["exo_param_ranges"][name]
-    warnings.warn(f"{name} = {value:g} is outside the range [{lo:g}, {hi:g}] that {gen.name} declares "
-                  "for it: computed anyway, but the model is not meant for it there", RangeWarning, stacklevel=3)
+    warnings.warn(
+        f"{name} = {value:g} is outside the range [{lo:g}, {hi:g}] that {gen.name} declares "
+        "for it: computed anyway, but the model is not meant for it there",
+        RangeWarning,
+        stacklevel=3,
+    )
 
 
 def feasible_inputs(gen: Generated, c: np.ndarray) -> np.ndarray:
@@ -60,7 +68,7 @@ def feasible_inputs(gen: Generated, c: np.ndarray) -> np.ndarray:
     return ok
 
 
-ROUNDOFF = 32 * np.finfo(float).eps   # a row's round-off level, relative to the size of its terms
+ROUNDOFF = 32 * np.finfo(float).eps  # a row's round-off level, relative to the size of its terms
 
 
 def _row_scale(J: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -79,7 +87,7 @@ def lm_step(J: np.ndarray, r: np.ndarray, damping: float = 0.0, rcond: float = 1
     U, s, Vt = np.linalg.svd(J, full_matrices=False)
     keep = s > rcond * s[0] if s.size else s.astype(bool)
     coef = np.zeros_like(s)
-    coef[keep] = s[keep] / (s[keep] ** 2 + damping ** 2)
+    coef[keep] = s[keep] / (s[keep] ** 2 + damping**2)
     return -(Vt.T * coef) @ (U.T @ r)
 
 
@@ -101,8 +109,9 @@ def newton(fun, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 50, start
             return _lm(fun, np.asarray(start, dtype=float), tol, max_iter)
         except NumericalError as exc:
             failures.append(str(exc))
-    raise NumericalError(f"Newton iteration did not converge from {len(failures)} start(s) "
-                         f"({'; '.join(dict.fromkeys(failures))})")
+    raise NumericalError(
+        f"Newton iteration did not converge from {len(failures)} start(s) ({'; '.join(dict.fromkeys(failures))})"
+    )
 
 
 def _lm(fun, x: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
@@ -132,18 +141,19 @@ def _lm(fun, x: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
                 damping = damping / 10 if damping > 1e-8 * s_max else 0.0
                 break
             if np.all(np.abs(dx) <= 1e-15 * np.maximum(1.0, np.abs(x))):
-                break      # no further progress is possible at this precision
+                break  # no further progress is possible at this precision
             damping = max(10 * damping, 1e-6 * s_max)
         else:
             raise NumericalError(f"Newton iteration stagnated (residual {np.max(np.abs(r)):.3g})")
-        if not (np.isfinite(nn) and nn < norm):    # stagnated at round-off: accept if nearly converged
+        if not (np.isfinite(nn) and nn < norm):  # stagnated at round-off: accept if nearly converged
             if np.max(np.abs(r)) < 100 * tol or np.all(np.abs(r) <= 100 * ROUNDOFF * scale):
                 return x
             raise NumericalError(f"Newton iteration stagnated (residual {np.max(np.abs(r)):.3g})")
         x, r = xn, rn
     J = jac(torch.as_tensor(x, dtype=torch.float64)).numpy().reshape(len(r), len(x))
-    if np.all(np.isfinite(r)) and (np.max(np.abs(r)) < 100 * tol
-                                   or np.all(np.abs(r) <= 100 * ROUNDOFF * _row_scale(J, x))):
+    if np.all(np.isfinite(r)) and (
+        np.max(np.abs(r)) < 100 * tol or np.all(np.abs(r) <= 100 * ROUNDOFF * _row_scale(J, x))
+    ):
         return x
     raise NumericalError(f"Newton iteration did not converge (residual {float(np.max(np.abs(r))):.3g})")
 
@@ -175,8 +185,14 @@ def trim(gen: Generated, mu=None, formulation: str | None = None, anchor: str = 
     form, mu_v, fun, jac = _trim_equations(gen, mu, formulation)
     k = len(form["sigma"])
     sig = newton(fun, np.zeros(k))
-    sig, screen = anchored(lambda z: newton(fun, z, starts=[]), jac, sig, anchor,
-                           f"the trim's Jacobian at mu = {mu_v.tolist()}: a continuum of trims", form["sigma"])
+    sig, screen = anchored(
+        lambda z: newton(fun, z, starts=[]),
+        jac,
+        sig,
+        anchor,
+        f"the trim's Jacobian at mu = {mu_v.tolist()}: a continuum of trims",
+        form["sigma"],
+    )
     zeros = torch.zeros(k, dtype=torch.float64)
     w0 = torch.zeros(len(gen.meta["exo_states"]), dtype=torch.float64)
     pi, c = gen.reconstruct_fn(form["name"])(torch.tensor(sig), zeros, zeros, w0, mu_v)

@@ -13,6 +13,7 @@ files it names) and its output folder still holds the file the record names with
 a grid job also needs its Solution unchanged (and its upstream job finished). Anything else (no
 record: interrupted; failed; changed) is run again. docs/sweep.md describes the file format.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -34,16 +35,29 @@ METHODS = ("taylor", "orbit", "disc")
 _STR, _NUM, _INT, _BOOL = "a string", "a finite number", "an integer", "true or false"
 COMMON = {"name": _STR, "command": _STR}
 KEYS = {
-    "baseline": {"model": _STR, "method": _STR, "set": "a table of NAME = number", "radius": _NUM,
-                 "order": _INT, "formulation": _STR, "anchor": _STR, "solver": _STR},
+    "baseline": {
+        "model": _STR,
+        "method": _STR,
+        "set": "a table of NAME = number",
+        "radius": _NUM,
+        "order": _INT,
+        "formulation": _STR,
+        "anchor": _STR,
+        "solver": _STR,
+    },
     "train": {"model": _STR, "config": _STR, "epochs": _INT, "seed": _INT, "tol": _NUM, "anchor": _STR},
-    "grid": {"solution": _STR, "from_job": _STR, "config": _STR, "reference": _STR, "allow_invalid": _BOOL,
-             "device": _STR},
+    "grid": {
+        "solution": _STR,
+        "from_job": _STR,
+        "config": _STR,
+        "reference": _STR,
+        "allow_invalid": _BOOL,
+        "device": _STR,
+    },
 }
 REQUIRED = {"baseline": ("model", "method"), "train": ("model",), "grid": ()}
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
-FIXED_COLUMNS = ["job", "command", "model", "status", "this_run", "runs", "seconds", "error", "warnings",
-                 "output"]
+FIXED_COLUMNS = ["job", "command", "model", "status", "this_run", "runs", "seconds", "error", "warnings", "output"]
 SWEEP_JSON = "sweep.json"
 
 
@@ -60,7 +74,7 @@ def _check_type(value, kind: str) -> bool:
         return isinstance(value, int) and not isinstance(value, bool)
     if kind == _NUM:
         return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    return isinstance(value, dict)   # set: checked item by item below
+    return isinstance(value, dict)  # set: checked item by item below
 
 
 def load_sweep(path: str | Path) -> list[dict]:
@@ -91,8 +105,11 @@ def load_sweep(path: str | Path) -> list[dict]:
         where = _ordinal(i)
         name = j.get("name")
         if not isinstance(name, str) or not NAME_RE.match(name):
-            problem = ("required (it names the job's folder)" if name is None else
-                       f"letters, digits, '_', '.' or '-' (it names the job's folder), got {name!r}")
+            problem = (
+                "required (it names the job's folder)"
+                if name is None
+                else f"letters, digits, '_', '.' or '-' (it names the job's folder), got {name!r}"
+            )
             raise InputError(path, f"{where}: name", problem)
         where = f"job {name!r}"
         if name in names:
@@ -100,13 +117,15 @@ def load_sweep(path: str | Path) -> list[dict]:
         names[name] = i
         command = j.get("command")
         if command not in COMMANDS:
-            raise InputError(path, f"{where}: command", f"unknown command {command!r} (choose from "
-                                                        f"{', '.join(COMMANDS)})")
+            raise InputError(
+                path, f"{where}: command", f"unknown command {command!r} (choose from {', '.join(COMMANDS)})"
+            )
         allowed = {**COMMON, **KEYS[command]}
         for key, value in j.items():
             if key not in allowed:
-                raise InputError(path, f"{where}: {key}", f"unknown key for a {command} job (have "
-                                                          f"{', '.join(allowed)})")
+                raise InputError(
+                    path, f"{where}: {key}", f"unknown key for a {command} job (have {', '.join(allowed)})"
+                )
             if not _check_type(value, allowed[key]):
                 raise InputError(path, f"{where}: {key}", f"must be {allowed[key]}, got {value!r}")
         for key in REQUIRED[command]:
@@ -143,8 +162,9 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
         job["config"] = _abs(base, job["config"])
     if command == "baseline":
         if job["method"] not in METHODS:
-            raise InputError(path, f"{where}: method", f"unknown method {job['method']!r} (choose from "
-                                                       f"{', '.join(METHODS)})")
+            raise InputError(
+                path, f"{where}: method", f"unknown method {job['method']!r} (choose from {', '.join(METHODS)})"
+            )
         sets = job.get("set", {})
         for k, v in sets.items():
             if not _check_type(v, _NUM):
@@ -152,11 +172,14 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
         exo = gen.meta["exo_params"]
         unknown = [k for k in sets if k not in exo]
         if unknown:
-            raise InputError(path, f"{where}: set.{unknown[0]}", f"not an exosystem parameter of "
-                                                                  f"{gen.name} (have {', '.join(exo)})")
+            raise InputError(
+                path, f"{where}: set.{unknown[0]}", f"not an exosystem parameter of {gen.name} (have {', '.join(exo)})"
+            )
         missing = [k for k in exo if k not in sets]
         if missing:
-            raise InputError(path, f"{where}: set", f"lacks {', '.join(missing)} (e.g. set = {{ {missing[0]} = 0.75 }})")
+            raise InputError(
+                path, f"{where}: set", f"lacks {', '.join(missing)} (e.g. set = {{ {missing[0]} = 0.75 }})"
+            )
         if job["method"] in ("orbit", "disc") and "radius" not in job:
             raise InputError(path, f"{where}: radius", f"required for method {job['method']}")
         if "radius" in job and not job["radius"] > 0:
@@ -169,16 +192,25 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
         from .pinn.config import check_against_model, load_config
 
         try:
-            cfg = load_config(job.get("config"), **{"optim.epochs": job.get("epochs"), "optim.seed": job.get("seed"),
-                                                    "validation.tol": job.get("tol"),
-                                                    "validation.anchor": job.get("anchor")})
+            cfg = load_config(
+                job.get("config"),
+                **{
+                    "optim.epochs": job.get("epochs"),
+                    "optim.seed": job.get("seed"),
+                    "validation.tol": job.get("tol"),
+                    "validation.anchor": job.get("anchor"),
+                },
+            )
             check_against_model(cfg, gen, job.get("config") or "defaults")
         except InputError as exc:
             raise InputError(path, f"{where}: config", str(exc)) from None
     else:
         if ("solution" in job) == ("from_job" in job):
-            raise InputError(path, f"{where}: solution", "give exactly one of solution (a Solution folder) "
-                                                         "and from_job (a job of this sweep)")
+            raise InputError(
+                path,
+                f"{where}: solution",
+                "give exactly one of solution (a Solution folder) and from_job (a job of this sweep)",
+            )
         if "from_job" in job:
             up = job["from_job"]
             if up not in names or up == job["name"]:
@@ -190,8 +222,9 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
         from .device import DEVICES
 
         if job.get("device", "cpu") not in DEVICES:
-            raise InputError(path, f"{where}: device", f"unknown device {job['device']!r} (choose from "
-                                                       f"{', '.join(DEVICES)})")
+            raise InputError(
+                path, f"{where}: device", f"unknown device {job['device']!r} (choose from {', '.join(DEVICES)})"
+            )
         if job.get("reference", "orbit") != "orbit":
             raise InputError(path, f"{where}: reference", f"only 'orbit' is supported, got {job['reference']!r}")
         if "config" in job:
@@ -220,6 +253,7 @@ def _digest(job: dict, by_name: dict) -> str:
 
 # --- the sweep folder --------------------------------------------------------------------------
 
+
 def is_finished(out: Path, job: dict, finished: set[str]) -> bool:
     """True when the job's output folder holds the complete result of this very job (see the module
     docstring); ``finished`` names the jobs before it found finished."""
@@ -243,19 +277,28 @@ def check_sweep_folder(out: Path) -> None:
     if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise InputError(out, "output folder", "is not a folder")
     if out.is_dir() and any(out.iterdir()) and not (out / SWEEP_JSON).is_file():
-        raise InputError(out, "output folder", f"is not empty and not a sweep's folder (no {SWEEP_JSON}); name "
-                                               "another folder")
+        raise InputError(
+            out, "output folder", f"is not empty and not a sweep's folder (no {SWEEP_JSON}); name another folder"
+        )
 
 
 # --- the table ---------------------------------------------------------------------------------
 
+
 def row(job: dict, rec: dict | None, this_run: str, out: Path) -> dict:
     rec = rec or {}
-    r = {"job": job["name"], "command": job["command"], "model": rec.get("model", job.get("model")),
-         "status": rec.get("status", "not run"), "this_run": this_run, "runs": rec.get("runs", 0),
-         "seconds": rec.get("seconds"), "error": rec.get("error"),
-         "warnings": " | ".join(rec.get("warnings", [])) or None,
-         "output": os.path.relpath(job_folder(out, job["name"]), out)}
+    r = {
+        "job": job["name"],
+        "command": job["command"],
+        "model": rec.get("model", job.get("model")),
+        "status": rec.get("status", "not run"),
+        "this_run": this_run,
+        "runs": rec.get("runs", 0),
+        "seconds": rec.get("seconds"),
+        "error": rec.get("error"),
+        "warnings": " | ".join(rec.get("warnings", [])) or None,
+        "output": os.path.relpath(job_folder(out, job["name"]), out),
+    }
     for k, v in (rec.get("figures") or {}).items():
         r[k if k not in FIXED_COLUMNS else f"figure.{k}"] = v
     return r
@@ -283,13 +326,17 @@ def write_table(out: Path, rows: list[dict]) -> None:
 
 # --- running ------------------------------------------------------------------------------------
 
+
 def _client(scheduler: str | None, n_workers: int):
     """A Dask client: of ``scheduler`` (an address), or of a new LocalCluster of processes."""
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
-        raise InputError("regsym sweep", "dask", "dask.distributed is not installed: pip install "
-                                                 "'regsym[sweep]' (or 'dask[distributed]')") from None
+        raise InputError(
+            "regsym sweep",
+            "dask",
+            "dask.distributed is not installed: pip install 'regsym[sweep]' (or 'dask[distributed]')",
+        ) from None
     import logging
 
     if scheduler is not None:
@@ -297,8 +344,9 @@ def _client(scheduler: str | None, n_workers: int):
             return Client(scheduler, timeout=30), None
         except (OSError, TimeoutError, ValueError) as exc:
             raise OptionError("scheduler", scheduler, f"cannot connect ({exc})") from None
-    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    cluster = LocalCluster(
+        n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+    )
     return Client(cluster), cluster
 
 
@@ -306,8 +354,15 @@ def default_workers(n_jobs: int, threads: int) -> int:
     return max(1, min(n_jobs, (os.cpu_count() or 1) // max(threads, 1)))
 
 
-def run_sweep(sweep_path: str | Path, out: str | Path, *, scheduler: str | None = None,
-              workers: int | None = None, threads: int = 1, log=None) -> list[dict]:
+def run_sweep(
+    sweep_path: str | Path,
+    out: str | Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    threads: int = 1,
+    log=None,
+) -> list[dict]:
     """Run the jobs of a sweep file not finished in ``out``; the table's rows (also written to
     ``out``). ``log(line)`` is told of each job as it is skipped or ends. Failed jobs are rows with
     status "failed" and their error; the others run to their end regardless."""
@@ -319,15 +374,20 @@ def run_sweep(sweep_path: str | Path, out: str | Path, *, scheduler: str | None 
     out = Path(os.path.abspath(out))
     check_sweep_folder(out)
     (out / "records").mkdir(parents=True, exist_ok=True)
-    write_bytes_atomically(out / SWEEP_JSON, (json.dumps({"sweep": str(Path(sweep_path).resolve()),
-                                                          "jobs": [j["name"] for j in jobs]}, indent=1)
-                                              + "\n").encode())
+    write_bytes_atomically(
+        out / SWEEP_JSON,
+        (
+            json.dumps({"sweep": str(Path(sweep_path).resolve()), "jobs": [j["name"] for j in jobs]}, indent=1) + "\n"
+        ).encode(),
+    )
     finished: set[str] = set()
     for job in jobs:
         if is_finished(out, job, finished):
             finished.add(job["name"])
-    rows = {j["name"]: row(j, read_record(out, j["name"]), "skipped" if j["name"] in finished else "pending", out)
-            for j in jobs}
+    rows = {
+        j["name"]: row(j, read_record(out, j["name"]), "skipped" if j["name"] in finished else "pending", out)
+        for j in jobs
+    }
     for job in jobs:
         if job["name"] in finished:
             log(f"{job['name']}: finished before, skipped")
@@ -339,23 +399,33 @@ def run_sweep(sweep_path: str | Path, out: str | Path, *, scheduler: str | None 
         try:
             futures = {}
             for job in todo:
-                up = futures.get(job.get("from_job"))     # an upstream job run in this sweep: wait for it
-                futures[job["name"]] = client.submit(run_job, job, str(out), threads, up, pure=False,
-                                                     key=f"regsym-{job['name']}-{os.getpid()}-{time.time_ns()}")
+                up = futures.get(job.get("from_job"))  # an upstream job run in this sweep: wait for it
+                futures[job["name"]] = client.submit(
+                    run_job,
+                    job,
+                    str(out),
+                    threads,
+                    up,
+                    pure=False,
+                    key=f"regsym-{job['name']}-{os.getpid()}-{time.time_ns()}",
+                )
             by_key = {f.key: name for name, f in futures.items()}
             from dask.distributed import as_completed
 
             for fut in as_completed(list(futures.values())):
                 name = by_key[fut.key]
                 job = next(j for j in jobs if j["name"] == name)
-                if fut.status == "error":   # the worker died or the task could not run: recorded here
+                if fut.status == "error":  # the worker died or the task could not run: recorded here
                     rec = _lost_record(out, job, fut)
                 else:
                     rec = fut.result()
                 rows[name] = row(job, rec, "computed", out)
                 write_table(out, list(rows.values()))
-                log(f"{name}: {rec['status']}" + (f" ({rec['error']})" if rec.get("error") else "")
-                    + f", {rec.get('seconds') or 0:.1f} s")
+                log(
+                    f"{name}: {rec['status']}"
+                    + (f" ({rec['error']})" if rec.get("error") else "")
+                    + f", {rec.get('seconds') or 0:.1f} s"
+                )
         finally:
             client.close()
             if cluster is not None:
@@ -368,12 +438,21 @@ def _lost_record(out: Path, job: dict, fut) -> dict:
     try:
         exc = fut.exception()
         why = f"{type(exc).__name__}: {exc}"
-    except Exception as exc:   # noqa: BLE001 - the reason itself could not be fetched
+    except Exception as exc:  # noqa: BLE001 - the reason itself could not be fetched
         why = f"{type(exc).__name__}: {exc}"
     prev = read_record(out, job["name"]) or {}
-    rec = {"job": job["name"], "command": job["command"], "model": job.get("model"), "digest": job["digest"],
-           "status": "failed", "error": f"the job did not run to its end: {why}", "runs": prev.get("runs", 0) + 1,
-           "seconds": None, "warnings": [], "figures": {}}
+    rec = {
+        "job": job["name"],
+        "command": job["command"],
+        "model": job.get("model"),
+        "digest": job["digest"],
+        "status": "failed",
+        "error": f"the job did not run to its end: {why}",
+        "runs": prev.get("runs", 0) + 1,
+        "seconds": None,
+        "warnings": [],
+        "figures": {},
+    }
     write_record(out, rec)
     return rec
 
@@ -382,5 +461,6 @@ def failure(rows: list[dict], out: Path) -> NumericalError | None:
     bad = [r["job"] for r in rows if r["status"] != "ok"]
     if not bad:
         return None
-    return NumericalError(f"{len(bad)} of {len(rows)} job(s) failed: {', '.join(bad)} (errors in "
-                          f"{Path(out) / 'table.csv'})")
+    return NumericalError(
+        f"{len(bad)} of {len(rows)} job(s) failed: {', '.join(bad)} (errors in {Path(out) / 'table.csv'})"
+    )

@@ -2,6 +2,7 @@
 whether a job is finished. Shared by :mod:`regsym.sweep` (the driver, which reads the records)
 and :mod:`regsym.sweep_jobs` (a worker, which writes its job's record last).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -58,5 +59,6 @@ def write_record(out, rec: dict) -> None:
             return [cleaned(v) for v in x]
         return clean(x)
 
-    write_bytes_atomically(record_path(Path(out), rec["job"]),
-                           (json.dumps(cleaned(rec), indent=1, allow_nan=False) + "\n").encode())
+    write_bytes_atomically(
+        record_path(Path(out), rec["job"]), (json.dumps(cleaned(rec), indent=1, allow_nan=False) + "\n").encode()
+    )

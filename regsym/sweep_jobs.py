@@ -5,6 +5,7 @@ figures) in ``DIR/records/NAME.json``, written atomically last (regsym.sweep rea
 :func:`run_job` never raises for a job that fails: the failure is its record's status and error,
 so one job's failure does not stop the others.
 """
+
 from __future__ import annotations
 
 import json
@@ -51,11 +52,13 @@ def _baseline(job: dict, folder: Path) -> tuple[dict, str]:
     figures = {"kind": sol.kind, **flatten(sol.metrics)}
     # the failures `regsym baseline` exits 3 for (the Solution is kept in the job's folder)
     if job["method"] == "orbit" and not sol.metrics["feasible"]:
-        return figures, (f"no feasible steady state on the orbit r = {job['radius']}: "
-                         f"{sol.metrics['infeasible_reason']}")
+        return figures, (
+            f"no feasible steady state on the orbit r = {job['radius']}: {sol.metrics['infeasible_reason']}"
+        )
     if job["method"] == "disc" and not sol.metrics["converged"]:
-        return figures, (f"disc collocation did not converge radially (interpolation error "
-                         f"{sol.metrics['interpolation_error']:.3g})")
+        return figures, (
+            f"disc collocation did not converge radially (interpolation error {sol.metrics['interpolation_error']:.3g})"
+        )
     return figures, ""
 
 
@@ -65,21 +68,30 @@ def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
     from .pinn.health import mark_diverged
     from .pinn.train import train
 
-    cfg = load_config(job.get("config"), **{"optim.epochs": job.get("epochs"), "optim.seed": job.get("seed"),
-                                            "validation.tol": job.get("tol"), "validation.anchor": job.get("anchor")})
-    cfg["optim"]["threads"] = threads        # one worker, this many threads (the sweep's, not the config's)
+    cfg = load_config(
+        job.get("config"),
+        **{
+            "optim.epochs": job.get("epochs"),
+            "optim.seed": job.get("seed"),
+            "validation.tol": job.get("tol"),
+            "validation.anchor": job.get("anchor"),
+        },
+    )
+    cfg["optim"]["threads"] = threads  # one worker, this many threads (the sweep's, not the config's)
     gen = load_generated(job["model"])
     check_against_model(cfg, gen, job.get("config") or "defaults")
     sol = train(gen, cfg, out=folder)
-    why = mark_diverged(sol, folder)     # marked in the folder, as `regsym train` does: loading it is refused
+    why = mark_diverged(sol, folder)  # marked in the folder, as `regsym train` does: loading it is refused
     if why is not None:
         return flatten({k: v for k, v in sol.metrics.items() if k != "error_map"}), f"the training diverged: {why}"
     figures = flatten({k: v for k, v in sol.metrics.items() if k != "error_map"})
     v = sol.metrics.get("validation", {})
     if v.get("status") == "above tolerance":
-        return figures, (f"the trained network is above the tolerance {v['tol']:g} at "
-                         f"{v['nodes_with_reference'] - v['nodes_within_tol']} of {v['nodes_with_reference']} "
-                         "error-map nodes")
+        return figures, (
+            f"the trained network is above the tolerance {v['tol']:g} at "
+            f"{v['nodes_with_reference'] - v['nodes_within_tol']} of {v['nodes_with_reference']} "
+            "error-map nodes"
+        )
     return figures, ""
 
 
@@ -92,11 +104,18 @@ def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
 
     sol = load_solution(solution)
     reference = job.get("reference")
-    device = resolve_device(job.get("device", "cpu"))     # the worker's own GPU, if any
+    device = resolve_device(job.get("device", "cpu"))  # the worker's own GPU, if any
     cfg = load_grid_config(job.get("config"), axes=grid_axes(sol, reference))
-    result = run_grid(sol.gen, sol, cfg, reference=reference, training_points=training_points(sol),
-                      invalid="warn" if job.get("allow_invalid") else "refuse", where=str(solution),
-                      device=device)
+    result = run_grid(
+        sol.gen,
+        sol,
+        cfg,
+        reference=reference,
+        training_points=training_points(sol),
+        invalid="warn" if job.get("allow_invalid") else "refuse",
+        where=str(solution),
+        device=device,
+    )
     files = grid_files(result, cfg, str(solution), reference, False)
     write_tree_atomically(folder, {k: v.encode() for k, v in files.items()}, kind="grid", item="job folder")
     return flatten(result["summary"]), ""
@@ -110,8 +129,16 @@ def run_job(job: dict, out: str, threads: int = 1, upstream: dict | None = None)
     out = Path(out)
     folder = job_folder(out, job["name"])
     prev = read_record(out, job["name"]) or {}
-    rec = {"job": job["name"], "command": job["command"], "model": job.get("model"), "digest": job["digest"],
-           "runs": prev.get("runs", 0) + 1, "figures": {}, "warnings": [], "error": None}
+    rec = {
+        "job": job["name"],
+        "command": job["command"],
+        "model": job.get("model"),
+        "digest": job["digest"],
+        "runs": prev.get("runs", 0) + 1,
+        "figures": {},
+        "warnings": [],
+        "error": None,
+    }
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -132,12 +159,11 @@ def run_job(job: dict, out: str, threads: int = 1, upstream: dict | None = None)
             rec["status"], rec["error"] = ("failed", problem) if problem else ("ok", None)
         except (InputError, NumericalError, OSError) as exc:
             rec["status"], rec["error"] = "failed", f"{type(exc).__name__}: {_one_line(exc)}"
-        except Exception as exc:   # noqa: BLE001 - any other failure is this job's, not the sweep's
+        except Exception as exc:  # noqa: BLE001 - any other failure is this job's, not the sweep's
             rec["status"] = "failed"
             rec["error"] = f"{type(exc).__name__}: {_one_line(exc)}"
             rec["traceback"] = traceback.format_exc()
-    rec["warnings"] = sorted({_one_line(w.message) for w in caught
-                              if issubclass(w.category, UserWarning)})
+    rec["warnings"] = sorted({_one_line(w.message) for w in caught if issubclass(w.category, UserWarning)})
     rec["seconds"] = time.perf_counter() - t0
     rec["output_sha256"] = file_sha256(folder / SIGNATURE[job["command"]]) if rec["status"] == "ok" else None
     write_record(out, rec)

@@ -1,4 +1,5 @@
 """Sectioned TOML configs over defaults: unknown sections or keys are errors naming the file."""
+
 from __future__ import annotations
 
 import copy

@@ -18,6 +18,7 @@ bounded solution p of the linear ODE  L_s p = a p + g  for a polynomial g and a
 hyperbolic rate (a != 0) is, coefficient by coefficient,
 p_jl = g_jl / (i (j - l) Omega - a): unique, polynomial, no iteration.
 """
+
 from __future__ import annotations
 
 import functools
@@ -121,7 +122,7 @@ def pendulum(w, mu):
     p = model_params("pendulum")
     w1, w2, om = w[:, 0], w[:, 1], mu[:, 0]
     ml2 = p["M"] * p["l"] ** 2
-    u = ml2 * (-om**2 * w1 + p["g"] / p["l"] * np.sin(w1)) + p["b"] * om * w2
+    u = ml2 * (-(om**2) * w1 + p["g"] / p["l"] * np.sin(w1)) + p["b"] * om * w2
     return {"theta": w1.copy(), "omega": om * w2, "u_tau": u}
 
 
@@ -136,7 +137,7 @@ def francis(A, B, P, C, Q, S):
     rhs = -np.concatenate([P.flatten(order="F"), Q.flatten(order="F")])
     z = np.linalg.solve(np.vstack([top, bot]), rhs)
     Pi = z[: n * s].reshape((n, s), order="F")
-    Gam = z[n * s:].reshape((m, s), order="F")
+    Gam = z[n * s :].reshape((m, s), order="F")
     return Pi, Gam
 
 
@@ -162,9 +163,9 @@ def nmp_scalar(w, mu):
     p = model_params("nmp_scalar")
     om = mu[:, 0]
     W1, W2 = exo_polys(len(w))
-    X1, X2 = W1, W2 * om                     # the output forces x1 = w1, so x2 = L_s w1 = Omega w2
+    X1, X2 = W1, W2 * om  # the output forces x1 = w1, so x2 = L_s w1 = Omega w2
     g = p["q_0"] + p["q_1"] * X1 + p["q_2"] * X1 * X2 + p["q_3"] * X1**3
-    Z = g.bounded_solution(p["a_z"], om)     # z' = a_z z + g, a_z > 0: the unique bounded solution
+    Z = g.bounded_solution(p["a_z"], om)  # z' = a_z z + g, a_z > 0: the unique bounded solution
     x1, x2, z = X1(w), X2(w), Z(w)
     dx2 = X2.lie(om)(w)
     u = dx2 + p["k_g"] * np.sin(x1) + p["b_d"] * x2 - (p["g_1"] * x1 + p["g_0"]) * z
@@ -208,18 +209,28 @@ def underactuated_family(w, mu, C=lambda r2: 0.0 * r2):
     r2 = w1**2 + w2**2
     exists = np.sqrt(r2) < underactuated_limit(mu)
     kw = np.where(exists, k * w1, np.nan)
-    root = np.sqrt(1.0 - kw**2)                     # cos(pi_phi) > 0 on the branch through 0
+    root = np.sqrt(1.0 - kw**2)  # cos(pi_phi) > 0 on the branch through 0
     G = (w1 * root + np.arcsin(kw) / k) / (2.0 * p["rho_w"])
-    return {"x1": np.where(exists, w1, np.nan), "x2": np.where(exists, om * w2, np.nan),
-            "phi": -np.arcsin(kw), "psi": G + C(r2), "u_phi": -k * om * w2 / root}
+    return {
+        "x1": np.where(exists, w1, np.nan),
+        "x2": np.where(exists, om * w2, np.nan),
+        "phi": -np.arcsin(kw),
+        "psi": G + C(r2),
+        "u_phi": -k * om * w2 / root,
+    }
 
 
 def underactuated(w, mu):
     return underactuated_family(w, mu)
 
 
-REFERENCES = {"pendulum": pendulum, "linear_mimo": linear_mimo, "nmp_scalar": nmp_scalar,
-              "poly_cascade": poly_cascade, "underactuated": underactuated}
+REFERENCES = {
+    "pendulum": pendulum,
+    "linear_mimo": linear_mimo,
+    "nmp_scalar": nmp_scalar,
+    "poly_cascade": poly_cascade,
+    "underactuated": underactuated,
+}
 
 
 def reference(model_name: str, w, mu) -> dict:

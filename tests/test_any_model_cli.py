@@ -12,6 +12,7 @@ seconds). Every case runs the CLI in this process.
 * item 9: compare finds points where both Solutions are defined in either direction.
 * item 10: train reports the Adam epochs, and each phase apart.
 """
+
 from __future__ import annotations
 
 import csv
@@ -69,11 +70,12 @@ def sols(tmp_path_factory):
     out = {"orbit": root / "orbit", "disc": root / "disc", "taylor": root / "taylor", "root": root}
     solve_orbit(gen, radius=1.0, mu={"Omega": 0.75}).save(out["orbit"])
     solve_disc(gen, radius=1.0, mu={"Omega": 0.75}).save(out["disc"])
-    with pytest.warns(UserWarning):      # the series' estimate exceeds tol inside the radius: said so
+    with pytest.warns(UserWarning):  # the series' estimate exceeds tol inside the radius: said so
         solve_taylor(gen, order=3, mu={"Omega": 0.75}, radius=1.5).save(out["taylor"])
     (root / "short.toml").write_text(SHORT)
-    (root / "outside.toml").write_text("[w1]\nstart = 0.5\nstop = 1.0\nstep = 0.5\n"
-                                       "[Omega]\nstart = 0.75\nstop = 0.75\nstep = 0.25\n" + SHORT)
+    (root / "outside.toml").write_text(
+        "[w1]\nstart = 0.5\nstop = 1.0\nstep = 0.5\n[Omega]\nstart = 0.75\nstop = 0.75\nstep = 0.25\n" + SHORT
+    )
     out["short"], out["outside"] = root / "short.toml", root / "outside.toml"
     return out
 
@@ -86,9 +88,11 @@ def pinn(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("pinn")
     cfg = root / "tiny.toml"
-    cfg.write_text('[network]\nhidden = [8]\n[sampling]\nn_samples = 200\n'
-                   '[optim]\nmethod = "mlp"\nepochs = 2\nlm_iterations = 3\n'
-                   '[validation]\nn_radius = 2\nn_mu = 2\ntol = 10.0\n')
+    cfg.write_text(
+        "[network]\nhidden = [8]\n[sampling]\nn_samples = 200\n"
+        '[optim]\nmethod = "mlp"\nepochs = 2\nlm_iterations = 3\n'
+        "[validation]\nn_radius = 2\nn_mu = 2\ntol = 10.0\n"
+    )
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
         code = cli.main(["train", "pendulum", "--config", str(cfg), "--out", str(root / "pinn")])
@@ -98,19 +102,46 @@ def pinn(tmp_path_factory):
 
 # --- item 7: simulate ---------------------------------------------------------------------------
 
+
 def test_simulate_inside_the_solutions_validity_runs_without_a_word(sols, tmp_path, capsys):
-    code, out, err = run(["simulate", sols["orbit"], "--set", "w1=1", "--set", "Omega=0.75", "--T", "0.5",
-                          "--json", "--out", tmp_path / "s"], capsys)
+    code, out, err = run(
+        [
+            "simulate",
+            sols["orbit"],
+            "--set",
+            "w1=1",
+            "--set",
+            "Omega=0.75",
+            "--T",
+            "0.5",
+            "--json",
+            "--out",
+            tmp_path / "s",
+        ],
+        capsys,
+    )
     assert code == 0 and err == "", err
     assert json.loads(out)["max_abs_error"]["e1"] < 1e-8
 
 
-@pytest.mark.parametrize("kind, sets, needles", [
-    ("orbit", ["w1=0.5", "Omega=0.75"], ["point (w1 = 0.5, w2 = 0, Omega = 0.75)", "|w| = 0.5 is not the orbit's radius 1"]),
-    ("orbit", ["w1=1", "Omega=1.0"], ["point (w1 = 1, w2 = 0, Omega = 1)", "Omega = 1 is not the Solution's Omega = 0.75"]),
-    ("disc", ["w1=1.2", "Omega=0.75"], ["|w| = 1.2 is beyond the radius 1"]),
-    ("taylor", ["w1=1.4", "Omega=0.75"], ["estimated truncation error", "above the tolerance"]),
-], ids=["orbit-radius", "orbit-mu", "disc-radius", "taylor-estimate"])
+@pytest.mark.parametrize(
+    "kind, sets, needles",
+    [
+        (
+            "orbit",
+            ["w1=0.5", "Omega=0.75"],
+            ["point (w1 = 0.5, w2 = 0, Omega = 0.75)", "|w| = 0.5 is not the orbit's radius 1"],
+        ),
+        (
+            "orbit",
+            ["w1=1", "Omega=1.0"],
+            ["point (w1 = 1, w2 = 0, Omega = 1)", "Omega = 1 is not the Solution's Omega = 0.75"],
+        ),
+        ("disc", ["w1=1.2", "Omega=0.75"], ["|w| = 1.2 is beyond the radius 1"]),
+        ("taylor", ["w1=1.4", "Omega=0.75"], ["estimated truncation error", "above the tolerance"]),
+    ],
+    ids=["orbit-radius", "orbit-mu", "disc-radius", "taylor-estimate"],
+)
 def test_simulate_outside_the_solutions_validity_is_refused(kind, sets, needles, sols, tmp_path, capsys):
     args = ["simulate", sols[kind], *[a for s in sets for a in ("--set", s)], "--T", "0.5", "--out", tmp_path / "s"]
     refused(args, capsys, str(sols[kind]), "not valid", "--allow-invalid", *needles)
@@ -122,13 +153,22 @@ def test_simulate_outside_the_solutions_validity_is_refused(kind, sets, needles,
 
 def test_simulate_a_pinn_outside_its_trained_range_is_refused(pinn, tmp_path, capsys):
     folder, _ = pinn
-    refused(["simulate", folder, "--set", "w1=0.5", "--set", "Omega=2", "--T", "0.5", "--out", tmp_path / "s"],
-            capsys, str(folder), "Omega = 2 is outside the trained range [0.25, 1.5]")
-    refused(["simulate", folder, "--set", "w1=1.6", "--set", "Omega=1", "--T", "0.5", "--out", tmp_path / "s"],
-            capsys, str(folder), "|w| = 1.6 is beyond the radius 1.5")
+    refused(
+        ["simulate", folder, "--set", "w1=0.5", "--set", "Omega=2", "--T", "0.5", "--out", tmp_path / "s"],
+        capsys,
+        str(folder),
+        "Omega = 2 is outside the trained range [0.25, 1.5]",
+    )
+    refused(
+        ["simulate", folder, "--set", "w1=1.6", "--set", "Omega=1", "--T", "0.5", "--out", tmp_path / "s"],
+        capsys,
+        str(folder),
+        "|w| = 1.6 is beyond the radius 1.5",
+    )
 
 
 # --- item 7 and 8: grid ---------------------------------------------------------------------------
+
 
 def test_grid_default_axes_come_from_the_model_within_the_solution(sols):
     from regsym.generated import load_generated
@@ -136,7 +176,7 @@ def test_grid_default_axes_come_from_the_model_within_the_solution(sols):
     from regsym.loader import load_solution
 
     heli = default_axes(load_generated("helicopter"))
-    for k in ("w1", "Omega"):         # the helicopter's rule gives the paper's 24 x 11 cells
+    for k in ("w1", "Omega"):  # the helicopter's rule gives the paper's 24 x 11 cells
         assert np.allclose(_axis(heli[k]), _axis(GRID_DEFAULTS[k])), k
     pend = load_generated("pendulum")
     ax = default_axes(pend)
@@ -161,20 +201,32 @@ def test_grid_of_a_pendulum_orbit_uses_its_own_cell_and_error_names(sols, tmp_pa
 
 def test_grid_with_cells_outside_the_solution_is_refused_unless_allowed(sols, tmp_path, capsys):
     args = ["grid", sols["orbit"], "--config", sols["outside"], "--out", tmp_path / "g"]
-    refused(args, capsys, str(sols["orbit"]), "cell (w1(0), Omega) = (0.5, 0.75)",
-            "|w| = 0.5 is not the orbit's radius 1", "1 of the 2 cells to simulate", "--allow-invalid")
+    refused(
+        args,
+        capsys,
+        str(sols["orbit"]),
+        "cell (w1(0), Omega) = (0.5, 0.75)",
+        "|w| = 0.5 is not the orbit's radius 1",
+        "1 of the 2 cells to simulate",
+        "--allow-invalid",
+    )
     assert not (tmp_path / "g").exists()
     out = warned(args + ["--allow-invalid"], capsys, "1 of the 2 cells", "simulated anyway", "valid: false")
     cells = json.loads((tmp_path / "g" / "cells.json").read_text())
     assert [c["valid"] for c in cells] == [False, True] and json.loads(out)["simulated_ok"] == 2
     # a Taylor series beyond where its estimate is within tol
-    refused(["grid", sols["taylor"], "--config", sols["short"], "--out", tmp_path / "t"], capsys,
-            str(sols["taylor"]), "estimated truncation error")
+    refused(
+        ["grid", sols["taylor"], "--config", sols["short"], "--out", tmp_path / "t"],
+        capsys,
+        str(sols["taylor"]),
+        "estimated truncation error",
+    )
 
 
 def test_reference_orbit_grid_is_not_refused(sols, tmp_path, capsys):
-    code, out, err = run(["grid", sols["orbit"], "--config", sols["outside"], "--reference", "orbit",
-                          "--out", tmp_path / "g"], capsys)
+    code, out, err = run(
+        ["grid", sols["orbit"], "--config", sols["outside"], "--reference", "orbit", "--out", tmp_path / "g"], capsys
+    )
     assert code == 0 and "warning" not in err, err
     s = json.loads(out)
     assert s["cells"] == 2 and s["feasible"] == 2 and s["median"] < 1e-8
@@ -184,7 +236,7 @@ def test_report_of_a_model_without_reference_figures(sols, tmp_path, capsys):
     g = tmp_path / "g"
     assert run(["grid", sols["disc"], "--config", sols["short"], "--out", g], capsys)[0] == 0
     summary = json.loads((g / "summary.json").read_text())
-    assert summary["cells"] == 24 and summary["feasible"] == 24     # r = 1/24 .. 1 at Omega = 0.75
+    assert summary["cells"] == 24 and summary["feasible"] == 24  # r = 1/24 .. 1 at Omega = 0.75
     code, out, err = run(["report", g], capsys)
     assert code == 0, err
     text = (g / "report" / "report.md").read_text()
@@ -192,8 +244,8 @@ def test_report_of_a_model_without_reference_figures(sols, tmp_path, capsys):
         assert word not in text, word
     assert "median of mean abs error e1" in text and "|e1|" in text
     traces = sorted(p.name for p in (g / "report").glob("trace_*.png"))
-    assert len(traces) == 2 and all("Omega_0.75" in n for n in traces), traces   # cells of the grid
-    assert "Omega = 0.75" in text          # the Solution's own mu for the maps and the residual
+    assert len(traces) == 2 and all("Omega_0.75" in n for n in traces), traces  # cells of the grid
+    assert "Omega = 0.75" in text  # the Solution's own mu for the maps and the residual
 
 
 def test_model_reference_figures_and_error_names_are_checked(tmp_path):
@@ -205,10 +257,16 @@ def test_model_reference_figures_and_error_names_are_checked(tmp_path):
         ("error_names = ['worst']\n", "error_names", "not a valid name"),
         ("reference_figures = {'error': 'e2', 'median_mean_abs_error': 1e-2}\n", "reference_figures['error']", "e2"),
         ("reference_figures = {'error': 'e1'}\n", "reference_figures", "lacks 'median_mean_abs_error'"),
-        ("reference_figures = {'error': 'e1', 'median_mean_abs_error': -1}\n",
-         "reference_figures['median_mean_abs_error']", "is not valid"),
-        ("reference_figures = {'error': 'e1', 'median_mean_abs_error': 1, 'colour': 'red'}\n",
-         "reference_figures['colour']", "unknown key"),
+        (
+            "reference_figures = {'error': 'e1', 'median_mean_abs_error': -1}\n",
+            "reference_figures['median_mean_abs_error']",
+            "is not valid",
+        ),
+        (
+            "reference_figures = {'error': 'e1', 'median_mean_abs_error': 1, 'colour': 'red'}\n",
+            "reference_figures['colour']",
+            "unknown key",
+        ),
     ]
     for k, (extra, item, needle) in enumerate(cases):
         path = tmp_path / f"m{k}" / "pendulum.py"
@@ -219,8 +277,10 @@ def test_model_reference_figures_and_error_names_are_checked(tmp_path):
         assert exc.value.item == item and needle in str(exc.value), str(exc.value)
     path = tmp_path / "ok" / "pendulum.py"
     path.parent.mkdir()
-    path.write_text(base + "error_names = ['e_theta']\nreference_figures = {'error': 'e_theta', "
-                           "'median_mean_abs_error': 1e-3, 'unit': 'rad', 'showcase': [(1.0, 0.75)]}\n")
+    path.write_text(
+        base + "error_names = ['e_theta']\nreference_figures = {'error': 'e_theta', "
+        "'median_mean_abs_error': 1e-3, 'unit': 'rad', 'showcase': [(1.0, 0.75)]}\n"
+    )
     m = load_model(path)
     assert m.error_names == ("e_theta",) and m.reference_figures["showcase"] == [[1.0, 0.75]]
 
@@ -233,10 +293,11 @@ def test_helicopter_declares_the_papers_figures():
     assert error_names(meta) == ["ex", "ey", "ez"] and headline_error(meta) == "ez"
     fig = meta["reference_figures"]
     assert fig["median_mean_abs_error"] == 1e-2 and fig["unit"] == "m"
-    assert headline_error(load_generated("poly_cascade").meta) == "worst"   # two errors, no figures
+    assert headline_error(load_generated("poly_cascade").meta) == "worst"  # two errors, no figures
 
 
 # --- item 9: compare ----------------------------------------------------------------------------
+
 
 def test_compare_a_baseline_at_an_untrained_omega_with_a_pinn(pinn, tmp_path, capsys):
     from regsym.baseline.orbit import solve_orbit
@@ -244,7 +305,7 @@ def test_compare_a_baseline_at_an_untrained_omega_with_a_pinn(pinn, tmp_path, ca
 
     folder, _ = pinn
     orb = tmp_path / "orb"
-    solve_orbit(load_generated("pendulum"), radius=0.9, mu={"Omega": 0.6}).save(orb)   # neither a node nor a sample
+    solve_orbit(load_generated("pendulum"), radius=0.9, mu={"Omega": 0.6}).save(orb)  # neither a node nor a sample
     for a, b in ((folder, orb), (orb, folder)):
         code, out, err = run(["compare", a, "--reference", b, "--json"], capsys)
         assert code == 0, err
@@ -254,6 +315,7 @@ def test_compare_a_baseline_at_an_untrained_omega_with_a_pinn(pinn, tmp_path, ca
 
 
 # --- item 10: train -----------------------------------------------------------------------------
+
 
 def test_train_reports_the_adam_epochs_and_each_phase(pinn):
     _, summary = pinn

@@ -7,6 +7,7 @@ watched folder (the case's scratch folder, the Solution it reads, the shipped
 ``models/`` and ``generated/``) is byte for byte as it was: user files kept, no
 partial output, no staging folder left behind.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -84,6 +85,7 @@ def sol(tmp_path_factory):
 
 # --- item 2: --out never deletes what regsym did not write ------------------------------------------
 
+
 def _user_dir(d):
     d.mkdir()
     (d / "notes.txt").write_text("my notes\n")
@@ -120,27 +122,37 @@ def _legacy_with_user_file(d, sol):
     (d / "plot.png").write_bytes(b"\x89PNG")
 
 
-PREP = {"user_dir": _user_dir, "models_like": _models_like, "regsym_plus_user": _regsym_plus_user,
-        "file": _regular_file, "symlink": _symlink, "bad_marker": _bad_marker,
-        "legacy_with_user_file": _legacy_with_user_file}
+PREP = {
+    "user_dir": _user_dir,
+    "models_like": _models_like,
+    "regsym_plus_user": _regsym_plus_user,
+    "file": _regular_file,
+    "symlink": _symlink,
+    "bad_marker": _bad_marker,
+    "legacy_with_user_file": _legacy_with_user_file,
+}
 
 BASELINE = ["baseline", "pendulum", "--method", "orbit", "--radius", "1", "--set", "Omega=0.75"]
 SIMULATE = ["simulate", "{sol}", "--set", "Omega=0.75", "--T", "1"]
 
 
-@pytest.mark.parametrize("cmd, prep, needle", [
-    (BASELINE, "user_dir", "is not empty and not a regsym output"),
-    (BASELINE, "models_like", "is not empty and not a regsym output"),
-    (BASELINE, "regsym_plus_user", "holds files regsym did not write (notes.txt)"),
-    (BASELINE, "file", "is a file, not a folder"),
-    (BASELINE, "symlink", "is a symbolic link"),
-    (BASELINE, "bad_marker", "is not empty and not a regsym output"),
-    (SIMULATE, "user_dir", "not a regsym output"),
-    (SIMULATE, "legacy_with_user_file", "not a regsym output"),
-    (["grid", "{sol}"], "user_dir", "not a regsym output"),
-    (["export", "{sol}", "--format", "c"], "user_dir", "not a regsym output"),
-    (["train", "pendulum"], "user_dir", "not a regsym output"),
-], ids=lambda v: v if isinstance(v, str) else v[0])
+@pytest.mark.parametrize(
+    "cmd, prep, needle",
+    [
+        (BASELINE, "user_dir", "is not empty and not a regsym output"),
+        (BASELINE, "models_like", "is not empty and not a regsym output"),
+        (BASELINE, "regsym_plus_user", "holds files regsym did not write (notes.txt)"),
+        (BASELINE, "file", "is a file, not a folder"),
+        (BASELINE, "symlink", "is a symbolic link"),
+        (BASELINE, "bad_marker", "is not empty and not a regsym output"),
+        (SIMULATE, "user_dir", "not a regsym output"),
+        (SIMULATE, "legacy_with_user_file", "not a regsym output"),
+        (["grid", "{sol}"], "user_dir", "not a regsym output"),
+        (["export", "{sol}", "--format", "c"], "user_dir", "not a regsym output"),
+        (["train", "pendulum"], "user_dir", "not a regsym output"),
+    ],
+    ids=lambda v: v if isinstance(v, str) else v[0],
+)
 def test_out_folder_not_written_by_regsym_is_refused(cmd, prep, needle, sol, tmp_path, capsys):
     d = tmp_path / "out"
     fn = PREP[prep]
@@ -150,25 +162,33 @@ def test_out_folder_not_written_by_regsym_is_refused(cmd, prep, needle, sol, tmp
     assert "--out" in err and "--force" in err and str(d) in err
 
 
-@pytest.mark.parametrize("cmd", [SIMULATE, ["grid", "{sol}"], ["export", "{sol}", "--format", "casadi"]],
-                         ids=lambda v: v[0])
+@pytest.mark.parametrize(
+    "cmd", [SIMULATE, ["grid", "{sol}"], ["export", "{sol}", "--format", "casadi"]], ids=lambda v: v[0]
+)
 def test_out_naming_a_solution_folder_is_refused(cmd, sol, capsys):
     args = [a.replace("{sol}", str(sol)) for a in cmd] + ["--out", sol]
     refused(args, capsys, needle="holds regsym solution output", watch=[sol])
 
 
-@pytest.mark.parametrize("where, needle", [
-    ("under_file", "is a file, not a folder"),
-    ("proc", "cannot be"),
-    ("cwd", "is the current folder"),
-    ("parent_of_cwd", "is the current folder or contains it"),
-])
+@pytest.mark.parametrize(
+    "where, needle",
+    [
+        ("under_file", "is a file, not a folder"),
+        ("proc", "cannot be"),
+        ("cwd", "is the current folder"),
+        ("parent_of_cwd", "is the current folder or contains it"),
+    ],
+)
 def test_out_in_a_place_that_cannot_be_written(where, needle, tmp_path, capsys, monkeypatch):
     (tmp_path / "afile").write_text("x\n")
     (tmp_path / "work").mkdir()
     monkeypatch.chdir(tmp_path / "work")
-    out = {"under_file": tmp_path / "afile" / "sub", "proc": Path("/proc/regsym-test/out"),
-           "cwd": Path("."), "parent_of_cwd": tmp_path}[where]
+    out = {
+        "under_file": tmp_path / "afile" / "sub",
+        "proc": Path("/proc/regsym-test/out"),
+        "cwd": Path("."),
+        "parent_of_cwd": tmp_path,
+    }[where]
     refused(BASELINE + ["--out", out], capsys, needle=needle, watch=[tmp_path])
 
 
@@ -189,7 +209,7 @@ def test_own_output_is_replaced_without_force_and_force_moves_user_files_aside(t
     assert rc == 0, err
     first = tree(d)
     assert read_marker(d)["kind"] == "solution"
-    rc, _, err = run(BASELINE[:5] + ["3"] + BASELINE[6:] + ["--out", d], capsys)   # regsym's own: replaced
+    rc, _, err = run(BASELINE[:5] + ["3"] + BASELINE[6:] + ["--out", d], capsys)  # regsym's own: replaced
     assert rc == 0 and err == "", err
     assert tree(d) != first and sorted(tree(d)) == sorted(first)
     u = tmp_path / "mine"
@@ -258,27 +278,35 @@ def test_interrupted_write_leaves_the_old_folder(tmp_path, monkeypatch):
 
 # --- item 6: CLI values --------------------------------------------------------------------------
 
-@pytest.mark.parametrize("args, needle", [
-    (["baseline", "pendulum", "--method", "taylor", "--radius", "inf", "--set", "Omega=0.75"], "--radius"),
-    (["baseline", "pendulum", "--method", "orbit", "--radius", "nan", "--set", "Omega=0.75"], "--radius"),
-    (["baseline", "pendulum", "--method", "disc", "--radius=-inf", "--set", "Omega=0.75"], "--radius"),
-    (["baseline", "pendulum", "--method", "orbit", "--radius", "1e9", "--set", "Omega=0.75"], "too large"),
-    (["baseline", "pendulum", "--method", "disc", "--radius", "501", "--set", "Omega=0.75"], "too large"),
-    (["baseline", "pendulum", "--method", "taylor", "--order", "100000", "--set", "Omega=0.75"], "above the limit 40"),
-    (["baseline", "pendulum", "--method", "taylor", "--order", "41", "--set", "Omega=0.75"], "above the limit 40"),
-    (["baseline", "pendulum", "--method", "taylor", "--set", "Omega=inf"], "Omega: value 'inf' is not finite"),
-    (["baseline", "pendulum", "--method", "orbit", "--radius", "1", "--set", "Omega=nan"], "Omega: value 'nan'"),
-    (["trim", "pendulum", "--set", "Omega=nan"], "Omega: value 'nan' is not finite"),
-    (SIMULATE[:4] + ["--T", "inf"], "--T/--dt"),
-    (SIMULATE[:4] + ["--T", "nan"], "--T/--dt"),
-    (SIMULATE + ["--dt", "inf"], "--T/--dt"),
-    (SIMULATE[:4] + ["--T", "1e9"], "between 1 and"),
-    (SIMULATE + ["--dt", "10"], "between 1 and"),
-    (SIMULATE + ["--lqr-r", "-1"], "--lqr-r"),
-    (SIMULATE + ["--lqr-r", "nan"], "--lqr-r"),
-    (SIMULATE + ["--lqr-q", "inf"], "--lqr-q"),
-    (SIMULATE + ["--set", "w1=inf"], "w1: value 'inf'"),
-], ids=lambda v: " ".join(v[-3:]) if isinstance(v, list) else None)
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["baseline", "pendulum", "--method", "taylor", "--radius", "inf", "--set", "Omega=0.75"], "--radius"),
+        (["baseline", "pendulum", "--method", "orbit", "--radius", "nan", "--set", "Omega=0.75"], "--radius"),
+        (["baseline", "pendulum", "--method", "disc", "--radius=-inf", "--set", "Omega=0.75"], "--radius"),
+        (["baseline", "pendulum", "--method", "orbit", "--radius", "1e9", "--set", "Omega=0.75"], "too large"),
+        (["baseline", "pendulum", "--method", "disc", "--radius", "501", "--set", "Omega=0.75"], "too large"),
+        (
+            ["baseline", "pendulum", "--method", "taylor", "--order", "100000", "--set", "Omega=0.75"],
+            "above the limit 40",
+        ),
+        (["baseline", "pendulum", "--method", "taylor", "--order", "41", "--set", "Omega=0.75"], "above the limit 40"),
+        (["baseline", "pendulum", "--method", "taylor", "--set", "Omega=inf"], "Omega: value 'inf' is not finite"),
+        (["baseline", "pendulum", "--method", "orbit", "--radius", "1", "--set", "Omega=nan"], "Omega: value 'nan'"),
+        (["trim", "pendulum", "--set", "Omega=nan"], "Omega: value 'nan' is not finite"),
+        (SIMULATE[:4] + ["--T", "inf"], "--T/--dt"),
+        (SIMULATE[:4] + ["--T", "nan"], "--T/--dt"),
+        (SIMULATE + ["--dt", "inf"], "--T/--dt"),
+        (SIMULATE[:4] + ["--T", "1e9"], "between 1 and"),
+        (SIMULATE + ["--dt", "10"], "between 1 and"),
+        (SIMULATE + ["--lqr-r", "-1"], "--lqr-r"),
+        (SIMULATE + ["--lqr-r", "nan"], "--lqr-r"),
+        (SIMULATE + ["--lqr-q", "inf"], "--lqr-q"),
+        (SIMULATE + ["--set", "w1=inf"], "w1: value 'inf'"),
+    ],
+    ids=lambda v: " ".join(v[-3:]) if isinstance(v, list) else None,
+)
 def test_bad_cli_value_is_one_line_exit_2(args, needle, sol, tmp_path, capsys):
     out = ["--out", tmp_path / "out"] if args[0] in ("baseline", "simulate") else []
     args = [a.replace("{sol}", str(sol)) for a in args] + out
@@ -286,8 +314,9 @@ def test_bad_cli_value_is_one_line_exit_2(args, needle, sol, tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("args", [["trim", "pendulum", "--set", "Omega=5"],
-                                  BASELINE[:7] + ["Omega=0.1"]], ids=["trim", "baseline"])
+@pytest.mark.parametrize(
+    "args", [["trim", "pendulum", "--set", "Omega=5"], BASELINE[:7] + ["Omega=0.1"]], ids=["trim", "baseline"]
+)
 def test_exo_parameter_outside_declared_range_warns(args, tmp_path, capsys):
     out = ["--out", tmp_path / "out"] if args[0] == "baseline" else []
     rc, _, err = run(args + out, capsys)
@@ -316,24 +345,27 @@ s = [Omega * w2, -Omega * w1]
 """
 
 
-@pytest.mark.parametrize("edit, code, needle", [
-    ("params = [a]", 2, "params: must be a dict"),
-    ("exo_params = [Omega]", 2, "exo_params: must be a dict"),
-    ("input_bounds = [(0, 1)]", 2, "input_bounds: must be a dict"),
-    ("params = {a: float('nan')}", 2, "params[a]: value nan is not finite"),
-    ("params = {a: sp.nan}", 2, "params[a]: value nan is not finite"),
-    ("params = {a: float('inf')}", 2, "params[a]: value inf is not finite"),
-    ("params = {a: -sp.oo}", 2, "params[a]: value -oo is not finite"),
-    ("exo_params = {Omega: (0.5, float('inf'))}", 2, "exo_params[Omega]: range (0.5, inf) is not finite"),
-    ("exo_params = {Omega: (float('nan'), 1.0)}", 2, "exo_params[Omega]"),
-    ("exo_radius = float('nan')", 2, "exo_radius: must be a finite positive number"),
-    ("exo_radius = float('inf')", 2, "exo_radius: must be a finite positive number"),
-    ("input_bounds = {u1: (0.0, float('inf'))}", 2, "input_bounds[u1]: (0.0, inf) is not finite"),
-    ("import sys\nsys.exit(0)", 2, "file: called sys.exit(0) while being imported"),
-    ("import sys\nsys.exit('bye')", 2, "file: called sys.exit('bye')"),
-    ("raise RuntimeError('broken model')", 2, "file: raised RuntimeError: broken model"),
-    ("raise KeyboardInterrupt", 130, "interrupted while importing the model file"),
-])
+@pytest.mark.parametrize(
+    "edit, code, needle",
+    [
+        ("params = [a]", 2, "params: must be a dict"),
+        ("exo_params = [Omega]", 2, "exo_params: must be a dict"),
+        ("input_bounds = [(0, 1)]", 2, "input_bounds: must be a dict"),
+        ("params = {a: float('nan')}", 2, "params[a]: value nan is not finite"),
+        ("params = {a: sp.nan}", 2, "params[a]: value nan is not finite"),
+        ("params = {a: float('inf')}", 2, "params[a]: value inf is not finite"),
+        ("params = {a: -sp.oo}", 2, "params[a]: value -oo is not finite"),
+        ("exo_params = {Omega: (0.5, float('inf'))}", 2, "exo_params[Omega]: range (0.5, inf) is not finite"),
+        ("exo_params = {Omega: (float('nan'), 1.0)}", 2, "exo_params[Omega]"),
+        ("exo_radius = float('nan')", 2, "exo_radius: must be a finite positive number"),
+        ("exo_radius = float('inf')", 2, "exo_radius: must be a finite positive number"),
+        ("input_bounds = {u1: (0.0, float('inf'))}", 2, "input_bounds[u1]: (0.0, inf) is not finite"),
+        ("import sys\nsys.exit(0)", 2, "file: called sys.exit(0) while being imported"),
+        ("import sys\nsys.exit('bye')", 2, "file: called sys.exit('bye')"),
+        ("raise RuntimeError('broken model')", 2, "file: raised RuntimeError: broken model"),
+        ("raise KeyboardInterrupt", 130, "interrupted while importing the model file"),
+    ],
+)
 def test_bad_model_file_is_refused_by_derive(edit, code, needle, tmp_path, capsys):
     path = tmp_path / "badtoy.py"
     path.write_text(textwrap.dedent(GOOD) + "\n" + edit + "\n")
@@ -366,7 +398,7 @@ def test_write_generated_with_force_replaces_a_folder_from_another_source(tmp_pa
     assert read_marker(root / "pendulum")["source"] == "models/pendulum.py"
     write_generated(eqs, root=root, force=True)
     assert read_marker(root / "pendulum")["source"] == str(other.resolve())
-    write_generated(eqs, root=root)   # the same file again: no --force needed
+    write_generated(eqs, root=root)  # the same file again: no --force needed
 
 
 def test_shipped_generated_folders_carry_their_marker():
@@ -377,13 +409,22 @@ def test_shipped_generated_folders_carry_their_marker():
 
 # --- item 9: interrupts and the report ---------------------------------------------------------------
 
+
 def _fake_grid(folder: Path, sol: Path):
     import json
 
     folder.mkdir()
     cells = [{"w1": 1.0, "Omega": 0.75, "mean_abs_ez": 1e-3, "training": False, "diverged": False}]
-    summary = {"cells": 1, "feasible": 1, "median": 1e-3, "mean": 1e-3, "max": 1e-3, "share_diverged": 0.0,
-               "share_infeasible": 0.0, "lqr": {"q": 1.0, "r": 10.0}}
+    summary = {
+        "cells": 1,
+        "feasible": 1,
+        "median": 1e-3,
+        "mean": 1e-3,
+        "max": 1e-3,
+        "share_diverged": 0.0,
+        "share_infeasible": 0.0,
+        "lqr": {"q": 1.0, "r": 10.0},
+    }
     config = {"grid": {"sim": {"T": 1.0, "dt": 0.01}}, "solution": str(sol), "reference": None}
     for name, data in (("cells.json", cells), ("summary.json", summary), ("config.json", config)):
         (folder / name).write_text(json.dumps(data))
@@ -394,13 +435,12 @@ def test_interrupted_report_keeps_the_previous_report(sol, tmp_path, capsys, mon
 
     grid = tmp_path / "grid"
     _fake_grid(grid, sol)
-    write_tree_atomically(grid / "report", {"report.md": b"# the previous report\n", "grid.png": b"png"},
-                          kind="report")
+    write_tree_atomically(grid / "report", {"report.md": b"# the previous report\n", "grid.png": b"png"}, kind="report")
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(plots, "histogram", interrupted)   # after grid.png is drawn
+    monkeypatch.setattr(plots, "histogram", interrupted)  # after grid.png is drawn
     refused(["report", grid], capsys, code=130, needle="regsym: interrupted", watch=[tmp_path, sol])
 
 
@@ -424,11 +464,29 @@ def test_sigint_during_a_run(delay, tmp_path):
     """A real Ctrl-C (SIGINT) while importing or solving: exit 130, one line, no traceback, no output."""
     out = tmp_path / "out"
     before = tree(tmp_path)
-    p = subprocess.Popen([sys.executable, "-m", "regsym", "baseline", "pendulum", "--method", "taylor",
-                          "--order", "30", "--set", "Omega=0.75", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                         # a background job inherits SIGINT ignored, and Python then keeps it ignored
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "regsym",
+            "baseline",
+            "pendulum",
+            "--method",
+            "taylor",
+            "--order",
+            "30",
+            "--set",
+            "Omega=0.75",
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        # a background job inherits SIGINT ignored, and Python then keeps it ignored
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
@@ -519,8 +577,9 @@ TRAIN_CONFIGS = [
 def test_bad_training_config_is_refused_before_training(body, needle, tmp_path, capsys):
     cfg = tmp_path / "c.toml"
     cfg.write_text(body + "\n")
-    err = refused(["train", "pendulum", "--config", cfg, "--out", tmp_path / "out"], capsys, needle=needle,
-                  watch=[tmp_path])
+    err = refused(
+        ["train", "pendulum", "--config", cfg, "--out", tmp_path / "out"], capsys, needle=needle, watch=[tmp_path]
+    )
     assert str(cfg) in err
 
 
@@ -544,12 +603,14 @@ GRID_CONFIGS = [
 def test_bad_grid_config_is_refused(body, needle, sol, tmp_path, capsys):
     cfg = tmp_path / "g.toml"
     cfg.write_text(body + "\n")
-    err = refused(["grid", sol, "--config", cfg, "--out", tmp_path / "out"], capsys, needle=needle,
-                  watch=[tmp_path, sol])
+    err = refused(
+        ["grid", sol, "--config", cfg, "--out", tmp_path / "out"], capsys, needle=needle, watch=[tmp_path, sol]
+    )
     assert str(cfg) in err
 
 
 # --- items 3 and 4: a Solution's arrays against the model and its own metadata -----------------------
+
 
 def _resign(folder: Path) -> None:
     """Record the folder's current files in solution.json's digests, as regsym's own save would: the
@@ -610,8 +671,10 @@ def orbit_sol(tmp_path_factory):
     return folder
 
 
-TINY = ('[network]\nhidden = [4]\n[sampling]\nkind = "polar"\nn_samples = 60\n'
-        "[optim]\nepochs = 1\nlm_iterations = 0\n[validation]\nenabled = false\n")
+TINY = (
+    '[network]\nhidden = [4]\n[sampling]\nkind = "polar"\nn_samples = 60\n'
+    "[optim]\nepochs = 1\nlm_iterations = 0\n[validation]\nenabled = false\n"
+)
 
 
 @pytest.fixture(scope="module")
@@ -631,6 +694,7 @@ def tiny_pinn(tmp_path_factory):
 def _swap_from(other):
     def prep(d, fixtures):
         shutil.copy(fixtures[other] / "arrays.npz", d / "arrays.npz")
+
     return prep
 
 
@@ -646,6 +710,7 @@ def _legacy_swap(other):
     def prep(d, fixtures):
         _drop_digests(d)
         shutil.copy(fixtures[other] / "arrays.npz", d / "arrays.npz")
+
     return prep
 
 
@@ -673,20 +738,38 @@ ARRAY_CASES = {
     "nan_coefficient": ("sol", _set("sig_2", _nan_at), "sig_2: holds 1 non-finite value(s)"),
     "inf_omega": ("orbit", _set("omega", lambda a: a * float("inf")), "omega: holds 1 non-finite"),
     "nan_nodes": ("orbit", _set("nodes", _nan_at), "nodes: holds 1 non-finite"),
-    "extra_array": ("sol", lambda d, fx: _edit_arrays(d, lambda a: a.__setitem__("sig_9", a["sig_2"])),
-                    "sig_9: shape (3, 3) does not fit pendulum"),
-    "pinn_extra_weight": ("pinn", lambda d, fx: _edit_arrays(d, lambda a: a.__setitem__("net.layers.5.weight", a[
-        "net.layers.0.weight"])), "net.layers.5.weight: unexpected array in a pinn Solution"),
+    "extra_array": (
+        "sol",
+        lambda d, fx: _edit_arrays(d, lambda a: a.__setitem__("sig_9", a["sig_2"])),
+        "sig_9: shape (3, 3) does not fit pendulum",
+    ),
+    "pinn_extra_weight": (
+        "pinn",
+        lambda d, fx: _edit_arrays(d, lambda a: a.__setitem__("net.layers.5.weight", a["net.layers.0.weight"])),
+        "net.layers.5.weight: unexpected array in a pinn Solution",
+    ),
     "order_mismatch": ("sol", _set("order", lambda a: a + 5), "order: 7 does not match the Solution's config order 2"),
     "mu_mismatch": ("sol", _set("mu", lambda a: a + 0.25), "does not match the Solution's config mu"),
     "omega_mismatch": ("orbit", _set("omega", lambda a: a * 2), "is not pendulum's exosystem frequency"),
     "radius_mismatch": ("orbit", _set("radius", lambda a: a * 2), "radius: 2 does not match the Solution's config"),
-    "metadata_edited": ("sol", lambda d, fx: _edit_meta(d, lambda m: m["config"].update(radius=9.0), resign=False),
-                        "solution.json was modified since regsym wrote it"),
+    "metadata_edited": (
+        "sol",
+        lambda d, fx: _edit_meta(d, lambda m: m["config"].update(radius=9.0), resign=False),
+        "solution.json was modified since regsym wrote it",
+    ),
     "metadata_not_object": ("sol", lambda d, fx: (d / "solution.json").write_text("[1, 2]"), "must be an object"),
-    "kind_not_string": ("sol", lambda d, fx: _edit_meta(d, lambda m: m.update(kind=["taylor"])), "kind: must be a string"),
-    "object_array": ("sol", lambda d, fx: _edit_arrays(d, lambda a: a.__setitem__("omega", __import__("numpy").array(
-        [print], dtype=object))), "Object arrays cannot be loaded"),
+    "kind_not_string": (
+        "sol",
+        lambda d, fx: _edit_meta(d, lambda m: m.update(kind=["taylor"])),
+        "kind: must be a string",
+    ),
+    "object_array": (
+        "sol",
+        lambda d, fx: _edit_arrays(
+            d, lambda a: a.__setitem__("omega", __import__("numpy").array([print], dtype=object))
+        ),
+        "Object arrays cannot be loaded",
+    ),
     # a PINN's network against the model and its config
     "pinn_nan_weight": ("pinn", _set("net.layers.0.weight", _nan_at), "net.layers.0.weight: holds 1 non-finite"),
     "pinn_inf_scale": ("pinn", _set("net.out_scale", lambda a: a * float("inf")), "net.out_scale: holds 3 non-finite"),
@@ -694,21 +777,34 @@ ARRAY_CASES = {
     "pinn_wrong_outputs": ("pinn", _set("net.layers.1.weight", lambda a: a[:2]), "expected (3, 4)"),
     "pinn_missing_bias": ("pinn", _del("net.layers.1.bias"), "lacks array 'net.layers.1.bias'"),
     "pinn_missing_scaling": ("pinn", _del("net.in_shift"), "lacks array 'net.in_shift'"),
-    "pinn_float32": ("pinn", _set("net.layers.0.bias", lambda a: a.astype("float32")),
-                     "dtype float32 does not match the configured float64"),
+    "pinn_float32": (
+        "pinn",
+        _set("net.layers.0.bias", lambda a: a.astype("float32")),
+        "dtype float32 does not match the configured float64",
+    ),
     "pinn_mu_outside_model": ("pinn", _set("mu_hi", lambda a: a * 10), "is not within pendulum's range of Omega"),
-    "pinn_no_dtype": ("pinn", lambda d, fx: _edit_meta(d, lambda m: m["config"]["train"]["optim"].pop("dtype")),
-                      "config.train.optim.dtype"),
-    "pinn_diverged_mark": ("pinn", lambda d, fx: _edit_meta(d, lambda m: m["metrics"].update(diverged="loss 1e17")),
-                           "metrics.diverged: the training that wrote this Solution diverged"),
-    "checkpoint_modified": ("pinn", lambda d, fx: (d / "checkpoint.pt").write_bytes(
-        (d / "checkpoint.pt").read_bytes()[:-7]), "checkpoint.pt: file: modified since regsym wrote it"),
+    "pinn_no_dtype": (
+        "pinn",
+        lambda d, fx: _edit_meta(d, lambda m: m["config"]["train"]["optim"].pop("dtype")),
+        "config.train.optim.dtype",
+    ),
+    "pinn_diverged_mark": (
+        "pinn",
+        lambda d, fx: _edit_meta(d, lambda m: m["metrics"].update(diverged="loss 1e17")),
+        "metrics.diverged: the training that wrote this Solution diverged",
+    ),
+    "checkpoint_modified": (
+        "pinn",
+        lambda d, fx: (d / "checkpoint.pt").write_bytes((d / "checkpoint.pt").read_bytes()[:-7]),
+        "checkpoint.pt: file: modified since regsym wrote it",
+    ),
 }
 
 
 @pytest.mark.parametrize("case", list(ARRAY_CASES))
-def test_solution_arrays_not_fitting_the_model_are_refused(case, sol, heli_taylor, orbit_sol, tiny_pinn, tmp_path,
-                                                          capsys):
+def test_solution_arrays_not_fitting_the_model_are_refused(
+    case, sol, heli_taylor, orbit_sol, tiny_pinn, tmp_path, capsys
+):
     which, prep, needle = ARRAY_CASES[case]
     fixtures = {"sol": sol, "heli": heli_taylor, "orbit": orbit_sol, "pinn": tiny_pinn}
     d = tmp_path / "s"
@@ -729,7 +825,7 @@ def test_export_of_non_finite_weights_is_refused(tiny_pinn, tmp_path, capsys):
     shutil.copytree(tiny_pinn, d)
     _edit_arrays(d, lambda a: a.__setitem__("net.layers.1.bias", a["net.layers.1.bias"] * np.inf))
     refused(["export", d, "--format", "c", "--out", tmp_path / "c"], capsys, needle="non-finite", watch=[tmp_path])
-    s = load_solution(tiny_pinn)          # the library path: a Solution whose weights went bad in memory
+    s = load_solution(tiny_pinn)  # the library path: a Solution whose weights went bad in memory
     s.arrays["net.layers.0.weight"] = s.arrays["net.layers.0.weight"] * np.nan
     with pytest.raises(InputError, match="net.layers.0.weight: holds 12 non-finite"):
         export_files(s, "c")
@@ -753,6 +849,7 @@ def test_save_refuses_non_finite_arrays(sol, tmp_path):
 
 # --- item 9: interrupted and diverging trainings ---------------------------------------------------
 
+
 def _no_tqdm(monkeypatch):
     """tqdm's bar on stderr would make the one-line check meaningless: plain progress lines instead."""
     monkeypatch.setitem(sys.modules, "tqdm", None)
@@ -769,8 +866,13 @@ def test_ctrl_c_before_the_first_epoch_says_nothing_was_saved(tmp_path, capsys, 
         raise KeyboardInterrupt
 
     monkeypatch.setattr(tr, "training_set", interrupted)
-    err = refused(["train", "pendulum", "--config", cfg, "--out", tmp_path / "out"], capsys, code=130,
-                  needle="interrupted before the first epoch ended: nothing was saved", watch=[tmp_path])
+    err = refused(
+        ["train", "pendulum", "--config", cfg, "--out", tmp_path / "out"],
+        capsys,
+        code=130,
+        needle="interrupted before the first epoch ended: nothing was saved",
+        watch=[tmp_path],
+    )
     assert "last completed epoch" not in err and "--resume" not in err
 
 
@@ -784,7 +886,7 @@ def test_ctrl_c_after_an_epoch_names_the_saved_epoch(tmp_path, capsys, monkeypat
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(tr, "_levenberg_marquardt", interrupted)   # after both Adam epochs
+    monkeypatch.setattr(tr, "_levenberg_marquardt", interrupted)  # after both Adam epochs
     rc, out, err = run(["train", "pendulum", "--config", cfg, "--out", tmp_path / "out"], capsys)
     assert rc == 130 and "Traceback" not in err, err
     last = err.strip().splitlines()[-1]
@@ -795,8 +897,11 @@ def test_diverging_training_is_exit_3_and_its_folder_is_refused(tmp_path, capsys
     """lr_init = 1e8: the loss grows to about 1e18 (finite); exit 3, and the folder, marked, is refused."""
     _no_tqdm(monkeypatch)
     cfg = tmp_path / "div.toml"
-    cfg.write_text(TINY.replace("n_samples = 60", "n_samples = 400").replace(
-        "epochs = 1", "epochs = 5\nlr_init = 1e8\nlr_final = 1e7"))
+    cfg.write_text(
+        TINY.replace("n_samples = 60", "n_samples = 400").replace(
+            "epochs = 1", "epochs = 5\nlr_init = 1e8\nlr_final = 1e7"
+        )
+    )
     out = tmp_path / "out"
     rc, _, err = run(["train", "pendulum", "--config", cfg, "--out", out], capsys)
     last = err.strip().splitlines()[-1]
@@ -808,6 +913,7 @@ def test_diverging_training_is_exit_3_and_its_folder_is_refused(tmp_path, capsys
 
 
 # --- the corruption test: damaged Solution folders and checkpoints ------------------------------------
+
 
 class _Opens:
     """Unpickling this creates a file: the proof that code ran on load."""
@@ -822,12 +928,12 @@ class _Opens:
 def _corrupt(rng, d: Path, fixtures: dict) -> str:
     """Damage one file of the Solution folder d at random; returns what was done."""
     files = sorted(p.name for p in d.iterdir() if p.is_file())
-    name = rng.choice(files + ["arrays.npz", "solution.json"] * 2)   # the files eval reads, more often
+    name = rng.choice(files + ["arrays.npz", "solution.json"] * 2)  # the files eval reads, more often
     p = d / name
     data = p.read_bytes()
     op = rng.choice(["truncate", "flip", "flip", "swap"])
     if op == "truncate":
-        p.write_bytes(data[:rng.randrange(len(data))])
+        p.write_bytes(data[: rng.randrange(len(data))])
     elif op == "flip":
         b = bytearray(data)
         for _ in range(rng.choice([1, 1, 2, 8])):
@@ -840,8 +946,9 @@ def _corrupt(rng, d: Path, fixtures: dict) -> str:
     return f"{op} {name}"
 
 
-def test_corrupted_solution_folders_never_give_a_traceback_or_a_wrong_answer(sol, heli_taylor, orbit_sol, tiny_pinn,
-                                                                            tmp_path, capsys, monkeypatch):
+def test_corrupted_solution_folders_never_give_a_traceback_or_a_wrong_answer(
+    sol, heli_taylor, orbit_sol, tiny_pinn, tmp_path, capsys, monkeypatch
+):
     """Seeded: random truncations, byte flips and swapped files (arrays.npz, solution.json, checkpoint.pt,
     the marker, ...) of Taylor, orbit and PINN folders, with digests and without (a folder from before
     them). eval either refuses (exit 2, one line) or answers exactly what the intact folder answers;
@@ -874,7 +981,7 @@ def test_corrupted_solution_folders_never_give_a_traceback_or_a_wrong_answer(sol
         assert "Traceback" not in out + err, (k, what, err)
         assert tree(d) == before, (k, what)
         if rc == 0:
-            assert out == intact[k], (k, what, out)   # never a different answer from a damaged folder
+            assert out == intact[k], (k, what, out)  # never a different answer from a damaged folder
             outcomes["same answer"] += 1
         else:
             assert rc == 2 and err.startswith("regsym: error: ") and len(err.strip().splitlines()) == 1, (k, what, err)
@@ -888,6 +995,7 @@ def test_corrupted_solution_folders_never_give_a_traceback_or_a_wrong_answer(sol
     import pickle
 
     import numpy as np
+
     planted = {"checkpoint.pt": pickle.dumps({"optimizer": _Opens(ran)})}
     for trial in range(10):
         d = tmp_path / f"r{trial}"
@@ -897,10 +1005,10 @@ def test_corrupted_solution_folders_never_give_a_traceback_or_a_wrong_answer(sol
             b = bytearray(ck.read_bytes())
             i = rng.randrange(len(b))
             b[i] ^= 0xFF
-            ck.write_bytes(bytes(b[:len(b) - rng.randrange(3) * 100]))
+            ck.write_bytes(bytes(b[: len(b) - rng.randrange(3) * 100]))
         elif trial < 8:
             ck.write_bytes(planted["checkpoint.pt"])
-            if trial == 7:   # digests that agree: torch.load(weights_only=True) must refuse it
+            if trial == 7:  # digests that agree: torch.load(weights_only=True) must refuse it
                 _resign(d)
         else:
             with np.load(d / "arrays.npz") as a:
@@ -909,9 +1017,10 @@ def test_corrupted_solution_folders_never_give_a_traceback_or_a_wrong_answer(sol
             np.savez(d / "arrays.npz", **arrays)
             if trial == 9:
                 _resign(d)
-        rc, out, err = run(["train", "pendulum", "--config", cfg, "--resume", d, "--out", tmp_path / f"o{trial}"],
-                           capsys)
-        last = err.strip().splitlines()[-1]   # (a solver's warning may come first)
+        rc, out, err = run(
+            ["train", "pendulum", "--config", cfg, "--resume", d, "--out", tmp_path / f"o{trial}"], capsys
+        )
+        last = err.strip().splitlines()[-1]  # (a solver's warning may come first)
         assert rc == 2 and "Traceback" not in err and last.startswith("regsym: error: "), (trial, err)
         assert not ran.exists(), "unpickling ran code"
         assert not (tmp_path / f"o{trial}").exists()

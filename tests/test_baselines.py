@@ -1,5 +1,6 @@
 """Baselines against independent references: Francis (linear), the closed form
 (pendulum), each other and the full plant integrated in time (helicopter)."""
+
 import json
 import subprocess
 import sys
@@ -38,8 +39,11 @@ def test_linear_model_orbit_and_taylor_reproduce_francis(derived, gen):
     w = circle(1.7)
     exact = np.hstack([w @ Pi.T, w @ Gam.T])
     mu = np.full((len(w), 1), om)
-    for sol in (solve_orbit(g, radius=1.7, mu={"Omega": om}), solve_taylor(g, order=3, mu={"Omega": om}, radius=2),
-                solve_disc(g, radius=2.0, mu={"Omega": om})):
+    for sol in (
+        solve_orbit(g, radius=1.7, mu={"Omega": om}),
+        solve_taylor(g, order=3, mu={"Omega": om}, radius=2),
+        solve_disc(g, radius=2.0, mu={"Omega": om}),
+    ):
         sig = sol.jet(w, mu)[0]
         assert np.abs(sig - exact).max() < 1e-9, sol.kind
 
@@ -50,7 +54,7 @@ def test_pendulum_orbit_matches_closed_form_and_taylor_error_falls_with_order(ge
     w = circle(r)
     mu = np.full((len(w), 1), om)
     p = {"g": 9.81, "l": 0.5, "M": 1.2, "b": 0.3}
-    u = p["M"] * p["l"] ** 2 * (-om**2 * w[:, 0] + p["g"] / p["l"] * np.sin(w[:, 0])) + p["b"] * om * w[:, 1]
+    u = p["M"] * p["l"] ** 2 * (-(om**2) * w[:, 0] + p["g"] / p["l"] * np.sin(w[:, 0])) + p["b"] * om * w[:, 1]
     exact = np.column_stack([w[:, 0], om * w[:, 1], u])
     orb = solve_orbit(g, radius=r, mu={"Omega": om})
     assert np.abs(orb.jet(w, mu)[0] - exact).max() < 1e-9
@@ -62,7 +66,7 @@ def test_pendulum_orbit_matches_closed_form_and_taylor_error_falls_with_order(ge
         errors.append(np.abs(tay.jet(w, mu)[0] - exact).max())
     # sin(w1) truncated after w1^n: error about (g/l) M l^2 r^(n+2)/(n+2)!
     assert all(b < a / 5 for a, b in zip(errors, errors[1:])), errors
-    bound = p["g"] * p["M"] * p["l"] * r ** 9 / 362880 * 1.5
+    bound = p["g"] * p["M"] * p["l"] * r**9 / 362880 * 1.5
     assert errors[-1] < bound
 
 
@@ -124,7 +128,7 @@ def test_orbit_feedforward_keeps_open_loop_plant_on_the_manifold(gen):
 
     def rhs(t, z):
         x, w = z[:12], z[12:]
-        w = w * (R / np.hypot(*w))   # stay exactly on the orbit against integrator drift
+        w = w * (R / np.hypot(*w))  # stay exactly on the orbit against integrator drift
         _, u = pi_c(w)
         T = lambda a: torch.tensor(a, dtype=torch.float64)  # noqa: E731
         fx = g.torch.dynamics(T(x), T(u), T(w), T(mu[0])).numpy()
@@ -133,8 +137,16 @@ def test_orbit_feedforward_keeps_open_loop_plant_on_the_manifold(gen):
 
     w0 = np.array([R, 0.0])
     x0, _ = pi_c(w0)
-    sol = solve_ivp(rhs, (0, 2 * np.pi / om), np.concatenate([x0, w0]), method="DOP853",
-                    rtol=1e-12, atol=1e-12, dense_output=False, t_eval=np.linspace(0, 2 * np.pi / om, 60))
+    sol = solve_ivp(
+        rhs,
+        (0, 2 * np.pi / om),
+        np.concatenate([x0, w0]),
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12,
+        dense_output=False,
+        t_eval=np.linspace(0, 2 * np.pi / om, 60),
+    )
     x, w = sol.y[:12].T, sol.y[12:].T
     e = g.torch.output(torch.tensor(x), torch.tensor(w), torch.full((len(w), 1), om, dtype=torch.float64)).numpy()
     assert np.abs(e).max() < 1e-7
@@ -163,13 +175,25 @@ def _cli(*args):
     return subprocess.run([sys.executable, "-m", "regsym", *args], capture_output=True, text=True)
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["baseline", "helicopter", "--method", "spline", "--set", "Omega=1", "--out", "X"], "unknown method"),
-    (["baseline", "helicopter", "--method", "orbit", "--radius", "1", "--out", "X"], "Omega"),
-    (["baseline", "helicopter", "--method", "orbit", "--radius", "0", "--set", "Omega=1", "--out", "X"], "positive"),
-    (["baseline", "helicopter", "--method", "taylor", "--order", "0", "--set", "Omega=1", "--out", "X"], "positive integer"),
-    (["baseline", "helicopter", "--method", "taylor", "--order", "x", "--set", "Omega=1", "--out", "X"], "positive integer"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["baseline", "helicopter", "--method", "spline", "--set", "Omega=1", "--out", "X"], "unknown method"),
+        (["baseline", "helicopter", "--method", "orbit", "--radius", "1", "--out", "X"], "Omega"),
+        (
+            ["baseline", "helicopter", "--method", "orbit", "--radius", "0", "--set", "Omega=1", "--out", "X"],
+            "positive",
+        ),
+        (
+            ["baseline", "helicopter", "--method", "taylor", "--order", "0", "--set", "Omega=1", "--out", "X"],
+            "positive integer",
+        ),
+        (
+            ["baseline", "helicopter", "--method", "taylor", "--order", "x", "--set", "Omega=1", "--out", "X"],
+            "positive integer",
+        ),
+    ],
+)
 def test_baseline_bad_input_exit_2(args, needle, tmp_path):
     r = _cli(*[a if a != "X" else str(tmp_path / "out") for a in args])
     assert r.returncode == 2 and needle in r.stderr and r.stderr.count("\n") == 1, r.stderr
@@ -184,12 +208,14 @@ def test_orbit_refuses_non_harmonic_exosystem(tmp_path):
     from regsym.model import load_model
 
     p = tmp_path / "ramp.py"
-    p.write_text(textwrap.dedent("""
+    p.write_text(
+        textwrap.dedent("""
         import sympy as sp
         x1 = sp.Symbol("x1"); u1 = sp.Symbol("u1"); w1, w2 = sp.symbols("w1 w2"); a = sp.Symbol("a")
         states = [x1]; inputs = [u1]; exo_states = [w1, w2]; params = {a: 1.0}
         f = [-a * x1 + u1]; h = [x1 - w1]; s = [w2, 0 * w1]
-    """))
+    """)
+    )
     write_generated(derive(load_model(p)), root=tmp_path / "gen")
     g = load_generated(p, root=tmp_path / "gen")
     with pytest.raises(InputError, match="not harmonic"):
@@ -204,8 +230,28 @@ def test_eval_cli_reports_every_name_and_invalid_points(heli_orbit_05, tmp_path)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     p0, p1 = out["points"]
-    for n in ["px", "py", "pz", "vx", "vy", "vz", "phi", "theta", "psi", "wx", "wy", "wz",
-              "u_TM", "u_TT", "u_a", "u_b", "feasible", "w1", "w2", "Omega"]:
+    for n in [
+        "px",
+        "py",
+        "pz",
+        "vx",
+        "vy",
+        "vz",
+        "phi",
+        "theta",
+        "psi",
+        "wx",
+        "wy",
+        "wz",
+        "u_TM",
+        "u_TT",
+        "u_a",
+        "u_b",
+        "feasible",
+        "w1",
+        "w2",
+        "Omega",
+    ]:
         assert n in p0
     assert p0["valid"] and p0["feasible"] and p0["pz"] == pytest.approx(0.5)
     assert not p1["valid"] and p1["phi"] is None and "outside" in p1["reason"]
@@ -232,7 +278,17 @@ def test_helicopter_disc_agrees_with_orbit(gen, om):
 def test_orbit_without_feasible_steady_state_exits_3(tmp_path):
     # at Omega = 1.5 the required vertical acceleration Omega^2 r exceeds g beyond r = 4.36:
     # the main-rotor thrust would have to become negative
-    r = _cli("baseline", "helicopter", "--method", "orbit", "--radius", "6", "--set", "Omega=1.5",
-             "--out", str(tmp_path / "o"))
+    r = _cli(
+        "baseline",
+        "helicopter",
+        "--method",
+        "orbit",
+        "--radius",
+        "6",
+        "--set",
+        "Omega=1.5",
+        "--out",
+        str(tmp_path / "o"),
+    )
     assert r.returncode == 3 and "u_TM" in r.stderr, r.stderr
     assert not (tmp_path / "o").exists()

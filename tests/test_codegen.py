@@ -1,5 +1,6 @@
 """Generated torch, CasADi (Python and compiled C) and a sympy-lambdified numpy
 evaluation agree; generated files are fresh, deterministic and written atomically."""
+
 import subprocess
 
 import casadi as ca
@@ -101,7 +102,11 @@ def test_torch_code_batches_float32_and_autograd(gen):
         assert sig.grad is not None and torch.all(torch.isfinite(sig.grad))
     # one point without batch, and torch.func.jacrev agreeing with finite differences
     sig = torch.tensor([0.044, 0.018, 0.0061], dtype=torch.float64)
-    z, w, mu = torch.zeros(3, dtype=torch.float64), torch.tensor([1.0, 0.5], dtype=torch.float64), torch.tensor([0.8], dtype=torch.float64)
+    z, w, mu = (
+        torch.zeros(3, dtype=torch.float64),
+        torch.tensor([1.0, 0.5], dtype=torch.float64),
+        torch.tensor([0.8], dtype=torch.float64),
+    )
     J = torch.func.jacrev(lambda s: res(s, z, z, w, mu))(sig)
     h = 1e-6
     for k in range(3):
@@ -120,7 +125,7 @@ def test_failed_derive_leaves_old_folder_untouched(tmp_path, derived, monkeypatc
 
     def broken(_eqs):
         files = generate(_eqs)
-        files["casadi/\0bad"] = b"x"   # an impossible file name makes the write fail midway
+        files["casadi/\0bad"] = b"x"  # an impossible file name makes the write fail midway
         return files
 
     monkeypatch.setattr(cg, "generate", broken)
@@ -156,7 +161,7 @@ def test_equations_md_is_valid_and_names_every_symbol(derived, gen):
         assert body.count("$") % 2 == 0
         assert text.count("$$") % 2 == 0
         assert text.count("{") == text.count("}")
-        table = text[text.index("## Symbols"):]
+        table = text[text.index("## Symbols") :]
         used = set()
         for f in eqs.formulations():
             for e in list(f.rows) + list(f.pi) + list(f.c):

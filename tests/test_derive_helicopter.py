@@ -3,6 +3,7 @@
 Independent of the derivation's own Lie-derivative code: the Lie derivative of
 the reconstruction is taken here by differentiating along a curve in time.
 """
+
 import numpy as np
 import pytest
 import sympy as sp
@@ -46,11 +47,13 @@ def heli(derived):
     F = [at0(r).xreplace(params) for r in red.rows]
     c = [at0(e).xreplace(params) for e in red.c]
     return {
-        "eqs": eqs, "args": args,
+        "eqs": eqs,
+        "args": args,
         "full": sp.lambdify(args, full, "numpy"),
         "F": sp.lambdify(args, F, "numpy"),
         "c": sp.lambdify(args, c, "numpy"),
-        "names": eqs.full_row_names, "params": {str(k): v for k, v in m.params.items()},
+        "names": eqs.full_row_names,
+        "params": {str(k): v for k, v in m.params.items()},
     }
 
 
@@ -124,13 +127,15 @@ def _pidot(p, s0, s1, TM, TT, ua, ub, printed: bool):
     QM = p["c_MQ"] * TM**1.5 + p["D_MQ"]
     QT = p["c_TQ"] * TT**1.5 + p["D_TQ"]
     ca = np.cos(ua) * np.cos(ub)
-    tau = np.array([
-        p["c_bM"] * ub - QM * np.sin(ua) + TM * np.sin(ub) * p["h_M"] - TM * ca * p["y_M"] - TT * p["h_T"],
-        p["c_aM"] * ua + QM * np.sin(ub) - QT + TM * np.sin(ua) * p["h_M"] - TM * ca * p["l_M"],
-        -QM * ca - TM * np.sin(ub) * p["l_M"] + TT * p["l_T"],
-    ])
+    tau = np.array(
+        [
+            p["c_bM"] * ub - QM * np.sin(ua) + TM * np.sin(ub) * p["h_M"] - TM * ca * p["y_M"] - TT * p["h_T"],
+            p["c_aM"] * ua + QM * np.sin(ub) - QT + TM * np.sin(ua) * p["h_M"] - TM * ca * p["l_M"],
+            -QM * ca - TM * np.sin(ub) * p["l_M"] + TT * p["l_T"],
+        ]
+    )
     c, s = np.cos(phi), np.sin(phi)
-    sg = 1.0 if printed else -1.0     # printed: omega_z = +sin(phi) theta'; eq. (rot): -sin(phi) theta'
+    sg = 1.0 if printed else -1.0  # printed: omega_z = +sin(phi) theta'; eq. (rot): -sin(phi) theta'
     gyro = np.array([(Jz - Jy) * sg * c * s * dth**2, (Jx - Jz) * sg * s * dphi * dth, (Jy - Jx) * c * dphi * dth])
     rhs = (tau - gyro) / np.array([Jx, Jy, Jz])
     M = np.array([[1, 0, 0], [0, c, sg * s], [0, -s, sg * c]])
@@ -149,8 +154,11 @@ def test_derived_rows_match_pidot_with_signs_of_eq_rot_not_as_printed(heli):
         assert s2[0] - r[0] == pytest.approx(corr[0], rel=1e-11, abs=1e-11)
         assert r[2] == pytest.approx(-(s1[0] * s1[1] - corr[2]) / np.cos(s0[0]), rel=1e-10, abs=1e-11)
         # where F3 = 0 (c_b chosen so), F2 is eq. (pidot)'s second row
-        cb = newton(lambda z, s0=s0, s1=s1, s2=s2, w=w, om=om: call(heli["F"], [s0[0], s0[1], z], s1, s2, w, om)[2],
-                    0.006, tol=1e-15)
+        cb = newton(
+            lambda z, s0=s0, s1=s1, s2=s2, w=w, om=om: call(heli["F"], [s0[0], s0[1], z], s1, s2, w, om)[2],
+            0.006,
+            tol=1e-15,
+        )
         sig = np.array([s0[0], s0[1], cb])
         r = call(heli["F"], sig, s1, s2, w, om)
         TM, TT, ua, ub = call(heli["c"], sig, s1, s2, w, om)
@@ -159,4 +167,4 @@ def test_derived_rows_match_pidot_with_signs_of_eq_rot_not_as_printed(heli):
         assert s1[0] * s1[1] == pytest.approx(corr[2], rel=1e-9, abs=1e-10)
         printed = _pidot(p, sig, s1, TM, TT, ua, ub, printed=True)
         worst_printed = max(worst_printed, abs(s2[1] - r[1] - printed[1]), abs(s1[0] * s1[1] - printed[2]))
-    assert worst_printed > 1e-2   # the printed signs give different equations away from hover
+    assert worst_printed > 1e-2  # the printed signs give different equations away from hover

@@ -8,6 +8,7 @@ the device). The Solution's own evaluation is the CPU's by design (regsym.device
 counted. The flag itself: cuda without a CUDA device, or an unknown name, is refused (exit 2);
 auto falls back to the CPU, with the same figures as cpu.
 """
+
 from __future__ import annotations
 
 import json
@@ -20,10 +21,26 @@ from torch.overrides import TorchFunctionMode
 
 from regsym import cli
 
-FACTORIES = {torch.tensor, torch.as_tensor, torch.zeros, torch.ones, torch.empty, torch.full, torch.arange,
-             torch.eye, torch.linspace, torch.rand, torch.randn}
-LOOP_CODE = {("sim.py", None), ("grid.py", "along"), ("grid.py", "fourier_basis"), ("grid.py", "to"),
-             ("device.py", None)}
+FACTORIES = {
+    torch.tensor,
+    torch.as_tensor,
+    torch.zeros,
+    torch.ones,
+    torch.empty,
+    torch.full,
+    torch.arange,
+    torch.eye,
+    torch.linspace,
+    torch.rand,
+    torch.randn,
+}
+LOOP_CODE = {
+    ("sim.py", None),
+    ("grid.py", "along"),
+    ("grid.py", "fourier_basis"),
+    ("grid.py", "to"),
+    ("device.py", None),
+}
 
 
 class Factories(TorchFunctionMode):
@@ -70,13 +87,14 @@ def test_every_tensor_of_simulate_and_grid_is_made_on_the_chosen_device(orbit):
         res = simulate(sol.gen, ff, L.K, [[1.0, 0.0]], [[0.75]], T=0.5, dt=0.01, record_every=5, device=dev)
     assert not res.diverged[0] and res.mean_abs_error[0, 0] < 1e-8
     files = {c[0] for c in mode.calls}
-    assert "sim.py" in files and len(mode.calls) >= 5, mode.calls      # the mode saw the loop's factories
+    assert "sim.py" in files and len(mode.calls) >= 5, mode.calls  # the mode saw the loop's factories
     missing = sorted({c for c in mode.calls if c[3] is None})
     assert not missing, f"factories without a device: {missing}"
     assert all(torch.device(c[3]) == dev for c in mode.calls), mode.calls
 
-    cfg = load_grid_config(None, axes={"w1": {"start": 1.0, "stop": 1.0, "step": 1.0},
-                                       "Omega": {"start": 0.75, "stop": 0.75, "step": 1.0}})
+    cfg = load_grid_config(
+        None, axes={"w1": {"start": 1.0, "stop": 1.0, "step": 1.0}, "Omega": {"start": 0.75, "stop": 0.75, "step": 1.0}}
+    )
     cfg["sim"]["T"] = 0.5
     with Factories() as mode:
         out = run_grid(sol.gen, sol, cfg, device=dev)
@@ -92,14 +110,21 @@ def test_the_fourier_feedforward_moves_every_tensor():
     from regsym.grid import StackedFourierFeedforward
 
     C = torch.zeros(2, 3, 4, 5).numpy()
-    ff = StackedFourierFeedforward([([0, 1], C)], 4, lambda v, w, m: (v, v), radii=[1.0, 2.0],
-                                   band=[[-1e-3, 1e-3]] * 2, direct=[1], direct_fn=lambda w, m: (w, w))
+    ff = StackedFourierFeedforward(
+        [([0, 1], C)],
+        4,
+        lambda v, w, m: (v, v),
+        radii=[1.0, 2.0],
+        band=[[-1e-3, 1e-3]] * 2,
+        direct=[1],
+        direct_fn=lambda w, m: (w, w),
+    )
     moved = ff.to("meta")
     tensors = [*[t for g in moved.groups for t in g[:2]], moved.radii, moved.mid, moved.half, moved.direct]
     assert all(t.device.type == "meta" for t in tensors)
     assert all(t.device.type == "cpu" for g in ff.groups for t in g[:2]) and ff.radii.device.type == "cpu"
-    pi, c = moved.direct_fn(torch.zeros(1, 2), torch.zeros(1, 1))   # (meta tensors hold no data to send)
-    assert pi.device.type == "meta" and c.device.type == "meta"   # the Solution's values come back on the device
+    pi, c = moved.direct_fn(torch.zeros(1, 2), torch.zeros(1, 1))  # (meta tensors hold no data to send)
+    assert pi.device.type == "meta" and c.device.type == "meta"  # the Solution's values come back on the device
 
 
 def run(args, capsys):
@@ -123,6 +148,7 @@ def test_device_flag(orbit, tmp_path, capsys):
     assert json.loads(out_auto)["mean_abs_error"] == json.loads(out_cpu)["mean_abs_error"]
     assert (tmp_path / "auto" / "trace.csv").read_bytes() == (tmp_path / "cpu" / "trace.csv").read_bytes()
     (tmp_path / "short.toml").write_text("[sim]\nT = 0.5\n")
-    code, out, err = run(["grid", orbit, "--config", tmp_path / "short.toml", "--device", "cuda",
-                          "--out", tmp_path / "g"], capsys)
+    code, out, err = run(
+        ["grid", orbit, "--config", tmp_path / "short.toml", "--device", "cuda", "--out", tmp_path / "g"], capsys
+    )
     assert code == 2 and "--device: cuda: no CUDA device here" in err, err

@@ -6,6 +6,7 @@ checked against the Solution's own ``error_estimate`` on each cell's orbit, comp
 independently, and the cells above tol or unknown are counted as outside the validated region.
 The report's error-map section is checked against the numbers stored in solution.json.
 """
+
 import csv
 import json
 
@@ -17,11 +18,16 @@ from regsym.grid import load_grid_config, run_grid
 from regsym.loader import load_solution
 from regsym.solution import Solution
 
-TRAIN = {"network.hidden": [8], "sampling.n_samples": 200, "optim.epochs": 2, "optim.lm_iterations": 20,
-         "validation.n_radius": 2, "validation.n_mu": 2}
+TRAIN = {
+    "network.hidden": [8],
+    "sampling.n_samples": 200,
+    "optim.epochs": 2,
+    "optim.lm_iterations": 20,
+    "validation.n_radius": 2,
+    "validation.n_mu": 2,
+}
 # w1 = 2.0 lies beyond the pendulum's domain radius 1.5: off the map, its estimate is unknown
-GRID_TOML = ("[w1]\nstart = 0.5\nstop = 2.0\nstep = 0.5\n[Omega]\nstart = 0.5\nstop = 1.0\nstep = 0.5\n"
-             "[sim]\nT = 1.0\n")
+GRID_TOML = "[w1]\nstart = 0.5\nstop = 2.0\nstep = 0.5\n[Omega]\nstart = 0.5\nstop = 1.0\nstep = 0.5\n[sim]\nT = 1.0\n"
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +36,7 @@ def pinn(gen, tmp_path_factory):
     from regsym.pinn.train import train
 
     folder = tmp_path_factory.mktemp("pinn") / "pinn"
-    extra = {"optim.method": "mlp"} if "method" in DEFAULTS["optim"] else {}   # a plain network, not features
+    extra = {"optim.method": "mlp"} if "method" in DEFAULTS["optim"] else {}  # a plain network, not features
     train(gen("pendulum"), load_config(None, **TRAIN, **extra), out=folder)
     return folder
 
@@ -103,7 +109,7 @@ def test_cells_above_tol_are_outside_the_validated_region(pinn, grid_cfg):
     seen = [_expected_estimate(sol, a, om)[0] for a, om in pts]
     finite = sorted({e for e in seen if e is not None})
     assert len(finite) >= 2, "the map should give the cells different estimates"
-    sol.tol = finite[0]              # the smallest cells are within, the others above
+    sol.tol = finite[0]  # the smallest cells are within, the others above
     res = run_grid(sol.gen, sol, cfg)
     vr = res["summary"]["validated_region"]
     n_above = sum(e is not None and e > finite[0] for e in seen)
@@ -125,9 +131,12 @@ class Exact(Solution):
         P = {"g": 9.81, "l": 0.5, "M": 1.2, "b": 0.3}
         w1, w2, om = w[:, 0], w[:, 1], mu[:, 0]
         ml2 = P["M"] * P["l"] ** 2
-        u = ml2 * (-om**2 * w1 + P["g"] / P["l"] * np.sin(w1)) + P["b"] * om * w2
-        return (np.column_stack([w1, om * w2, u]), np.column_stack([om * w2, -om**2 * w1, 0 * u]),
-                np.column_stack([-om**2 * w1, -om**3 * w2, 0 * u]))
+        u = ml2 * (-(om**2) * w1 + P["g"] / P["l"] * np.sin(w1)) + P["b"] * om * w2
+        return (
+            np.column_stack([w1, om * w2, u]),
+            np.column_stack([om * w2, -(om**2) * w1, 0 * u]),
+            np.column_stack([-(om**2) * w1, -(om**3) * w2, 0 * u]),
+        )
 
     def valid(self, w, mu):
         return np.ones(len(w), dtype=bool)

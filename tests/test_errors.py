@@ -1,5 +1,6 @@
 """Errors in library terms (issue 16, item 4): InputError is a ValueError and NumericalError a
 RuntimeError; the library names options, not command-line flags, and the CLI names its flags."""
+
 from __future__ import annotations
 
 import ast

@@ -1,6 +1,7 @@
 """The grid's feedforward, computed once per cell (Fourier series along each cell's orbit), and
 the plant through its generated C, against the Solution evaluated at every RK4 stage and the torch
 plant (the earlier path, kept as the second method)."""
+
 import numpy as np
 import pytest
 import torch
@@ -14,10 +15,22 @@ from regsym.sim import solution_feedforward
 @pytest.fixture(scope="module")
 def pinn(gen):
     # a short training: what is compared is two ways of evaluating one network, not its accuracy
-    return train(gen("helicopter"), load_config(None, **{"network.hidden": [16, 24], "sampling.n_samples": 300,
-                                                         "optim.epochs": 2, "network.linear_skip": True,
-                                                         "sampling.kind": "polar", "loss.kind": "norm",
-                                                         "optim.lm_iterations": 0, "validation.enabled": False}))
+    return train(
+        gen("helicopter"),
+        load_config(
+            None,
+            **{
+                "network.hidden": [16, 24],
+                "sampling.n_samples": 300,
+                "optim.epochs": 2,
+                "network.linear_skip": True,
+                "sampling.kind": "polar",
+                "loss.kind": "norm",
+                "optim.lm_iterations": 0,
+                "validation.enabled": False,
+            },
+        ),
+    )
 
 
 def test_fourier_grid_gives_the_per_stage_errors(pinn):
@@ -36,7 +49,7 @@ def test_fourier_grid_gives_the_per_stage_errors(pinn):
         keys = [k for k in a if k.startswith(("mean_abs_", "max_abs_")) and a[k] is not None]
         assert keys == [k for k in b if k.startswith(("mean_abs_", "max_abs_")) and b[k] is not None]
         assert all(abs(a[k] - b[k]) <= 1e-9 for k in keys), (a, b)
-        simulated += bool(keys) and a["mean_abs_ez"] > 1e-7      # a real, nonzero error is compared
+        simulated += bool(keys) and a["mean_abs_ez"] > 1e-7  # a real, nonzero error is compared
     assert simulated >= 2
 
 
@@ -63,7 +76,7 @@ def test_fourier_feedforward_is_the_solution_within_its_band_and_outside_it(pinn
 
     (pi, c), (pi_r, c_r) = ff.along(W, M), reference(W)
     assert max(rel(pi, pi_r), rel(c, c_r)) < 1e-12
-    pi1, c1 = ff(W[:, 0], M)                                      # one point per row
+    pi1, c1 = ff(W[:, 0], M)  # one point per row
     assert max(rel(pi1, pi_r[:, 0]), rel(c1, c_r[:, 0])) < 1e-12
     # beyond its band, and where no N reaches tol, a row is the Solution itself
     W_out = W * (1 + 3 * float(band[:, 1].max()))
@@ -81,7 +94,7 @@ def test_simulate_with_the_orbit_feedforward_from_any_phase_gives_the_per_stage_
 
     g = pinn.gen
     K = lqr_gain(g).K
-    w0, mu = [[2.0 * np.cos(2.0), 2.0 * np.sin(2.0)]], [[0.75]]       # off the cells' start phase
+    w0, mu = [[2.0 * np.cos(2.0), 2.0 * np.sin(2.0)]], [[0.75]]  # off the cells' start phase
     with torch.no_grad():
         ff, info = orbit_feedforward(pinn, w0, mu, 2.0, 0.01)
         new = simulate(g, ff, K, w0, mu, T=2.0, record_every=10)
@@ -99,7 +112,7 @@ def test_c_plant_is_the_torch_plant(gen, model):
     meta = g.meta
     rng = np.random.default_rng(2)
     x, u, w = (torch.tensor(rng.normal(size=(37, len(meta[k])))) for k in ("states", "inputs", "exo_states"))
-    u = u.abs()                         # the helicopter has u_TM**1.5 and u_TT**1.5
+    u = u.abs()  # the helicopter has u_TM**1.5 and u_TT**1.5
     mu = torch.tensor(rng.uniform(0.25, 1.5, (37, len(meta["exo_params"]))))
     f = c_plant(g)
     assert f is not None

@@ -7,6 +7,7 @@ the module ``P.x`` where there is one, else of ``P``. Importing ``P.Q.m`` also i
 packages ``P`` and ``P.Q`` (their ``__init__``), which count unless they contain the importing
 module (a package is imported before any of its own modules).
 """
+
 from __future__ import annotations
 
 import ast
@@ -30,7 +31,7 @@ def import_graph(root: Path) -> dict[str, set[str]]:
     mods = modules(root)
     top = root.name
 
-    def known(name: str) -> str | None:   # the module itself, else the longest prefix that is one
+    def known(name: str) -> str | None:  # the module itself, else the longest prefix that is one
         while name and name not in mods:
             name = name.rpartition(".")[0]
         return name or None
@@ -45,22 +46,28 @@ def import_graph(root: Path) -> dict[str, set[str]]:
             elif isinstance(node, ast.ImportFrom):
                 if node.level:
                     parts = package.split(".")
-                    base = ".".join(parts[:len(parts) - (node.level - 1)] + ([node.module] if node.module else []))
+                    base = ".".join(parts[: len(parts) - (node.level - 1)] + ([node.module] if node.module else []))
                 else:
                     base = node.module or ""
                 for a in node.names:
                     targets.add(f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base)
-            elif (isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant)
-                  and isinstance(node.args[0].value, str)
-                  and (getattr(node.func, "attr", None) == "import_module" or getattr(node.func, "id", None)
-                       in ("import_module", "__import__"))):
+            elif (
+                isinstance(node, ast.Call)
+                and node.args
+                and isinstance(node.args[0], ast.Constant)
+                and isinstance(node.args[0].value, str)
+                and (
+                    getattr(node.func, "attr", None) == "import_module"
+                    or getattr(node.func, "id", None) in ("import_module", "__import__")
+                )
+            ):
                 targets.add(node.args[0].value)
         deps = set()
         for t in targets:
             if t.split(".")[0] != top or (m := known(t)) is None:
                 continue
             parts = m.split(".")
-            for k in range(1, len(parts) + 1):   # the module and the packages above it
+            for k in range(1, len(parts) + 1):  # the module and the packages above it
                 dep = ".".join(parts[:k])
                 if k == len(parts) or not (name == dep or name.startswith(dep + ".")):
                     deps.add(dep)

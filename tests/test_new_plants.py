@@ -2,6 +2,7 @@
 (poly_cascade) against their exact references in tests/references.py: trim, orbit
 collocation on every state and input; and the references themselves against the
 model files' equations (sympy, lambdified: no regsym)."""
+
 import numpy as np
 import pytest
 import sympy as sp
@@ -82,7 +83,7 @@ def test_trim_equals_reference(gen, name, om):
     assert t["feasible"] is True
     for k in names(g):
         assert t[k] == pytest.approx(float(ref[k][0]), abs=1e-12), k
-    assert any(abs(t[k]) > 0.1 for k in names(g))   # the trim is not the origin
+    assert any(abs(t[k]) > 0.1 for k in names(g))  # the trim is not the origin
 
 
 @pytest.mark.parametrize("name,radius,om", [(n, r, o) for n in NEW for r, o in ORBITS[n]])
@@ -119,6 +120,6 @@ def test_nmp_steady_state_is_the_repelling_bounded_solution():
         zT = solve_ivp(rhs, (0, T), [on_orbit(0)["z"][0] + dz], rtol=1e-12, atol=1e-14, method="DOP853").y[0, -1]
         dev = zT - on_orbit(T)["z"][0]
         if dz == 0.0:
-            assert abs(dev) < 1e-6            # integration error only (amplified by exp(a_z T) = 403)
+            assert abs(dev) < 1e-6  # integration error only (amplified by exp(a_z T) = 403)
         else:
             assert dev == pytest.approx(dz * np.exp(a_z * T), rel=1e-3)

@@ -1,5 +1,6 @@
 """PINN: Lie-derivative implementations, loss, reproducibility, resume, failure handling,
 and a short helicopter training against the trim and orbit collocation."""
+
 import json
 import subprocess
 import sys
@@ -16,15 +17,27 @@ from regsym.pinn.network import RegulatorNet, lie_jet
 from regsym.pinn.train import train
 from regsym.steady import trim
 
-TINY = {"network.hidden": [16, 16], "sampling.n_samples": 300, "optim.epochs": 3, "optim.batch_size": 64,
-        "optim.method": "mlp"}
+TINY = {
+    "network.hidden": [16, 16],
+    "sampling.n_samples": 300,
+    "optim.epochs": 3,
+    "optim.batch_size": 64,
+    "optim.method": "mlp",
+}
 
 
 def test_lie_derivative_methods_agree_with_each_other_and_the_flow(gen):
     g = gen("helicopter")
     torch.manual_seed(0)
-    net = RegulatorNet(3, 3, [16, 32, 16], in_shift=[0, 0, 0.875], in_scale=[6, 6, 0.625],
-                       out_offset=[0.04, 0.02, 0.006], out_scale=[1, 1, 1])
+    net = RegulatorNet(
+        3,
+        3,
+        [16, 32, 16],
+        in_shift=[0, 0, 0.875],
+        in_scale=[6, 6, 0.625],
+        out_offset=[0.04, 0.02, 0.006],
+        out_scale=[1, 1, 1],
+    )
     w = torch.randn(20, 2, dtype=torch.float64) * 3
     mu = torch.rand(20, 1, dtype=torch.float64) + 0.25
     a = lie_jet(net, w, mu, g.torch.exo_jet, "jet")
@@ -148,8 +161,6 @@ def _random_disc(radius, n, seed):
     return np.column_stack([r * np.cos(a), r * np.sin(a)]), rng
 
 
-
-
 def _worst_by_name(sol, model, w, mu):
     """max |v - ref| / max(1, |ref|) of every state and input against tests/references.py."""
     from references import reference
@@ -160,9 +171,13 @@ def _worst_by_name(sol, model, w, mu):
     return {n: float(np.max(np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])))) for n in ref}
 
 
-@pytest.mark.parametrize("model, radius, options", [
-    ("pendulum", 1.5, {}),                                          # the default as it is
-    ("linear_mimo", 2.0, {"network.features": 1000, "sampling.n_samples": 2000})])   # default width: 5e-5
+@pytest.mark.parametrize(
+    "model, radius, options",
+    [
+        ("pendulum", 1.5, {}),  # the default as it is
+        ("linear_mimo", 2.0, {"network.features": 1000, "sampling.n_samples": 2000}),
+    ],
+)  # default width: 5e-5
 def test_short_training_reaches_1e5_on_every_state_and_input_at_held_out_omega(gen, model, radius, options):
     """The default training (random features, kept by its own validation) against the closed form
     (pendulum) and Francis' equations (linear_mimo), at Omega values and points it never saw:
@@ -198,8 +213,11 @@ def test_helicopter_short_training_reproduces_trim_and_orbit(gen, heli_pinn):
 
 def test_train_and_compare_cli(tmp_path):
     cfg = tmp_path / "c.toml"
-    cfg.write_text("[network]\nhidden = [16, 16]\n[sampling]\nn_samples = 400\n[optim]\nmethod = \"mlp\"\nepochs = 2\nlm_iterations = 0\n"
-                   "[validation]\nn_radius = 2\nn_mu = 2\n")
+    cfg.write_text(
+        "[network]\nhidden = [16, 16]\n[sampling]\nn_samples = 400\n"
+        '[optim]\nmethod = "mlp"\nepochs = 2\nlm_iterations = 0\n'
+        "[validation]\nn_radius = 2\nn_mu = 2\n"
+    )
     run = lambda *a: subprocess.run([sys.executable, "-m", "regsym", *a], capture_output=True, text=True)  # noqa: E731
     r = run("train", "helicopter", "--config", str(cfg), "--out", str(tmp_path / "pinn"))
     # two Adam epochs are far from 1e-4: exit 3 with the measured error by name, the Solution kept
@@ -208,8 +226,18 @@ def test_train_and_compare_cli(tmp_path):
     for f in ("solution.json", "arrays.npz", "config.toml", "history.jsonl", "checkpoint.pt"):
         assert (tmp_path / "pinn" / f).is_file()
     assert len((tmp_path / "pinn" / "history.jsonl").read_text().splitlines()) == 2
-    r = run("baseline", "helicopter", "--method", "orbit", "--radius", "2", "--set", "Omega=0.5",
-            "--out", str(tmp_path / "orb"))
+    r = run(
+        "baseline",
+        "helicopter",
+        "--method",
+        "orbit",
+        "--radius",
+        "2",
+        "--set",
+        "Omega=0.5",
+        "--out",
+        str(tmp_path / "orb"),
+    )
     assert r.returncode == 0, r.stderr
     r = run("compare", str(tmp_path / "pinn"), "--reference", str(tmp_path / "orb"), "--json")
     assert r.returncode == 0, r.stderr
@@ -218,8 +246,12 @@ def test_train_and_compare_cli(tmp_path):
     assert out["residual_reference"]["max"] < 1e-10 < out["residual_solution"]["max"]
     r = run("export", str(tmp_path / "pinn"), "--format", "torch", "--out", str(tmp_path / "exp"))
     assert r.returncode == 0, r.stderr
-    assert {p.name for p in (tmp_path / "exp").iterdir()} == {"export.json", "regulator.pt2", "controller.pt2",
-                                                             ".regsym-output"}
+    assert {p.name for p in (tmp_path / "exp").iterdir()} == {
+        "export.json",
+        "regulator.pt2",
+        "controller.pt2",
+        ".regsym-output",
+    }
     r = run("export", str(tmp_path / "orb"), "--format", "c", "--out", str(tmp_path / "exp2"))
     assert r.returncode == 2 and "only PINN" in r.stderr and not (tmp_path / "exp2").exists()
 
@@ -231,9 +263,19 @@ def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path
     from references import reference
 
     g = gen("pendulum")
-    cfg = load_config(None, **{"network.hidden": [16, 16], "sampling.n_samples": 600, "optim.lbfgs_batch": 600,
-                               "optim.epochs": 3, "optim.lm_iterations": 60, "validation.n_radius": 4,
-                               "validation.n_mu": 4, "optim.method": "mlp"})
+    cfg = load_config(
+        None,
+        **{
+            "network.hidden": [16, 16],
+            "sampling.n_samples": 600,
+            "optim.lbfgs_batch": 600,
+            "optim.epochs": 3,
+            "optim.lm_iterations": 60,
+            "validation.n_radius": 4,
+            "validation.n_mu": 4,
+            "optim.method": "mlp",
+        },
+    )
     sol = train(g, cfg, out=tmp_path / "run")
     emap = sol.metrics["error_map"]
     assert len(emap["radii"]) == 5 and len(emap["mu_axes"][0]) == 4
@@ -242,14 +284,29 @@ def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path
     est = sol.error_estimate(w, mu)
     ref = reference("pendulum", w, mu)
     from regsym.solution import steady_state
+
     ss = steady_state(sol, w, mu)
     true = np.max([np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])) for n in ("theta", "omega", "u_tau")], axis=0)
     assert np.all(np.isfinite(est)) and np.all(true <= est), float(np.max(true / est))
-    tol = float(np.median(est))                   # about half the points above it
+    tol = float(np.median(est))  # about half the points above it
     pts = tmp_path / "p.csv"
     pts.write_text("w1,w2,Omega\n" + "".join(f"{a},{b},{c}\n" for (a, b), (c,) in zip(w, mu)))
-    r = subprocess.run([sys.executable, "-m", "regsym", "eval", str(tmp_path / "run"), "--points", str(pts),
-                        "--tol", repr(tol), "--json"], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "regsym",
+            "eval",
+            str(tmp_path / "run"),
+            "--points",
+            str(pts),
+            "--tol",
+            repr(tol),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)["points"]
     valid = np.array([p["valid"] for p in out])
@@ -266,8 +323,7 @@ def test_log_parameter_input_is_the_linear_network_of_log_omega():
 
     torch.manual_seed(3)
     lo, hi = math.log(0.25), math.log(1.5)
-    kw = dict(in_shift=[0, 0, (lo + hi) / 2], in_scale=[6, 6, (hi - lo) / 2], out_offset=[0.1, 0.2],
-              out_scale=[1, 2])
+    kw = dict(in_shift=[0, 0, (lo + hi) / 2], in_scale=[6, 6, (hi - lo) / 2], out_offset=[0.1, 0.2], out_scale=[1, 2])
     a = RegulatorNet(3, 2, [8, 8], in_log=[0, 0, 1], **kw)
     b = RegulatorNet(3, 2, [8, 8], **kw)
     b.load_state_dict({k: v for k, v in a.state_dict().items() if k != "in_log"})
@@ -276,7 +332,9 @@ def test_log_parameter_input_is_the_linear_network_of_log_omega():
     with torch.no_grad():
         for x, y in zip(a.forward_jet(w, mu, dw, ddw), b.forward_jet(w, torch.log(mu), dw, ddw)):
             assert (x - y).abs().max() < 1e-14
-        ends = a.scale_inputs(torch.zeros(2, 2, dtype=torch.float64), torch.tensor([[0.25], [1.5]], dtype=torch.float64))
+        ends = a.scale_inputs(
+            torch.zeros(2, 2, dtype=torch.float64), torch.tensor([[0.25], [1.5]], dtype=torch.float64)
+        )
     assert torch.allclose(ends[:, 2], torch.tensor([-1.0, 1.0], dtype=torch.float64), atol=1e-15)
 
 
@@ -286,8 +344,16 @@ def test_random_features_solution_loads_and_cannot_be_resumed(gen, tmp_path):
     from regsym.errors import InputError
 
     g = gen("pendulum")
-    cfg = load_config(None, **{"optim.method": "features", "network.features": 60, "sampling.n_samples": 300,
-                               "validation.n_radius": 1, "validation.n_mu": 1})
+    cfg = load_config(
+        None,
+        **{
+            "optim.method": "features",
+            "network.features": 60,
+            "sampling.n_samples": 300,
+            "validation.n_radius": 1,
+            "validation.n_mu": 1,
+        },
+    )
     sol = train(g, cfg, out=tmp_path / "f")
     back = load_solution(tmp_path / "f")
     w, rng = _random_disc(1.5, 50, 2)

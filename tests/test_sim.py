@@ -1,5 +1,6 @@
 """Closed loop: exact feedforward tracks to RK4 level, a wrong one does not; batching;
 LQR stability; divergence detection; the grid command on a small grid."""
+
 import json
 import subprocess
 import sys
@@ -22,10 +23,10 @@ class PendulumClosedForm(Solution):
     def jet(self, w, mu):
         w1, w2, om = w[:, 0], w[:, 1], mu[:, 0]
         ml2 = P["M"] * P["l"] ** 2
-        u = self.scale_u * (ml2 * (-om**2 * w1 + P["g"] / P["l"] * np.sin(w1)) + P["b"] * om * w2)
+        u = self.scale_u * (ml2 * (-(om**2) * w1 + P["g"] / P["l"] * np.sin(w1)) + P["b"] * om * w2)
         sig = np.column_stack([w1, om * w2, u])
-        d1 = np.column_stack([om * w2, -om**2 * w1, np.zeros_like(u)])
-        d2 = np.column_stack([-om**2 * w1, -om**3 * w2, np.zeros_like(u)])
+        d1 = np.column_stack([om * w2, -(om**2) * w1, np.zeros_like(u)])
+        d2 = np.column_stack([-(om**2) * w1, -(om**3) * w2, np.zeros_like(u)])
         return sig, d1, d2
 
     def valid(self, w, mu):
@@ -53,10 +54,10 @@ def test_batched_integration_equals_one_at_a_time(gen):
     w0 = np.column_stack([2 * np.cos(phases), -2 * np.sin(phases)])
     mu = np.full((3, 1), 0.75)
     off = np.zeros((3, 12))
-    off[:, 2] = [0.1, -0.05, 0.02]      # off the manifold in altitude
+    off[:, 2] = [0.1, -0.05, 0.02]  # off the manifold in altitude
     batch = simulate(g, ff, L.K, w0, mu, T=3, x_offset=off)
     for i in range(3):
-        one = simulate(g, ff, L.K, w0[i:i + 1], mu[i:i + 1], T=3, x_offset=off[i:i + 1])
+        one = simulate(g, ff, L.K, w0[i : i + 1], mu[i : i + 1], T=3, x_offset=off[i : i + 1])
         for a, b in ((one.mean_abs_error[0], batch.mean_abs_error[i]), (one.max_abs_error[0], batch.max_abs_error[i])):
             assert np.all(np.abs(a - b) <= 1e-12 * (1 + np.abs(b)))
 
@@ -74,7 +75,7 @@ def test_divergence_is_detected_and_does_not_poison_the_batch(gen):
     L = lqr_gain(g)
     ff_good = solution_feedforward(orb)
 
-    def ff(w, mu):    # the second trajectory gets a feedforward with a thrust bias
+    def ff(w, mu):  # the second trajectory gets a feedforward with a thrust bias
         pi, c = ff_good(w, mu)
         c = c.clone()
         c[1:, 0] += 30.0
@@ -90,21 +91,43 @@ def test_divergence_is_detected_and_does_not_poison_the_batch(gen):
 
 def test_grid_and_simulate_cli_on_a_small_grid(tmp_path):
     run = lambda *a: subprocess.run([sys.executable, "-m", "regsym", *a], capture_output=True, text=True)  # noqa: E731
-    r = run("baseline", "helicopter", "--method", "orbit", "--radius", "1", "--set", "Omega=0.5",
-            "--out", str(tmp_path / "orb"))
+    r = run(
+        "baseline",
+        "helicopter",
+        "--method",
+        "orbit",
+        "--radius",
+        "1",
+        "--set",
+        "Omega=0.5",
+        "--out",
+        str(tmp_path / "orb"),
+    )
     assert r.returncode == 0, r.stderr
     cfg = tmp_path / "grid.toml"
-    cfg.write_text("[w1]\nstart = 1.0\nstop = 1.0\nstep = 1.0\n[Omega]\nstart = 0.5\nstop = 0.5\nstep = 0.5\n"
-                   "[sim]\nT = 5.0\n")
+    cfg.write_text(
+        "[w1]\nstart = 1.0\nstop = 1.0\nstep = 1.0\n[Omega]\nstart = 0.5\nstop = 0.5\nstep = 0.5\n[sim]\nT = 5.0\n"
+    )
     r = run("grid", str(tmp_path / "orb"), "--config", str(cfg), "--out", str(tmp_path / "grid"))
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "grid" / "summary.json").read_text())
     assert summary["cells"] == 1 and summary["feasible"] == 1 and summary["median"] < 1e-10
-    r = run("simulate", str(tmp_path / "orb"), "--set", "w1=1", "--set", "Omega=0.5", "--T", "5", "--json",
-            "--out", str(tmp_path / "sim"))
+    r = run(
+        "simulate",
+        str(tmp_path / "orb"),
+        "--set",
+        "w1=1",
+        "--set",
+        "Omega=0.5",
+        "--T",
+        "5",
+        "--json",
+        "--out",
+        str(tmp_path / "sim"),
+    )
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
-    assert not s["diverged"] and s["max_abs_error"]["ez"] < 1e-10     # the model's error_names
+    assert not s["diverged"] and s["max_abs_error"]["ez"] < 1e-10  # the model's error_names
     assert (tmp_path / "sim" / "trace.csv").read_text().startswith("t,w1,ex,ey,ez,u_TM")
     r = run("simulate", str(tmp_path / "orb"), "--set", "w1=1", "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and "Omega" in r.stderr
@@ -112,19 +135,37 @@ def test_grid_and_simulate_cli_on_a_small_grid(tmp_path):
 
 def test_report_produces_every_figure_from_a_small_grid(tmp_path):
     run = lambda *a: subprocess.run([sys.executable, "-m", "regsym", *a], capture_output=True, text=True)  # noqa: E731
-    r = run("baseline", "helicopter", "--method", "disc", "--radius", "6", "--set", "Omega=1.0",
-            "--out", str(tmp_path / "disc"))
+    r = run(
+        "baseline",
+        "helicopter",
+        "--method",
+        "disc",
+        "--radius",
+        "6",
+        "--set",
+        "Omega=1.0",
+        "--out",
+        str(tmp_path / "disc"),
+    )
     assert r.returncode == 0, r.stderr
     cfg = tmp_path / "grid.toml"
-    cfg.write_text("[w1]\nstart = 2.0\nstop = 5.0\nstep = 1.5\n[Omega]\nstart = 1.0\nstop = 1.0\nstep = 0.5\n"
-                   "[sim]\nT = 2.0\n")
+    cfg.write_text(
+        "[w1]\nstart = 2.0\nstop = 5.0\nstep = 1.5\n[Omega]\nstart = 1.0\nstop = 1.0\nstep = 0.5\n[sim]\nT = 2.0\n"
+    )
     r = run("grid", str(tmp_path / "disc"), "--config", str(cfg), "--out", str(tmp_path / "grid"))
     assert r.returncode == 0, r.stderr
     r = run("report", str(tmp_path / "grid"))
     assert r.returncode == 0, r.stderr
     rep = tmp_path / "grid" / "report"
-    names = ["grid.png", "histogram.png", "learned_maps.png", "loss_landscape.png",
-             "trace_w1_5.0_Omega_1.0.png", "trace_w1_2.25_Omega_0.75.png", "report.md"]
+    names = [
+        "grid.png",
+        "histogram.png",
+        "learned_maps.png",
+        "loss_landscape.png",
+        "trace_w1_5.0_Omega_1.0.png",
+        "trace_w1_2.25_Omega_0.75.png",
+        "report.md",
+    ]
     for n in names:
         assert (rep / n).is_file() and (rep / n).stat().st_size > 1000, n
     text = (rep / "report.md").read_text()
@@ -158,14 +199,29 @@ def test_paper_stabilizer_allocation_and_its_printed_damping_floor(gen):
 
     T, dt = 6.0, 0.01
     with torch.no_grad():
-        res = simulate(g, ff, lqr_gain(g).K, [[R, 0.0]], [[om]], T=T, dt=dt, record_every=1,
-                       controller=paper_pd(g, ff, relative=False))
+        res = simulate(
+            g,
+            ff,
+            lqr_gain(g).K,
+            [[R, 0.0]],
+            [[om]],
+            T=T,
+            dt=dt,
+            record_every=1,
+            controller=paper_pd(g, ff, relative=False),
+        )
     assert not res.diverged[0]
     m, k1, k2 = 4.9, PAPER_GAINS["K_l1"], PAPER_GAINS["K_l2"]
-    ode = solve_ivp(lambda t, y: [y[1], (-k2 * y[1] - k1 * y[0] + k2 * R * om * np.sin(om * t)) / m],
-                    (0, T), [0.0, 0.0], t_eval=res.times, rtol=1e-10, atol=1e-13)
+    ode = solve_ivp(
+        lambda t, y: [y[1], (-k2 * y[1] - k1 * y[0] + k2 * R * om * np.sin(om * t)) / m],
+        (0, T),
+        [0.0, 0.0],
+        t_eval=res.times,
+        rtol=1e-10,
+        atol=1e-13,
+    )
     e_sim = res.traces["e"][0, :, 2]
-    assert np.abs(e_sim).max() > 1e-4                              # the printed law's floor is real
+    assert np.abs(e_sim).max() > 1e-4  # the printed law's floor is real
     # 6 % here: the unregulated horizontal drift couples in through the thrust axis' tilt
     assert np.abs(e_sim - ode.y[0]).max() < 0.1 * np.abs(ode.y[0]).max()
 
@@ -179,10 +235,11 @@ def test_row_aligned_orbit_feedforward_survives_a_diverged_row(gen):
     orbs = [solve_orbit(g, radius=1.0, mu={"Omega": 0.5}), solve_orbit(g, radius=2.0, mu={"Omega": 0.75})]
     K = lqr_gain(g).K
     offset = np.zeros((2, 12))
-    offset[0, 0] = 1e4                                  # row 0 leaves the state bound at once
+    offset[0, 0] = 1e4  # row 0 leaves the state bound at once
     with torch.no_grad():
-        both = simulate(g, stacked_orbit_feedforward(g, orbs), K, [[1.0, 0.0], [2.0, 0.0]], [[0.5], [0.75]],
-                        T=2.0, x_offset=offset)
+        both = simulate(
+            g, stacked_orbit_feedforward(g, orbs), K, [[1.0, 0.0], [2.0, 0.0]], [[0.5], [0.75]], T=2.0, x_offset=offset
+        )
         alone = simulate(g, solution_feedforward(orbs[1]), K, [[2.0, 0.0]], [[0.75]], T=2.0)
     assert both.diverged.tolist() == [True, False]
     assert np.abs(both.mean_abs_error[1] - alone.mean_abs_error[0]).max() < 1e-12

@@ -14,6 +14,7 @@ thrust T ~ 10), ``heavy_pendulum`` (the shipped pendulum with M = 12000: u ~ 5e4
 ``resonant`` (an undamped oscillator in the zero dynamics at frequency 2 Omega). Each has a
 closed-form reference here, written without regsym.
 """
+
 import textwrap
 import warnings
 
@@ -109,9 +110,9 @@ def pvtol_reference(w, om):
     tau = L_s q + b q, with L_s of the linear forces in closed form."""
     w1, w2 = w[:, 0], w[:, 1]
     g, c, b, a, F = (PV[k] for k in ("g", "c_d", "b_q", "a_z", "F_w"))
-    Fx = -om**2 * w1 + c * om * w2 + F
+    Fx = -(om**2) * w1 + c * om * w2 + F
     Fz = g - a * om**2 * w2 - c * a * om * w1
-    dFx = -om**3 * w2 - c * om**2 * w1
+    dFx = -(om**3) * w2 - c * om**2 * w1
     dFz = a * om**3 * w1 - c * a * om**2 * w2
     ddFx = om**4 * w1 - c * om**3 * w2
     ddFz = a * om**4 * w2 + c * a * om**3 * w1
@@ -119,13 +120,21 @@ def pvtol_reference(w, om):
     num = Fz * dFx - Fx * dFz
     q = num / D
     dq = (Fz * ddFx - Fx * ddFz) / D - num * 2 * (Fx * dFx + Fz * dFz) / D**2
-    return {"px": w1, "vx": om * w2, "pz": a * w2, "vz": -a * om * w1, "phi": np.arctan2(Fx, Fz),
-            "q": q, "T": np.hypot(Fx, Fz), "tau": dq + b * q}
+    return {
+        "px": w1,
+        "vx": om * w2,
+        "pz": a * w2,
+        "vz": -a * om * w1,
+        "phi": np.arctan2(Fx, Fz),
+        "q": q,
+        "T": np.hypot(Fx, Fz),
+        "tau": dq + b * q,
+    }
 
 
 def heavy_pendulum_reference(w, om):
     M, l, g, b = 12000.0, 0.5, 9.81, 0.3
-    u = M * l**2 * (-om**2 * w[:, 0] + g / l * np.sin(w[:, 0])) + b * om * w[:, 1]
+    u = M * l**2 * (-(om**2) * w[:, 0] + g / l * np.sin(w[:, 0])) + b * om * w[:, 1]
     return {"theta": w[:, 0], "omega": om * w[:, 1], "u_tau": u}
 
 
@@ -143,6 +152,7 @@ def rel_err(ss, ref, keys):
 
 
 # --- 1. trim ------------------------------------------------------------------------------------
+
 
 def _trim_system(g, om):
     form = g.formulation()
@@ -206,6 +216,7 @@ def test_trim_repeated_300_times_always_equals_the_reference(plants, gen, name):
 
 # --- 2. orbit collocation: relative convergence -----------------------------------------------
 
+
 @pytest.mark.parametrize("radius,om", [(1.0, 0.8), (1.5, 0.25)])
 def test_orbit_with_an_input_of_size_1e4_converges(plants, radius, om):
     """u ~ 5e4: the absolute 1e-11 on the interpolant change (and 1e-13 on Newton's residual)
@@ -251,6 +262,7 @@ def test_orbit_keeps_the_best_resolved_harmonics_when_refinement_only_adds_round
 
 # --- 3. disc collocation: the r = 0 node ---------------------------------------------------------
 
+
 def test_disc_r0_node_is_the_trim_without_bias(gen):
     """poly_cascade (x3 quadratic in w): at w = 0 the disc equals the exact trim to round-off
     (it was solved on r = 1e-9 and off by 1e-9 in x1 and x2 before)."""
@@ -264,6 +276,7 @@ def test_disc_r0_node_is_the_trim_without_bias(gen):
 
 
 # --- 4. Taylor series ----------------------------------------------------------------------------
+
 
 def test_taylor_singular_degree_operator_is_a_clear_numerical_error(plants):
     """resonant: the zero dynamics oscillate at om0 = 1 = 2 Omega, so the degree-2 operator is
@@ -304,12 +317,12 @@ def test_taylor_divergent_series_is_marked_invalid_at_the_requested_radius(gen, 
             err = np.max([np.abs(ss[k] - ref[k]) / np.maximum(1, np.abs(ref[k])) for k in names(g)], axis=0)
             est = s.error_estimate(w, mu)
             assert np.all(err[ss["valid"]] <= s.tol), r
-            assert np.all(ss["valid"] == (err <= s.tol)) or r in (0.3, 0.5), r   # only near the edge may they differ
-            assert np.all((est >= 0.5 * err) & (est <= 3 * err + 1e-15)), r       # the estimate tracks the error
+            assert np.all(ss["valid"] == (err <= s.tol)) or r in (0.3, 0.5), r  # only near the edge may they differ
+            assert np.all((est >= 0.5 * err) & (est <= 3 * err + 1e-15)), r  # the estimate tracks the error
         w = circle(1.5)
         assert not s.valid(w, np.full((len(w), 1), 1.5)).any()
         assert "stop decaying" in s.invalid_reason(w[:1], np.array([[1.5]]))[0]
-    back.tol = 1e-2       # eval --tol: a looser tolerance widens the valid region, never past the decay radius
+    back.tol = 1e-2  # eval --tol: a looser tolerance widens the valid region, never past the decay radius
     assert back.valid(circle(0.7), np.full((48, 1), 1.5)).all()
     assert not back.valid(circle(1.45), np.full((48, 1), 1.5)).any()
 

@@ -1,5 +1,6 @@
 """Trim against the paper and against the full equations; the linear model against
 Francis' equations solved by linear algebra; the pendulum against its closed form."""
+
 import json
 import subprocess
 import sys
@@ -16,8 +17,9 @@ from regsym.derive import jet_symbol
 
 
 def test_cli_trim_reproduces_paper_values():
-    out = subprocess.run([sys.executable, "-m", "regsym", "trim", "helicopter", "--json"],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "regsym", "trim", "helicopter", "--json"], capture_output=True, text=True, check=True
+    )
     t = json.loads(out.stdout)
     # the paper: phi = 0.044, theta = 0.018, u_b = 0.0061 (two significant digits)
     assert round(t["phi"], 3) == 0.044 and round(t["theta"], 3) == 0.018 and round(t["u_b"], 4) == 0.0061
@@ -62,7 +64,7 @@ def test_trim_equals_full_equations_solution_and_printed_sign_breaks_it(derived,
 def test_linear_model_general_residual_linear_solve_equals_francis(derived, gen):
     eqs = derived("linear_mimo")
     m = eqs.model
-    A, B, P, C, Q = linear_mimo_matrices()   # the model file's own matrices, for the independent solve
+    A, B, P, C, Q = linear_mimo_matrices()  # the model file's own matrices, for the independent solve
     om = 0.9
     S = np.array([[0, om], [-om, 0]])
     Pi, Gam = _francis(A, B, P, C, Q, S)
@@ -100,7 +102,7 @@ def test_pendulum_closed_form_zeroes_generated_residual(gen):
     W, om = torch.tensor(W), torch.tensor(om)
     w1, w2, O = W[:, 0], W[:, 1], om[:, 0]
     sig = torch.tensor(np.column_stack([ref["theta"], ref["omega"], ref["u_tau"]]))
-    dth, domg = O * w2, -O**2 * w1
+    dth, domg = O * w2, -(O**2) * w1
     d1 = torch.stack([dth, domg, torch.zeros_like(O)], -1)
     d2 = torch.stack([domg, O**2 * (-O * w2), torch.zeros_like(O)], -1)
     r = g.torch.general_residual(sig, d1, d2, W, om)

@@ -2,6 +2,7 @@
 state that is a one-parameter family (psi up to a function of |w|^2) and exists only on
 orbits of radius below a_t / Omega^2. Its reference (tests/references.py) is checked here
 against the model file's equations (sympy, lambdified: no regsym)."""
+
 import numpy as np
 import pytest
 from references import reference, underactuated_family, underactuated_limit
@@ -81,14 +82,17 @@ def test_trim_refuses_the_continuum_and_anchors_the_minimum_norm_trim(gen):
     with pytest.raises(NotUnique, match=r'not unique: 1-dimensional null space in pi_psi .*the anchor "min-norm"'):
         trim(g, {"Omega": 1.0})
     t = trim(g, {"Omega": 1.0}, anchor="min-norm")
-    assert t["null_dim"] == 1 and all(t[k] == 0.0 for k in NAMES)     # every trim has psi free: least norm psi = 0
+    assert t["null_dim"] == 1 and all(t[k] == 0.0 for k in NAMES)  # every trim has psi free: least norm psi = 0
 
 
 def test_every_solver_refuses_by_default_naming_the_null_space_and_the_option(gen, capsys):
-    for args in (["trim", NAME], ["baseline", NAME, "--method", "orbit", "--radius", "1", "--set", "Omega=1"],
-                 ["baseline", NAME, "--method", "disc", "--radius", "1", "--set", "Omega=1"],
-                 ["baseline", NAME, "--method", "taylor", "--set", "Omega=1"],
-                 ["train", NAME, "--epochs", "1"]):
+    for args in (
+        ["trim", NAME],
+        ["baseline", NAME, "--method", "orbit", "--radius", "1", "--set", "Omega=1"],
+        ["baseline", NAME, "--method", "disc", "--radius", "1", "--set", "Omega=1"],
+        ["baseline", NAME, "--method", "taylor", "--set", "Omega=1"],
+        ["train", NAME, "--epochs", "1"],
+    ):
         code = cli.main([*args, "--out", "/nonexistent/never-written"] if args[0] != "trim" else args)
         err = capsys.readouterr().err
         assert code == 3 and "steady state not unique: 1-dimensional null space in pi_psi" in err, (args, err)
@@ -122,8 +126,24 @@ def test_taylor_min_norm_and_existence_apart_from_feasibility(gen, tmp_path, cap
     ss = steady_state(sol, w, np.ones((len(w), 1)))
     assert ss["valid"].all() and max_err(ss, w, 1.0) < 1e-7
     out = tmp_path / "tay"
-    code = cli.main(["baseline", NAME, "--method", "taylor", "--order", "7", "--set", "Omega=1.5", "--radius",
-                     "1.5", "--anchor", "min-norm", "--out", str(out)])
+    code = cli.main(
+        [
+            "baseline",
+            NAME,
+            "--method",
+            "taylor",
+            "--order",
+            "7",
+            "--set",
+            "Omega=1.5",
+            "--radius",
+            "1.5",
+            "--anchor",
+            "min-norm",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0 and "regsym: warning: Taylor series of order 7" in capsys.readouterr().err
     pts = tmp_path / "pts.csv"
     pts.write_text("w1,w2,Omega\n0.2,0.1,1.5\n0.0,1.2,1.5\n1.4,0.0,1.5\n")
@@ -133,7 +153,7 @@ def test_taylor_min_norm_and_existence_apart_from_feasibility(gen, tmp_path, cap
     assert underactuated_limit(np.array([[1.5]]))[0] < 1.2
     assert inside["valid"] and inside["feasible"] is True and "reason" not in inside
     assert abs(inside["psi"] - reference(NAME, np.array([[0.2, 0.1]]), np.array([[1.5]]))["psi"][0]) < 1e-6
-    for p in (beyond, far):      # no steady state on their orbits (radius 1.2, 1.4 > 0.89)
+    for p in (beyond, far):  # no steady state on their orbits (radius 1.2, 1.4 > 0.89)
         assert p["valid"] is False and p["feasible"] is None and p["psi"] is None
         assert p["reason"].startswith("no steady state reached") and "infeasib" not in p["reason"]
 
@@ -146,7 +166,7 @@ def test_min_norm_member_of_another_family_member_start_is_still_the_minimum(gen
     t = trim(g, {"Omega": 1.0}, anchor="min-norm")
     x = np.array([t[n] for n in g.formulation(None)["sigma"]]) + np.array([0, 0, 0, 0.7, 0])
     J = np.zeros((5, 5))
-    J[[0, 1, 2, 4], [0, 1, 2, 4]] = 1.0                 # a Jacobian with the same null space (psi)
+    J[[0, 1, 2, 4], [0, 1, 2, 4]] = 1.0  # a Jacobian with the same null space (psi)
     y, info = anchored(lambda z: z, lambda z: J, x, "min-norm", "test", ["a", "b", "c", "pi_psi", "e"])
     assert info["null_unknowns"] == ["pi_psi"] and abs(y[3]) < 1e-15
     with warnings.catch_warnings():
@@ -162,9 +182,17 @@ def test_pinn_with_min_norm_anchor_is_projected_on_the_minimum_norm_member(gen):
     from regsym.pinn.config import load_config
     from regsym.pinn.train import train
 
-    cfg = load_config(None, **{"network.features": 60, "sampling.n_samples": 300, "optim.method": "features",
-                               "optim.feature_iterations": 2, "validation.enabled": False,
-                               "validation.anchor": "min-norm"})
+    cfg = load_config(
+        None,
+        **{
+            "network.features": 60,
+            "sampling.n_samples": 300,
+            "optim.method": "features",
+            "optim.feature_iterations": 2,
+            "validation.enabled": False,
+            "validation.anchor": "min-norm",
+        },
+    )
     sol = train(gen(NAME), cfg)
     assert sol.anchor == "min-norm" and sol.config["anchor"]["unknowns"] == ["pi_psi"]
     k = gen(NAME).formulation(sol.formulation)["sigma"].index("pi_psi")
@@ -197,7 +225,7 @@ def test_pinn_validity_beyond_the_existence_limit_is_no_steady_state_not_infeasi
         for om in oms:
             try:
                 if r > 0 and r < underactuated_limit(np.array([[om]]))[0] - 0.2:
-                    row.append(1e-6)            # exists: not solved here (the other tests do)
+                    row.append(1e-6)  # exists: not solved here (the other tests do)
                     continue
                 reference_on_orbit(g, "general", r, np.array([om]), 8, anchor="min-norm")
                 row.append(1e-6)
@@ -205,10 +233,13 @@ def test_pinn_validity_beyond_the_existence_limit_is_no_steady_state_not_infeasi
                 assert "no steady state found" in str(exc) and r > underactuated_limit(np.array([[om]]))[0]
                 row.append(None)
         worst.append(row)
-    assert [row[2] for row in worst] == [1e-6, 1e-6, None, None]    # Omega = 1.5: r = 1, 1.5 beyond 0.89
-    sol = PINNSolution(gen=g, formulation="general",
-                       arrays={"radius": np.array(1.5), "mu_lo": np.array([0.5]), "mu_hi": np.array([1.5])},
-                       metrics={"error_map": {"radii": radii, "mu_axes": [oms], "worst": worst, "safety": 3.0}})
+    assert [row[2] for row in worst] == [1e-6, 1e-6, None, None]  # Omega = 1.5: r = 1, 1.5 beyond 0.89
+    sol = PINNSolution(
+        gen=g,
+        formulation="general",
+        arrays={"radius": np.array(1.5), "mu_lo": np.array([0.5]), "mu_hi": np.array([1.5])},
+        metrics={"error_map": {"radii": radii, "mu_axes": [oms], "worst": worst, "safety": 3.0}},
+    )
     w = np.array([[0.3, 0.0], [1.2, 0.0]])
     mu = np.array([[1.0], [1.5]])
     assert sol.valid(w, mu).tolist() == [True, False]

@@ -28,6 +28,7 @@ error is not zero). ``eval``, ``simulate`` and ``grid`` use it like any orbit So
 metrics give the achievable error (mean square, rms and mean |e| of each output over the
 period) and Ipopt's status.
 """
+
 from __future__ import annotations
 
 import time
@@ -45,10 +46,10 @@ from .common import check_radius, harmonic_frequency
 from .nlp import ipopt
 from .orbit import OrbitSolution, _Collocation, _resample, diff_matrix, interpolate
 
-MARGIN = 0.01        # input bounds moved inward by this share (see the module docstring)
-WEIGHT = 1e-5        # the regulariser's weight
-SMOOTH = 1e-4        # the weight of the inputs' curvature (mean square of d^2 u / dt^2, relative to size)
-N_HARMONICS = 16     # the collocation's degree; doubled once (to 32) to measure the resolution
+MARGIN = 0.01  # input bounds moved inward by this share (see the module docstring)
+WEIGHT = 1e-5  # the regulariser's weight
+SMOOTH = 1e-4  # the weight of the inputs' curvature (mean square of d^2 u / dt^2, relative to size)
+N_HARMONICS = 16  # the collocation's degree; doubled once (to 32) to measure the resolution
 
 
 @register("bounded")
@@ -72,7 +73,7 @@ class BoundedOrbitSolution(OrbitSolution):
         return super().describe_validity() + " (a bounded periodic trajectory, not a steady state)"
 
     def check_arrays(self, where) -> None:
-        super().check_arrays(where)      # an orbit's arrays (OrbitSolution.check_layout), then the bounds
+        super().check_arrays(where)  # an orbit's arrays (OrbitSolution.check_layout), then the bounds
         names = self.gen.formulation(self.formulation)["sigma_vars"]
         bounds = self.config.get("bounds", {})
         if self.formulation != "general" or not isinstance(bounds, dict) or any(n not in names for n in bounds):
@@ -99,8 +100,11 @@ def domain_bounds(gen: Generated, path: str | Path | None = None) -> dict:
     for name, pair in raw.get("bounds", {}).items():
         if name not in names:
             raise InputError(path, f"bounds.{name}", f"is not a state or an input of {gen.name}")
-        if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(v, (int, float)) and
-                                                                   not isinstance(v, bool) for v in pair)):
+        if not (
+            isinstance(pair, list)
+            and len(pair) == 2
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pair)
+        ):
             raise InputError(path, f"bounds.{name}", f"must be [lo, hi] (numbers; inf for an open side), got {pair!r}")
         lo, hi = (float(v) for v in pair)
         if not lo < hi or np.isnan(lo) or np.isnan(hi):
@@ -113,7 +117,10 @@ def nlp_bounds(gen: Generated, trim_values: dict, margin: float = MARGIN, domain
     """{name: (lo, hi)} the optimisation keeps to: the input bounds moved inward by ``margin``
     (a lower bound 0 means strictly positive: it becomes margin x |trim|), then the domain's."""
     out = {}
-    for name, (lo, hi) in [*gen.meta["input_bounds"].items(), *(domain_bounds(gen) if domain is None else domain).items()]:
+    for name, (lo, hi) in [
+        *gen.meta["input_bounds"].items(),
+        *(domain_bounds(gen) if domain is None else domain).items(),
+    ]:
         lo0, hi0 = out.get(name, (None, None))
         if lo is not None and hi is not None:
             d = margin * (hi - lo) / 2
@@ -122,8 +129,10 @@ def nlp_bounds(gen: Generated, trim_values: dict, margin: float = MARGIN, domain
             lo = lo + margin * max(abs(trim_values[name]), abs(lo), 1e-3 if lo == 0 else 0.0)
         elif hi is not None:
             hi = hi - margin * max(abs(trim_values[name]), abs(hi))
-        out[name] = (lo if lo0 is None else max(lo, lo0) if lo is not None else lo0,
-                     hi if hi0 is None else min(hi, hi0) if hi is not None else hi0)
+        out[name] = (
+            lo if lo0 is None else max(lo, lo0) if lo is not None else lo0,
+            hi if hi0 is None else min(hi, hi0) if hi is not None else hi0,
+        )
     return out
 
 
@@ -144,7 +153,7 @@ class _BoundedNLP:
         dev = (ca.reshape(X, K, M) - ca.DM(ref)) / ca.DM(scale)
         self.x, self.g = X, ca.vec(res[dyn, :])
         nx = len(gen.meta["states"])
-        D2 = diff_matrix(M) @ diff_matrix(M) * omega ** 2
+        D2 = diff_matrix(M) @ diff_matrix(M) * omega**2
         curv = ca.mtimes(ca.reshape(X, K, M)[nx:, :], ca.DM(D2.T)) / ca.DM(scale[nx:])
         self.f = ca.sumsqr(res[out, :]) / M + weight * ca.sumsqr(dev) / M + smooth * ca.sumsqr(curv) / M
         lbx, ubx = np.full((K, M), -np.inf), np.full((K, M), np.inf)
@@ -157,15 +166,32 @@ class _BoundedNLP:
 
     def solve(self, X0: np.ndarray, tol: float, what: str):
         x0 = np.clip(X0.ravel(order="F"), self.lbx, self.ubx)
-        x, info = ipopt(self.x, self.f, self.g, x0, lbx=self.lbx, ubx=self.ubx,
-                        options={"ipopt.tol": tol, "ipopt.constr_viol_tol": 1e-10}, what=what)
+        x, info = ipopt(
+            self.x,
+            self.f,
+            self.g,
+            x0,
+            lbx=self.lbx,
+            ubx=self.ubx,
+            options={"ipopt.tol": tol, "ipopt.constr_viol_tol": 1e-10},
+            what=what,
+        )
         info["dynamics_residual"] = float(np.max(np.abs(np.array(ca.Function("g", [self.x], [self.g])(x)))))
         return x.reshape((self.K, self.M), order="F"), info
 
 
-def solve_bounded(gen: Generated, *, radius: float, mu: dict | None = None, n_harmonics: int = N_HARMONICS,
-                  margin: float = MARGIN, weight: float = WEIGHT, smooth: float = SMOOTH, tol: float = 1e-8,
-                  domain: dict | None = None) -> BoundedOrbitSolution:
+def solve_bounded(
+    gen: Generated,
+    *,
+    radius: float,
+    mu: dict | None = None,
+    n_harmonics: int = N_HARMONICS,
+    margin: float = MARGIN,
+    weight: float = WEIGHT,
+    smooth: float = SMOOTH,
+    tol: float = 1e-8,
+    domain: dict | None = None,
+) -> BoundedOrbitSolution:
     """The bounded optimal periodic trajectory on the orbit |w| = radius (module docstring).
 
     Solved on 2 n_harmonics + 1 nodes from the trim, then on twice as many from that result
@@ -187,16 +213,26 @@ def solve_bounded(gen: Generated, *, radius: float, mu: dict | None = None, n_ha
         M = 2 * N + 1
         nlp = _BoundedNLP(gen, M, radius, omega, mu_v, x_trim, bounds, weight, smooth)
         X0 = np.repeat(x_trim[:, None], M, axis=1) if X is None else _resample(X, M)
-        X, info = nlp.solve(X0, tol, f"the bounded periodic problem on r = {radius:g}, mu = {mu_v.tolist()}, "
-                                     f"{M} nodes")
+        X, info = nlp.solve(X0, tol, f"the bounded periodic problem on r = {radius:g}, mu = {mu_v.tolist()}, {M} nodes")
         runs.append(info)
         achieved.append(_achieved(gen, X, radius, omega, mu_v))
     sol = BoundedOrbitSolution(
-        gen=gen, formulation="general",
+        gen=gen,
+        formulation="general",
         arrays={"nodes": X, "radius": np.array(radius), "omega": np.array(omega), "mu": mu_v},
-        config={"method": "bounded", "radius": radius, "mu": dict(zip(gen.meta["exo_params"], mu_v.tolist())),
-                "bounds": {k: list(v) for k, v in bounds.items()}, "margin": margin, "weight": weight, "smooth": smooth,
-                "tol": tol, "n_harmonics": n_harmonics, "solver": "ipopt"})
+        config={
+            "method": "bounded",
+            "radius": radius,
+            "mu": dict(zip(gen.meta["exo_params"], mu_v.tolist())),
+            "bounds": {k: list(v) for k, v in bounds.items()},
+            "margin": margin,
+            "weight": weight,
+            "smooth": smooth,
+            "tol": tol,
+            "n_harmonics": n_harmonics,
+            "solver": "ipopt",
+        },
+    )
     th = np.linspace(0, 2 * np.pi, 1024, endpoint=False)
     w = np.column_stack([radius * np.cos(th), -radius * np.sin(th)])
     ss = steady_state(sol, w, np.repeat(mu_v[None], len(th), 0))
@@ -206,17 +242,24 @@ def solve_bounded(gen: Generated, *, radius: float, mu: dict | None = None, n_ha
     best = achieved[-1]
     sol.metrics = {
         "note": "pi and c are a periodic trajectory of the plant within the input bounds on this orbit, not a "
-                "solution of the regulator equations: the output error is not zero (achievable_error)",
-        "achievable_error": {"mean_square": best["mean_square"], "rms": best["rms"],
-                             "mean_abs": dict(zip(names, best["mean_abs"])),
-                             "max_abs": dict(zip(names, best["max_abs"]))},
+        "solution of the regulator equations: the output error is not zero (achievable_error)",
+        "achievable_error": {
+            "mean_square": best["mean_square"],
+            "rms": best["rms"],
+            "mean_abs": dict(zip(names, best["mean_abs"])),
+            "max_abs": dict(zip(names, best["max_abs"])),
+        },
         "resolution_change": abs(achieved[-1]["rms"] - achieved[0]["rms"]),
-        "harmonics": (X.shape[1] - 1) // 2, "nodes": X.shape[1],
+        "harmonics": (X.shape[1] - 1) // 2,
+        "nodes": X.shape[1],
         "dynamics_residual": runs[-1]["dynamics_residual"],
         "feasible": bool(np.all(ss["feasible"])),
         "input_ranges": {u: [float(np.min(ss[u])), float(np.max(ss[u]))] for u in gen.meta["inputs"]},
-        "ipopt": {"return_status": sorted({r["return_status"] for r in runs}),
-                  "iterations": [r["iterations"] for r in runs], "objective": runs[-1]["objective"]},
+        "ipopt": {
+            "return_status": sorted({r["return_status"] for r in runs}),
+            "iterations": [r["iterations"] for r in runs],
+            "objective": runs[-1]["objective"],
+        },
     }
     sol.stats = {"seconds": time.perf_counter() - t0, "ipopt_iterations": sum(r["iterations"] for r in runs)}
     return sol
@@ -233,9 +276,13 @@ def _achieved(gen, X, radius, omega, mu_v) -> dict:
     T = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
     with torch.no_grad():
         e = gen.torch.output(T(s[:, :nx]), T(w), T(np.repeat(mu_v[None], len(th), 0))).numpy()
-    ms = float(np.mean(np.sum(e ** 2, axis=1)))
-    return {"mean_square": ms, "rms": float(np.sqrt(ms)), "mean_abs": np.mean(np.abs(e), axis=0).tolist(),
-            "max_abs": np.max(np.abs(e), axis=0).tolist()}
+    ms = float(np.mean(np.sum(e**2, axis=1)))
+    return {
+        "mean_square": ms,
+        "rms": float(np.sqrt(ms)),
+        "mean_abs": np.mean(np.abs(e), axis=0).tolist(),
+        "max_abs": np.max(np.abs(e), axis=0).tolist(),
+    }
 
 
 def clipped_feedforward(ff, gen: Generated, sols: list):
@@ -296,15 +343,27 @@ def fill_bounded_cells(gen: Generated, result: dict, cfg: dict, progress=None) -
         ctl = stabilizer_controller(cfg["stabilizer"]["kind"], gen, ff)
         w0 = np.array([[cells[i]["w1"], 0.0] for i in rows])
         mu = np.array([[cells[i]["Omega"]] for i in rows])
-        res = simulate(gen, ff, L.K, w0, mu, T=cfg["sim"]["T"], dt=cfg["sim"]["dt"],
-                       state_bound=cfg["sim"]["state_bound"], controller=ctl)
+        res = simulate(
+            gen,
+            ff,
+            L.K,
+            w0,
+            mu,
+            T=cfg["sim"]["T"],
+            dt=cfg["sim"]["dt"],
+            state_bound=cfg["sim"]["state_bound"],
+            controller=ctl,
+        )
     for k, (i, sol) in enumerate(zip(rows, sols)):
         c = cells[i]
         ach = sol.metrics["achievable_error"]["mean_abs"]
         c["bounded"] = True
         c[f"achievable_{head}"] = max(ach.values()) if head == "worst" else ach[head]
-        c["diverged"], c["t_end"], c["reason"] = bool(res.diverged[k]), float(res.t_end[k]), (
-            res.reason[k] or "no feasible steady state: the best bounded trajectory")
+        c["diverged"], c["t_end"], c["reason"] = (
+            bool(res.diverged[k]),
+            float(res.t_end[k]),
+            (res.reason[k] or "no feasible steady state: the best bounded trajectory"),
+        )
         if not res.diverged[k]:
             for j, n in enumerate(names):
                 c[f"mean_abs_{n}"] = float(res.mean_abs_error[k, j])
@@ -313,11 +372,16 @@ def fill_bounded_cells(gen: Generated, result: dict, cfg: dict, progress=None) -
                 c[col], c["max_abs_worst"] = float(res.mean_abs_error[k].max()), float(res.max_abs_error[k].max())
     got = [cells[i][col] for i in rows if cells[i][col] is not None]
     ach = [cells[i][f"achievable_{head}"] for i in rows]
-    s["bounded"] = {"infeasible_cells": len(todo), "solved": len(rows), "finite_error": len(got),
-                    "median": float(np.median(got)) if got else None,
-                    "median_achievable": float(np.median(ach)) if ach else None,
-                    "diverged": int(sum(cells[i]["diverged"] for i in rows)), "failed": len(failed),
-                    "seconds": time.perf_counter() - t0,
-                    "note": "cells without a feasible steady state, given the best bounded periodic trajectory "
-                            "(regsym.baseline.bounded); their errors are not zero and are not in median/mean/max"}
+    s["bounded"] = {
+        "infeasible_cells": len(todo),
+        "solved": len(rows),
+        "finite_error": len(got),
+        "median": float(np.median(got)) if got else None,
+        "median_achievable": float(np.median(ach)) if ach else None,
+        "diverged": int(sum(cells[i]["diverged"] for i in rows)),
+        "failed": len(failed),
+        "seconds": time.perf_counter() - t0,
+        "note": "cells without a feasible steady state, given the best bounded periodic trajectory "
+        "(regsym.baseline.bounded); their errors are not zero and are not in median/mean/max",
+    }
     return result

@@ -1,4 +1,5 @@
 """What the baselines share: the harmonic exosystem, the formulation's residual, Newton."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -9,7 +10,7 @@ from ..generated import Generated
 from ..solution import array_error, check_radius_array, check_shape, close, layout_dims
 from ..solvability import SINGULAR_RTOL
 
-ROUNDOFF = 32 * np.finfo(float).eps   # a row's round-off level, relative to the size of its terms
+ROUNDOFF = 32 * np.finfo(float).eps  # a row's round-off level, relative to the size of its terms
 
 
 def harmonic_frequency(gen: Generated, mu: np.ndarray) -> float:
@@ -22,8 +23,11 @@ def harmonic_frequency(gen: Generated, mu: np.ndarray) -> float:
     S = np.column_stack([s[0], s[1]])
     lin = S @ pts.numpy().T
     if not np.allclose(lin.T, s, atol=1e-12) or not np.allclose(S, -S.T, atol=1e-12) or S[0, 1] == 0:
-        raise InputError(gen.folder, "exosystem", f"{gen.name}'s exosystem is not harmonic "
-                                                  "(s(w) = S w with S skew-symmetric): no circular orbits")
+        raise InputError(
+            gen.folder,
+            "exosystem",
+            f"{gen.name}'s exosystem is not harmonic (s(w) = S w with S skew-symmetric): no circular orbits",
+        )
     return float(S[0, 1])
 
 
@@ -41,8 +45,11 @@ def check_radius(radius) -> float:
 def check_square(gen: Generated, formulation: str) -> dict:
     form = gen.formulation(formulation)
     if len(form["rows"]) != len(form["sigma"]):
-        raise InputError(gen.folder, f"formulation {form['name']}",
-                         f"{len(form['rows'])} rows for {len(form['sigma'])} unknowns: not square")
+        raise InputError(
+            gen.folder,
+            f"formulation {form['name']}",
+            f"{len(form['rows'])} rows for {len(form['sigma'])} unknowns: not square",
+        )
     return form
 
 
@@ -68,10 +75,10 @@ def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int 
             return x, it - 1, norm
         J = jac(x)
         scale = 1.0 + np.abs(J) @ np.maximum(1.0, np.abs(x))
-        if np.all(np.abs(r) <= ROUNDOFF * scale):   # at round-off: a further step would only add noise
+        if np.all(np.abs(r) <= ROUNDOFF * scale):  # at round-off: a further step would only add noise
             return x, it - 1, norm
         try:
-            dx = (np.linalg.lstsq(J, -r, rcond=SINGULAR_RTOL)[0] if min_norm else np.linalg.solve(J, -r))
+            dx = np.linalg.lstsq(J, -r, rcond=SINGULAR_RTOL)[0] if min_norm else np.linalg.solve(J, -r)
         except np.linalg.LinAlgError:
             raise NumericalError("singular Jacobian in Newton iteration (resonance?)") from None
         step = 1.0
@@ -83,7 +90,7 @@ def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int 
                 break
             step /= 2
         else:
-            if norm < 1e3 * tol or np.all(np.abs(r) <= 1e3 * ROUNDOFF * scale):   # stagnation at round-off
+            if norm < 1e3 * tol or np.all(np.abs(r) <= 1e3 * ROUNDOFF * scale):  # stagnation at round-off
                 return x, it - 1, norm
             raise NumericalError(f"Newton line search failed (residual {norm:.3g})")
         x, r, norm = xn, rn, nn
@@ -111,6 +118,7 @@ class DiscValidity:
 
 # --- the arrays every baseline stores (its check_layout's part) ------------------------------------
 
+
 def check_baseline_arrays(sol, where) -> None:
     """omega, mu and radius by shape, and radius against the Solution's config radius."""
     _, p, _ = layout_dims(sol)
@@ -126,13 +134,18 @@ def check_mu_arrays(sol, where) -> None:
     cfg_mu = sol.config.get("mu")
     if isinstance(cfg_mu, dict):
         if sorted(cfg_mu) != sorted(names):
-            raise InputError(where, "config.mu", f"names {sorted(cfg_mu)} are not {sol.gen.name}'s exosystem "
-                                                 f"parameters {names}")
+            raise InputError(
+                where, "config.mu", f"names {sorted(cfg_mu)} are not {sol.gen.name}'s exosystem parameters {names}"
+            )
         for k, n in enumerate(names):
             v = cfg_mu[n]
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not close(v, mu[k]):
                 raise array_error(where, "mu", f"{mu.tolist()} does not match the Solution's config mu {cfg_mu}")
     omega = harmonic_frequency(sol.gen, mu)
     if not close(sol.arrays["omega"], omega):
-        raise array_error(where, "omega", f"{float(sol.arrays['omega']):g} is not {sol.gen.name}'s exosystem "
-                                          f"frequency {omega:g} at mu = {mu.tolist()}: not this model's Solution")
+        raise array_error(
+            where,
+            "omega",
+            f"{float(sol.arrays['omega']):g} is not {sol.gen.name}'s exosystem "
+            f"frequency {omega:g} at mu = {mu.tolist()}: not this model's Solution",
+        )

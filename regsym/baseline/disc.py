@@ -10,6 +10,7 @@ The radial resolution is raised until orbit solutions at test radii between the
 nodes agree with the interpolant to ``tol``. Points whose steady state breaks an
 input bound are reported infeasible by :func:`regsym.solution.steady_state`.
 """
+
 from __future__ import annotations
 
 import time
@@ -23,7 +24,7 @@ from ..steady import mu_vector, trim
 from .common import DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency
 from .orbit import MAX_CONTINUATION_STEPS, OrbitSolution, interpolate, solve_orbit
 
-ORBIT_STEP = 0.5   # solve_orbit's default radius_step, which the disc's orbits use
+ORBIT_STEP = 0.5  # solve_orbit's default radius_step, which the disc's orbits use
 
 
 def lobatto(n: int, R: float) -> np.ndarray:
@@ -60,13 +61,13 @@ class DiscSolution(DiscValidity, Solution):
         r = np.hypot(w[:, 0], w[:, 1])
         theta = np.arctan2(-w[:, 1], w[:, 0])
         om = float(self.arrays["omega"])
-        nodes = self.arrays["nodes"]                      # [n_r, K, M]
-        C = radial_interpolation_matrix(self.arrays["radii"], r)   # [P, n_r]
+        nodes = self.arrays["nodes"]  # [n_r, K, M]
+        C = radial_interpolation_matrix(self.arrays["radii"], r)  # [P, n_r]
         out = [np.zeros((len(r), nodes.shape[1])) for _ in range(3)]
         for i in range(nodes.shape[0]):
-            vals = interpolate(nodes[i], theta)           # values, d/dtheta, d2/dtheta2 at each point
+            vals = interpolate(nodes[i], theta)  # values, d/dtheta, d2/dtheta2 at each point
             for k in range(3):
-                out[k] += C[:, i:i + 1] * vals[k] * om ** k
+                out[k] += C[:, i : i + 1] * vals[k] * om**k
         return tuple(out)
 
     def check_layout(self, where) -> None:
@@ -87,25 +88,45 @@ def _trim_orbit(gen: Generated, form: str, mu_v: np.ndarray, omega: float, ancho
     """The r = 0 node: the trim itself (every phase the same point w = 0, jets zero), solved at
     r = 0 exactly, not on a small circle whose values differ from the trim by O(r)."""
     sig = np.array([trim(gen, mu_v, form, anchor=anchor)[n] for n in gen.formulation(form)["sigma"]])
-    sol = OrbitSolution(gen=gen, formulation=form,
-                        arrays={"nodes": np.repeat(sig[:, None], 3, axis=1), "radius": np.array(0.0),
-                                "omega": np.array(omega), "mu": mu_v})
+    sol = OrbitSolution(
+        gen=gen,
+        formulation=form,
+        arrays={
+            "nodes": np.repeat(sig[:, None], 3, axis=1),
+            "radius": np.array(0.0),
+            "omega": np.array(omega),
+            "mu": mu_v,
+        },
+    )
     r0 = float(np.max(np.abs(residual(sol, np.zeros((1, 2)), mu_v[None])))) if sig.size else 0.0
     sol.metrics = {"harmonics": 1, "nodes": 3, "residual_nodes": r0, "residual_offgrid": r0}
     return sol
 
 
-def solve_disc(gen: Generated, *, radius: float, mu: dict | None = None, formulation: str | None = None,
-               tol: float = 1e-9, n_start: int = 12, n_max: int = 48, solver: str = "newton",
-               anchor: str = "refuse") -> DiscSolution:
+def solve_disc(
+    gen: Generated,
+    *,
+    radius: float,
+    mu: dict | None = None,
+    formulation: str | None = None,
+    tol: float = 1e-9,
+    n_start: int = 12,
+    n_max: int = 48,
+    solver: str = "newton",
+    anchor: str = "refuse",
+) -> DiscSolution:
     """``solver``: how each radius' orbit is solved ("newton" or "ipopt", :func:`.orbit.solve_orbit`).
     ``anchor``: what every orbit (and the trim at r = 0) does where the steady state is a family
     (:mod:`regsym.solvability`): "refuse" (NotUnique) or "min-norm" (each orbit's minimum-norm member)."""
     t0 = time.perf_counter()
     radius = check_radius(radius)
-    if radius / ORBIT_STEP > MAX_CONTINUATION_STEPS:   # the outermost orbit would be refused: say so first
-        raise OptionError("radius", "radius", f"{radius:g} is too large: its outermost orbit needs more than "
-                                              f"{MAX_CONTINUATION_STEPS} continuation steps of {ORBIT_STEP:g}")
+    if radius / ORBIT_STEP > MAX_CONTINUATION_STEPS:  # the outermost orbit would be refused: say so first
+        raise OptionError(
+            "radius",
+            "radius",
+            f"{radius:g} is too large: its outermost orbit needs more than "
+            f"{MAX_CONTINUATION_STEPS} continuation steps of {ORBIT_STEP:g}",
+        )
     form = check_square(gen, formulation)["name"]
     mu_v = mu_vector(gen, mu)
     mu_d = dict(zip(gen.meta["exo_params"], mu_v.tolist()))
@@ -115,9 +136,11 @@ def solve_disc(gen: Generated, *, radius: float, mu: dict | None = None, formula
     def orbit(r):
         key = round(float(r), 14)
         if key not in cache:
-            cache[key] = (_trim_orbit(gen, form, mu_v, omega, anchor) if float(r) == 0.0
-                          else solve_orbit(gen, radius=float(r), mu=mu_d, formulation=form, solver=solver,
-                                           anchor=anchor))
+            cache[key] = (
+                _trim_orbit(gen, form, mu_v, omega, anchor)
+                if float(r) == 0.0
+                else solve_orbit(gen, radius=float(r), mu=mu_d, formulation=form, solver=solver, anchor=anchor)
+            )
         return cache[key]
 
     n = n_start
@@ -128,11 +151,20 @@ def solve_disc(gen: Generated, *, radius: float, mu: dict | None = None, formula
         M = max(s.arrays["nodes"].shape[1] for s in sols)
         theta = 2 * np.pi * np.arange(M) / M
         nodes = np.stack([interpolate(s.arrays["nodes"], theta, 0)[0].T for s in sols])
-        sol = DiscSolution(gen=gen, formulation=form,
-                           arrays={"radii": radii, "nodes": nodes, "omega": np.array(omega), "mu": mu_v,
-                                   "radius": np.array(radius)},
-                           config={"method": "disc", "radius": radius, "mu": mu_d, "tol": tol, "n_start": n_start,
-                                   "solver": solver, "anchor": anchor})
+        sol = DiscSolution(
+            gen=gen,
+            formulation=form,
+            arrays={"radii": radii, "nodes": nodes, "omega": np.array(omega), "mu": mu_v, "radius": np.array(radius)},
+            config={
+                "method": "disc",
+                "radius": radius,
+                "mu": mu_d,
+                "tol": tol,
+                "n_start": n_start,
+                "solver": solver,
+                "anchor": anchor,
+            },
+        )
         test_r = (radii[:-1] + radii[1:]) / 2
         test_r = test_r[:: max(1, len(test_r) // 4)]
         err = 0.0
@@ -150,14 +182,21 @@ def solve_disc(gen: Generated, *, radius: float, mu: dict | None = None, formula
     rr = np.linspace(0, radius, 25)
     W = np.array([[r * np.cos(t), -r * np.sin(t)] for r in rr for t in th])
     ss = steady_state(sol, W, np.repeat(mu_v[None], len(W), 0))
-    sol.metrics = {"radial_nodes": n + 1, "harmonics": (nodes.shape[2] - 1) // 2, "radial_convergence": history,
-                   "interpolation_error": history[-1][1], "converged": history[-1][1] < tol,
-                   "feasible_fraction": float(np.mean(ss["feasible"])),
-                   "max_orbit_residual": max(s.metrics["residual_offgrid"] for s in cache.values())}
+    sol.metrics = {
+        "radial_nodes": n + 1,
+        "harmonics": (nodes.shape[2] - 1) // 2,
+        "radial_convergence": history,
+        "interpolation_error": history[-1][1],
+        "converged": history[-1][1] < tol,
+        "feasible_fraction": float(np.mean(ss["feasible"])),
+        "max_orbit_residual": max(s.metrics["residual_offgrid"] for s in cache.values()),
+    }
     sol.stats = {"seconds": time.perf_counter() - t0, "orbit_solves": len(cache)}
-    if solver == "ipopt":   # Ipopt's statuses over every orbit (another status is refused)
+    if solver == "ipopt":  # Ipopt's statuses over every orbit (another status is refused)
         runs = [s.metrics["ipopt"] for s in cache.values() if "ipopt" in s.metrics]
-        sol.metrics["ipopt"] = {"return_status": sorted({st for r in runs for st in r["return_status"]}),
-                                "iterations": sum(r["iterations"] for r in runs),
-                                "solves": sum(r["solves"] for r in runs)}
+        sol.metrics["ipopt"] = {
+            "return_status": sorted({st for r in runs for st in r["return_status"]}),
+            "iterations": sum(r["iterations"] for r in runs),
+            "solves": sum(r["solves"] for r in runs),
+        }
     return sol

@@ -16,6 +16,7 @@ collocation system of an orbit. Ipopt is for what Newton cannot pose:
 * ``ipopt`` -- one Ipopt solve with bounds, whose return status is checked: anything but
   ``Solve_Succeeded`` is a NumericalError naming the status (never a silent answer).
 """
+
 from __future__ import annotations
 
 import casadi as ca
@@ -26,13 +27,31 @@ from .common import ROUNDOFF
 
 # Ipopt quiet (no banner, no iteration log); the problem's own units (no gradient scaling, so
 # the constraint tolerance means what Newton's does); no "acceptable" early stop.
-BASE_OPTIONS = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
-                "ipopt.nlp_scaling_method": "none", "ipopt.acceptable_iter": 0, "ipopt.max_iter": 500}
+BASE_OPTIONS = {
+    "ipopt.print_level": 0,
+    "ipopt.sb": "yes",
+    "print_time": False,
+    "ipopt.nlp_scaling_method": "none",
+    "ipopt.acceptable_iter": 0,
+    "ipopt.max_iter": 500,
+}
 OBJECTIVES = ("none", "min-norm")
 
 
-def ipopt(x: ca.MX, f: ca.MX, g: ca.MX, x0: np.ndarray, *, lbx=-np.inf, ubx=np.inf, lbg=0.0, ubg=0.0,
-          options: dict | None = None, what: str = "the NLP", at_roundoff=None) -> tuple[np.ndarray, dict]:
+def ipopt(
+    x: ca.MX,
+    f: ca.MX,
+    g: ca.MX,
+    x0: np.ndarray,
+    *,
+    lbx=-np.inf,
+    ubx=np.inf,
+    lbg=0.0,
+    ubg=0.0,
+    options: dict | None = None,
+    what: str = "the NLP",
+    at_roundoff=None,
+) -> tuple[np.ndarray, dict]:
     """Solve min f(x) s.t. lbg <= g(x) <= ubg, lbx <= x <= ubx by Ipopt from x0.
 
     Returns (x, {"return_status", "iterations", "objective", "constraint_violation"}); a status
@@ -48,13 +67,20 @@ def ipopt(x: ca.MX, f: ca.MX, g: ca.MX, x0: np.ndarray, *, lbx=-np.inf, ubx=np.i
     xs = np.array(res["x"]).ravel()
     gv = np.array(res["g"]).ravel()
     viol = float(np.max(np.maximum(np.asarray(lbg) - gv, gv - np.asarray(ubg)), initial=0.0))
-    info = {"return_status": status, "iterations": int(st.get("iter_count", -1)),
-            "objective": float(res["f"]), "constraint_violation": viol}
-    ok = status == "Solve_Succeeded" or (status == "Solved_To_Acceptable_Level" and at_roundoff is not None
-                                         and bool(at_roundoff(xs)))
+    info = {
+        "return_status": status,
+        "iterations": int(st.get("iter_count", -1)),
+        "objective": float(res["f"]),
+        "constraint_violation": viol,
+    }
+    ok = status == "Solve_Succeeded" or (
+        status == "Solved_To_Acceptable_Level" and at_roundoff is not None and bool(at_roundoff(xs))
+    )
     if not ok or not np.all(np.isfinite(xs)):
-        raise NumericalError(f"Ipopt did not solve {what}: return status {status} after {info['iterations']} "
-                             f"iterations (constraint violation {viol:.3g})")
+        raise NumericalError(
+            f"Ipopt did not solve {what}: return status {status} after {info['iterations']} "
+            f"iterations (constraint violation {viol:.3g})"
+        )
     return xs, info
 
 
@@ -72,20 +98,31 @@ def solve_collocation(coll, x0: np.ndarray, tol: float, objective: str = "none")
     X = ca.MX.sym("X", coll.K * coll.M)
     g = coll.f(X)
     dropped = redundant_rows(coll.jac(x0)) if objective == "min-norm" else []
-    if dropped:   # a family: the rows are dependent (no unique multipliers); keep an independent set
+    if dropped:  # a family: the rows are dependent (no unique multipliers); keep an independent set
         keep = np.setdiff1d(np.arange(g.shape[0]), dropped)
         g = g[keep.tolist()]
     f = ca.sumsqr(X) / coll.M if objective == "min-norm" else ca.MX(0)
     # the constraint tolerance is Newton's; the optimality tolerance a little looser (1e-12; with
     # the min-norm objective 1e-10: its gradient is exact only to the round-off of J^T lambda)
-    opts = {"ipopt.tol": max(tol, 1e-10 if objective == "min-norm" else 1e-12), "ipopt.constr_viol_tol": tol,
-            "ipopt.acceptable_tol": 1e-10, "ipopt.acceptable_constr_viol_tol": 1e-10,
-            # a zero objective: the Lagrangian's Hessian vanishes at the solution (multipliers at
-            # round-off) and L-BFGS costs nothing; min-norm: the exact one (L-BFGS stalls on the family)
-            "ipopt.hessian_approximation": "exact" if objective == "min-norm" else "limited-memory"}
-    x, info = ipopt(X, f, g, x0, options=opts, what=f"the collocation system on {coll.M} nodes",
-                    at_roundoff=lambda x: at_roundoff(coll.fun(x), coll.jac(x), x))
-    info["residual"] = float(np.max(np.abs(coll.fun(x)))) if x.size else 0.0   # every row, the dropped too
+    opts = {
+        "ipopt.tol": max(tol, 1e-10 if objective == "min-norm" else 1e-12),
+        "ipopt.constr_viol_tol": tol,
+        "ipopt.acceptable_tol": 1e-10,
+        "ipopt.acceptable_constr_viol_tol": 1e-10,
+        # a zero objective: the Lagrangian's Hessian vanishes at the solution (multipliers at
+        # round-off) and L-BFGS costs nothing; min-norm: the exact one (L-BFGS stalls on the family)
+        "ipopt.hessian_approximation": "exact" if objective == "min-norm" else "limited-memory",
+    }
+    x, info = ipopt(
+        X,
+        f,
+        g,
+        x0,
+        options=opts,
+        what=f"the collocation system on {coll.M} nodes",
+        at_roundoff=lambda x: at_roundoff(coll.fun(x), coll.jac(x), x),
+    )
+    info["residual"] = float(np.max(np.abs(coll.fun(x)))) if x.size else 0.0  # every row, the dropped too
     info["dropped_rows"] = len(dropped)
     return x, info
 

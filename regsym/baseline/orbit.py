@@ -17,6 +17,7 @@ chain of derivatives in the general formulation), the changes stop falling befor
 ``NOISE_TOL_FACTOR * tol`` (metrics ``noise_limited``, ``relative_change``), else it
 is refused.
 """
+
 from __future__ import annotations
 
 import math
@@ -40,9 +41,9 @@ from .common import (
     newton_solve,
 )
 
-MAX_CONTINUATION_STEPS = 1000   # radius / radius_step: the orbit's radius is reached in at most this many steps
-NOISE_TOL_FACTOR = 1000         # a noise-limited orbit is accepted if its best relative change is below this x tol
-SOLVERS = ("newton", "ipopt")   # of the square collocation system (regsym.baseline.nlp for Ipopt)
+MAX_CONTINUATION_STEPS = 1000  # radius / radius_step: the orbit's radius is reached in at most this many steps
+NOISE_TOL_FACTOR = 1000  # a noise-limited orbit is accepted if its best relative change is below this x tol
+SOLVERS = ("newton", "ipopt")  # of the square collocation system (regsym.baseline.nlp for Ipopt)
 
 
 def diff_matrix(M: int) -> np.ndarray:
@@ -60,11 +61,11 @@ def fourier_coefficients(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def interpolate(X: np.ndarray, theta: np.ndarray, order: int = 2):
     """Values and first `order` theta-derivatives of the interpolant at phases theta."""
     k, c = fourier_coefficients(X)
-    E = np.exp(1j * np.outer(k, theta))          # [M, P]
+    E = np.exp(1j * np.outer(k, theta))  # [M, P]
     out = [np.real(c @ E).T]
     for d in range(1, order + 1):
         out.append(np.real((c * (1j * k) ** d) @ E).T)
-    return out                                    # each [P, K]
+    return out  # each [P, K]
 
 
 @register("orbit")
@@ -124,8 +125,9 @@ class _Collocation:
     def jac(self, x):
         return np.array(self.j(x))
 
-    def solve(self, X0: np.ndarray, tol: float, solver: str = "newton", objective: str = "none",
-              min_norm: bool = False):
+    def solve(
+        self, X0: np.ndarray, tol: float, solver: str = "newton", objective: str = "none", min_norm: bool = False
+    ):
         """(X, iterations, residual); ``solver`` "ipopt" poses the rows as an NLP (:mod:`.nlp`)
         and leaves Ipopt's status in ``self.info``; ``min_norm``: Newton's minimum-norm steps."""
         if solver == "ipopt":
@@ -145,7 +147,7 @@ class _Collocation:
         try:
             X, its, res = self.solve(X0, tol, solver, objective, mn)
         except NumericalError:
-            J0 = self.jac(X0.ravel(order="F"))   # non-finite where the start leaves the model's domain
+            J0 = self.jac(X0.ravel(order="F"))  # non-finite where the start leaves the model's domain
             N = null_space(J0) if np.all(np.isfinite(J0)) else np.zeros((J0.shape[1], 0))
             if N.shape[1] and not mn:
                 raise not_unique(where, N, names, "node-major", " (Newton did not converge)") from None
@@ -172,10 +174,21 @@ def _resample(X: np.ndarray, M: int) -> np.ndarray:
     return interpolate(X, theta, order=0)[0].T
 
 
-def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formulation: str | None = None,
-                tol: float = 1e-11, newton_tol: float = 1e-13, n_start: int = 8, n_max: int = 256,
-                radius_step: float = 0.5, solver: str = "newton", objective: str = "none",
-                anchor: str = "refuse") -> OrbitSolution:
+def solve_orbit(
+    gen: Generated,
+    *,
+    radius: float,
+    mu: dict | None = None,
+    formulation: str | None = None,
+    tol: float = 1e-11,
+    newton_tol: float = 1e-13,
+    n_start: int = 8,
+    n_max: int = 256,
+    radius_step: float = 0.5,
+    solver: str = "newton",
+    objective: str = "none",
+    anchor: str = "refuse",
+) -> OrbitSolution:
     """Periodic steady state on the orbit |w| = radius at the given exosystem parameters.
 
     ``solver``: "newton" (damped Newton on the square system) or "ipopt" (the same rows as the
@@ -193,15 +206,19 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
     t0 = time.perf_counter()
     radius = check_radius(radius)
     if radius / radius_step > MAX_CONTINUATION_STEPS:
-        raise OptionError("radius", "radius", f"{radius:g} is too large: the continuation from the trim in "
-                                              f"steps of {radius_step:g} would take more than "
-                                              f"{MAX_CONTINUATION_STEPS} steps")
+        raise OptionError(
+            "radius",
+            "radius",
+            f"{radius:g} is too large: the continuation from the trim in "
+            f"steps of {radius_step:g} would take more than "
+            f"{MAX_CONTINUATION_STEPS} steps",
+        )
     if solver not in SOLVERS:
         raise OptionError("solver", solver, f"unknown solver (choose from {', '.join(SOLVERS)})")
     form = check_square(gen, formulation)["name"]
     mu_v = mu_vector(gen, mu)
     omega = harmonic_frequency(gen, mu_v)
-    ipopt_runs = []        # Ipopt's info of every collocation solve (solver "ipopt")
+    ipopt_runs = []  # Ipopt's info of every collocation solve (solver "ipopt")
     rule = "min-norm" if objective == "min-norm" else check_anchor(anchor)
     names = gen.formulation(form)["sigma"]
     screens = []
@@ -234,19 +251,21 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
         last_r = r_i
     history = []
     fine = np.linspace(0, 2 * np.pi, 257)[:-1] + 0.0123
-    best = None            # (relative change, N, X) of the best-resolved pair: for a noise-limited orbit
+    best = None  # (relative change, N, X) of the best-resolved pair: for a noise-limited orbit
     noise_limited = False
     while True:
         N2 = 2 * N
         if N2 > n_max:
             if best is not None and best[0] < NOISE_TOL_FACTOR * tol:
-                noise_limited = True   # refining only added round-off (amplified by derivatives): keep the best
+                noise_limited = True  # refining only added round-off (amplified by derivatives): keep the best
                 _, N, X, res = best
                 break
-            raise NumericalError(f"harmonics did not converge by N = {n_max} on the orbit r = {radius}, "
-                                 f"mu = {mu_v.tolist()} (last change {history[-1][1] if history else 'n/a'}, "
-                                 f"relative to each unknown's size; best "
-                                 f"{best[0] if best else 'n/a'}); the steady state may be nearly resonant")
+            raise NumericalError(
+                f"harmonics did not converge by N = {n_max} on the orbit r = {radius}, "
+                f"mu = {mu_v.tolist()} (last change {history[-1][1] if history else 'n/a'}, "
+                f"relative to each unknown's size; best "
+                f"{best[0] if best else 'n/a'}); the steady state may be nearly resonant"
+            )
         M2 = 2 * N2 + 1
         X2, its, res = collocate(_resample(X, M2), M2, radius)
         newton_its += its
@@ -258,12 +277,23 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
         if change < tol:
             break
     M = 2 * N + 1
-    sol = OrbitSolution(gen=gen, formulation=form,
-                        arrays={"nodes": X, "radius": np.array(radius), "omega": np.array(omega), "mu": mu_v},
-                        config={"method": "orbit", "radius": radius,
-                                "mu": dict(zip(gen.meta["exo_params"], mu_v.tolist())), "tol": tol,
-                                "newton_tol": newton_tol, "n_start": n_start, "radius_step": radius_step,
-                                "solver": solver, "objective": objective, "anchor": rule})
+    sol = OrbitSolution(
+        gen=gen,
+        formulation=form,
+        arrays={"nodes": X, "radius": np.array(radius), "omega": np.array(omega), "mu": mu_v},
+        config={
+            "method": "orbit",
+            "radius": radius,
+            "mu": dict(zip(gen.meta["exo_params"], mu_v.tolist())),
+            "tol": tol,
+            "newton_tol": newton_tol,
+            "n_start": n_start,
+            "radius_step": radius_step,
+            "solver": solver,
+            "objective": objective,
+            "anchor": rule,
+        },
+    )
     # quality: residual at the nodes and off the grid, spectrum, feasibility along the orbit
     theta_off = np.linspace(0, 2 * np.pi, 4 * M + 3)[:-1] + 0.5 * np.pi / M
     w_off = np.column_stack([radius * np.cos(theta_off), -radius * np.sin(theta_off)])
@@ -276,22 +306,30 @@ def solve_orbit(gen: Generated, *, radius: float, mu: dict | None = None, formul
     ss = steady_state(sol, w_off, mus)
     feasible = bool(np.all(ss["feasible"]))
     sol.metrics = {
-        "harmonics": N, "nodes": M, "residual_nodes": float(res), "residual_offgrid": r_off,
-        "convergence": history, "feasible": feasible, "noise_limited": noise_limited,
+        "harmonics": N,
+        "nodes": M,
+        "residual_nodes": float(res),
+        "residual_offgrid": r_off,
+        "convergence": history,
+        "feasible": feasible,
+        "noise_limited": noise_limited,
         "relative_change": best[0] if noise_limited else history[-1][1],
         "amplitude_by_harmonic": {name: amp[i].tolist() for i, name in enumerate(gen.formulation(form)["sigma"])},
         "input_ranges": {u: [float(np.min(ss[u])), float(np.max(ss[u]))] for u in gen.meta["inputs"]},
     }
     if screens[-1]["null_dim"]:
         sol.metrics.update(screens[-1])
-    else:   # s_min / s_max of the final collocation Jacobian: small means nearly not unique
+    else:  # s_min / s_max of the final collocation Jacobian: small means nearly not unique
         sol.metrics["conditioning"] = screens[-1].get("conditioning")
     if not feasible:
         sol.metrics["infeasible_reason"] = _infeasibility_reason(gen, ss)
     sol.stats = {"seconds": time.perf_counter() - t0, "newton_iterations": newton_its, "continuation_steps": steps}
-    if solver == "ipopt":   # every solve succeeded (another status is refused): the statuses, iterations, solves
-        sol.metrics["ipopt"] = {"return_status": sorted({r["return_status"] for r in ipopt_runs}),
-                                "iterations": newton_its, "solves": len(ipopt_runs)}
+    if solver == "ipopt":  # every solve succeeded (another status is refused): the statuses, iterations, solves
+        sol.metrics["ipopt"] = {
+            "return_status": sorted({r["return_status"] for r in ipopt_runs}),
+            "iterations": newton_its,
+            "solves": len(ipopt_runs),
+        }
         sol.stats["ipopt_iterations"] = sol.stats.pop("newton_iterations")
     return sol
 
@@ -300,16 +338,21 @@ def _continuation_failure(gen, form, X, last_r, r_i, omega, mu_v, exc) -> str:
     """Why continuation in the radius stopped, with the input ranges on the last orbit that converged."""
     msg = f"no steady state found on the orbit r = {r_i:g} ({exc})"
     if last_r > 0:
-        sol = OrbitSolution(gen=gen, formulation=form, arrays={"nodes": X, "radius": np.array(last_r),
-                                                               "omega": np.array(omega), "mu": mu_v})
+        sol = OrbitSolution(
+            gen=gen,
+            formulation=form,
+            arrays={"nodes": X, "radius": np.array(last_r), "omega": np.array(omega), "mu": mu_v},
+        )
         th = np.linspace(0, 2 * np.pi, 4 * X.shape[1], endpoint=False)
         w = np.column_stack([last_r * np.cos(th), -last_r * np.sin(th)])
         ss = steady_state(sol, w, np.repeat(mu_v[None], len(th), 0))
         ranges = ", ".join(f"{u} in [{np.min(ss[u]):.4g}, {np.max(ss[u]):.4g}]" for u in gen.meta["input_bounds"])
         msg += f"; the last converged orbit is r = {last_r:g}" + (f": {ranges}" if ranges else "")
         if not ranges:
-            msg += (" (no input is bounded: the steady state itself may end between the two radii, "
-                    "e.g. at an existence limit or a fold)")
+            msg += (
+                " (no input is bounded: the steady state itself may end between the two radii, "
+                "e.g. at an existence limit or a fold)"
+            )
         elif not np.all(ss["feasible"]):
             msg += f" (already infeasible: {_infeasibility_reason(gen, ss)})"
         else:

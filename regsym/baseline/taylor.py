@@ -16,6 +16,7 @@ round-off ~1e-16 / rho^d, where nested forward-mode AD would cost 2^d passes. Th
 degree's operator is reported: it vanishes at a resonance k omega = an
 eigenfrequency of the zero dynamics.
 """
+
 from __future__ import annotations
 
 import time
@@ -31,9 +32,9 @@ from ..solvability import check_anchor, involved, not_unique
 from ..steady import mu_vector, trim
 from .common import DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency
 
-MAX_ORDER = 40   # the highest order accepted
-DEFAULT_TOL = 1e-4      # estimated truncation error (relative to max(1, |value|)) above which points are invalid
-SINGULAR_RTOL = 1e-11   # a degree's operator with s_min <= this * s_max is singular: refused
+MAX_ORDER = 40  # the highest order accepted
+DEFAULT_TOL = 1e-4  # estimated truncation error (relative to max(1, |value|)) above which points are invalid
+SINGULAR_RTOL = 1e-11  # a degree's operator with s_min <= this * s_max is singular: refused
 
 
 def lie_matrix(d: int, omega: float) -> np.ndarray:
@@ -42,16 +43,16 @@ def lie_matrix(d: int, omega: float) -> np.ndarray:
     for j in range(d + 1):
         a, b = d - j, j
         if a > 0:
-            L[j + 1, j] += omega * a      # a w1^(a-1) w2^b * (omega w2)
+            L[j + 1, j] += omega * a  # a w1^(a-1) w2^b * (omega w2)
         if b > 0:
-            L[j - 1, j] -= omega * b      # b w1^a w2^(b-1) * (-omega w1)
+            L[j - 1, j] -= omega * b  # b w1^a w2^(b-1) * (-omega w1)
     return L
 
 
 def monomials(w: torch.Tensor, d: int) -> torch.Tensor:
     """[..., d+1]: w1^(d-j) w2^j."""
     w1, w2 = w[..., 0], w[..., 1]
-    return torch.stack([w1 ** (d - j) * w2 ** j for j in range(d + 1)], dim=-1)
+    return torch.stack([w1 ** (d - j) * w2**j for j in range(d + 1)], dim=-1)
 
 
 def evaluate(coefs: list, w: torch.Tensor) -> torch.Tensor:
@@ -68,6 +69,7 @@ class TaylorSolution(DiscValidity, Solution):
     (where its neglected terms are smaller than its last kept ones) and where the estimated
     truncation error (the first two neglected terms, each unknown relative to max(1, |value|)) is
     within ``tol``. A Solution saved before these checks (no ``term_sizes``) is valid on the disc."""
+
     required_arrays = ("order", "omega", "mu", "radius")
     _tol: float | None = None
 
@@ -97,8 +99,10 @@ class TaylorSolution(DiscValidity, Solution):
         out = DiscValidity.describe_validity(self)
         if "est_order" in self.arrays:
             rho = min(float(self.arrays["decay_radius"]), float(self.arrays["radius"]))
-            out += (f", where the series' terms decay (|w| <= {rho:.4g}) and its estimated truncation error "
-                    f"is within {self.tol:g}")
+            out += (
+                f", where the series' terms decay (|w| <= {rho:.4g}) and its estimated truncation error "
+                f"is within {self.tol:g}"
+            )
         return out
 
     def error_estimate(self, w, mu):
@@ -108,7 +112,7 @@ class TaylorSolution(DiscValidity, Solution):
             return None
         w, mu = np.atleast_2d(np.asarray(w, dtype=float)), np.atleast_2d(np.asarray(mu, dtype=float))
         n, hi = int(self.arrays["order"]), int(self.arrays["est_order"])
-        lo = n if hi > n else max(0, n - 2)      # without further degrees: the last two kept ones
+        lo = n if hi > n else max(0, n - 2)  # without further degrees: the last two kept ones
         rec = self.gen.reconstruct_fn(self.formulation)
         W, MU = torch.as_tensor(w), torch.as_tensor(mu)
 
@@ -136,9 +140,10 @@ class TaylorSolution(DiscValidity, Solution):
             for which in ("sig", "d1", "d2"):
                 name = f"{which}_{d}"
                 if name not in self.arrays:
-                    raise InputError(where, ARRAYS, f"lacks array {name!r} (order {n}): truncated or not a taylor "
-                                                    "Solution")
-        for name in self.arrays:   # every coefficient array, also those beyond the order (an error estimate's)
+                    raise InputError(
+                        where, ARRAYS, f"lacks array {name!r} (order {n}): truncated or not a taylor Solution"
+                    )
+        for name in self.arrays:  # every coefficient array, also those beyond the order (an error estimate's)
             which, _, deg = name.partition("_")
             if which in ("sig", "d1", "d2") and deg.isdigit():
                 check_shape(self, where, name, (K, int(deg) + 1))
@@ -158,7 +163,7 @@ class TaylorSolution(DiscValidity, Solution):
         th = 2 * np.pi * (np.arange(n_phase) + 0.25) / n_phase
         W = np.stack([np.outer(r, np.cos(th)), -np.outer(r, np.sin(th))], axis=-1).reshape(-1, 2)
         est = self.error_estimate(np.vstack([w, W]), np.vstack([mu, np.repeat(mu, n_phase, 0)]))
-        est = np.maximum(est[: len(w)], est[len(w):].reshape(len(w), n_phase).max(axis=1))
+        est = np.maximum(est[: len(w)], est[len(w) :].reshape(len(w), n_phase).max(axis=1))
         return np.where(np.isfinite(est), est, np.inf)
 
     def valid(self, w, mu):
@@ -180,13 +185,17 @@ class TaylorSolution(DiscValidity, Solution):
             elif est is None:
                 out.append("")
             elif r[i] > float(self.arrays["decay_radius"]) * (1 + 1e-12):
-                out.append(f"no steady state reached: the series' terms stop decaying beyond |w| = "
-                           f"{float(self.arrays['decay_radius']):.4g}, outside its radius of convergence (the steady "
-                           "state may not exist there)")
+                out.append(
+                    f"no steady state reached: the series' terms stop decaying beyond |w| = "
+                    f"{float(self.arrays['decay_radius']):.4g}, outside its radius of convergence (the steady "
+                    "state may not exist there)"
+                )
             elif not (np.isfinite(est[i]) and est[i] <= self.tol):
-                out.append(f"no steady state reached on the orbit |w| = {r[i]:.4g}: the series' estimated truncation "
-                           f"error there, {est[i]:.2e}, is above the tolerance {self.tol:g} (the steady state may "
-                           "not exist there, or a higher order is needed)")
+                out.append(
+                    f"no steady state reached on the orbit |w| = {r[i]:.4g}: the series' estimated truncation "
+                    f"error there, {est[i]:.2e}, is above the tolerance {self.tol:g} (the steady state may "
+                    "not exist there, or a higher order is needed)"
+                )
             else:
                 out.append("")
         return out
@@ -196,8 +205,9 @@ def term_sizes(coefs: list, n_theta: int = 96) -> np.ndarray:
     """[K, len(coefs)]: max over the unit circle of |sigma_d| for each degree d."""
     th = np.linspace(0, 2 * np.pi, n_theta, endpoint=False)
     U = torch.tensor(np.column_stack([np.cos(th), np.sin(th)]))
-    return np.stack([np.max(np.abs(monomials(U, d).numpy() @ np.asarray(c).T), axis=0)
-                     for d, c in enumerate(coefs)], axis=1)
+    return np.stack(
+        [np.max(np.abs(monomials(U, d).numpy() @ np.asarray(c).T), axis=0) for d, c in enumerate(coefs)], axis=1
+    )
 
 
 def decay_radius(sizes: np.ndarray, order: int, radius: float, n_r: int = 400) -> float:
@@ -210,8 +220,8 @@ def decay_radius(sizes: np.ndarray, order: int, radius: float, n_r: int = 400) -
     rs = np.linspace(0, radius, n_r + 1)[1:]
     ok = np.ones(len(rs), dtype=bool)
     for a in sizes:
-        kept = sum(a[d] * rs ** d for d in range(max(1, order - 1), order + 1))
-        nxt = sum(a[d] * rs ** d for d in range(order + 1, order + 3))
+        kept = sum(a[d] * rs**d for d in range(max(1, order - 1), order + 1))
+        nxt = sum(a[d] * rs**d for d in range(order + 1, order + 3))
         noise = 1e-13 * max(1.0, float(np.max(a[: order + 1]))) * np.maximum(1.0, rs) ** (order + 2)
         ok &= (nxt <= kept) | (nxt <= noise)
     bad = np.flatnonzero(~ok)
@@ -225,16 +235,16 @@ def _singular(d: int, s: np.ndarray, Vt: np.ndarray, names: list, consistent: bo
     NotUnique where the degree's equations are consistent (a family: the anchor "min-norm" picks a
     member), a plain NumericalError where they are not (no steady state: a resonance)."""
     null = s <= SINGULAR_RTOL * s[0]
-    V = Vt[null].T                                           # [K (d+1), dim], unknown-major
-    what = ("the trim's Jacobian (degree 0)" if d == 0 else f"the degree-{d} operator")
-    where = (f"Taylor series: {what} is singular, smallest singular value {s[-1]:.2e}, {s[-1] / s[0]:.1e} of "
-             "the largest")
+    V = Vt[null].T  # [K (d+1), dim], unknown-major
+    what = "the trim's Jacobian (degree 0)" if d == 0 else f"the degree-{d} operator"
+    where = f"Taylor series: {what} is singular, smallest singular value {s[-1]:.2e}, {s[-1] / s[0]:.1e} of the largest"
     if consistent:
         return not_unique(where, V, names)
     return NumericalError(
         f"{where}: null space of dimension {int(null.sum())} involving {', '.join(involved(V, names))}, and "
         f"the degree-{d} equations have no solution: no steady state (a resonance: a frequency of the zero "
-        f"dynamics equal to k Omega, k <= {d})")
+        f"dynamics equal to k Omega, k <= {d})"
+    )
 
 
 def _homogeneous_part(g, d: int, n_dirs: int, *, rho: float = 1.0, n_fft: int = 48) -> np.ndarray:
@@ -243,13 +253,22 @@ def _homogeneous_part(g, d: int, n_dirs: int, *, rho: float = 1.0, n_fft: int = 
     phase = np.exp(2j * np.pi * np.arange(n_fft) / n_fft)
     t = torch.as_tensor(np.repeat(rho * phase[:, None], n_dirs, axis=1).ravel(), dtype=torch.complex128)
     vals = g(t).reshape(n_fft, n_dirs, -1).numpy()
-    coef = np.tensordot(phase ** (-d), vals, axes=(0, 0)) / n_fft / rho ** d
+    coef = np.tensordot(phase ** (-d), vals, axes=(0, 0)) / n_fft / rho**d
     return coef.real
 
 
-def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulation: str | None = None,
-                 radius: float | None = None, report_radii=None, tol: float | None = None,
-                 warn: bool = True, anchor: str = "refuse") -> TaylorSolution:
+def solve_taylor(
+    gen: Generated,
+    *,
+    order: int,
+    mu: dict | None = None,
+    formulation: str | None = None,
+    radius: float | None = None,
+    report_radii=None,
+    tol: float | None = None,
+    warn: bool = True,
+    anchor: str = "refuse",
+) -> TaylorSolution:
     """Power series of sigma about w = 0 up to ``order`` at the given exosystem parameters.
 
     NumericalError if a degree's operator is singular (naming the degree, the null space's
@@ -267,8 +286,12 @@ def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulat
     if not isinstance(order, int) or isinstance(order, bool) or order < 1:
         raise OptionError("order", "order", f"must be a positive integer, got {order!r}")
     if order > MAX_ORDER:
-        raise OptionError("order", "order", f"{order} is above the limit {MAX_ORDER} (the cost grows steeply "
-                                            "with the order: 30 takes about 20 s for the pendulum)")
+        raise OptionError(
+            "order",
+            "order",
+            f"{order} is above the limit {MAX_ORDER} (the cost grows steeply "
+            "with the order: 30 takes about 20 s for the pendulum)",
+        )
     form = check_square(gen, formulation)
     name = form["name"]
     K = len(form["sigma"])
@@ -282,6 +305,7 @@ def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulat
     sig0 = torch.tensor([t[n] for n in form["sigma"]], dtype=torch.float64)
     z = torch.zeros(K, dtype=torch.float64)
     w0 = torch.zeros(2, dtype=torch.float64)
+
     def at_trim(i, v):
         jet = [sig0, z, z]
         jet[i] = jet[i] + v
@@ -297,7 +321,7 @@ def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulat
     d2 = [np.zeros((K, 1))]
     smin = []
     null_dims = {}
-    extra = 2            # two degrees beyond the order: the truncation error estimate, never evaluated
+    extra = 2  # two degrees beyond the order: the truncation error estimate, never evaluated
     for d in range(1, order + extra + 1):
         ndir = 2 * (d + 1)
         ang = np.pi * np.arange(ndir) / ndir
@@ -310,18 +334,18 @@ def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulat
             return res_fn(evaluate(sig, w), evaluate(d1, w), evaluate(d2, w), w, mus)
 
         q_dir = _homogeneous_part(g, d, ndir)
-        V = monomials(U, d).numpy()                              # [ndir, d+1]
-        q = np.linalg.lstsq(V, q_dir, rcond=None)[0].T             # [rows, d+1]
+        V = monomials(U, d).numpy()  # [ndir, d+1]
+        q = np.linalg.lstsq(V, q_dir, rcond=None)[0].T  # [rows, d+1]
         L = lie_matrix(d, omega)
         I = np.eye(d + 1)
         op = np.kron(A[0], I) + np.kron(A[1], L) + np.kron(A[2], L @ L)
         Uo, so, Vto = np.linalg.svd(op)
         keep = so > SINGULAR_RTOL * so[0]
-        c = (-(Vto[keep].T / so[keep]) @ (Uo[:, keep].T @ q.ravel())).reshape(K, d + 1)   # least norm
+        c = (-(Vto[keep].T / so[keep]) @ (Uo[:, keep].T @ q.ravel())).reshape(K, d + 1)  # least norm
         if not keep.all():
             gap = float(np.max(np.abs(op @ c.ravel() + q.ravel())))
             consistent = gap <= 1e-9 * max(1.0, float(np.max(np.abs(q))))
-            if not consistent and d > order:     # only the estimate needs this degree: it stays unknown
+            if not consistent and d > order:  # only the estimate needs this degree: it stays unknown
                 break
             if not consistent or anchor != "min-norm":
                 raise _singular(d, so, Vto, form["sigma"], consistent)
@@ -331,32 +355,59 @@ def solve_taylor(gen: Generated, *, order: int, mu: dict | None = None, formulat
         sig.append(c)
         d1.append(c @ L.T)
         d2.append(c @ (L @ L).T)
-    sizes = term_sizes(sig)                                         # [K, up to order + 3]
+    sizes = term_sizes(sig)  # [K, up to order + 3]
     rho = decay_radius(sizes, order, radius)
-    arrays = {"order": np.array(order), "omega": np.array(omega), "mu": mu_v, "radius": np.array(radius),
-              "term_sizes": sizes, "decay_radius": np.array(rho), "est_order": np.array(len(sig) - 1)}
-    for d in range(len(sig)):      # degrees beyond the order only feed the error estimate
+    arrays = {
+        "order": np.array(order),
+        "omega": np.array(omega),
+        "mu": mu_v,
+        "radius": np.array(radius),
+        "term_sizes": sizes,
+        "decay_radius": np.array(rho),
+        "est_order": np.array(len(sig) - 1),
+    }
+    for d in range(len(sig)):  # degrees beyond the order only feed the error estimate
         arrays[f"sig_{d}"], arrays[f"d1_{d}"], arrays[f"d2_{d}"] = sig[d], d1[d], d2[d]
     tol = DEFAULT_TOL if tol is None else float(tol)
-    sol = TaylorSolution(gen=gen, formulation=name, arrays=arrays,
-                         config={"method": "taylor", "order": order, "radius": radius, "tol": tol,
-                                 "mu": dict(zip(gen.meta["exo_params"], mu_v.tolist())), "anchor": anchor})
+    sol = TaylorSolution(
+        gen=gen,
+        formulation=name,
+        arrays=arrays,
+        config={
+            "method": "taylor",
+            "order": order,
+            "radius": radius,
+            "tol": tol,
+            "mu": dict(zip(gen.meta["exo_params"], mu_v.tolist())),
+            "anchor": anchor,
+        },
+    )
     if report_radii is None:
         report_radii = [radius * f for f in (0.25, 0.5, 0.75, 1.0)]
     valid_radius = _valid_radius(sol, radius, mu_v)
-    sol.metrics = {"smallest_singular_value_by_degree": smin, **({"null_dims": null_dims, "anchor": anchor}
-                                                                   if null_dims else {}),
-                   "residual_on_circles": _truncation_table(sol, order, report_radii, mu_v),
-                   "decay_radius": min(rho, radius), "valid_radius": valid_radius,
-                   "truncation_estimate_at_radius": _estimate_on_circle(sol, radius, mu_v),
-                   "converges_on_disc": bool(rho >= radius), "valid_on_disc": bool(valid_radius >= radius)}
+    sol.metrics = {
+        "smallest_singular_value_by_degree": smin,
+        **({"null_dims": null_dims, "anchor": anchor} if null_dims else {}),
+        "residual_on_circles": _truncation_table(sol, order, report_radii, mu_v),
+        "decay_radius": min(rho, radius),
+        "valid_radius": valid_radius,
+        "truncation_estimate_at_radius": _estimate_on_circle(sol, radius, mu_v),
+        "converges_on_disc": bool(rho >= radius),
+        "valid_on_disc": bool(valid_radius >= radius),
+    }
     if warn and valid_radius < radius:
-        why = (f"its terms stop decaying beyond |w| = {rho:.3g}" if rho < radius else
-               f"its estimated truncation error exceeds {tol:g} beyond |w| = {valid_radius:.3g}")
-        warnings.warn(f"Taylor series of order {order} at mu = {mu_v.tolist()}: {why}, inside the requested "
-                      f"radius {radius:g} (estimated error {sol.metrics['truncation_estimate_at_radius']:.2g} "
-                      f"at |w| = {radius:g}); points beyond |w| = {valid_radius:.3g} are marked invalid",
-                      SeriesWarning, stacklevel=2)
+        why = (
+            f"its terms stop decaying beyond |w| = {rho:.3g}"
+            if rho < radius
+            else f"its estimated truncation error exceeds {tol:g} beyond |w| = {valid_radius:.3g}"
+        )
+        warnings.warn(
+            f"Taylor series of order {order} at mu = {mu_v.tolist()}: {why}, inside the requested "
+            f"radius {radius:g} (estimated error {sol.metrics['truncation_estimate_at_radius']:.2g} "
+            f"at |w| = {radius:g}); points beyond |w| = {valid_radius:.3g} are marked invalid",
+            SeriesWarning,
+            stacklevel=2,
+        )
     sol.stats = {"seconds": time.perf_counter() - t0}
     return sol
 
@@ -375,7 +426,7 @@ def _valid_radius(sol: TaylorSolution, radius: float, mu_v, n_r: int = 200) -> f
     last = 0.0
     for r in np.linspace(0, radius, n_r + 1)[1:]:
         w = np.column_stack([r * np.cos(theta), -r * np.sin(theta)])
-        with np.errstate(all="ignore"):     # the whole circle at once: what valid() checks at each of its points
+        with np.errstate(all="ignore"):  # the whole circle at once: what valid() checks at each of its points
             est = sol.error_estimate(w, np.repeat(mu_v[None], len(w), 0))
             if r > float(sol.arrays["decay_radius"]) * (1 + 1e-12) or not np.all(est <= sol.tol):
                 break

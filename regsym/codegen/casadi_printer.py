@@ -1,4 +1,5 @@
 """Build CasADi Functions from GenFunctions (serialized and as C by CasADi's generator)."""
+
 from __future__ import annotations
 
 import casadi as ca
@@ -7,9 +8,19 @@ import sympy as sp
 from .exprs import GenFunction, UnsupportedExpression
 
 _FUNCS = {
-    sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.exp: ca.exp, sp.log: ca.log,
-    sp.tanh: ca.tanh, sp.sinh: ca.sinh, sp.cosh: ca.cosh, sp.asin: ca.asin, sp.acos: ca.acos,
-    sp.atan: ca.atan, sp.Abs: ca.fabs, sp.sign: ca.sign,
+    sp.sin: ca.sin,
+    sp.cos: ca.cos,
+    sp.tan: ca.tan,
+    sp.exp: ca.exp,
+    sp.log: ca.log,
+    sp.tanh: ca.tanh,
+    sp.sinh: ca.sinh,
+    sp.cosh: ca.cosh,
+    sp.asin: ca.asin,
+    sp.acos: ca.acos,
+    sp.atan: ca.atan,
+    sp.Abs: ca.fabs,
+    sp.sign: ca.sign,
 }
 
 

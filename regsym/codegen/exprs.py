@@ -6,6 +6,7 @@ their values. :func:`functions_for` lists the model's functions in a fixed
 order; every printer (torch, CasADi, Markdown) walks the same list, so the
 generated artefacts agree by construction of their input.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -23,8 +24,8 @@ class UnsupportedExpression(ValueError):
 class GenFunction:
     name: str
     doc: str
-    args: tuple       # ((arg_name, (symbols...)), ...)
-    outputs: tuple    # ((out_name, (exprs...)), ...)
+    args: tuple  # ((arg_name, (symbols...)), ...)
+    outputs: tuple  # ((out_name, (exprs...)), ...)
 
     def cse(self):
         """(replacements, outputs-as-lists) from one canonical sympy CSE over all outputs."""
@@ -33,7 +34,7 @@ class GenFunction:
         reps, reduced = sp.cse(flat, symbols=symbols, order="canonical")
         out, k = [], 0
         for name, exprs in self.outputs:
-            out.append((name, reduced[k:k + len(exprs)]))
+            out.append((name, reduced[k : k + len(exprs)]))
             k += len(exprs)
         return reps, out
 
@@ -55,17 +56,31 @@ def functions_for(eqs: RegulatorEquations) -> list[GenFunction]:
     x, u = ("x", tuple(m.states)), ("u", tuple(m.inputs))
     fns = [
         GenFunction("exo_field", "Exosystem field s(w, mu).", (w, mu), (("s", _numeric(m, m.s)),)),
-        GenFunction("exo_jet", "Exosystem field s(w, mu) and its derivative along the flow, (D s) s.", (w, mu),
-                    (("s", _numeric(m, m.s)), ("ds", _numeric(m, _field_derivative(m))))),
+        GenFunction(
+            "exo_jet",
+            "Exosystem field s(w, mu) and its derivative along the flow, (D s) s.",
+            (w, mu),
+            (("s", _numeric(m, m.s)), ("ds", _numeric(m, _field_derivative(m)))),
+        ),
         GenFunction("dynamics", "Plant field f(x, u, w, mu).", (x, u, w, mu), (("f", _numeric(m, m.f)),)),
         GenFunction("output", "Regulation error h(x, w, mu).", (x, w, mu), (("e", _numeric(m, m.h)),)),
     ]
     for form in eqs.formulations():
         jet = (("sig", form.sigma), ("d1", form.d1), ("d2", form.d2), w, mu)
-        fns.append(GenFunction(f"{form.name}_residual",
-                               f"Residual rows {', '.join(form.row_names)} of the {form.name} regulator equations.",
-                               jet, (("r", _numeric(m, form.rows)),)))
-        fns.append(GenFunction(f"{form.name}_reconstruct",
-                               f"Full steady state (pi, c) from the jet of the {form.name} unknowns.",
-                               jet, (("pi", _numeric(m, form.pi)), ("c", _numeric(m, form.c)))))
+        fns.append(
+            GenFunction(
+                f"{form.name}_residual",
+                f"Residual rows {', '.join(form.row_names)} of the {form.name} regulator equations.",
+                jet,
+                (("r", _numeric(m, form.rows)),),
+            )
+        )
+        fns.append(
+            GenFunction(
+                f"{form.name}_reconstruct",
+                f"Full steady state (pi, c) from the jet of the {form.name} unknowns.",
+                jet,
+                (("pi", _numeric(m, form.pi)), ("c", _numeric(m, form.c))),
+            )
+        )
     return fns

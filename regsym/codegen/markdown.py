@@ -1,4 +1,5 @@
 """equations.md: the derived equations in readable LaTeX, with a table of every symbol."""
+
 from __future__ import annotations
 
 import re
@@ -15,8 +16,10 @@ def _latex_names(eqs: RegulatorEquations) -> dict:
     """LaTeX for each symbol: states as pi_x, inputs as c_u, jets as L_s pi_x."""
     m = eqs.model
     names = {}
-    greek = set("alpha beta gamma delta epsilon zeta eta theta iota kappa lambda mu nu xi pi rho sigma "
-                "tau upsilon phi chi psi omega Omega".split())
+    greek = set(
+        "alpha beta gamma delta epsilon zeta eta theta iota kappa lambda mu nu xi pi rho sigma "
+        "tau upsilon phi chi psi omega Omega".split()
+    )
 
     def tex(name):
         head, _, sub = name.partition("_")
@@ -60,7 +63,9 @@ def _equation_block(lhs: str, e, names, sym_prefix: str) -> list[str]:
 
 def _formulation(form: Formulation, names, letter: str) -> list[str]:
     out = [f"## {form.name.capitalize()} formulation", ""]
-    out.append("Unknown functions: " + ", ".join(f"${names[x]}$ (`{n}`)" for x, n in zip(form.sigma, form.sigma_names)) + ".")
+    out.append(
+        "Unknown functions: " + ", ".join(f"${names[x]}$ (`{n}`)" for x, n in zip(form.sigma, form.sigma_names)) + "."
+    )
     out.append("")
     out.append("### Residual rows (each must vanish)")
     out.append("")
@@ -75,9 +80,11 @@ def equations_markdown(eqs: RegulatorEquations, header: str) -> str:
     m = eqs.model
     names = _latex_names(eqs)
     out = [f"# Regulator equations of `{m.name}`", "", header, ""]
-    out.append("Unknowns are functions of the exosystem state $w$ and parameters $\\mu$; "
-               "$\\mathcal{L}_s$ is the Lie derivative along the exosystem field $s$. "
-               "Every residual below is derived by sympy from the model file.")
+    out.append(
+        "Unknowns are functions of the exosystem state $w$ and parameters $\\mu$; "
+        "$\\mathcal{L}_s$ is the Lie derivative along the exosystem field $s$. "
+        "Every residual below is derived by sympy from the model file."
+    )
     out.append("")
     out.append("## Exosystem")
     out.append("")
@@ -100,10 +107,17 @@ def equations_markdown(eqs: RegulatorEquations, header: str) -> str:
             if u not in red.sigma:
                 out += _equation_block(names[u], e, names, "q")
         out += _formulation(red, names, "a")
-    out += _formulation(eqs.general, names, "b") if red is None else [
-        "## General formulation", "",
-        "Rows $\\mathcal{L}_s \\pi_x - f_x(\\pi, c, w)$ for every state $x$ and $h_k(\\pi, w)$ for "
-        "every error component, with every state and input unknown (generated as `general_residual`).", ""]
+    out += (
+        _formulation(eqs.general, names, "b")
+        if red is None
+        else [
+            "## General formulation",
+            "",
+            "Rows $\\mathcal{L}_s \\pi_x - f_x(\\pi, c, w)$ for every state $x$ and $h_k(\\pi, w)$ for "
+            "every error component, with every state and input unknown (generated as `general_residual`).",
+            "",
+        ]
+    )
     out.append("## Symbols")
     out.append("")
     out.append("| symbol | name in code | meaning |")

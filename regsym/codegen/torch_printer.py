@@ -4,6 +4,7 @@ Every argument is a tensor ``[..., k]``; leading dimensions broadcast. Constants
 are Python floats, so one source serves float32 and float64 and works with
 autograd and ``torch.func``.
 """
+
 from __future__ import annotations
 
 import sympy as sp
@@ -11,9 +12,18 @@ import sympy as sp
 from .exprs import GenFunction, UnsupportedExpression
 
 _FUNCS = {
-    sp.sin: "torch.sin", sp.cos: "torch.cos", sp.tan: "torch.tan", sp.exp: "torch.exp",
-    sp.log: "torch.log", sp.tanh: "torch.tanh", sp.sinh: "torch.sinh", sp.cosh: "torch.cosh",
-    sp.asin: "torch.asin", sp.acos: "torch.acos", sp.atan: "torch.atan", sp.Abs: "torch.abs",
+    sp.sin: "torch.sin",
+    sp.cos: "torch.cos",
+    sp.tan: "torch.tan",
+    sp.exp: "torch.exp",
+    sp.log: "torch.log",
+    sp.tanh: "torch.tanh",
+    sp.sinh: "torch.sinh",
+    sp.cosh: "torch.cosh",
+    sp.asin: "torch.asin",
+    sp.acos: "torch.acos",
+    sp.atan: "torch.atan",
+    sp.Abs: "torch.abs",
     sp.sign: "torch.sign",
 }
 
