@@ -10,6 +10,11 @@ from pathlib import Path
 from .cli_common import ANCHOR_HELP
 from .errors import NumericalError
 
+DEVICE_HELP = (
+    "cpu (default), cuda or auto (cuda where there is one): where the training's tensors live; the "
+    "validation runs on the CPU and the Solution is saved as the CPU's (regsym.pinn.train)"
+)
+
 
 def _saved_epochs(folder: Path):
     """(bytes of solution.json, epochs in its history) of a training folder, or (None, 0)."""
@@ -68,11 +73,13 @@ def _phases(history: list) -> list:
 
 
 def cmd_train(args) -> int:
+    from .device import resolve_device
     from .generated import load_generated
     from .pinn.config import check_against_model, load_config
     from .pinn.health import mark_diverged
     from .pinn.train import train
 
+    device = resolve_device(args.device)  # refused (exit 2) before anything is read or written
     cfg = load_config(
         args.config,
         **{
@@ -110,7 +117,9 @@ def cmd_train(args) -> int:
             print(line, file=sys.stderr, flush=True)
 
     try:
-        sol = train(gen, cfg, out=out, resume=Path(args.resume) if args.resume else None, progress=progress)
+        sol = train(
+            gen, cfg, out=out, resume=Path(args.resume) if args.resume else None, progress=progress, device=device
+        )
     except KeyboardInterrupt:
         close_bar()
         after, epochs = _saved_epochs(out)
@@ -165,5 +174,6 @@ def add_train_command(sub) -> None:
         "over too much of its domain",
     )
     t.add_argument("--anchor", default=None, help=ANCHOR_HELP + " (the config's validation.anchor)")
+    t.add_argument("--device", default="cpu", help=DEVICE_HELP)
     t.add_argument("--out", required=True)
     t.set_defaults(func=cmd_train)

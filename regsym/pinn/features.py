@@ -32,17 +32,48 @@ def randomize_hidden_layer(net: RegulatorNet, scale: float, seed: int) -> None:
     inputs (in [-1, 1]); zero output layer; only the output layer stays trainable."""
     if len(net.layers) != 2:
         raise ValueError("random features need exactly one hidden layer")
-    g = torch.Generator().manual_seed(seed)
+    g = torch.Generator().manual_seed(seed)   # the CPU's on every device (the same features), then moved
     first, last = net.layers
     with torch.no_grad():
-        first.weight.copy_(torch.randn(first.weight.shape, generator=g, dtype=torch.float64) * scale)
-        first.bias.copy_((torch.rand(first.bias.shape, generator=g, dtype=torch.float64) * 2 - 1) * scale)
+        weight = torch.randn(first.weight.shape, generator=g, dtype=torch.float64) * scale
+        bias = (torch.rand(first.bias.shape, generator=g, dtype=torch.float64) * 2 - 1) * scale
+        first.weight.copy_(weight.to(first.weight.device))
+        first.bias.copy_(bias.to(first.bias.device))
         last.weight.zero_()
         last.bias.zero_()
     for p in first.parameters():
         p.requires_grad_(False)
     if net.skip is not None:
         net.skip.weight.requires_grad_(False)
+
+
+def scaled_lstsq(J, b, rcond: float = 1e-13, drop: float = 1e-12):
+    """x minimising |J x - b| ([m, n], [m] -> [n]) with J's columns scaled to unit norm, the
+    columns of norm at most ``drop`` times the largest left out (x = 0 there), and the scaled
+    matrix's singular values at or below ``rcond`` times the largest dropped.
+
+    On the CPU: LAPACK gelsd on the columns kept. On another device torch.linalg.lstsq has no
+    rank-revealing driver (CUDA's is gels, a QR that assumes full rank, wrong for the features'
+    nearly dependent columns): :func:`svd_lstsq` instead, the same truncation."""
+    norms = torch.linalg.norm(J, dim=0)
+    keep = norms > drop * norms.max()
+    if J.device.type != "cpu":
+        return svd_lstsq(J, b, keep, norms, rcond)
+    x = torch.zeros_like(norms)
+    x[keep] = torch.linalg.lstsq(J[:, keep] / norms[keep], b.reshape(-1, 1), rcond=rcond,
+                                 driver="gelsd").solution[:, 0] / norms[keep]
+    return x
+
+
+def svd_lstsq(J, b, keep, norms, rcond: float):
+    """:func:`scaled_lstsq` through torch.linalg.svd on J's device: x = D V diag(1/s) U^T b over the
+    singular values kept, D the columns' scaling, with the columns left out zeroed rather than
+    removed (a zero column only adds a zero singular value, which is dropped: the same solution,
+    with fixed shapes and no copy to the host)."""
+    scale = torch.where(keep, 1 / norms, torch.zeros_like(norms))
+    U, S, Vh = torch.linalg.svd(J * scale, full_matrices=False)
+    inv = torch.where(S > rcond * S[:1], 1 / S, torch.zeros_like(S))
+    return (Vh.mH @ (inv * (U.mH @ b.reshape(-1)))) * scale
 
 
 def _feature_jet(net: RegulatorNet, loss_fn, w, mu):
@@ -55,8 +86,9 @@ def _feature_jet(net: RegulatorNet, loss_fn, w, mu):
 def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history: list, t0: float,
                      progress=None) -> None:
     """Gauss-Newton on the output layer of a one-hidden-layer ``net``: each step solves
-    min |J d + r| by a least squares through the SVD (LAPACK gelsd; columns scaled to unit norm,
-    singular values below 1e-13 of the largest dropped). The features' columns are nearly
+    min |J d + r| by a least squares through the SVD (:func:`scaled_lstsq`: LAPACK gelsd on the
+    CPU, torch.linalg.svd on another device; columns scaled to unit norm, singular values below
+    1e-13 of the largest dropped). The features' columns are nearly
     dependent, and the pivoted QR of gelsy decided their rank differently from run to run with
     2 threads: on poly_cascade its steps then did not lower even the linearised residual (the fit
     stalled at loss 5e-5 or 2e-9 in different runs; the SVD: 4e-14 every time), and on the
@@ -98,14 +130,9 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
         with torch.no_grad():
             J = sum(torch.einsum("pik,k,pj->pikj", a, net.out_scale, f) for a, f in zip(A, phi))
             J = J.reshape(r.numel(), n_out * (n_feat + 1))
-            norms = torch.linalg.norm(J, dim=0)
             # columns that do not act on the rows (e.g. the constant unit of an unknown that enters only
             # through its Lie derivatives) stay out: scaled to unit norm, their round-off would be blown up
-            keep = norms > 1e-12 * norms.max()
-            sol = torch.zeros_like(norms)
-            sol[keep] = torch.linalg.lstsq(J[:, keep] / norms[keep], -r.reshape(-1, 1), rcond=1e-13,
-                                           driver="gelsd").solution[:, 0] / norms[keep]
-            return sol.reshape(n_out, n_feat + 1)
+            return scaled_lstsq(J, -r.reshape(-1), rcond=1e-13, drop=1e-12).reshape(n_out, n_feat + 1)
 
     def loss_of(r):
         return float(r.pow(2).sum()) / m

@@ -92,7 +92,7 @@ def lie_jet(net: RegulatorNet, w, mu, exo_jet, method: str = "jet"):
         def g(t):
             return net(w + t[..., None] * s + 0.5 * (t * t)[..., None] * ds, mu)
 
-        t0 = torch.zeros(w.shape[:-1], dtype=w.dtype)
+        t0 = torch.zeros(w.shape[:-1], dtype=w.dtype, device=w.device)
         ones = torch.ones_like(t0)
 
         def dg(t):

@@ -12,6 +12,15 @@
 ``train`` is pure numerics: progress goes to a callback, the only I/O is the
 optional checkpoint folder (written atomically after every epoch, so an
 interrupted or failed run leaves the last good state usable and resumable).
+
+``device`` (``train --device``): every tensor of the training lives there -- the points, the
+network, the loss and the residual rows, Adam, L-BFGS, Levenberg-Marquardt and the features'
+Gauss-Newton solves. What is seeded is drawn on the CPU and then moved (the network's
+initialisation, the random features, the batch permutations), so a seed gives the same draws on
+every device and the CPU's results are those of a training without the option. The validation
+(numpy and CasADi orbit collocation) runs on the CPU, with the network rebuilt there from the
+Solution's arrays; the arrays, and the optimizer state in ``checkpoint.pt``, are saved as the
+CPU's, so a Solution trained on a GPU loads on any machine.
 """
 from __future__ import annotations
 
@@ -75,7 +84,9 @@ def _scaling(gen: Generated, form: str, radius: float, in_log: list[float]):
     return in_shift, in_scale, offset, scale, skip
 
 
-def build_network(gen: Generated, form: str, cfg: dict, radius: float) -> RegulatorNet:
+def build_network(gen: Generated, form: str, cfg: dict, radius: float, device="cpu") -> RegulatorNet:
+    """The network of the config, initialised on the CPU (torch's seeded generator) and then moved to
+    ``device``."""
     in_log = input_log_flags(gen, cfg["network"]["mu_input"])
     in_shift, in_scale, offset, scale, skip = _scaling(gen, form, radius, in_log)
     n_in = len(gen.meta["exo_states"]) + len(gen.meta["exo_params"])
@@ -86,13 +97,14 @@ def build_network(gen: Generated, form: str, cfg: dict, radius: float) -> Regula
         skip = np.zeros((n_out, n_in))
     return RegulatorNet(n_in, n_out, list(cfg["network"]["hidden"]), in_shift=in_shift, in_scale=in_scale,
                         out_offset=offset, out_scale=scale, skip_init=skip, in_log=in_log,
-                        dtype=DTYPES[cfg["optim"]["dtype"]])
+                        dtype=DTYPES[cfg["optim"]["dtype"]]).to(device)
 
 
 class Loss:
-    """J = J_PDE + lambda J_BC on the generated rows, with the options of the config."""
+    """J = J_PDE + lambda J_BC on the generated rows, with the options of the config; its row
+    weights on ``device`` (the training's)."""
 
-    def __init__(self, gen: Generated, form: str, cfg: dict):
+    def __init__(self, gen: Generated, form: str, cfg: dict, device="cpu"):
         self.res = gen.residual_fn(form)
         self.exo_jet = gen.torch.exo_jet
         self.kind = cfg["loss"]["kind"]
@@ -103,7 +115,7 @@ class Loss:
         rw = cfg["loss"]["row_weights"]
         if rw is not None and len(rw) != len(rows):
             raise InputError("config", "loss.row_weights", f"needs {len(rows)} weights (rows {', '.join(rows)}), got {len(rw)}")
-        self.row_weights = None if rw is None else torch.tensor(rw, dtype=torch.float64)
+        self.row_weights = None if rw is None else torch.tensor(rw, dtype=torch.float64, device=device)
         sigma_vars = gen.formulation(form)["sigma_vars"]
         self.bounds = [(k, lo, hi) for k, n in enumerate(sigma_vars)
                        for b_name, (lo, hi) in gen.meta["input_bounds"].items() if b_name == n]
@@ -125,13 +137,13 @@ class Loss:
         if self.row_scale is not None:
             r = r / self.row_scale
         if self.row_weights is not None:
-            r = r * self.row_weights.to(r.dtype)
+            r = r * self.row_weights.to(dtype=r.dtype, device=r.device)
         return r
 
     def __call__(self, net, w, mu):
         r, sig = self.weighted_rows(net, w, mu)
         pde = r.abs().mean(dim=0).sum() if self.kind == "norm" else (r * r).sum(dim=1).mean()
-        bc = torch.zeros((), dtype=w.dtype)
+        bc = torch.zeros((), dtype=w.dtype, device=w.device)
         for k, lo, hi in self.bounds:
             if hi is not None:
                 bc = bc + torch.relu(sig[:, k] - hi).mean()
@@ -140,8 +152,20 @@ class Loss:
         return pde + self.lam * bc, pde, bc
 
 
+def _cpu(state):
+    """An optimizer's state dict with its tensors on the CPU (those already there unchanged)."""
+    if isinstance(state, torch.Tensor):
+        return state.cpu()
+    if isinstance(state, dict):
+        return {k: _cpu(v) for k, v in state.items()}
+    if isinstance(state, (list, tuple)):
+        return type(state)(_cpu(v) for v in state)
+    return state
+
+
 def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINNSolution:
     arrays = {f"net.{k}": v.detach().cpu().numpy() for k, v in net.state_dict().items()}
+    device = next(net.parameters()).device
     ranges = [gen.meta["exo_param_ranges"][n] for n in gen.meta["exo_params"]]
     arrays["radius"] = np.array(info["radius"])
     arrays["mu_lo"] = np.array([lo for lo, _ in ranges])
@@ -150,18 +174,21 @@ def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINN
     sol = PINNSolution(gen=gen, formulation=form, arrays=arrays,
                        config={"method": "pinn", "train": cfg, "sampling": {k: v for k, v in info.items()
                                                                             if k != "anchor"}, **extra},
-                       stats=dict(stats, history=history))
+                       stats=dict(stats, device=device.type, history=history))
     sol.metrics = {"final_loss": history[-1]["loss"] if history else None,
                    "epochs": sum(1 for h in history if h.get("phase") == "adam")}   # Adam epochs; phases in stats
-    sol.checkpoint_state = {"optimizer": opt_state} if opt_state is not None else None
-    sol.net = net
+    sol.checkpoint_state = {"optimizer": _cpu(opt_state)} if opt_state is not None else None
+    # the Solution's own network is the CPU's (the validation's, a caller's sol.jet): elsewhere it is
+    # rebuilt from the arrays on first use
+    sol.net = net if device.type == "cpu" else None
     return sol
 
 
 def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Path | None = None,
-          resume: Path | None = None, progress=None) -> PINNSolution:
+          resume: Path | None = None, progress=None, device="cpu") -> PINNSolution:
     """Train the network by ``optim.method``; ``progress(dict)`` is called after every epoch and
-    every later phase (features fit, L-BFGS, LM, validation).
+    every later phase (features fit, L-BFGS, LM, validation). ``device``: where the training's
+    tensors live (a torch.device or its name; the module docstring says what stays on the CPU).
 
     Where the trim is not unique (a steady state that is a family), ``validation.anchor`` "refuse"
     raises NotUnique before anything is trained; "min-norm" trains as usual (the loss does not see
@@ -169,6 +196,7 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     of the trim's Jacobian, with zero mean on each orbit: :meth:`PINNSolution.jet`) and validates it
     against orbit collocation's minimum-norm member, which also checks that projection."""
     t0 = time.perf_counter()
+    dev = torch.device(device)
     form = check_square(gen, formulation)["name"]
     check_against_model(cfg, gen, "config")
     o = cfg["optim"]
@@ -180,13 +208,13 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     w_np, mu_np, info = training_set(gen, form, cfg)
     if mid.get("null_dim"):
         info["anchor"] = {"rule": anchor, **trim_null_space(gen, None, form)}
-    net = build_network(gen, form, cfg, info["radius"])
+    net = build_network(gen, form, cfg, info["radius"], dev)
     opt = torch.optim.Adam(net.parameters(), lr=o["lr_init"])
-    loss_fn = Loss(gen, form, cfg)
+    loss_fn = Loss(gen, form, cfg, dev)
     history: list = []
     start = 0
-    W = torch.as_tensor(w_np, dtype=dt)
-    MU = torch.as_tensor(mu_np, dtype=dt)
+    W = torch.as_tensor(w_np, dtype=dt, device=dev)
+    MU = torch.as_tensor(mu_np, dtype=dt, device=dev)
     if cfg["loss"]["row_scaling"] == "initial":   # from the seeded initial network, also on resume
         with torch.no_grad():
             r, _ = loss_fn.rows(net, W, MU)
@@ -204,7 +232,7 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
         try:
             # weights_only: the optimizer state is tensors and numbers; a pickle that would
             # construct anything else (and so could run code) is refused, not executed
-            state = torch.load(ck, weights_only=True)
+            state = torch.load(ck, weights_only=True, map_location="cpu")   # Adam's load moves it to the network
             net.load_state_dict(prev.network().state_dict())
             opt.load_state_dict(state["optimizer"])
         except Exception as exc:
@@ -223,7 +251,7 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
                 fsol.save(out)
             return fsol
         torch.manual_seed(o["seed"])            # the network trained next is the one method "mlp" trains
-        net = build_network(gen, form, cfg, info["radius"])
+        net = build_network(gen, form, cfg, info["radius"], dev)
         opt = torch.optim.Adam(net.parameters(), lr=o["lr_init"])
 
     def snapshot():
@@ -240,9 +268,10 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
             g["lr"] = lr
         if cfg["sampling"]["resample"]:
             w_np, mu_np, _ = training_set(gen, form, cfg, rng=np.random.default_rng(o["seed"] * 100003 + epoch))
-            W, MU = torch.as_tensor(w_np, dtype=dt), torch.as_tensor(mu_np, dtype=dt)
+            W, MU = torch.as_tensor(w_np, dtype=dt, device=dev), torch.as_tensor(mu_np, dtype=dt, device=dev)
             n = len(W)
-        perm = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] * 1000003 + epoch))
+        # drawn by the CPU's seeded generator on every device (the same batches), then moved
+        perm = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] * 1000003 + epoch)).to(dev)
         total, count = 0.0, 0
         for i in range(0, n, bs):
             idx = perm[i:i + bs]
@@ -267,12 +296,13 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
             progress(history[-1])
     if o["lbfgs_iterations"] > 0:
         idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 7))[:min(n, o["lbfgs_batch"])]
+        idx = idx.to(dev)
         _lbfgs(net, loss_fn, W[idx], MU[idx], o["lbfgs_iterations"], history, t0, progress)
     if o["lm_iterations"] > 0:
         # at most lm_rows residual rows in all: J^T J costs rows x parameters^2
         n_rows = len(gen.formulation(form)["rows"])
         m = min(n, o["lbfgs_batch"], max(200, o["lm_rows"] // n_rows))
-        idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 11))[:m]
+        idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 11))[:m].to(dev)
         _levenberg_marquardt(net, loss_fn, W[idx], MU[idx], o["lm_iterations"], history, t0, progress)
     sol = snapshot()
     if fsol is None:
@@ -343,7 +373,7 @@ def _random_features(gen, form, cfg, info, loss_fn, W, MU, t0, progress):
     o, nw = cfg["optim"], cfg["network"]
     width = nw["features"] or default_width(len(gen.formulation(form)["sigma"]))
     fcfg = {**cfg, "network": {**nw, "hidden": [int(width)], "linear_skip": False}}
-    net = build_network(gen, form, fcfg, info["radius"])
+    net = build_network(gen, form, fcfg, info["radius"], W.device)
     randomize_hidden_layer(net, float(nw["feature_scale"]), int(o["seed"]))
     history: list = []
     fit_output_layer(net, loss_fn, W, MU, int(o["feature_iterations"]), history, t0, progress)
