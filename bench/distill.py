@@ -169,7 +169,7 @@ def orbit_errors(sol, student) -> list[dict]:
     names, out = _names(sol), []
     for r, om in HELD_OUT:
         w, m, ref = reference_on_orbit(sol.gen, sol.formulation, r, np.array([om]), anchor=sol.anchor)
-        row = {"radius": r, "Omega": om}
+        row: dict = {"radius": r, "Omega": om}
         for who, v in (("solution", _teacher(sol, w, m)), ("student", student(w, m))):
             e = scaled_errors({n: v[:, k] for k, n in enumerate(names)}, ref, names)
             worst = max(names, key=lambda n: float(e[n].max()))

@@ -97,7 +97,11 @@ def main() -> None:
         "omega_range": [lo, hi],
         "error": head,
         "rows": len(W),
-        "lqr": {"q": q, "r": LQR_R, "slowest_closed_loop_eigenvalue_real": float(L.closed_loop_eigenvalues.real.max())},
+        "lqr": {
+            "q": q,
+            "r": LQR_R,
+            "slowest_closed_loop_eigenvalue_real": float(np.real(L.closed_loop_eigenvalues).max()),
+        },
         "validity": "not checked: every feasible cell is run, as grid --allow-invalid does",
         "seconds": {"simulation": t_sim, "total": time.perf_counter() - t0},
         "groups": {},

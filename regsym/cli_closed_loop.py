@@ -99,6 +99,7 @@ def cmd_simulate(args) -> int:
     }
     buf = io.StringIO()
     buf.write("t,w1," + ",".join(e_names) + "," + ",".join(meta["inputs"]) + "\n")
+    assert res.times is not None  # recorded: record_every > 0
     for j, t in enumerate(res.times):
         row = [t, res.traces["w1"][0, j], *res.traces["e"][0, j], *res.traces["u"][0, j]]
         buf.write(",".join(f"{v:.17g}" for v in row) + "\n")

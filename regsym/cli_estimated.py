@@ -165,6 +165,7 @@ def run(args, sol, L, w0: list, mu: list, write) -> int:
         + "\n"
     )
     tr = res.traces
+    assert res.times is not None  # recorded: record_every > 0
     for j, t in enumerate(res.times):
         row = [t, tr["w1"][0, j], *tr["e"][0, j], *tr["u"][0, j], tr["omega_hat"][0, j], *tr["w_hat"][0, j]]
         buf.write(",".join(f"{v:.17g}" for v in row) + "\n")

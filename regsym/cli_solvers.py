@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 from .cli_common import ANCHOR_HELP, json_safe, parse_sets, positive_int, read_points
 from .errors import InputError, NumericalError
@@ -135,7 +136,7 @@ def cmd_eval(args) -> int:
     est = sol.error_estimate(pts[:, :nw], pts[:, nw:])
     points = []
     for i in range(len(pts)):
-        p = {n: float(pts[i, k]) for k, n in enumerate(names)}
+        p: dict[str, Any] = {n: float(pts[i, k]) for k, n in enumerate(names)}
         valid = bool(ss["valid"][i])
         p["valid"] = valid
         for n in meta["states"] + meta["inputs"]:

@@ -144,6 +144,7 @@ def _numeric(expr, point) -> complex:
 
 def _reduce(model: Model, full, names):
     red = model.reduction
+    assert red is not None  # called for a model with a reduction
     path = model.path
     sigma = tuple(red.unknowns)
     s_map = dict(zip(model.exo_states, model.s))
@@ -418,7 +419,7 @@ def _drop_numeric_zeros(expr, gens, probe):
     out = sp.Integer(0)
     for mo, coeff in poly.terms():
         coeff = sp.together(coeff)
-        if all(abs(complex(coeff.xreplace(pt).evalf())) < 1e-12 for pt in probe):
+        if all(abs(complex(sp.N(coeff.xreplace(pt)))) < 1e-12 for pt in probe):
             continue
         out += coeff * sp.Mul(*[g**k for g, k in zip(gens, mo)])
     return out

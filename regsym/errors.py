@@ -9,6 +9,8 @@ let through says so in ``remedy`` ({option: value}); a front end names its own f
 
 from __future__ import annotations
 
+from os import PathLike
+
 
 class InputError(ValueError):
     """Bad input: a model file, a Solution folder, a config item or a function's argument.
@@ -16,7 +18,7 @@ class InputError(ValueError):
     ``remedy``: the library options (name: value) that would let the call through, e.g.
     ``{"force": True}`` for a folder regsym does not replace unless forced."""
 
-    def __init__(self, where: str, item: str, problem: str, *, remedy: dict | None = None):
+    def __init__(self, where: str | PathLike[str], item: str, problem: str, *, remedy: dict | None = None):
         self.where, self.item, self.problem = str(where), str(item), str(problem)
         self.remedy = dict(remedy or {})
         super().__init__(f"{self.where}: {self.item}: {self.problem}")

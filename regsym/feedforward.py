@@ -11,12 +11,15 @@ through :func:`as_feedforward`. A Solution itself is evaluated where it is (nump
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 
 class Feedforward:
     """Base class: subclasses implement ``__call__`` and may override what is declared here."""
 
     row_aligned = False  # row b is orbit b: simulate() must call it on the whole batch
-    along = None  # or a method along(W [B, P, nw], mu [B, nmu]) -> (pi [B, P, nx], c [B, P, nu])
+    # None, or a method along(W [B, P, nw], mu [B, nmu]) -> (pi [B, P, nx], c [B, P, nu])
+    along: Callable[..., tuple] | None = None
 
     def __call__(self, w, mu):
         raise NotImplementedError

@@ -35,6 +35,8 @@ class Generated:
     def torch(self):
         path = self.folder / "residuals_torch.py"
         spec = importlib.util.spec_from_file_location(f"regsym_generated_{self.name}", path)
+        if spec is None or spec.loader is None:
+            raise InputError(self.folder, "residuals_torch.py", "cannot be imported as a Python module")
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
         return module

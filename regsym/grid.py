@@ -19,6 +19,7 @@ import copy
 import math
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,6 +32,9 @@ from .paper_pd import stabilizer_controller
 from .sim import LQR_Q, LQR_R, lqr_gain, simulate, solution_feedforward
 from .solution import Solution, apply_to_jet, steady_state
 from .tomlconfig import merge, read_toml
+
+if TYPE_CHECKING:
+    import torch
 
 GRID_DEFAULTS = {
     "w1": {"start": 0.25, "stop": 6.0, "step": 0.25},
@@ -216,7 +220,7 @@ def real_fourier_coefficients(X: np.ndarray) -> np.ndarray:
     N = (X.shape[1] - 1) // 2
     _, c = fourier_coefficients(X)
     cn = c[:, 1 : N + 1]  # k = 1..N; c_{-k} is their conjugate
-    return np.concatenate([c[:, :1].real, 2 * cn.real, -2 * cn.imag], axis=1)
+    return np.concatenate([np.real(c[:, :1]), 2 * np.real(cn), -2 * np.imag(cn)], axis=1)
 
 
 def fourier_derivative(A: np.ndarray, order: int) -> np.ndarray:
@@ -305,6 +309,7 @@ class StackedFourierFeedforward(Feedforward):
             V = (fourier_basis(th[rows], N) @ CT).unflatten(-1, (J, self.K))  # [G, P, J, K]
             v = V[:, :, J - 1]
             for j in range(J - 2, -1, -1):  # Horner in t
+                assert t is not None  # J > 1: a quadratic in e, which only a band (radii) gives
                 v = V[:, :, j] + t[rows][..., None] * v
             vals[rows] = v
         flat = lambda a: a.reshape(B * P, a.shape[-1])  # noqa: E731
@@ -316,6 +321,7 @@ class StackedFourierFeedforward(Feedforward):
             bad |= ~(t.abs() <= 1)
         bad = bad.reshape(-1)
         if bad.any():
+            assert self.direct_fn is not None  # rows are evaluated directly only when it is given
             pi, c = pi.clone(), c.clone()
             pi[bad], c[bad] = self.direct_fn(flat(W)[bad], flat(mus)[bad])
         return pi.reshape(B, P, -1), c.reshape(B, P, -1)
@@ -406,7 +412,8 @@ def solution_orbit_feedforward(
             pi, c = apply_to_jet(sol, rec, w, m)
         return np.concatenate([pi.numpy(), c.numpy()], axis=1).reshape(len(rows), e.shape[1], len(th), K)
 
-    coeffs, order, errs = [None] * B, np.zeros(B, dtype=int), np.full(B, np.nan)
+    coeffs: dict[int, np.ndarray] = {}  # row -> its series, for the rows an N reaches
+    order, errs = np.zeros(B, dtype=int), np.full(B, np.nan)
     todo = list(range(B))
     for N in harmonics:
         if not todo:
@@ -432,7 +439,7 @@ def solution_orbit_feedforward(
                 N_b = N
             coeffs[b], order[b], errs[b] = truncate_harmonics(S, N_b), N_b, err
         todo = left
-    done = [b for b in range(B) if coeffs[b] is not None]
+    done = [b for b in range(B) if b in coeffs]
     groups = [
         (np.array(rows), np.stack([coeffs[b] for b in rows]))
         for n in sorted(set(order[done].tolist()))
@@ -571,7 +578,7 @@ def run_grid(
     invalid: str = "ignore",
     where: str = "solution",
     feedforward: str = "fourier",
-    device="cpu",
+    device: str | torch.device = "cpu",
 ) -> dict:
     """Simulate every feasible cell; reference='orbit' uses an orbit collocation per cell instead of sol.
 
@@ -597,9 +604,10 @@ def run_grid(
     cells = [(a, b) for b in oms for a in w1s]
     feasible = np.zeros(len(cells), dtype=bool)
     groups = []
-    estimates = [None] * len(cells)
+    estimates: list[dict | None] = [None] * len(cells)
     for i, (a, om) in enumerate(cells):
         if reference is None:  # the Solution's own estimate; an orbit reference has none
+            assert sol is not None  # only an orbit reference runs without a Solution
             estimates[i] = cell_error_estimate(sol, float(a), np.array([om]))
         if reference == "orbit":
             try:
@@ -610,6 +618,7 @@ def run_grid(
             except NumericalError:
                 feasible[i] = False
         else:
+            assert sol is not None
             feasible[i] = orbit_feasible(sol, float(a), np.array([om]))
         if progress is not None:
             progress({"phase": "feasibility", "cell": i + 1, "of": len(cells)})
@@ -628,10 +637,12 @@ def run_grid(
     if reference == "orbit":
         ff = stacked_orbit_feedforward(gen, [orb for _, orb in groups])  # row k <-> feasible cell k
     elif feedforward == "fourier":
+        assert sol is not None
         ff, ff_info = orbit_feedforward(
             sol, w0.reshape(-1, 2), mu.reshape(-1, 1), cfg["sim"]["T"], cfg["sim"]["dt"]
         )  # row k <-> feasible cell k
     elif feedforward == "per-stage":
+        assert sol is not None
         ff, ff_info = solution_feedforward(sol), {"kind": "per-stage"}
     else:
         raise InputError("feedforward", feedforward, "choose fourier or per-stage")
@@ -701,6 +712,7 @@ def run_grid(
         for n in others:
             row[f"mean_abs_{n}"] = row[f"max_abs_{n}"] = None
         if feasible[i]:
+            assert res is not None  # a feasible cell was simulated
             k = k_of[i]
             row["diverged"] = bool(res.diverged[k])
             row["t_end"] = float(res.t_end[k])
@@ -735,7 +747,7 @@ def run_grid(
         "lqr": {
             "q": cfg["lqr"]["q"],
             "r": cfg["lqr"]["r"],
-            "slowest_closed_loop_eigenvalue_real": float(L.closed_loop_eigenvalues.real.max()),
+            "slowest_closed_loop_eigenvalue_real": float(np.real(L.closed_loop_eigenvalues).max()),
             "max_abs_eigenvalue_times_dt": float(np.abs(L.closed_loop_eigenvalues).max() * cfg["sim"]["dt"]),
         },
         "seconds": {
@@ -753,5 +765,6 @@ def run_grid(
     if est_on:
         summary["estimator"] = est_summary
     if any(e is not None and e["estimated"] for e in estimates):
+        assert sol is not None  # estimates are the Solution's
         summary["validated_region"] = validated_region_summary(out_cells, sol.tol)
     return {"cells": out_cells, "summary": summary}

@@ -41,7 +41,7 @@ class Pin:
     """Fix a state or input of the steady state to an expression of ``w`` (e.g. psi = 0)."""
 
     var: sp.Symbol
-    value: sp.Expr = sp.Integer(0)
+    value: sp.Expr | float = sp.Integer(0)  # sympified
 
 
 @dataclass(frozen=True)
@@ -167,7 +167,7 @@ def _symbol_list(mod, path, item, required=True) -> tuple:
 def _expr_list(mod, path, item) -> tuple:
     value = _required(mod, path, item)
     if isinstance(value, sp.MatrixBase):
-        value = list(value)
+        value = value.flat()  # its entries row by row
     try:
         seq = tuple(sp.sympify(e) for e in value)
     except (TypeError, sp.SympifyError) as exc:
@@ -384,6 +384,7 @@ def _reference_figures(mod, path, error_names) -> dict | None:
     for k, v in fig.items():
         if k == "median_mean_abs_error" or k == "maps_Omega":
             ok = number(v) and v > 0
+            v = float(v) if ok else v
         elif k == "showcase":
             ok = isinstance(v, (list, tuple)) and all(
                 isinstance(c, (list, tuple)) and len(c) == 2 and all(number(x) for x in c) for c in v
@@ -396,7 +397,7 @@ def _reference_figures(mod, path, error_names) -> dict | None:
             ok = isinstance(v, str)
         if not ok:
             raise ModelError(path, f"reference_figures[{k!r}]", f"{v!r} is not valid: {REFERENCE_FIGURE_KEYS[k][1]}")
-        out[k] = float(v) if k in ("median_mean_abs_error", "maps_Omega") else v
+        out[k] = v
     return out
 
 

@@ -26,6 +26,7 @@ exact regulator (docs/closed-loop.md).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -62,7 +63,7 @@ def _rotation_zyx(phi, theta, psi):
 @dataclass
 class PaperPD:
     gen: Generated
-    feedforward: object  # (w, mu) -> (pi, c)
+    feedforward: Callable  # (w, mu) -> (pi, c)
     mass: float
     gains: dict
     relative: bool = False

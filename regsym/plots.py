@@ -33,7 +33,7 @@ def grid_heatmap(cells, path, *, title, label=None):
     do = (oms[1] - oms[0]) / 2 if len(oms) > 1 else 0.5
     ax.set_facecolor("0.75")
     im = ax.imshow(
-        Z, origin="lower", aspect="auto", cmap="viridis", extent=[w1s[0] - dw, w1s[-1] + dw, oms[0] - do, oms[-1] + do]
+        Z, origin="lower", aspect="auto", cmap="viridis", extent=(w1s[0] - dw, w1s[-1] + dw, oms[0] - do, oms[-1] + do)
     )
     fig.colorbar(im, ax=ax, label=f"log10 mean {label['symbol']}{label['unit']}")
     outside = bounded = False

@@ -227,7 +227,7 @@ def simulate(
     record_every: int = 0,
     controller=None,
     plant: str = "c",
-    device="cpu",
+    device: str | torch.device = "cpu",
 ) -> SimResult:
     """Batched RK4 of plant + exosystem under u = c(w) + K (x - pi(w)); x(0) = pi(w(0)) + offset.
 
@@ -297,6 +297,7 @@ def simulate(
         if ahead:
             j = 4 * ((k - 1) % CHUNK)
             if j == 0:
+                assert feedforward.along is not None  # ahead
                 W, table["s"], _ = exo_stages(gen, wa, ma, dt, min(CHUNK, steps - k + 1))
                 table["pi"], table["c"] = feedforward.along(W, ma)
         k1x, k1w, u1 = rhs(xa, wa, ma, j)

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike
 
 from .errors import InputError, OptionError
 from .estimator import FrequencyEstimator
@@ -96,9 +97,9 @@ def simulate_estimated(
     *,
     omega_range: tuple,
     estimator: FrequencyEstimator | None = None,
-    omega0=1.0,
-    noise=0.0,
-    known=False,
+    omega0: ArrayLike = 1.0,
+    noise: ArrayLike = 0.0,
+    known: ArrayLike = False,
     seed: int = 0,
     T: float = 60.0,
     dt: float = 0.01,

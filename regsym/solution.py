@@ -24,7 +24,7 @@ import json
 import platform
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -70,8 +70,9 @@ class Solution(abc.ABC):
     required_arrays: ClassVar[tuple] = ()  # a class constant, not a field (else every instance gets ())
     # the tolerance on the estimated error of a kind that estimates it (a PINN, a Taylor series; eval
     # sets it), and a PINN's measured error map: none by default (class attributes, not fields)
-    tol = None
-    error_map = None
+    # (a type comment: an annotation would make them dataclass fields)
+    tol = None  # type: float | None
+    error_map = None  # type: dict | None
 
     @property
     def anchor(self) -> str:
@@ -105,7 +106,7 @@ class Solution(abc.ABC):
         and the Solution's metadata (InputError naming ``where`` and the array); each kind its own."""
 
     @abc.abstractmethod
-    def jet(self, w: np.ndarray, mu: np.ndarray):
+    def jet(self, w: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(sigma, d1, d2), each [N, k] float64, at points w [N, nw], mu [N, nmu]."""
 
     @abc.abstractmethod
@@ -189,7 +190,7 @@ def _non_finite(kind: str, name: str, a: np.ndarray) -> int:
     return int(a.size - ok.sum())
 
 
-def _jsonable(x):
+def _jsonable(x: Any) -> Any:
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):

@@ -344,8 +344,12 @@ def _client(scheduler: str | None, n_workers: int):
             return Client(scheduler, timeout=30), None
         except (OSError, TimeoutError, ValueError) as exc:
             raise OptionError("scheduler", scheduler, f"cannot connect ({exc})") from None
-    cluster = LocalCluster(
-        n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+    cluster = LocalCluster(  # dashboard_address=None: no dashboard (dask's annotation says str only)
+        n_workers=n_workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,  # pyright: ignore[reportArgumentType]
+        silence_logs=logging.ERROR,
     )
     return Client(cluster), cluster
 

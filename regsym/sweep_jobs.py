@@ -121,7 +121,7 @@ def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
     return flatten(result["summary"]), ""
 
 
-def run_job(job: dict, out: str, threads: int = 1, upstream: dict | None = None) -> dict:
+def run_job(job: dict, out: str | Path, threads: int = 1, upstream: dict | None = None) -> dict:
     """Run one job and record it; the record (also written to ``DIR/records/NAME.json``)."""
     import torch
 

@@ -34,6 +34,7 @@ MODELS = Path(__file__).resolve().parent.parent / "models"
 def model_module(name: str):
     """The model file itself, imported as a plain module (sympy only)."""
     spec = importlib.util.spec_from_file_location(f"_ref_{name}", MODELS / f"{name}.py")
+    assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -105,8 +106,8 @@ class ZPoly:
         val = sum(v * zeta**j * np.conj(zeta) ** l for (j, l), v in self.c.items())
         val = np.broadcast_to(val, (len(w),))
         scale = 1.0 + np.abs(val)
-        assert np.all(np.abs(val.imag) <= 1e-12 * scale), "a real polynomial evaluated complex"
-        return np.array(val.real, dtype=float)
+        assert np.all(np.abs(np.imag(val)) <= 1e-12 * scale), "a real polynomial evaluated complex"
+        return np.array(np.real(val), dtype=float)
 
 
 def exo_polys(n: int):

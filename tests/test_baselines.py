@@ -31,6 +31,7 @@ def test_linear_model_orbit_and_taylor_reproduce_francis(derived, gen):
     g = gen("linear_mimo")
     m = derived("linear_mimo").model
     spec = importlib.util.spec_from_file_location("lm", m.path)
+    assert spec is not None and spec.loader is not None
     lm = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(lm)
     A, B, P, C, Q = (np.array(getattr(lm, k).xreplace(m.params), dtype=float) for k in "ABPCQ")

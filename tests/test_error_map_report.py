@@ -195,6 +195,7 @@ def test_error_map_table_marks_unknown_nodes_and_nodes_above_tol(pinn, tmp_path)
     tol = (vals[0] + vals[1]) / 2
     sol.metrics["validation"]["tol"] = tol
     table = error_map_table(sol)
+    assert table is not None
     lines = error_map_lines(table, None)
     body = [ln for ln in lines if ln.startswith(f"| {emap['radii'][0]:g} |")]
     assert body and body[0].split(" | ")[1] == "-"

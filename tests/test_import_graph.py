@@ -153,3 +153,15 @@ def test_a_cycle_through_an_import_inside_a_function_is_found(tmp_path):
     graph = import_graph(pkg)
     assert graph["pkg.sub.b"] == {"pkg.a"} and "pkg.sub" in graph["pkg.a"]
     assert cycles(graph) == [["pkg.a", "pkg.sub.b"]]
+
+
+def test_each_lazily_imported_public_name_resolves():
+    """``regsym.__all__`` is the lazily imported names, and each is found in the module that
+    ``_PUBLIC`` names for it."""
+    import importlib
+
+    import regsym
+
+    assert sorted(regsym.__all__) == sorted(regsym._PUBLIC)
+    for name, module in regsym._PUBLIC.items():
+        assert hasattr(importlib.import_module(module), name), (name, module)

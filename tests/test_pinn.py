@@ -14,6 +14,7 @@ from regsym.errors import InputError, NumericalError
 from regsym.loader import load_solution
 from regsym.pinn.config import load_config
 from regsym.pinn.network import RegulatorNet, lie_jet
+from regsym.pinn.solution import PINNSolution
 from regsym.pinn.train import train
 from regsym.steady import trim
 
@@ -282,6 +283,7 @@ def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path
     w, rng = _random_disc(1.5, 400, 11)
     mu = rng.uniform(0.25, 1.5, (len(w), 1))
     est = sol.error_estimate(w, mu)
+    assert est is not None  # a PINN carries its error map
     ref = reference("pendulum", w, mu)
     from regsym.solution import steady_state
 
@@ -323,7 +325,9 @@ def test_log_parameter_input_is_the_linear_network_of_log_omega():
 
     torch.manual_seed(3)
     lo, hi = math.log(0.25), math.log(1.5)
-    kw = dict(in_shift=[0, 0, (lo + hi) / 2], in_scale=[6, 6, (hi - lo) / 2], out_offset=[0.1, 0.2], out_scale=[1, 2])
+    kw: dict = dict(
+        in_shift=[0, 0, (lo + hi) / 2], in_scale=[6, 6, (hi - lo) / 2], out_offset=[0.1, 0.2], out_scale=[1, 2]
+    )
     a = RegulatorNet(3, 2, [8, 8], in_log=[0, 0, 1], **kw)
     b = RegulatorNet(3, 2, [8, 8], **kw)
     b.load_state_dict({k: v for k, v in a.state_dict().items() if k != "in_log"})
@@ -356,6 +360,7 @@ def test_random_features_solution_loads_and_cannot_be_resumed(gen, tmp_path):
     )
     sol = train(g, cfg, out=tmp_path / "f")
     back = load_solution(tmp_path / "f")
+    assert isinstance(back, PINNSolution)
     w, rng = _random_disc(1.5, 50, 2)
     mu = rng.uniform(0.25, 1.5, (len(w), 1))
     assert back.metrics["method"] == "features" and back.network().layers[0].out_features == 60

@@ -64,7 +64,7 @@ def test_batched_integration_equals_one_at_a_time(gen):
 
 def test_lqr_closes_a_stable_loop_on_the_helicopter_linearization(gen):
     L = lqr_gain(gen("helicopter"))
-    assert L.closed_loop_eigenvalues.real.max() < 0
+    assert np.real(L.closed_loop_eigenvalues).max() < 0
     # and the open loop is not asymptotically stable (double integrators, undamped zero dynamics)
     assert np.linalg.eigvals(L.A).real.max() >= -1e-9
 

@@ -113,7 +113,9 @@ def test_sweep_collects_each_jobs_figures_and_a_rerun_skips_the_finished(files, 
     from dask.distributed import LocalCluster
 
     out = files / "out"
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    # dashboard_address=None turns the dashboard off (dask's annotation says str only)
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)  # pyright: ignore[reportArgumentType]
+    with cluster:
         code, err = sweep(
             ["sweep", files / "sweep.toml", "--out", out, "--scheduler", cluster.scheduler_address], capsys
         )

@@ -355,6 +355,7 @@ def fill_bounded_cells(gen: Generated, result: dict, cfg: dict, progress=None) -
             controller=ctl,
         )
     for k, (i, sol) in enumerate(zip(rows, sols)):
+        assert res is not None  # simulated: there are sols
         c = cells[i]
         ach = sol.metrics["achievable_error"]["mean_abs"]
         c["bounded"] = True

@@ -42,7 +42,7 @@ def check_radius(radius) -> float:
     return r
 
 
-def check_square(gen: Generated, formulation: str) -> dict:
+def check_square(gen: Generated, formulation: str | None) -> dict:
     form = gen.formulation(formulation)
     if len(form["rows"]) != len(form["sigma"]):
         raise InputError(
@@ -107,6 +107,8 @@ def at_mu(arrays: dict, mu: np.ndarray) -> np.ndarray:
 
 class DiscValidity:
     """Mixin for Solutions valid on the disc |w| <= radius at one mu (Taylor, disc collocation)."""
+
+    arrays: dict  # the Solution's
 
     def valid(self, w, mu):
         r = np.hypot(w[:, 0], w[:, 1])

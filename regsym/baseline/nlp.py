@@ -19,6 +19,8 @@ collocation system of an orbit. Ipopt is for what Newton cannot pose:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import casadi as ca
 import numpy as np
 
@@ -44,10 +46,10 @@ def ipopt(
     g: ca.MX,
     x0: np.ndarray,
     *,
-    lbx=-np.inf,
-    ubx=np.inf,
-    lbg=0.0,
-    ubg=0.0,
+    lbx: float | Sequence[float] | np.ndarray = -np.inf,
+    ubx: float | Sequence[float] | np.ndarray = np.inf,
+    lbg: float | Sequence[float] | np.ndarray = 0.0,
+    ubg: float | Sequence[float] | np.ndarray = 0.0,
     options: dict | None = None,
     what: str = "the NLP",
     at_roundoff=None,
@@ -137,5 +139,6 @@ def redundant_rows(J: np.ndarray, rtol: float = 1e-9) -> list[int]:
     d = int(np.sum(sv < rtol * sv[0])) if sv.size else 0
     if d == 0:
         return []
-    _, _, piv = scipy.linalg.qr(U[:, -d:].T, pivoting=True)
+    # scipy's stubs do not tie the result's length to pivoting=True
+    _, _, piv = scipy.linalg.qr(U[:, -d:].T, pivoting=True)  # pyright: ignore[reportAssignmentType]
     return sorted(int(i) for i in piv[:d])

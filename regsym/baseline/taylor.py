@@ -57,9 +57,9 @@ def monomials(w: torch.Tensor, d: int) -> torch.Tensor:
 
 def evaluate(coefs: list, w: torch.Tensor) -> torch.Tensor:
     """sum over degrees of coefs[d] [K, d+1] applied to the monomials of w: [..., K]."""
-    out = 0.0
-    for d, c in enumerate(coefs):
-        out = out + monomials(w, d) @ torch.as_tensor(c, dtype=w.dtype).T
+    out = monomials(w, 0) @ torch.as_tensor(coefs[0], dtype=w.dtype).T
+    for d in range(1, len(coefs)):
+        out = out + monomials(w, d) @ torch.as_tensor(coefs[d], dtype=w.dtype).T
     return out
 
 
@@ -105,11 +105,15 @@ class TaylorSolution(DiscValidity, Solution):
             )
         return out
 
-    def error_estimate(self, w, mu):
+    def error_estimate(self, w, mu) -> np.ndarray | None:
         """[N] estimated truncation error of every state and input (the series to two further
         degrees minus this one, relative to max(1, |value|)); None for a Solution without them."""
         if "est_order" not in self.arrays:
             return None
+        return self._truncation_estimate(w, mu)
+
+    def _truncation_estimate(self, w, mu) -> np.ndarray:
+        """:meth:`error_estimate` of a Solution that has the further degrees (``est_order``)."""
         w, mu = np.atleast_2d(np.asarray(w, dtype=float)), np.atleast_2d(np.asarray(mu, dtype=float))
         n, hi = int(self.arrays["order"]), int(self.arrays["est_order"])
         lo = n if hi > n else max(0, n - 2)  # without further degrees: the last two kept ones
@@ -162,7 +166,7 @@ class TaylorSolution(DiscValidity, Solution):
         r = np.hypot(w[:, 0], w[:, 1])
         th = 2 * np.pi * (np.arange(n_phase) + 0.25) / n_phase
         W = np.stack([np.outer(r, np.cos(th)), -np.outer(r, np.sin(th))], axis=-1).reshape(-1, 2)
-        est = self.error_estimate(np.vstack([w, W]), np.vstack([mu, np.repeat(mu, n_phase, 0)]))
+        est = self._truncation_estimate(np.vstack([w, W]), np.vstack([mu, np.repeat(mu, n_phase, 0)]))
         est = np.maximum(est[: len(w)], est[len(w) :].reshape(len(w), n_phase).max(axis=1))
         return np.where(np.isfinite(est), est, np.inf)
 
@@ -416,7 +420,7 @@ def _estimate_on_circle(sol: TaylorSolution, r: float, mu_v) -> float:
     theta = np.linspace(0, 2 * np.pi, 72, endpoint=False)
     w = np.column_stack([r * np.cos(theta), -r * np.sin(theta)])
     with np.errstate(all="ignore"):
-        est = sol.error_estimate(w, np.repeat(mu_v[None], len(w), 0))
+        est = sol._truncation_estimate(w, np.repeat(mu_v[None], len(w), 0))
     return float(np.max(est)) if np.all(np.isfinite(est)) else float("inf")
 
 
@@ -427,7 +431,7 @@ def _valid_radius(sol: TaylorSolution, radius: float, mu_v, n_r: int = 200) -> f
     for r in np.linspace(0, radius, n_r + 1)[1:]:
         w = np.column_stack([r * np.cos(theta), -r * np.sin(theta)])
         with np.errstate(all="ignore"):  # the whole circle at once: what valid() checks at each of its points
-            est = sol.error_estimate(w, np.repeat(mu_v[None], len(w), 0))
+            est = sol._truncation_estimate(w, np.repeat(mu_v[None], len(w), 0))
             if r > float(sol.arrays["decay_radius"]) * (1 + 1e-12) or not np.all(est <= sol.tol):
                 break
         last = float(r)

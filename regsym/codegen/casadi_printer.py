@@ -45,14 +45,16 @@ class CasadiExpr:
         if isinstance(e, sp.Symbol):
             return self.env[e]
         if isinstance(e, sp.Add):
-            acc = None
-            for a in e.as_ordered_terms():
-                acc = self(a) if acc is None else acc + self(a)
+            first, *rest = e.as_ordered_terms()  # an Add has two terms or more
+            acc = self(first)
+            for a in rest:
+                acc = acc + self(a)
             return acc
         if isinstance(e, sp.Mul):
-            acc = None
-            for a in e.as_ordered_factors():
-                acc = self(a) if acc is None else acc * self(a)
+            first, *rest = e.as_ordered_factors()  # a Mul has two factors or more
+            acc = self(first)
+            for a in rest:
+                acc = acc * self(a)
             return acc
         if isinstance(e, sp.Pow):
             b, x = e.as_base_exp()

@@ -32,6 +32,7 @@ class GenFunction:
         flat = [e for _, exprs in self.outputs for e in exprs]
         symbols = sp.numbered_symbols("_t")
         reps, reduced = sp.cse(flat, symbols=symbols, order="canonical")
+        reduced = list(reduced)  # a list already (sympy's stubs also allow a set)
         out, k = [], 0
         for name, exprs in self.outputs:
             out.append((name, reduced[k : k + len(exprs)]))
