@@ -19,6 +19,7 @@ FORCE_HELP = (
 
 
 def cmd_derive(args) -> int:
+    """``regsym derive MODEL``: derive the regulator equations and write generated/MODEL/; exit 0."""
     import time
 
     from .codegen import check_generated_target, write_generated
@@ -36,6 +37,7 @@ def cmd_derive(args) -> int:
 
 
 def cmd_trim(args) -> int:
+    """``regsym trim MODEL``: print the steady state at w = 0 (JSON with --json); exit 0."""
     from .generated import load_generated
     from .steady import trim
 
@@ -50,6 +52,8 @@ def cmd_trim(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``regsym`` argument parser: derive and trim here, the other subcommands from the
+    cli_* modules."""
     p = argparse.ArgumentParser(prog="regsym", description="Nonlinear output regulation toolchain.")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -114,6 +118,8 @@ def _one_line(text: str) -> str:
 
 
 def main(argv=None) -> int:
+    """Run the ``regsym`` command on ``argv`` (default: sys.argv); the exit status: 0 ok, 2 bad
+    input or a file error, 3 a numerical failure, 130 interrupted."""
     from .errors import Interrupted
     from .fsutil import check_output_folder, forcing
 

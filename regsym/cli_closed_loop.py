@@ -37,6 +37,8 @@ def _check_point_valid(sol, args, meta, w0, mu) -> None:
 
 
 def cmd_simulate(args) -> int:
+    """``regsym simulate DIR``: one closed-loop run from the point that --set gives; writes
+    summary.json and trace.csv to --out and prints the summary; NumericalError if it diverged."""
     import io
 
     from . import cli_estimated
@@ -111,6 +113,8 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_grid(args) -> int:
+    """``regsym grid DIR``: the closed-loop grid (regsym.grid.run_grid) written to --out; prints
+    its summary."""
     from .device import resolve_device
     from .grid import load_grid_config, run_grid
     from .grid_output import grid_axes, grid_files, training_points
@@ -148,6 +152,7 @@ def cmd_grid(args) -> int:
 
 
 def cmd_report(args) -> int:
+    """``regsym report DIR``: figures and report.md in DIR/report/ (regsym.report.make_report)."""
     from .report import make_report
 
     one_thread()
@@ -157,6 +162,7 @@ def cmd_report(args) -> int:
 
 
 def add_closed_loop_commands(sub) -> None:
+    """Add the report, simulate and grid subcommands to ``sub``."""
     from .cli_estimated import add_flags, weights
 
     rp = sub.add_parser("report", help="figures and a results table from a grid folder")

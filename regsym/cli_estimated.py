@@ -16,6 +16,8 @@ from .errors import InputError, NumericalError, RangeWarning
 
 
 def add_flags(sm) -> None:
+    """Add the flags of Omega estimated online (--estimate-omega and its options) to the
+    simulate parser ``sm``."""
     sm.add_argument(
         "--estimate-omega",
         action="store_true",

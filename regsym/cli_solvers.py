@@ -13,6 +13,7 @@ METHODS = ("taylor", "orbit", "disc")
 
 
 def cmd_baseline(args) -> int:
+    """``regsym baseline MODEL --method taylor|orbit|disc``: solve and save the Solution to --out."""
     from .generated import load_generated
 
     if args.method not in METHODS:
@@ -117,6 +118,8 @@ def _bounded(args, gen, sets: dict) -> int:
 
 
 def cmd_eval(args) -> int:
+    """``regsym eval DIR --points FILE``: the steady state, validity, feasibility and error
+    estimate at each point, printed (JSON with --json)."""
     import numpy as np
 
     from .loader import load_solution
@@ -163,6 +166,8 @@ def cmd_eval(args) -> int:
 
 
 def cmd_compare(args) -> int:
+    """``regsym compare DIR``: errors against --reference, or without it against orbit
+    collocation on held-out orbits; printed as markdown or JSON."""
     from .compare import compare, compare_held_out, markdown, markdown_held_out
     from .loader import load_solution
 
@@ -177,6 +182,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_export(args) -> int:
+    """``regsym export DIR --format c|torch|casadi``: the exported regulator and controller in --out."""
     from .export import export
     from .loader import load_solution
 
@@ -186,6 +192,7 @@ def cmd_export(args) -> int:
 
 
 def add_export_command(sub) -> None:
+    """Add the export subcommand to ``sub``."""
     ex = sub.add_parser("export", help="the learned regulator and controller as C, torch.export or CasADi")
     ex.add_argument("dir")
     ex.add_argument("--format", required=True, help="c | torch | casadi (regsym.export.FORMATS)")
@@ -199,6 +206,7 @@ def add_export_command(sub) -> None:
 
 
 def add_solver_commands(sub) -> None:
+    """Add the compare, baseline and eval subcommands to ``sub``."""
     c = sub.add_parser(
         "compare",
         help="errors of every state and input against a reference Solution, "

@@ -9,6 +9,8 @@ from .errors import InputError
 
 
 def cmd_sweep(args) -> int:
+    """``regsym sweep FILE --out DIR``: run the sweep's jobs on Dask and print a JSON summary;
+    the first failure is raised after the table is written."""
     from .sweep import failure, run_sweep
 
     for flag, v in (("--workers", args.workers), ("--threads", args.threads)):
@@ -35,6 +37,7 @@ def cmd_sweep(args) -> int:
 
 
 def add_sweep_command(sub) -> None:
+    """Add the sweep subcommand to ``sub``."""
     s = sub.add_parser(
         "sweep",
         help="independent train/baseline/grid jobs on Dask, one table of their "

@@ -45,6 +45,7 @@ class Formulation:
 
     @property
     def jet_symbols(self):
+        """The unknowns, then their first and second Lie derivatives: the jet's symbols in order."""
         return list(self.sigma) + list(self.d1) + list(self.d2)
 
 
@@ -59,13 +60,17 @@ class RegulatorEquations:
 
     @property
     def default(self) -> Formulation:
+        """The reduced formulation where there is one, else the general one."""
         return self.reduced if self.reduced is not None else self.general
 
     def formulations(self):
+        """The formulations derived: general, then reduced where there is one."""
         return [f for f in (self.general, self.reduced) if f is not None]
 
 
 def jet_symbol(x: sp.Symbol, order: int) -> sp.Symbol:
+    """The symbol of the ``order``-th Lie derivative of ``x`` along the exosystem (Ls_x, Ls2_x);
+    ``x`` itself for order 0."""
     if order == 0:
         return x
     prefix = "Ls" if order == 1 else f"Ls{order}"

@@ -50,6 +50,8 @@ class EstimatorGains:
     rho: float = 1e-8  # normalisation floor (m^2): below it the estimate barely moves
 
     def check(self, where: str = "estimator") -> None:
+        """InputError naming ``where`` unless every gain and bound is a finite positive number and
+        omega_max is above omega_min."""
         from .errors import InputError
 
         for name in ("filter_bandwidth", "gain", "observer_bandwidth", "omega_min", "omega_max", "rho"):

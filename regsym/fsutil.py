@@ -53,6 +53,8 @@ def forcing(flag: bool = True):
 
 
 def write_bytes_atomically(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file beside it and a rename: the file is
+    the old one or the new one, never a part."""
     path = Path(path)
     _make_parent(path, "file")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -66,6 +68,8 @@ def write_bytes_atomically(path: Path, data: bytes) -> None:
 
 
 def infer_kind(names) -> str:
+    """The kind of output a folder of files ``names`` is, by its signature file (SIGNATURES);
+    "output" if none."""
     names = set(names)
     for kind, sig in SIGNATURES.items():
         if sig in names:

@@ -20,10 +20,12 @@ class Generated:
 
     @property
     def meta(self) -> dict:
+        """The manifest's metadata: names, formulations, ranges."""
         return self.manifest["meta"]
 
     @property
     def name(self) -> str:
+        """The model's name."""
         return self.manifest["model"]
 
     @property
@@ -33,6 +35,7 @@ class Generated:
 
     @cached_property
     def torch(self):
+        """residuals_torch.py imported as a module (once per Generated)."""
         path = self.folder / "residuals_torch.py"
         spec = importlib.util.spec_from_file_location(f"regsym_generated_{self.name}", path)
         if spec is None or spec.loader is None:
@@ -42,6 +45,7 @@ class Generated:
         return module
 
     def casadi(self, function: str):
+        """The generated CasADi Function ``function``, deserialized; InputError if there is none."""
         import casadi as ca
 
         path = self.folder / "casadi" / f"{function}.casadi"
@@ -50,9 +54,12 @@ class Generated:
         return ca.Function.deserialize(path.read_text())
 
     def c_source(self) -> Path:
+        """The path of the generated C source of every CasADi function."""
         return self.folder / "casadi" / f"{self.name}_regsym.c"
 
     def formulation(self, name: str | None = None) -> dict:
+        """The formulation ``name`` (None: the default) as its metadata dict with its name;
+        InputError if it was not generated."""
         name = name or self.meta["default"]
         forms = self.meta["formulations"]
         if name not in forms:
@@ -60,9 +67,11 @@ class Generated:
         return dict(forms[name], name=name)
 
     def residual_fn(self, formulation: str | None = None):
+        """The torch residual function of the formulation."""
         return getattr(self.torch, f"{self.formulation(formulation)['name']}_residual")
 
     def reconstruct_fn(self, formulation: str | None = None):
+        """The torch function that reconstructs (pi, c) from the formulation's jet."""
         return getattr(self.torch, f"{self.formulation(formulation)['name']}_reconstruct")
 
 

@@ -60,6 +60,7 @@ def check_config(est: dict, where: str) -> None:
 
 
 def gains(est: dict, where: str = "estimator") -> EstimatorGains:
+    """The estimator section's gains as EstimatorGains, checked (InputError naming ``where``)."""
     g = EstimatorGains(
         gain=est["gain"], filter_bandwidth=est["filter_bandwidth"], observer_bandwidth=est["observer_bandwidth"]
     )
@@ -68,6 +69,8 @@ def gains(est: dict, where: str = "estimator") -> EstimatorGains:
 
 
 def initial_guesses(est: dict, omega_true: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Omega_hat(0) per row: omega0_factor times the true Omega if set, else omega0, else the
+    middle of [lo, hi]."""
     if est["omega0_factor"] is not None:
         return est["omega0_factor"] * np.asarray(omega_true, dtype=float)
     om0 = (lo + hi) / 2 if est["omega0"] is None else est["omega0"]

@@ -90,17 +90,21 @@ class Model:
 
     @property
     def n(self) -> int:
+        """The number of states."""
         return len(self.states)
 
     @property
     def m(self) -> int:
+        """The number of inputs."""
         return len(self.inputs)
 
     @property
     def p(self) -> int:
+        """The number of regulation errors (outputs h)."""
         return len(self.h)
 
     def file_hash(self) -> str:
+        """sha256 of the model file's bytes (what generated code records it was derived from)."""
         return hashlib.sha256(self.path.read_bytes()).hexdigest()
 
     def mu_mid(self) -> dict:
@@ -176,6 +180,8 @@ def _expr_list(mod, path, item) -> tuple:
 
 
 def build_model(mod, path: Path) -> Model:
+    """The Model that the module ``mod`` (the model file at ``path``) describes; ModelError naming
+    the item for anything missing or inconsistent."""
     states = _symbol_list(mod, path, "states")
     inputs = _symbol_list(mod, path, "inputs")
     exo_states = _symbol_list(mod, path, "exo_states")

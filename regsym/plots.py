@@ -19,6 +19,9 @@ HELI_LABEL = {"column": "mean_abs_ez", "symbol": "|e_z|", "unit": " (m)", "what"
 
 
 def grid_heatmap(cells, path, *, title, label=None):
+    """log10 of each cell's ``label`` column (default the helicopter's mean |e_z|) as a heat map over
+    (w1, Omega), marking the cells outside the valid region and the bounded ones; saved to
+    ``path``, which is returned."""
     label = label or HELI_LABEL
     col = label["column"]
     plt = _plt()
@@ -64,6 +67,8 @@ def grid_heatmap(cells, path, *, title, label=None):
 
 
 def histogram(cells, path, *, label=None, T=30.0):
+    """A histogram of the cells' ``label`` column on log bins, with its mean and median; saved to
+    ``path``, which is returned."""
     label = label or HELI_LABEL
     col, unit = label["column"], label["unit"].strip(" ()")
     unit = f" {unit}" if unit else ""
@@ -86,6 +91,8 @@ def histogram(cells, path, *, label=None, T=30.0):
 
 
 def trace(tr, k, path, *, title, label=None):
+    """Row ``k`` of a trace: the reference w1 and the error over time, and the error magnified
+    100x on the window [2/3, 0.8] of the run; saved to ``path``, which is returned."""
     label = label or HELI_LABEL
     sym, unit = label["symbol"], label["unit"]
     sym = sym[1:-1] if sym.startswith("|") and sym.endswith("|") else sym
@@ -116,6 +123,8 @@ def trace(tr, k, path, *, title, label=None):
 
 
 def maps(m, path):
+    """Each unknown sigma over time, one curve per w1(0), one panel per unknown; saved to
+    ``path``, which is returned."""
     plt = _plt()
     K = len(m["sigma"])
     fig, axes = plt.subplots(K, 1, figsize=(8, 2.4 * K), sharex=True)
@@ -132,6 +141,8 @@ def maps(m, path):
 
 
 def landscape(ls, path):
+    """The log10 regulator-equation residual over (w1, w2) at one Omega; saved to ``path``, which
+    is returned."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 5))
     Z = np.log10(np.maximum(ls["residual"], 1e-16))

@@ -132,6 +132,7 @@ class Solution(abc.ABC):
         ]
 
     def describe_validity(self) -> str:
+        """Where the Solution is valid, in words (the base class: nothing to say)."""
         return ""
 
     def extra_files(self) -> dict:
@@ -272,6 +273,7 @@ def check_shape(sol: Solution, where, name: str, shape, kind: str = "f") -> None
 
 
 def close(a, b, rel: float = 1e-9) -> bool:
+    """Whether a and b agree to ``rel`` relative to the larger of 1, |a| and |b|."""
     return abs(float(a) - float(b)) <= rel * max(1.0, abs(float(a)), abs(float(b)))
 
 

@@ -29,6 +29,7 @@ class NotUnique(NumericalError):
 
 
 def check_anchor(anchor: str) -> str:
+    """``anchor`` itself if it is one of ANCHORS, else OptionError."""
     from .errors import OptionError
 
     if anchor not in ANCHORS:
@@ -70,6 +71,8 @@ def involved(N: np.ndarray, names: list[str], layout: str = "unknown-major") -> 
 def not_unique(
     where: str, N: np.ndarray, names: list[str], layout: str = "unknown-major", extra: str = ""
 ) -> NotUnique:
+    """The NotUnique error for a steady state with null space N: which unknowns it involves and
+    the remedy anchor = min-norm."""
     dim = N.shape[1]
     return NotUnique(
         f"steady state not unique: {dim}-dimensional null space in {', '.join(involved(N, names, layout))} "

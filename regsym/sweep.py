@@ -286,6 +286,8 @@ def check_sweep_folder(out: Path) -> None:
 
 
 def row(job: dict, rec: dict | None, this_run: str, out: Path) -> dict:
+    """A job's row of the sweep table: its name, command, model, status, runs, seconds, error,
+    warnings, output folder and figures (a figure named like a fixed column as figure.NAME)."""
     rec = rec or {}
     r = {
         "job": job["name"],
@@ -355,6 +357,7 @@ def _client(scheduler: str | None, n_workers: int):
 
 
 def default_workers(n_jobs: int, threads: int) -> int:
+    """LocalCluster workers: the cores divided by the threads per job, at least 1, at most n_jobs."""
     return max(1, min(n_jobs, (os.cpu_count() or 1) // max(threads, 1)))
 
 
@@ -462,6 +465,7 @@ def _lost_record(out: Path, job: dict, fut) -> dict:
 
 
 def failure(rows: list[dict], out: Path) -> NumericalError | None:
+    """A NumericalError naming the jobs whose status is not ok, or None if all are."""
     bad = [r["job"] for r in rows if r["status"] != "ok"]
     if not bad:
         return None

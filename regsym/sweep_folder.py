@@ -23,14 +23,17 @@ def file_sha256(path: Path) -> str | None:
 
 
 def job_folder(out: Path, name: str) -> Path:
+    """The job's folder in the sweep folder: OUT/jobs/NAME."""
     return Path(out) / "jobs" / name
 
 
 def record_path(out: Path, name: str) -> Path:
+    """The job's record: OUT/records/NAME.json."""
     return Path(out) / "records" / f"{name}.json"
 
 
 def read_record(out: Path, name: str) -> dict | None:
+    """The job's record, or None if it is missing, unreadable or not a JSON object."""
     try:
         rec = json.loads(record_path(out, name).read_text())
     except (OSError, ValueError):

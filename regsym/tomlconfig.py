@@ -10,6 +10,7 @@ from .errors import InputError
 
 
 def read_toml(path: str | Path, what: str = "config") -> dict:
+    """The TOML file's content; InputError for a missing file or invalid TOML."""
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "file", f"no such {what} file")

@@ -43,6 +43,8 @@ def check_radius(radius) -> float:
 
 
 def check_square(gen: Generated, formulation: str | None) -> dict:
+    """The formulation (None: the model's default) as a dict; InputError unless it has as many
+    rows as unknowns."""
     form = gen.formulation(formulation)
     if len(form["rows"]) != len(form["sigma"]):
         raise InputError(
@@ -111,10 +113,12 @@ class DiscValidity:
     arrays: dict  # the Solution's
 
     def valid(self, w, mu):
+        """[N] bool: inside the disc |w| <= radius (relative slack 1e-12) at the Solution's mu."""
         r = np.hypot(w[:, 0], w[:, 1])
         return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & at_mu(self.arrays, mu)
 
     def describe_validity(self):
+        """The disc and mu the Solution is valid on, in words."""
         return f"the disc |w| <= {float(self.arrays['radius']):g} at mu = {self.arrays['mu'].tolist()}"
 
 

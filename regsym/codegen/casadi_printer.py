@@ -74,6 +74,8 @@ class CasadiExpr:
 
 
 def build_function(fn: GenFunction) -> ca.Function:
+    """The CasADi SX Function of ``fn``: one vector input per argument, its common subexpressions
+    once, one output per output (empty ones 0 x 1)."""
     env, inputs = {}, []
     for name, syms in fn.args:
         v = ca.SX.sym(name, len(syms))

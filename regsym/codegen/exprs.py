@@ -52,6 +52,8 @@ def _field_derivative(model):
 
 
 def functions_for(eqs: RegulatorEquations) -> list[GenFunction]:
+    """Every generated function of the equations: the exosystem field and jet, the plant's
+    dynamics and output, and per formulation its residual and reconstruction."""
     m = eqs.model
     w, mu = ("w", tuple(m.exo_states)), ("mu", tuple(m.exo_params))
     x, u = ("x", tuple(m.states)), ("u", tuple(m.inputs))

@@ -77,6 +77,8 @@ def _formulation(form: Formulation, names, letter: str) -> list[str]:
 
 
 def equations_markdown(eqs: RegulatorEquations, header: str) -> str:
+    """equations.md: the exosystem, for a reduced formulation its elimination steps, reconstruction
+    and rows, the general formulation, and a table of the symbols, in LaTeX."""
     m = eqs.model
     names = _latex_names(eqs)
     out = [f"# Regulator equations of `{m.name}`", "", header, ""]

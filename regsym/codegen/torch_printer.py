@@ -83,6 +83,8 @@ class TorchExpr:
 
 
 def function_source(fn: GenFunction) -> str:
+    """The torch source of ``fn``: batched over leading dimensions, its common subexpressions once,
+    each output stacked on the last dimension."""
     pr = TorchExpr()
     argnames = [a for a, _ in fn.args]
     lines = [f"def {fn.name}({', '.join(argnames)}):", f'    """{fn.doc}"""']
@@ -121,6 +123,7 @@ def _zeros(*args):
 
 
 def module_source(header: str, fns: list[GenFunction], meta: dict) -> str:
+    """residuals_torch.py: the header, the prelude, META and every function."""
     parts = [header, PRELUDE, f"META = {meta!r}\n"]
     parts += [function_source(fn) for fn in fns]
     return "\n\n".join(parts)
