@@ -20,7 +20,7 @@ import numpy as np
 
 from .errors import InputError, NumericalError
 from .solution import Solution, steady_state
-from .steady import trim
+from .steady import orbit_w, trim
 
 SAFETY = 3.0  # estimate = SAFETY * max error at the enclosing cell's corners
 
@@ -41,7 +41,7 @@ def scaled_errors(values: dict, reference: dict, names: list[str]) -> dict:
 
 def orbit_points(radius: float, mu: np.ndarray, n_phase: int = 96) -> tuple[np.ndarray, np.ndarray]:
     th = 2 * np.pi * (np.arange(n_phase) + 0.37) / n_phase
-    w = np.column_stack([radius * np.cos(th), -radius * np.sin(th)])
+    w = orbit_w(radius, th)
     return w, np.repeat(np.atleast_1d(mu)[None].astype(float), n_phase, 0)
 
 

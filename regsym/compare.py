@@ -12,6 +12,7 @@ import numpy as np
 from .accuracy import held_out_orbits, orbit_error, scaled_errors, steady_state_names, summarize
 from .errors import OptionError
 from .solution import Solution, residual, steady_state
+from .steady import orbit_w
 
 
 def reference_points(sol: Solution, n_phase: int = 128) -> tuple[np.ndarray, np.ndarray]:
@@ -28,7 +29,7 @@ def reference_points(sol: Solution, n_phase: int = 128) -> tuple[np.ndarray, np.
     w, mu = [], []
     for m in mus:
         for r in radii:
-            w.append(np.column_stack([r * np.cos(th), -r * np.sin(th)]))
+            w.append(orbit_w(r, th))
             mu.append(np.repeat(np.atleast_1d(m)[None], n_phase, 0))
     return np.vstack(w), np.vstack(mu)
 

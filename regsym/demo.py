@@ -70,10 +70,11 @@ def main() -> int:
         if rc != 0:
             return rc
     from .loader import load_solution
+    from .steady import orbit_w
 
     orbit = load_solution(OUT / "orbit")
     th = np.linspace(0, 2 * np.pi, 200, endpoint=False)
-    w = np.column_stack([2.25 * np.cos(th), -2.25 * np.sin(th)])
+    w = orbit_w(2.25, th)
     mu = np.full((len(th), 1), 0.75)
     ref = orbit.jet(w, mu)[0]
     headline = {"orbit_residual_offgrid": orbit.metrics["residual_offgrid"]}

@@ -31,6 +31,7 @@ from .grid_estimated import ESTIMATOR_DEFAULTS
 from .paper_pd import stabilizer_controller
 from .sim import LQR_Q, LQR_R, lqr_gain, simulate, solution_feedforward
 from .solution import Solution, apply_to_jet, steady_state
+from .steady import orbit_w
 from .tomlconfig import merge, read_toml
 
 if TYPE_CHECKING:
@@ -406,7 +407,7 @@ def solution_orbit_feedforward(
     def values(th, e, rows):
         """The Solution at phases th [P] on the circles radii (1 + e[rows]) [rows, R]: [rows, R, P, K]."""
         r = radii[rows][:, None, None] * (1 + e[rows])[:, :, None]
-        w = np.stack([r * np.cos(th), -r * np.sin(th)], -1).reshape(-1, 2)
+        w = orbit_w(r, th).reshape(-1, 2)
         m = np.repeat(mu[rows], e.shape[1] * len(th), axis=0)
         with np.errstate(all="ignore"):
             pi, c = apply_to_jet(sol, rec, w, m)
@@ -497,7 +498,7 @@ def stage_band(gen: Generated, w0, mu, dt: float, steps: int) -> np.ndarray:
 def cell_points(radius: float, mu: np.ndarray, n: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """(w [n, 2], mu [n, nmu]): n points on the orbit of a cell, the circle |w| = radius."""
     th = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    w = np.column_stack([radius * np.cos(th), -radius * np.sin(th)])
+    w = orbit_w(radius, th)
     return w, np.repeat(np.atleast_2d(np.asarray(mu, dtype=float)), n, 0)
 
 

@@ -22,6 +22,7 @@ import numpy as np
 from .errors import InputError
 from .generated import load_generated
 from .solution import ARRAYS, SOLUTION_JSON, Solution, _meta_digest, _sha256, residual, solution_class
+from .steady import orbit_w
 
 
 def solution_kinds() -> tuple[type[Solution], ...]:
@@ -149,7 +150,7 @@ def _check_legacy_residual(sol: Solution, where) -> None:
     if sol.kind == "orbit":
         th = 2 * np.pi * np.arange(8) / 8
         r = float(sol.arrays["radius"])
-        w = np.column_stack([r * np.cos(th), -r * np.sin(th)])
+        w = orbit_w(r, th)
     else:
         w = np.zeros((1, 2))
     with np.errstate(all="ignore"):

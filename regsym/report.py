@@ -22,6 +22,7 @@ from .fsutil import check_output_folder, write_tree_atomically
 from .loader import load_solution
 from .sim import lqr_gain, simulate, solution_feedforward
 from .solution import residual
+from .steady import orbit_w
 
 ERROR_MAP_CAPTION = (
     "Error map: colour = log10 of the worst error over states and inputs at each (r, mu) node "
@@ -64,7 +65,7 @@ def learned_maps(sol, w1s, omega, T=30.0, n=600):
     t = np.linspace(0, T, n)
     out = {"t": t, "w1s": list(w1s), "sigma": sol.gen.formulation(sol.formulation)["sigma"], "values": []}
     for a in w1s:
-        w = np.column_stack([a * np.cos(omega * t), -a * np.sin(omega * t)])
+        w = orbit_w(a, omega * t)
         out["values"].append(sol.jet(w, np.full((n, 1), omega))[0])
     return out
 

@@ -1,4 +1,4 @@
-"""Steady-state helpers shared by every solver: trim, feasibility of inputs."""
+"""Steady-state helpers shared by every solver: the exosystem's orbits, trim, feasibility of inputs."""
 
 from __future__ import annotations
 
@@ -53,6 +53,17 @@ def warn_out_of_range(gen: Generated, name: str, value: float) -> None:
         RangeWarning,
         stacklevel=3,
     )
+
+
+def orbit_w(radius, phase) -> np.ndarray:
+    """w [..., 2] on the harmonic exosystem's orbit of radius r at phase t: r (cos t, -sin t).
+
+    The orbit of ``w1' = Omega w2, w2' = -Omega w1`` through (r, 0) at t = Omega * time, the one
+    every solver, check and experiment of regsym samples (its phase is ``atan2(-w2, w1)``).
+    ``radius`` and ``phase`` broadcast against each other (scalars or arrays)."""
+    radius = np.asarray(radius, dtype=float)
+    phase = np.asarray(phase, dtype=float)
+    return np.stack([radius * np.cos(phase), -radius * np.sin(phase)], axis=-1)
 
 
 def feasible_inputs(gen: Generated, c: np.ndarray) -> np.ndarray:

@@ -41,7 +41,7 @@ from ..errors import InputError, NumericalError
 from ..feedforward import FunctionFeedforward
 from ..generated import Generated
 from ..solution import register, steady_state
-from ..steady import mu_vector, trim
+from ..steady import mu_vector, orbit_w, trim
 from .common import check_radius, harmonic_frequency
 from .nlp import ipopt
 from .orbit import OrbitSolution, _Collocation, _resample, diff_matrix, interpolate
@@ -234,7 +234,7 @@ def solve_bounded(
         },
     )
     th = np.linspace(0, 2 * np.pi, 1024, endpoint=False)
-    w = np.column_stack([radius * np.cos(th), -radius * np.sin(th)])
+    w = orbit_w(radius, th)
     ss = steady_state(sol, w, np.repeat(mu_v[None], len(th), 0))
     from ..grid import error_names
 
@@ -272,7 +272,7 @@ def _achieved(gen, X, radius, omega, mu_v) -> dict:
     th = np.linspace(0, 2 * np.pi, 1024, endpoint=False)
     s = interpolate(X, th, order=0)[0]
     nx = len(gen.meta["states"])
-    w = np.column_stack([radius * np.cos(th), -radius * np.sin(th)])
+    w = orbit_w(radius, th)
     T = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
     with torch.no_grad():
         e = gen.torch.output(T(s[:, :nx]), T(w), T(np.repeat(mu_v[None], len(th), 0))).numpy()

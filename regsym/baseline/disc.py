@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import OptionError
 from ..generated import Generated
 from ..solution import Solution, array_error, check_shape, close, layout_dims, register, residual, steady_state
-from ..steady import mu_vector, trim
+from ..steady import mu_vector, orbit_w, trim
 from .common import DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency
 from .orbit import MAX_CONTINUATION_STEPS, OrbitSolution, interpolate, solve_orbit
 
@@ -171,7 +171,7 @@ def solve_disc(
         for r in test_r:
             ref = orbit(r)
             th = np.linspace(0, 2 * np.pi, 33)[:-1]
-            w = np.column_stack([r * np.cos(th), -r * np.sin(th)])
+            w = orbit_w(r, th)
             mus = np.repeat(mu_v[None], len(th), 0)
             err = max(err, float(np.max(np.abs(sol.jet(w, mus)[0] - ref.jet(w, mus)[0]))))
         history.append([n, err])
@@ -180,7 +180,7 @@ def solve_disc(
         n *= 2
     th = np.linspace(0, 2 * np.pi, 65)[:-1]
     rr = np.linspace(0, radius, 25)
-    W = np.array([[r * np.cos(t), -r * np.sin(t)] for r in rr for t in th])
+    W = orbit_w(rr[:, None], th).reshape(-1, 2)
     ss = steady_state(sol, W, np.repeat(mu_v[None], len(W), 0))
     sol.metrics = {
         "radial_nodes": n + 1,

@@ -30,7 +30,7 @@ from ..errors import NumericalError, OptionError
 from ..generated import Generated
 from ..solution import Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import NotUnique, anchored, check_anchor, not_unique, null_space
-from ..steady import mu_vector, trim
+from ..steady import mu_vector, orbit_w, trim
 from .common import (
     at_mu,
     check_baseline_arrays,
@@ -113,7 +113,7 @@ class _Collocation:
         Xm = ca.reshape(X, self.K, M)
         d1 = omega * ca.mtimes(Xm, ca.DM(D.T))
         d2 = omega * omega * ca.mtimes(Xm, ca.DM((D @ D).T))
-        W = ca.DM(np.vstack([R * np.cos(theta), -R * np.sin(theta)]))
+        W = ca.DM(orbit_w(R, theta).T)
         MU = ca.DM(np.repeat(mu[:, None], M, axis=1))
         r = ca.vec(F(Xm, d1, d2, W, MU))
         self.f = ca.Function("g", [X], [r])
@@ -296,7 +296,7 @@ def solve_orbit(
     )
     # quality: residual at the nodes and off the grid, spectrum, feasibility along the orbit
     theta_off = np.linspace(0, 2 * np.pi, 4 * M + 3)[:-1] + 0.5 * np.pi / M
-    w_off = np.column_stack([radius * np.cos(theta_off), -radius * np.sin(theta_off)])
+    w_off = orbit_w(radius, theta_off)
     mus = np.repeat(mu_v[None, :], len(theta_off), axis=0)
     r_off = float(np.max(np.abs(residual(sol, w_off, mus))))
     k, c = fourier_coefficients(X)
@@ -344,7 +344,7 @@ def _continuation_failure(gen, form, X, last_r, r_i, omega, mu_v, exc) -> str:
             arrays={"nodes": X, "radius": np.array(last_r), "omega": np.array(omega), "mu": mu_v},
         )
         th = np.linspace(0, 2 * np.pi, 4 * X.shape[1], endpoint=False)
-        w = np.column_stack([last_r * np.cos(th), -last_r * np.sin(th)])
+        w = orbit_w(last_r, th)
         ss = steady_state(sol, w, np.repeat(mu_v[None], len(th), 0))
         ranges = ", ".join(f"{u} in [{np.min(ss[u]):.4g}, {np.max(ss[u]):.4g}]" for u in gen.meta["input_bounds"])
         msg += f"; the last converged orbit is r = {last_r:g}" + (f": {ranges}" if ranges else "")

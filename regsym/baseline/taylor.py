@@ -29,7 +29,7 @@ from ..errors import InputError, NumericalError, OptionError, SeriesWarning
 from ..generated import Generated
 from ..solution import ARRAYS, Solution, array_error, check_shape, layout_dims, register, residual
 from ..solvability import check_anchor, involved, not_unique
-from ..steady import mu_vector, trim
+from ..steady import mu_vector, orbit_w, trim
 from .common import DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency
 
 MAX_ORDER = 40  # the highest order accepted
@@ -165,7 +165,7 @@ class TaylorSolution(DiscValidity, Solution):
         w, mu = np.atleast_2d(np.asarray(w, dtype=float)), np.atleast_2d(np.asarray(mu, dtype=float))
         r = np.hypot(w[:, 0], w[:, 1])
         th = 2 * np.pi * (np.arange(n_phase) + 0.25) / n_phase
-        W = np.stack([np.outer(r, np.cos(th)), -np.outer(r, np.sin(th))], axis=-1).reshape(-1, 2)
+        W = orbit_w(r[:, None], th).reshape(-1, 2)
         est = self._truncation_estimate(np.vstack([w, W]), np.vstack([mu, np.repeat(mu, n_phase, 0)]))
         est = np.maximum(est[: len(w)], est[len(w) :].reshape(len(w), n_phase).max(axis=1))
         return np.where(np.isfinite(est), est, np.inf)
@@ -418,7 +418,7 @@ def solve_taylor(
 
 def _estimate_on_circle(sol: TaylorSolution, r: float, mu_v) -> float:
     theta = np.linspace(0, 2 * np.pi, 72, endpoint=False)
-    w = np.column_stack([r * np.cos(theta), -r * np.sin(theta)])
+    w = orbit_w(r, theta)
     with np.errstate(all="ignore"):
         est = sol._truncation_estimate(w, np.repeat(mu_v[None], len(w), 0))
     return float(np.max(est)) if np.all(np.isfinite(est)) else float("inf")
@@ -429,7 +429,7 @@ def _valid_radius(sol: TaylorSolution, radius: float, mu_v, n_r: int = 200) -> f
     theta = np.linspace(0, 2 * np.pi, 36, endpoint=False)
     last = 0.0
     for r in np.linspace(0, radius, n_r + 1)[1:]:
-        w = np.column_stack([r * np.cos(theta), -r * np.sin(theta)])
+        w = orbit_w(r, theta)
         with np.errstate(all="ignore"):  # the whole circle at once: what valid() checks at each of its points
             est = sol._truncation_estimate(w, np.repeat(mu_v[None], len(w), 0))
             if r > float(sol.arrays["decay_radius"]) * (1 + 1e-12) or not np.all(est <= sol.tol):
@@ -446,7 +446,7 @@ def _truncation_table(sol: TaylorSolution, order: int, radii, mu_v) -> dict:
         part = TaylorSolution(gen=sol.gen, formulation=sol.formulation, arrays=dict(sol.arrays, order=np.array(n)))
         row = {}
         for r in radii:
-            w = np.column_stack([r * np.cos(theta), -r * np.sin(theta)])
+            w = orbit_w(r, theta)
             with np.errstate(all="ignore"):
                 val = np.max(np.abs(residual(part, w, np.repeat(mu_v[None], len(theta), 0))))
             row[str(r)] = float(val) if np.isfinite(val) else None

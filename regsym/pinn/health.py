@@ -20,7 +20,7 @@ DIVERGED = 1e3
 
 def trim_residual(gen, formulation: str, radius: float, n: int = 32) -> float | None:
     """Mean |residual| of the trim held constant, on the circle |w| = radius at mid-range mu."""
-    from ..steady import trim
+    from ..steady import orbit_w, trim
 
     meta = gen.meta
     mu = [(lo + hi) / 2 for lo, hi in (meta["exo_param_ranges"][p] for p in meta["exo_params"])]
@@ -31,7 +31,7 @@ def trim_residual(gen, formulation: str, radius: float, n: int = 32) -> float | 
     form = gen.formulation(formulation)
     sig = torch.tensor([t[k] for k in form["sigma"]], dtype=torch.float64).expand(n, -1)
     th = 2 * np.pi * np.arange(n) / n
-    w = torch.as_tensor(np.column_stack([radius * np.cos(th), -radius * np.sin(th)]))
+    w = torch.as_tensor(orbit_w(radius, th))
     m = torch.tensor(mu, dtype=torch.float64).expand(n, -1)
     z = torch.zeros_like(sig)
     with torch.no_grad():

@@ -19,6 +19,7 @@ from ..accuracy import check_error_map, estimate
 from ..errors import InputError
 from ..solution import (ARRAYS, Solution, array_error, check_radius_array, check_shape, layout_dims, register,
                         refuse_unexpected)
+from ..steady import orbit_w
 from .config import to_toml
 from .network import RegulatorNet, lie_jet
 
@@ -64,7 +65,7 @@ class PINNSolution(Solution):
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         r = np.hypot(w[:, 0], w[:, 1])
         th = 2 * np.pi * np.arange(ORBIT_PHASES) / ORBIT_PHASES
-        W = np.stack([np.outer(r, np.cos(th)), -np.outer(r, np.sin(th))], axis=-1).reshape(-1, 2)
+        W = orbit_w(r[:, None], th).reshape(-1, 2)
         mean = self._net_jet(W, np.repeat(mu, ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(axis=1)
         return s - (mean @ N) @ N.T, d1, d2
 
