@@ -103,7 +103,15 @@ class PaperPD:
         return torch.cat([acc[:, self.iw] - alpha, ((acc[:, self.iv] - a) * b3).sum(-1, keepdim=True)], -1)
 
     def __call__(self, x, w, mu):
-        """u [B, 4]: Newton on the 4 x 4 allocation, Jacobian by central differences in one batched call."""
+        """u [B, 4]: Newton on the 4 x 4 allocation, Jacobian by central differences in one batched call.
+
+        Its own Newton, not :func:`regsym.steady.newton` or :func:`regsym.baseline.common.newton_solve`
+        (one system at a time, numpy on the CPU, converged by a test): it runs at every RK4 stage of
+        the closed loop, on B systems at once in torch on the simulation's device, from the
+        feedforward c(w), at or near the root while the state is near the manifold. So a fixed
+        ``newton_iterations`` of plain steps (quadratic convergence from there), no line search and
+        no per-row branch (no device-to-host sync); a row the steps do not bring within
+        ALLOCATION_TOL is NaN, not retried."""
         pi, c = self.feedforward(w, mu)
         args = self._targets(x, w, mu, pi, c)
         B, m = c.shape

@@ -82,8 +82,10 @@ def feasible_inputs(gen: Generated, c: np.ndarray) -> np.ndarray:
 ROUNDOFF = 32 * np.finfo(float).eps  # a row's round-off level, relative to the size of its terms
 
 
-def _row_scale(J: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Size of each residual row's terms near x: 1 + sum_j |J_ij| max(1, |x_j|) (what round-off is relative to)."""
+def row_scale(J: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Size of each residual row's terms near x: 1 + sum_j |J_ij| max(1, |x_j|) (what round-off is
+    relative to: a row is converged at ``|r_i| <= ROUNDOFF * row_scale(J, x)_i``, the componentwise
+    backward error that the trim's and the collocation's Newton iterations stop at)."""
     return 1.0 + np.abs(J) @ np.maximum(1.0, np.abs(x))
 
 
@@ -107,9 +109,16 @@ def newton(fun, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 50, start
 
     Levenberg-Marquardt: each step is the rank-revealing (SVD) Gauss-Newton step, damped until the
     residual decreases. Converged when max |r| < ``tol`` or when every row is at its round-off level
-    relative to the size of its terms (``ROUNDOFF *`` :func:`_row_scale`: rows with large terms, which
+    relative to the size of its terms (``ROUNDOFF *`` :func:`row_scale`: rows with large terms, which
     an absolute 1e-13 would fail). If ``x0`` fails, the further ``starts`` (default: deterministic
-    perturbations of x0, scaled by each unknown's size) are tried in order."""
+    perturbations of x0, scaled by each unknown's size) are tried in order.
+
+    Not :func:`regsym.baseline.common.newton_solve`, on purpose: this one solves the trim, a few
+    unknowns from a start that knows nothing (zero), where a thrust-like input at 0 makes the
+    Jacobian rank-deficient and the full Newton step of a square solve is zero or huge; the SVD of
+    a small J costs nothing, the damping and the restarts make it robust, and r > k is allowed.
+    ``newton_solve`` solves collocation systems of thousands of unknowns from a continuation's
+    close start, where an SVD per step would dominate and the plain step converges."""
     x0 = np.asarray(x0, dtype=float)
     if starts is None:
         rng = np.random.default_rng(0)
@@ -138,7 +147,7 @@ def _lm(fun, x: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
         if not np.all(np.isfinite(r)):
             raise NumericalError("Newton iteration reached a point where the equations are not finite")
         J = jac(torch.as_tensor(x, dtype=torch.float64)).numpy().reshape(len(r), len(x))
-        scale = _row_scale(J, x)
+        scale = row_scale(J, x)
         if r.size == 0 or np.max(np.abs(r)) < tol or np.all(np.abs(r) <= ROUNDOFF * scale):
             return x
         norm = float(np.linalg.norm(r))
@@ -163,7 +172,7 @@ def _lm(fun, x: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
         x, r = xn, rn
     J = jac(torch.as_tensor(x, dtype=torch.float64)).numpy().reshape(len(r), len(x))
     if np.all(np.isfinite(r)) and (
-        np.max(np.abs(r)) < 100 * tol or np.all(np.abs(r) <= 100 * ROUNDOFF * _row_scale(J, x))
+        np.max(np.abs(r)) < 100 * tol or np.all(np.abs(r) <= 100 * ROUNDOFF * row_scale(J, x))
     ):
         return x
     raise NumericalError(f"Newton iteration did not converge (residual {float(np.max(np.abs(r))):.3g})")

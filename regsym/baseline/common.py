@@ -9,8 +9,7 @@ from ..errors import InputError, NumericalError, OptionError
 from ..generated import Generated
 from ..solution import array_error, check_radius_array, check_shape, close, layout_dims
 from ..solvability import SINGULAR_RTOL
-
-ROUNDOFF = 32 * np.finfo(float).eps  # a row's round-off level, relative to the size of its terms
+from ..steady import ROUNDOFF, row_scale
 
 
 def harmonic_frequency(gen: Generated, mu: np.ndarray) -> float:
@@ -63,9 +62,16 @@ def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int 
     steps of the anchor "min-norm" rule (:mod:`regsym.solvability`) where the system is singular.
 
     Converged when max |r| < ``tol``, or when every row is at its round-off level relative to the
-    size of its terms (``ROUNDOFF * (1 + sum_j |J_ij| max(1, |x_j|))``, a componentwise backward
+    size of its terms (``ROUNDOFF *`` :func:`regsym.steady.row_scale`, a componentwise backward
     error): rows whose terms are large (an input of size 10^4) cannot reach an absolute 1e-13, and
-    a Newton step from round-off only adds noise amplified by the Jacobian's conditioning."""
+    a Newton step from round-off only adds noise amplified by the Jacobian's conditioning.
+
+    Not :func:`regsym.steady.newton` (Levenberg-Marquardt by SVD, with restarts), on purpose: this
+    one solves the orbit collocation, square systems of up to thousands of unknowns (K x M) started
+    by continuation close to the root, where one LU solve per step is what it costs and an SVD per
+    step (only ``min_norm`` takes one) would be several times more; the backtracking line search on
+    max |r| keeps it from diverging where continuation's start is less close. ``steady.newton``
+    solves the trim (a few unknowns, from zero)."""
     x = np.array(x0, dtype=float)
     r = fun(x)
     norm = np.max(np.abs(r)) if r.size else 0.0
@@ -76,7 +82,7 @@ def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int 
         if norm < tol:
             return x, it - 1, norm
         J = jac(x)
-        scale = 1.0 + np.abs(J) @ np.maximum(1.0, np.abs(x))
+        scale = row_scale(J, x)
         if np.all(np.abs(r) <= ROUNDOFF * scale):  # at round-off: a further step would only add noise
             return x, it - 1, norm
         try:

@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import NumericalError
-from .common import ROUNDOFF
+from ..steady import ROUNDOFF, row_scale
 
 # Ipopt quiet (no banner, no iteration log); the problem's own units (no gradient scaling, so
 # the constraint tolerance means what Newton's does); no "acceptable" early stop.
@@ -89,7 +89,7 @@ def ipopt(
 def at_roundoff(r: np.ndarray, J: np.ndarray, x: np.ndarray, factor: float = 100.0) -> bool:
     """Every row within ``factor`` times its round-off level, relative to the size of its terms
     (the componentwise backward error that :func:`.common.newton_solve` stops at)."""
-    return bool(np.all(np.abs(r) <= factor * ROUNDOFF * (1.0 + np.abs(J) @ np.maximum(1.0, np.abs(x)))))
+    return bool(np.all(np.abs(r) <= factor * ROUNDOFF * row_scale(J, x)))
 
 
 def solve_collocation(coll, x0: np.ndarray, tol: float, objective: str = "none") -> tuple[np.ndarray, dict]:
