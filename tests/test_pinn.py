@@ -175,8 +175,10 @@ def _worst_by_name(sol, model, w, mu):
 @pytest.mark.parametrize(
     "model, radius, options",
     [
-        ("pendulum", 1.5, {}),  # the default as it is
-        ("linear_mimo", 2.0, {"network.features": 1000, "sampling.n_samples": 2000}),
+        # the default with the linear Omega input only (the default also fits the log input and
+        # keeps the better: tests/test_pinn_new_plants.py)
+        ("pendulum", 1.5, {"network.mu_input": "linear"}),
+        ("linear_mimo", 2.0, {"network.features": 1000, "sampling.n_samples": 2000, "network.mu_input": "linear"}),
     ],
 )  # default width: 5e-5
 def test_short_training_reaches_1e5_on_every_state_and_input_at_held_out_omega(gen, model, radius, options):

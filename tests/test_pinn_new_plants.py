@@ -12,27 +12,37 @@ from regsym.pinn.config import load_config
 from regsym.pinn.train import train
 from regsym.solution import steady_state
 
-# short random-feature trainings: far from the 1e-4 the default aims at on these plants,
-# which is the point -- the error they make must be stated, not hidden
+# short random-feature trainings of the general formulation (every state and input an unknown):
+# far from the 1e-4 the default reaches on these plants with their reductions, which is the
+# point -- the error they make must be stated, not hidden
 SHORT = {"nmp_scalar": {"network.features": 600, "sampling.n_samples": 2000},
          "poly_cascade": {"network.features": 250, "sampling.n_samples": 1200}}
 
 
-@pytest.mark.parametrize("model", sorted(SHORT))
-def test_pinn_on_a_new_plant_is_never_valid_where_its_error_is_large(gen, model):
-    g = gen(model)
-    sol = train(g, load_config(None, **{"optim.method": "features", "validation.n_radius": 4,
-                                        "validation.n_mu": 4, **SHORT[model]}))
+def held_out_error(sol, g, model, n=1500):
+    """Worst |v - ref| / max(1, |ref|) over every state and input at n random (w, Omega) of the
+    trained domain, point by point, and the Solution's steady state there."""
     R = float(sol.arrays["radius"])
     lo, hi = float(sol.arrays["mu_lo"][0]), float(sol.arrays["mu_hi"][0])
     rng = np.random.default_rng(3)
-    r, a = R * np.sqrt(rng.uniform(size=1500)), rng.uniform(0, 2 * np.pi, 1500)
+    r, a = R * np.sqrt(rng.uniform(size=n)), rng.uniform(0, 2 * np.pi, n)
     w = np.column_stack([r * np.cos(a), r * np.sin(a)])
     mu = rng.uniform(lo, hi, (len(w), 1))
     ss, ref = steady_state(sol, w, mu), reference(model, w, mu)
     names = g.meta["states"] + g.meta["inputs"]
     assert set(ref) == set(names)
     true = np.max([np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])) for n in names], axis=0)
+    return true, ss, w, mu
+
+
+@pytest.mark.parametrize("model", sorted(SHORT))
+def test_pinn_on_a_new_plant_is_never_valid_where_its_error_is_large(gen, model):
+    g = gen(model)
+    sol = train(g, load_config(None, **{"optim.method": "features", "network.mu_input": "linear",
+                                        "validation.n_radius": 4, "validation.n_mu": 4, **SHORT[model]}),
+                formulation="general")
+    true, ss, w, mu = held_out_error(sol, g, model)
+    assert true.max() > sol.tol          # the case this test is about: a network that is off somewhere
     est = sol.error_estimate(w, mu)
     valid = np.asarray(ss["valid"], dtype=bool)
     # never valid where the error is known to be large
@@ -41,3 +51,17 @@ def test_pinn_on_a_new_plant_is_never_valid_where_its_error_is_large(gen, model)
     known = np.isfinite(est)
     assert known.mean() > 0.9
     assert np.mean(true[known] <= est[known]) >= 0.98, float(np.max(true[known] / est[known]))
+
+
+def test_default_training_reaches_the_tolerance_on_the_non_minimum_phase_plant(gen):
+    """The default (random features with the linear and the log Omega input, the validation
+    keeping the better) on nmp_scalar's reduction: every state and input within 1e-4 of the
+    exact solution at held-out (w, Omega), and every such point valid. The unstable internal
+    state's coefficients 1 / (i k Omega - a_z) favour the log input, which the validation finds."""
+    g = gen("nmp_scalar")
+    sol = train(g, load_config(None, **{"validation.n_radius": 4, "validation.n_mu": 4}))
+    true, ss, _, _ = held_out_error(sol, g, "nmp_scalar")
+    assert sol.metrics["method"] == "features" and sol.config["train"]["network"]["mu_input"] == "log"
+    assert [c["mu_input"] for c in sol.metrics["candidates"]] == ["linear"]
+    assert true.max() <= 1e-4, float(true.max())
+    assert np.asarray(ss["valid"], dtype=bool).all()
