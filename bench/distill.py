@@ -288,6 +288,7 @@ def measure(sol, workdir: Path, students=STUDENTS) -> dict:
     from regsym.export import export
     from regsym.export.c_kernel import header
     from regsym.export.c_library import DEFAULT_FLAGS, CRegulator, build_shared_library
+    from regsym.pinn.network import NetworkArrays
     from regsym.sim import lqr_gain
 
     torch.set_num_threads(1)
@@ -304,7 +305,7 @@ def measure(sol, workdir: Path, students=STUDENTS) -> dict:
     keep = np.all(np.isfinite(Yc), 1)
     wc, muc, Yc = wc[keep], muc[keep], Yc[keep]
     out = {
-        "solution_parameters": int(sum(v.size for k, v in sol.arrays.items() if k.startswith("net.layers."))),
+        "solution_parameters": int(sum(W.size + b.size for W, b in NetworkArrays.from_arrays(sol.arrays).layers)),
         "fit_points": len(Y),
         "check_points": len(Yc),
         "teacher_seconds": time.perf_counter() - t0,

@@ -77,6 +77,7 @@ def paper_size_solution():
 def measure(sol, workdir: Path) -> dict:
     from regsym.export import export
     from regsym.export.c_library import CRegulator, DEFAULT_FLAGS, build_shared_library
+    from regsym.pinn.network import NetworkArrays
     from regsym.sim import lqr_gain, solution_feedforward
 
     torch.set_num_threads(1)
@@ -91,7 +92,8 @@ def measure(sol, workdir: Path) -> dict:
     pi0, _ = ff(torch.tensor(w), torch.tensor(mu))
     x = pi0.numpy() + 1e-3
     tw, tmu, tx = torch.tensor(w), torch.tensor(mu), torch.tensor(x)
-    n_params = sum(v.size for k, v in sol.arrays.items() if k.startswith("net.layers."))
+    layers = NetworkArrays.from_arrays(sol.arrays).layers
+    n_params = sum(W.size + b.size for W, b in layers)
     out = {"network_parameters": int(n_params), "batch": BATCH, "torch_threads": torch.get_num_threads()}
 
     def eager(xx, ww, mm):
@@ -120,7 +122,7 @@ def measure(sol, workdir: Path) -> dict:
     # the machine's peak multiply-add rate (bench/peak.c), against which the C network is rated
     peak_exe = workdir / "peak"
     subprocess.run(["cc", "-O2", "-march=native", str(ROOT / "bench" / "peak.c"), "-o", str(peak_exe)], check=True)
-    macs = sum(v.size for k, v in sol.arrays.items() if k.startswith("net.layers.") and k.endswith(".weight"))
+    macs = sum(W.size for W, _ in layers)
     jet_flops = 2 * 3 * macs                # value and two derivatives: one multiply-add each per weight
     libs, u_c, exes = {}, {}, {}
     for prec in ("float64", "float32"):

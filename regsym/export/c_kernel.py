@@ -29,8 +29,9 @@ import casadi as ca
 import numpy as np
 
 from ..errors import OptionError
+from ..pinn.network import NetworkArrays
 from ..solution import Solution
-from .casadi_fn import exo_jet_function, input_log_flags, network_layers, reconstruct_function
+from .casadi_fn import exo_jet_function, reconstruct_function
 
 
 def _floats(values, suffix: str = "") -> str:
@@ -243,14 +244,13 @@ def source(sol: Solution, K: np.ndarray, precision: str = "float64") -> str:
     meta = sol.gen.meta
     n, m = len(meta["states"]), len(meta["inputs"])
     nw, nmu = len(meta["exo_states"]), len(meta["exo_params"])
-    a = sol.arrays
+    net = NetworkArrays.from_arrays(sol.arrays)
     exo, rec = exo_jet_function(sol), reconstruct_function(sol)
     cg = ca.CodeGenerator("regsym_export.c", {"with_header": False})
     cg.add(exo)
     cg.add(rec)
-    layers = network_layers(sol)
-    n_in = layers[0][0].shape[1]
-    n_sig = layers[-1][0].shape[0]
+    layers = net.layers
+    n_in, n_sig = net.n_in, net.n_out
     f32 = precision == "float32"
     net_t, block = ("float", 16) if f32 else ("double", 8)
     lit = (lambda v: _floats(v, "f")) if f32 else _floats
@@ -258,12 +258,12 @@ def source(sol: Solution, K: np.ndarray, precision: str = "float64") -> str:
              f"/* ---- network ({precision}): weights in passes of g panels, [n_in][g][BLOCK] each ---- */",
              f"typedef {net_t} net_t;",
              f"#define BLOCK {block}",
-             f"static const double IN_SHIFT[{n_in}] = {_floats(a['net.in_shift'])};",
-             f"static const double IN_SCALE[{n_in}] = {_floats(a['net.in_scale'])};",
-             f"static const int IN_LOG[{n_in}] = {{{', '.join(str(int(v)) for v in input_log_flags(a, n_in))}}};"
+             f"static const double IN_SHIFT[{n_in}] = {_floats(net.in_shift)};",
+             f"static const double IN_SCALE[{n_in}] = {_floats(net.in_scale)};",
+             f"static const int IN_LOG[{n_in}] = {{{', '.join(str(v) for v in net.input_log_flags())}}};"
              "  /* 1: the input enters as its logarithm */",
-             f"static const double OUT_OFFSET[{n_sig}] = {_floats(a['net.out_offset'])};",
-             f"static const double OUT_SCALE[{n_sig}] = {_floats(a['net.out_scale'])};",
+             f"static const double OUT_OFFSET[{n_sig}] = {_floats(net.out_offset)};",
+             f"static const double OUT_SCALE[{n_sig}] = {_floats(net.out_scale)};",
              f"static const double GAIN[{m * n}] = {_floats(K)};  /* K [{m}][{n}] */"]
     widths, calls, used = [], [], []
     for k, (W, b) in enumerate(layers):
@@ -281,9 +281,9 @@ def source(sol: Solution, K: np.ndarray, precision: str = "float64") -> str:
                          f"y0 + {p0 * block}, y1 + {p0 * block}, y2 + {p0 * block}, {act});")
             p0 += g
         calls.append("  swap(&x0, &y0); swap(&x1, &y1); swap(&x2, &y2);")
-    has_skip = "net.skip.weight" in a
-    if has_skip:
-        parts.append(f"static const double SKIP[{n_sig * n_in}] = {_floats(a['net.skip.weight'])};")
+    has_skip = net.skip is not None
+    if net.skip is not None:
+        parts.append(f"static const double SKIP[{n_sig * n_in}] = {_floats(net.skip)};")
     widest = max(max(widths), n_in)
     skip_code = ""
     if has_skip:

@@ -12,15 +12,8 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
+from ..pinn.network import NetworkArrays
 from ..solution import Solution
-
-
-def network_layers(sol: Solution) -> list[tuple[np.ndarray, np.ndarray]]:
-    """[(W [out, in], b [out]), ...] of a PINN Solution's network, in order."""
-    a = sol.arrays
-    n = len([k for k in a if k.startswith("net.layers.") and k.endswith(".weight")])
-    return [(np.asarray(a[f"net.layers.{k}.weight"], dtype=float), np.asarray(a[f"net.layers.{k}.bias"], dtype=float))
-            for k in range(n)]
 
 
 def require_pinn(sol: Solution) -> None:
@@ -44,17 +37,11 @@ def _renamed(f: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, sx, f(*sx), f.name_in(), f.name_out())
 
 
-def input_log_flags(arrays, n_in: int) -> list[int]:
-    """Which network inputs enter as their logarithm (none in a Solution without ``net.in_log``)."""
-    flags = arrays.get("net.in_log")
-    return [0] * n_in if flags is None else [int(v) for v in flags]
-
-
 def _network_mx(sol: Solution, w, mu, s, ds):
-    a = sol.arrays
-    shift, scale = ca.DM(a["net.in_shift"]), ca.DM(a["net.in_scale"])
+    net = NetworkArrays.from_arrays(sol.arrays)
+    shift, scale = ca.DM(net.in_shift), ca.DM(net.in_scale)
     nw = w.shape[0]
-    flags = input_log_flags(a, nw + mu.shape[0])
+    flags = net.input_log_flags()
     if any(flags):   # parameters that enter the network as their logarithm
         mu = ca.vertcat(*[ca.log(mu[i]) if flags[nw + i] else mu[i] for i in range(mu.shape[0])])
     x = (ca.vertcat(w, mu) - shift) / scale
@@ -62,10 +49,10 @@ def _network_mx(sol: Solution, w, mu, s, ds):
     x1 = ca.vertcat(s, zeros) / scale
     x2 = ca.vertcat(ds, zeros) / scale
     skip = None
-    if "net.skip.weight" in a:
-        S = ca.DM(a["net.skip.weight"])
+    if net.skip is not None:
+        S = ca.DM(net.skip)
         skip = (ca.mtimes(S, x), ca.mtimes(S, x1), ca.mtimes(S, x2))
-    layers = network_layers(sol)
+    layers = net.layers
     for k, (W, b) in enumerate(layers):
         W = ca.DM(W)
         x, x1, x2 = ca.mtimes(W, x) + ca.DM(b), ca.mtimes(W, x1), ca.mtimes(W, x2)
@@ -75,7 +62,7 @@ def _network_mx(sol: Solution, w, mu, s, ds):
             x, x1, x2 = y, dy * x1, dy * x2 - 2 * y * dy * x1 * x1
     if skip is not None:
         x, x1, x2 = x + skip[0], x1 + skip[1], x2 + skip[2]
-    off, osc = ca.DM(a["net.out_offset"]), ca.DM(a["net.out_scale"])
+    off, osc = ca.DM(net.out_offset), ca.DM(net.out_scale)
     return off + osc * x, osc * x1, osc * x2
 
 

@@ -21,7 +21,7 @@ from ..solution import (ARRAYS, Solution, array_error, check_radius_array, check
                         refuse_unexpected)
 from ..steady import orbit_w
 from .config import to_toml
-from .network import RegulatorNet, lie_jet
+from .network import PREFIX, NetworkArrays, RegulatorNet, layer_count, layer_keys, lie_jet
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 DEFAULT_TOL = 1e-4
@@ -132,26 +132,22 @@ class PINNSolution(Solution):
         if dtype not in ("float32", "float64"):
             raise InputError(where, "config.train.optim.dtype", f"{dtype!r} is not float32 or float64: corrupt or "
                                                                 "not a PINN Solution")
-        net = {k[len("net."):]: k for k in self.arrays if k.startswith("net.")}
-        n_layers = 0
-        while f"layers.{n_layers}.weight" in net:
-            n_layers += 1
+        n_layers = layer_count(self.arrays)
         if n_layers == 0:
-            raise InputError(where, ARRAYS, "lacks the network's weights (net.layers.0.weight): truncated or not a "
+            raise InputError(where, ARRAYS, f"lacks the network's weights ({layer_keys(0)[0]}): truncated or not a "
                                             "PINN Solution")
         expected = {"radius", "mu_lo", "mu_hi"} | {f"net.{k}" for k in ("in_shift", "in_scale", "out_offset",
                                                                         "out_scale")}
         fan_in = n_in
         for k in range(n_layers):
-            wname = f"net.layers.{k}.weight"
+            wname, bname = layer_keys(k)
             W = self.arrays[wname]
             out = K if k == n_layers - 1 else (W.shape[0] if W.ndim == 2 else 0)
             check_shape(self, where, wname, (out, fan_in))
-            if f"net.layers.{k}.bias" not in self.arrays:
-                raise InputError(where, ARRAYS, f"lacks array 'net.layers.{k}.bias': truncated or not a PINN "
-                                                "Solution")
-            check_shape(self, where, f"net.layers.{k}.bias", (out,))
-            expected |= {wname, f"net.layers.{k}.bias"}
+            if bname not in self.arrays:
+                raise InputError(where, ARRAYS, f"lacks array '{bname}': truncated or not a PINN Solution")
+            check_shape(self, where, bname, (out,))
+            expected |= {wname, bname}
             fan_in = out
         if "net.skip.weight" in self.arrays:
             check_shape(self, where, "net.skip.weight", (K, n_in))
@@ -211,22 +207,21 @@ class PINNSolution(Solution):
 
 
 def build_network_from_arrays(sol: PINNSolution, cfg: dict) -> RegulatorNet:
-    state = {k[len("net."):]: torch.as_tensor(v) for k, v in sol.arrays.items() if k.startswith("net.")}
-    # widths from the stored weights (a random-feature network's are not network.hidden)
-    n_layers = len([k for k in state if k.startswith("layers.") and k.endswith(".weight")])
+    """The RegulatorNet of the Solution's arrays (:class:`NetworkArrays`), in the configured dtype."""
     try:
-        hidden = [int(state[f"layers.{k}.weight"].shape[0]) for k in range(n_layers - 1)]
+        data = NetworkArrays.from_arrays(sol.arrays)
     except KeyError as exc:
-        raise InputError(sol.gen.folder, "weights", f"lack layer {exc}") from None
+        raise InputError(sol.gen.folder, "weights", f"lack {exc}") from None
     n_in = len(sol.gen.meta["exo_states"]) + len(sol.gen.meta["exo_params"])
     n_out = len(sol.gen.formulation(sol.formulation)["sigma"])
     dt = DTYPES[cfg["train"]["optim"]["dtype"]]
-    skip = state.get("skip.weight")
-    net = RegulatorNet(n_in, n_out, hidden, in_shift=state["in_shift"], in_scale=state["in_scale"],
-                       out_offset=state["out_offset"], out_scale=state["out_scale"], skip_init=skip,
-                       in_log=state.get("in_log"), dtype=dt)
+    # widths from the stored weights (a random-feature network's are not network.hidden)
+    net = RegulatorNet(n_in, n_out, data.hidden, in_shift=data.in_shift, in_scale=data.in_scale,
+                       out_offset=data.out_offset, out_scale=data.out_scale, skip_init=data.skip,
+                       in_log=data.in_log, dtype=dt)
+    state = {k[len(PREFIX):]: torch.as_tensor(v).to(dt) for k, v in sol.arrays.items() if k.startswith(PREFIX)}
     try:
-        net.load_state_dict({k: v.to(dt) for k, v in state.items()})
+        net.load_state_dict(state)
     except RuntimeError as exc:
         raise InputError(sol.gen.folder, "weights", f"do not fit the configured network ({exc})") from None
     return net
