@@ -92,10 +92,10 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
     dependent, and the pivoted QR of gelsy decided their rank differently from run to run with
     2 threads: on poly_cascade its steps then did not lower even the linearised residual (the fit
     stalled at loss 5e-5 or 2e-9 in different runs; the SVD: 4e-14 every time), and on the
-    pendulum it took 4 to 9 steps to the loss the SVD reaches in 2. A step that raises the loss is kept once if the
-    next full step from it ends below the start (a watchdog: the first linearisation about the
-    trim may overshoot and still lead straight to the solution); otherwise, and afterwards, each
-    step is backtracked until the loss decreases. The history records the loss of every step
+    pendulum it took 4 to 9 steps to the loss the SVD reaches in 2. A step that raises the loss
+    is kept once if the next full step from it ends below the start (a watchdog: the first
+    linearisation about the trim may overshoot and still lead straight to the solution);
+    otherwise, and afterwards, each step is backtracked until the loss decreases. The history records the loss of every step
     and why it stopped."""
     last = net.layers[1]
     n_out, n_feat = last.weight.shape
