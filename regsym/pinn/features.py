@@ -95,8 +95,11 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
     pendulum it took 4 to 9 steps to the loss the SVD reaches in 2. A step that raises the loss
     is kept once if the next full step from it ends below the start (a watchdog: the first
     linearisation about the trim may overshoot and still lead straight to the solution);
-    otherwise, and afterwards, each step is backtracked until the loss decreases. The history records the loss of every step
-    and why it stopped."""
+    otherwise, and afterwards, each step is backtracked until the loss decreases. The fit stops
+    when full steps no longer gain 4x far below the start (converged) or a step gains less than
+    20 % (stalled: on the helicopter the features' capacity ends near loss 1e-5, and each further
+    SVD step costs seconds for nothing). The history records the loss of every step and why it
+    stopped."""
     last = net.layers[1]
     n_out, n_feat = last.weight.shape
     m = len(W)
@@ -170,6 +173,9 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
         losses.append(cost)
         if alpha == 1.0 and cost > 0.25 * prev and cost < 1e-6 * before:
             reason = "converged"        # full steps no longer gain much, far below the start: round-off or capacity
+            break
+        if cost > 0.8 * prev:
+            reason = "stalled"          # a step gained less than 20 %: the features' capacity, not the solver
             break
     put(theta)
     history.append({"epoch": len(history) + 1, "phase": "features", "loss": cost, "loss_before": before,
