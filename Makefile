@@ -30,7 +30,7 @@ test-quick: install
 lint: install
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
-	.venv/bin/basedpyright
+	.venv/bin/basedpyright -p pyproject.toml   # this project's settings, not a pyrightconfig.json above it
 
 demo: install
 	$(PY) -m regsym.demo

@@ -103,6 +103,7 @@ def pinn(tmp_path_factory):
 # --- item 7: simulate ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_simulate_inside_the_solutions_validity_runs_without_a_word(sols, tmp_path, capsys):
     code, out, err = run(
         [

@@ -223,6 +223,7 @@ def test_orbit_refuses_non_harmonic_exosystem(tmp_path):
         solve_orbit(g, radius=1.0)
 
 
+@pytest.mark.slow
 def test_eval_cli_reports_every_name_and_invalid_points(heli_orbit_05, tmp_path):
     folder = heli_orbit_05.save(tmp_path / "orb")
     pts = tmp_path / "p.csv"

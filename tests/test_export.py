@@ -120,6 +120,7 @@ def test_casadi_export_matches(pinn, tmp_path):
         assert _close(pi_c, pi_t[k], 1e-12) and _close(c_c, c_t[k], 1e-12)
 
 
+@pytest.mark.slow
 def test_c_controller_in_the_closed_loop_gives_the_torch_error(pinn, tmp_path):
     out = export(pinn, tmp_path / "exp", "c")
     build_shared_library(out, flags=("-O2",))

@@ -59,6 +59,7 @@ def test_lie_derivative_methods_agree_with_each_other_and_the_flow(gen):
     assert (a[1] - d1).abs().max() < 1e-8 and (a[2] - d2).abs().max() < 1e-5
 
 
+@pytest.mark.slow
 def test_short_training_decreases_loss_and_is_bit_reproducible(gen):
     g = gen("pendulum")
     cfg = load_config(None, **TINY)
@@ -75,6 +76,7 @@ def test_short_training_decreases_loss_and_is_bit_reproducible(gen):
     assert [h["loss"] for h in other.stats["history"]] != h1
 
 
+@pytest.mark.slow
 def test_resume_continues_the_same_history(gen, tmp_path):
     g = gen("pendulum")
     straight = train(g, load_config(None, **{**TINY, "optim.epochs": 4}))
@@ -95,6 +97,7 @@ def test_resume_continues_the_same_history(gen, tmp_path):
     assert [h["loss"] for h in resumed.stats["history"]] == [h["loss"] for h in straight.stats["history"]]
 
 
+@pytest.mark.slow
 def test_corrupt_or_mismatched_checkpoint_is_a_clear_error(gen, tmp_path):
     g = gen("pendulum")
     train(g, load_config(None, **TINY), out=tmp_path / "run")
@@ -116,6 +119,7 @@ class _RunsCode:
         return (open, (self.marker, "w"))
 
 
+@pytest.mark.slow
 def test_crafted_checkpoint_runs_no_code_on_resume(gen, tmp_path):
     g = gen("pendulum")
     train(g, load_config(None, **TINY), out=tmp_path / "run")
@@ -172,6 +176,7 @@ def _worst_by_name(sol, model, w, mu):
     return {n: float(np.max(np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])))) for n in ref}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "model, radius, options",
     [
@@ -200,6 +205,7 @@ def heli_pinn(gen):
     return train(gen("helicopter"), load_config("configs/short_lm.toml", **{"validation.enabled": False}))
 
 
+@pytest.mark.slow
 def test_helicopter_short_training_reproduces_trim_and_orbit(gen, heli_pinn):
     g = gen("helicopter")
     t = trim(g, {"Omega": 0.5})
@@ -214,6 +220,7 @@ def test_helicopter_short_training_reproduces_trim_and_orbit(gen, heli_pinn):
     assert np.abs(heli_pinn.jet(w, mu)[0] - orb.jet(w, mu)[0]).max() < 1e-3
 
 
+@pytest.mark.slow
 def test_train_and_compare_cli(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text(

@@ -35,6 +35,7 @@ def held_out_error(sol, g, model, n=1500):
     return true, ss, w, mu
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", sorted(SHORT))
 def test_pinn_on_a_new_plant_is_never_valid_where_its_error_is_large(gen, model):
     g = gen(model)
@@ -53,6 +54,7 @@ def test_pinn_on_a_new_plant_is_never_valid_where_its_error_is_large(gen, model)
     assert np.mean(true[known] <= est[known]) >= 0.98, float(np.max(true[known] / est[known]))
 
 
+@pytest.mark.slow
 def test_default_training_reaches_the_tolerance_on_the_non_minimum_phase_plant(gen):
     """The default (random features with the linear and the log Omega input, the validation
     keeping the better) on nmp_scalar's reduction: every state and input within 1e-4 of the

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from regsym.baseline.orbit import solve_orbit
 from regsym.sim import lqr_gain, simulate, solution_feedforward
@@ -33,6 +34,7 @@ class PendulumClosedForm(Solution):
         return np.ones(len(w), dtype=bool)
 
 
+@pytest.mark.slow
 def test_exact_feedforward_tracks_at_rk4_level_and_wrong_one_does_not(gen):
     g = gen("pendulum")
     L = lqr_gain(g)
@@ -45,6 +47,7 @@ def test_exact_feedforward_tracks_at_rk4_level_and_wrong_one_does_not(gen):
     assert r2.mean_abs_error[0, 0] > 1e3 * max(r.mean_abs_error[0, 0], 1e-12)
 
 
+@pytest.mark.slow
 def test_batched_integration_equals_one_at_a_time(gen):
     g = gen("helicopter")
     orb = solve_orbit(g, radius=2.0, mu={"Omega": 0.75})
@@ -69,6 +72,7 @@ def test_lqr_closes_a_stable_loop_on_the_helicopter_linearization(gen):
     assert np.linalg.eigvals(L.A).real.max() >= -1e-9
 
 
+@pytest.mark.slow
 def test_divergence_is_detected_and_does_not_poison_the_batch(gen):
     g = gen("helicopter")
     orb = solve_orbit(g, radius=2.0, mu={"Omega": 0.75})
@@ -89,6 +93,7 @@ def test_divergence_is_detected_and_does_not_poison_the_batch(gen):
     assert np.isnan(r.mean_abs_error[1]).all()
 
 
+@pytest.mark.slow
 def test_grid_and_simulate_cli_on_a_small_grid(tmp_path):
     run = lambda *a: subprocess.run([sys.executable, "-m", "regsym", *a], capture_output=True, text=True)  # noqa: E731
     r = run(
@@ -133,6 +138,7 @@ def test_grid_and_simulate_cli_on_a_small_grid(tmp_path):
     assert r.returncode == 2 and "Omega" in r.stderr
 
 
+@pytest.mark.slow
 def test_report_produces_every_figure_from_a_small_grid(tmp_path):
     run = lambda *a: subprocess.run([sys.executable, "-m", "regsym", *a], capture_output=True, text=True)  # noqa: E731
     r = run(
@@ -174,6 +180,7 @@ def test_report_produces_every_figure_from_a_small_grid(tmp_path):
     assert "paper" in text
 
 
+@pytest.mark.slow
 def test_paper_stabilizer_allocation_and_its_printed_damping_floor(gen):
     """The paper's section V law on the full plant with the exact (orbit) feedforward.
 

@@ -196,6 +196,7 @@ def _helicopter_full_trim():
     return _full_trim(eqs, dict(eqs.model.params))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["pvtol", "nmp_scalar", "poly_cascade", "helicopter"])
 def test_trim_repeated_300_times_always_equals_the_reference(plants, gen, name):
     g = plants[name] if name in plants else gen(name)

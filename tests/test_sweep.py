@@ -109,6 +109,7 @@ def files(tmp_path):
     return tmp_path
 
 
+@pytest.mark.slow
 def test_sweep_collects_each_jobs_figures_and_a_rerun_skips_the_finished(files, capsys):
     from dask.distributed import LocalCluster
 

@@ -175,6 +175,7 @@ def test_min_norm_member_of_another_family_member_start_is_still_the_minimum(gen
             anchored(lambda z: z, lambda z: J, x, "refuse", "test", ["a", "b", "c", "pi_psi", "e"])
 
 
+@pytest.mark.slow
 def test_pinn_with_min_norm_anchor_is_projected_on_the_minimum_norm_member(gen):
     """train with validation.anchor = "min-norm": the trim's null space (psi) is recorded and the
     network's psi is evaluated with zero mean on every orbit (the minimum-norm member's condition:
