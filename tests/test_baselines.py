@@ -263,6 +263,7 @@ def test_eval_cli_reports_every_name_and_invalid_points(heli_orbit_05, tmp_path)
     assert r.returncode == 2 and "w2" in r.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("om", [0.5, 1.0])
 def test_helicopter_disc_agrees_with_orbit(gen, om):
     g = gen("helicopter")
