@@ -1,4 +1,5 @@
 """Exports (C, torch.export, CasADi) agree with the torch Solution they came from."""
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -7,21 +8,33 @@ import torch
 from regsym.errors import InputError
 from regsym.export import export
 from regsym.export.c_library import CRegulator, build_shared_library
+from regsym.loader import load_solution
 from regsym.pinn.config import load_config
 from regsym.pinn.train import train
 from regsym.sim import lqr_gain, simulate, solution_feedforward
-from regsym.loader import load_solution
 from regsym.solution import steady_state
 
 
 @pytest.fixture(scope="module")
 def pinn(gen):
     g = gen("helicopter")
-    return train(g, load_config(None, **{"network.hidden": [16, 24], "sampling.n_samples": 300,
-                                         "optim.epochs": 2, "network.linear_skip": True,
-                                         # the earlier defaults: a short, inaccurate network (its error is what is compared)
-                                         "sampling.kind": "polar", "loss.kind": "norm", "optim.lm_iterations": 0,
-                                         "validation.enabled": False}))
+    return train(
+        g,
+        load_config(
+            None,
+            **{
+                "network.hidden": [16, 24],
+                "sampling.n_samples": 300,
+                "optim.epochs": 2,
+                "network.linear_skip": True,
+                # the earlier defaults: a short, inaccurate network (its error is what is compared)
+                "sampling.kind": "polar",
+                "loss.kind": "norm",
+                "optim.lm_iterations": 0,
+                "validation.enabled": False,
+            },
+        ),
+    )
 
 
 def _points(n, seed=0):
@@ -43,7 +56,7 @@ def _close(a, b, tol):
 
 def test_c_export_matches_torch_solution(pinn, tmp_path):
     out = export(pinn, tmp_path / "exp", "c")
-    build_shared_library(out, flags=("-O2",))        # portable flags: no -march=native needed
+    build_shared_library(out, flags=("-O2",))  # portable flags: no -march=native needed
     lib = CRegulator(out)
     w, mu, rng = _points(25)
     pi_t, c_t = _reference(pinn, w, mu)
@@ -68,7 +81,7 @@ def test_c_float32_network_is_within_its_rounding_of_float64(pinn, tmp_path):
     (p64, c64, bad64), (p32, c32, bad32) = libs["float64"].regulator(w, mu), libs["float32"].regulator(w, mu)
     assert bad64 == bad32 == 0
     rel = max(np.max(np.abs(a - b) / np.maximum(1, np.abs(b))) for a, b in ((p32, p64), (c32, c64)))
-    assert 1e-12 < rel < 1e-5          # float32 arithmetic, to its rounding (measured: 2e-9 here)
+    assert 1e-12 < rel < 1e-5  # float32 arithmetic, to its rounding (measured: 2e-9 here)
     with pytest.raises(InputError, match="float32"):
         export(pinn, tmp_path / "t", "torch", precision="float32")
 
@@ -76,13 +89,25 @@ def test_c_float32_network_is_within_its_rounding_of_float64(pinn, tmp_path):
 def test_c_and_casadi_exports_take_log_omega_like_the_network(gen, tmp_path):
     """A network whose Omega enters as log(Omega) (network.mu_input = "log"): the C kernel and the
     CasADi Function apply the same logarithm (a missing one would be off by far more than 1e-12)."""
-    sol = train(gen("helicopter"), load_config(None, **{
-        "network.hidden": [12], "sampling.n_samples": 200, "optim.epochs": 1, "optim.method": "mlp",
-        "optim.lm_iterations": 0, "network.mu_input": "log", "validation.enabled": False}))
+    sol = train(
+        gen("helicopter"),
+        load_config(
+            None,
+            **{
+                "network.hidden": [12],
+                "sampling.n_samples": 200,
+                "optim.epochs": 1,
+                "optim.method": "mlp",
+                "optim.lm_iterations": 0,
+                "network.mu_input": "log",
+                "validation.enabled": False,
+            },
+        ),
+    )
     assert sol.arrays["net.in_log"].tolist() == [0, 0, 1]
     w, mu, _ = _points(25, seed=4)
     pi_t, c_t = _reference(sol, w, mu)
-    sol.save(tmp_path / "sol")                       # and it loads as the same network
+    sol.save(tmp_path / "sol")  # and it loads as the same network
     again = _reference(load_solution(tmp_path / "sol"), w, mu)
     assert np.array_equal(again[0], pi_t) and np.array_equal(again[1], c_t)
     out = export(sol, tmp_path / "c", "c")
@@ -139,7 +164,7 @@ def test_c_controller_in_the_closed_loop_gives_the_torch_error(pinn, tmp_path):
         c = simulate(g, ff, K, w0, mu, controller=c_controller)
     assert not ref.diverged[0] and not c.diverged[0]
     assert np.abs(c.mean_abs_error - ref.mean_abs_error).max() < 1e-9
-    assert ref.mean_abs_error[0, 2] > 1e-7          # a real, nonzero error is being compared
+    assert ref.mean_abs_error[0, 2] > 1e-7  # a real, nonzero error is being compared
 
 
 def test_export_refuses_a_baseline_and_bad_folders(gen, tmp_path):
@@ -170,9 +195,20 @@ def test_c_export_of_odd_widths_matches_and_regenerates_byte_identical(gen, tmp_
     rounding), and exporting again writes the same bytes."""
     from regsym.export import export_files
 
-    sol = train(gen("helicopter"), load_config(None, **{
-        "network.hidden": [17, 26], "sampling.n_samples": 200, "optim.epochs": 1, "optim.method": "mlp",
-        "optim.lm_iterations": 0, "validation.enabled": False}))
+    sol = train(
+        gen("helicopter"),
+        load_config(
+            None,
+            **{
+                "network.hidden": [17, 26],
+                "sampling.n_samples": 200,
+                "optim.epochs": 1,
+                "optim.method": "mlp",
+                "optim.lm_iterations": 0,
+                "validation.enabled": False,
+            },
+        ),
+    )
     w, mu, _ = _points(40, seed=6)
     pi_t, c_t = _reference(sol, w, mu)
     out = {}

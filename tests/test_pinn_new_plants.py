@@ -2,6 +2,7 @@
 references (tests/references.py, harmonic balance in complex monomials, no regsym code): the
 Solution states its own error honestly -- every point eval would call valid is within the
 tolerance, and the stored error map's estimate bounds the true error."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -15,8 +16,10 @@ from regsym.solution import steady_state
 # short random-feature trainings of the general formulation (every state and input an unknown):
 # far from the 1e-4 the default reaches on these plants with their reductions, which is the
 # point -- the error they make must be stated, not hidden
-SHORT = {"nmp_scalar": {"network.features": 600, "sampling.n_samples": 2000},
-         "poly_cascade": {"network.features": 250, "sampling.n_samples": 1200}}
+SHORT = {
+    "nmp_scalar": {"network.features": 600, "sampling.n_samples": 2000},
+    "poly_cascade": {"network.features": 250, "sampling.n_samples": 1200},
+}
 
 
 def held_out_error(sol, g, model, n=1500):
@@ -39,11 +42,22 @@ def held_out_error(sol, g, model, n=1500):
 @pytest.mark.parametrize("model", sorted(SHORT))
 def test_pinn_on_a_new_plant_is_never_valid_where_its_error_is_large(gen, model):
     g = gen(model)
-    sol = train(g, load_config(None, **{"optim.method": "features", "network.mu_input": "linear",
-                                        "validation.n_radius": 4, "validation.n_mu": 4, **SHORT[model]}),
-                formulation="general")
+    sol = train(
+        g,
+        load_config(
+            None,
+            **{
+                "optim.method": "features",
+                "network.mu_input": "linear",
+                "validation.n_radius": 4,
+                "validation.n_mu": 4,
+                **SHORT[model],
+            },
+        ),
+        formulation="general",
+    )
     true, ss, w, mu = held_out_error(sol, g, model)
-    assert true.max() > sol.tol          # the case this test is about: a network that is off somewhere
+    assert true.max() > sol.tol  # the case this test is about: a network that is off somewhere
     est = sol.error_estimate(w, mu)
     valid = np.asarray(ss["valid"], dtype=bool)
     # never valid where the error is known to be large

@@ -2,6 +2,7 @@
 u = c + K (x - pi) as CasADi Functions (``casadi``), plain C (``c``) or
 ``torch.export`` programs (``torch``). K is the LQR gain of :mod:`regsym.sim`.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,18 +27,30 @@ def export_files(sol: Solution, fmt: str, K: np.ndarray | None = None, precision
     require_pinn(sol)
     if precision != "float64" and fmt != "c":
         raise OptionError("precision", precision, "only the format c has a float32 network")
-    for name, a in sol.arrays.items():   # C with nan/inf literals does not compile; nothing else works either
+    for name, a in sol.arrays.items():  # C with nan/inf literals does not compile; nothing else works either
         a = np.asarray(a)
         if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
-            raise InputError("export", f"arrays: {name}", f"holds {int(a.size - np.isfinite(a).sum())} non-finite "
-                                                         "value(s): a Solution with NaN or inf weights is not exported")
+            raise InputError(
+                "export",
+                f"arrays: {name}",
+                f"holds {int(a.size - np.isfinite(a).sum())} non-finite "
+                "value(s): a Solution with NaN or inf weights is not exported",
+            )
     K = lqr_gain(sol.gen).K if K is None else np.asarray(K, dtype=float)
     if not np.all(np.isfinite(K)):
         raise InputError("export", "gain", "the feedback gain K holds non-finite values")
     meta = sol.gen.meta
-    info = {"model": sol.gen.name, "formulation": sol.formulation, "format": fmt,
-            "generated_code_sha256": sol.gen.code_hash, "gain": K.tolist(),
-            "w": meta["exo_states"], "mu": meta["exo_params"], "x": meta["states"], "u": meta["inputs"]}
+    info = {
+        "model": sol.gen.name,
+        "formulation": sol.formulation,
+        "format": fmt,
+        "generated_code_sha256": sol.gen.code_hash,
+        "gain": K.tolist(),
+        "w": meta["exo_states"],
+        "mu": meta["exo_params"],
+        "x": meta["states"],
+        "u": meta["inputs"],
+    }
     if fmt == "c":
         info["precision"] = precision
     files = {"export.json": (json.dumps(info, indent=1) + "\n").encode()}
@@ -47,9 +60,11 @@ def export_files(sol: Solution, fmt: str, K: np.ndarray | None = None, precision
         files["controller.casadi"] = ctl.serialize().encode()
     elif fmt == "c":
         from .c_kernel import c_files
+
         files.update(c_files(sol, K, precision))
     else:
         from .torch_module import torch_files
+
         files.update(torch_files(sol, K))
     return files
 

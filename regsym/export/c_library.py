@@ -1,4 +1,5 @@
 """Build and call an exported C regulator from Python (ctypes), e.g. inside a simulation."""
+
 from __future__ import annotations
 
 import ctypes

@@ -6,6 +6,7 @@ generated reconstruction: ``regulator(w, mu) -> (pi, c)`` and
 ``controller(x, w, mu) -> u = c + K (x - pi)``. This is a second implementation of
 ``RegulatorNet.forward_jet``, checked against it by the export tests.
 """
+
 from __future__ import annotations
 
 import casadi as ca
@@ -18,8 +19,11 @@ from ..solution import Solution
 
 def require_pinn(sol: Solution) -> None:
     if sol.kind != "pinn":
-        raise InputError("export", sol.kind, "only PINN Solutions can be exported "
-                                             "(a baseline's coefficients are valid on one orbit or disc only)")
+        raise InputError(
+            "export",
+            sol.kind,
+            "only PINN Solutions can be exported (a baseline's coefficients are valid on one orbit or disc only)",
+        )
 
 
 def exo_jet_function(sol: Solution) -> ca.Function:
@@ -42,7 +46,7 @@ def _network_mx(sol: Solution, w, mu, s, ds):
     shift, scale = ca.DM(net.in_shift), ca.DM(net.in_scale)
     nw = w.shape[0]
     flags = net.input_log_flags()
-    if any(flags):   # parameters that enter the network as their logarithm
+    if any(flags):  # parameters that enter the network as their logarithm
         mu = ca.vertcat(*[ca.log(mu[i]) if flags[nw + i] else mu[i] for i in range(mu.shape[0])])
     x = (ca.vertcat(w, mu) - shift) / scale
     zeros = ca.MX.zeros(mu.shape[0], 1)

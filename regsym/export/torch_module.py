@@ -6,6 +6,7 @@ They hold the trained weights, the exosystem jet and the generated reconstructio
 and need only torch to load: ``torch.export.load(path).module()(w, mu)``.
 TorchScript is not used: it is deprecated in the torch version regsym pins.
 """
+
 from __future__ import annotations
 
 import copy
@@ -49,10 +50,10 @@ def exported_programs(sol: Solution, K):
     f64 = dict(dtype=torch.float64)
     w, mu, x = torch.zeros(4, nw, **f64), torch.ones(4, nmu, **f64), torch.zeros(4, n, **f64)
     with torch.no_grad():
-        reg = torch.export.export(RegulatorModule(sol).eval(), (w, mu),
-                                  dynamic_shapes=({0: batch}, {0: batch}))
-        ctl = torch.export.export(ControllerModule(sol, K).eval(), (x, w, mu),
-                                  dynamic_shapes=({0: batch}, {0: batch}, {0: batch}))
+        reg = torch.export.export(RegulatorModule(sol).eval(), (w, mu), dynamic_shapes=({0: batch}, {0: batch}))
+        ctl = torch.export.export(
+            ControllerModule(sol, K).eval(), (x, w, mu), dynamic_shapes=({0: batch}, {0: batch}, {0: batch})
+        )
     return reg, ctl
 
 

@@ -10,6 +10,7 @@ converges in a few steps to round-off residuals (the random feature method / phy
 extreme learning machine). It has no capacity to spare for sharp features: the trainer keeps
 it only where the validation says it is accurate (see ``optim.method`` in config.py).
 """
+
 from __future__ import annotations
 
 import time
@@ -32,7 +33,7 @@ def randomize_hidden_layer(net: RegulatorNet, scale: float, seed: int) -> None:
     inputs (in [-1, 1]); zero output layer; only the output layer stays trainable."""
     if len(net.layers) != 2:
         raise ValueError("random features need exactly one hidden layer")
-    g = torch.Generator().manual_seed(seed)   # the CPU's on every device (the same features), then moved
+    g = torch.Generator().manual_seed(seed)  # the CPU's on every device (the same features), then moved
     first, last = net.layers
     with torch.no_grad():
         weight = torch.randn(first.weight.shape, generator=g, dtype=torch.float64) * scale
@@ -60,8 +61,10 @@ def scaled_lstsq(J, b, rcond: float = 1e-13, drop: float = 1e-12):
     if J.device.type != "cpu":
         return svd_lstsq(J, b, keep, norms, rcond)
     x = torch.zeros_like(norms)
-    x[keep] = torch.linalg.lstsq(J[:, keep] / norms[keep], b.reshape(-1, 1), rcond=rcond,
-                                 driver="gelsd").solution[:, 0] / norms[keep]
+    x[keep] = (
+        torch.linalg.lstsq(J[:, keep] / norms[keep], b.reshape(-1, 1), rcond=rcond, driver="gelsd").solution[:, 0]
+        / norms[keep]
+    )
     return x
 
 
@@ -83,8 +86,9 @@ def _feature_jet(net: RegulatorNet, loss_fn, w, mu):
     return (torch.cat([phi, one], dim=1), torch.cat([phi1, 0 * one], dim=1), torch.cat([phi2, 0 * one], dim=1))
 
 
-def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history: list, t0: float,
-                     progress=None) -> None:
+def fit_output_layer(
+    net: RegulatorNet, loss_fn, W, MU, iterations: int, history: list, t0: float, progress=None
+) -> None:
     """Gauss-Newton on the output layer of a one-hidden-layer ``net``: each step solves
     min |J d + r| by a least squares through the SVD (:func:`scaled_lstsq`: LAPACK gelsd on the
     CPU, torch.linalg.svd on another device; columns scaled to unit norm, singular values below
@@ -104,10 +108,10 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
     n_out, n_feat = last.weight.shape
     m = len(W)
     with torch.no_grad():
-        phi = _feature_jet(net, loss_fn, W, MU)                      # 3 x [N, M+1]
+        phi = _feature_jet(net, loss_fn, W, MU)  # 3 x [N, M+1]
 
     def theta_of():
-        return torch.cat([last.weight, last.bias[:, None]], dim=1)   # [n_out, M+1]
+        return torch.cat([last.weight, last.bias[:, None]], dim=1)  # [n_out, M+1]
 
     def put(theta):
         with torch.no_grad():
@@ -129,7 +133,7 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
         with torch.no_grad():
             put(theta)
             sig, d1, d2 = net.forward_jet(W, MU, *loss_fn.exo_jet(W, MU))
-        A = d_jet(sig, d1, d2, W, MU)                                   # 3 x [N, rows, n_out]
+        A = d_jet(sig, d1, d2, W, MU)  # 3 x [N, rows, n_out]
         with torch.no_grad():
             J = sum(torch.einsum("pik,k,pj->pikj", a, net.out_scale, f) for a, f in zip(A, phi))
             J = J.reshape(r.numel(), n_out * (n_feat + 1))
@@ -147,20 +151,20 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
         raise NumericalError("random-feature fit: the residual of the starting network is not finite")
     before, reason, its = cost, "max_iter reached", 0
     losses = [cost]
-    watchdog = True          # once: a full step that raises the loss is kept if the next full step recovers
-    for its in range(1, iterations + 1):
+    watchdog = True  # once: a full step that raises the loss is kept if the next full step recovers
+    for its in range(1, iterations + 1):  # noqa: B007 (its: the count of iterations, read after the loop)
         step = gauss_newton_step(theta, r)
         r_new = rows_at(theta + step)
         c_new, alpha = loss_of(r_new), 1.0
         if not c_new < cost and watchdog and np.isfinite(c_new):
-            watchdog = False     # the linearisation overshoots: look one full step further before damping
+            watchdog = False  # the linearisation overshoots: look one full step further before damping
             step2 = gauss_newton_step(theta + step, r_new)
             r2 = rows_at(theta + step + step2)
             if loss_of(r2) < cost:
-                losses.append(c_new)         # the overshooting step's loss, already evaluated
+                losses.append(c_new)  # the overshooting step's loss, already evaluated
                 theta, r_new, c_new = theta + step, r2, loss_of(r2)
                 step = step2
-        while not (np.isfinite(c_new) and c_new < cost):   # backtracking along the step
+        while not (np.isfinite(c_new) and c_new < cost):  # backtracking along the step
             alpha /= 4
             if alpha < 1e-4:
                 break
@@ -172,14 +176,25 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, iterations: int, history
         theta, r, prev, cost = theta + alpha * step, r_new, cost, c_new
         losses.append(cost)
         if alpha == 1.0 and cost > 0.25 * prev and cost < 1e-6 * before:
-            reason = "converged"        # full steps no longer gain much, far below the start: round-off or capacity
+            reason = "converged"  # full steps no longer gain much, far below the start: round-off or capacity
             break
         if cost > 0.8 * prev:
-            reason = "stalled"          # a step gained less than 20 %: the features' capacity, not the solver
+            reason = "stalled"  # a step gained less than 20 %: the features' capacity, not the solver
             break
     put(theta)
-    history.append({"epoch": len(history) + 1, "phase": "features", "loss": cost, "loss_before": before,
-                    "points": m, "features": n_feat, "iterations": its, "stop": reason, "losses": losses,
-                    "seconds": time.perf_counter() - t0})
+    history.append(
+        {
+            "epoch": len(history) + 1,
+            "phase": "features",
+            "loss": cost,
+            "loss_before": before,
+            "points": m,
+            "features": n_feat,
+            "iterations": its,
+            "stop": reason,
+            "losses": losses,
+            "seconds": time.perf_counter() - t0,
+        }
+    )
     if progress is not None:
         progress(history[-1])

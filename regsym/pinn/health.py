@@ -6,6 +6,7 @@ trim held constant (sigma = trim, jets zero) on the domain's outer circle. A san
 even a short one, stays well below that (the untrained network starts near the trim); a
 learning rate far too large (``optim.lr_init = 1e8``) ends 1e8 or more above it.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,7 +26,7 @@ def trim_residual(gen, formulation: str, radius: float, n: int = 32) -> float | 
     meta = gen.meta
     mu = [(lo + hi) / 2 for lo, hi in (meta["exo_param_ranges"][p] for p in meta["exo_params"])]
     try:
-        t = trim(gen, dict(zip(meta["exo_params"], mu)), formulation, anchor="min-norm")   # any member serves
+        t = trim(gen, dict(zip(meta["exo_params"], mu)), formulation, anchor="min-norm")  # any member serves
     except (InputError, NumericalError):
         return None
     form = gen.formulation(formulation)
@@ -49,8 +50,10 @@ def divergence(sol) -> str | None:
     mean = sol.metrics.get("train_residual_mean")
     ref = trim_residual(sol.gen, sol.formulation, float(sol.arrays["radius"]))
     if mean is not None and ref is not None and not mean <= DIVERGED * ref:
-        return (f"the mean |residual| on the training points is {mean:.3g}, {mean / ref:.3g} times that of the "
-                f"untrained trim ({ref:.3g}; final loss {final:.3g})")
+        return (
+            f"the mean |residual| on the training points is {mean:.3g}, {mean / ref:.3g} times that of the "
+            f"untrained trim ({ref:.3g}; final loss {final:.3g})"
+        )
     adam = [h["loss"] for h in hist if h.get("phase") == "adam"]
     if len(adam) >= 2 and not adam[-1] <= DIVERGED * adam[0]:
         return f"the loss grew from {adam[0]:.3g} (epoch 1) to {adam[-1]:.3g} (epoch {len(adam)})"

@@ -8,6 +8,7 @@ the trim and the linearised (degree-1 Taylor) steady state. ``forward_jet`` push
 chain rule to second order -- which gives sigma, L_s sigma and L_s^2 sigma in one
 pass when x' = dx/dt and x'' = d2x/dt2 along the exosystem flow.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -94,8 +95,20 @@ class NetworkArrays:
 
 
 class RegulatorNet(nn.Module):
-    def __init__(self, n_in: int, n_out: int, hidden: list[int], *, in_shift, in_scale, out_offset, out_scale,
-                 skip_init=None, in_log=None, dtype=torch.float64):
+    def __init__(
+        self,
+        n_in: int,
+        n_out: int,
+        hidden: list[int],
+        *,
+        in_shift,
+        in_scale,
+        out_offset,
+        out_scale,
+        skip_init=None,
+        in_log=None,
+        dtype=torch.float64,
+    ):
         super().__init__()
         sizes = [n_in, *hidden, n_out]
         self.layers = nn.ModuleList(nn.Linear(a, b, dtype=dtype) for a, b in zip(sizes[:-1], sizes[1:]))
@@ -105,8 +118,12 @@ class RegulatorNet(nn.Module):
             self.skip = nn.Linear(n_in, n_out, bias=False, dtype=dtype)
             with torch.no_grad():
                 self.skip.weight.copy_(torch.as_tensor(skip_init, dtype=dtype))
-        for name, v in (("in_shift", in_shift), ("in_scale", in_scale),
-                        ("out_offset", out_offset), ("out_scale", out_scale)):
+        for name, v in (
+            ("in_shift", in_shift),
+            ("in_scale", in_scale),
+            ("out_offset", out_offset),
+            ("out_scale", out_scale),
+        ):
             self.register_buffer(name, torch.as_tensor(v, dtype=dtype))
         # optional: 1 where an input enters as its logarithm (positive exosystem parameters only;
         # in_shift and in_scale are then in log units). Absent means none.
@@ -115,7 +132,7 @@ class RegulatorNet(nn.Module):
 
     def scale_inputs(self, w, mu):
         if self.in_log is not None:
-            flag = self.in_log[w.shape[-1]:] > 0
+            flag = self.in_log[w.shape[-1] :] > 0
             mu = torch.where(flag, torch.log(torch.where(flag, mu, torch.ones_like(mu))), mu)
         return (torch.cat([w, mu], dim=-1) - self.in_shift) / self.in_scale
 
@@ -141,8 +158,11 @@ class RegulatorNet(nn.Module):
 
     def _input_jet(self, w, mu, dw, ddw):
         zeros = torch.zeros_like(mu)
-        return (self.scale_inputs(w, mu), torch.cat([dw, zeros], dim=-1) / self.in_scale,
-                torch.cat([ddw, zeros], dim=-1) / self.in_scale)
+        return (
+            self.scale_inputs(w, mu),
+            torch.cat([dw, zeros], dim=-1) / self.in_scale,
+            torch.cat([ddw, zeros], dim=-1) / self.in_scale,
+        )
 
     def hidden_jet(self, w, mu, dw, ddw):
         """The last hidden layer's (value, first, second derivative) along the curve: linear maps
@@ -168,6 +188,7 @@ def lie_jet(net: RegulatorNet, w, mu, exo_jet, method: str = "jet"):
     if method == "jet":
         return net.forward_jet(w, mu, s, ds)
     if method == "jvp":
+
         def g(t):
             return net(w + t[..., None] * s + 0.5 * (t * t)[..., None] * ds, mu)
 

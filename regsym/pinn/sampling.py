@@ -1,4 +1,5 @@
 """Training samples: the paper's polar grid over (w, mu), screened for feasibility."""
+
 from __future__ import annotations
 
 import warnings
@@ -33,7 +34,9 @@ def polar_grid(radius: float, step: float, n_total: int) -> np.ndarray:
     return np.vstack(pts)
 
 
-def screen(gen: Generated, formulation: str, w: np.ndarray, mu: np.ndarray, trim_at: np.ndarray | None = None) -> np.ndarray:
+def screen(
+    gen: Generated, formulation: str, w: np.ndarray, mu: np.ndarray, trim_at: np.ndarray | None = None
+) -> np.ndarray:
     """Keep points whose steady state is feasible with sigma at the trim (jets zero): a cheap,
     model-independent test that removes e.g. orbits needing negative thrust. ``trim_at`` [N, p]:
     the mu at which each point's trim is taken (default: its own mu)."""
@@ -43,7 +46,7 @@ def screen(gen: Generated, formulation: str, w: np.ndarray, mu: np.ndarray, trim
     trim_at = mu if trim_at is None else trim_at
     for m in np.unique(trim_at, axis=0):
         rows = np.all(trim_at == m, axis=1)
-        t = trim(gen, m, formulation, anchor="min-norm")     # a feasibility screen: any member of a family serves
+        t = trim(gen, m, formulation, anchor="min-norm")  # a feasibility screen: any member of a family serves
         sig = torch.tensor([t[n] for n in form["sigma"]], dtype=torch.float64).expand(int(rows.sum()), -1)
         z = torch.zeros_like(sig)
         with torch.no_grad():
@@ -52,8 +55,9 @@ def screen(gen: Generated, formulation: str, w: np.ndarray, mu: np.ndarray, trim
     return keep
 
 
-def random_set(gen: Generated, formulation: str, radius: float, n: int, seed: int, margin: float = 0.0,
-               boundary: float = 0.0):
+def random_set(
+    gen: Generated, formulation: str, radius: float, n: int, seed: int, margin: float = 0.0, boundary: float = 0.0
+):
     """n points uniform in the disc |w| <= radius (by area) and in the box of mu, from a scrambled
     Sobol sequence (even coverage, seeded), screened like the polar grid; the centre w = 0 is added.
     A share ``boundary`` of the n points lies on the domain's boundary instead: half on the circle
@@ -62,7 +66,7 @@ def random_set(gen: Generated, formulation: str, radius: float, n: int, seed: in
 
     ranges = [gen.meta["exo_param_ranges"][p] for p in gen.meta["exo_params"]]
     n_b = int(round(boundary * n)) if ranges else 0
-    with warnings.catch_warnings():   # n need not be a power of 2 here
+    with warnings.catch_warnings():  # n need not be a power of 2 here
         warnings.simplefilter("ignore", UserWarning)
         u = qmc.Sobol(2 + len(ranges), scramble=True, seed=seed).random(n - n_b)
         ub = qmc.Sobol(3 + len(ranges), scramble=True, seed=seed + 1).random(n_b)
@@ -73,8 +77,8 @@ def random_set(gen: Generated, formulation: str, radius: float, n: int, seed: in
     if n_b:
         on_circle = np.arange(n_b) < n_b // 2
         rb = np.where(on_circle, radius, radius * np.sqrt(ub[:, 0]))
-        mub = lo + ub[:, 2:2 + len(ranges)] * (hi - lo)
-        face = np.arange(n_b) % len(ranges)                     # which parameter sits on a face
+        mub = lo + ub[:, 2 : 2 + len(ranges)] * (hi - lo)
+        face = np.arange(n_b) % len(ranges)  # which parameter sits on a face
         side = np.where(ub[:, -1] < 0.5, lo[0, face], hi[0, face])
         rows = np.flatnonzero(~on_circle)
         mub[rows, face[rows]] = side[rows]
@@ -85,7 +89,7 @@ def random_set(gen: Generated, formulation: str, radius: float, n: int, seed: in
     # the screen's trim per distinct mu: on a 9-value grid per parameter (a cheap test, not a solve)
     grid = lo + np.round((mu - lo) / np.where(hi > lo, hi - lo, 1) * 8) / 8 * (hi - lo)
     keep = screen(gen, formulation, w, mu, trim_at=grid)
-    if margin > 0:    # also feasible a margin further out: keeps away from where the steady state is singular
+    if margin > 0:  # also feasible a margin further out: keeps away from where the steady state is singular
         keep &= screen(gen, formulation, w * (1 + margin), mu, trim_at=grid)
     return w[keep], mu[keep], int(len(w)), int((~keep).sum())
 
@@ -95,8 +99,15 @@ def training_set(gen: Generated, formulation: str, cfg: dict, *, rng: np.random.
     sc = cfg["sampling"]
     radius = float(sc["radius"] or gen.meta.get("exo_radius") or 1.0)
     if sc.get("kind", "polar") == "sobol" and rng is None:
-        w, mu, n_gen, n_out = random_set(gen, formulation, radius, int(sc["n_samples"]), int(cfg["optim"]["seed"]),
-                                         float(sc["margin"]), float(sc["boundary"]))
+        w, mu, n_gen, n_out = random_set(
+            gen,
+            formulation,
+            radius,
+            int(sc["n_samples"]),
+            int(cfg["optim"]["seed"]),
+            float(sc["margin"]),
+            float(sc["boundary"]),
+        )
         return w, mu, {"radius": radius, "kind": "sobol", "n_generated": n_gen, "n_screened_out": n_out}
     mus = sc["mu_values"] if sc["mu_values"] is not None else default_mu_values(gen)
     mus = [list(np.atleast_1d(np.asarray(m, dtype=float))) for m in mus]
@@ -111,7 +122,9 @@ def training_set(gen: Generated, formulation: str, cfg: dict, *, rng: np.random.
             a = rng.uniform(0, 2 * np.pi, per_mu)
             w = np.column_stack([r * np.cos(a), r * np.sin(a)])
             ranges = [gen.meta["exo_param_ranges"][n] for n in gen.meta["exo_params"]]
-            mm = np.column_stack([rng.uniform(lo, hi, per_mu) for lo, hi in ranges]) if ranges else np.zeros((per_mu, 0))
+            mm = (
+                np.column_stack([rng.uniform(lo, hi, per_mu) for lo, hi in ranges]) if ranges else np.zeros((per_mu, 0))
+            )
         ws.append(w)
         ms.append(mm)
     w, mu = np.vstack(ws), np.vstack(ms)

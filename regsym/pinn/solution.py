@@ -7,6 +7,7 @@ collocation on a grid of (r, mu) at the end of training. :meth:`PINNSolution.err
 reads it, and :meth:`PINNSolution.valid` is true only where the estimate is within the
 tolerance asked for (``tol``), never where the error is known to be large or is unknown.
 """
+
 from __future__ import annotations
 
 import io
@@ -17,15 +18,23 @@ import torch
 
 from ..accuracy import check_error_map, estimate
 from ..errors import InputError
-from ..solution import (ARRAYS, Solution, array_error, check_radius_array, check_shape, layout_dims, register,
-                        refuse_unexpected)
+from ..solution import (
+    ARRAYS,
+    Solution,
+    array_error,
+    check_radius_array,
+    check_shape,
+    layout_dims,
+    refuse_unexpected,
+    register,
+)
 from ..steady import orbit_w
 from .config import to_toml
 from .network import PREFIX, NetworkArrays, RegulatorNet, layer_count, layer_keys, lie_jet
 
 DTYPES = {"float32": torch.float32, "float64": torch.float64}
 DEFAULT_TOL = 1e-4
-ORBIT_PHASES = 64   # the orbit mean of the minimum-norm projection (trapezoidal: spectrally accurate)
+ORBIT_PHASES = 64  # the orbit mean of the minimum-norm projection (trapezoidal: spectrally accurate)
 
 
 @register("pinn")
@@ -33,7 +42,7 @@ class PINNSolution(Solution):
     required_arrays = ("radius", "mu_lo", "mu_hi")
     net: RegulatorNet | None = None
     _tol: float | None = None
-    checkpoint_state: dict | None = None     # the optimizer's state a training leaves (checkpoint.pt), if any
+    checkpoint_state: dict | None = None  # the optimizer's state a training leaves (checkpoint.pt), if any
 
     def network(self) -> RegulatorNet:
         if self.net is None:
@@ -61,7 +70,7 @@ class PINNSolution(Solution):
             return s, d1, d2
         # the minimum-norm member: no mean along the trim's null space N on the orbit through each
         # point (a function constant on orbits, so the Lie derivatives d1, d2 are unchanged)
-        N = np.asarray(self.config["anchor"]["null"], dtype=float)       # [K, dim]
+        N = np.asarray(self.config["anchor"]["null"], dtype=float)  # [K, dim]
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         r = np.hypot(w[:, 0], w[:, 1])
         th = 2 * np.pi * np.arange(ORBIT_PHASES) / ORBIT_PHASES
@@ -73,7 +82,9 @@ class PINNSolution(Solution):
         """[N] bool: inside the (w, mu) region the network was trained for."""
         r = np.hypot(w[:, 0], w[:, 1])
         lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
-        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & np.all((mu >= lo - 1e-12) & (mu <= hi + 1e-12), axis=1)
+        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & np.all(
+            (mu >= lo - 1e-12) & (mu <= hi + 1e-12), axis=1
+        )
 
     @property
     def tol(self) -> float:
@@ -114,9 +125,11 @@ class PINNSolution(Solution):
             if not dom[i]:
                 out.append(f"outside the trained region ({self.describe_validity()})")
             elif est is not None and not np.isfinite(est[i]):
-                out.append("no steady state reached: orbit collocation found no reference at a neighbouring node of "
-                           "the error map (no steady state there, one that is not unique, or no convergence), so "
-                           "the error is unknown")
+                out.append(
+                    "no steady state reached: orbit collocation found no reference at a neighbouring node of "
+                    "the error map (no steady state there, one that is not unique, or no convergence), so "
+                    "the error is unknown"
+                )
             elif est is not None and est[i] > self.tol:
                 out.append(f"estimated error {est[i]:.2e} above the tolerance {self.tol:g}")
             else:
@@ -130,14 +143,19 @@ class PINNSolution(Solution):
         optim = train.get("optim") if isinstance(train, dict) else None
         dtype = optim.get("dtype") if isinstance(optim, dict) else None
         if dtype not in ("float32", "float64"):
-            raise InputError(where, "config.train.optim.dtype", f"{dtype!r} is not float32 or float64: corrupt or "
-                                                                "not a PINN Solution")
+            raise InputError(
+                where,
+                "config.train.optim.dtype",
+                f"{dtype!r} is not float32 or float64: corrupt or not a PINN Solution",
+            )
         n_layers = layer_count(self.arrays)
         if n_layers == 0:
-            raise InputError(where, ARRAYS, f"lacks the network's weights ({layer_keys(0)[0]}): truncated or not a "
-                                            "PINN Solution")
-        expected = {"radius", "mu_lo", "mu_hi"} | {f"net.{k}" for k in ("in_shift", "in_scale", "out_offset",
-                                                                        "out_scale")}
+            raise InputError(
+                where, ARRAYS, f"lacks the network's weights ({layer_keys(0)[0]}): truncated or not a PINN Solution"
+            )
+        expected = {"radius", "mu_lo", "mu_hi"} | {
+            f"net.{k}" for k in ("in_shift", "in_scale", "out_offset", "out_scale")
+        }
         fan_in = n_in
         for k in range(n_layers):
             wname, bname = layer_keys(k)
@@ -152,15 +170,17 @@ class PINNSolution(Solution):
         if "net.skip.weight" in self.arrays:
             check_shape(self, where, "net.skip.weight", (K, n_in))
             expected.add("net.skip.weight")
-        if "net.in_log" in self.arrays:   # which inputs enter as their logarithm: 0/1, mu columns only
+        if "net.in_log" in self.arrays:  # which inputs enter as their logarithm: 0/1, mu columns only
             check_shape(self, where, "net.in_log", (n_in,))
             flags = self.arrays["net.in_log"]
-            if not (np.all((flags == 0) | (flags == 1)) and not np.any(flags[:n_in - p])):
-                raise array_error(where, "net.in_log", f"{flags.tolist()} is not 0/1 on the exosystem parameters "
-                                                       "only: corrupt")
-            if np.any(flags[n_in - p:] * (self.arrays["mu_lo"] <= 0)):
-                raise array_error(where, "net.in_log", "takes the logarithm of a parameter whose range is not "
-                                                       "positive: corrupt")
+            if not (np.all((flags == 0) | (flags == 1)) and not np.any(flags[: n_in - p])):
+                raise array_error(
+                    where, "net.in_log", f"{flags.tolist()} is not 0/1 on the exosystem parameters only: corrupt"
+                )
+            if np.any(flags[n_in - p :] * (self.arrays["mu_lo"] <= 0)):
+                raise array_error(
+                    where, "net.in_log", "takes the logarithm of a parameter whose range is not positive: corrupt"
+                )
             expected.add("net.in_log")
         for name, n in (("in_shift", n_in), ("in_scale", n_in), ("out_offset", K), ("out_scale", K)):
             if f"net.{name}" not in self.arrays:
@@ -177,12 +197,16 @@ class PINNSolution(Solution):
         check_radius_array(self, where, samp.get("radius") if isinstance(samp, dict) else None)
         ranges = [self.gen.meta["exo_param_ranges"][n] for n in self.gen.meta["exo_params"]]
         lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
-        for k, (a, b) in enumerate(ranges):   # the trained box lies in the model's declared range
+        for k, (a, b) in enumerate(ranges):  # the trained box lies in the model's declared range
             tol = 1e-9 * max(1.0, abs(a), abs(b))
             if not (a - tol <= lo[k] <= hi[k] <= b + tol):
-                raise array_error(where, "mu_lo/mu_hi", f"[{lo.tolist()}, {hi.tolist()}] is not within "
-                                                        f"{self.gen.name}'s range of {self.gen.meta['exo_params'][k]} "
-                                                        f"[{a:g}, {b:g}]: not this model's Solution")
+                raise array_error(
+                    where,
+                    "mu_lo/mu_hi",
+                    f"[{lo.tolist()}, {hi.tolist()}] is not within "
+                    f"{self.gen.name}'s range of {self.gen.meta['exo_params'][k]} "
+                    f"[{a:g}, {b:g}]: not this model's Solution",
+                )
         if np.any(self.arrays["net.in_scale"] == 0):
             raise array_error(where, "net.in_scale", "holds a zero: corrupt")
 
@@ -192,8 +216,10 @@ class PINNSolution(Solution):
             check_error_map(self.error_map, where)
 
     def describe_validity(self):
-        return (f"|w| <= {float(self.arrays['radius']):g}, mu in [{self.arrays['mu_lo'].tolist()}, "
-                f"{self.arrays['mu_hi'].tolist()}]")
+        return (
+            f"|w| <= {float(self.arrays['radius']):g}, mu in [{self.arrays['mu_lo'].tolist()}, "
+            f"{self.arrays['mu_hi'].tolist()}]"
+        )
 
     def extra_files(self) -> dict:
         files = {"config.toml": to_toml(self.config["train"]).encode()}
@@ -216,14 +242,21 @@ def build_network_from_arrays(sol: PINNSolution, cfg: dict) -> RegulatorNet:
     n_out = len(sol.gen.formulation(sol.formulation)["sigma"])
     dt = DTYPES[cfg["train"]["optim"]["dtype"]]
     # widths from the stored weights (a random-feature network's are not network.hidden)
-    net = RegulatorNet(n_in, n_out, data.hidden, in_shift=data.in_shift, in_scale=data.in_scale,
-                       out_offset=data.out_offset, out_scale=data.out_scale, skip_init=data.skip,
-                       in_log=data.in_log, dtype=dt)
-    state = {k[len(PREFIX):]: torch.as_tensor(v).to(dt) for k, v in sol.arrays.items() if k.startswith(PREFIX)}
+    net = RegulatorNet(
+        n_in,
+        n_out,
+        data.hidden,
+        in_shift=data.in_shift,
+        in_scale=data.in_scale,
+        out_offset=data.out_offset,
+        out_scale=data.out_scale,
+        skip_init=data.skip,
+        in_log=data.in_log,
+        dtype=dt,
+    )
+    state = {k[len(PREFIX) :]: torch.as_tensor(v).to(dt) for k, v in sol.arrays.items() if k.startswith(PREFIX)}
     try:
         net.load_state_dict(state)
     except RuntimeError as exc:
         raise InputError(sol.gen.folder, "weights", f"do not fit the configured network ({exc})") from None
     return net
-
-

@@ -22,10 +22,9 @@ every device and the CPU's results are those of a training without the option. T
 Solution's arrays; the arrays, and the optimizer state in ``checkpoint.pt``, are saved as the
 CPU's, so a Solution trained on a GPU loads on any machine.
 """
+
 from __future__ import annotations
 
-import io
-import json
 import time
 from pathlib import Path
 
@@ -41,8 +40,9 @@ from ..steady import trim, trim_null_space
 from .config import check_against_model
 from .features import default_width, fit_output_layer, randomize_hidden_layer
 from .network import RegulatorNet, lie_jet
-from .solution import DTYPES, PINNSolution
 from .sampling import training_set
+from .solution import DTYPES, PINNSolution
+
 
 def input_log_flags(gen: Generated, mu_input: str) -> list[float]:
     """1 for each network input that enters as its logarithm: with ``mu_input = "log"``, every
@@ -61,11 +61,11 @@ def _scaling(gen: Generated, form: str, radius: float, in_log: list[float]):
     (at least 1e-3)."""
     meta = gen.meta
     ranges = [meta["exo_param_ranges"][n] for n in meta["exo_params"]]
-    flags = in_log[len(meta["exo_states"]):]
+    flags = in_log[len(meta["exo_states"]) :]
     ranges = [(float(np.log(lo)), float(np.log(hi))) if f else (lo, hi) for (lo, hi), f in zip(ranges, flags)]
     in_shift = [0.0, 0.0] + [(lo + hi) / 2 for lo, hi in ranges]
     in_scale = [radius, radius] + [max((hi - lo) / 2, 1e-12) for lo, hi in ranges]
-    t = trim(gen, None, form, anchor="min-norm")     # a scale: any member of a family serves
+    t = trim(gen, None, form, anchor="min-norm")  # a scale: any member of a family serves
     sigma = gen.formulation(form)["sigma"]
     offset = np.array([t[n] for n in sigma])
     scale = np.maximum(np.abs(offset), 1e-3)
@@ -78,7 +78,7 @@ def _scaling(gen: Generated, form: str, radius: float, in_log: list[float]):
     except (InputError, NumericalError):
         pass
     skip = None
-    if lin is not None:   # d sigma / d x_scaled of the linearised steady state, mu column zero
+    if lin is not None:  # d sigma / d x_scaled of the linearised steady state, mu column zero
         skip = np.zeros((len(sigma), len(in_shift)))
         skip[:, :2] = lin * radius / scale[:, None]
     return in_shift, in_scale, offset, scale, skip
@@ -95,9 +95,18 @@ def build_network(gen: Generated, form: str, cfg: dict, radius: float, device="c
         skip = None
     elif skip is None:
         skip = np.zeros((n_out, n_in))
-    return RegulatorNet(n_in, n_out, list(cfg["network"]["hidden"]), in_shift=in_shift, in_scale=in_scale,
-                        out_offset=offset, out_scale=scale, skip_init=skip, in_log=in_log,
-                        dtype=DTYPES[cfg["optim"]["dtype"]]).to(device)
+    return RegulatorNet(
+        n_in,
+        n_out,
+        list(cfg["network"]["hidden"]),
+        in_shift=in_shift,
+        in_scale=in_scale,
+        out_offset=offset,
+        out_scale=scale,
+        skip_init=skip,
+        in_log=in_log,
+        dtype=DTYPES[cfg["optim"]["dtype"]],
+    ).to(device)
 
 
 class Loss:
@@ -114,11 +123,17 @@ class Loss:
         rows = gen.formulation(form)["rows"]
         rw = cfg["loss"]["row_weights"]
         if rw is not None and len(rw) != len(rows):
-            raise InputError("config", "loss.row_weights", f"needs {len(rows)} weights (rows {', '.join(rows)}), got {len(rw)}")
+            raise InputError(
+                "config", "loss.row_weights", f"needs {len(rows)} weights (rows {', '.join(rows)}), got {len(rw)}"
+            )
         self.row_weights = None if rw is None else torch.tensor(rw, dtype=torch.float64, device=device)
         sigma_vars = gen.formulation(form)["sigma_vars"]
-        self.bounds = [(k, lo, hi) for k, n in enumerate(sigma_vars)
-                       for b_name, (lo, hi) in gen.meta["input_bounds"].items() if b_name == n]
+        self.bounds = [
+            (k, lo, hi)
+            for k, n in enumerate(sigma_vars)
+            for b_name, (lo, hi) in gen.meta["input_bounds"].items()
+            if b_name == n
+        ]
 
     def rows(self, net, w, mu):
         sig, d1, d2 = lie_jet(net, w, mu, self.exo_jet, self.lie)
@@ -171,12 +186,17 @@ def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINN
     arrays["mu_lo"] = np.array([lo for lo, _ in ranges])
     arrays["mu_hi"] = np.array([hi for _, hi in ranges])
     extra = {"anchor": info["anchor"]} if "anchor" in info else {}
-    sol = PINNSolution(gen=gen, formulation=form, arrays=arrays,
-                       config={"method": "pinn", "train": cfg, "sampling": {k: v for k, v in info.items()
-                                                                            if k != "anchor"}, **extra},
-                       stats=dict(stats, device=device.type, history=history))
-    sol.metrics = {"final_loss": history[-1]["loss"] if history else None,
-                   "epochs": sum(1 for h in history if h.get("phase") == "adam")}   # Adam epochs; phases in stats
+    sol = PINNSolution(
+        gen=gen,
+        formulation=form,
+        arrays=arrays,
+        config={"method": "pinn", "train": cfg, "sampling": {k: v for k, v in info.items() if k != "anchor"}, **extra},
+        stats=dict(stats, device=device.type, history=history),
+    )
+    sol.metrics = {
+        "final_loss": history[-1]["loss"] if history else None,
+        "epochs": sum(1 for h in history if h.get("phase") == "adam"),
+    }  # Adam epochs; phases in stats
     sol.checkpoint_state = {"optimizer": _cpu(opt_state)} if opt_state is not None else None
     # the Solution's own network is the CPU's (the validation's, a caller's sol.jet): elsewhere it is
     # rebuilt from the arrays on first use
@@ -184,8 +204,16 @@ def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINN
     return sol
 
 
-def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Path | None = None,
-          resume: Path | None = None, progress=None, device="cpu") -> PINNSolution:
+def train(
+    gen: Generated,
+    cfg: dict,
+    *,
+    formulation: str | None = None,
+    out: Path | None = None,
+    resume: Path | None = None,
+    progress=None,
+    device="cpu",
+) -> PINNSolution:
     """Train the network by ``optim.method``; ``progress(dict)`` is called after every epoch and
     every later phase (features fit, L-BFGS, LM, validation). ``device``: where the training's
     tensors live (a torch.device or its name; the module docstring says what stays on the CPU).
@@ -204,7 +232,7 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     torch.set_num_threads(o["threads"])
     dt = DTYPES[o["dtype"]]
     anchor = cfg["validation"]["anchor"]
-    mid = trim(gen, None, form, anchor=anchor)        # the solvability screen: NotUnique unless anchored
+    mid = trim(gen, None, form, anchor=anchor)  # the solvability screen: NotUnique unless anchored
     w_np, mu_np, info = training_set(gen, form, cfg)
     if mid.get("null_dim"):
         info["anchor"] = {"rule": anchor, **trim_null_space(gen, None, form)}
@@ -215,7 +243,7 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
     start = 0
     W = torch.as_tensor(w_np, dtype=dt, device=dev)
     MU = torch.as_tensor(mu_np, dtype=dt, device=dev)
-    if cfg["loss"]["row_scaling"] == "initial":   # from the seeded initial network, also on resume
+    if cfg["loss"]["row_scaling"] == "initial":  # from the seeded initial network, also on resume
         with torch.no_grad():
             r, _ = loss_fn.rows(net, W, MU)
             loss_fn.row_scale = r.pow(2).mean(0).sqrt().clamp_min(1e-12)
@@ -224,15 +252,18 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
         if not isinstance(prev, PINNSolution):
             raise InputError(resume, "kind", "resuming needs a PINN Solution folder")
         if o["method"] == "features" or prev.metrics.get("method") == "features":
-            raise InputError(resume, "optim.method", "random features are solved, not trained by epochs: "
-                                                     "there is nothing to resume; train again")
+            raise InputError(
+                resume,
+                "optim.method",
+                "random features are solved, not trained by epochs: there is nothing to resume; train again",
+            )
         ck = Path(resume) / "checkpoint.pt"
         if not ck.is_file():
             raise InputError(ck, "checkpoint", "missing: cannot resume")
         try:
             # weights_only: the optimizer state is tensors and numbers; a pickle that would
             # construct anything else (and so could run code) is refused, not executed
-            state = torch.load(ck, weights_only=True, map_location="cpu")   # Adam's load moves it to the network
+            state = torch.load(ck, weights_only=True, map_location="cpu")  # Adam's load moves it to the network
             net.load_state_dict(prev.network().state_dict())
             opt.load_state_dict(state["optimizer"])
         except Exception as exc:
@@ -250,15 +281,16 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
             if out is not None:
                 fsol.save(out)
             return fsol
-        torch.manual_seed(o["seed"])            # the network trained next is the one method "mlp" trains
+        torch.manual_seed(o["seed"])  # the network trained next is the one method "mlp" trains
         net = build_network(gen, form, cfg, info["radius"], dev)
         opt = torch.optim.Adam(net.parameters(), lr=o["lr_init"])
 
     def snapshot():
-        return _solution(gen, form, net, cfg, info, history, {"seconds": time.perf_counter() - t0},
-                         opt_state=opt.state_dict())
+        return _solution(
+            gen, form, net, cfg, info, history, {"seconds": time.perf_counter() - t0}, opt_state=opt.state_dict()
+        )
 
-    def checkpoint():   # only where there is a folder to keep it in
+    def checkpoint():  # only where there is a folder to keep it in
         if out is not None:
             snapshot().save(out)
 
@@ -274,28 +306,39 @@ def train(gen: Generated, cfg: dict, *, formulation: str | None = None, out: Pat
         perm = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] * 1000003 + epoch)).to(dev)
         total, count = 0.0, 0
         for i in range(0, n, bs):
-            idx = perm[i:i + bs]
+            idx = perm[i : i + bs]
             opt.zero_grad()
             loss, pde, bc = loss_fn(net, W[idx], MU[idx])
             if not torch.isfinite(loss):
-                raise NumericalError(f"loss became {loss.item()} at epoch {epoch + 1}, batch {i // bs + 1}; "
-                                     + (f"the last good checkpoint (epoch {len(history)}) is in {out}"
-                                        if out is not None and history else "no checkpoint kept"))
+                raise NumericalError(
+                    f"loss became {loss.item()} at epoch {epoch + 1}, batch {i // bs + 1}; "
+                    + (
+                        f"the last good checkpoint (epoch {len(history)}) is in {out}"
+                        if out is not None and history
+                        else "no checkpoint kept"
+                    )
+                )
             loss.backward()
             opt.step()
             total += float(loss.detach()) * len(idx)
             count += len(idx)
-        history.append({"epoch": epoch + 1, "phase": "adam", "loss": total / count, "lr": lr,
-                        "seconds": time.perf_counter() - t0})
-        if not all(bool(torch.isfinite(p).all()) for p in net.parameters()):   # never checkpoint it as good
-            raise NumericalError(f"the network's weights became non-finite in epoch {epoch + 1}; "
-                                 + (f"the last good checkpoint (epoch {len(history) - 1}) is in {out}"
-                                    if out is not None and len(history) > 1 else "nothing was saved"))
+        history.append(
+            {"epoch": epoch + 1, "phase": "adam", "loss": total / count, "lr": lr, "seconds": time.perf_counter() - t0}
+        )
+        if not all(bool(torch.isfinite(p).all()) for p in net.parameters()):  # never checkpoint it as good
+            raise NumericalError(
+                f"the network's weights became non-finite in epoch {epoch + 1}; "
+                + (
+                    f"the last good checkpoint (epoch {len(history) - 1}) is in {out}"
+                    if out is not None and len(history) > 1
+                    else "nothing was saved"
+                )
+            )
         checkpoint()
         if progress is not None:
             progress(history[-1])
     if o["lbfgs_iterations"] > 0:
-        idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 7))[:min(n, o["lbfgs_batch"])]
+        idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 7))[: min(n, o["lbfgs_batch"])]
         idx = idx.to(dev)
         _lbfgs(net, loss_fn, W[idx], MU[idx], o["lbfgs_iterations"], history, t0, progress)
     if o["lm_iterations"] > 0:
@@ -320,10 +363,16 @@ def _record_candidates(keep: PINNSolution, others: list, t0: float) -> None:
     """The trainings that were validated and not kept, in ``metrics.candidates``."""
     if others:
         keep.metrics["candidates"] = [
-            {"method": c.metrics["method"], "mu_input": c.config["train"]["network"]["mu_input"], "kept": False,
-             "nodes_within_tol": c.metrics["validation"].get("nodes_within_tol"),
-             "worst": c.metrics["validation"].get("worst"), "final_loss": c.metrics.get("final_loss")}
-            for c in others]
+            {
+                "method": c.metrics["method"],
+                "mu_input": c.config["train"]["network"]["mu_input"],
+                "kept": False,
+                "nodes_within_tol": c.metrics["validation"].get("nodes_within_tol"),
+                "worst": c.metrics["validation"].get("worst"),
+                "final_loss": c.metrics.get("final_loss"),
+            }
+            for c in others
+        ]
     keep.stats["seconds"] = time.perf_counter() - t0
 
 
@@ -355,9 +404,15 @@ def _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, out, method, validated=
     """Training metrics, the validation (unless done already), and the save."""
     with torch.no_grad():
         r, sig = loss_fn.rows(net, W, MU)
-    sol.metrics.update({"method": method, "train_residual_max": float(r.abs().max()),
-                        "train_residual_mean": float(r.abs().mean()), "n_train": int(len(W)),
-                        "parameters": sum(p.numel() for p in net.parameters())})
+    sol.metrics.update(
+        {
+            "method": method,
+            "train_residual_max": float(r.abs().max()),
+            "train_residual_mean": float(r.abs().mean()),
+            "n_train": int(len(W)),
+            "parameters": sum(p.numel() for p in net.parameters()),
+        }
+    )
     sol.stats["training_seconds"] = time.perf_counter() - t0
     if cfg["validation"]["enabled"] and not validated:
         validate(sol, cfg["validation"], progress)
@@ -387,7 +442,7 @@ def validate(sol: PINNSolution, vcfg: dict, progress=None) -> str:
     a = sol.arrays
     try:
         emap = error_map(sol, float(a["radius"]), a["mu_lo"], a["mu_hi"], vcfg["n_radius"], vcfg["n_mu"])
-    except InputError as exc:         # e.g. an exosystem without circular orbits: no reference
+    except InputError as exc:  # e.g. an exosystem without circular orbits: no reference
         sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
         return "not validated"
     node = node_errors(emap)
@@ -396,11 +451,19 @@ def validate(sol: PINNSolution, vcfg: dict, progress=None) -> str:
     status = "ok" if have.any() and within.sum() >= vcfg["min_share"] * have.sum() else "above tolerance"
     sol.metrics["error_map"] = emap
     sol.metrics["validation"] = {
-        "status": status, "tol": vcfg["tol"], "nodes": int(node.size), "nodes_with_reference": int(have.sum()),
-        "nodes_within_tol": int(within.sum()), "worst": float(np.nanmax(node)) if have.any() else None,
-        "worst_by_name": emap["worst_by_name"], "seconds": time.perf_counter() - t}
+        "status": status,
+        "tol": vcfg["tol"],
+        "nodes": int(node.size),
+        "nodes_with_reference": int(have.sum()),
+        "nodes_within_tol": int(within.sum()),
+        "worst": float(np.nanmax(node)) if have.any() else None,
+        "worst_by_name": emap["worst_by_name"],
+        "seconds": time.perf_counter() - t,
+    }
     if progress is not None:
-        progress({"phase": "validation", **{k: v for k, v in sol.metrics["validation"].items() if k != "worst_by_name"}})
+        progress(
+            {"phase": "validation", **{k: v for k, v in sol.metrics["validation"].items() if k != "worst_by_name"}}
+        )
     return status
 
 
@@ -411,6 +474,7 @@ def _all_within(sol: PINNSolution) -> bool:
 
 def _better(a: PINNSolution, b: PINNSolution) -> bool:
     """Whether a's error map is better than b's: more nodes within tol, then a smaller worst node."""
+
     def rank(sol):
         v = sol.metrics.get("validation", {})
         worst = v.get("worst")
@@ -423,8 +487,15 @@ def _lbfgs(net, loss_fn, Wb, MUb, iterations, history, t0, progress):
     """Full-batch L-BFGS polish on the points (Wb, MUb) with strong Wolfe line search; logs why
     it stopped. (Every phase after Adam has this signature: the network, the loss, the points,
     the iterations, then the history, the start time and the progress callback.)"""
-    opt = torch.optim.LBFGS(net.parameters(), lr=1.0, max_iter=iterations, history_size=50,
-                            tolerance_grad=1e-14, tolerance_change=1e-16, line_search_fn="strong_wolfe")
+    opt = torch.optim.LBFGS(
+        net.parameters(),
+        lr=1.0,
+        max_iter=iterations,
+        history_size=50,
+        tolerance_grad=1e-14,
+        tolerance_change=1e-16,
+        line_search_fn="strong_wolfe",
+    )
     evals = {"n": 0}
 
     def closure():
@@ -442,18 +513,28 @@ def _lbfgs(net, loss_fn, Wb, MUb, iterations, history, t0, progress):
     state = opt.state[next(iter(net.parameters()))]
     its = int(state.get("n_iter", 0))
     reason = "max_iter reached" if its >= iterations else "gradient or change below tolerance"
-    history.append({"epoch": len(history) + 1, "phase": "lbfgs", "loss": after, "loss_before": before,
-                    "iterations": its, "evaluations": evals["n"], "stop": reason,
-                    "seconds": time.perf_counter() - t0})
+    history.append(
+        {
+            "epoch": len(history) + 1,
+            "phase": "lbfgs",
+            "loss": after,
+            "loss_before": before,
+            "iterations": its,
+            "evaluations": evals["n"],
+            "stop": reason,
+            "seconds": time.perf_counter() - t0,
+        }
+    )
     if progress is not None:
         progress(history[-1])
 
 
 def _levenberg_marquardt(net, loss_fn, Wb, MUb, iterations, history, t0, progress):
     """Levenberg-Marquardt on the weighted residual rows at the points (Wb, MUb) (squared loss,
-    input-bound penalty left out), over the trainable parameters of ``net`` (frozen ones stay). Per-point Jacobians by vmap(jacrev); the damped normal
-    equations (J^T J + lam diag(J^T J)) dp = -J^T r are solved by Cholesky. For small
-    networks only: the normal matrix is parameters x parameters."""
+    input-bound penalty left out), over the trainable parameters of ``net`` (frozen ones stay).
+    Per-point Jacobians by vmap(jacrev); the damped normal equations (J^T J + lam diag(J^T J))
+    dp = -J^T r are solved by Cholesky. For small networks only: the normal matrix is parameters
+    x parameters."""
     m = len(Wb)
     trainable = [(k, p) for k, p in net.named_parameters() if p.requires_grad]
     names = [k for k, _ in trainable]
@@ -464,7 +545,7 @@ def _levenberg_marquardt(net, loss_fn, Wb, MUb, iterations, history, t0, progres
     def unflat(theta):
         return {k: t.view(sh) for k, t, sh in zip(names, torch.split(theta, sizes), shapes)}
 
-    class _Rows(torch.nn.Module):              # forward = weighted residual rows, for functional_call
+    class _Rows(torch.nn.Module):  # forward = weighted residual rows, for functional_call
         def __init__(self):
             super().__init__()
             self.net = net
@@ -488,7 +569,7 @@ def _levenberg_marquardt(net, loss_fn, Wb, MUb, iterations, history, t0, progres
         r = residual(theta)
     cost = float(r @ r) / m
     before, lam, its, reason = cost, 1e-3, 0, "max_iter reached"
-    for its in range(1, iterations + 1):
+    for its in range(1, iterations + 1):  # noqa: B007 (its: the count of iterations, read after the loop)
         with torch.no_grad():
             J = jac(theta, Wb, MUb).reshape(len(r), -1)
             A = J.T @ J
@@ -516,7 +597,18 @@ def _levenberg_marquardt(net, loss_fn, Wb, MUb, iterations, history, t0, progres
     with torch.no_grad():
         for (_, p), v in zip(trainable, torch.split(theta, sizes)):
             p.copy_(v.view(p.shape))
-    history.append({"epoch": len(history) + 1, "phase": "lm", "loss": cost, "points": m, "loss_before": before,
-                    "iterations": its, "stop": reason, "damping": lam, "seconds": time.perf_counter() - t0})
+    history.append(
+        {
+            "epoch": len(history) + 1,
+            "phase": "lm",
+            "loss": cost,
+            "points": m,
+            "loss_before": before,
+            "iterations": its,
+            "stop": reason,
+            "damping": lam,
+            "seconds": time.perf_counter() - t0,
+        }
+    )
     if progress is not None:
         progress(history[-1])
