@@ -23,9 +23,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .baseline.orbit import fourier_coefficients, solve_orbit
+from .baseline.orbit import solve_orbit
 from .errors import InputError, NumericalError, OptionError
 from .feedforward import Feedforward, feedforward_on, on_device
+from .fourier import fourier_basis, fourier_derivative, fourier_series, real_fourier_coefficients, truncate_harmonics
 from .generated import Generated
 from .grid_estimated import ESTIMATOR_DEFAULTS
 from .paper_pd import stabilizer_controller
@@ -214,50 +215,6 @@ def _axis(spec) -> np.ndarray:
     return np.round(np.arange(spec["start"], spec["stop"] + 1e-9, spec["step"]), 10)
 
 
-def real_fourier_coefficients(X: np.ndarray) -> np.ndarray:
-    """[K, M] samples at theta_j = 2 pi j / M (M = 2N + 1 odd) -> [K, M] coefficients A on the
-    real basis of :func:`fourier_basis`: X(theta) = A[:, 0] + sum_n A[:, n] cos(n theta) +
-    A[:, N + n] sin(n theta), n = 1..N (from :func:`regsym.baseline.orbit.fourier_coefficients`)."""
-    N = (X.shape[1] - 1) // 2
-    _, c = fourier_coefficients(X)
-    cn = c[:, 1 : N + 1]  # k = 1..N; c_{-k} is their conjugate
-    return np.concatenate([np.real(c[:, :1]), 2 * np.real(cn), -2 * np.imag(cn)], axis=1)
-
-
-def fourier_derivative(A: np.ndarray, order: int) -> np.ndarray:
-    """The coefficients (last axis, as :func:`real_fourier_coefficients`) of the ``order``-th
-    theta-derivative of the series A."""
-    N = (A.shape[-1] - 1) // 2
-    n = np.arange(1, N + 1)
-    a, b = A[..., 1 : N + 1], A[..., N + 1 :]
-    for _ in range(order):
-        a, b = n * b, -n * a
-    return np.concatenate([np.zeros_like(A[..., :1]), a, b], axis=-1)
-
-
-def truncate_harmonics(A: np.ndarray, N: int) -> np.ndarray:
-    """Coefficients [..., 2n + 1] written with N harmonics (dropping or zero-padding the highest)."""
-    n = (A.shape[-1] - 1) // 2
-    m = min(n, N)
-    out = np.zeros(A.shape[:-1] + (2 * N + 1,))
-    out[..., : m + 1] = A[..., : m + 1]
-    out[..., N + 1 : N + 1 + m] = A[..., n + 1 : n + 1 + m]
-    return out
-
-
-def fourier_basis(theta, N: int):
-    """Phases [...] (numpy or torch) -> [..., 2N + 1]: 1, cos(n theta), sin(n theta), n = 1..N."""
-    import torch
-
-    th = torch.as_tensor(
-        theta,
-        dtype=torch.float64,  # numpy phases: the CPU's (a feedforward being built)
-        device=theta.device if isinstance(theta, torch.Tensor) else "cpu",
-    )
-    a = th[..., None] * torch.arange(1, N + 1, dtype=torch.float64, device=th.device)
-    return torch.cat([torch.ones_like(a[..., :1]), torch.cos(a), torch.sin(a)], dim=-1)
-
-
 class StackedFourierFeedforward(Feedforward):
     """A row-aligned feedforward whose row b is a Fourier series in the phase theta of its own orbit
     (w = r (cos theta, -sin theta), :func:`cell_points`) of K values, with J terms in t = (e - mid) / half,
@@ -306,8 +263,8 @@ class StackedFourierFeedforward(Feedforward):
             if self.radii is None
             else (torch.linalg.vector_norm(W, dim=-1) / self.radii[:, None] - 1 - self.mid) / self.half
         )  # [B, P]
-        for rows, CT, J, N in self.groups:
-            V = (fourier_basis(th[rows], N) @ CT).unflatten(-1, (J, self.K))  # [G, P, J, K]
+        for rows, CT, J, _ in self.groups:  # the series' N is CT's
+            V = fourier_series(th[rows], CT).unflatten(-1, (J, self.K))  # [G, P, J, K]
             v = V[:, :, J - 1]
             for j in range(J - 2, -1, -1):  # Horner in t
                 assert t is not None  # J > 1: a quadratic in e, which only a band (radii) gives

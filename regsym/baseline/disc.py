@@ -64,10 +64,10 @@ class DiscSolution(DiscValidity, Solution):
         nodes = self.arrays["nodes"]  # [n_r, K, M]
         C = radial_interpolation_matrix(self.arrays["radii"], r)  # [P, n_r]
         out = [np.zeros((len(r), nodes.shape[1])) for _ in range(3)]
+        vals = interpolate(nodes, theta)  # values, d/dtheta, d2/dtheta2 on every radial node: [n_r, P, K]
         for i in range(nodes.shape[0]):
-            vals = interpolate(nodes[i], theta)  # values, d/dtheta, d2/dtheta2 at each point
             for k in range(3):
-                out[k] += C[:, i : i + 1] * vals[k] * om**k
+                out[k] += C[:, i : i + 1] * vals[k][i] * om**k
         return tuple(out)
 
     def check_layout(self, where) -> None:

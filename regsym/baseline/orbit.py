@@ -25,8 +25,10 @@ import time
 
 import casadi as ca
 import numpy as np
+import torch
 
 from ..errors import NumericalError, OptionError
+from ..fourier import fourier_coefficients, fourier_derivative, fourier_series, real_fourier_coefficients
 from ..generated import Generated
 from ..solution import Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import NotUnique, anchored, check_anchor, not_unique, null_space
@@ -52,20 +54,16 @@ def diff_matrix(M: int) -> np.ndarray:
     return np.real(np.fft.ifft(1j * k[:, None] * np.fft.fft(np.eye(M), axis=0), axis=0))
 
 
-def fourier_coefficients(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(k, c_k) with X[:, j] = sum_k c_k exp(i k theta_j), k = -N..N."""
-    M = X.shape[1]
-    return np.fft.fftfreq(M, d=1.0 / M), np.fft.fft(X, axis=1) / M
-
-
 def interpolate(X: np.ndarray, theta: np.ndarray, order: int = 2):
-    """Values and first `order` theta-derivatives of the interpolant at phases theta."""
-    k, c = fourier_coefficients(X)
-    E = np.exp(1j * np.outer(k, theta))  # [M, P]
-    out = [np.real(c @ E).T]
-    for d in range(1, order + 1):
-        out.append(np.real((c * (1j * k) ** d) @ E).T)
-    return out  # each [P, K]
+    """Values and first ``order`` theta-derivatives of the interpolant of the nodes X [..., K, M]
+    at phases theta [P]: a list of ``order + 1`` arrays [..., P, K]. The series of
+    :func:`regsym.fourier.real_fourier_coefficients` and their phase derivatives, all of them
+    (over X's leading axes too) evaluated by one call of :func:`regsym.fourier.fourier_series`."""
+    A = real_fourier_coefficients(X)  # [..., K, 2N + 1]
+    C = np.stack([A] + [fourier_derivative(A, d) for d in range(1, order + 1)], axis=-3)  # [..., order + 1, K, 2N + 1]
+    V = fourier_series(theta, torch.as_tensor(C.reshape(-1, C.shape[-1]).T)).numpy()  # [P, every series]
+    V = V.reshape(len(theta), *C.shape[:-1])  # [P, ..., order + 1, K]
+    return [np.moveaxis(V[..., d, :], 0, -2) for d in range(order + 1)]
 
 
 @register("orbit")
