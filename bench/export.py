@@ -106,7 +106,7 @@ def measure(sol, workdir: Path) -> dict:
     tw, tmu, tx = torch.tensor(w), torch.tensor(mu), torch.tensor(x)
     layers = NetworkArrays.from_arrays(sol.arrays).layers
     n_params = sum(W.size + b.size for W, b in layers)
-    out = {"network_parameters": int(n_params), "batch": BATCH, "torch_threads": torch.get_num_threads()}
+    out: dict = {"network_parameters": int(n_params), "batch": BATCH, "torch_threads": torch.get_num_threads()}
 
     def eager(xx, ww, mm):
         pi, c = ff(ww, mm)

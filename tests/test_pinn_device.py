@@ -24,6 +24,7 @@ from torch.overrides import TorchFunctionMode
 
 from regsym import cli
 from regsym.pinn.config import load_config
+from regsym.pinn.solution import PINNSolution
 from regsym.pinn.train import train
 
 TINY = {
@@ -187,6 +188,7 @@ def test_every_tensor_of_a_training_is_on_its_device(gen, tmp_path, options):
     assert all(isinstance(v, np.ndarray) for v in sol.arrays.values())
     assert next(sol.network().parameters()).device.type == "cpu"
     back = load_solution(tmp_path / "run")  # on the CPU, no map_location needed
+    assert isinstance(back, PINNSolution)
     assert next(back.network().parameters()).device.type == "cpu"
     if options is TINY:
         torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)

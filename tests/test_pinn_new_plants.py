@@ -59,6 +59,7 @@ def test_pinn_on_a_new_plant_is_never_valid_where_its_error_is_large(gen, model)
     true, ss, w, mu = held_out_error(sol, g, model)
     assert true.max() > sol.tol  # the case this test is about: a network that is off somewhere
     est = sol.error_estimate(w, mu)
+    assert est is not None  # a PINN's error map
     valid = np.asarray(ss["valid"], dtype=bool)
     # never valid where the error is known to be large
     assert np.all(true[valid] <= sol.tol), float(true[valid].max())

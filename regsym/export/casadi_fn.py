@@ -38,7 +38,8 @@ def reconstruct_function(sol: Solution) -> ca.Function:
 
 def _renamed(f: ca.Function, name: str) -> ca.Function:
     sx = [ca.SX.sym(f.name_in(i), f.size1_in(i)) for i in range(f.n_in())]
-    return ca.Function(name, sx, f(*sx), f.name_in(), f.name_out())
+    # f(*sx): one SX or a tuple of them, which casadi's stubs do not allow for
+    return ca.Function(name, sx, f(*sx), f.name_in(), f.name_out())  # pyright: ignore[reportCallIssue, reportArgumentType]
 
 
 def _network_mx(sol: Solution, w, mu, s, ds):

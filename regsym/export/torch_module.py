@@ -22,7 +22,8 @@ from ..solution import Solution
 class RegulatorModule(nn.Module):
     def __init__(self, sol: Solution):
         super().__init__()
-        self.net = copy.deepcopy(sol.network()).to(torch.float64)
+        # a PINN's (export() refuses any other Solution first: require_pinn)
+        self.net = copy.deepcopy(sol.network()).to(torch.float64)  # pyright: ignore[reportAttributeAccessIssue]
         self._exo_jet = sol.gen.torch.exo_jet
         self._reconstruct = sol.gen.reconstruct_fn(sol.formulation)
 
@@ -47,8 +48,8 @@ def exported_programs(sol: Solution, K):
     meta = sol.gen.meta
     nw, nmu, n = len(meta["exo_states"]), len(meta["exo_params"]), len(meta["states"])
     batch = torch.export.Dim("batch", min=1)
-    f64 = dict(dtype=torch.float64)
-    w, mu, x = torch.zeros(4, nw, **f64), torch.ones(4, nmu, **f64), torch.zeros(4, n, **f64)
+    f64 = torch.float64
+    w, mu, x = torch.zeros(4, nw, dtype=f64), torch.ones(4, nmu, dtype=f64), torch.zeros(4, n, dtype=f64)
     with torch.no_grad():
         reg = torch.export.export(RegulatorModule(sol).eval(), (w, mu), dynamic_shapes=({0: batch}, {0: batch}))
         ctl = torch.export.export(

@@ -124,7 +124,7 @@ def validate(cfg: dict, where: str) -> None:
         x = cfg[section][key]
         if x is None and optional:
             return
-        ok = _number(x) and math.isfinite(x) and (x > lo if strict else x >= lo)
+        ok = x is not None and _number(x) and math.isfinite(x) and (x > lo if strict else x >= lo)
         if not ok:
             bad(
                 f"{section}.{key}",

@@ -135,7 +135,10 @@ def fit_output_layer(
             sig, d1, d2 = net.forward_jet(W, MU, *loss_fn.exo_jet(W, MU))
         A = d_jet(sig, d1, d2, W, MU)  # 3 x [N, rows, n_out]
         with torch.no_grad():
-            J = sum(torch.einsum("pik,k,pj->pikj", a, net.out_scale, f) for a, f in zip(A, phi))
+            terms = [torch.einsum("pik,k,pj->pikj", a, net.out_scale, f) for a, f in zip(A, phi)]
+            J = terms[0]
+            for t in terms[1:]:  # summed in this order, as sum() did
+                J = J + t
             J = J.reshape(r.numel(), n_out * (n_feat + 1))
             # columns that do not act on the rows (e.g. the constant unit of an unknown that enters only
             # through its Lie derivatives) stay out: scaled to unit norm, their round-off would be blown up

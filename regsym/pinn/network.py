@@ -11,6 +11,7 @@ pass when x' = dx/dt and x'' = d2x/dt2 along the exosystem flow.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,6 +96,16 @@ class NetworkArrays:
 
 
 class RegulatorNet(nn.Module):
+    # the buffers __init__ registers, declared for type checkers (nn.Module's attribute lookup is
+    # typed Tensor | Module); layers holds nn.Linear only
+    in_shift: torch.Tensor
+    in_scale: torch.Tensor
+    out_offset: torch.Tensor
+    out_scale: torch.Tensor
+    in_log: torch.Tensor | None
+    layers: Sequence[nn.Linear]
+    skip: nn.Linear | None
+
     def __init__(
         self,
         n_in: int,
@@ -111,7 +122,9 @@ class RegulatorNet(nn.Module):
     ):
         super().__init__()
         sizes = [n_in, *hidden, n_out]
-        self.layers = nn.ModuleList(nn.Linear(a, b, dtype=dtype) for a, b in zip(sizes[:-1], sizes[1:]))
+        self.layers = nn.ModuleList(  # pyright: ignore[reportAttributeAccessIssue] (of nn.Linear, as declared)
+            nn.Linear(a, b, dtype=dtype) for a, b in zip(sizes[:-1], sizes[1:])
+        )
         # optional linear path from the scaled inputs, initialised at the linearised steady state
         self.skip = None
         if skip_init is not None:

@@ -68,8 +68,9 @@ def random_set(
     n_b = int(round(boundary * n)) if ranges else 0
     with warnings.catch_warnings():  # n need not be a power of 2 here
         warnings.simplefilter("ignore", UserWarning)
-        u = qmc.Sobol(2 + len(ranges), scramble=True, seed=seed).random(n - n_b)
-        ub = qmc.Sobol(3 + len(ranges), scramble=True, seed=seed + 1).random(n_b)
+        # seed=, not rng=, which scipy's stubs name alone: rng= draws other points from the same int
+        u = qmc.Sobol(2 + len(ranges), scramble=True, seed=seed).random(n - n_b)  # pyright: ignore[reportCallIssue]
+        ub = qmc.Sobol(3 + len(ranges), scramble=True, seed=seed + 1).random(n_b)  # pyright: ignore[reportCallIssue]
     r, a = radius * np.sqrt(u[:, 0]), 2 * np.pi * u[:, 1]
     lo = np.array([lo for lo, _ in ranges]).reshape(1, -1)
     hi = np.array([hi for _, hi in ranges]).reshape(1, -1)

@@ -84,7 +84,9 @@ def _scaling(gen: Generated, form: str, radius: float, in_log: list[float]):
     return in_shift, in_scale, offset, scale, skip
 
 
-def build_network(gen: Generated, form: str, cfg: dict, radius: float, device="cpu") -> RegulatorNet:
+def build_network(
+    gen: Generated, form: str, cfg: dict, radius: float, device: str | torch.device = "cpu"
+) -> RegulatorNet:
     """The network of the config, initialised on the CPU (torch's seeded generator) and then moved to
     ``device``."""
     in_log = input_log_flags(gen, cfg["network"]["mu_input"])
@@ -113,7 +115,7 @@ class Loss:
     """J = J_PDE + lambda J_BC on the generated rows, with the options of the config; its row
     weights on ``device`` (the training's)."""
 
-    def __init__(self, gen: Generated, form: str, cfg: dict, device="cpu"):
+    def __init__(self, gen: Generated, form: str, cfg: dict, device: str | torch.device = "cpu"):
         self.res = gen.residual_fn(form)
         self.exo_jet = gen.torch.exo_jet
         self.kind = cfg["loss"]["kind"]
@@ -212,7 +214,7 @@ def train(
     out: Path | None = None,
     resume: Path | None = None,
     progress=None,
-    device="cpu",
+    device: str | torch.device = "cpu",
 ) -> PINNSolution:
     """Train the network by ``optim.method``; ``progress(dict)`` is called after every epoch and
     every later phase (features fit, L-BFGS, LM, validation). ``device``: where the training's
