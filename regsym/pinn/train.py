@@ -380,18 +380,18 @@ def _record_candidates(keep: PINNSolution, others: list, t0: float) -> None:
 
 def _features_solution(gen, form, cfg, info, loss_fn, W, MU, t0, progress):
     """The random-feature Solution, finished (metrics, validation if enabled), and the other
-    candidates. With ``network.mu_input = "auto"`` and the validation on, the features are fitted
-    with the linear and the log input (where a parameter's range is positive) and the better
-    error map is kept; without the validation there is nothing to choose by: linear."""
+    candidates. With ``network.mu_input = "auto"`` the features are fitted with the linear input
+    first; where the validation finds that fit within tol at some nodes but not all, and at least
+    half of them, they are fitted again with the log input (where a parameter's range is
+    positive) and the better error map is kept. Below half the nodes the miss is the features'
+    capacity, not the input (helicopter: 16 of 39 nodes linear, 3 log; poly_cascade's general
+    formulation: 1.2e-2 linear, 1.1e-2 log), and the trained network comes next. Without the
+    validation there is nothing to choose by: linear."""
     choice = cfg["network"]["mu_input"]
-    validated = cfg["validation"]["enabled"]
-    inputs = [choice]
-    if choice == "auto":
-        inputs = ["linear"]
-        if validated and any(input_log_flags(gen, "log")):
-            inputs.append("log")
     sols = []
-    for mu_input in inputs:
+    for mu_input in ["linear", "log"] if choice == "auto" else [choice]:
+        if mu_input == "log" and choice == "auto" and not _worth_the_log_input(gen, cfg, sols[0]):
+            break
         ccfg = {**cfg, "network": {**cfg["network"], "mu_input": mu_input}}
         fnet, fhist = _random_features(gen, form, ccfg, info, loss_fn, W, MU, t0, progress)
         fsol = _solution(gen, form, fnet, ccfg, info, fhist, {"seconds": time.perf_counter() - t0})
@@ -467,6 +467,20 @@ def validate(sol: PINNSolution, vcfg: dict, progress=None) -> str:
             {"phase": "validation", **{k: v for k, v in sol.metrics["validation"].items() if k != "worst_by_name"}}
         )
     return status
+
+
+def _worth_the_log_input(gen: Generated, cfg: dict, linear: PINNSolution) -> bool:
+    """Whether the auto input fits the features again with log mu: a parameter with a positive
+    range, the validation on, and the linear fit within tol on at least half the nodes, not all."""
+    v = linear.metrics.get("validation", {})
+    have, within = v.get("nodes_with_reference", 0), v.get("nodes_within_tol", 0)
+    return (
+        cfg["validation"]["enabled"]
+        and any(input_log_flags(gen, "log"))
+        and have > 0
+        and 2 * within >= have
+        and within < have
+    )
 
 
 def _all_within(sol: PINNSolution) -> bool:
