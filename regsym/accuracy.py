@@ -26,6 +26,7 @@ SAFETY = 3.0  # estimate = SAFETY * max error at the enclosing cell's corners
 
 
 def steady_state_names(sol: Solution) -> list[str]:
+    """The names of the Solution's states, then its inputs: the columns every error is reported on."""
     return list(sol.gen.meta["states"]) + list(sol.gen.meta["inputs"])
 
 
@@ -40,6 +41,8 @@ def scaled_errors(values: dict, reference: dict, names: list[str]) -> dict:
 
 
 def orbit_points(radius: float, mu: np.ndarray, n_phase: int = 96) -> tuple[np.ndarray, np.ndarray]:
+    """(w [n_phase, 2], mu [n_phase, nmu]): n_phase points on the orbit |w| = radius at mu, the
+    phases offset by 0.37 of a step from 0."""
     th = 2 * np.pi * (np.arange(n_phase) + 0.37) / n_phase
     w = orbit_w(radius, th)
     return w, np.repeat(np.atleast_1d(mu)[None].astype(float), n_phase, 0)

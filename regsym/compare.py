@@ -42,6 +42,8 @@ def _unique_points(w: np.ndarray, mu: np.ndarray):
 
 
 def compare(sol: Solution, ref: Solution) -> dict:
+    """Every state and input of ``sol`` against ``ref`` at points of both Solutions' regions where
+    both are defined: max and median error by name, by orbit, and both Solutions' residuals."""
     if sol.gen.name != ref.gen.name:
         raise OptionError("reference", ref.gen.name, f"is a Solution of another model than {sol.gen.name}")
     if sol.formulation != ref.formulation:
@@ -119,6 +121,7 @@ def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=N
 
 
 def markdown_held_out(result: dict) -> str:
+    """The result of :func:`compare_held_out` as a markdown table, one row per orbit."""
     names = [n for n, v in result["summary"]["worst"].items()]
     lines = [
         f"# {result['solution']} vs {result['reference']} ({result['model']})",
@@ -147,6 +150,7 @@ def markdown_held_out(result: dict) -> str:
 
 
 def markdown(result: dict) -> str:
+    """The result of :func:`compare` as markdown tables: errors by name, residuals, errors by orbit."""
     lines = [
         f"# {result['solution']} vs {result['reference']} ({result['model']}, {result['points']} points)",
         "",

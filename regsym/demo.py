@@ -18,6 +18,8 @@ OUT = Path("runs/demo")
 
 
 def main() -> int:
+    """Run the demo's regsym commands in turn into runs/demo/ and write headline.json; the first
+    nonzero exit status, else 0."""
     steps = [
         ["derive", "helicopter"],
         ["trim", "helicopter", "--json"],

@@ -170,6 +170,8 @@ def validity_problem(sol: Solution, radius: float, mu, n: int = 64) -> str | Non
 
 
 def check_grid_config(cfg: dict, where: str) -> None:
+    """InputError naming ``where`` and the key for a grid config whose axes, sim, lqr, stabilizer
+    or estimator values are out of range or of the wrong type."""
     from .paper_pd import STABILIZERS
     from .sim import MAX_STEPS
 
@@ -253,6 +255,8 @@ class StackedFourierFeedforward(Feedforward):
         self.direct_fn = direct_fn
 
     def along(self, W, mu):
+        """(pi [B, P, nx], c [B, P, nu]) at P points per row, W [B, P, nw]: each row's series; a
+        point outside its row's band, or a row without a series, from the Solution itself."""
         import torch
 
         B, P = W.shape[:2]
@@ -460,6 +464,8 @@ def cell_points(radius: float, mu: np.ndarray, n: int = 64) -> tuple[np.ndarray,
 
 
 def orbit_feasible(sol: Solution, radius: float, mu: np.ndarray, n: int = 64) -> bool:
+    """Whether the steady state is feasible (inputs within bounds) at n points of the orbit
+    |w| = radius at mu."""
     w, m = cell_points(radius, mu, n)
     with np.errstate(all="ignore"):
         ss = steady_state(sol, w, m)

@@ -31,6 +31,8 @@ ERROR_MAP_CAPTION = (
 
 
 def load_grid(folder: Path) -> dict:
+    """A grid folder's summary, cells and config (keys "summary", "cells", "config"); InputError
+    for a missing or invalid file."""
     folder = Path(folder)
     out = {}
     for name in ("summary.json", "cells.json", "config.json"):

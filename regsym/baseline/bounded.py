@@ -60,6 +60,8 @@ class BoundedOrbitSolution(OrbitSolution):
     used (``config.bounds``), so every point it gives is within them."""
 
     def jet(self, w, mu):
+        """The orbit's jet with each bounded unknown clipped to its bounds (config.bounds); where
+        clipped, its derivatives are 0."""
         s, d1, d2 = super().jet(w, mu)
         names = self.gen.formulation(self.formulation)["sigma_vars"]
         for name, (lo, hi) in self.config.get("bounds", {}).items():
@@ -70,9 +72,11 @@ class BoundedOrbitSolution(OrbitSolution):
         return s, d1, d2
 
     def describe_validity(self):
+        """The orbit's validity, marked as a bounded periodic trajectory rather than a steady state."""
         return super().describe_validity() + " (a bounded periodic trajectory, not a steady state)"
 
     def check_arrays(self, where) -> None:
+        """An orbit's checks, then config.bounds: a dict of unknowns of this model's general formulation."""
         super().check_arrays(where)  # an orbit's arrays (OrbitSolution.check_layout), then the bounds
         names = self.gen.formulation(self.formulation)["sigma_vars"]
         bounds = self.config.get("bounds", {})

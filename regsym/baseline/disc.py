@@ -58,6 +58,9 @@ class DiscSolution(DiscValidity, Solution):
     required_arrays = ("radii", "nodes", "omega", "mu", "radius")
 
     def jet(self, w, mu):
+        """(sigma, d1, d2) [N, K] at w, mu: each ring's Fourier interpolation in the phase, the rings
+        interpolated in the radius; d1, d2 the derivatives along the flow (phase derivatives times
+        Omega, Omega^2)."""
         r = np.hypot(w[:, 0], w[:, 1])
         theta = np.arctan2(-w[:, 1], w[:, 0])
         om = float(self.arrays["omega"])
@@ -71,6 +74,7 @@ class DiscSolution(DiscValidity, Solution):
         return tuple(out)
 
     def check_layout(self, where) -> None:
+        """Refuse radii that are not rising from 0 to the radius, and nodes not of shape [n_r, K, M]."""
         K, _, _ = layout_dims(self)
         radii = self.arrays["radii"]
         if radii.ndim != 1 or len(radii) < 2:

@@ -72,23 +72,29 @@ class OrbitSolution(Solution):
 
     @property
     def radius(self) -> float:
+        """The orbit's radius |w|."""
         return float(self.arrays["radius"])
 
     def valid(self, w, mu):
+        """[N] bool: on the orbit |w| = radius (to 1e-9 relative) at the Solution's mu."""
         r = np.hypot(w[:, 0], w[:, 1])
         ok_r = np.abs(r - self.radius) <= 1e-9 * max(1.0, self.radius)
         return ok_r & at_mu(self.arrays, mu)
 
     def describe_validity(self):
+        """The orbit and mu the Solution is valid on, in words."""
         return f"the orbit |w| = {self.radius:g} at mu = {self.arrays['mu'].tolist()}"
 
     def jet(self, w, mu):
+        """(sigma, d1, d2) [N, K] at w: the Fourier interpolation of the nodes at the points' phase;
+        d1, d2 the phase derivatives times Omega, Omega^2."""
         theta = np.arctan2(-w[:, 1], w[:, 0])
         om = float(self.arrays["omega"])
         s, ds, dds = interpolate(self.arrays["nodes"], theta)
         return s, om * ds, om * om * dds
 
     def check_layout(self, where) -> None:
+        """Refuse nodes that are not [K, M] with at least one collocation node."""
         K, _, _ = layout_dims(self)
         M = self.arrays["nodes"].shape[-1] if self.arrays["nodes"].ndim else 0
         check_shape(self, where, "nodes", (K, M))

@@ -78,6 +78,7 @@ class TaylorSolution(DiscValidity, Solution):
         return [self.arrays[f"{which}_{d}"] for d in range(n + 1)]
 
     def jet(self, w, mu):
+        """(sigma, d1, d2) [N, K]: the series' polynomials up to its order evaluated at w."""
         W = torch.as_tensor(w, dtype=torch.float64)
         return tuple(evaluate(self._coefs(k), W).numpy() for k in ("sig", "d1", "d2"))
 
@@ -93,9 +94,12 @@ class TaylorSolution(DiscValidity, Solution):
         self._tol = float(value)
 
     def in_domain(self, w, mu):
+        """[N] bool: inside the disc the series was computed for, at its mu."""
         return DiscValidity.valid(self, w, mu)
 
     def describe_validity(self):
+        """The disc and mu, and (with an error estimate) where the terms decay and the estimate is
+        within tol."""
         out = DiscValidity.describe_validity(self)
         if "est_order" in self.arrays:
             rho = min(float(self.arrays["decay_radius"]), float(self.arrays["radius"]))
@@ -132,6 +136,8 @@ class TaylorSolution(DiscValidity, Solution):
         return np.where(np.isfinite(est), est, np.inf)
 
     def check_layout(self, where) -> None:
+        """Refuse an order outside 1..MAX_ORDER or unlike the config's, a missing coefficient array
+        up to the order, a coefficient array of the wrong shape, a negative decay radius."""
         K, _, _ = layout_dims(self)
         check_shape(self, where, "order", (), "i")
         n = int(self.arrays["order"])
@@ -171,6 +177,8 @@ class TaylorSolution(DiscValidity, Solution):
         return np.where(np.isfinite(est), est, np.inf)
 
     def valid(self, w, mu):
+        """[N] bool: in the domain and, with an error estimate, inside the decay radius with the
+        largest estimate on the point's orbit within tol."""
         ok = self.in_domain(w, mu)
         if "est_order" in self.arrays:
             r = np.hypot(w[:, 0], w[:, 1])
@@ -178,6 +186,8 @@ class TaylorSolution(DiscValidity, Solution):
         return ok
 
     def invalid_reason(self, w, mu) -> list[str]:
+        """Per point, why it is not valid: outside the disc, beyond the decay radius, or the estimated
+        truncation error on its orbit above tol ('' where valid)."""
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         dom = self.in_domain(w, mu)
         est = self.orbit_estimate(w, mu) if "est_order" in self.arrays else None
