@@ -73,6 +73,8 @@ def _phases(history: list) -> list:
 
 
 def cmd_train(args) -> int:
+    """``regsym train MODEL --out DIR``: train and save the PINN, print its metrics; 130 when
+    interrupted, NumericalError if it diverged or ends above the validation's tolerance."""
     from .device import resolve_device
     from .generated import load_generated
     from .pinn.config import check_against_model, load_config
@@ -160,6 +162,7 @@ def cmd_train(args) -> int:
 
 
 def add_train_command(sub) -> None:
+    """Add the train subcommand to ``sub``."""
     t = sub.add_parser("train", help="train the PINN operator solver")
     t.add_argument("model")
     t.add_argument("--config", default=None, help="TOML file (see configs/)")

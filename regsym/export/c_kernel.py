@@ -46,6 +46,7 @@ def _floats(values, suffix: str = "") -> str:
 
 
 def header(sol: Solution) -> str:
+    """regsym_export.h: the model's dimensions and names, the build line and the exported functions' declarations."""
     meta = sol.gen.meta
     n, m = len(meta["states"]), len(meta["inputs"])
     nw, nmu = len(meta["exo_states"]), len(meta["exo_params"])
@@ -267,6 +268,9 @@ static inline void pass_{g}x{s}(int n_in, const net_t *restrict P, const net_t *
 
 
 def source(sol: Solution, K: np.ndarray, precision: str = "float64") -> str:
+    """regsym_export.c: the CasADi-generated exosystem jet and reconstruction, the network's jet as
+    panelled C in ``precision`` (float64 or float32; OptionError otherwise) and the controller with
+    the gain K."""
     if precision not in PRECISIONS:
         raise OptionError("precision", precision, f"choose one of {', '.join(PRECISIONS)}")
     meta = sol.gen.meta
@@ -463,6 +467,7 @@ example: example.c regsym_export.c regsym_export.h
 
 
 def c_files(sol: Solution, K: np.ndarray, precision: str = "float64") -> dict[str, bytes]:
+    """The C export's files: regsym_export.h, regsym_export.c, example.c and a Makefile, as bytes."""
     return {
         "regsym_export.h": header(sol).encode(),
         "regsym_export.c": source(sol, K, precision).encode(),

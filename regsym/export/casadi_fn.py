@@ -18,6 +18,7 @@ from ..solution import Solution
 
 
 def require_pinn(sol: Solution) -> None:
+    """InputError unless ``sol`` is a PINN Solution (the only kind that is exported)."""
     if sol.kind != "pinn":
         raise InputError(
             "export",

@@ -28,6 +28,7 @@ class RegulatorModule(nn.Module):
         self._reconstruct = sol.gen.reconstruct_fn(sol.formulation)
 
     def forward(self, w, mu):
+        """(pi, c) at w, mu: the network's jet along the exosystem through the generated reconstruction."""
         sig, d1, d2 = lie_jet(self.net, w, mu, self._exo_jet)
         return self._reconstruct(sig, d1, d2, w, mu)
 
@@ -39,6 +40,7 @@ class ControllerModule(nn.Module):
         self.register_buffer("K", torch.as_tensor(K, dtype=torch.float64))
 
     def forward(self, x, w, mu):
+        """u = c + (x - pi) K^T at x, w, mu."""
         pi, c = self.regulator(w, mu)
         return c + (x - pi) @ self.K.T
 
@@ -59,6 +61,7 @@ def exported_programs(sol: Solution, K):
 
 
 def torch_files(sol: Solution, K) -> dict[str, bytes]:
+    """regulator.pt2 and controller.pt2: the exported programs saved with torch.export, as bytes."""
     files = {}
     for name, prog in zip(("regulator.pt2", "controller.pt2"), exported_programs(sol, K)):
         buf = io.BytesIO()

@@ -88,6 +88,8 @@ _CHOICES = {
 
 
 def load_config(path: str | Path | None = None, **overrides) -> dict:
+    """The training config: the defaults, merged with the TOML file ``path`` and the dotted
+    ``overrides`` (section.key; None leaves a value as it is), validated (InputError naming where)."""
     cfg = copy.deepcopy(DEFAULTS)
     where = "defaults"
     if path is not None:
@@ -240,6 +242,7 @@ def check_against_model(cfg: dict, gen, where: str) -> None:
 
 
 def to_toml(cfg: dict) -> str:
+    """The config as TOML text, one table per section (None values left out)."""
     lines = []
     for section, values in cfg.items():
         lines.append(f"[{section}]")

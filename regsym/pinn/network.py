@@ -144,12 +144,16 @@ class RegulatorNet(nn.Module):
         self.register_buffer("in_log", torch.as_tensor(in_log, dtype=dtype) if flags else None)
 
     def scale_inputs(self, w, mu):
+        """The inputs [w, mu] scaled to about [-1, 1]: (x - in_shift) / in_scale, the flagged
+        parameters taken as their logarithm first."""
         if self.in_log is not None:
             flag = self.in_log[w.shape[-1] :] > 0
             mu = torch.where(flag, torch.log(torch.where(flag, mu, torch.ones_like(mu))), mu)
         return (torch.cat([w, mu], dim=-1) - self.in_shift) / self.in_scale
 
     def forward(self, w, mu):
+        """sigma at w, mu: the tanh layers (and the linear skip path) on the scaled inputs, then
+        out_offset + out_scale * x."""
         x0 = x = self.scale_inputs(w, mu)
         for k, layer in enumerate(self.layers):
             x = layer(x)

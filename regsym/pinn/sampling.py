@@ -16,6 +16,8 @@ DEFAULT_MU_FRACTIONS = (0.0, 0.2, 0.6, 0.8, 1.0)
 
 
 def default_mu_values(gen: Generated) -> list[list[float]]:
+    """The default parameter values: each range at the fractions DEFAULT_MU_FRACTIONS ([[]] for a
+    model without parameters)."""
     ranges = [gen.meta["exo_param_ranges"][n] for n in gen.meta["exo_params"]]
     if not ranges:
         return [[]]

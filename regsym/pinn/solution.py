@@ -45,6 +45,7 @@ class PINNSolution(Solution):
     checkpoint_state: dict | None = None  # the optimizer's state a training leaves (checkpoint.pt), if any
 
     def network(self) -> RegulatorNet:
+        """The RegulatorNet, built from the stored arrays on first use and kept."""
         if self.net is None:
             cfg = self.config
             net = build_network_from_arrays(self, cfg)
@@ -65,6 +66,8 @@ class PINNSolution(Solution):
         return tuple(o.to(torch.float64).numpy() for o in out)
 
     def jet(self, w, mu):
+        """(sigma, d1, d2) at w, mu from the network; with the min-norm anchor, sigma less its mean along
+        the trim's null space over the orbit through each point."""
         s, d1, d2 = self._net_jet(w, mu)
         if self.anchor != "min-norm":
             return s, d1, d2
@@ -99,6 +102,7 @@ class PINNSolution(Solution):
 
     @property
     def error_map(self) -> dict | None:
+        """The error map measured by the validation (metrics.error_map), or None."""
         return self.metrics.get("error_map")
 
     def error_estimate(self, w, mu):
@@ -109,6 +113,7 @@ class PINNSolution(Solution):
         return estimate(emap, np.atleast_2d(w), np.atleast_2d(mu))
 
     def valid(self, w, mu):
+        """[N] bool: in the trained domain and, with an error map, with a finite estimate within tol."""
         ok = self.in_domain(w, mu)
         est = self.error_estimate(w, mu)
         if est is not None:
@@ -137,6 +142,8 @@ class PINNSolution(Solution):
         return out
 
     def check_layout(self, where) -> None:
+        """Refuse a config dtype other than float32 or float64, missing or misshapen network arrays,
+        arrays not of the configured dtype, and a radius that does not fit the config."""
         K, p, nw = layout_dims(self)
         n_in = nw + p
         train = self.config.get("train")
@@ -211,17 +218,20 @@ class PINNSolution(Solution):
             raise array_error(where, "net.in_scale", "holds a zero: corrupt")
 
     def check_arrays(self, where) -> None:
+        """The arrays' checks, then the error map's (check_error_map)."""
         super().check_arrays(where)
         if self.error_map is not None:
             check_error_map(self.error_map, where)
 
     def describe_validity(self):
+        """The disc and mu box the network was trained on, in words."""
         return (
             f"|w| <= {float(self.arrays['radius']):g}, mu in [{self.arrays['mu_lo'].tolist()}, "
             f"{self.arrays['mu_hi'].tolist()}]"
         )
 
     def extra_files(self) -> dict:
+        """config.toml (the training config), history.jsonl and, when there is one, checkpoint.pt."""
         files = {"config.toml": to_toml(self.config["train"]).encode()}
         hist = self.stats.get("history", [])
         files["history.jsonl"] = "".join(json.dumps(h) + "\n" for h in hist).encode()

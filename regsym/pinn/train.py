@@ -138,6 +138,7 @@ class Loss:
         ]
 
     def rows(self, net, w, mu):
+        """(residual rows, sigma) of the network at w, mu: its jet through the generated residual."""
         sig, d1, d2 = lie_jet(net, w, mu, self.exo_jet, self.lie)
         return self.res(sig, d1, d2, w, mu), sig
 
