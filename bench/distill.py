@@ -26,7 +26,6 @@ for several minutes. Measured: docs/export.md.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import tempfile
 import time
@@ -38,7 +37,7 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.export import LATENCY_RUNS, _pooled, _runs_in_turn  # noqa: E402
+from bench.export import LATENCY_RUNS, _pooled, _runs_in_turn, latency_program  # noqa: E402
 from bench.run import HELD_OUT  # noqa: E402
 
 STUDENTS = [
@@ -287,7 +286,7 @@ long regsym_controller_batch(long n, const double *x, const double *w, const dou
 def measure(sol, workdir: Path, students=STUDENTS) -> dict:
     from regsym.export import export
     from regsym.export.c_kernel import header
-    from regsym.export.c_library import DEFAULT_FLAGS, CRegulator, build_shared_library
+    from regsym.export.c_library import CRegulator, build_shared_library
     from regsym.pinn.network import NetworkArrays
     from regsym.sim import lqr_gain
 
@@ -315,21 +314,7 @@ def measure(sol, workdir: Path, students=STUDENTS) -> dict:
     exes = {}
     for prec in ("float64", "float32"):
         d = export(sol, workdir / f"jet_{prec}", "c", precision=prec)
-        exes[f"jet_{prec}"] = workdir / f"latency_jet_{prec}"
-        subprocess.run(
-            [
-                "cc",
-                *DEFAULT_FLAGS,
-                "-I",
-                str(d),
-                str(ROOT / "bench" / "latency.c"),
-                str(d / "regsym_export.c"),
-                "-lm",
-                "-o",
-                str(exes[f"jet_{prec}"]),
-            ],
-            check=True,
-        )
+        exes[f"jet_{prec}"] = latency_program(d, workdir / f"latency_jet_{prec}")
     for spec in students:
         t0 = time.perf_counter()
         if spec["kind"] == "mlp":
@@ -372,21 +357,7 @@ def measure(sol, workdir: Path, students=STUDENTS) -> dict:
             entry[f"c_{prec}_vs_torch_student"] = float(
                 np.max(np.abs(np.concatenate([pi, c], 1) - ref) / np.maximum(1, np.abs(ref)))
             )
-            exes[f"{tag}_{prec}"] = workdir / f"latency_{tag}_{prec}"
-            subprocess.run(
-                [
-                    "cc",
-                    *DEFAULT_FLAGS,
-                    "-I",
-                    str(d),
-                    str(ROOT / "bench" / "latency.c"),
-                    str(d / "regsym_export.c"),
-                    "-lm",
-                    "-o",
-                    str(exes[f"{tag}_{prec}"]),
-                ],
-                check=True,
-            )
+            exes[f"{tag}_{prec}"] = latency_program(d, workdir / f"latency_{tag}_{prec}")
         entry["tag"] = tag
         out["students"].append(entry)
     runs = _runs_in_turn(exes)

@@ -64,6 +64,27 @@ def _pooled(rs: list, key: str) -> dict:
     }
 
 
+def latency_program(export_dir: Path, exe: Path) -> Path:
+    """bench/latency.c built on the C export in export_dir (its regsym_export.c), as exe."""
+    from regsym.export.c_library import DEFAULT_FLAGS
+
+    subprocess.run(
+        [
+            "cc",
+            *DEFAULT_FLAGS,
+            "-I",
+            str(export_dir),
+            str(ROOT / "bench" / "latency.c"),
+            str(export_dir / "regsym_export.c"),
+            "-lm",
+            "-o",
+            str(exe),
+        ],
+        check=True,
+    )
+    return exe
+
+
 def _runs_in_turn(exes: dict) -> dict:
     """Each executable (bench/latency.c of an export, bench/peak.c) run LATENCY_RUNS times in turn,
     so that every variant and the peak see the same load on a shared machine: {name: [JSON, ...]}."""
@@ -143,21 +164,7 @@ def measure(sol, workdir: Path) -> dict:
         c_dir = export(sol, workdir / f"c_{prec}", "c", precision=prec)
         build_shared_library(c_dir)
         libs[prec] = CRegulator(c_dir)
-        exes[prec] = workdir / f"latency_{prec}"
-        subprocess.run(
-            [
-                "cc",
-                *DEFAULT_FLAGS,
-                "-I",
-                str(c_dir),
-                str(ROOT / "bench" / "latency.c"),
-                str(c_dir / "regsym_export.c"),
-                "-lm",
-                "-o",
-                str(exes[prec]),
-            ],
-            check=True,
-        )
+        exes[prec] = latency_program(c_dir, workdir / f"latency_{prec}")
     runs = _runs_in_turn({**exes, "peak": peak_exe})
     peak = {f"{p}_gflops": _pooled(runs["peak"], f"{p}_gflops") for p in ("float64", "float32")}
     peak["chains"] = runs["peak"][0]["chains"]

@@ -189,18 +189,11 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
         if job.get("solver", "newton") not in ("newton", "ipopt"):
             raise InputError(path, f"{where}: solver", f"unknown solver {job['solver']!r} (newton or ipopt)")
     elif command == "train":
-        from .pinn.config import check_against_model, load_config
+        from .pinn.config import check_against_model
+        from .sweep_jobs import train_config
 
         try:
-            cfg = load_config(
-                job.get("config"),
-                **{
-                    "optim.epochs": job.get("epochs"),
-                    "optim.seed": job.get("seed"),
-                    "validation.tol": job.get("tol"),
-                    "validation.anchor": job.get("anchor"),
-                },
-            )
+            cfg = train_config(job)
             check_against_model(cfg, gen, job.get("config") or "defaults")
         except InputError as exc:
             raise InputError(path, f"{where}: config", str(exc)) from None

@@ -62,13 +62,11 @@ def _baseline(job: dict, folder: Path) -> tuple[dict, str]:
     return figures, ""
 
 
-def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
-    from .generated import load_generated
-    from .pinn.config import check_against_model, load_config
-    from .pinn.health import mark_diverged
-    from .pinn.train import train
+def train_config(job: dict) -> dict:
+    """A train job's configuration: its config file (or the defaults) with the job's overrides."""
+    from .pinn.config import load_config
 
-    cfg = load_config(
+    return load_config(
         job.get("config"),
         **{
             "optim.epochs": job.get("epochs"),
@@ -77,6 +75,15 @@ def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
             "validation.anchor": job.get("anchor"),
         },
     )
+
+
+def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
+    from .generated import load_generated
+    from .pinn.config import check_against_model
+    from .pinn.health import mark_diverged
+    from .pinn.train import train
+
+    cfg = train_config(job)
     cfg["optim"]["threads"] = threads  # one worker, this many threads (the sweep's, not the config's)
     gen = load_generated(job["model"])
     check_against_model(cfg, gen, job.get("config") or "defaults")
