@@ -97,14 +97,15 @@ def _runs_in_turn(exes: dict) -> dict:
 
 def paper_size_solution():
     from regsym.generated import load_generated
-    from regsym.pinn.config import load_config
+    from regsym.pinn.config import load_config, torch_settings
     from regsym.pinn.train import train
 
     cfg = load_config(
         ROOT / "configs" / "paper.toml",
         **{"optim.epochs": 1, "sampling.n_samples": 500, "optim.lbfgs_iterations": 0, "validation.enabled": False},
     )
-    return train(load_generated("helicopter"), cfg)
+    with torch_settings(cfg.optim):
+        return train(load_generated("helicopter"), cfg)
 
 
 def measure(sol, workdir: Path) -> dict:

@@ -12,7 +12,7 @@ sys.path.insert(0, str(ROOT))
 from regsym.baseline.orbit import solve_orbit  # noqa: E402
 from regsym.compare import compare  # noqa: E402
 from regsym.generated import load_generated  # noqa: E402
-from regsym.pinn.config import load_config  # noqa: E402
+from regsym.pinn.config import load_config, torch_settings  # noqa: E402
 from regsym.pinn.train import train  # noqa: E402
 
 cfg_path = sys.argv[1] if len(sys.argv) > 1 else str(ROOT / "configs" / "paper.toml")
@@ -20,7 +20,8 @@ out = Path(sys.argv[sys.argv.index("--out") + 1]) if "--out" in sys.argv else RO
 g = load_generated("helicopter")
 cfg = load_config(cfg_path)
 t0 = time.perf_counter()
-sol = train(g, cfg, out=out)
+with torch_settings(cfg.optim):
+    sol = train(g, cfg, out=out)
 wall = time.perf_counter() - t0
 result = {
     "config": cfg_path,

@@ -107,12 +107,14 @@ def main() -> int:
     # PINN: the default training (no config) unless --full (the paper's) or --quick; every state
     # and input against orbit collocation on held-out orbits; then its grid
     from regsym.accuracy import orbit_error
-    from regsym.pinn.config import load_config
+    from regsym.pinn.config import load_config, torch_settings
     from regsym.pinn.train import train
 
     cfg_name = "paper" if "--full" in sys.argv else "quick" if "--quick" in sys.argv else "default"
+    cfg = load_config(None if cfg_name == "default" else ROOT / "configs" / f"{cfg_name}.toml")
     t0 = time.perf_counter()
-    pinn = train(g, load_config(None if cfg_name == "default" else ROOT / "configs" / f"{cfg_name}.toml"))
+    with torch_settings(cfg.optim):
+        pinn = train(g, cfg)
     train_s = time.perf_counter() - t0
     orbits = [orbit_error(pinn, r, [om]) for r, om in HELD_OUT]
     out["pinn_train"] = {

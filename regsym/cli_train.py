@@ -77,7 +77,7 @@ def cmd_train(args) -> int:
     interrupted, NumericalError if it diverged or ends above the validation's tolerance."""
     from .device import resolve_device
     from .generated import load_generated
-    from .pinn.config import check_against_model, load_config
+    from .pinn.config import check_against_model, load_config, torch_settings
     from .pinn.health import mark_diverged
     from .pinn.train import train
 
@@ -92,7 +92,7 @@ def cmd_train(args) -> int:
         },
     )
     gen = load_generated(args.model)
-    check_against_model(cfg, gen, args.config or "defaults")
+    check_against_model(cfg.sampling, gen, args.config or "defaults")
     out = Path(args.out)
     before, _ = _saved_epochs(out)
     try:
@@ -108,7 +108,7 @@ def cmd_train(args) -> int:
     def progress(h):
         if tqdm is not None and h.get("phase") == "adam":
             if not bars:
-                bars.append(tqdm(total=cfg["optim"]["epochs"], initial=h["epoch"] - 1, desc="train", file=sys.stderr))
+                bars.append(tqdm(total=cfg.optim.epochs, initial=h["epoch"] - 1, desc="train", file=sys.stderr))
             bars[0].set_postfix(loss=f"{h['loss']:.3e}", lr=f"{h.get('lr', 0):.1e}")
             bars[0].update(1)
             return
@@ -119,9 +119,10 @@ def cmd_train(args) -> int:
             print(line, file=sys.stderr, flush=True)
 
     try:
-        sol = train(
-            gen, cfg, out=out, resume=Path(args.resume) if args.resume else None, progress=progress, device=device
-        )
+        with torch_settings(cfg.optim):  # the config's seed and threads, set here: train() sets neither
+            sol = train(
+                gen, cfg, out=out, resume=Path(args.resume) if args.resume else None, progress=progress, device=device
+            )
     except KeyboardInterrupt:
         close_bar()
         after, epochs = _saved_epochs(out)
@@ -143,7 +144,7 @@ def cmd_train(args) -> int:
     why = mark_diverged(sol, out)  # marked in the folder: loading it is refused, so it is never used by mistake
     if why is not None:
         raise NumericalError(
-            f"the training diverged: {why}; lower optim.lr_init (it is {cfg['optim']['lr_init']:g}). "
+            f"the training diverged: {why}; lower optim.lr_init (it is {cfg.optim.lr_init:g}). "
             f"{args.out} holds the diverged network, marked as such: eval and --resume refuse it"
         )
     summary = {k: v for k, v in sol.metrics.items() if k != "error_map"}

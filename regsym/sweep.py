@@ -194,7 +194,7 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
 
         try:
             cfg = train_config(job)
-            check_against_model(cfg, gen, job.get("config") or "defaults")
+            check_against_model(cfg.sampling, gen, job.get("config") or "defaults")
         except InputError as exc:
             raise InputError(path, f"{where}: config", str(exc)) from None
     else:

@@ -12,10 +12,15 @@ import json
 import time
 import traceback
 import warnings
+from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import InputError, NumericalError
 from .sweep_folder import SIGNATURE, file_sha256, job_folder, read_record, solution_folder, write_record
+
+if TYPE_CHECKING:
+    from .pinn.config import TrainConfig
 
 
 def flatten(d: dict, prefix: str = "") -> dict:
@@ -62,7 +67,7 @@ def _baseline(job: dict, folder: Path) -> tuple[dict, str]:
     return figures, ""
 
 
-def train_config(job: dict) -> dict:
+def train_config(job: dict) -> TrainConfig:
     """A train job's configuration: its config file (or the defaults) with the job's overrides."""
     from .pinn.config import load_config
 
@@ -79,15 +84,17 @@ def train_config(job: dict) -> dict:
 
 def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
     from .generated import load_generated
-    from .pinn.config import check_against_model
+    from .pinn.config import check_against_model, torch_settings
     from .pinn.health import mark_diverged
     from .pinn.train import train
 
     cfg = train_config(job)
-    cfg["optim"]["threads"] = threads  # one worker, this many threads (the sweep's, not the config's)
+    # one worker, this many threads (the sweep's, not the config's; saved so)
+    cfg = replace(cfg, optim=replace(cfg.optim, threads=threads))
     gen = load_generated(job["model"])
-    check_against_model(cfg, gen, job.get("config") or "defaults")
-    sol = train(gen, cfg, out=folder)
+    check_against_model(cfg.sampling, gen, job.get("config") or "defaults")
+    with torch_settings(cfg.optim):
+        sol = train(gen, cfg, out=folder)
     why = mark_diverged(sol, folder)  # marked in the folder, as `regsym train` does: loading it is refused
     if why is not None:
         return flatten({k: v for k, v in sol.metrics.items() if k != "error_map"}), f"the training diverged: {why}"

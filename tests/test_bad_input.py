@@ -680,14 +680,15 @@ TINY = (
 @pytest.fixture(scope="module")
 def tiny_pinn(tmp_path_factory):
     """A PINN of the pendulum trained for one epoch on 60 points (about a second), with checkpoint."""
+    from seeded import seeded_train
+
     from regsym.generated import load_generated
     from regsym.pinn.config import load_config
-    from regsym.pinn.train import train
 
     root = tmp_path_factory.mktemp("pinn")
     (root / "tiny.toml").write_text(TINY)
     folder = root / "pinn"
-    train(load_generated("pendulum"), load_config(root / "tiny.toml"), out=folder)
+    seeded_train(load_generated("pendulum"), load_config(root / "tiny.toml"), out=folder)
     return folder
 
 

@@ -32,12 +32,13 @@ GRID_TOML = "[w1]\nstart = 0.5\nstop = 2.0\nstep = 0.5\n[Omega]\nstart = 0.5\nst
 
 @pytest.fixture(scope="module")
 def pinn(gen, tmp_path_factory):
-    from regsym.pinn.config import DEFAULTS, load_config
-    from regsym.pinn.train import train
+    from seeded import seeded_train
+
+    from regsym.pinn.config import load_config
 
     folder = tmp_path_factory.mktemp("pinn") / "pinn"
-    extra = {"optim.method": "mlp"} if "method" in DEFAULTS["optim"] else {}  # a plain network, not features
-    train(gen("pendulum"), load_config(None, **TRAIN, **extra), out=folder)
+    extra = {"optim.method": "mlp"}  # a plain network, not features
+    seeded_train(gen("pendulum"), load_config(None, **TRAIN, **extra), out=folder)
     return folder
 
 

@@ -4,13 +4,13 @@ import casadi as ca
 import numpy as np
 import pytest
 import torch
+from seeded import seeded_train
 
 from regsym.errors import InputError
 from regsym.export import export
 from regsym.export.c_library import CRegulator, build_shared_library
 from regsym.loader import load_solution
 from regsym.pinn.config import load_config
-from regsym.pinn.train import train
 from regsym.sim import lqr_gain, simulate, solution_feedforward
 from regsym.solution import steady_state
 
@@ -18,7 +18,7 @@ from regsym.solution import steady_state
 @pytest.fixture(scope="module")
 def pinn(gen):
     g = gen("helicopter")
-    return train(
+    return seeded_train(
         g,
         load_config(
             None,
@@ -89,7 +89,7 @@ def test_c_float32_network_is_within_its_rounding_of_float64(pinn, tmp_path):
 def test_c_and_casadi_exports_take_log_omega_like_the_network(gen, tmp_path):
     """A network whose Omega enters as log(Omega) (network.mu_input = "log"): the C kernel and the
     CasADi Function apply the same logarithm (a missing one would be off by far more than 1e-12)."""
-    sol = train(
+    sol = seeded_train(
         gen("helicopter"),
         load_config(
             None,
@@ -195,7 +195,7 @@ def test_c_export_of_odd_widths_matches_and_regenerates_byte_identical(gen, tmp_
     rounding), and exporting again writes the same bytes."""
     from regsym.export import export_files
 
-    sol = train(
+    sol = seeded_train(
         gen("helicopter"),
         load_config(
             None,

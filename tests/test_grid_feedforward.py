@@ -5,17 +5,17 @@ plant (the earlier path, kept as the second method)."""
 import numpy as np
 import pytest
 import torch
+from seeded import seeded_train
 
 from regsym.grid import load_grid_config, run_grid, solution_orbit_feedforward, stage_band
 from regsym.pinn.config import load_config
-from regsym.pinn.train import train
 from regsym.sim import solution_feedforward
 
 
 @pytest.fixture(scope="module")
 def pinn(gen):
     # a short training: what is compared is two ways of evaluating one network, not its accuracy
-    return train(
+    return seeded_train(
         gen("helicopter"),
         load_config(
             None,

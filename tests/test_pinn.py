@@ -8,11 +8,12 @@ import sys
 import numpy as np
 import pytest
 import torch
+from seeded import seeded_train
 
 from regsym.baseline.orbit import solve_orbit
 from regsym.errors import InputError, NumericalError
 from regsym.loader import load_solution
-from regsym.pinn.config import load_config
+from regsym.pinn.config import load_config, torch_settings
 from regsym.pinn.network import RegulatorNet, lie_jet
 from regsym.pinn.solution import PINNSolution
 from regsym.pinn.train import train
@@ -63,8 +64,10 @@ def test_lie_derivative_methods_agree_with_each_other_and_the_flow(gen):
 def test_short_training_decreases_loss_and_is_bit_reproducible(gen):
     g = gen("pendulum")
     cfg = load_config(None, **TINY)
-    s1 = train(g, cfg)
-    s2 = train(g, cfg)
+    with torch_settings(cfg.optim):  # train() seeds nothing itself: the caller does
+        s1 = train(g, cfg)
+    with torch_settings(cfg.optim):
+        s2 = train(g, cfg)
     h1 = [h["loss"] for h in s1.stats["history"]]
     assert h1[-1] < h1[0]
     # metrics count the Adam epochs asked for; the history also holds the LM phase
@@ -72,14 +75,51 @@ def test_short_training_decreases_loss_and_is_bit_reproducible(gen):
     assert h1 == [h["loss"] for h in s2.stats["history"]]
     for k, v in s1.arrays.items():
         assert np.array_equal(v, s2.arrays[k])
-    other = train(g, load_config(None, **{**TINY, "optim.seed": 1}))
+    other = seeded_train(g, load_config(None, **{**TINY, "optim.seed": 1}))
     assert [h["loss"] for h in other.stats["history"]] != h1
+
+
+@pytest.mark.slow
+def test_train_leaves_the_seed_and_the_threads_to_its_caller(gen):
+    """train() neither seeds torch nor sets its thread count: the network starts from the caller's
+    generator state; torch_settings sets both and restores the thread count after."""
+    g = gen("pendulum")
+    cfg = load_config(None, **{**TINY, "optim.epochs": 1, "optim.lm_iterations": 0, "optim.threads": 2})
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        runs = []
+        for seed in (5, 5, 6):
+            torch.manual_seed(seed)
+            runs.append(train(g, cfg).arrays)
+            assert torch.get_num_threads() == 1
+        with torch_settings(cfg.optim):
+            assert torch.get_num_threads() == 2
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+    a, b, c = runs
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert not np.array_equal(a["net.layers.0.weight"], c["net.layers.0.weight"])
+
+
+@pytest.mark.slow
+def test_auto_trains_after_the_features_the_network_mlp_trains(gen):
+    """Method auto, its features above tol: the network it trains next starts from the caller's
+    generator state at train()'s start, as method mlp's does (the same final loss, bit for bit)."""
+    g = gen("pendulum")
+    small = {"network.features": 4, "optim.feature_iterations": 1, "validation.n_radius": 1, "validation.n_mu": 1}
+    auto = seeded_train(g, load_config(None, **{**TINY, **small, "optim.method": "auto"}))
+    mlp = seeded_train(g, load_config(None, **{**TINY, **small}))
+    cands = [auto.metrics] + auto.metrics.get("candidates", [])
+    (trained,) = [c for c in cands if c["method"] == "mlp"]
+    assert trained["final_loss"] == mlp.metrics["final_loss"]
 
 
 @pytest.mark.slow
 def test_resume_continues_the_same_history(gen, tmp_path):
     g = gen("pendulum")
-    straight = train(g, load_config(None, **{**TINY, "optim.epochs": 4}))
+    straight = seeded_train(g, load_config(None, **{**TINY, "optim.epochs": 4}))
     cfg4 = load_config(None, **{**TINY, "optim.epochs": 4})
     # the learning-rate schedule spans the configured epochs, so the first run must know the total:
     # interrupt it after two epochs instead of configuring two
@@ -91,22 +131,24 @@ def test_resume_continues_the_same_history(gen, tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        train(g, cfg4, out=tmp_path / "run", progress=stop_after_two)
+        seeded_train(g, cfg4, out=tmp_path / "run", progress=stop_after_two)
     assert len(load_solution(tmp_path / "run").stats["history"]) == 2
-    resumed = train(g, cfg4, out=tmp_path / "run", resume=tmp_path / "run")
+    resumed = seeded_train(g, cfg4, out=tmp_path / "run", resume=tmp_path / "run")
     assert [h["loss"] for h in resumed.stats["history"]] == [h["loss"] for h in straight.stats["history"]]
 
 
 @pytest.mark.slow
 def test_corrupt_or_mismatched_checkpoint_is_a_clear_error(gen, tmp_path):
     g = gen("pendulum")
-    train(g, load_config(None, **TINY), out=tmp_path / "run")
+    seeded_train(g, load_config(None, **TINY), out=tmp_path / "run")
     (tmp_path / "run" / "checkpoint.pt").write_bytes(b"garbage")
     with pytest.raises(InputError, match="checkpoint"):
-        train(g, load_config(None, **TINY), out=tmp_path / "run2", resume=tmp_path / "run")
-    train(g, load_config(None, **TINY), out=tmp_path / "run3")
+        seeded_train(g, load_config(None, **TINY), out=tmp_path / "run2", resume=tmp_path / "run")
+    seeded_train(g, load_config(None, **TINY), out=tmp_path / "run3")
     with pytest.raises(InputError, match="checkpoint"):
-        train(g, load_config(None, **{**TINY, "network.hidden": [8]}), out=tmp_path / "run4", resume=tmp_path / "run3")
+        seeded_train(
+            g, load_config(None, **{**TINY, "network.hidden": [8]}), out=tmp_path / "run4", resume=tmp_path / "run3"
+        )
 
 
 class _RunsCode:
@@ -122,11 +164,11 @@ class _RunsCode:
 @pytest.mark.slow
 def test_crafted_checkpoint_runs_no_code_on_resume(gen, tmp_path):
     g = gen("pendulum")
-    train(g, load_config(None, **TINY), out=tmp_path / "run")
+    seeded_train(g, load_config(None, **TINY), out=tmp_path / "run")
     marker = tmp_path / "code_ran"
     torch.save({"optimizer": _RunsCode(marker)}, tmp_path / "run" / "checkpoint.pt")
     with pytest.raises(InputError, match="checkpoint"):
-        train(g, load_config(None, **TINY), out=tmp_path / "run2", resume=tmp_path / "run")
+        seeded_train(g, load_config(None, **TINY), out=tmp_path / "run2", resume=tmp_path / "run")
     assert not marker.exists()
     assert not (tmp_path / "run2").exists()
 
@@ -144,7 +186,7 @@ def test_nan_in_the_data_stops_training_with_a_message(gen, tmp_path, monkeypatc
 
     monkeypatch.setattr(tr, "training_set", poisoned)
     with pytest.raises(NumericalError, match="loss became nan at epoch 1"):
-        train(g, load_config(None, **TINY), out=tmp_path / "run")
+        seeded_train(g, load_config(None, **TINY), out=tmp_path / "run")
 
 
 def test_bad_config_is_refused(tmp_path):
@@ -191,7 +233,7 @@ def test_short_training_reaches_1e5_on_every_state_and_input_at_held_out_omega(g
     (pendulum) and Francis' equations (linear_mimo), at Omega values and points it never saw:
     every state and input within 1e-5."""
     g = gen(model)
-    sol = train(g, load_config(None, **{"validation.n_radius": 3, "validation.n_mu": 3}, **options))
+    sol = seeded_train(g, load_config(None, **{"validation.n_radius": 3, "validation.n_mu": 3}, **options))
     assert sol.metrics["method"] == "features" and sol.metrics["validation"]["status"] == "ok"
     w, rng = _random_disc(radius, 2000, 5)
     mu = rng.uniform(0.25, 1.5, (len(w), 1))
@@ -202,7 +244,7 @@ def test_short_training_reaches_1e5_on_every_state_and_input_at_held_out_omega(g
 
 @pytest.fixture(scope="module")
 def heli_pinn(gen):
-    return train(gen("helicopter"), load_config("configs/short_lm.toml", **{"validation.enabled": False}))
+    return seeded_train(gen("helicopter"), load_config("configs/short_lm.toml", **{"validation.enabled": False}))
 
 
 @pytest.mark.slow
@@ -286,7 +328,7 @@ def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path
             "optim.method": "mlp",
         },
     )
-    sol = train(g, cfg, out=tmp_path / "run")
+    sol = seeded_train(g, cfg, out=tmp_path / "run")
     emap = sol.metrics["error_map"]
     assert len(emap["radii"]) == 5 and len(emap["mu_axes"][0]) == 4
     w, rng = _random_disc(1.5, 400, 11)
@@ -367,7 +409,7 @@ def test_random_features_solution_loads_and_cannot_be_resumed(gen, tmp_path):
             "validation.n_mu": 1,
         },
     )
-    sol = train(g, cfg, out=tmp_path / "f")
+    sol = seeded_train(g, cfg, out=tmp_path / "f")
     back = load_solution(tmp_path / "f")
     assert isinstance(back, PINNSolution)
     w, rng = _random_disc(1.5, 50, 2)
@@ -375,4 +417,4 @@ def test_random_features_solution_loads_and_cannot_be_resumed(gen, tmp_path):
     assert back.metrics["method"] == "features" and back.network().layers[0].out_features == 60
     assert np.array_equal(back.jet(w, mu)[0], sol.jet(w, mu)[0])
     with pytest.raises(InputError, match="nothing to resume"):
-        train(g, load_config(None, **TINY), out=tmp_path / "g", resume=tmp_path / "f")
+        seeded_train(g, load_config(None, **TINY), out=tmp_path / "g", resume=tmp_path / "f")

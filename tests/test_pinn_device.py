@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from seeded import seeded_train
 from torch.overrides import TorchFunctionMode
 
 from regsym import cli
 from regsym.pinn.config import load_config
 from regsym.pinn.solution import PINNSolution
-from regsym.pinn.train import train
 
 TINY = {
     "network.hidden": [8, 8],
@@ -153,8 +153,8 @@ def test_cpu_device_gives_the_arrays_of_a_training_without_the_option(gen, tmp_p
         line.split('"seconds"')[0] for line in (tmp_path / "cpu" / "history.jsonl").read_text().splitlines()
     ]
     g = gen("pendulum")
-    a = train(g, load_config(None, **FEATURES))
-    b = train(g, load_config(None, **FEATURES), device=torch.device("cpu"))
+    a = seeded_train(g, load_config(None, **FEATURES))
+    b = seeded_train(g, load_config(None, **FEATURES), device=torch.device("cpu"))
     assert all(np.array_equal(a.arrays[k], b.arrays[k]) for k in a.arrays) and a.stats["device"] == "cpu"
 
 
@@ -167,7 +167,7 @@ def test_every_tensor_of_a_training_is_on_its_device(gen, tmp_path, options):
 
     g = gen("pendulum")
     with OnMeta() as mode:
-        sol = train(g, load_config(None, **options), out=tmp_path / "run", device="meta")
+        sol = seeded_train(g, load_config(None, **options), out=tmp_path / "run", device="meta")
     assert not mode.on_cpu, f"left on the CPU: {sorted(mode.on_cpu)}"
     assert not mode.mixed, f"a CPU tensor with a device one: {sorted(mode.mixed)}"
     phases = [h["phase"] for h in sol.stats["history"]]

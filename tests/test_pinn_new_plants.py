@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from references import reference
+from seeded import seeded_train
 
 from regsym.pinn.config import load_config
-from regsym.pinn.train import train
 from regsym.solution import steady_state
 
 # short random-feature trainings of the general formulation (every state and input an unknown):
@@ -42,7 +42,7 @@ def held_out_error(sol, g, model, n=1500):
 @pytest.mark.parametrize("model", sorted(SHORT))
 def test_pinn_on_a_new_plant_is_never_valid_where_its_error_is_large(gen, model):
     g = gen(model)
-    sol = train(
+    sol = seeded_train(
         g,
         load_config(
             None,
@@ -76,7 +76,7 @@ def test_default_training_reaches_the_tolerance_on_the_non_minimum_phase_plant(g
     exact solution at held-out (w, Omega), and every such point valid. The unstable internal
     state's coefficients 1 / (i k Omega - a_z) favour the log input, which the validation finds."""
     g = gen("nmp_scalar")
-    sol = train(g, load_config(None, **{"validation.n_radius": 4, "validation.n_mu": 4}))
+    sol = seeded_train(g, load_config(None, **{"validation.n_radius": 4, "validation.n_mu": 4}))
     true, ss, _, _ = held_out_error(sol, g, "nmp_scalar")
     assert sol.metrics["method"] == "features" and sol.config["train"]["network"]["mu_input"] == "log"
     assert [c["mu_input"] for c in sol.metrics["candidates"]] == ["linear"]

@@ -180,8 +180,9 @@ def test_pinn_with_min_norm_anchor_is_projected_on_the_minimum_norm_member(gen):
     """train with validation.anchor = "min-norm": the trim's null space (psi) is recorded and the
     network's psi is evaluated with zero mean on every orbit (the minimum-norm member's condition:
     this test's own 97-point mean), the other outputs untouched. (By default train refuses: above.)"""
+    from seeded import seeded_train
+
     from regsym.pinn.config import load_config
-    from regsym.pinn.train import train
 
     cfg = load_config(
         None,
@@ -194,7 +195,7 @@ def test_pinn_with_min_norm_anchor_is_projected_on_the_minimum_norm_member(gen):
             "validation.anchor": "min-norm",
         },
     )
-    sol = train(gen(NAME), cfg)
+    sol = seeded_train(gen(NAME), cfg)
     assert sol.anchor == "min-norm" and sol.config["anchor"]["unknowns"] == ["pi_psi"]
     k = gen(NAME).formulation(sol.formulation)["sigma"].index("pi_psi")
     th = 2 * np.pi * (np.arange(97) + 0.1) / 97

@@ -1,110 +1,34 @@
-"""Training configuration: defaults, TOML files, validation.
+"""Training configuration: typed sections with their defaults, TOML files, validation.
 
-The defaults are the accurate setting measured in docs/pinn.md: 3000 quasi-random points over
-the whole (w, mu) domain; method "auto" (random features, kept where the validation finds them
-within tol, else a [32, 32] network by 10 Adam epochs and 300 Levenberg-Marquardt iterations);
-then the error map. The paper's setting is ``configs/paper.toml``."""
+A config is a frozen :class:`TrainConfig` of five sections (:class:`Network`, :class:`Sampling`,
+:class:`Loss`, :class:`Validation`, :class:`Optim`); each section checks the types, ranges and
+finiteness of its values when it is built (InputError naming where and "section.key"), and each
+training function receives the section it reads. The defaults -- the fields' defaults, the one
+place they are written -- are the accurate setting measured in docs/pinn.md: 3000 quasi-random
+points over the whole (w, mu) domain; method "auto" (random features, kept where the validation
+finds them within tol, else a [32, 32] network by 10 Adam epochs and 300 Levenberg-Marquardt
+iterations); then the error map. The paper's setting is ``configs/paper.toml``.
+
+What a Solution saves (``config["train"]``, ``config.toml``) is :meth:`TrainConfig.as_dict`, plain
+JSON with lists where the sections hold tuples. Seeds and thread counts are the caller's
+(:func:`torch_settings`): ``train`` sets neither."""
 
 from __future__ import annotations
 
-import copy
 import math
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 from ..errors import InputError
 from ..solvability import ANCHORS
 from ..tomlconfig import merge, read_toml
 
-DEFAULTS = {
-    "network": {
-        "hidden": [32, 32],
-        "linear_skip": False,  # True: add a linear path from the inputs, started at the
-        # linearised (degree-1 Taylor) solution
-        "features": None,  # method features/auto: width of the random tanh layer
-        # (None: about 4000 / outputs, in [300, 1500])
-        "feature_scale": 1.0,  # its weights ~ N(0, scale^2), biases ~ U(-scale, scale)
-        "mu_input": "auto",
-    },  # "log": each exosystem parameter with a positive range enters
-    # as log(mu) scaled to [-1, 1]; "linear": as mu itself;
-    # "auto": the random features are fitted with both and the
-    # validation keeps the better (the mlp: linear)
-    "sampling": {
-        "kind": "sobol",  # "polar": the paper's circles at mu_values; "sobol": quasi-random
-        # (w, mu) over the whole disc and mu box (continuous mu)
-        "radius_step": 0.5,  # r in {0, 0.5, ..., radius}
-        "radius": None,  # None: the model's exo_radius
-        "mu_values": None,  # None: the model's default training values (see sampling.py)
-        "n_samples": 3000,  # polar: angular samples grow with r (the paper: 24 499)
-        "resample": False,  # True: fresh uniform (w, mu) samples every epoch
-        "margin": 0.3,  # sobol: keep (w, mu) only if (1 + margin) w is feasible at the trim too
-        "boundary": 0.1,  # sobol: this share of the points on the domain's boundary (|w| = R, mu faces)
-    },
-    "loss": {
-        "kind": "squared",  # "norm": sum of per-row mean |r| (the paper); "squared": mean r^2
-        "row_scaling": "none",  # "none" | "initial": divide each row by its RMS at initialisation
-        "lambda_bc": 0.1,  # weight of the input-bound penalty
-        "row_weights": None,  # None, or one weight per generated row (after row_scaling)
-    },
-    "validation": {  # at the end of training: the error map against orbit collocation
-        "enabled": True,
-        "n_radius": 6,
-        "n_mu": 6,  # nodes r in {0, R/n, ..., R} x n_mu values of each parameter
-        "tol": 1e-4,  # points whose estimated error exceeds tol are not valid
-        "min_share": 0.75,  # fewer map nodes within tol than this share: the training failed
-        "anchor": "refuse",  # a steady state that is not unique: "refuse" (exit 3) or "min-norm"
-        # (the network's output projected on the minimum-norm member, and
-        # validated against orbit collocation's; regsym.solvability)
-    },
-    "optim": {
-        "epochs": 10,
-        "batch_size": 128,
-        "lr_init": 1e-3,
-        "lr_final": 1e-6,
-        "lbfgs_iterations": 0,
-        "lbfgs_batch": 3000,
-        "lm_iterations": 300,  # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
-        "lm_rows": 9000,  # LM on at most this many residual rows (points x rows of the model)
-        "dtype": "float64",
-        "seed": 0,
-        "threads": 2,
-        "lie": "jet",
-        "method": "auto",  # "mlp": Adam + LM on network.hidden; "features": random features
-        # solved by least squares; "auto": features, kept only if the
-        # validation finds every node within tol, else mlp
-        "feature_iterations": 16,  # Gauss-Newton steps of the features fit at most (it stops when converged)
-    },
-}
-
-_CHOICES = {
-    ("sampling", "kind"): ("polar", "sobol"),
-    ("loss", "kind"): ("norm", "squared"),
-    ("loss", "row_scaling"): ("none", "initial"),
-    ("optim", "dtype"): ("float32", "float64"),
-    ("optim", "lie"): ("jet", "jvp"),
-    ("optim", "method"): ("auto", "mlp", "features"),
-    ("network", "mu_input"): ("auto", "log", "linear"),
-    ("validation", "anchor"): ANCHORS,
-}
-
-
-def load_config(path: str | Path | None = None, **overrides) -> dict:
-    """The training config: the defaults, merged with the TOML file ``path`` and the dotted
-    ``overrides`` (section.key; None leaves a value as it is), validated (InputError naming where)."""
-    cfg = copy.deepcopy(DEFAULTS)
-    where = "defaults"
-    if path is not None:
-        where = str(path)
-        cfg = merge(cfg, read_toml(path, "config"), where)
-    for dotted, v in overrides.items():
-        if v is None:
-            continue
-        section, key = dotted.split(".")
-        cfg = merge(cfg, {section: {key: v}}, "command line")
-    validate(cfg, where)
-    return cfg
-
-
 MAX_SAMPLES = 10_000_000  # the most training points a config may ask for
+
+_WHERE = "config"  # where a section built directly (not from a file) says its errors are
 
 
 def _number(x) -> bool:
@@ -115,120 +39,346 @@ def _int(x) -> bool:
     return isinstance(x, int) and not isinstance(x, bool)
 
 
-def validate(cfg: dict, where: str) -> None:
-    """Every key's type and range; InputError naming ``where`` and the key. What needs the
-    model (mu_values within its declared ranges) is :func:`check_against_model`."""
+def _tuples(x):
+    """Lists (nested too) as tuples: what a frozen section holds."""
+    return tuple(_tuples(v) for v in x) if isinstance(x, (list, tuple)) else x
 
-    def bad(key, problem):
-        raise InputError(where, key, problem)
 
-    def finite(section, key, *, lo=0.0, strict=True, optional=False):
-        x = cfg[section][key]
+def _plain(x):
+    """Tuples (nested too) as lists: the JSON and TOML a section is saved as."""
+    return [_plain(v) for v in x] if isinstance(x, (list, tuple)) else x
+
+
+def _show(x) -> str:
+    """A value in an error message as the config file wrote it (lists, not tuples)."""
+    return repr(_plain(x))
+
+
+def _bad(key: str, problem: str):
+    raise InputError(_WHERE, key, problem)
+
+
+class _Section:
+    """What the five sections share: the name of their TOML table, the checks' helpers, the
+    conversion from and to plain mappings."""
+
+    _name = ""  # the section's table in the TOML file and in as_dict()
+    _choices: dict[str, tuple[str, ...]] = {}  # key: the strings it may take
+
+    def _key(self, key: str) -> str:
+        return f"{self._name}.{key}"
+
+    def _check_choices(self) -> None:
+        for key, choices in self._choices.items():
+            v = getattr(self, key)
+            if not isinstance(v, str) or v not in choices:
+                _bad(self._key(key), f"{_show(v)} is not one of {', '.join(choices)}")
+
+    def _finite(self, key: str, *, lo: float = 0.0, strict: bool = True, optional: bool = False) -> None:
+        x = getattr(self, key)
         if x is None and optional:
             return
         ok = x is not None and _number(x) and math.isfinite(x) and (x > lo if strict else x >= lo)
         if not ok:
-            bad(
-                f"{section}.{key}",
+            _bad(
+                self._key(key),
                 f"must be a finite number {'>' if strict else '>='} {lo:g}"
-                f"{' (or left out)' if optional else ''}, got {x!r}",
+                f"{' (or left out)' if optional else ''}, got {_show(x)}",
             )
 
-    def flag(section, key):
-        if not isinstance(cfg[section][key], bool):
-            bad(f"{section}.{key}", f"must be true or false, got {cfg[section][key]!r}")
+    def _flag(self, key: str) -> None:
+        if not isinstance(getattr(self, key), bool):
+            _bad(self._key(key), f"must be true or false, got {_show(getattr(self, key))}")
 
-    def widths(section, key):
-        h = cfg[section][key]
-        if not (isinstance(h, list) and h and all(_int(k) and k > 0 for k in h)):
-            bad(f"{section}.{key}", f"must be a list of positive layer widths, got {h!r}")
+    def _count(self, key: str, *, lo: int) -> None:
+        x = getattr(self, key)
+        if not _int(x) or x < lo:
+            _bad(self._key(key), f"must be a {'non-negative' if lo == 0 else 'positive'} integer, got {_show(x)}")
 
-    for (section, key), choices in _CHOICES.items():
-        if not isinstance(cfg[section][key], str) or cfg[section][key] not in choices:
-            bad(f"{section}.{key}", f"{cfg[section][key]!r} is not one of {', '.join(choices)}")
-    o = cfg["optim"]
-    nonneg = ("seed", "lbfgs_iterations", "lm_iterations")
-    for key in (
-        "epochs",
-        "batch_size",
-        "seed",
-        "threads",
-        "lbfgs_iterations",
-        "lbfgs_batch",
-        "lm_iterations",
-        "feature_iterations",
-        "lm_rows",
-    ):
-        if not _int(o[key]) or o[key] < (0 if key in nonneg else 1):
-            bad(f"optim.{key}", f"must be a {'non-negative' if key in nonneg else 'positive'} integer, got {o[key]!r}")
-    finite("optim", "lr_init")
-    finite("optim", "lr_final")
-    if not o["lr_final"] <= o["lr_init"]:
-        bad(
-            "optim.lr_final",
-            f"need 0 < lr_final <= lr_init, got lr_final = {o['lr_final']!r}, lr_init = {o['lr_init']!r}",
-        )
-    widths("network", "hidden")
-    flag("network", "linear_skip")
-    if cfg["network"]["features"] is not None and (
-        not _int(cfg["network"]["features"]) or not 1 <= cfg["network"]["features"] <= 20000
-    ):
-        bad("network.features", f"must be an integer between 1 and 20000, got {cfg['network']['features']!r}")
-    finite("network", "feature_scale")
-    sc = cfg["sampling"]
-    if not _int(sc["n_samples"]) or not 1 <= sc["n_samples"] <= MAX_SAMPLES:
-        bad("sampling.n_samples", f"must be an integer between 1 and {MAX_SAMPLES:.0e}, got {sc['n_samples']!r}")
-    finite("sampling", "radius_step")
-    finite("sampling", "radius", optional=True)
-    finite("sampling", "margin", strict=False)
-    b = sc["boundary"]
-    if not (_number(b) and 0 <= b <= 0.5):
-        bad("sampling.boundary", f"must be a number in [0, 0.5], got {b!r}")
-    flag("sampling", "resample")
-    mus = sc["mu_values"]
-    if mus is not None:
-        entries = mus if isinstance(mus, list) else None
-        if not entries or not all(
-            (_number(m) and math.isfinite(m))
-            or (isinstance(m, list) and all(_number(v) and math.isfinite(v) for v in m))
-            for m in entries
+    def _freeze(self, *keys: str) -> None:
+        """The list values of ``keys`` as tuples (a frozen section is immutable all the way down)."""
+        for key in keys:
+            object.__setattr__(self, key, _tuples(getattr(self, key)))
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], where: str | Path = _WHERE):
+        """The section of a mapping (e.g. a TOML table): keys left out take their defaults; an
+        unknown key, or a bad value, is an InputError naming ``where`` and "section.key"."""
+        names = [f.name for f in fields(cls)]  # pyright: ignore[reportArgumentType]
+        for key in values:
+            if key not in names:
+                raise InputError(where, f"{cls._name}.{key}", f"unknown key (have {', '.join(names)})")
+        try:
+            return cls(**values)
+        except InputError as exc:
+            raise InputError(where, exc.item, exc.problem) from None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The section as plain JSON values, in the fields' order (tuples as lists)."""
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}  # pyright: ignore[reportArgumentType]
+
+
+@dataclass(frozen=True)
+class Network(_Section):
+    """The network: the trained mlp's widths, and the random features' layer."""
+
+    _name = "network"
+    _choices = {"mu_input": ("auto", "log", "linear")}
+
+    hidden: tuple[int, ...] = (32, 32)  # method mlp: the hidden layers' widths
+    linear_skip: bool = False  # True: add a linear path from the inputs, started at the
+    # linearised (degree-1 Taylor) solution
+    features: int | None = None  # method features/auto: width of the random tanh layer
+    # (None: about 4000 / outputs, in [300, 1500])
+    feature_scale: float = 1.0  # its weights ~ N(0, scale^2), biases ~ U(-scale, scale)
+    mu_input: str = "auto"  # "log": each exosystem parameter with a positive range enters
+    # as log(mu) scaled to [-1, 1]; "linear": as mu itself;
+    # "auto": the random features are fitted with both and the
+    # validation keeps the better (the mlp: linear)
+
+    def __post_init__(self):
+        self._freeze("hidden")
+        self._check_choices()
+        h = self.hidden
+        if not (isinstance(h, tuple) and h and all(_int(k) and k > 0 for k in h)):
+            _bad("network.hidden", f"must be a list of positive layer widths, got {_show(h)}")
+        self._flag("linear_skip")
+        if self.features is not None and (not _int(self.features) or not 1 <= self.features <= 20000):
+            _bad("network.features", f"must be an integer between 1 and 20000, got {_show(self.features)}")
+        self._finite("feature_scale")
+
+
+@dataclass(frozen=True)
+class Sampling(_Section):
+    """The training points."""
+
+    _name = "sampling"
+    _choices = {"kind": ("polar", "sobol")}
+
+    kind: str = "sobol"  # "polar": the paper's circles at mu_values; "sobol": quasi-random
+    # (w, mu) over the whole disc and mu box (continuous mu)
+    radius_step: float = 0.5  # r in {0, 0.5, ..., radius}
+    radius: float | None = None  # None: the model's exo_radius
+    mu_values: tuple[float | tuple[float, ...], ...] | None = None  # None: the model's default
+    # training values (see sampling.py); one number per value (one parameter) or a list of one
+    # value per exosystem parameter
+    n_samples: int = 3000  # polar: angular samples grow with r (the paper: 24 499)
+    resample: bool = False  # True: fresh uniform (w, mu) samples every epoch
+    margin: float = 0.3  # sobol: keep (w, mu) only if (1 + margin) w is feasible at the trim too
+    boundary: float = 0.1  # sobol: this share of the points on the domain's boundary (|w| = R, mu faces)
+
+    def __post_init__(self):
+        self._freeze("mu_values")
+        self._check_choices()
+        n = self.n_samples
+        if not _int(n) or not 1 <= n <= MAX_SAMPLES:
+            _bad("sampling.n_samples", f"must be an integer between 1 and {MAX_SAMPLES:.0e}, got {_show(n)}")
+        self._finite("radius_step")
+        self._finite("radius", optional=True)
+        self._finite("margin", strict=False)
+        b = self.boundary
+        if not (_number(b) and 0 <= b <= 0.5):
+            _bad("sampling.boundary", f"must be a number in [0, 0.5], got {_show(b)}")
+        self._flag("resample")
+        mus = self.mu_values
+        if mus is not None:
+            entries = mus if isinstance(mus, tuple) else None
+            if not entries or not all(
+                (not isinstance(m, tuple) and _number(m) and math.isfinite(m))
+                or (isinstance(m, tuple) and all(_number(v) and math.isfinite(v) for v in m))
+                for m in entries
+            ):
+                _bad(
+                    "sampling.mu_values",
+                    f"must be a non-empty list of finite numbers (one parameter) or of lists "
+                    f"of them (one value per exosystem parameter), got {_show(mus)}",
+                )
+
+
+@dataclass(frozen=True)
+class Loss(_Section):
+    """The loss on the generated residual rows."""
+
+    _name = "loss"
+    _choices = {"kind": ("norm", "squared"), "row_scaling": ("none", "initial")}
+
+    kind: str = "squared"  # "norm": sum of per-row mean |r| (the paper); "squared": mean r^2
+    row_scaling: str = "none"  # "none" | "initial": divide each row by its RMS at initialisation
+    lambda_bc: float = 0.1  # weight of the input-bound penalty
+    row_weights: tuple[float, ...] | None = None  # None, or one weight per generated row (after row_scaling)
+
+    def __post_init__(self):
+        self._freeze("row_weights")
+        self._check_choices()
+        self._finite("lambda_bc", strict=False)
+        rw = self.row_weights
+        if rw is not None and not (
+            isinstance(rw, tuple) and rw and all(_number(v) and math.isfinite(v) and v > 0 for v in rw)
         ):
-            bad(
-                "sampling.mu_values",
-                f"must be a non-empty list of finite numbers (one parameter) or of lists "
-                f"of them (one value per exosystem parameter), got {mus!r}",
+            _bad("loss.row_weights", f"must be a list of positive finite numbers, one per row, got {_show(rw)}")
+
+
+@dataclass(frozen=True)
+class Validation(_Section):
+    """At the end of training: the error map against orbit collocation."""
+
+    _name = "validation"
+    _choices = {"anchor": ANCHORS}
+
+    enabled: bool = True
+    n_radius: int = 6
+    n_mu: int = 6  # nodes r in {0, R/n, ..., R} x n_mu values of each parameter
+    tol: float = 1e-4  # points whose estimated error exceeds tol are not valid
+    min_share: float = 0.75  # fewer map nodes within tol than this share: the training failed
+    anchor: str = "refuse"  # a steady state that is not unique: "refuse" (exit 3) or "min-norm"
+    # (the network's output projected on the minimum-norm member, and
+    # validated against orbit collocation's; regsym.solvability)
+
+    def __post_init__(self):
+        self._check_choices()
+        self._count("n_radius", lo=1)
+        self._count("n_mu", lo=1)
+        self._flag("enabled")
+        self._finite("tol")
+        x = self.min_share
+        if not (_number(x) and 0 < x <= 1):
+            _bad("validation.min_share", f"must be a number in (0, 1], got {_show(x)}")
+
+
+@dataclass(frozen=True)
+class Optim(_Section):
+    """The method and its optimizers; the seed and the thread count (set by the caller,
+    :func:`torch_settings`)."""
+
+    _name = "optim"
+    _choices = {"dtype": ("float32", "float64"), "lie": ("jet", "jvp"), "method": ("auto", "mlp", "features")}
+
+    epochs: int = 10  # Adam epochs (method mlp)
+    batch_size: int = 128
+    lr_init: float = 1e-3  # Adam's learning rate, geometric from lr_init to lr_final over the epochs
+    lr_final: float = 1e-6
+    lbfgs_iterations: int = 0
+    lbfgs_batch: int = 3000
+    lm_iterations: int = 300  # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
+    lm_rows: int = 9000  # LM on at most this many residual rows (points x rows of the model)
+    dtype: str = "float64"
+    seed: int = 0
+    threads: int = 2
+    lie: str = "jet"  # the Lie derivatives of the network: "jet" (forward jets) or "jvp"
+    method: str = "auto"  # "mlp": Adam + LM on network.hidden; "features": random features
+    # solved by least squares; "auto": features, kept only if the
+    # validation finds every node within tol, else mlp
+    feature_iterations: int = 16  # Gauss-Newton steps of the features fit at most (it stops when converged)
+
+    def __post_init__(self):
+        self._check_choices()
+        nonneg = ("seed", "lbfgs_iterations", "lm_iterations")
+        for key in (
+            "epochs",
+            "batch_size",
+            "seed",
+            "threads",
+            "lbfgs_iterations",
+            "lbfgs_batch",
+            "lm_iterations",
+            "feature_iterations",
+            "lm_rows",
+        ):
+            self._count(key, lo=0 if key in nonneg else 1)
+        self._finite("lr_init")
+        self._finite("lr_final")
+        if not self.lr_final <= self.lr_init:
+            _bad(
+                "optim.lr_final",
+                f"need 0 < lr_final <= lr_init, got lr_final = {self.lr_final!r}, lr_init = {self.lr_init!r}",
             )
-    finite("loss", "lambda_bc", strict=False)
-    rw = cfg["loss"]["row_weights"]
-    if rw is not None and not (
-        isinstance(rw, list) and rw and all(_number(v) and math.isfinite(v) and v > 0 for v in rw)
-    ):
-        bad("loss.row_weights", f"must be a list of positive finite numbers, one per row, got {rw!r}")
-    v = cfg["validation"]
-    for key in ("n_radius", "n_mu"):
-        if not _int(v[key]) or v[key] < 1:
-            bad(f"validation.{key}", f"must be a positive integer, got {v[key]!r}")
-    flag("validation", "enabled")
-    finite("validation", "tol")
-    x = v["min_share"]
-    if not (_number(x) and 0 < x <= 1):
-        bad("validation.min_share", f"must be a number in (0, 1], got {x!r}")
 
 
-def check_against_model(cfg: dict, gen, where: str) -> None:
-    """What validate() cannot know: mu_values must have one value per exosystem parameter of the
-    model, each within the range the model declares (the network's domain is that range)."""
+_SECTIONS: dict[str, type[_Section]] = {
+    "network": Network,
+    "sampling": Sampling,
+    "loss": Loss,
+    "validation": Validation,
+    "optim": Optim,
+}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A training config: its five sections, each checked when built (the fields' defaults are
+    the default config). ``as_dict()`` is what a Solution saves; :meth:`from_mapping` reads it
+    back (or a TOML file's tables)."""
+
+    network: Network = field(default_factory=Network)
+    sampling: Sampling = field(default_factory=Sampling)
+    loss: Loss = field(default_factory=Loss)
+    validation: Validation = field(default_factory=Validation)
+    optim: Optim = field(default_factory=Optim)
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], where: str | Path = _WHERE) -> TrainConfig:
+        """The config of a mapping of section tables (e.g. a TOML file's, or a saved
+        ``config["train"]``): sections and keys left out take their defaults; an unknown one, or
+        a bad value, is an InputError naming ``where``."""
+        for section, table in values.items():
+            if section not in _SECTIONS or not isinstance(table, Mapping):
+                raise InputError(where, section, f"unknown config section (have {', '.join(_SECTIONS)})")
+        return cls(**{name: sec.from_mapping(values.get(name, {}), where) for name, sec in _SECTIONS.items()})  # pyright: ignore[reportArgumentType]
+
+    def as_dict(self) -> dict[str, dict[str, Any]]:
+        """Plain JSON: one dict per section, in the order the sections and their keys are
+        declared, lists where the sections hold tuples (config["train"] of a Solution)."""
+        return {name: getattr(self, name).as_dict() for name in _SECTIONS}
+
+
+def load_config(path: str | Path | None = None, **overrides) -> TrainConfig:
+    """The training config: the defaults, merged with the TOML file ``path`` and the dotted
+    ``overrides`` (section.key; None leaves a value as it is), checked (InputError naming where:
+    the file or "defaults"; an unknown override's: "command line")."""
+    values = TrainConfig().as_dict()
+    where = "defaults"
+    if path is not None:
+        where = str(path)
+        values = merge(values, read_toml(path, "config"), where)
+    for dotted, v in overrides.items():
+        if v is None:
+            continue
+        section, key = dotted.split(".")
+        values = merge(values, {section: {key: v}}, "command line")
+    return TrainConfig.from_mapping(values, where)
+
+
+@contextmanager
+def torch_settings(optim: Optim) -> Iterator[None]:
+    """Within the block, torch's global generator seeded with ``optim.seed`` and ``optim.threads``
+    threads; the thread count before it restored after. What a caller of ``train`` sets: the
+    training's seeded draws (the network's initialisation) come from torch's global generator,
+    which ``train`` does not seed itself."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.manual_seed(optim.seed)
+    torch.set_num_threads(optim.threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def check_against_model(sampling: Sampling, gen, where: str | Path) -> None:
+    """What a section cannot check alone: mu_values must have one value per exosystem parameter
+    of the model, each within the range the model declares (the network's domain is that range)."""
     names = gen.meta["exo_params"]
-    mus = cfg["sampling"]["mu_values"]
+    mus = sampling.mu_values
     if mus is None:
         return
     for m in mus:
-        vals = m if isinstance(m, list) else [m]
+        vals = m if isinstance(m, tuple) else (m,)
         if len(vals) != len(names):
             raise InputError(
                 where,
                 "sampling.mu_values",
-                f"{m!r} has {len(vals)} value(s); {gen.name} has "
+                f"{_show(m)} has {len(vals)} value(s); {gen.name} has "
                 f"{len(names)} exosystem parameter(s) ({', '.join(names)})",
             )
         for n, x in zip(names, vals):
@@ -241,12 +391,14 @@ def check_against_model(cfg: dict, gen, where: str) -> None:
                 )
 
 
-def to_toml(cfg: dict) -> str:
-    """The config as TOML text, one table per section (None values left out)."""
+def to_toml(cfg: TrainConfig | Mapping[str, Mapping[str, Any]]) -> str:
+    """The config (a TrainConfig, or its as_dict() as a Solution saves it) as TOML text, one table
+    per section (None values left out)."""
+    values = cfg.as_dict() if isinstance(cfg, TrainConfig) else cfg
     lines = []
-    for section, values in cfg.items():
+    for section, table in values.items():
         lines.append(f"[{section}]")
-        for k, v in values.items():
+        for k, v in table.items():
             if v is None:
                 continue
             if isinstance(v, bool):

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from ..errors import NumericalError
+from .config import Optim
 from .network import RegulatorNet
 
 
@@ -86,10 +87,10 @@ def _feature_jet(net: RegulatorNet, loss_fn, w, mu):
     return (torch.cat([phi, one], dim=1), torch.cat([phi1, 0 * one], dim=1), torch.cat([phi2, 0 * one], dim=1))
 
 
-def fit_output_layer(
-    net: RegulatorNet, loss_fn, W, MU, iterations: int, history: list, t0: float, progress=None
-) -> None:
-    """Gauss-Newton on the output layer of a one-hidden-layer ``net``: each step solves
+def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
+    """Gauss-Newton (at most ``optim.feature_iterations`` steps) on the output layer of a
+    one-hidden-layer ``net``, in place; returns the history entry (a training phase's signature,
+    see train.py). Each step solves
     min |J d + r| by a least squares through the SVD (:func:`scaled_lstsq`: LAPACK gelsd on the
     CPU, torch.linalg.svd on another device; columns scaled to unit norm, singular values below
     1e-13 of the largest dropped). The features' columns are nearly
@@ -102,8 +103,9 @@ def fit_output_layer(
     otherwise, and afterwards, each step is backtracked until the loss decreases. The fit stops
     when full steps no longer gain 4x far below the start (converged) or a step gains less than
     20 % (stalled: on the helicopter the features' capacity ends near loss 1e-5, and each further
-    SVD step costs seconds for nothing). The history records the loss of every step and why it
+    SVD step costs seconds for nothing). The entry records the loss of every step and why it
     stopped."""
+    iterations = optim.feature_iterations
     last = net.layers[1]
     n_out, n_feat = last.weight.shape
     m = len(W)
@@ -185,19 +187,14 @@ def fit_output_layer(
             reason = "stalled"  # a step gained less than 20 %: the features' capacity, not the solver
             break
     put(theta)
-    history.append(
-        {
-            "epoch": len(history) + 1,
-            "phase": "features",
-            "loss": cost,
-            "loss_before": before,
-            "points": m,
-            "features": n_feat,
-            "iterations": its,
-            "stop": reason,
-            "losses": losses,
-            "seconds": time.perf_counter() - t0,
-        }
-    )
-    if progress is not None:
-        progress(history[-1])
+    return {
+        "phase": "features",
+        "loss": cost,
+        "loss_before": before,
+        "points": m,
+        "features": n_feat,
+        "iterations": its,
+        "stop": reason,
+        "losses": losses,
+        "seconds": time.perf_counter() - t0,
+    }

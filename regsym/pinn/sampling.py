@@ -9,6 +9,7 @@ import torch
 
 from ..generated import Generated
 from ..steady import feasible_inputs, trim
+from .config import Sampling
 
 # fractions of each exosystem parameter's range used for training by default; 0.4 is held out
 # (for the helicopter, Omega in {0.25, 0.5, 1.0, 1.25, 1.5}; 0.75 is never seen)
@@ -97,28 +98,31 @@ def random_set(
     return w[keep], mu[keep], int(len(w)), int((~keep).sum())
 
 
-def training_set(gen: Generated, formulation: str, cfg: dict, *, rng: np.random.Generator | None = None):
-    """(w [N,2], mu [N,p], info) for the sampling config; uniform random points when rng is given."""
-    sc = cfg["sampling"]
-    radius = float(sc["radius"] or gen.meta.get("exo_radius") or 1.0)
-    if sc.get("kind", "polar") == "sobol" and rng is None:
+def training_set(
+    gen: Generated, formulation: str, sampling: Sampling, seed: int = 0, *, rng: np.random.Generator | None = None
+):
+    """(w [N,2], mu [N,p], info) for the ``sampling`` section (``seed``: the Sobol sequence's,
+    optim.seed); uniform random points when rng is given."""
+    sc = sampling
+    radius = float(sc.radius or gen.meta.get("exo_radius") or 1.0)
+    if sc.kind == "sobol" and rng is None:
         w, mu, n_gen, n_out = random_set(
             gen,
             formulation,
             radius,
-            int(sc["n_samples"]),
-            int(cfg["optim"]["seed"]),
-            float(sc["margin"]),
-            float(sc["boundary"]),
+            int(sc.n_samples),
+            int(seed),
+            float(sc.margin),
+            float(sc.boundary),
         )
         return w, mu, {"radius": radius, "kind": "sobol", "n_generated": n_gen, "n_screened_out": n_out}
-    mus = sc["mu_values"] if sc["mu_values"] is not None else default_mu_values(gen)
+    mus = sc.mu_values if sc.mu_values is not None else default_mu_values(gen)
     mus = [list(np.atleast_1d(np.asarray(m, dtype=float))) for m in mus]
-    per_mu = max(1, int(round(sc["n_samples"] / len(mus))))
+    per_mu = max(1, int(round(sc.n_samples / len(mus))))
     ws, ms = [], []
     for m in mus:
         if rng is None:
-            w = polar_grid(radius, float(sc["radius_step"]), per_mu)
+            w = polar_grid(radius, float(sc.radius_step), per_mu)
             mm = np.repeat(np.array(m)[None], len(w), 0)
         else:
             r = radius * np.sqrt(rng.uniform(size=per_mu))

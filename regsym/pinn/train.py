@@ -26,6 +26,7 @@ CPU's, so a Solution trained on a GPU loads on any machine.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,8 @@ from ..errors import InputError, NumericalError
 from ..generated import Generated
 from ..loader import load_solution
 from ..steady import trim, trim_null_space
-from .config import check_against_model
+from .config import Loss as LossConfig
+from .config import Network, Optim, TrainConfig, Validation, check_against_model
 from .features import default_width, fit_output_layer, randomize_hidden_layer
 from .network import RegulatorNet, lie_jet
 from .sampling import training_set
@@ -85,45 +87,53 @@ def _scaling(gen: Generated, form: str, radius: float, in_log: list[float]):
 
 
 def build_network(
-    gen: Generated, form: str, cfg: dict, radius: float, device: str | torch.device = "cpu"
+    gen: Generated,
+    form: str,
+    network: Network,
+    dtype: torch.dtype,
+    radius: float,
+    device: str | torch.device = "cpu",
 ) -> RegulatorNet:
-    """The network of the config, initialised on the CPU (torch's seeded generator) and then moved to
-    ``device``."""
-    in_log = input_log_flags(gen, cfg["network"]["mu_input"])
+    """The network of the ``network`` section in ``dtype``, initialised on the CPU (torch's global
+    generator, which the caller seeds) and then moved to ``device``."""
+    in_log = input_log_flags(gen, network.mu_input)
     in_shift, in_scale, offset, scale, skip = _scaling(gen, form, radius, in_log)
     n_in = len(gen.meta["exo_states"]) + len(gen.meta["exo_params"])
     n_out = len(gen.formulation(form)["sigma"])
-    if not cfg["network"]["linear_skip"]:
+    if not network.linear_skip:
         skip = None
     elif skip is None:
         skip = np.zeros((n_out, n_in))
     return RegulatorNet(
         n_in,
         n_out,
-        list(cfg["network"]["hidden"]),
+        list(network.hidden),
         in_shift=in_shift,
         in_scale=in_scale,
         out_offset=offset,
         out_scale=scale,
         skip_init=skip,
         in_log=in_log,
-        dtype=DTYPES[cfg["optim"]["dtype"]],
+        dtype=dtype,
     ).to(device)
 
 
 class Loss:
-    """J = J_PDE + lambda J_BC on the generated rows, with the options of the config; its row
-    weights on ``device`` (the training's)."""
+    """J = J_PDE + lambda J_BC on the generated rows, with the options of the ``loss`` section and
+    the Lie derivatives by ``lie`` (optim.lie); its row weights on ``device`` (the training's)."""
 
-    def __init__(self, gen: Generated, form: str, cfg: dict, device: str | torch.device = "cpu"):
+    def __init__(
+        self, gen: Generated, form: str, loss: LossConfig, lie: str = "jet", device: str | torch.device = "cpu"
+    ):
         self.res = gen.residual_fn(form)
         self.exo_jet = gen.torch.exo_jet
-        self.kind = cfg["loss"]["kind"]
-        self.lam = float(cfg["loss"]["lambda_bc"])
-        self.lie = cfg["optim"]["lie"]
+        self.kind = loss.kind
+        self.lam = float(loss.lambda_bc)
+        self.lie = lie
         self.row_scale = None
         rows = gen.formulation(form)["rows"]
-        rw = cfg["loss"]["row_weights"]
+        self.n_rows = len(rows)
+        rw = loss.row_weights
         if rw is not None and len(rw) != len(rows):
             raise InputError(
                 "config", "loss.row_weights", f"needs {len(rows)} weights (rows {', '.join(rows)}), got {len(rw)}"
@@ -181,7 +191,7 @@ def _cpu(state):
     return state
 
 
-def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINNSolution:
+def _solution(gen, form, net, cfg: TrainConfig, info, history, stats, opt_state=None) -> PINNSolution:
     arrays = {f"net.{k}": v.detach().cpu().numpy() for k, v in net.state_dict().items()}
     device = next(net.parameters()).device
     ranges = [gen.meta["exo_param_ranges"][n] for n in gen.meta["exo_params"]]
@@ -193,7 +203,12 @@ def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINN
         gen=gen,
         formulation=form,
         arrays=arrays,
-        config={"method": "pinn", "train": cfg, "sampling": {k: v for k, v in info.items() if k != "anchor"}, **extra},
+        config={
+            "method": "pinn",
+            "train": cfg.as_dict(),
+            "sampling": {k: v for k, v in info.items() if k != "anchor"},
+            **extra,
+        },
         stats=dict(stats, device=device.type, history=history),
     )
     sol.metrics = {
@@ -209,7 +224,7 @@ def _solution(gen, form, net, cfg, info, history, stats, opt_state=None) -> PINN
 
 def train(
     gen: Generated,
-    cfg: dict,
+    cfg: TrainConfig,
     *,
     formulation: str | None = None,
     out: Path | None = None,
@@ -221,32 +236,36 @@ def train(
     every later phase (features fit, L-BFGS, LM, validation). ``device``: where the training's
     tensors live (a torch.device or its name; the module docstring says what stays on the CPU).
 
+    The seed and the thread count are the caller's (:func:`regsym.pinn.config.torch_settings`):
+    the network's initialisation draws from torch's global generator as the caller left it, and
+    the network that method "auto" trains after the features starts from that same state (it is
+    the network method "mlp" trains).
+
     Where the trim is not unique (a steady state that is a family), ``validation.anchor`` "refuse"
     raises NotUnique before anything is trained; "min-norm" trains as usual (the loss does not see
     the free part), then evaluates the network projected on the minimum-norm member (the null space
     of the trim's Jacobian, with zero mean on each orbit: :meth:`PINNSolution.jet`) and validates it
     against orbit collocation's minimum-norm member, which also checks that projection."""
     t0 = time.perf_counter()
+    rng_state = torch.get_rng_state()  # the caller's: the mlp network of method "auto" starts from it
     dev = torch.device(device)
     form = check_square(gen, formulation)["name"]
-    check_against_model(cfg, gen, "config")
-    o = cfg["optim"]
-    torch.manual_seed(o["seed"])
-    torch.set_num_threads(o["threads"])
-    dt = DTYPES[o["dtype"]]
-    anchor = cfg["validation"]["anchor"]
+    check_against_model(cfg.sampling, gen, "config")
+    o = cfg.optim
+    dt = DTYPES[o.dtype]
+    anchor = cfg.validation.anchor
     mid = trim(gen, None, form, anchor=anchor)  # the solvability screen: NotUnique unless anchored
-    w_np, mu_np, info = training_set(gen, form, cfg)
+    w_np, mu_np, info = training_set(gen, form, cfg.sampling, o.seed)
     if mid.get("null_dim"):
         info["anchor"] = {"rule": anchor, **trim_null_space(gen, None, form)}
-    net = build_network(gen, form, cfg, info["radius"], dev)
-    opt = torch.optim.Adam(net.parameters(), lr=o["lr_init"])
-    loss_fn = Loss(gen, form, cfg, dev)
+    net = build_network(gen, form, cfg.network, dt, info["radius"], dev)
+    opt = torch.optim.Adam(net.parameters(), lr=o.lr_init)
+    loss_fn = Loss(gen, form, cfg.loss, o.lie, dev)
     history: list = []
     start = 0
     W = torch.as_tensor(w_np, dtype=dt, device=dev)
     MU = torch.as_tensor(mu_np, dtype=dt, device=dev)
-    if cfg["loss"]["row_scaling"] == "initial":  # from the seeded initial network, also on resume
+    if cfg.loss.row_scaling == "initial":  # from the seeded initial network, also on resume
         with torch.no_grad():
             r, _ = loss_fn.rows(net, W, MU)
             loss_fn.row_scale = r.pow(2).mean(0).sqrt().clamp_min(1e-12)
@@ -254,7 +273,7 @@ def train(
         prev = load_solution(resume)
         if not isinstance(prev, PINNSolution):
             raise InputError(resume, "kind", "resuming needs a PINN Solution folder")
-        if o["method"] == "features" or prev.metrics.get("method") == "features":
+        if o.method == "features" or prev.metrics.get("method") == "features":
             raise InputError(
                 resume,
                 "optim.method",
@@ -273,20 +292,18 @@ def train(
             raise InputError(ck, "checkpoint", f"corrupt or does not match this configuration ({exc})") from None
         history = list(prev.stats.get("history", []))
         start = len(history)
-    n = len(W)
-    bs = min(o["batch_size"], n)
-    epochs = o["epochs"]
     fsol = None
-    if o["method"] == "features" or (o["method"] == "auto" and resume is None and cfg["validation"]["enabled"]):
+    others: list = []
+    if o.method == "features" or (o.method == "auto" and resume is None and cfg.validation.enabled):
         fsol, others = _features_solution(gen, form, cfg, info, loss_fn, W, MU, t0, progress)
-        if o["method"] == "features" or _all_within(fsol):
+        if o.method == "features" or _all_within(fsol):
             _record_candidates(fsol, others, t0)
             if out is not None:
                 fsol.save(out)
             return fsol
-        torch.manual_seed(o["seed"])  # the network trained next is the one method "mlp" trains
-        net = build_network(gen, form, cfg, info["radius"], dev)
-        opt = torch.optim.Adam(net.parameters(), lr=o["lr_init"])
+        torch.set_rng_state(rng_state)  # the network trained next is the one method "mlp" trains
+        net = build_network(gen, form, cfg.network, dt, info["radius"], dev)
+        opt = torch.optim.Adam(net.parameters(), lr=o.lr_init)
 
     def snapshot():
         return _solution(
@@ -297,37 +314,24 @@ def train(
         if out is not None:
             snapshot().save(out)
 
-    for epoch in range(start, epochs):
-        lr = o["lr_init"] * (o["lr_final"] / o["lr_init"]) ** (epoch / max(epochs - 1, 1))
-        for g in opt.param_groups:
-            g["lr"] = lr
-        if cfg["sampling"]["resample"]:
-            w_np, mu_np, _ = training_set(gen, form, cfg, rng=np.random.default_rng(o["seed"] * 100003 + epoch))
+    for epoch in range(start, o.epochs):
+        if cfg.sampling.resample:
+            w_np, mu_np, _ = training_set(
+                gen, form, cfg.sampling, o.seed, rng=np.random.default_rng(o.seed * 100003 + epoch)
+            )
             W, MU = torch.as_tensor(w_np, dtype=dt, device=dev), torch.as_tensor(mu_np, dtype=dt, device=dev)
-            n = len(W)
-        # drawn by the CPU's seeded generator on every device (the same batches), then moved
-        perm = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] * 1000003 + epoch)).to(dev)
-        total, count = 0.0, 0
-        for i in range(0, n, bs):
-            idx = perm[i : i + bs]
-            opt.zero_grad()
-            loss, pde, bc = loss_fn(net, W[idx], MU[idx])
-            if not torch.isfinite(loss):
-                raise NumericalError(
-                    f"loss became {loss.item()} at epoch {epoch + 1}, batch {i // bs + 1}; "
-                    + (
-                        f"the last good checkpoint (epoch {len(history)}) is in {out}"
-                        if out is not None and history
-                        else "no checkpoint kept"
-                    )
+        try:
+            entry = _adam_epoch(net, loss_fn, W, MU, o, t0, adam=opt, epoch=epoch)
+        except _LossNotFinite as exc:
+            raise NumericalError(
+                f"{exc}; "
+                + (
+                    f"the last good checkpoint (epoch {len(history)}) is in {out}"
+                    if out is not None and history
+                    else "no checkpoint kept"
                 )
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-            count += len(idx)
-        history.append(
-            {"epoch": epoch + 1, "phase": "adam", "loss": total / count, "lr": lr, "seconds": time.perf_counter() - t0}
-        )
+            ) from None
+        _record(history, entry)
         if not all(bool(torch.isfinite(p).all()) for p in net.parameters()):  # never checkpoint it as good
             raise NumericalError(
                 f"the network's weights became non-finite in epoch {epoch + 1}; "
@@ -340,26 +344,64 @@ def train(
         checkpoint()
         if progress is not None:
             progress(history[-1])
-    if o["lbfgs_iterations"] > 0:
-        idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 7))[: min(n, o["lbfgs_batch"])]
-        idx = idx.to(dev)
-        _lbfgs(net, loss_fn, W[idx], MU[idx], o["lbfgs_iterations"], history, t0, progress)
-    if o["lm_iterations"] > 0:
-        # at most lm_rows residual rows in all: J^T J costs rows x parameters^2
-        n_rows = len(gen.formulation(form)["rows"])
-        m = min(n, o["lbfgs_batch"], max(200, o["lm_rows"] // n_rows))
-        idx = torch.randperm(n, generator=torch.Generator().manual_seed(o["seed"] + 11))[:m].to(dev)
-        _levenberg_marquardt(net, loss_fn, W[idx], MU[idx], o["lm_iterations"], history, t0, progress)
+    if o.lbfgs_iterations > 0:
+        _record(history, _lbfgs(net, loss_fn, W, MU, o, t0), progress)
+    if o.lm_iterations > 0:
+        _record(history, _levenberg_marquardt(net, loss_fn, W, MU, o, t0), progress)
     sol = snapshot()
     if fsol is None:
-        return _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, out, "mlp")
+        return _finish(sol, net, loss_fn, W, MU, cfg.validation, t0, progress, out, "mlp")
     # auto, and the features were not within tol everywhere: keep the better error map
-    _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, None, "mlp")
+    _finish(sol, net, loss_fn, W, MU, cfg.validation, t0, progress, None, "mlp")
     keep, other = (sol, fsol) if _better(sol, fsol) else (fsol, sol)
     _record_candidates(keep, [other] + others, t0)
     if out is not None:
         keep.save(out)
     return keep
+
+
+def _record(history: list, entry: dict, progress=None) -> None:
+    """Append a phase's history entry, numbered (``epoch``: its place in the history), and report
+    it to ``progress``."""
+    history.append({"epoch": len(history) + 1, **entry})
+    if progress is not None:
+        progress(history[-1])
+
+
+class _LossNotFinite(NumericalError):
+    """An Adam batch whose loss is not finite; train() adds where the last good checkpoint is."""
+
+
+# The training phases: phase(net, loss_fn, W, MU, optim, t0) -> dict. Each trains ``net`` in
+# place on the training points (W, MU) (choosing its own subset by ``optim``'s seed where it
+# uses one) with the settings of ``optim``, and returns its history entry (phase, loss, its
+# figures, ``seconds`` since t0); the caller numbers it, appends it and reports it (_record).
+# Adam's epoch also takes its optimizer and the epoch's index (keyword-only): its state lasts
+# over the epochs and the checkpoints.
+
+
+def _adam_epoch(net, loss_fn, W, MU, optim: Optim, t0: float, *, adam: torch.optim.Optimizer, epoch: int) -> dict:
+    """One Adam epoch over the points in batches of ``optim.batch_size`` (a permutation seeded by
+    the epoch), at the learning rate of the epoch (geometric from lr_init to lr_final)."""
+    lr = optim.lr_init * (optim.lr_final / optim.lr_init) ** (epoch / max(optim.epochs - 1, 1))
+    for g in adam.param_groups:
+        g["lr"] = lr
+    n = len(W)
+    bs = min(optim.batch_size, n)
+    # drawn by the CPU's seeded generator on every device (the same batches), then moved
+    perm = torch.randperm(n, generator=torch.Generator().manual_seed(optim.seed * 1000003 + epoch)).to(W.device)
+    total, count = 0.0, 0
+    for i in range(0, n, bs):
+        idx = perm[i : i + bs]
+        adam.zero_grad()
+        loss, pde, bc = loss_fn(net, W[idx], MU[idx])
+        if not torch.isfinite(loss):
+            raise _LossNotFinite(f"loss became {loss.item()} at epoch {epoch + 1}, batch {i // bs + 1}")
+        loss.backward()
+        adam.step()
+        total += float(loss.detach()) * len(idx)
+        count += len(idx)
+    return {"phase": "adam", "loss": total / count, "lr": lr, "seconds": time.perf_counter() - t0}
 
 
 def _record_candidates(keep: PINNSolution, others: list, t0: float) -> None:
@@ -379,7 +421,7 @@ def _record_candidates(keep: PINNSolution, others: list, t0: float) -> None:
     keep.stats["seconds"] = time.perf_counter() - t0
 
 
-def _features_solution(gen, form, cfg, info, loss_fn, W, MU, t0, progress):
+def _features_solution(gen, form, cfg: TrainConfig, info, loss_fn, W, MU, t0, progress):
     """The random-feature Solution, finished (metrics, validation if enabled), and the other
     candidates. With ``network.mu_input = "auto"`` the features are fitted with the linear input
     first; where the validation finds that fit within tol at some nodes but not all, and at least
@@ -388,23 +430,25 @@ def _features_solution(gen, form, cfg, info, loss_fn, W, MU, t0, progress):
     capacity, not the input (helicopter: 16 of 39 nodes linear, 3 log; poly_cascade's general
     formulation: 1.2e-2 linear, 1.1e-2 log), and the trained network comes next. Without the
     validation there is nothing to choose by: linear."""
-    choice = cfg["network"]["mu_input"]
+    choice = cfg.network.mu_input
     sols = []
     for mu_input in ["linear", "log"] if choice == "auto" else [choice]:
-        if mu_input == "log" and choice == "auto" and not _worth_the_log_input(gen, cfg, sols[0]):
+        if mu_input == "log" and choice == "auto" and not _worth_the_log_input(gen, cfg.validation, sols[0]):
             break
-        ccfg = {**cfg, "network": {**cfg["network"], "mu_input": mu_input}}
-        fnet, fhist = _random_features(gen, form, ccfg, info, loss_fn, W, MU, t0, progress)
+        ccfg = replace(cfg, network=replace(cfg.network, mu_input=mu_input))  # what this candidate saves
+        fnet, fhist = _random_features(gen, form, ccfg.network, cfg.optim, info["radius"], loss_fn, W, MU, t0, progress)
         fsol = _solution(gen, form, fnet, ccfg, info, fhist, {"seconds": time.perf_counter() - t0})
-        sols.append(_finish(fsol, fnet, loss_fn, W, MU, ccfg, t0, progress, None, "features"))
+        sols.append(_finish(fsol, fnet, loss_fn, W, MU, cfg.validation, t0, progress, None, "features"))
     best = sols[0]
     for c in sols[1:]:
         best = c if _better(c, best) else best
     return best, [c for c in sols if c is not best]
 
 
-def _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, out, method, validated=False) -> PINNSolution:
-    """Training metrics, the validation (unless done already), and the save."""
+def _finish(
+    sol, net, loss_fn, W, MU, validation: Validation, t0, progress, out, method, validated=False
+) -> PINNSolution:
+    """Training metrics, the validation (if enabled and not done already), and the save."""
     with torch.no_grad():
         r, sig = loss_fn.rows(net, W, MU)
     sol.metrics.update(
@@ -417,45 +461,46 @@ def _finish(sol, net, loss_fn, W, MU, cfg, t0, progress, out, method, validated=
         }
     )
     sol.stats["training_seconds"] = time.perf_counter() - t0
-    if cfg["validation"]["enabled"] and not validated:
-        validate(sol, cfg["validation"], progress)
+    if validation.enabled and not validated:
+        validate(sol, validation, progress)
     sol.stats["seconds"] = time.perf_counter() - t0
     if out is not None:
         sol.save(out)
     return sol
 
 
-def _random_features(gen, form, cfg, info, loss_fn, W, MU, t0, progress):
-    """The random-feature network (one wide tanh layer drawn at random, see features.py) with its
-    output layer solved by Gauss-Newton least squares on the training points."""
-    o, nw = cfg["optim"], cfg["network"]
-    width = nw["features"] or default_width(len(gen.formulation(form)["sigma"]))
-    fcfg = {**cfg, "network": {**nw, "hidden": [int(width)], "linear_skip": False}}
-    net = build_network(gen, form, fcfg, info["radius"], W.device)
-    randomize_hidden_layer(net, float(nw["feature_scale"]), int(o["seed"]))
+def _random_features(gen, form, network: Network, optim: Optim, radius: float, loss_fn, W, MU, t0, progress):
+    """(network, history): the random-feature network of the ``network`` section (one wide tanh
+    layer drawn at random by ``optim.seed``, see features.py) with its output layer solved by
+    Gauss-Newton least squares on the training points."""
+    width = network.features or default_width(len(gen.formulation(form)["sigma"]))
+    fnet = replace(network, hidden=(int(width),), linear_skip=False)
+    net = build_network(gen, form, fnet, DTYPES[optim.dtype], radius, W.device)
+    randomize_hidden_layer(net, float(network.feature_scale), int(optim.seed))
     history: list = []
-    fit_output_layer(net, loss_fn, W, MU, int(o["feature_iterations"]), history, t0, progress)
+    _record(history, fit_output_layer(net, loss_fn, W, MU, optim, t0), progress)
     return net, history
 
 
-def validate(sol: PINNSolution, vcfg: dict, progress=None) -> str:
-    """Measure the trained network against orbit collocation on the error-map grid and store the
-    map and its summary in ``sol.metrics`` (``error_map``, ``validation``); returns the status."""
+def validate(sol: PINNSolution, validation: Validation, progress=None) -> str:
+    """Measure the trained network against orbit collocation on the error-map grid of the
+    ``validation`` section and store the map and its summary in ``sol.metrics`` (``error_map``,
+    ``validation``); returns the status."""
     t = time.perf_counter()
     a = sol.arrays
     try:
-        emap = error_map(sol, float(a["radius"]), a["mu_lo"], a["mu_hi"], vcfg["n_radius"], vcfg["n_mu"])
+        emap = error_map(sol, float(a["radius"]), a["mu_lo"], a["mu_hi"], validation.n_radius, validation.n_mu)
     except InputError as exc:  # e.g. an exosystem without circular orbits: no reference
         sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
         return "not validated"
     node = node_errors(emap)
     have = np.isfinite(node)
-    within = have & (node <= vcfg["tol"])
-    status = "ok" if have.any() and within.sum() >= vcfg["min_share"] * have.sum() else "above tolerance"
+    within = have & (node <= validation.tol)
+    status = "ok" if have.any() and within.sum() >= validation.min_share * have.sum() else "above tolerance"
     sol.metrics["error_map"] = emap
     sol.metrics["validation"] = {
         "status": status,
-        "tol": vcfg["tol"],
+        "tol": validation.tol,
         "nodes": int(node.size),
         "nodes_with_reference": int(have.sum()),
         "nodes_within_tol": int(within.sum()),
@@ -470,18 +515,12 @@ def validate(sol: PINNSolution, vcfg: dict, progress=None) -> str:
     return status
 
 
-def _worth_the_log_input(gen: Generated, cfg: dict, linear: PINNSolution) -> bool:
+def _worth_the_log_input(gen: Generated, validation: Validation, linear: PINNSolution) -> bool:
     """Whether the auto input fits the features again with log mu: a parameter with a positive
     range, the validation on, and the linear fit within tol on at least half the nodes, not all."""
     v = linear.metrics.get("validation", {})
     have, within = v.get("nodes_with_reference", 0), v.get("nodes_within_tol", 0)
-    return (
-        cfg["validation"]["enabled"]
-        and any(input_log_flags(gen, "log"))
-        and have > 0
-        and 2 * within >= have
-        and within < have
-    )
+    return validation.enabled and any(input_log_flags(gen, "log")) and have > 0 and 2 * within >= have and within < have
 
 
 def _all_within(sol: PINNSolution) -> bool:
@@ -500,10 +539,15 @@ def _better(a: PINNSolution, b: PINNSolution) -> bool:
     return rank(a) > rank(b)
 
 
-def _lbfgs(net, loss_fn, Wb, MUb, iterations, history, t0, progress):
-    """Full-batch L-BFGS polish on the points (Wb, MUb) with strong Wolfe line search; logs why
-    it stopped. (Every phase after Adam has this signature: the network, the loss, the points,
-    the iterations, then the history, the start time and the progress callback.)"""
+def _lbfgs(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
+    """Full-batch L-BFGS polish (``optim.lbfgs_iterations``) with strong Wolfe line search on
+    ``optim.lbfgs_batch`` of the points (a subset drawn by the seed); its entry says why it
+    stopped."""
+    iterations = optim.lbfgs_iterations
+    n = len(W)
+    idx = torch.randperm(n, generator=torch.Generator().manual_seed(optim.seed + 7))[: min(n, optim.lbfgs_batch)]
+    idx = idx.to(W.device)
+    Wb, MUb = W[idx], MU[idx]
     opt = torch.optim.LBFGS(
         net.parameters(),
         lr=1.0,
@@ -530,29 +574,30 @@ def _lbfgs(net, loss_fn, Wb, MUb, iterations, history, t0, progress):
     state = opt.state[next(iter(net.parameters()))]
     its = int(state.get("n_iter", 0))
     reason = "max_iter reached" if its >= iterations else "gradient or change below tolerance"
-    history.append(
-        {
-            "epoch": len(history) + 1,
-            "phase": "lbfgs",
-            "loss": after,
-            "loss_before": before,
-            "iterations": its,
-            "evaluations": evals["n"],
-            "stop": reason,
-            "seconds": time.perf_counter() - t0,
-        }
-    )
-    if progress is not None:
-        progress(history[-1])
+    return {
+        "phase": "lbfgs",
+        "loss": after,
+        "loss_before": before,
+        "iterations": its,
+        "evaluations": evals["n"],
+        "stop": reason,
+        "seconds": time.perf_counter() - t0,
+    }
 
 
-def _levenberg_marquardt(net, loss_fn, Wb, MUb, iterations, history, t0, progress):
-    """Levenberg-Marquardt on the weighted residual rows at the points (Wb, MUb) (squared loss,
-    input-bound penalty left out), over the trainable parameters of ``net`` (frozen ones stay).
-    Per-point Jacobians by vmap(jacrev); the damped normal equations (J^T J + lam diag(J^T J))
-    dp = -J^T r are solved by Cholesky. For small networks only: the normal matrix is parameters
-    x parameters."""
-    m = len(Wb)
+def _levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
+    """Levenberg-Marquardt (``optim.lm_iterations``) on the weighted residual rows (squared loss,
+    input-bound penalty left out) at a subset of the points drawn by the seed: at most
+    ``optim.lbfgs_batch`` points and ``optim.lm_rows`` residual rows in all (J^T J costs rows x
+    parameters^2; at least 200 points), over the trainable parameters of ``net`` (frozen ones
+    stay). Per-point Jacobians by vmap(jacrev); the damped normal equations (J^T J + lam
+    diag(J^T J)) dp = -J^T r are solved by Cholesky. For small networks only: the normal matrix
+    is parameters x parameters."""
+    iterations = optim.lm_iterations
+    n = len(W)
+    m = min(n, optim.lbfgs_batch, max(200, optim.lm_rows // loss_fn.n_rows))
+    idx = torch.randperm(n, generator=torch.Generator().manual_seed(optim.seed + 11))[:m].to(W.device)
+    Wb, MUb = W[idx], MU[idx]
     trainable = [(k, p) for k, p in net.named_parameters() if p.requires_grad]
     names = [k for k, _ in trainable]
     shapes = [p.shape for _, p in trainable]
@@ -614,18 +659,13 @@ def _levenberg_marquardt(net, loss_fn, Wb, MUb, iterations, history, t0, progres
     with torch.no_grad():
         for (_, p), v in zip(trainable, torch.split(theta, sizes)):
             p.copy_(v.view(p.shape))
-    history.append(
-        {
-            "epoch": len(history) + 1,
-            "phase": "lm",
-            "loss": cost,
-            "points": m,
-            "loss_before": before,
-            "iterations": its,
-            "stop": reason,
-            "damping": lam,
-            "seconds": time.perf_counter() - t0,
-        }
-    )
-    if progress is not None:
-        progress(history[-1])
+    return {
+        "phase": "lm",
+        "loss": cost,
+        "points": m,
+        "loss_before": before,
+        "iterations": its,
+        "stop": reason,
+        "damping": lam,
+        "seconds": time.perf_counter() - t0,
+    }
