@@ -52,8 +52,8 @@ FEATURES = {
 # same draws on every device, then moved), the network's initialisation before it is moved, and the
 # Solution's arrays and optimizer state (saved as the CPU's)
 CPU_BY_DESIGN = {
-    ("train.py", "train", "randperm"),
-    ("train.py", "train", "__getitem__"),  # the randperm's first m, before .to(device)
+    ("train.py", "_seeded_permutation", "randperm"),
+    ("train.py", "_seeded_permutation", "__getitem__"),  # the randperm's first m, before .to(device)
     ("features.py", "randomize_hidden_layer", "randn"),
     ("features.py", "randomize_hidden_layer", "rand"),
     ("features.py", "randomize_hidden_layer", "mul"),  # the draws scaled, before .to(device)

@@ -380,6 +380,13 @@ class _LossNotFinite(NumericalError):
 # over the epochs and the checkpoints.
 
 
+def _seeded_permutation(n: int, seed: int, device: torch.device, m: int | None = None) -> torch.Tensor:
+    """A permutation of range(n) (its first ``m``) drawn by a CPU generator seeded with ``seed``,
+    then moved to ``device``: the same batches and subsets on every device."""
+    perm = torch.randperm(n, generator=torch.Generator().manual_seed(seed))
+    return (perm if m is None else perm[:m]).to(device)
+
+
 def _adam_epoch(net, loss_fn, W, MU, optim: Optim, t0: float, *, adam: torch.optim.Optimizer, epoch: int) -> dict:
     """One Adam epoch over the points in batches of ``optim.batch_size`` (a permutation seeded by
     the epoch), at the learning rate of the epoch (geometric from lr_init to lr_final)."""
@@ -388,8 +395,7 @@ def _adam_epoch(net, loss_fn, W, MU, optim: Optim, t0: float, *, adam: torch.opt
         g["lr"] = lr
     n = len(W)
     bs = min(optim.batch_size, n)
-    # drawn by the CPU's seeded generator on every device (the same batches), then moved
-    perm = torch.randperm(n, generator=torch.Generator().manual_seed(optim.seed * 1000003 + epoch)).to(W.device)
+    perm = _seeded_permutation(n, optim.seed * 1000003 + epoch, W.device)
     total, count = 0.0, 0
     for i in range(0, n, bs):
         idx = perm[i : i + bs]
@@ -545,8 +551,7 @@ def _lbfgs(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
     stopped."""
     iterations = optim.lbfgs_iterations
     n = len(W)
-    idx = torch.randperm(n, generator=torch.Generator().manual_seed(optim.seed + 7))[: min(n, optim.lbfgs_batch)]
-    idx = idx.to(W.device)
+    idx = _seeded_permutation(n, optim.seed + 7, W.device, min(n, optim.lbfgs_batch))
     Wb, MUb = W[idx], MU[idx]
     opt = torch.optim.LBFGS(
         net.parameters(),
@@ -596,7 +601,7 @@ def _levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
     iterations = optim.lm_iterations
     n = len(W)
     m = min(n, optim.lbfgs_batch, max(200, optim.lm_rows // loss_fn.n_rows))
-    idx = torch.randperm(n, generator=torch.Generator().manual_seed(optim.seed + 11))[:m].to(W.device)
+    idx = _seeded_permutation(n, optim.seed + 11, W.device, m)
     Wb, MUb = W[idx], MU[idx]
     trainable = [(k, p) for k, p in net.named_parameters() if p.requires_grad]
     names = [k for k, _ in trainable]
