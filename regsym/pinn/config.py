@@ -20,7 +20,7 @@ from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 from ..errors import InputError
 from ..solvability import ANCHORS
@@ -101,7 +101,7 @@ class _Section:
             object.__setattr__(self, key, _tuples(getattr(self, key)))
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], where: str | Path = _WHERE):
+    def from_mapping(cls, values: Mapping[str, Any], where: str | Path = _WHERE) -> Self:
         """The section of a mapping (e.g. a TOML table): keys left out take their defaults; an
         unknown key, or a bad value, is an InputError naming ``where`` and "section.key"."""
         names = [f.name for f in fields(cls)]  # pyright: ignore[reportArgumentType]
