@@ -14,19 +14,21 @@ def measure_solvers(repeats: int = 3) -> list[dict]:
     """Per orbit and solver: median seconds (after a warm-up), iterations (summed over the
     continuation and harmonic refinement), collocation solves, Ipopt's statuses, and the largest
     difference between the two solutions over the orbit."""
-    from regsym.baseline.orbit import solve_orbit
+    from regsym.baseline.methods import method
     from regsym.generated import load_generated
+    from regsym.steady import orbit_w
 
     rows = []
     for model, R, om in ORBITS:
         g = load_generated(model)
         sols, row = {}, {"model": model, "radius": R, "Omega": om}
         for solver in ("newton", "ipopt"):
-            solve_orbit(g, radius=R, mu={"Omega": om}, solver=solver)  # warm-up
+            orbit = method("orbit", solver=solver)
+            orbit.solve(g, {"Omega": om}, radius=R)  # warm-up
             times = []
             for _ in range(repeats):
                 t0 = time.perf_counter()
-                sol = solve_orbit(g, radius=R, mu={"Omega": om}, solver=solver)
+                sol = orbit.solve(g, {"Omega": om}, radius=R)
                 times.append(time.perf_counter() - t0)
             sols[solver] = sol
             its = sol.stats.get("newton_iterations", sol.stats.get("ipopt_iterations"))
@@ -44,7 +46,7 @@ def measure_solvers(repeats: int = 3) -> list[dict]:
                     solves=sol.metrics["ipopt"]["solves"], return_status=sol.metrics["ipopt"]["return_status"]
                 )
         th = np.linspace(0, 2 * np.pi, 257)[:-1] + 0.01
-        w = np.column_stack([R * np.cos(th), -R * np.sin(th)])
+        w = orbit_w(R, th)
         mu = np.full((len(th), 1), om)
         row["max_difference"] = float(np.max(np.abs(sols["newton"].jet(w, mu)[0] - sols["ipopt"].jet(w, mu)[0])))
         rows.append(row)

@@ -117,7 +117,7 @@ def cmd_grid(args) -> int:
     its summary."""
     from .device import resolve_device
     from .grid import load_grid_config, run_grid
-    from .grid_output import grid_axes, grid_files, training_points
+    from .grid_output import grid_axes, grid_files
     from .loader import load_solution
 
     one_thread()
@@ -137,7 +137,7 @@ def cmd_grid(args) -> int:
         sol,
         cfg,
         reference=args.reference,
-        training_points=training_points(sol),
+        training_points=sol.training_points(),
         invalid="warn" if args.allow_invalid else "refuse",
         where=str(args.dir),
         device=device,

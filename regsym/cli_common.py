@@ -22,6 +22,9 @@ ANCHOR_HELP = (
 # the flag of each library option an OptionError names (where the command line takes it)
 FLAGS = {
     "mu": "--set",
+    "method": "--method",
+    "bounded": "--bounded",
+    "formulation": "--formulation",
     "radius": "--radius",
     "order": "--order",
     "solver": "--solver",

@@ -9,15 +9,19 @@ from typing import Any
 from .cli_common import ANCHOR_HELP, json_safe, parse_sets, positive_int, read_points
 from .errors import InputError, NumericalError
 
-METHODS = ("taylor", "orbit", "disc")
-
 
 def cmd_baseline(args) -> int:
-    """``regsym baseline MODEL --method taylor|orbit|disc``: solve and save the Solution to --out."""
+    """``regsym baseline MODEL --method taylor|orbit|disc``: solve and save the Solution to --out
+    (exit 3, nothing saved, where the method finds it not usable: Method.failure)."""
+    from .baseline.methods import method
     from .generated import load_generated
 
-    if args.method not in METHODS:
-        raise InputError("--method", args.method, f"unknown method (choose from {', '.join(METHODS)})")
+    m = method(
+        args.method,
+        order=None if args.order is None else positive_int(args.order),
+        solver=args.solver,
+        bounded=args.bounded,
+    )
     sets = parse_sets(args.set)
     gen = load_generated(args.model)
     missing = [p for p in gen.meta["exo_params"] if p not in sets]
@@ -25,95 +29,13 @@ def cmd_baseline(args) -> int:
         raise InputError("--set", ", ".join(missing), "required for a baseline (e.g. --set Omega=0.75)")
     if args.radius is not None and not args.radius > 0:
         raise InputError("--radius", "radius", f"must be positive, got {args.radius}")
-    if args.solver not in ("newton", "ipopt"):
-        raise InputError("--solver", args.solver, "unknown solver (choose from newton, ipopt)")
-    if args.solver == "ipopt" and args.method == "taylor":
-        raise InputError("--solver", "ipopt", "only for --method orbit or disc (a Taylor series solves linear systems)")
-    if args.bounded:
-        return _bounded(args, gen, sets)
-    if args.method == "taylor":
-        from .baseline.taylor import solve_taylor
-
-        sol = solve_taylor(
-            gen,
-            order=positive_int(args.order or "7"),
-            mu=sets,
-            radius=args.radius,
-            formulation=args.formulation,
-            anchor=args.anchor,
-        )
-        summary = {
-            "order": sol.config["order"],
-            "residual_on_circles": sol.metrics["residual_on_circles"][str(sol.config["order"])],
-        }
-    elif args.method == "orbit":
-        from .baseline.orbit import solve_orbit
-
-        if args.radius is None:
-            raise InputError("--radius", "radius", "required for --method orbit")
-        sol = solve_orbit(
-            gen, radius=args.radius, mu=sets, formulation=args.formulation, anchor=args.anchor, solver=args.solver
-        )
-        summary = {k: sol.metrics[k] for k in ("harmonics", "residual_nodes", "residual_offgrid", "feasible")}
-        if not sol.metrics["feasible"]:
-            raise NumericalError(
-                f"no feasible steady state on the orbit r = {args.radius}: {sol.metrics['infeasible_reason']}"
-            )
-    else:
-        from .baseline.disc import solve_disc
-
-        if args.radius is None:
-            raise InputError("--radius", "radius", "required for --method disc")
-        sol = solve_disc(
-            gen, radius=args.radius, mu=sets, formulation=args.formulation, anchor=args.anchor, solver=args.solver
-        )
-        summary = {
-            k: sol.metrics[k]
-            for k in ("radial_nodes", "harmonics", "interpolation_error", "feasible_fraction", "max_orbit_residual")
-        }
-        if not sol.metrics["converged"]:
-            raise NumericalError(
-                f"disc collocation did not converge radially (interpolation error "
-                f"{sol.metrics['interpolation_error']:.3g})"
-            )
-    if "ipopt" in sol.metrics:
-        summary["ipopt"] = sol.metrics["ipopt"]
+    sol = m.solve(gen, sets, radius=args.radius, formulation=args.formulation, anchor=args.anchor)
+    why = m.failure(sol)
+    if why is not None:
+        raise NumericalError(why)
     folder = sol.save(Path(args.out))
-    print(json.dumps({"out": str(folder), "kind": sol.kind, "seconds": round(sol.stats["seconds"], 3), **summary}))
-    return 0
-
-
-def _bounded(args, gen, sets: dict) -> int:
-    """``regsym baseline MODEL --method orbit --solver ipopt --bounded``: solve, save, print a summary."""
-    from .baseline.bounded import solve_bounded
-
-    if args.method != "orbit":
-        raise InputError("--bounded", args.method, "only with --method orbit")
-    if args.solver != "ipopt":
-        raise InputError("--bounded", f"--solver {args.solver}", "needs --solver ipopt (an NLP with bounds)")
-    if args.radius is None:
-        raise InputError("--radius", "radius", "required for --method orbit")
-    sol = solve_bounded(gen, radius=args.radius, mu=sets)
-    if not sol.metrics["feasible"]:  # the clipped interpolant is within the bounds: this is a failure
-        raise NumericalError(f"the bounded trajectory on r = {args.radius:g} breaks an input bound")
-    folder = sol.save(Path(args.out))
-    m = sol.metrics
-    print(
-        json.dumps(
-            {
-                "out": str(folder),
-                "kind": sol.kind,
-                "seconds": round(sol.stats["seconds"], 3),
-                "achievable_error": m["achievable_error"],
-                "resolution_change": m["resolution_change"],
-                "harmonics": m["harmonics"],
-                "dynamics_residual": m["dynamics_residual"],
-                "feasible": m["feasible"],
-                "input_ranges": m["input_ranges"],
-                "ipopt": m["ipopt"],
-            }
-        )
-    )
+    head = {"out": str(folder), "kind": sol.kind, "seconds": round(sol.stats["seconds"], 3)}
+    print(json.dumps({**head, **m.summary(sol)}))
     return 0
 
 

@@ -12,26 +12,6 @@ import numpy as np
 from .accuracy import held_out_orbits, orbit_error, scaled_errors, steady_state_names, summarize
 from .errors import OptionError
 from .solution import Solution, residual, steady_state
-from .steady import orbit_w
-
-
-def reference_points(sol: Solution, n_phase: int = 128) -> tuple[np.ndarray, np.ndarray]:
-    """Points (w, mu) covering the region a Solution is valid for."""
-    th = np.linspace(0, 2 * np.pi, n_phase, endpoint=False) + 0.01
-    a = sol.arrays
-    if sol.kind == "orbit":
-        radii, mus = [float(a["radius"])], [a["mu"]]
-    elif sol.kind in ("disc", "taylor"):
-        radii, mus = list(np.linspace(0, float(a["radius"]), 13)), [a["mu"]]
-    else:
-        radii = list(np.linspace(0, float(a["radius"]), 13))
-        mus = [np.array(m) for m in np.linspace(a["mu_lo"], a["mu_hi"], 6)]
-    w, mu = [], []
-    for m in mus:
-        for r in radii:
-            w.append(orbit_w(r, th))
-            mu.append(np.repeat(np.atleast_1d(m)[None], n_phase, 0))
-    return np.vstack(w), np.vstack(mu)
 
 
 def _unique_points(w: np.ndarray, mu: np.ndarray):
@@ -51,7 +31,7 @@ def compare(sol: Solution, ref: Solution) -> dict:
     # points over both Solutions' regions (a baseline at one mu and radius, a PINN over its
     # range), kept where both are defined: a baseline's own orbit or mu lies within the PINN's
     # range whichever of the two is the reference
-    w, mu = (np.vstack(p) for p in zip(reference_points(ref), reference_points(sol)))
+    w, mu = (np.vstack(p) for p in zip(ref.reference_points(), sol.reference_points()))
     w, mu = _unique_points(w, mu)
     ok = sol.in_domain(w, mu) & ref.in_domain(w, mu)
     if not ok.any():

@@ -32,7 +32,7 @@ from .grid_estimated import ESTIMATOR_DEFAULTS
 from .paper_pd import stabilizer_controller
 from .sim import LQR_Q, LQR_R, lqr_gain, simulate, solution_feedforward
 from .solution import Solution, apply_to_jet, steady_state
-from .steady import orbit_w
+from .steady import orbit_phase, orbit_w
 from .tomlconfig import merge, read_toml
 
 if TYPE_CHECKING:
@@ -89,16 +89,15 @@ def default_axes(gen: Generated, sol: Solution | None = None) -> dict:
     R = meta.get("exo_radius")
     orbit_r = None
     if sol is not None:
-        a = sol.arrays
-        if "radius" in a:
-            r = float(a["radius"])
-            if sol.kind == "orbit":
-                orbit_r = r
-            R = r if R is None else min(float(R), r)
-        if "mu" in a:
-            lo = hi = float(np.ravel(a["mu"])[0])
-        elif "mu_lo" in a and "mu_hi" in a:
-            lo, hi = max(lo, float(np.ravel(a["mu_lo"])[0])), min(hi, float(np.ravel(a["mu_hi"])[0]))
+        reg = sol.region()
+        if reg.radius is not None:
+            if reg.on_orbit:
+                orbit_r = reg.radius
+            R = reg.radius if R is None else min(float(R), reg.radius)
+        if reg.single_mu:
+            lo = hi = float(reg.mu_lo[0])
+        else:
+            lo, hi = max(lo, float(reg.mu_lo[0])), min(hi, float(reg.mu_hi[0]))
     if orbit_r is not None:
         w1 = {"start": orbit_r, "stop": orbit_r, "step": orbit_r}
     elif R is None:
@@ -149,20 +148,20 @@ def validity_problem(sol: Solution, radius: float, mu, n: int = 64) -> str | Non
     why = sol.invalid_reason(w[i : i + 1], m[i : i + 1])[0] or f"not valid there ({sol.describe_validity()})"
     if bool(sol.in_domain(w[i : i + 1], m[i : i + 1])[0]):
         return why
-    a, names, detail = sol.arrays, sol.gen.meta["exo_params"], []
-    if "radius" in a:
-        R = float(a["radius"])
-        if sol.kind == "orbit" and abs(radius - R) > 1e-9 * max(1.0, R):
+    reg, names, detail = sol.region(), sol.gen.meta["exo_params"], []
+    R = reg.radius
+    if R is not None:
+        if reg.on_orbit and abs(radius - R) > 1e-9 * max(1.0, R):
             detail.append(f"|w| = {radius:g} is not the orbit's radius {R:g}")
-        elif sol.kind != "orbit" and radius > R * (1 + 1e-12):
+        elif not reg.on_orbit and radius > R * (1 + 1e-12):
             detail.append(f"|w| = {radius:g} is beyond the radius {R:g} it is valid for")
-    if "mu" in a:
-        ref = np.ravel(a["mu"])
+    if reg.single_mu:
+        ref = reg.mu_lo
         for k, nm in enumerate(names):
             if abs(mu[k] - ref[k]) > 1e-12 * (1 + abs(ref[k])):
                 detail.append(f"{nm} = {mu[k]:g} is not the Solution's {nm} = {ref[k]:g}")
-    elif "mu_lo" in a and "mu_hi" in a:
-        lo, hi = np.ravel(a["mu_lo"]), np.ravel(a["mu_hi"])
+    else:
+        lo, hi = reg.mu_lo, reg.mu_hi
         for k, nm in enumerate(names):
             if not lo[k] - 1e-12 <= mu[k] <= hi[k] + 1e-12:
                 detail.append(f"{nm} = {mu[k]:g} is outside the trained range [{lo[k]:g}, {hi[k]:g}]")
@@ -260,7 +259,7 @@ class StackedFourierFeedforward(Feedforward):
         import torch
 
         B, P = W.shape[:2]
-        th = torch.atan2(-W[..., 1], W[..., 0])  # [B, P]
+        th = orbit_phase(W)  # [B, P]
         vals = torch.zeros(B, P, self.K, dtype=torch.float64, device=W.device)
         t = (
             None

@@ -1,5 +1,5 @@
-"""A grid folder's files (cells.csv, cells.json, summary.json, config.json), a PINN's training
-points and a grid's default axes; used by ``regsym grid`` and by the sweep's grid jobs alike."""
+"""A grid folder's files (cells.csv, cells.json, summary.json, config.json) and a grid's default
+axes; used by ``regsym grid`` and by the sweep's grid jobs alike."""
 
 from __future__ import annotations
 
@@ -24,16 +24,6 @@ def grid_axes(sol, reference) -> dict:
     from .grid import default_axes
 
     return default_axes(sol.gen, sol) if reference is None else reference_axes(sol)
-
-
-def training_points(sol) -> list | None:
-    """The (radius, mu) pairs a PINN was trained at (the grid marks them), or None for a baseline."""
-    if sol.kind != "pinn":
-        return None
-    samp = sol.config.get("sampling", {})
-    step = float(sol.config["train"]["sampling"]["radius_step"])
-    radii = [round(step * k, 6) for k in range(int(round(samp.get("radius", 0) / step)) + 1)]
-    return [(r, m[0]) for r in radii for m in samp.get("mu_values", []) if m]
 
 
 def grid_files(result: dict, cfg: dict, solution: str, reference, bounded: bool) -> dict[str, str]:

@@ -22,7 +22,6 @@ import numpy as np
 from .errors import InputError
 from .generated import load_generated
 from .solution import ARRAYS, SOLUTION_JSON, Solution, _meta_digest, _sha256, residual, solution_class
-from .steady import orbit_w
 
 
 def solution_kinds() -> tuple[type[Solution], ...]:
@@ -144,17 +143,12 @@ def _check_legacy_residual(sol: Solution, where) -> None:
     """A folder without digests: a baseline must still solve its own equations where it is exact
     (the trim w = 0 for Taylor and disc, the nodes for an orbit); arrays copied from another
     model's Solution of the same shapes do not."""
-    if sol.kind not in ("taylor", "orbit", "disc"):
+    points = sol.exact_points()
+    if points is None:
         return
-    mu = sol.arrays["mu"]
-    if sol.kind == "orbit":
-        th = 2 * np.pi * np.arange(8) / 8
-        r = float(sol.arrays["radius"])
-        w = orbit_w(r, th)
-    else:
-        w = np.zeros((1, 2))
+    w, mu = points
     with np.errstate(all="ignore"):
-        res = residual(sol, w, np.repeat(mu[None], len(w), 0))
+        res = residual(sol, w, mu)
     worst = float(np.max(np.abs(res))) if res.size else 0.0
     if not worst <= 1e-6:
         raise InputError(

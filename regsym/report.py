@@ -234,8 +234,9 @@ def _figure_omega(sol, grid: dict, hl: dict) -> float:
     fig = hl["figures"]
     if fig and "maps_Omega" in fig:
         return float(fig["maps_Omega"])
-    if "mu" in sol.arrays:
-        return float(np.ravel(sol.arrays["mu"])[0])
+    reg = sol.region()
+    if reg.single_mu:
+        return float(reg.mu_lo[0])
     oms = sorted({c["Omega"] for c in grid["cells"]}) or [1.0]
     mid = (oms[0] + oms[-1]) / 2
     return float(min(oms, key=lambda v: abs(v - mid)))
@@ -246,8 +247,9 @@ def _maps_w1(sol, grid: dict, hl: dict) -> list:
     if fig and fig.get("maps_w1"):
         return list(fig["maps_w1"])
     w1s = sorted({c["w1"] for c in grid["cells"]})
-    if "radius" in sol.arrays:
-        w1s = [a for a in w1s if a <= float(sol.arrays["radius"]) * (1 + 1e-12)] or w1s
+    R = sol.region().radius
+    if R is not None:
+        w1s = [a for a in w1s if a <= R * (1 + 1e-12)] or w1s
     if len(w1s) <= 5:
         return w1s
     return [w1s[int(round(k))] for k in np.linspace(0, len(w1s) - 1, 5)]
@@ -300,7 +302,7 @@ def _draw(grid, sol, ref, out: Path) -> str:
     omega = _figure_omega(sol, grid, hl)
     maps = learned_maps(sol, _maps_w1(sol, grid, hl), omega)
     files["maps"] = plots.maps(maps, out / "learned_maps.png")
-    radius = float(sol.arrays["radius"]) if "radius" in sol.arrays else max(c["w1"] for c in grid["cells"])
+    radius = sol.region().radius or max(c["w1"] for c in grid["cells"])
     files["landscape"] = plots.landscape(loss_landscape(sol, omega, radius), out / "loss_landscape.png")
     table = error_map_table(sol)
     if table is not None:

@@ -46,31 +46,15 @@ def omega_range(sol, where) -> tuple[float, float]:
         )
     if list(sol.gen.meta["exo_states"]) and len(sol.gen.meta["exo_states"]) != 2:
         raise InputError(where, "exo_states", "the estimator needs the two-state harmonic exosystem (w1, w2)")
-    a = sol.arrays
-    if "mu" in a:
-        om = float(np.ravel(a["mu"])[0])
+    reg = sol.region()
+    if reg.single_mu:
         raise InputError(
             where,
             f"{sol.kind} Solution",
-            f"valid at Omega = {om:g} only: with Omega estimated online "
+            f"valid at Omega = {float(reg.mu_lo[0]):g} only: with Omega estimated online "
             "the controller needs a Solution over a range of Omega (a PINN)",
         )
-    if "mu_lo" not in a or "mu_hi" not in a:
-        raise InputError(
-            where,
-            f"{sol.kind} Solution",
-            "declares no range of Omega (arrays mu_lo, mu_hi): with Omega "
-            "estimated online the controller needs a Solution over a range",
-        )
-    lo, hi = float(np.ravel(a["mu_lo"])[0]), float(np.ravel(a["mu_hi"])[0])
-    if not hi > lo:
-        raise InputError(
-            where,
-            f"{sol.kind} Solution",
-            f"its range of Omega [{lo:g}, {hi:g}] is a single value: "
-            "the controller needs a Solution over a range of Omega",
-        )
-    return lo, hi
+    return float(reg.mu_lo[0]), float(reg.mu_hi[0])
 
 
 @dataclass

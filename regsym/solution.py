@@ -30,10 +30,10 @@ import numpy as np
 import torch
 
 from . import __version__
-from .errors import InputError, NumericalError
+from .errors import InputError, NumericalError, OptionError
 from .fsutil import write_tree_atomically
 from .generated import Generated
-from .steady import feasible_inputs
+from .steady import feasible_inputs, orbit_w
 
 SOLUTION_JSON = "solution.json"
 ARRAYS = "arrays.npz"
@@ -56,9 +56,26 @@ def solution_class(kind: str) -> type[Solution] | None:
     return _KINDS.get(kind)
 
 
+@dataclass(frozen=True)
+class Region:
+    """Where a Solution was computed: ``|w| <= radius`` (on the circle ``|w| = radius`` only where
+    ``on_orbit``; no bound where radius is None) and mu in the box [mu_lo, mu_hi] ([p] each; equal
+    for a Solution at one mu)."""
+
+    radius: float | None
+    on_orbit: bool
+    mu_lo: np.ndarray
+    mu_hi: np.ndarray
+
+    @property
+    def single_mu(self) -> bool:
+        """Whether the Solution is for one exosystem parameter vector (a baseline), not a range."""
+        return bool(np.array_equal(self.mu_lo, self.mu_hi))
+
+
 @dataclass
 class Solution(abc.ABC):
-    """Base class. Subclasses implement :meth:`jet` and :meth:`valid`."""
+    """Base class. Subclasses implement :meth:`tensor_jet`, :meth:`valid` and :meth:`region`."""
 
     gen: Generated
     formulation: str
@@ -105,9 +122,48 @@ class Solution(abc.ABC):
         """Refuse arrays whose names, shapes or dtypes do not fit this kind's layout for the model
         and the Solution's metadata (InputError naming ``where`` and the array); each kind its own."""
 
+    # whether `regsym export` can write this kind as a controller (a PINN: valid over a whole range)
+    exportable: ClassVar[bool] = False
+
+    def jet(self, w, mu):
+        """(sigma, d1, d2), each [N, K] float64, at points w [N, nw], mu [N, nmu]: torch tensors
+        (on the CPU) for torch tensors, numpy arrays for anything else. Each kind computes it in
+        torch (:meth:`tensor_jet`), as the network and the generated code do, so a caller in torch
+        (:func:`apply_to_jet`) converts nothing."""
+        with torch.no_grad():
+            out = self.tensor_jet(_points(w), _points(mu))
+        return out if isinstance(w, torch.Tensor) else tuple(o.numpy() for o in out)
+
     @abc.abstractmethod
-    def jet(self, w: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(sigma, d1, d2), each [N, k] float64, at points w [N, nw], mu [N, nmu]."""
+    def tensor_jet(self, w: torch.Tensor, mu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(sigma, d1, d2), each [N, K] float64 tensors, at w [N, nw], mu [N, nmu] (float64 tensors)."""
+
+    @abc.abstractmethod
+    def region(self) -> Region:
+        """The (w, mu) region the Solution was computed for (:meth:`in_domain` is membership)."""
+
+    def reference_points(self, n_phase: int = 128) -> tuple[np.ndarray, np.ndarray]:
+        """Points (w, mu) [N, 2], [N, p] covering the Solution's region: ``n_phase`` phases on its
+        orbit, or on 13 circles from 0 to its radius, at its mu or at 6 values across its mu range."""
+        reg = self.region()
+        if reg.radius is None:
+            raise OptionError("reference", self.kind, "the Solution declares no radius to place points on")
+        th = np.linspace(0, 2 * np.pi, n_phase, endpoint=False) + 0.01
+        radii = [reg.radius] if reg.on_orbit else list(np.linspace(0, reg.radius, 13))
+        mus = [reg.mu_lo] if reg.single_mu else [np.array(m) for m in np.linspace(reg.mu_lo, reg.mu_hi, 6)]
+        w = [orbit_w(r, th) for m in mus for r in radii]
+        mu = [np.repeat(np.atleast_1d(m)[None], n_phase, 0) for m in mus for r in radii]
+        return np.vstack(w), np.vstack(mu)
+
+    def training_points(self) -> list | None:
+        """The (radius, mu) pairs the Solution was fitted at, where it was trained on circles (a
+        grid marks them), or None (a baseline solves its equations, it is not trained)."""
+        return None
+
+    def exact_points(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Points (w, mu) where the Solution solves its equations to round-off (a baseline's trim
+        or collocation nodes; what a folder without digests is checked at), or None (a trained one)."""
+        return None
 
     @abc.abstractmethod
     def valid(self, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
@@ -215,14 +271,20 @@ def _meta_digest(meta: dict) -> str:
     return _sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode())
 
 
+def _points(a) -> torch.Tensor:
+    """Points [N, n] as a float64 tensor (a tensor kept as it is where it is one already)."""
+    t = a if isinstance(a, torch.Tensor) else torch.as_tensor(np.asarray(a, dtype=float))
+    return torch.atleast_2d(t.to(torch.float64))
+
+
 def apply_to_jet(sol: Solution, fn, w, mu):
     """A generated function of (sigma, d1, d2, w, mu) applied to the Solution's jet at (w, mu)
-    [N, nw], [N, nmu] (numpy or torch); returns torch float64 tensors, no autograd."""
-    T = lambda a: torch.as_tensor(np.asarray(a, dtype=float))  # noqa: E731
-    w, mu = T(np.atleast_2d(w)), T(np.atleast_2d(mu))
-    sig, d1, d2 = sol.jet(w.numpy(), mu.numpy())
+    [N, nw], [N, nmu] (numpy or torch); returns torch float64 tensors, no autograd. The points
+    become tensors once; the jet and ``fn`` are torch."""
+    w, mu = _points(w), _points(mu)
+    sig, d1, d2 = sol.jet(w, mu)
     with torch.no_grad():
-        return fn(T(sig), T(d1), T(d2), w, mu)
+        return fn(sig, d1, d2, w, mu)
 
 
 def steady_state(sol: Solution, w, mu) -> dict:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from typing import Any, overload
 
 import numpy as np
 import torch
@@ -55,15 +56,38 @@ def warn_out_of_range(gen: Generated, name: str, value: float) -> None:
     )
 
 
-def orbit_w(radius, phase) -> np.ndarray:
+@overload
+def orbit_w(radius: torch.Tensor, phase: Any) -> torch.Tensor: ...
+@overload
+def orbit_w(radius: Any, phase: torch.Tensor) -> torch.Tensor: ...
+@overload
+def orbit_w(radius: Any, phase: Any) -> np.ndarray: ...
+def orbit_w(radius, phase):
     """w [..., 2] on the harmonic exosystem's orbit of radius r at phase t: r (cos t, -sin t).
 
     The orbit of ``w1' = Omega w2, w2' = -Omega w1`` through (r, 0) at t = Omega * time, the one
     every solver, check and experiment of regsym samples (its phase is ``atan2(-w2, w1)``).
-    ``radius`` and ``phase`` broadcast against each other (scalars or arrays)."""
+    ``radius`` and ``phase`` broadcast against each other (scalars or arrays; a torch tensor
+    among them gives a float64 tensor)."""
+    if isinstance(radius, torch.Tensor) or isinstance(phase, torch.Tensor):
+        radius, phase = (torch.as_tensor(a, dtype=torch.float64) for a in (radius, phase))
+        return torch.stack([radius * torch.cos(phase), -radius * torch.sin(phase)], dim=-1)
     radius = np.asarray(radius, dtype=float)
     phase = np.asarray(phase, dtype=float)
     return np.stack([radius * np.cos(phase), -radius * np.sin(phase)], axis=-1)
+
+
+@overload
+def orbit_phase(w: torch.Tensor) -> torch.Tensor: ...
+@overload
+def orbit_phase(w: Any) -> np.ndarray: ...
+def orbit_phase(w):
+    """The phase t of points w [..., 2] on the harmonic exosystem's orbits (:func:`orbit_w`'s inverse
+    in t): atan2(-w2, w1), in (-pi, pi]; a torch tensor for a torch ``w``, else numpy."""
+    if isinstance(w, torch.Tensor):
+        return torch.atan2(-w[..., 1], w[..., 0])
+    w = np.asarray(w, dtype=float)
+    return np.arctan2(-w[..., 1], w[..., 0])
 
 
 def feasible_inputs(gen: Generated, c: np.ndarray) -> np.ndarray:

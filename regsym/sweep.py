@@ -30,7 +30,6 @@ from .errors import InputError, NumericalError, OptionError
 from .sweep_folder import SIGNATURE, clean, file_sha256, job_folder, read_record, solution_folder, write_record
 
 COMMANDS = ("baseline", "train", "grid")
-METHODS = ("taylor", "orbit", "disc")
 # the keys of each command: name -> (type check, what it must be)
 _STR, _NUM, _INT, _BOOL = "a string", "a finite number", "an integer", "true or false"
 COMMON = {"name": _STR, "command": _STR}
@@ -161,6 +160,8 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
     if "config" in job:
         job["config"] = _abs(base, job["config"])
     if command == "baseline":
+        from .baseline.methods import METHODS
+
         if job["method"] not in METHODS:
             raise InputError(
                 path, f"{where}: method", f"unknown method {job['method']!r} (choose from {', '.join(METHODS)})"
@@ -186,8 +187,12 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
             raise InputError(path, f"{where}: radius", f"must be positive, got {job['radius']}")
         if "order" in job and not 1 <= job["order"] <= 40:
             raise InputError(path, f"{where}: order", f"must be 1 to 40, got {job['order']}")
-        if job.get("solver", "newton") not in ("newton", "ipopt"):
-            raise InputError(path, f"{where}: solver", f"unknown solver {job['solver']!r} (newton or ipopt)")
+        from .baseline.methods import method
+
+        try:  # the options the method takes (an order for Taylor only, a solver for the collocations)
+            method(job["method"], order=job.get("order"), solver=job.get("solver", "newton"))
+        except OptionError as exc:
+            raise InputError(path, f"{where}: {exc.option}", f"{exc.item}: {exc.problem}") from None
     elif command == "train":
         from .pinn.config import check_against_model
         from .sweep_jobs import train_config

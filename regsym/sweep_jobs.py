@@ -36,35 +36,19 @@ def flatten(d: dict, prefix: str = "") -> dict:
 
 
 def _baseline(job: dict, folder: Path) -> tuple[dict, str]:
+    """Solve the job's method, save it in ``folder``; (figures, the failure `regsym baseline` exits 3
+    for, or ""). The Solution is kept in the job's folder either way."""
+    from .baseline.methods import method
     from .generated import load_generated
 
     gen = load_generated(job["model"])
+    m = method(job["method"], order=job.get("order"), solver=job.get("solver", "newton"))
     sets = {k: float(v) for k, v in job.get("set", {}).items()}
-    common = {"mu": sets, "formulation": job.get("formulation"), "anchor": job.get("anchor", "refuse")}
-    if job["method"] == "taylor":
-        from .baseline.taylor import solve_taylor
-
-        sol = solve_taylor(gen, order=job.get("order", 7), radius=job.get("radius"), **common)
-    elif job["method"] == "orbit":
-        from .baseline.orbit import solve_orbit
-
-        sol = solve_orbit(gen, radius=job["radius"], solver=job.get("solver", "newton"), **common)
-    else:
-        from .baseline.disc import solve_disc
-
-        sol = solve_disc(gen, radius=job["radius"], solver=job.get("solver", "newton"), **common)
+    sol = m.solve(
+        gen, sets, radius=job.get("radius"), formulation=job.get("formulation"), anchor=job.get("anchor", "refuse")
+    )
     sol.save(folder)
-    figures = {"kind": sol.kind, **flatten(sol.metrics)}
-    # the failures `regsym baseline` exits 3 for (the Solution is kept in the job's folder)
-    if job["method"] == "orbit" and not sol.metrics["feasible"]:
-        return figures, (
-            f"no feasible steady state on the orbit r = {job['radius']}: {sol.metrics['infeasible_reason']}"
-        )
-    if job["method"] == "disc" and not sol.metrics["converged"]:
-        return figures, (
-            f"disc collocation did not converge radially (interpolation error {sol.metrics['interpolation_error']:.3g})"
-        )
-    return figures, ""
+    return {"kind": sol.kind, **flatten(sol.metrics)}, m.failure(sol) or ""
 
 
 def train_config(job: dict) -> TrainConfig:
@@ -113,7 +97,7 @@ def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
     from .device import resolve_device
     from .fsutil import write_tree_atomically
     from .grid import load_grid_config, run_grid
-    from .grid_output import grid_axes, grid_files, training_points
+    from .grid_output import grid_axes, grid_files
     from .loader import load_solution
 
     sol = load_solution(solution)
@@ -125,7 +109,7 @@ def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
         sol,
         cfg,
         reference=reference,
-        training_points=training_points(sol),
+        training_points=sol.training_points(),
         invalid="warn" if job.get("allow_invalid") else "refuse",
         where=str(solution),
         device=device,

@@ -12,11 +12,12 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from regsym.cli import main
 from regsym.grid import load_grid_config, run_grid
 from regsym.loader import load_solution
-from regsym.solution import Solution
+from regsym.solution import Region, Solution
 
 TRAIN = {
     "network.hidden": [8],
@@ -128,16 +129,19 @@ class Exact(Solution):
 
     kind = "closed-form"
 
-    def jet(self, w, mu):
+    def tensor_jet(self, w, mu):
         P = {"g": 9.81, "l": 0.5, "M": 1.2, "b": 0.3}
         w1, w2, om = w[:, 0], w[:, 1], mu[:, 0]
         ml2 = P["M"] * P["l"] ** 2
-        u = ml2 * (-(om**2) * w1 + P["g"] / P["l"] * np.sin(w1)) + P["b"] * om * w2
+        u = ml2 * (-(om**2) * w1 + P["g"] / P["l"] * torch.sin(w1)) + P["b"] * om * w2
         return (
-            np.column_stack([w1, om * w2, u]),
-            np.column_stack([om * w2, -(om**2) * w1, 0 * u]),
-            np.column_stack([-(om**2) * w1, -(om**3) * w2, 0 * u]),
+            torch.stack([w1, om * w2, u], dim=1),
+            torch.stack([om * w2, -(om**2) * w1, 0 * u], dim=1),
+            torch.stack([-(om**2) * w1, -(om**3) * w2, 0 * u], dim=1),
         )
+
+    def region(self):
+        return Region(None, False, np.array([0.0]), np.array([np.inf]))
 
     def valid(self, w, mu):
         return np.ones(len(w), dtype=bool)

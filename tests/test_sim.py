@@ -7,10 +7,11 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 
 from regsym.baseline.orbit import solve_orbit
 from regsym.sim import lqr_gain, simulate, solution_feedforward
-from regsym.solution import Solution
+from regsym.solution import Region, Solution
 
 P = {"g": 9.81, "l": 0.5, "M": 1.2, "b": 0.3}
 
@@ -21,17 +22,20 @@ class PendulumClosedForm(Solution):
     kind = "closed-form"
     scale_u = 1.0
 
-    def jet(self, w, mu):
+    def tensor_jet(self, w, mu):
         w1, w2, om = w[:, 0], w[:, 1], mu[:, 0]
         ml2 = P["M"] * P["l"] ** 2
-        u = self.scale_u * (ml2 * (-(om**2) * w1 + P["g"] / P["l"] * np.sin(w1)) + P["b"] * om * w2)
-        sig = np.column_stack([w1, om * w2, u])
-        d1 = np.column_stack([om * w2, -(om**2) * w1, np.zeros_like(u)])
-        d2 = np.column_stack([-(om**2) * w1, -(om**3) * w2, np.zeros_like(u)])
+        u = self.scale_u * (ml2 * (-(om**2) * w1 + P["g"] / P["l"] * torch.sin(w1)) + P["b"] * om * w2)
+        sig = torch.stack([w1, om * w2, u], dim=1)
+        d1 = torch.stack([om * w2, -(om**2) * w1, torch.zeros_like(u)], dim=1)
+        d2 = torch.stack([-(om**2) * w1, -(om**3) * w2, torch.zeros_like(u)], dim=1)
         return sig, d1, d2
 
     def valid(self, w, mu):
         return np.ones(len(w), dtype=bool)
+
+    def region(self):
+        return Region(None, False, np.array([0.0]), np.array([np.inf]))
 
 
 @pytest.mark.slow

@@ -5,6 +5,7 @@ against the model file's equations (sympy, lambdified: no regsym)."""
 
 import numpy as np
 import pytest
+import torch
 from references import reference, underactuated_family, underactuated_limit
 from test_new_plants import exo_flow, model_field
 
@@ -203,7 +204,7 @@ def test_pinn_with_min_norm_anchor_is_projected_on_the_minimum_norm_member(gen):
         w = np.column_stack([r * np.cos(th), -r * np.sin(th)])
         mu = np.full((len(w), 1), om)
         s, d1, d2 = sol.jet(w, mu)
-        raw = sol._net_jet(w, mu)
+        raw = [a.numpy() for a in sol._net_jet(torch.as_tensor(w), torch.as_tensor(mu))]
         assert abs(s[:, k].mean()) < 1e-8
         assert np.allclose(s[:, k], raw[0][:, k] - raw[0][:, k].mean(), atol=1e-8)
         others = [i for i in range(s.shape[1]) if i != k]

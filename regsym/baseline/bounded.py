@@ -36,6 +36,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+import torch
 
 from ..errors import InputError, NumericalError
 from ..feedforward import FunctionFeedforward
@@ -59,17 +60,23 @@ class BoundedOrbitSolution(OrbitSolution):
     Its inputs between the nodes are the interpolant clipped to the bounds the optimisation
     used (``config.bounds``), so every point it gives is within them."""
 
-    def jet(self, w, mu):
+    def tensor_jet(self, w, mu):
         """The orbit's jet with each bounded unknown clipped to its bounds (config.bounds); where
         clipped, its derivatives are 0."""
-        s, d1, d2 = super().jet(w, mu)
+        s, d1, d2 = super().tensor_jet(w, mu)
         names = self.gen.formulation(self.formulation)["sigma_vars"]
         for name, (lo, hi) in self.config.get("bounds", {}).items():
+            if lo is None and hi is None:
+                continue
             k = names.index(name)
-            clipped = np.clip(s[:, k], -np.inf if lo is None else lo, np.inf if hi is None else hi)
+            clipped = torch.clamp(s[:, k], min=lo, max=hi)  # None: that side open
             hit = clipped != s[:, k]
             s[:, k], d1[hit, k], d2[hit, k] = clipped, 0.0, 0.0
         return s, d1, d2
+
+    def exact_points(self):
+        """None: a bounded trajectory does not solve the regulator equations where it clips."""
+        return None
 
     def describe_validity(self):
         """The orbit's validity, marked as a bounded periodic trajectory rather than a steady state."""

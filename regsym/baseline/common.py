@@ -7,7 +7,7 @@ import torch
 
 from ..errors import InputError, NumericalError, OptionError
 from ..generated import Generated
-from ..solution import array_error, check_radius_array, check_shape, close, layout_dims
+from ..solution import Region, array_error, check_radius_array, check_shape, close, layout_dims
 from ..solvability import SINGULAR_RTOL
 from ..steady import ROUNDOFF, row_scale
 
@@ -126,6 +126,16 @@ class DiscValidity:
     def describe_validity(self):
         """The disc and mu the Solution is valid on, in words."""
         return f"the disc |w| <= {float(self.arrays['radius']):g} at mu = {self.arrays['mu'].tolist()}"
+
+    def region(self) -> Region:
+        """The disc |w| <= radius at the Solution's mu."""
+        mu = np.asarray(self.arrays["mu"], dtype=float)
+        return Region(float(self.arrays["radius"]), False, mu, mu)
+
+    def exact_points(self):
+        """The trim w = 0, where the series' constant term (the disc's centre ring) solves the
+        equations to round-off."""
+        return np.zeros((1, 2)), np.asarray(self.arrays["mu"], dtype=float)[None]
 
 
 # --- the arrays every baseline stores (its check_layout's part) ------------------------------------

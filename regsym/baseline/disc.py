@@ -16,13 +16,14 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import torch
 
 from ..errors import OptionError
 from ..generated import Generated
 from ..solution import Solution, array_error, check_shape, close, layout_dims, register, residual, steady_state
-from ..steady import mu_vector, orbit_w, trim
+from ..steady import mu_vector, orbit_phase, orbit_w, trim
 from .common import DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency
-from .orbit import MAX_CONTINUATION_STEPS, OrbitSolution, interpolate, solve_orbit
+from .orbit import MAX_CONTINUATION_STEPS, OrbitSolution, interpolate, interpolate_tensor, solve_orbit
 
 ORBIT_STEP = 0.5  # solve_orbit's default radius_step, which the disc's orbits use
 
@@ -40,16 +41,17 @@ def _bary_weights(n: int) -> np.ndarray:
     return wts
 
 
-def radial_interpolation_matrix(nodes: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """[len(r), len(nodes)] barycentric interpolation on Chebyshev-Lobatto nodes."""
-    wts = _bary_weights(len(nodes) - 1)
-    diff = r[:, None] - nodes[None, :]
-    exact = np.isclose(diff, 0.0, atol=1e-15)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        C = wts[None, :] / diff
-        C = C / C.sum(axis=1, keepdims=True)
-    rows = exact.any(axis=1)
-    C[rows] = exact[rows].astype(float)
+def radial_interpolation_matrix(nodes: np.ndarray, r: torch.Tensor) -> torch.Tensor:
+    """[len(r), len(nodes)] barycentric interpolation on Chebyshev-Lobatto nodes at radii r
+    (float64 tensors)."""
+    x = torch.as_tensor(np.asarray(nodes, dtype=float))
+    wts = torch.as_tensor(_bary_weights(len(nodes) - 1))
+    diff = r[:, None] - x[None, :]
+    exact = diff.abs() <= 1e-15
+    C = wts[None, :] / diff
+    C = C / C.sum(dim=1, keepdim=True)
+    rows = exact.any(dim=1)
+    C[rows] = exact[rows].to(torch.float64)
     return C
 
 
@@ -57,18 +59,16 @@ def radial_interpolation_matrix(nodes: np.ndarray, r: np.ndarray) -> np.ndarray:
 class DiscSolution(DiscValidity, Solution):
     required_arrays = ("radii", "nodes", "omega", "mu", "radius")
 
-    def jet(self, w, mu):
+    def tensor_jet(self, w, mu):
         """(sigma, d1, d2) [N, K] at w, mu: each ring's Fourier interpolation in the phase, the rings
         interpolated in the radius; d1, d2 the derivatives along the flow (phase derivatives times
         Omega, Omega^2)."""
-        r = np.hypot(w[:, 0], w[:, 1])
-        theta = np.arctan2(-w[:, 1], w[:, 0])
+        r = torch.hypot(w[:, 0], w[:, 1])
         om = float(self.arrays["omega"])
-        nodes = self.arrays["nodes"]  # [n_r, K, M]
         C = radial_interpolation_matrix(self.arrays["radii"], r)  # [P, n_r]
-        out = [np.zeros((len(r), nodes.shape[1])) for _ in range(3)]
-        vals = interpolate(nodes, theta)  # values, d/dtheta, d2/dtheta2 on every radial node: [n_r, P, K]
-        for i in range(nodes.shape[0]):
+        vals = interpolate_tensor(self.arrays["nodes"], orbit_phase(w))  # value, d/dtheta, d2/dtheta2: [n_r, P, K]
+        out = [torch.zeros(len(r), vals[0].shape[-1], dtype=torch.float64) for _ in range(3)]
+        for i in range(C.shape[1]):
             for k in range(3):
                 out[k] += C[:, i : i + 1] * vals[k][i] * om**k
         return tuple(out)

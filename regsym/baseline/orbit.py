@@ -30,9 +30,9 @@ import torch
 from ..errors import NumericalError, OptionError
 from ..fourier import fourier_coefficients, fourier_derivative, fourier_series, real_fourier_coefficients
 from ..generated import Generated
-from ..solution import Solution, array_error, check_shape, layout_dims, register, residual, steady_state
+from ..solution import Region, Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import NotUnique, anchored, check_anchor, not_unique, null_space
-from ..steady import mu_vector, orbit_w, trim
+from ..steady import mu_vector, orbit_phase, orbit_w, trim
 from .common import (
     at_mu,
     check_baseline_arrays,
@@ -54,16 +54,21 @@ def diff_matrix(M: int) -> np.ndarray:
     return np.real(np.fft.ifft(1j * k[:, None] * np.fft.fft(np.eye(M), axis=0), axis=0))
 
 
-def interpolate(X: np.ndarray, theta: np.ndarray, order: int = 2):
+def interpolate_tensor(X: np.ndarray, theta: torch.Tensor, order: int = 2) -> list[torch.Tensor]:
     """Values and first ``order`` theta-derivatives of the interpolant of the nodes X [..., K, M]
-    at phases theta [P]: a list of ``order + 1`` arrays [..., P, K]. The series of
-    :func:`regsym.fourier.real_fourier_coefficients` and their phase derivatives, all of them
+    at phases theta [P] (a float64 tensor): a list of ``order + 1`` tensors [..., P, K]. The series
+    of :func:`regsym.fourier.real_fourier_coefficients` and their phase derivatives, all of them
     (over X's leading axes too) evaluated by one call of :func:`regsym.fourier.fourier_series`."""
     A = real_fourier_coefficients(X)  # [..., K, 2N + 1]
     C = np.stack([A] + [fourier_derivative(A, d) for d in range(1, order + 1)], axis=-3)  # [..., order + 1, K, 2N + 1]
-    V = fourier_series(theta, torch.as_tensor(C.reshape(-1, C.shape[-1]).T)).numpy()  # [P, every series]
+    V = fourier_series(theta, torch.as_tensor(C.reshape(-1, C.shape[-1]).T))  # [P, every series]
     V = V.reshape(len(theta), *C.shape[:-1])  # [P, ..., order + 1, K]
-    return [np.moveaxis(V[..., d, :], 0, -2) for d in range(order + 1)]
+    return [torch.movedim(V[..., d, :], 0, -2) for d in range(order + 1)]
+
+
+def interpolate(X: np.ndarray, theta: np.ndarray, order: int = 2) -> list[np.ndarray]:
+    """:func:`interpolate_tensor` at numpy phases, as numpy arrays."""
+    return [v.numpy() for v in interpolate_tensor(X, torch.as_tensor(np.asarray(theta, dtype=float)), order)]
 
 
 @register("orbit")
@@ -85,12 +90,22 @@ class OrbitSolution(Solution):
         """The orbit and mu the Solution is valid on, in words."""
         return f"the orbit |w| = {self.radius:g} at mu = {self.arrays['mu'].tolist()}"
 
-    def jet(self, w, mu):
+    def region(self) -> Region:
+        """The orbit |w| = radius at the Solution's mu."""
+        mu = np.asarray(self.arrays["mu"], dtype=float)
+        return Region(self.radius, True, mu, mu)
+
+    def exact_points(self):
+        """Eight phases of the orbit: the collocation solves the equations there to round-off
+        (between the nodes too, to its interpolation tolerance)."""
+        w = orbit_w(self.radius, 2 * np.pi * np.arange(8) / 8)
+        return w, np.repeat(np.asarray(self.arrays["mu"], dtype=float)[None], len(w), 0)
+
+    def tensor_jet(self, w, mu):
         """(sigma, d1, d2) [N, K] at w: the Fourier interpolation of the nodes at the points' phase;
         d1, d2 the phase derivatives times Omega, Omega^2."""
-        theta = np.arctan2(-w[:, 1], w[:, 0])
         om = float(self.arrays["omega"])
-        s, ds, dds = interpolate(self.arrays["nodes"], theta)
+        s, ds, dds = interpolate_tensor(self.arrays["nodes"], orbit_phase(w))
         return s, om * ds, om * om * dds
 
     def check_layout(self, where) -> None:

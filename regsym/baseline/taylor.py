@@ -77,10 +77,9 @@ class TaylorSolution(DiscValidity, Solution):
         n = int(self.arrays["order"])
         return [self.arrays[f"{which}_{d}"] for d in range(n + 1)]
 
-    def jet(self, w, mu):
+    def tensor_jet(self, w, mu):
         """(sigma, d1, d2) [N, K]: the series' polynomials up to its order evaluated at w."""
-        W = torch.as_tensor(w, dtype=torch.float64)
-        return tuple(evaluate(self._coefs(k), W).numpy() for k in ("sig", "d1", "d2"))
+        return tuple(evaluate(self._coefs(k), w) for k in ("sig", "d1", "d2"))
 
     @property
     def tol(self) -> float:

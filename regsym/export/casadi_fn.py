@@ -18,8 +18,8 @@ from ..solution import Solution
 
 
 def require_pinn(sol: Solution) -> None:
-    """InputError unless ``sol`` is a PINN Solution (the only kind that is exported)."""
-    if sol.kind != "pinn":
+    """InputError unless ``sol`` is of a kind that is exported (a PINN Solution: Solution.exportable)."""
+    if not sol.exportable:
         raise InputError(
             "export",
             sol.kind,

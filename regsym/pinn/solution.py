@@ -20,6 +20,7 @@ from ..accuracy import check_error_map, estimate
 from ..errors import InputError
 from ..solution import (
     ARRAYS,
+    Region,
     Solution,
     array_error,
     check_radius_array,
@@ -40,6 +41,7 @@ ORBIT_PHASES = 64  # the orbit mean of the minimum-norm projection (trapezoidal:
 @register("pinn")
 class PINNSolution(Solution):
     required_arrays = ("radius", "mu_lo", "mu_hi")
+    exportable = True
     net: RegulatorNet | None = None
     _tol: float | None = None
     checkpoint_state: dict | None = None  # the optimizer's state a training leaves (checkpoint.pt), if any
@@ -57,15 +59,15 @@ class PINNSolution(Solution):
         """How a steady state that is not unique was pinned: "refuse" (it was unique) or "min-norm"."""
         return self.config.get("anchor", {}).get("rule", "refuse")
 
-    def _net_jet(self, w, mu):
+    def _net_jet(self, w: torch.Tensor, mu: torch.Tensor):
+        """The network's jet at float64 tensors w, mu, in the network's dtype, returned as float64."""
         net = self.network()
         dt = next(net.parameters()).dtype
-        W, MU = torch.as_tensor(w, dtype=dt), torch.as_tensor(mu, dtype=dt)
         with torch.no_grad():
-            out = lie_jet(net, W, MU, self.gen.torch.exo_jet)
-        return tuple(o.to(torch.float64).numpy() for o in out)
+            out = lie_jet(net, w.to(dt), mu.to(dt), self.gen.torch.exo_jet)
+        return tuple(o.to(torch.float64) for o in out)
 
-    def jet(self, w, mu):
+    def tensor_jet(self, w, mu):
         """(sigma, d1, d2) at w, mu from the network; with the min-norm anchor, sigma less its mean along
         the trim's null space over the orbit through each point."""
         s, d1, d2 = self._net_jet(w, mu)
@@ -73,13 +75,29 @@ class PINNSolution(Solution):
             return s, d1, d2
         # the minimum-norm member: no mean along the trim's null space N on the orbit through each
         # point (a function constant on orbits, so the Lie derivatives d1, d2 are unchanged)
-        N = np.asarray(self.config["anchor"]["null"], dtype=float)  # [K, dim]
-        w, mu = np.atleast_2d(w), np.atleast_2d(mu)
-        r = np.hypot(w[:, 0], w[:, 1])
-        th = 2 * np.pi * np.arange(ORBIT_PHASES) / ORBIT_PHASES
+        N = torch.as_tensor(np.asarray(self.config["anchor"]["null"], dtype=float))  # [K, dim]
+        r = torch.hypot(w[:, 0], w[:, 1])
+        th = torch.as_tensor(2 * np.pi * np.arange(ORBIT_PHASES) / ORBIT_PHASES)
         W = orbit_w(r[:, None], th).reshape(-1, 2)
-        mean = self._net_jet(W, np.repeat(mu, ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(axis=1)
+        mean = self._net_jet(W, mu.repeat_interleave(ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(dim=1)
         return s - (mean @ N) @ N.T, d1, d2
+
+    def region(self) -> Region:
+        """The disc |w| <= radius over the trained mu range."""
+        return Region(
+            float(self.arrays["radius"]),
+            False,
+            np.ravel(np.asarray(self.arrays["mu_lo"], dtype=float)),
+            np.ravel(np.asarray(self.arrays["mu_hi"], dtype=float)),
+        )
+
+    def training_points(self) -> list | None:
+        """The (radius, mu) pairs on the training circles (sampling.radius_step apart, at the
+        sampling's mu values), which a grid marks."""
+        samp = self.config.get("sampling", {})
+        step = float(self.config["train"]["sampling"]["radius_step"])
+        radii = [round(step * k, 6) for k in range(int(round(samp.get("radius", 0) / step)) + 1)]
+        return [(r, m[0]) for r in radii for m in samp.get("mu_values", []) if m]
 
     def in_domain(self, w, mu):
         """[N] bool: inside the (w, mu) region the network was trained for."""
