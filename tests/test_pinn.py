@@ -418,3 +418,40 @@ def test_random_features_solution_loads_and_cannot_be_resumed(gen, tmp_path):
     assert np.array_equal(back.jet(w, mu)[0], sol.jet(w, mu)[0])
     with pytest.raises(InputError, match="nothing to resume"):
         seeded_train(g, load_config(None, **TINY), out=tmp_path / "g", resume=tmp_path / "f")
+
+
+def _features_fit(gen, model, width, n_samples):
+    """A random-feature network of ``width`` on ``model`` and its output layer's fit (history entry),
+    then a second fit from the result (its entry), on the same points."""
+    import time
+    from dataclasses import replace
+
+    from regsym.baseline.common import check_square
+    from regsym.pinn.features import fit_output_layer, randomize_hidden_layer
+    from regsym.pinn.sampling import training_set
+    from regsym.pinn.train import Loss, build_network
+
+    g = gen(model)
+    cfg = load_config(None, **{"network.features": width, "sampling.n_samples": n_samples})
+    form = check_square(g, None)["name"]
+    w, mu, info = training_set(g, form, cfg.sampling, cfg.optim.seed)
+    W, MU = torch.as_tensor(w), torch.as_tensor(mu)
+    one_layer = replace(cfg.network, hidden=(width,), linear_skip=False)
+    net = build_network(g, form, one_layer, torch.float64, info["radius"])
+    randomize_hidden_layer(net, cfg.network.feature_scale, 0)
+    loss_fn = Loss(g, form, cfg.loss)
+    first = fit_output_layer(net, loss_fn, W, MU, cfg.optim, time.perf_counter())
+    again = fit_output_layer(net, loss_fn, W, MU, cfg.optim, time.perf_counter())
+    return first, again
+
+
+def test_a_linear_plants_features_fit_stops_after_one_solve_with_nothing_left_to_gain(gen):
+    """linear_mimo's rows are affine in the output layer: the first Gauss-Newton step is the
+    least-squares minimum, the fit says so and stops; a further fit from there gains nothing. The
+    pendulum's rows (sin) are not: its fit takes more than one step."""
+    first, again = _features_fit(gen, "linear_mimo", 40, 300)
+    assert first["iterations"] == 1 and "linear" in first["stop"], first["stop"]
+    assert first["loss"] < 0.01 * first["loss_before"]
+    assert again["loss"] >= 0.999 * first["loss"]  # no step of the second fit gains anything
+    pend, _ = _features_fit(gen, "pendulum", 40, 300)
+    assert pend["iterations"] > 1 and "linear" not in pend["stop"], pend

@@ -49,6 +49,11 @@ def randomize_hidden_layer(net: RegulatorNet, scale: float, seed: int) -> None:
         net.skip.weight.requires_grad_(False)
 
 
+# a full Gauss-Newton step whose residual differs from the linearisation's prediction by at most this
+# share of the residual before it was taken on rows affine in the output layer: the fit is done
+LINEAR_RTOL = 1e-10
+
+
 def scaled_lstsq(J, b, rcond: float = 1e-13, drop: float = 1e-12):
     """x minimising |J x - b| ([m, n], [m] -> [n]) with J's columns scaled to unit norm, the
     columns of norm at most ``drop`` times the largest left out (x = 0 there), and the scaled
@@ -103,8 +108,10 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, optim: Optim, t0: float)
     otherwise, and afterwards, each step is backtracked until the loss decreases. The fit stops
     when full steps no longer gain 4x far below the start (converged) or a step gains less than
     20 % (stalled: on the helicopter the features' capacity ends near loss 1e-5, and each further
-    SVD step costs seconds for nothing). The entry records the loss of every step and why it
-    stopped."""
+    SVD step costs seconds for nothing), or after a full step whose residual is the one its
+    linearisation predicted (to LINEAR_RTOL of the residual before it: rows affine in the output
+    layer, as a linear plant's are, so that step was the least-squares minimum; linear_mimo's fit
+    took 2 solves for 1). The entry records the loss of every step and why it stopped."""
     iterations = optim.feature_iterations
     last = net.layers[1]
     n_out, n_feat = last.weight.shape
@@ -131,7 +138,8 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, optim: Optim, t0: float)
     d_jet = torch.func.vmap(torch.func.jacrev(rows_of_jet, argnums=(0, 1, 2)))
 
     def gauss_newton_step(theta, r):
-        """The least-squares step at theta (residual r): min |J d + r|."""
+        """The least-squares step d at theta (residual r): min |J d + r|; and J d + r, the residual
+        the linearisation predicts at theta + d."""
         with torch.no_grad():
             put(theta)
             sig, d1, d2 = net.forward_jet(W, MU, *loss_fn.exo_jet(W, MU))
@@ -144,7 +152,8 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, optim: Optim, t0: float)
             J = J.reshape(r.numel(), n_out * (n_feat + 1))
             # columns that do not act on the rows (e.g. the constant unit of an unknown that enters only
             # through its Lie derivatives) stay out: scaled to unit norm, their round-off would be blown up
-            return scaled_lstsq(J, -r.reshape(-1), rcond=1e-13, drop=1e-12).reshape(n_out, n_feat + 1)
+            d = scaled_lstsq(J, -r.reshape(-1), rcond=1e-13, drop=1e-12)
+            return d.reshape(n_out, n_feat + 1), (J @ d + r.reshape(-1)).reshape(r.shape)
 
     def loss_of(r):
         return float(r.pow(2).sum()) / m
@@ -158,17 +167,20 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, optim: Optim, t0: float)
     losses = [cost]
     watchdog = True  # once: a full step that raises the loss is kept if the next full step recovers
     for its in range(1, iterations + 1):  # noqa: B007 (its: the count of iterations, read after the loop)
-        step = gauss_newton_step(theta, r)
+        step, predicted = gauss_newton_step(theta, r)
         r_new = rows_at(theta + step)
         c_new, alpha = loss_of(r_new), 1.0
+        # rows affine in the output layer along the step (a linear plant): the step is the least-squares
+        # minimum itself, and a further solve would only confirm it
+        linear = bool(torch.linalg.norm(r_new - predicted) <= LINEAR_RTOL * torch.linalg.norm(r))
         if not c_new < cost and watchdog and np.isfinite(c_new):
             watchdog = False  # the linearisation overshoots: look one full step further before damping
-            step2 = gauss_newton_step(theta + step, r_new)
+            step2, _ = gauss_newton_step(theta + step, r_new)
             r2 = rows_at(theta + step + step2)
             if loss_of(r2) < cost:
                 losses.append(c_new)  # the overshooting step's loss, already evaluated
                 theta, r_new, c_new = theta + step, r2, loss_of(r2)
-                step = step2
+                step, linear = step2, False
         while not (np.isfinite(c_new) and c_new < cost):  # backtracking along the step
             alpha /= 4
             if alpha < 1e-4:
@@ -180,6 +192,9 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, optim: Optim, t0: float)
             break
         theta, r, prev, cost = theta + alpha * step, r_new, cost, c_new
         losses.append(cost)
+        if alpha == 1.0 and linear:
+            reason = "converged (the rows are linear in the output layer: one least-squares solve)"
+            break
         if alpha == 1.0 and cost > 0.25 * prev and cost < 1e-6 * before:
             reason = "converged"  # full steps no longer gain much, far below the start: round-off or capacity
             break
