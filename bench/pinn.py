@@ -9,7 +9,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from regsym.baseline.orbit import solve_orbit  # noqa: E402
+from regsym.baseline.methods import method  # noqa: E402
 from regsym.compare import compare  # noqa: E402
 from regsym.generated import load_generated  # noqa: E402
 from regsym.pinn.config import load_config, torch_settings  # noqa: E402
@@ -40,7 +40,7 @@ for r, om, seen in (
     (1.75, 1.25, False),
     (5.5, 0.9, False),
 ):
-    orb = solve_orbit(g, radius=r, mu={"Omega": om})
+    orb = method("orbit").solve(g, {"Omega": om}, radius=r)
     c = compare(sol, orb)
     result["orbits"].append(
         {

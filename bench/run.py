@@ -51,9 +51,7 @@ def timed(fn, repeats: int, warmup: int = 1):
 
 
 def main() -> int:
-    from regsym.baseline.disc import solve_disc
-    from regsym.baseline.orbit import solve_orbit
-    from regsym.baseline.taylor import solve_taylor
+    from regsym.baseline.methods import method
     from regsym.generated import load_generated
 
     torch.set_num_threads(1)
@@ -82,7 +80,7 @@ def main() -> int:
     }
     g = load_generated("helicopter")
     for R, om in ((2.25, 0.75), (4.0, 1.5)):
-        sol, t = timed(lambda R=R, om=om: solve_orbit(g, radius=R, mu={"Omega": om}), repeats=5)
+        sol, t = timed(lambda R=R, om=om: method("orbit").solve(g, {"Omega": om}, radius=R), repeats=5)
         out[f"orbit_r{R}_Omega{om}"] = {
             **t,
             "residual_nodes": sol.metrics["residual_nodes"],
@@ -91,14 +89,14 @@ def main() -> int:
             "floor_s": 5,
             "aim_s": 0.5,
         }
-    sol, t = timed(lambda: solve_disc(g, radius=6.0, mu={"Omega": 1.0}), repeats=3)
+    sol, t = timed(lambda: method("disc").solve(g, {"Omega": 1.0}, radius=6.0), repeats=3)
     out["disc_R6_Omega1"] = {
         **t,
         "interpolation_error": sol.metrics["interpolation_error"],
         "max_orbit_residual": sol.metrics["max_orbit_residual"],
         "floor_s": 120,
     }
-    sol, t = timed(lambda: solve_taylor(g, order=9, mu={"Omega": 0.5}), repeats=3)
+    sol, t = timed(lambda: method("taylor", order=9).solve(g, {"Omega": 0.5}), repeats=3)
     out["taylor_order9_Omega0.5"] = {**t, "residual_on_circles": sol.metrics["residual_on_circles"]["9"]}
     from bench.solvers import measure_solvers  # Newton and Ipopt on the same orbits, in this run
 
