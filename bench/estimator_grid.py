@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from regsym.estimator import FrequencyEstimator  # noqa: E402
 from regsym.fsutil import write_bytes_atomically  # noqa: E402
-from regsym.grid import _axis, default_axes, error_names, headline_error, orbit_feasible  # noqa: E402
+from regsym.grid import default_axes, error_names, headline_error, orbit_feasible  # noqa: E402
 from regsym.loader import load_solution  # noqa: E402
 from regsym.sim import LQR_Q, LQR_R, lqr_gain, solution_feedforward  # noqa: E402
 from regsym.sim_estimated import omega_range, simulate_estimated  # noqa: E402
@@ -47,7 +47,7 @@ def main() -> None:
     gen = sol.gen
     lo, hi = omega_range(sol, args.solution)
     axes = default_axes(gen, sol)
-    cells = [(a, b) for b in _axis(axes["Omega"]) for a in _axis(axes["w1"])]
+    cells = [(a, b) for b in axes["Omega"].values() for a in axes["w1"].values()]
     feas = [c for c in cells if orbit_feasible(sol, float(c[0]), np.array([c[1]]))]
     n = len(feas)
     w0 = np.array([[a, 0.0] for a, _ in feas])

@@ -18,7 +18,8 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from regsym.grid import load_grid_config, run_grid  # noqa: E402
+from regsym.grid import run_grid  # noqa: E402
+from regsym.grid_config import load_grid_config  # noqa: E402
 from regsym.loader import load_solution  # noqa: E402
 
 

@@ -116,7 +116,8 @@ def cmd_grid(args) -> int:
     """``regsym grid DIR``: the closed-loop grid (regsym.grid.run_grid) written to --out; prints
     its summary."""
     from .device import resolve_device
-    from .grid import load_grid_config, run_grid
+    from .grid import run_grid
+    from .grid_config import load_grid_config
     from .grid_output import grid_axes, grid_files
     from .loader import load_solution
 

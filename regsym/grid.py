@@ -18,7 +18,6 @@ from __future__ import annotations
 import copy
 import math
 import time
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -28,55 +27,24 @@ from .errors import InputError, NumericalError, OptionError
 from .feedforward import Feedforward, feedforward_on, on_device
 from .fourier import fourier_basis, fourier_derivative, fourier_series, real_fourier_coefficients, truncate_harmonics
 from .generated import Generated
-from .grid_estimated import ESTIMATOR_DEFAULTS
+from .grid_config import Axis, GridConfig, OmegaAxis, W1Axis
 from .paper_pd import stabilizer_controller
-from .sim import LQR_Q, LQR_R, lqr_gain, simulate, solution_feedforward
+from .sim import lqr_gain, simulate, solution_feedforward
 from .solution import Solution, apply_to_jet, steady_state
 from .steady import orbit_phase, orbit_w
-from .tomlconfig import merge, read_toml
 
 if TYPE_CHECKING:
     import torch
 
-GRID_DEFAULTS = {
-    "w1": {"start": 0.25, "stop": 6.0, "step": 0.25},
-    "Omega": {"start": 0.25, "stop": 1.5, "step": 0.125},
-    "sim": {"T": 30.0, "dt": 0.01, "state_bound": 1e3},
-    "lqr": {"q": LQR_Q, "r": LQR_R},
-    "stabilizer": {"kind": "lqr"},  # or "paper", "paper-relative" (regsym.paper_pd)
-    "estimator": ESTIMATOR_DEFAULTS,  # Omega unknown, estimated online (regsym.grid_estimated)
-}
-
-
-MAX_AXIS = 10_000  # the most values on one grid axis
-
-
-def load_grid_config(path: str | Path | None, *, axes: dict | None = None) -> dict:
-    """The grid's defaults, overridden by a TOML file's sections w1, Omega, sim, lqr, stabilizer;
-    every value's type and range checked (InputError naming the file and the key). ``axes``
-    ({"w1": ..., "Omega": ...}, e.g. from :func:`default_axes`) replaces the default axes
-    (GRID_DEFAULTS' are the helicopter's)."""
-    base = copy.deepcopy(GRID_DEFAULTS)
-    if axes is not None:
-        base.update(copy.deepcopy(axes))
-    if path is None:
-        return base
-    raw = read_toml(path, "grid config")
-    cfg = merge(base, raw, str(path))
-    if isinstance(raw.get("estimator"), dict) and "enabled" not in raw["estimator"]:
-        cfg["estimator"]["enabled"] = True  # an [estimator] section turns the estimator on
-    check_grid_config(cfg, str(path))
-    return cfg
-
-
 W1_CELLS, OMEGA_CELLS = 24, 11  # default axis lengths (the helicopter's 264 cells)
 
 
-def default_axes(gen: Generated, sol: Solution | None = None) -> dict:
-    """The grid's default axes for a model: w1(0) = R/24 .. R (24 values) with R the model's
-    ``exo_radius``, and Omega over the range its ``exo_params`` declare (11 values); both within
-    the region of ``sol`` where one is given (its radius, its single mu or its mu range; an orbit
-    Solution gives its one circle). For the helicopter these are the paper's 264 cells."""
+def default_axes(gen: Generated, sol: Solution | None = None) -> dict[str, Axis]:
+    """The grid's default axes for a model, {"w1": W1Axis, "Omega": OmegaAxis}: w1(0) = R/24 .. R
+    (24 values) with R the model's ``exo_radius``, and Omega over the range its ``exo_params``
+    declare (11 values); both within the region of ``sol`` where one is given (its radius, its
+    single mu or its mu range; an orbit Solution gives its one circle). For the helicopter these
+    are the paper's 264 cells (GridConfig's default axes)."""
     meta = gen.meta
     if list(meta["exo_params"]) != ["Omega"]:
         raise InputError(
@@ -99,13 +67,13 @@ def default_axes(gen: Generated, sol: Solution | None = None) -> dict:
         else:
             lo, hi = max(lo, float(reg.mu_lo[0])), min(hi, float(reg.mu_hi[0]))
     if orbit_r is not None:
-        w1 = {"start": orbit_r, "stop": orbit_r, "step": orbit_r}
+        w1 = W1Axis(start=orbit_r, stop=orbit_r, step=orbit_r)
     elif R is None:
         raise InputError(gen.folder, "exo_radius", "the model declares none: give the grid config's [w1] axis")
     else:
         R = float(R)
-        w1 = {"start": R / W1_CELLS, "stop": R, "step": R / W1_CELLS}
-    om = {"start": lo, "stop": hi, "step": (hi - lo) / (OMEGA_CELLS - 1) if hi > lo else 1.0}
+        w1 = W1Axis(start=R / W1_CELLS, stop=R, step=R / W1_CELLS)
+    om = OmegaAxis(start=lo, stop=hi, step=(hi - lo) / (OMEGA_CELLS - 1) if hi > lo else 1.0)
     return {"w1": w1, "Omega": om}
 
 
@@ -166,54 +134,6 @@ def validity_problem(sol: Solution, radius: float, mu, n: int = 64) -> str | Non
             if not lo[k] - 1e-12 <= mu[k] <= hi[k] + 1e-12:
                 detail.append(f"{nm} = {mu[k]:g} is outside the trained range [{lo[k]:g}, {hi[k]:g}]")
     return (", ".join(detail) + f" (its region: {sol.describe_validity()})") if detail else why
-
-
-def check_grid_config(cfg: dict, where: str) -> None:
-    """InputError naming ``where`` and the key for a grid config whose axes, sim, lqr, stabilizer
-    or estimator values are out of range or of the wrong type."""
-    from .paper_pd import STABILIZERS
-    from .sim import MAX_STEPS
-
-    def num(x):
-        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-    def bad(key, problem):
-        raise InputError(where, key, problem)
-
-    for axis in ("w1", "Omega"):
-        a = cfg[axis]
-        for key in ("start", "stop", "step"):
-            if not num(a[key]):
-                bad(f"{axis}.{key}", f"must be a finite number, got {a[key]!r}")
-        if not a["step"] > 0:
-            bad(f"{axis}.step", f"must be positive, got {a['step']!r}")
-        if not a["stop"] >= a["start"]:
-            bad(f"{axis}.stop", f"{a['stop']!r} is below start {a['start']!r}: the axis is empty")
-        n = (a["stop"] - a["start"]) / a["step"] + 1
-        if n > MAX_AXIS:
-            bad(f"{axis}.step", f"gives {n:.3g} values; at most {MAX_AXIS} are allowed")
-    sim = cfg["sim"]
-    for key in ("T", "dt", "state_bound"):
-        if not (num(sim[key]) and sim[key] > 0):
-            bad(f"sim.{key}", f"must be a finite positive number, got {sim[key]!r}")
-    steps = round(sim["T"] / sim["dt"])
-    if not 1 <= steps <= MAX_STEPS:
-        bad("sim.dt", f"T / dt gives {sim['T'] / sim['dt']:.3g} steps; between 1 and {MAX_STEPS:.0e} are allowed")
-    for key in ("q", "r"):
-        v = cfg["lqr"][key]
-        vals = v if isinstance(v, list) else [v]
-        if not vals or not all(num(x) and x > 0 for x in vals):
-            bad(f"lqr.{key}", f"must be a positive finite number or a list of them, got {v!r}")
-    kind = cfg["stabilizer"]["kind"]
-    if not isinstance(kind, str) or kind not in STABILIZERS:
-        bad("stabilizer.kind", f"{kind!r} is not one of {', '.join(STABILIZERS)}")
-    from .grid_estimated import check_config
-
-    check_config(cfg["estimator"], where)
-
-
-def _axis(spec) -> np.ndarray:
-    return np.round(np.arange(spec["start"], spec["stop"] + 1e-9, spec["step"]), 10)
 
 
 class StackedFourierFeedforward(Feedforward):
@@ -533,7 +453,7 @@ def _check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str
 def run_grid(
     gen: Generated,
     sol: Solution | None,
-    cfg: dict,
+    cfg: GridConfig,
     *,
     reference: str | None = None,
     training_points=None,
@@ -544,6 +464,10 @@ def run_grid(
     device: str | torch.device = "cpu",
 ) -> dict:
     """Simulate every feasible cell; reference='orbit' uses an orbit collocation per cell instead of sol.
+
+    ``cfg``: the grid config; each of its sections goes to the function that reads it (the axes
+    give the cells, ``sim`` the runs, ``lqr`` the gain, ``stabilizer`` the controller,
+    ``estimator`` :func:`regsym.grid_estimated.simulate_cells` where it is enabled).
 
     ``feedforward``: "fourier" computes the Solution's (pi, c) once per cell along its orbit (w(t)
     is exogenous; :func:`solution_orbit_feedforward`), "per-stage" evaluates the Solution at every
@@ -560,10 +484,10 @@ def run_grid(
     import torch
 
     device = torch.device(device)
-    if cfg.get("estimator", {}).get("enabled") and device.type != "cpu":
+    if cfg.estimator.enabled and device.type != "cpu":
         raise OptionError("device", str(device), "the grid's [estimator] section runs on the CPU only")
     t0 = time.perf_counter()
-    w1s, oms = _axis(cfg["w1"]), _axis(cfg["Omega"])
+    w1s, oms = cfg.w1.values(), cfg.Omega.values()
     cells = [(a, b) for b in oms for a in w1s]
     feasible = np.zeros(len(cells), dtype=bool)
     groups = []
@@ -589,12 +513,12 @@ def run_grid(
     if reference is None and invalid != "ignore":
         _check_cells_valid(sol, cells, feasible, estimates, invalid, where)
     idx = np.nonzero(feasible)[0]
-    L = lqr_gain(gen, q=cfg["lqr"]["q"], r=cfg["lqr"]["r"])
+    L = lqr_gain(gen, q=cfg.lqr.q, r=cfg.lqr.r)
     w0 = np.array([[cells[i][0], 0.0] for i in idx])
     mu = np.array([[cells[i][1]] for i in idx])
     t_ff = time.perf_counter()
     ff_info = {"kind": "orbit"}
-    est_on = bool(cfg.get("estimator", {}).get("enabled"))
+    est_on = cfg.estimator.enabled
     if est_on and reference is None:
         feedforward = "per-stage"  # the estimate leaves the cells' orbits: the Solution at every stage
     if reference == "orbit":
@@ -602,7 +526,7 @@ def run_grid(
     elif feedforward == "fourier":
         assert sol is not None
         ff, ff_info = orbit_feedforward(
-            sol, w0.reshape(-1, 2), mu.reshape(-1, 1), cfg["sim"]["T"], cfg["sim"]["dt"]
+            sol, w0.reshape(-1, 2), mu.reshape(-1, 1), cfg.sim.T, cfg.sim.dt
         )  # row k <-> feasible cell k
     elif feedforward == "per-stage":
         assert sol is not None
@@ -610,7 +534,7 @@ def run_grid(
     else:
         raise InputError("feedforward", feedforward, "choose fourier or per-stage")
     ff = feedforward_on(ff, device)
-    ctl = stabilizer_controller(cfg["stabilizer"]["kind"], gen, ff)
+    ctl = stabilizer_controller(cfg.stabilizer.kind, gen, ff)
     t1 = time.perf_counter()
     names = error_names(gen.meta)
     head = headline_error(gen.meta)
@@ -621,7 +545,8 @@ def run_grid(
             simulate_cells(
                 gen,
                 sol,
-                cfg,
+                cfg.sim,
+                cfg.estimator,
                 L.K,
                 w0,
                 mu,
@@ -642,9 +567,9 @@ def run_grid(
                 L.K,
                 w0,
                 mu,
-                T=cfg["sim"]["T"],
-                dt=cfg["sim"]["dt"],
-                state_bound=cfg["sim"]["state_bound"],
+                T=cfg.sim.T,
+                dt=cfg.sim.dt,
+                state_bound=cfg.sim.state_bound,
                 controller=ctl,
                 plant="torch" if feedforward == "per-stage" else "c",
                 device=device,
@@ -706,12 +631,11 @@ def run_grid(
         "max": float(np.max(ok)) if ok else None,
         "share_diverged": (sum(c["diverged"] for c in out_cells) / n_feas) if n_feas else None,
         "share_infeasible": 1 - n_feas / len(cells),
-        "stabilizer": cfg["stabilizer"]["kind"],
+        "stabilizer": cfg.stabilizer.kind,
         "lqr": {
-            "q": cfg["lqr"]["q"],
-            "r": cfg["lqr"]["r"],
+            **cfg.lqr.as_dict(),
             "slowest_closed_loop_eigenvalue_real": float(np.real(L.closed_loop_eigenvalues).max()),
-            "max_abs_eigenvalue_times_dt": float(np.abs(L.closed_loop_eigenvalues).max() * cfg["sim"]["dt"]),
+            "max_abs_eigenvalue_times_dt": float(np.abs(L.closed_loop_eigenvalues).max() * cfg.sim.dt),
         },
         "seconds": {
             "feasibility": t_feas,

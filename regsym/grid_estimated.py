@@ -1,4 +1,5 @@
-"""The grid with Omega unknown: the ``[estimator]`` section of a grid config, and its cells.
+"""The grid with Omega unknown: its cells, with the ``[estimator]`` section of a grid config
+(:class:`regsym.grid_config.Estimator`).
 
 :func:`regsym.grid.run_grid` calls :func:`simulate_cells` instead of :func:`regsym.sim.simulate`
 when the section is enabled. Each feasible cell is run with the online estimate
@@ -8,25 +9,17 @@ Omega known, in the same batch and measured the same way, so the summary compare
 
 from __future__ import annotations
 
-import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import InputError
-from .estimator import EstimatorGains, FrequencyEstimator
+from .estimator import FrequencyEstimator
 from .sim_estimated import CONVERGED_TOL, omega_range, simulate_estimated
 
-ESTIMATOR_DEFAULTS = {
-    "enabled": False,  # true as soon as the config has an [estimator] section (unless it says false)
-    "omega0": None,  # the initial guess of Omega; none: the middle of the Solution's range
-    "omega0_factor": None,  # or a guess relative to each cell's Omega: omega0 = factor * Omega
-    "noise": 0.0,  # standard deviation of the noise on the measured w1 (m)
-    "seed": 0,
-    "compare_known": True,  # also run every cell with Omega known (the comparison)
-    "gain": EstimatorGains.gain,
-    "filter_bandwidth": EstimatorGains.filter_bandwidth,
-    "observer_bandwidth": EstimatorGains.observer_bandwidth,
-}
+if TYPE_CHECKING:
+    from .grid_config import Estimator, Lqr, Sim
+
 COLUMNS = (
     "omega0",
     "omega_estimate_final",
@@ -38,42 +31,12 @@ COLUMNS = (
 )
 
 
-def check_config(est: dict, where: str) -> None:
-    """Types and ranges of the [estimator] section (InputError naming ``where`` and the key)."""
-
-    def num(x):
-        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-    for key in ("enabled", "compare_known"):
-        if not isinstance(est[key], bool):
-            raise InputError(where, f"estimator.{key}", f"must be true or false, got {est[key]!r}")
-    for key in ("omega0", "omega0_factor"):
-        if est[key] is not None and not (num(est[key]) and est[key] > 0):
-            raise InputError(where, f"estimator.{key}", f"must be a finite positive number, got {est[key]!r}")
-    if est["omega0"] is not None and est["omega0_factor"] is not None:
-        raise InputError(where, "estimator.omega0_factor", "give omega0 or omega0_factor, not both")
-    if not (num(est["noise"]) and est["noise"] >= 0):
-        raise InputError(where, "estimator.noise", f"must be a finite number >= 0 (metres), got {est['noise']!r}")
-    if not (isinstance(est["seed"], int) and not isinstance(est["seed"], bool) and est["seed"] >= 0):
-        raise InputError(where, "estimator.seed", f"must be an integer >= 0, got {est['seed']!r}")
-    gains(est, where)
-
-
-def gains(est: dict, where: str = "estimator") -> EstimatorGains:
-    """The estimator section's gains as EstimatorGains, checked (InputError naming ``where``)."""
-    g = EstimatorGains(
-        gain=est["gain"], filter_bandwidth=est["filter_bandwidth"], observer_bandwidth=est["observer_bandwidth"]
-    )
-    g.check(f"{where}: estimator")
-    return g
-
-
-def initial_guesses(est: dict, omega_true: np.ndarray, lo: float, hi: float) -> np.ndarray:
+def initial_guesses(est: Estimator, omega_true: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """Omega_hat(0) per row: omega0_factor times the true Omega if set, else omega0, else the
     middle of [lo, hi]."""
-    if est["omega0_factor"] is not None:
-        return est["omega0_factor"] * np.asarray(omega_true, dtype=float)
-    om0 = (lo + hi) / 2 if est["omega0"] is None else est["omega0"]
+    if est.omega0_factor is not None:
+        return est.omega0_factor * np.asarray(omega_true, dtype=float)
+    om0 = (lo + hi) / 2 if est.omega0 is None else est.omega0
     return np.full(len(omega_true), float(om0))
 
 
@@ -85,7 +48,8 @@ def _median(values) -> float | None:
 def simulate_cells(
     gen,
     sol,
-    cfg: dict,
+    sim: Sim,
+    est: Estimator,
     K,
     w0,
     mu,
@@ -96,10 +60,10 @@ def simulate_cells(
     where: str = "solution",
     headline: int | None = None,
 ):
-    """The feasible cells (rows of w0 [n, 2], mu [n, 1]) with Omega estimated. Returns
+    """The feasible cells (rows of w0 [n, 2], mu [n, 1]) with Omega estimated (the grid's
+    ``sim`` and ``est`` sections). Returns
     (result for :func:`regsym.grid.run_grid`, one dict of :data:`COLUMNS` per row, a summary);
     ``headline`` is the index of the error the columns report (None: the largest of the errors)."""
-    est = cfg["estimator"]
     if reference is not None:
         raise InputError(
             where,
@@ -110,7 +74,7 @@ def simulate_cells(
     lo, hi = omega_range(sol, where)
     n = len(w0)
     om0 = initial_guesses(est, mu[:, 0], lo, hi)
-    copies = 2 if est["compare_known"] else 1
+    copies = 2 if est.compare_known else 1
     known = np.repeat([False, True][:copies], n)
     res = simulate_estimated(
         gen,
@@ -119,14 +83,14 @@ def simulate_cells(
         np.tile(w0, (copies, 1)),
         np.tile(mu, (copies, 1)),
         omega_range=(lo, hi),
-        estimator=FrequencyEstimator(gains(est, where)),
+        estimator=FrequencyEstimator(est.gains()),
         omega0=np.tile(om0, copies),
-        noise=est["noise"],
+        noise=est.noise,
         known=known,
-        seed=est["seed"],
-        T=cfg["sim"]["T"],
-        dt=cfg["sim"]["dt"],
-        state_bound=cfg["sim"]["state_bound"],
+        seed=est.seed,
+        T=sim.T,
+        dt=sim.dt,
+        state_bound=sim.state_bound,
         controller=controller,
     )
 
@@ -155,14 +119,12 @@ def simulate_cells(
     )
     summary = {
         "omega_range": [lo, hi],
-        "omega0": float(om0[0]) if n and est["omega0_factor"] is None else None,
-        "omega0_used": "factor"
-        if est["omega0_factor"] is not None
-        else ("middle" if est["omega0"] is None else "given"),
-        "omega0_factor": est["omega0_factor"],
-        "noise": est["noise"],
-        "seed": est["seed"],
-        "gains": {k: est[k] for k in ("gain", "filter_bandwidth", "observer_bandwidth")},
+        "omega0": float(om0[0]) if n and est.omega0_factor is None else None,
+        "omega0_used": "factor" if est.omega0_factor is not None else ("middle" if est.omega0 is None else "given"),
+        "omega0_factor": est.omega0_factor,
+        "noise": est.noise,
+        "seed": est.seed,
+        "gains": {k: getattr(est, k) for k in ("gain", "filter_bandwidth", "observer_bandwidth")},
         "converged_tol": CONVERGED_TOL,
         "share_converged": (sum(r["converged"] for r in rows) / n) if n else None,
         "median_t_converged": _median(r["t_converged"] for r in rows),
@@ -188,16 +150,15 @@ def simulate_cells(
     return part, rows, summary
 
 
-def traces(sol, cells, cfg: dict, *, error: int | None = None) -> dict:
+def traces(sol, cells, sim: Sim, lqr: Lqr, est: Estimator, *, error: int | None = None) -> dict:
     """Omega_hat(t) and the error e(t) (index ``error`` of h; None: the largest |e_k|) of the cells
-    (w1(0), Omega), with the grid's [estimator] and [sim] settings (the report's figures)."""
+    (w1(0), Omega), with the grid's [sim], [lqr] and [estimator] sections (the report's figures)."""
     from .sim import lqr_gain, solution_feedforward
 
-    est = cfg["estimator"]
     lo, hi = omega_range(sol, "solution")
     w0 = np.array([[a, 0.0] for a, _ in cells])
     mu = np.array([[om] for _, om in cells])
-    L = lqr_gain(sol.gen, q=cfg["lqr"]["q"], r=cfg["lqr"]["r"])
+    L = lqr_gain(sol.gen, q=lqr.q, r=lqr.r)
     res = simulate_estimated(
         sol.gen,
         solution_feedforward(sol),
@@ -205,14 +166,14 @@ def traces(sol, cells, cfg: dict, *, error: int | None = None) -> dict:
         w0,
         mu,
         omega_range=(lo, hi),
-        estimator=FrequencyEstimator(gains(est)),
+        estimator=FrequencyEstimator(est.gains()),
         omega0=initial_guesses(est, mu[:, 0], lo, hi),
-        noise=est["noise"],
-        seed=est["seed"],
-        T=cfg["sim"]["T"],
-        dt=cfg["sim"]["dt"],
-        state_bound=cfg["sim"]["state_bound"],
-        record_every=max(1, int(round(0.05 / cfg["sim"]["dt"]))),
+        noise=est.noise,
+        seed=est.seed,
+        T=sim.T,
+        dt=sim.dt,
+        state_bound=sim.state_bound,
+        record_every=max(1, int(round(0.05 / sim.dt))),
     )
     e = res.traces["e"]
     e = np.abs(e).max(axis=2) if error is None else e[:, :, error]

@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import io
 import json
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .grid_config import Axis, GridConfig
 
 
-def reference_axes(sol) -> dict:
+def reference_axes(sol) -> dict[str, Axis]:
     """Default axes of a reference grid (``reference="orbit"``): the model's domain (the Solution's radius where
     the model declares no exo_radius)."""
     from .grid import default_axes
@@ -17,7 +21,7 @@ def reference_axes(sol) -> dict:
     return {"w1": default_axes(sol.gen, sol)["w1"], "Omega": default_axes(sol.gen, None)["Omega"]}
 
 
-def grid_axes(sol, reference) -> dict:
+def grid_axes(sol, reference) -> dict[str, Axis]:
     """Default axes of a grid of ``sol``: the model's domain, within the Solution's region unless the
     grid is of the exact reference (``reference`` "orbit", which does not use the Solution's steady
     state: :func:`reference_axes`)."""
@@ -26,7 +30,7 @@ def grid_axes(sol, reference) -> dict:
     return default_axes(sol.gen, sol) if reference is None else reference_axes(sol)
 
 
-def grid_files(result: dict, cfg: dict, solution: str, reference, bounded: bool) -> dict[str, str]:
+def grid_files(result: dict, cfg: GridConfig, solution: str, reference, bounded: bool) -> dict[str, str]:
     """{file name: text} of a grid folder for ``run_grid``'s result."""
     buf = io.StringIO()
     keys = list(result["cells"][0])
@@ -38,7 +42,7 @@ def grid_files(result: dict, cfg: dict, solution: str, reference, bounded: bool)
         "cells.json": json.dumps(result["cells"]) + "\n",
         "summary.json": json.dumps(result["summary"], indent=2) + "\n",
         "config.json": json.dumps(
-            {"grid": cfg, "solution": solution, "reference": reference, "bounded": bool(bounded)}, indent=2
+            {"grid": cfg.as_dict(), "solution": solution, "reference": reference, "bounded": bool(bounded)}, indent=2
         )
         + "\n",
     }

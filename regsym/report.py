@@ -19,6 +19,7 @@ import numpy as np
 from .accuracy import node_errors
 from .errors import InputError
 from .fsutil import check_output_folder, write_tree_atomically
+from .grid_config import GridConfig, Sim
 from .loader import load_solution
 from .sim import lqr_gain, simulate, solution_feedforward
 from .solution import residual
@@ -31,8 +32,9 @@ ERROR_MAP_CAPTION = (
 
 
 def load_grid(folder: Path) -> dict:
-    """A grid folder's summary, cells and config (keys "summary", "cells", "config"); InputError
-    for a missing or invalid file."""
+    """A grid folder's summary, cells and config (keys "summary", "cells", "config"), and its
+    grid config read back (key "grid": a GridConfig, the defaults where config.json leaves a
+    section or key out); InputError for a missing or invalid file."""
     folder = Path(folder)
     out = {}
     for name in ("summary.json", "cells.json", "config.json"):
@@ -43,18 +45,20 @@ def load_grid(folder: Path) -> dict:
             out[name.split(".")[0]] = json.loads(p.read_text())
         except json.JSONDecodeError as exc:
             raise InputError(p, "json", f"truncated or invalid ({exc})") from None
+    out["grid"] = GridConfig.from_mapping(out["config"].get("grid", {}), folder / "config.json")
     return out
 
 
-def traces(sol, cells, *, T=30.0, dt=0.01, error=None):
-    """Closed-loop time series for the showcase cells, over the grid's horizon; ``error`` names the error traced
+def traces(sol, cells, sim: Sim, *, error=None):
+    """Closed-loop time series for the showcase cells, over the grid's horizon and RK4 step (``sim``: its
+    T and dt; the LQR of the default weights); ``error`` names the error traced
     (default: the grid's headline error; ``worst``: the largest |e_k| at each time)."""
     from .grid import error_names, headline_error
 
     L = lqr_gain(sol.gen)
     w0 = np.array([[a, 0.0] for a, _ in cells])
     mu = np.array([[om] for _, om in cells])
-    res = simulate(sol.gen, solution_feedforward(sol), L.K, w0, mu, T=T, dt=dt, record_every=1)
+    res = simulate(sol.gen, solution_feedforward(sol), L.K, w0, mu, T=sim.T, dt=sim.dt, record_every=1)
     error = error or headline_error(sol.gen.meta)
     names = error_names(sol.gen.meta)
     e = res.traces["e"]
@@ -261,7 +265,8 @@ def _draw(grid, sol, ref, out: Path) -> str:
 
     hl = headline(grid, sol.gen.meta)
     fig = hl["figures"]
-    T = grid["config"]["grid"]["sim"]["T"]
+    cfg: GridConfig = grid["grid"]
+    T = cfg.sim.T
     label = {"column": hl["column"], "symbol": hl["symbol"], "unit": hl["unit"], "what": hl["what"]}
     files = {}
     files["grid"] = plots.grid_heatmap(
@@ -278,18 +283,23 @@ def _draw(grid, sol, ref, out: Path) -> str:
         files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, T=T)
     showcase = _showcase(grid, hl)
     if showcase:
-        tr = traces(sol, showcase, T=T, dt=grid["config"]["grid"]["sim"]["dt"], error=hl["name"])
+        tr = traces(sol, showcase, cfg.sim, error=hl["name"])
         for k, (a, om) in enumerate(showcase):
             files[f"trace_{a}_{om}"] = plots.trace(
                 tr, k, out / f"trace_w1_{a}_Omega_{om}.png", title=f"(w1(0), Omega) = ({a}, {om})", label=label
             )
-    if showcase and grid["config"]["grid"].get("estimator", {}).get("enabled"):  # Omega unknown
+    if showcase and cfg.estimator.enabled:  # Omega unknown
         from .grid import error_names
         from .grid_estimated import traces as estimator_traces
 
         names = error_names(sol.gen.meta)
         et = estimator_traces(
-            sol, showcase, grid["config"]["grid"], error=names.index(hl["name"]) if hl["name"] in names else None
+            sol,
+            showcase,
+            cfg.sim,
+            cfg.lqr,
+            cfg.estimator,
+            error=names.index(hl["name"]) if hl["name"] in names else None,
         )
         for k, (a, om) in enumerate(showcase):
             files[f"estimate_{a}_{om}"] = plots.estimator_trace(
@@ -316,7 +326,7 @@ def _draw(grid, sol, ref, out: Path) -> str:
         f"# regsym report: {sol.gen.name}, {sol.kind} Solution",
         "",
         f"Grid: {s['cells']} cells (w1(0) x Omega), {s['feasible']} with a feasible steady state; "
-        f"T = {T} s, dt = {grid['config']['grid']['sim']['dt']} s, {stab_text}.",
+        f"T = {T} s, dt = {cfg.sim.dt} s, {stab_text}.",
         "",
         f"| | median of mean abs {hl['what']}{hl['unit']} | mean{hl['unit']} | max{hl['unit']} | diverged | "
         "infeasible |",

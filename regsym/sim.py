@@ -11,6 +11,7 @@ and reason; the others go on unaffected.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,7 +43,9 @@ LQR_Q, LQR_R = 1.0, 10.0  # defaults; for the helicopter they keep |lambda| dt ~
 #                             stability region at dt = 0.01 (r = 1 puts it at the edge: slow numerical blow-up)
 
 
-def lqr_gain(gen: Generated, mu: dict | None = None, *, q: float | list = LQR_Q, r: float | list = LQR_R) -> LQR:
+def lqr_gain(
+    gen: Generated, mu: dict | None = None, *, q: float | Sequence[float] = LQR_Q, r: float | Sequence[float] = LQR_R
+) -> LQR:
     """LQR on the linearisation of the plant at the trim (w = 0), from the generated dynamics."""
     for name, v in (("q", q), ("r", r)):
         arr = np.asarray(v, dtype=float)

@@ -226,7 +226,7 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
         if job.get("reference", "orbit") != "orbit":
             raise InputError(path, f"{where}: reference", f"only 'orbit' is supported, got {job['reference']!r}")
         if "config" in job:
-            from .grid import load_grid_config
+            from .grid_config import load_grid_config
 
             try:
                 load_grid_config(job["config"])

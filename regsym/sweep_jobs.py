@@ -96,7 +96,8 @@ def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
 def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
     from .device import resolve_device
     from .fsutil import write_tree_atomically
-    from .grid import load_grid_config, run_grid
+    from .grid import run_grid
+    from .grid_config import load_grid_config
     from .grid_output import grid_axes, grid_files
     from .loader import load_solution
 

@@ -173,20 +173,22 @@ def test_simulate_a_pinn_outside_its_trained_range_is_refused(pinn, tmp_path, ca
 
 def test_grid_default_axes_come_from_the_model_within_the_solution(sols):
     from regsym.generated import load_generated
-    from regsym.grid import GRID_DEFAULTS, _axis, default_axes
+    from regsym.grid import default_axes
+    from regsym.grid_config import GridConfig
     from regsym.loader import load_solution
 
     heli = default_axes(load_generated("helicopter"))
+    defaults = GridConfig()
     for k in ("w1", "Omega"):  # the helicopter's rule gives the paper's 24 x 11 cells
-        assert np.allclose(_axis(heli[k]), _axis(GRID_DEFAULTS[k])), k
+        assert np.allclose(heli[k].values(), getattr(defaults, k).values()), k
     pend = load_generated("pendulum")
     ax = default_axes(pend)
-    assert np.isclose(_axis(ax["w1"])[-1], 1.5) and len(_axis(ax["w1"])) == 24
-    assert np.allclose(_axis(ax["Omega"])[[0, -1]], [0.25, 1.5]) and len(_axis(ax["Omega"])) == 11
+    assert np.isclose(ax["w1"].values()[-1], 1.5) and len(ax["w1"].values()) == 24
+    assert np.allclose(ax["Omega"].values()[[0, -1]], [0.25, 1.5]) and len(ax["Omega"].values()) == 11
     disc = default_axes(pend, load_solution(sols["disc"]))
-    assert np.isclose(_axis(disc["w1"])[-1], 1.0) and np.allclose(_axis(disc["Omega"]), [0.75])
+    assert np.isclose(disc["w1"].values()[-1], 1.0) and np.allclose(disc["Omega"].values(), [0.75])
     orbit = default_axes(pend, load_solution(sols["orbit"]))
-    assert np.allclose(_axis(orbit["w1"]), [1.0]) and np.allclose(_axis(orbit["Omega"]), [0.75])
+    assert np.allclose(orbit["w1"].values(), [1.0]) and np.allclose(orbit["Omega"].values(), [0.75])
 
 
 def test_grid_of_a_pendulum_orbit_uses_its_own_cell_and_error_names(sols, tmp_path, capsys):

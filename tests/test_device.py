@@ -74,7 +74,8 @@ def orbit(tmp_path_factory):
 
 def test_every_tensor_of_simulate_and_grid_is_made_on_the_chosen_device(orbit):
     from regsym.feedforward import feedforward_on
-    from regsym.grid import load_grid_config, orbit_feedforward, run_grid
+    from regsym.grid import orbit_feedforward, run_grid
+    from regsym.grid_config import GridConfig, OmegaAxis, Sim, W1Axis
     from regsym.loader import load_solution
     from regsym.sim import lqr_gain, simulate
 
@@ -92,10 +93,9 @@ def test_every_tensor_of_simulate_and_grid_is_made_on_the_chosen_device(orbit):
     assert not missing, f"factories without a device: {missing}"
     assert all(torch.device(c[3]) == dev for c in mode.calls), mode.calls
 
-    cfg = load_grid_config(
-        None, axes={"w1": {"start": 1.0, "stop": 1.0, "step": 1.0}, "Omega": {"start": 0.75, "stop": 0.75, "step": 1.0}}
+    cfg = GridConfig(
+        w1=W1Axis(start=1.0, stop=1.0, step=1.0), Omega=OmegaAxis(start=0.75, stop=0.75, step=1.0), sim=Sim(T=0.5)
     )
-    cfg["sim"]["T"] = 0.5
     with Factories() as mode:
         out = run_grid(sol.gen, sol, cfg, device=dev)
     assert out["summary"]["simulated_ok"] == 1 and out["summary"]["median"] < 1e-8

@@ -9,13 +9,15 @@ The report's error-map section is checked against the numbers stored in solution
 
 import csv
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
 from regsym.cli import main
-from regsym.grid import load_grid_config, run_grid
+from regsym.grid import run_grid
+from regsym.grid_config import load_grid_config
 from regsym.loader import load_solution
 from regsym.solution import Region, Solution
 
@@ -106,7 +108,7 @@ def test_cells_above_tol_are_outside_the_validated_region(pinn, grid_cfg):
     are counted outside, and marked not valid."""
     sol = load_solution(pinn)
     cfg = load_grid_config(grid_cfg)
-    cfg["sim"]["T"] = 0.1
+    cfg = replace(cfg, sim=replace(cfg.sim, T=0.1))
     pts = [(a, om) for om in (0.5, 1.0) for a in (0.5, 1.0, 1.5, 2.0)]
     seen = [_expected_estimate(sol, a, om)[0] for a, om in pts]
     finite = sorted({e for e in seen if e is not None})
@@ -152,7 +154,7 @@ def test_a_solution_without_an_estimate_gets_empty_values(gen, grid_cfg):
 
     sol = Exact(gen=gen("pendulum"), formulation="general", arrays={})
     cfg = load_grid_config(grid_cfg)
-    cfg["sim"]["T"] = 0.1
+    cfg = replace(cfg, sim=replace(cfg.sim, T=0.1))
     res = run_grid(sol.gen, sol, cfg)
     assert all(c["error_estimate"] is None and c["valid"] is True for c in res["cells"])
     assert "validated_region" not in res["summary"]

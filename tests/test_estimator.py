@@ -140,7 +140,8 @@ def test_a_solution_for_one_omega_is_refused(gen, tmp_path, capsys):
 
 
 def test_grid_estimator_section(gen, tmp_path):
-    from regsym.grid import load_grid_config, run_grid
+    from regsym.grid import run_grid
+    from regsym.grid_config import load_grid_config
 
     p = tmp_path / "g.toml"
     p.write_text(
@@ -148,7 +149,7 @@ def test_grid_estimator_section(gen, tmp_path):
         "[sim]\nT = 30.0\ndt = 0.05\n[estimator]\nomega0 = 1.1\n"
     )
     cfg = load_grid_config(p)
-    assert cfg["estimator"]["enabled"] and cfg["estimator"]["omega0"] == 1.1
+    assert cfg.estimator.enabled and cfg.estimator.omega0 == 1.1
     p.write_text("[estimator]\nomega_zero = 1.0\n")
     with pytest.raises(InputError, match="estimator.omega_zero"):
         load_grid_config(p)

@@ -7,7 +7,8 @@ import pytest
 import torch
 from seeded import seeded_train
 
-from regsym.grid import load_grid_config, run_grid, solution_orbit_feedforward, stage_band
+from regsym.grid import run_grid, solution_orbit_feedforward, stage_band
+from regsym.grid_config import GridConfig, OmegaAxis, Sim, W1Axis
 from regsym.pinn.config import load_config
 from regsym.sim import solution_feedforward
 
@@ -34,10 +35,9 @@ def pinn(gen):
 
 
 def test_fourier_grid_gives_the_per_stage_errors(pinn):
-    cfg = load_grid_config(None)
-    cfg["w1"] = {"start": 1.5, "stop": 4.5, "step": 3.0}
-    cfg["Omega"] = {"start": 0.5, "stop": 1.25, "step": 0.75}
-    cfg["sim"]["T"] = 2.0
+    cfg = GridConfig(
+        w1=W1Axis(start=1.5, stop=4.5, step=3.0), Omega=OmegaAxis(start=0.5, stop=1.25, step=0.75), sim=Sim(T=2.0)
+    )
     with torch.no_grad():
         new = run_grid(pinn.gen, pinn, cfg)
         old = run_grid(pinn.gen, pinn, cfg, feedforward="per-stage")

@@ -203,11 +203,10 @@ def test_grid_cells_without_a_steady_state_get_the_bounded_trajectory_simulated(
     trajectory promises (its regularisers, not the bounds, make it nonzero here); the feasible
     cell is left as it was."""
     from regsym.baseline.bounded import fill_bounded_cells
-    from regsym.grid import load_grid_config
+    from regsym.grid_config import GridConfig, Sim
 
     g = gen("pendulum")
-    cfg = load_grid_config(None)
-    cfg["sim"]["T"] = round(2 * np.pi / 0.8, 2)
+    cfg = GridConfig(sim=Sim(T=round(2 * np.pi / 0.8, 2)))
     base = {"diverged": False, "mean_abs_e1": None, "max_abs_e1": None, "t_end": None, "reason": ""}
     result = {
         "cells": [

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -46,6 +47,9 @@ from ..steady import mu_vector, orbit_w, trim
 from .common import check_radius, harmonic_frequency
 from .nlp import ipopt
 from .orbit import OrbitSolution, _Collocation, _resample, diff_matrix, interpolate
+
+if TYPE_CHECKING:
+    from ..grid_config import GridConfig
 
 MARGIN = 0.01  # input bounds moved inward by this share (see the module docstring)
 WEIGHT = 1e-5  # the regulariser's weight
@@ -318,7 +322,7 @@ def clipped_feedforward(ff, gen: Generated, sols: list):
     return FunctionFeedforward(out, row_aligned=True)
 
 
-def fill_bounded_cells(gen: Generated, result: dict, cfg: dict, progress=None) -> dict:
+def fill_bounded_cells(gen: Generated, result: dict, cfg: GridConfig, progress=None) -> dict:
     """Give the cells of a reference grid (``reference="orbit"``) that have no feasible steady
     state the best bounded trajectory (:func:`solve_bounded`) instead of no value: each is
     simulated in closed loop like the others (one batch, the grid's stabiliser and horizon), its row records the
@@ -349,9 +353,9 @@ def fill_bounded_cells(gen: Generated, result: dict, cfg: dict, progress=None) -
         cells[i]["reason"] = f"no feasible steady state, and no bounded trajectory: {why}"
     res = None
     if sols:
-        L = lqr_gain(gen, q=cfg["lqr"]["q"], r=cfg["lqr"]["r"])
+        L = lqr_gain(gen, q=cfg.lqr.q, r=cfg.lqr.r)
         ff = clipped_feedforward(stacked_orbit_feedforward(gen, sols), gen, sols)
-        ctl = stabilizer_controller(cfg["stabilizer"]["kind"], gen, ff)
+        ctl = stabilizer_controller(cfg.stabilizer.kind, gen, ff)
         w0 = np.array([[cells[i]["w1"], 0.0] for i in rows])
         mu = np.array([[cells[i]["Omega"]] for i in rows])
         res = simulate(
@@ -360,9 +364,9 @@ def fill_bounded_cells(gen: Generated, result: dict, cfg: dict, progress=None) -
             L.K,
             w0,
             mu,
-            T=cfg["sim"]["T"],
-            dt=cfg["sim"]["dt"],
-            state_bound=cfg["sim"]["state_bound"],
+            T=cfg.sim.T,
+            dt=cfg.sim.dt,
+            state_bound=cfg.sim.state_bound,
             controller=ctl,
         )
     for k, (i, sol) in enumerate(zip(rows, sols)):

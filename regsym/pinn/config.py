@@ -18,108 +18,20 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Self
+from typing import Any
 
+from ..config_checks import WHERE, Section, bad, is_int, is_number, show
 from ..errors import InputError
 from ..solvability import ANCHORS
 from ..tomlconfig import merge, read_toml
 
 MAX_SAMPLES = 10_000_000  # the most training points a config may ask for
 
-_WHERE = "config"  # where a section built directly (not from a file) says its errors are
-
-
-def _number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _int(x) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
-def _tuples(x):
-    """Lists (nested too) as tuples: what a frozen section holds."""
-    return tuple(_tuples(v) for v in x) if isinstance(x, (list, tuple)) else x
-
-
-def _plain(x):
-    """Tuples (nested too) as lists: the JSON and TOML a section is saved as."""
-    return [_plain(v) for v in x] if isinstance(x, (list, tuple)) else x
-
-
-def _show(x) -> str:
-    """A value in an error message as the config file wrote it (lists, not tuples)."""
-    return repr(_plain(x))
-
-
-def _bad(key: str, problem: str):
-    raise InputError(_WHERE, key, problem)
-
-
-class _Section:
-    """What the five sections share: the name of their TOML table, the checks' helpers, the
-    conversion from and to plain mappings."""
-
-    _name = ""  # the section's table in the TOML file and in as_dict()
-    _choices: dict[str, tuple[str, ...]] = {}  # key: the strings it may take
-
-    def _key(self, key: str) -> str:
-        return f"{self._name}.{key}"
-
-    def _check_choices(self) -> None:
-        for key, choices in self._choices.items():
-            v = getattr(self, key)
-            if not isinstance(v, str) or v not in choices:
-                _bad(self._key(key), f"{_show(v)} is not one of {', '.join(choices)}")
-
-    def _finite(self, key: str, *, lo: float = 0.0, strict: bool = True, optional: bool = False) -> None:
-        x = getattr(self, key)
-        if x is None and optional:
-            return
-        ok = x is not None and _number(x) and math.isfinite(x) and (x > lo if strict else x >= lo)
-        if not ok:
-            _bad(
-                self._key(key),
-                f"must be a finite number {'>' if strict else '>='} {lo:g}"
-                f"{' (or left out)' if optional else ''}, got {_show(x)}",
-            )
-
-    def _flag(self, key: str) -> None:
-        if not isinstance(getattr(self, key), bool):
-            _bad(self._key(key), f"must be true or false, got {_show(getattr(self, key))}")
-
-    def _count(self, key: str, *, lo: int) -> None:
-        x = getattr(self, key)
-        if not _int(x) or x < lo:
-            _bad(self._key(key), f"must be a {'non-negative' if lo == 0 else 'positive'} integer, got {_show(x)}")
-
-    def _freeze(self, *keys: str) -> None:
-        """The list values of ``keys`` as tuples (a frozen section is immutable all the way down)."""
-        for key in keys:
-            object.__setattr__(self, key, _tuples(getattr(self, key)))
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], where: str | Path = _WHERE) -> Self:
-        """The section of a mapping (e.g. a TOML table): keys left out take their defaults; an
-        unknown key, or a bad value, is an InputError naming ``where`` and "section.key"."""
-        names = [f.name for f in fields(cls)]  # pyright: ignore[reportArgumentType]
-        for key in values:
-            if key not in names:
-                raise InputError(where, f"{cls._name}.{key}", f"unknown key (have {', '.join(names)})")
-        try:
-            return cls(**values)
-        except InputError as exc:
-            raise InputError(where, exc.item, exc.problem) from None
-
-    def as_dict(self) -> dict[str, Any]:
-        """The section as plain JSON values, in the fields' order (tuples as lists)."""
-        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}  # pyright: ignore[reportArgumentType]
-
 
 @dataclass(frozen=True)
-class Network(_Section):
+class Network(Section):
     """The network: the trained mlp's widths, and the random features' layer."""
 
     _name = "network"
@@ -140,16 +52,16 @@ class Network(_Section):
         self._freeze("hidden")
         self._check_choices()
         h = self.hidden
-        if not (isinstance(h, tuple) and h and all(_int(k) and k > 0 for k in h)):
-            _bad("network.hidden", f"must be a list of positive layer widths, got {_show(h)}")
+        if not (isinstance(h, tuple) and h and all(is_int(k) and k > 0 for k in h)):
+            bad("network.hidden", f"must be a list of positive layer widths, got {show(h)}")
         self._flag("linear_skip")
-        if self.features is not None and (not _int(self.features) or not 1 <= self.features <= 20000):
-            _bad("network.features", f"must be an integer between 1 and 20000, got {_show(self.features)}")
+        if self.features is not None and (not is_int(self.features) or not 1 <= self.features <= 20000):
+            bad("network.features", f"must be an integer between 1 and 20000, got {show(self.features)}")
         self._finite("feature_scale")
 
 
 @dataclass(frozen=True)
-class Sampling(_Section):
+class Sampling(Section):
     """The training points."""
 
     _name = "sampling"
@@ -171,32 +83,32 @@ class Sampling(_Section):
         self._freeze("mu_values")
         self._check_choices()
         n = self.n_samples
-        if not _int(n) or not 1 <= n <= MAX_SAMPLES:
-            _bad("sampling.n_samples", f"must be an integer between 1 and {MAX_SAMPLES:.0e}, got {_show(n)}")
+        if not is_int(n) or not 1 <= n <= MAX_SAMPLES:
+            bad("sampling.n_samples", f"must be an integer between 1 and {MAX_SAMPLES:.0e}, got {show(n)}")
         self._finite("radius_step")
         self._finite("radius", optional=True)
         self._finite("margin", strict=False)
         b = self.boundary
-        if not (_number(b) and 0 <= b <= 0.5):
-            _bad("sampling.boundary", f"must be a number in [0, 0.5], got {_show(b)}")
+        if not (is_number(b) and 0 <= b <= 0.5):
+            bad("sampling.boundary", f"must be a number in [0, 0.5], got {show(b)}")
         self._flag("resample")
         mus = self.mu_values
         if mus is not None:
             entries = mus if isinstance(mus, tuple) else None
             if not entries or not all(
-                (not isinstance(m, tuple) and _number(m) and math.isfinite(m))
-                or (isinstance(m, tuple) and all(_number(v) and math.isfinite(v) for v in m))
+                (not isinstance(m, tuple) and is_number(m) and math.isfinite(m))
+                or (isinstance(m, tuple) and all(is_number(v) and math.isfinite(v) for v in m))
                 for m in entries
             ):
-                _bad(
+                bad(
                     "sampling.mu_values",
                     f"must be a non-empty list of finite numbers (one parameter) or of lists "
-                    f"of them (one value per exosystem parameter), got {_show(mus)}",
+                    f"of them (one value per exosystem parameter), got {show(mus)}",
                 )
 
 
 @dataclass(frozen=True)
-class Loss(_Section):
+class Loss(Section):
     """The loss on the generated residual rows."""
 
     _name = "loss"
@@ -213,13 +125,13 @@ class Loss(_Section):
         self._finite("lambda_bc", strict=False)
         rw = self.row_weights
         if rw is not None and not (
-            isinstance(rw, tuple) and rw and all(_number(v) and math.isfinite(v) and v > 0 for v in rw)
+            isinstance(rw, tuple) and rw and all(is_number(v) and math.isfinite(v) and v > 0 for v in rw)
         ):
-            _bad("loss.row_weights", f"must be a list of positive finite numbers, one per row, got {_show(rw)}")
+            bad("loss.row_weights", f"must be a list of positive finite numbers, one per row, got {show(rw)}")
 
 
 @dataclass(frozen=True)
-class Validation(_Section):
+class Validation(Section):
     """At the end of training: the error map against orbit collocation."""
 
     _name = "validation"
@@ -241,12 +153,12 @@ class Validation(_Section):
         self._flag("enabled")
         self._finite("tol")
         x = self.min_share
-        if not (_number(x) and 0 < x <= 1):
-            _bad("validation.min_share", f"must be a number in (0, 1], got {_show(x)}")
+        if not (is_number(x) and 0 < x <= 1):
+            bad("validation.min_share", f"must be a number in (0, 1], got {show(x)}")
 
 
 @dataclass(frozen=True)
-class Optim(_Section):
+class Optim(Section):
     """The method and its optimizers; the seed and the thread count (set by the caller,
     :func:`torch_settings`)."""
 
@@ -288,13 +200,13 @@ class Optim(_Section):
         self._finite("lr_init")
         self._finite("lr_final")
         if not self.lr_final <= self.lr_init:
-            _bad(
+            bad(
                 "optim.lr_final",
                 f"need 0 < lr_final <= lr_init, got lr_final = {self.lr_final!r}, lr_init = {self.lr_init!r}",
             )
 
 
-_SECTIONS: dict[str, type[_Section]] = {
+_SECTIONS: dict[str, type[Section]] = {
     "network": Network,
     "sampling": Sampling,
     "loss": Loss,
@@ -316,7 +228,7 @@ class TrainConfig:
     optim: Optim = field(default_factory=Optim)
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], where: str | Path = _WHERE) -> TrainConfig:
+    def from_mapping(cls, values: Mapping[str, Any], where: str | Path = WHERE) -> TrainConfig:
         """The config of a mapping of section tables (e.g. a TOML file's, or a saved
         ``config["train"]``): sections and keys left out take their defaults; an unknown one, or
         a bad value, is an InputError naming ``where``."""
@@ -378,7 +290,7 @@ def check_against_model(sampling: Sampling, gen, where: str | Path) -> None:
             raise InputError(
                 where,
                 "sampling.mu_values",
-                f"{_show(m)} has {len(vals)} value(s); {gen.name} has "
+                f"{show(m)} has {len(vals)} value(s); {gen.name} has "
                 f"{len(names)} exosystem parameter(s) ({', '.join(names)})",
             )
         for n, x in zip(names, vals):
