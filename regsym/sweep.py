@@ -44,7 +44,15 @@ KEYS = {
         "anchor": _STR,
         "solver": _STR,
     },
-    "train": {"model": _STR, "config": _STR, "epochs": _INT, "seed": _INT, "tol": _NUM, "anchor": _STR},
+    "train": {
+        "model": _STR,
+        "config": _STR,
+        "epochs": _INT,
+        "seed": _INT,
+        "tol": _NUM,
+        "anchor": _STR,
+        "device": _STR,
+    },
     "grid": {
         "solution": _STR,
         "from_job": _STR,
@@ -142,6 +150,16 @@ def _abs(base: Path, p: str) -> str:
     return str((base / p).resolve()) if not os.path.isabs(p) else str(Path(p).resolve())
 
 
+def _check_device(path: Path, where: str, job: dict) -> None:
+    """A job's ``device`` (train and grid jobs: the worker's, as their --device) is one regsym knows."""
+    from .device import DEVICES
+
+    if job.get("device", "cpu") not in DEVICES:
+        raise InputError(
+            path, f"{where}: device", f"unknown device {job['device']!r} (choose from {', '.join(DEVICES)})"
+        )
+
+
 def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> None:
     from .generated import load_generated
     from .paths import resolve_model_path
@@ -202,6 +220,7 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
             check_against_model(cfg.sampling, gen, job.get("config") or "defaults")
         except InputError as exc:
             raise InputError(path, f"{where}: config", str(exc)) from None
+        _check_device(path, where, job)
     else:
         if ("solution" in job) == ("from_job" in job):
             raise InputError(
@@ -217,12 +236,7 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
             job["solution"] = _abs(base, job["solution"])
             if not (Path(job["solution"]) / "solution.json").is_file():
                 raise InputError(path, f"{where}: solution", f"{job['solution']} is not a Solution folder")
-        from .device import DEVICES
-
-        if job.get("device", "cpu") not in DEVICES:
-            raise InputError(
-                path, f"{where}: device", f"unknown device {job['device']!r} (choose from {', '.join(DEVICES)})"
-            )
+        _check_device(path, where, job)
         if job.get("reference", "orbit") != "orbit":
             raise InputError(path, f"{where}: reference", f"only 'orbit' is supported, got {job['reference']!r}")
         if "config" in job:

@@ -77,8 +77,11 @@ def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
     cfg = replace(cfg, optim=replace(cfg.optim, threads=threads))
     gen = load_generated(job["model"])
     check_against_model(cfg.sampling, gen, job.get("config") or "defaults")
+    from .device import resolve_device
+
+    device = resolve_device(job.get("device", "cpu"))  # the worker's own GPU, if any (as train --device)
     with torch_settings(cfg.optim):
-        sol = train(gen, cfg, out=folder)
+        sol = train(gen, cfg, out=folder, device=device)
     why = mark_diverged(sol, folder)  # marked in the folder, as `regsym train` does: loading it is refused
     if why is not None:
         return flatten({k: v for k, v in sol.metrics.items() if k != "error_map"}), f"the training diverged: {why}"

@@ -231,6 +231,11 @@ ORBIT = (
             ORBIT + '[[job]]\nname = "g"\ncommand = "grid"\nfrom_job = "a"\ndevice = "tpu"\n',
             "job 'g': device: unknown device 'tpu'",
         ),
+        (
+            '[[job]]\nname = "t"\ncommand = "train"\nmodel = "pendulum"\ndevice = "tpu"\n',
+            "job 't': device: unknown device 'tpu'",
+        ),
+        (ORBIT + "order = 5\n", "job 'a': order: 5: a Taylor series' option, not the orbit method's"),
         ("[[job]\n", "toml:"),
     ],
     ids=[
@@ -248,6 +253,8 @@ ORBIT = (
         "train-config",
         "top-level",
         "grid-device",
+        "train-device",
+        "orbit-order",
         "not-toml",
     ],
 )
