@@ -19,7 +19,7 @@ import numpy as np
 from .accuracy import node_errors
 from .errors import InputError
 from .fsutil import check_output_folder, write_tree_atomically
-from .grid_config import GridConfig, Sim
+from .grid_config import GridConfig, Lqr, Sim, Stabilizer
 from .loader import load_solution
 from .sim import lqr_gain, simulate, solution_feedforward
 from .solution import residual
@@ -49,16 +49,29 @@ def load_grid(folder: Path) -> dict:
     return out
 
 
-def traces(sol, cells, sim: Sim, *, error=None):
-    """Closed-loop time series for the showcase cells, over the grid's horizon and RK4 step (``sim``: its
-    T and dt; the LQR of the default weights); ``error`` names the error traced
+def traces(sol, cells, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=None):
+    """Closed-loop time series for the showcase cells, in the grid's loop: its horizon, RK4 step
+    and state bound (``sim``), its LQR weights and stabilizer; ``error`` names the error traced
     (default: the grid's headline error; ``worst``: the largest |e_k| at each time)."""
     from .grid import error_names, headline_error
+    from .paper_pd import stabilizer_controller
 
-    L = lqr_gain(sol.gen)
+    L = lqr_gain(sol.gen, q=lqr.q, r=lqr.r)
+    ff = solution_feedforward(sol)
     w0 = np.array([[a, 0.0] for a, _ in cells])
     mu = np.array([[om] for _, om in cells])
-    res = simulate(sol.gen, solution_feedforward(sol), L.K, w0, mu, T=sim.T, dt=sim.dt, record_every=1)
+    res = simulate(
+        sol.gen,
+        ff,
+        L.K,
+        w0,
+        mu,
+        T=sim.T,
+        dt=sim.dt,
+        state_bound=sim.state_bound,
+        controller=stabilizer_controller(stabilizer.kind, sol.gen, ff),
+        record_every=1,
+    )
     error = error or headline_error(sol.gen.meta)
     names = error_names(sol.gen.meta)
     e = res.traces["e"]
@@ -283,7 +296,7 @@ def _draw(grid, sol, ref, out: Path) -> str:
         files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, T=T)
     showcase = _showcase(grid, hl)
     if showcase:
-        tr = traces(sol, showcase, cfg.sim, error=hl["name"])
+        tr = traces(sol, showcase, cfg.sim, cfg.lqr, cfg.stabilizer, error=hl["name"])
         for k, (a, om) in enumerate(showcase):
             files[f"trace_{a}_{om}"] = plots.trace(
                 tr, k, out / f"trace_w1_{a}_Omega_{om}.png", title=f"(w1(0), Omega) = ({a}, {om})", label=label

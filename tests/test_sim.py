@@ -254,3 +254,30 @@ def test_row_aligned_orbit_feedforward_survives_a_diverged_row(gen):
         alone = simulate(g, solution_feedforward(orbs[1]), K, [[2.0, 0.0]], [[0.75]], T=2.0)
     assert both.diverged.tolist() == [True, False]
     assert np.abs(both.mean_abs_error[1] - alone.mean_abs_error[0]).max() < 1e-12
+
+
+def test_report_traces_run_the_grids_own_loop(gen, tmp_path):
+    """The report's showcase traces use the grid's LQR weights and stabilizer, so a trace's largest
+    error is the grid's figure for its cell; with the default weights instead it is not."""
+    from regsym.grid import run_grid
+    from regsym.grid_config import Lqr, load_grid_config
+    from regsym.report import traces
+
+    g = gen("pendulum")
+    sol = PendulumClosedForm(gen=g, formulation="general", arrays={})
+    sol.scale_u = 1.05  # a feedforward 5 % off: the error is the stabilizer's to hold down
+    path = tmp_path / "grid.toml"
+    path.write_text(
+        "[w1]\nstart = 0.5\nstop = 1.0\nstep = 0.5\n[Omega]\nstart = 0.8\nstop = 0.8\nstep = 0.5\n"
+        "[sim]\nT = 3.0\n[lqr]\nq = 30.0\nr = 0.5\n"
+    )
+    cfg = load_grid_config(path)
+    cells = run_grid(g, sol, cfg, feedforward="per-stage")["cells"]
+    name = next(k for k in cells[0] if k.startswith("max_abs_"))
+    pts = [(c["w1"], c["Omega"]) for c in cells]
+    tr = traces(sol, pts, cfg.sim, cfg.lqr, cfg.stabilizer)
+    default = traces(sol, pts, cfg.sim, Lqr(), cfg.stabilizer)
+    for k, c in enumerate(cells):
+        assert c[name] > 1e-4  # a real error, not round-off
+        assert abs(tr["ez"][k].max() - c[name]) <= 1e-9 * c[name], (tr["ez"][k].max(), c[name])
+        assert abs(default["ez"][k].max() - c[name]) > 1e-3 * c[name]
