@@ -113,3 +113,29 @@ class Section:
     def as_dict(self) -> dict[str, Any]:
         """The section as plain JSON values, in the fields' order (tuples as lists)."""
         return {f.name: plain(getattr(self, f.name)) for f in fields(self)}  # pyright: ignore[reportArgumentType]
+
+
+class Sections:
+    """What the whole typed configs share (a frozen dataclass of sections, each field's default
+    factory its Section class): reading one from a mapping of tables and writing it back."""
+
+    @classmethod
+    def section_classes(cls) -> dict[str, type[Section]]:
+        """{table name: Section class}, in the fields' order."""
+        return {f.name: f.default_factory for f in fields(cls)}  # pyright: ignore[reportArgumentType, reportReturnType]
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], where: str | Path = WHERE) -> Self:
+        """The config of a mapping of section tables (a TOML file's, or a saved config's):
+        sections and keys left out take their defaults; an unknown one, or a bad value, is an
+        InputError naming ``where``."""
+        sections = cls.section_classes()
+        for section, table in values.items():
+            if section not in sections or not isinstance(table, Mapping):
+                raise InputError(where, section, f"unknown config section (have {', '.join(sections)})")
+        return cls(**{name: sec.from_mapping(values.get(name, {}), where) for name, sec in sections.items()})
+
+    def as_dict(self) -> dict[str, dict[str, Any]]:
+        """Plain JSON: one dict per section, in the order the sections and their keys are
+        declared, lists where the sections hold tuples (what a result saves of its config)."""
+        return {f.name: getattr(self, f.name).as_dict() for f in fields(self)}  # pyright: ignore[reportArgumentType]

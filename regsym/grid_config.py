@@ -17,12 +17,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from .config_checks import WHERE, Section, bad, is_finite, is_int, show
-from .errors import InputError
+from .config_checks import Section, Sections, bad, is_finite, is_int, show
 from .estimator import EstimatorGains
 from .paper_pd import STABILIZERS
 from .sim import LQR_Q, LQR_R, MAX_STEPS
@@ -180,18 +178,8 @@ class Estimator(Section):
         )
 
 
-_SECTIONS: dict[str, type[Section]] = {
-    "w1": W1Axis,
-    "Omega": OmegaAxis,
-    "sim": Sim,
-    "lqr": Lqr,
-    "stabilizer": Stabilizer,
-    "estimator": Estimator,
-}
-
-
 @dataclass(frozen=True)
-class GridConfig:
+class GridConfig(Sections):
     """A grid config: its six sections, each checked when built (the fields' defaults are the
     default config). ``as_dict()`` is what a grid folder's config.json saves; :meth:`from_mapping`
     reads it back (or a TOML file's tables)."""
@@ -202,21 +190,6 @@ class GridConfig:
     lqr: Lqr = field(default_factory=Lqr)
     stabilizer: Stabilizer = field(default_factory=Stabilizer)
     estimator: Estimator = field(default_factory=Estimator)
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], where: str | Path = WHERE) -> GridConfig:
-        """The config of a mapping of section tables (e.g. a TOML file's, or a grid folder's
-        saved config.json ``grid``): sections and keys left out take their defaults; an unknown
-        one, or a bad value, is an InputError naming ``where``."""
-        for section, table in values.items():
-            if section not in _SECTIONS or not isinstance(table, Mapping):
-                raise InputError(where, section, f"unknown config section (have {', '.join(_SECTIONS)})")
-        return cls(**{name: sec.from_mapping(values.get(name, {}), where) for name, sec in _SECTIONS.items()})  # pyright: ignore[reportArgumentType]
-
-    def as_dict(self) -> dict[str, dict[str, Any]]:
-        """Plain JSON: one dict per section, in the order the sections and their keys are
-        declared, lists where the sections hold tuples (a grid folder's config.json ``grid``)."""
-        return {name: getattr(self, name).as_dict() for name in _SECTIONS}
 
 
 def load_grid_config(path: str | Path | None, *, axes: Mapping[str, Axis] | None = None) -> GridConfig:

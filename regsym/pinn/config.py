@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..config_checks import WHERE, Section, bad, is_int, is_number, show
+from ..config_checks import Section, Sections, bad, is_int, is_number, show
 from ..errors import InputError
 from ..solvability import ANCHORS
 from ..tomlconfig import merge, read_toml
@@ -206,17 +206,8 @@ class Optim(Section):
             )
 
 
-_SECTIONS: dict[str, type[Section]] = {
-    "network": Network,
-    "sampling": Sampling,
-    "loss": Loss,
-    "validation": Validation,
-    "optim": Optim,
-}
-
-
 @dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(Sections):
     """A training config: its five sections, each checked when built (the fields' defaults are
     the default config). ``as_dict()`` is what a Solution saves; :meth:`from_mapping` reads it
     back (or a TOML file's tables)."""
@@ -226,21 +217,6 @@ class TrainConfig:
     loss: Loss = field(default_factory=Loss)
     validation: Validation = field(default_factory=Validation)
     optim: Optim = field(default_factory=Optim)
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], where: str | Path = WHERE) -> TrainConfig:
-        """The config of a mapping of section tables (e.g. a TOML file's, or a saved
-        ``config["train"]``): sections and keys left out take their defaults; an unknown one, or
-        a bad value, is an InputError naming ``where``."""
-        for section, table in values.items():
-            if section not in _SECTIONS or not isinstance(table, Mapping):
-                raise InputError(where, section, f"unknown config section (have {', '.join(_SECTIONS)})")
-        return cls(**{name: sec.from_mapping(values.get(name, {}), where) for name, sec in _SECTIONS.items()})  # pyright: ignore[reportArgumentType]
-
-    def as_dict(self) -> dict[str, dict[str, Any]]:
-        """Plain JSON: one dict per section, in the order the sections and their keys are
-        declared, lists where the sections hold tuples (config["train"] of a Solution)."""
-        return {name: getattr(self, name).as_dict() for name in _SECTIONS}
 
 
 def load_config(path: str | Path | None = None, **overrides) -> TrainConfig:
