@@ -71,8 +71,8 @@ def compare(sol: Solution, ref: Solution) -> dict:
 def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=None) -> dict:
     """Every state and input of a Solution valid over a range of mu against orbit collocation on
     held-out orbits (:func:`regsym.accuracy.held_out_orbits`)."""
-    a = sol.arrays
-    if not {"radius", "mu_lo", "mu_hi"} <= set(a):
+    reg = sol.region()
+    if reg.single_mu or reg.on_orbit or reg.radius is None:
         raise OptionError(
             "reference",
             sol.kind,
@@ -81,7 +81,7 @@ def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=N
         )
     names = steady_state_names(sol)
     entries = []
-    for r, m in held_out_orbits(float(a["radius"]), a["mu_lo"], a["mu_hi"], n_radius, n_mu):
+    for r, m in held_out_orbits(reg.radius, reg.mu_lo, reg.mu_hi, n_radius, n_mu):
         e = orbit_error(sol, r, m)
         if e["error"] is not None:
             w = np.array([e["where"]["w"]])

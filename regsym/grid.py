@@ -66,14 +66,23 @@ def default_axes(gen: Generated, sol: Solution | None = None) -> dict[str, Axis]
             lo = hi = float(reg.mu_lo[0])
         else:
             lo, hi = max(lo, float(reg.mu_lo[0])), min(hi, float(reg.mu_hi[0]))
+        if hi < lo:
+            raise InputError(
+                gen.folder,
+                "exo_params",
+                f"the {sol.kind} Solution's Omega range [{float(reg.mu_lo[0]):g}, {float(reg.mu_hi[0]):g}] "
+                f"lies outside the range {gen.name} declares: no default Omega axis; give the grid config's [Omega]",
+            )
+    where = f"the default grid axes of {gen.name}" + (f" within the {sol.kind} Solution's region" if sol else "")
     if orbit_r is not None:
-        w1 = W1Axis(start=orbit_r, stop=orbit_r, step=orbit_r)
+        w1 = W1Axis.from_mapping({"start": orbit_r, "stop": orbit_r, "step": orbit_r}, where)
     elif R is None:
         raise InputError(gen.folder, "exo_radius", "the model declares none: give the grid config's [w1] axis")
     else:
         R = float(R)
-        w1 = W1Axis(start=R / W1_CELLS, stop=R, step=R / W1_CELLS)
-    om = OmegaAxis(start=lo, stop=hi, step=(hi - lo) / (OMEGA_CELLS - 1) if hi > lo else 1.0)
+        w1 = W1Axis.from_mapping({"start": R / W1_CELLS, "stop": R, "step": R / W1_CELLS}, where)
+    step = (hi - lo) / (OMEGA_CELLS - 1) if hi > lo else 1.0
+    om = OmegaAxis.from_mapping({"start": lo, "stop": hi, "step": step}, where)
     return {"w1": w1, "Omega": om}
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .config_checks import Section, Sections, bad, is_finite, is_int, show
+from .errors import InputError
 from .estimator import EstimatorGains
 from .paper_pd import STABILIZERS
 from .sim import LQR_Q, LQR_R, MAX_STEPS
@@ -166,10 +167,10 @@ class Estimator(Section):
             bad("estimator.noise", f"must be a finite number >= 0 (metres), got {self.noise!r}")
         if not (is_int(self.seed) and self.seed >= 0):
             bad("estimator.seed", f"must be an integer >= 0, got {self.seed!r}")
-        for key in ("filter_bandwidth", "gain", "observer_bandwidth"):  # EstimatorGains.check's order and words
-            v = getattr(self, key)
-            if not (is_finite(v) and v > 0):
-                bad(f"estimator: {key}", f"must be a finite positive number, got {v!r}")
+        try:  # the gains' own check (regsym.estimator), named as this section's keys
+            self.gains().check()
+        except InputError as exc:
+            bad(self._key(exc.item), exc.problem)
 
     def gains(self) -> EstimatorGains:
         """The section's gains (the projection interval and floor: EstimatorGains' defaults)."""

@@ -18,7 +18,7 @@ from .estimator import FrequencyEstimator
 from .sim_estimated import CONVERGED_TOL, omega_range, simulate_estimated
 
 if TYPE_CHECKING:
-    from .grid_config import Estimator, Lqr, Sim
+    from .grid_config import Estimator, Lqr, Sim, Stabilizer
 
 COLUMNS = (
     "omega0",
@@ -150,18 +150,21 @@ def simulate_cells(
     return part, rows, summary
 
 
-def traces(sol, cells, sim: Sim, lqr: Lqr, est: Estimator, *, error: int | None = None) -> dict:
+def traces(sol, cells, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, est: Estimator, *, error: int | None = None) -> dict:
     """Omega_hat(t) and the error e(t) (index ``error`` of h; None: the largest |e_k|) of the cells
-    (w1(0), Omega), with the grid's [sim], [lqr] and [estimator] sections (the report's figures)."""
+    (w1(0), Omega), in the grid's loop: its [sim], [lqr], [stabilizer] and [estimator] sections
+    (the report's figures)."""
+    from .paper_pd import stabilizer_controller
     from .sim import lqr_gain, solution_feedforward
 
     lo, hi = omega_range(sol, "solution")
     w0 = np.array([[a, 0.0] for a, _ in cells])
     mu = np.array([[om] for _, om in cells])
     L = lqr_gain(sol.gen, q=lqr.q, r=lqr.r)
+    ff = solution_feedforward(sol)
     res = simulate_estimated(
         sol.gen,
-        solution_feedforward(sol),
+        ff,
         L.K,
         w0,
         mu,
@@ -174,6 +177,7 @@ def traces(sol, cells, sim: Sim, lqr: Lqr, est: Estimator, *, error: int | None 
         dt=sim.dt,
         state_bound=sim.state_bound,
         record_every=max(1, int(round(0.05 / sim.dt))),
+        controller=stabilizer_controller(stabilizer.kind, sol.gen, ff),
     )
     e = res.traces["e"]
     e = np.abs(e).max(axis=2) if error is None else e[:, :, error]

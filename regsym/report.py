@@ -42,10 +42,18 @@ def load_grid(folder: Path) -> dict:
         if not p.is_file():
             raise InputError(folder, name, "missing: not a grid folder (run `regsym grid` first)")
         try:
-            out[name.split(".")[0]] = json.loads(p.read_text())
-        except json.JSONDecodeError as exc:
+            data = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise InputError(p, "json", f"truncated or invalid ({exc})") from None
-    out["grid"] = GridConfig.from_mapping(out["config"].get("grid", {}), folder / "config.json")
+        want = list if name == "cells.json" else dict
+        if not isinstance(data, want):
+            what = "a list" if want is list else "an object"
+            raise InputError(p, "json", f"must be {what}, not {type(data).__name__}")
+        out[name.split(".")[0]] = data
+    grid = out["config"].get("grid", {})
+    if not isinstance(grid, dict):
+        raise InputError(folder / "config.json", "grid", f"must be an object of config sections, got {grid!r}")
+    out["grid"] = GridConfig.from_mapping(grid, folder / "config.json")
     return out
 
 
@@ -311,6 +319,7 @@ def _draw(grid, sol, ref, out: Path) -> str:
             showcase,
             cfg.sim,
             cfg.lqr,
+            cfg.stabilizer,
             cfg.estimator,
             error=names.index(hl["name"]) if hl["name"] in names else None,
         )

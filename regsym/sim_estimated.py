@@ -33,9 +33,10 @@ CONVERGED_TOL = 1e-3  # |Omega_hat - Omega| below this from some time to the end
 
 
 def omega_range(sol, where) -> tuple[float, float]:
-    """The range [lo, hi] of Omega that ``sol`` is valid over; InputError naming ``where`` (its
-    folder) unless it declares one (a PINN's trained range ``mu_lo``/``mu_hi``): a Solution for one
-    Omega only (an orbit, disc or Taylor baseline) cannot follow an estimate of Omega."""
+    """The range [lo, hi] of Omega that ``sol`` is valid over (its region's, a PINN's trained range);
+    InputError naming ``where`` (its folder) unless that is a finite range of more than one value:
+    a Solution for one Omega only (an orbit, disc or Taylor baseline) cannot follow an estimate of
+    Omega."""
     names = list(sol.gen.meta["exo_params"])
     if names != ["Omega"]:
         raise InputError(
@@ -47,14 +48,22 @@ def omega_range(sol, where) -> tuple[float, float]:
     if list(sol.gen.meta["exo_states"]) and len(sol.gen.meta["exo_states"]) != 2:
         raise InputError(where, "exo_states", "the estimator needs the two-state harmonic exosystem (w1, w2)")
     reg = sol.region()
-    if reg.single_mu:
+    lo, hi = float(reg.mu_lo[0]), float(reg.mu_hi[0])
+    if not (np.isfinite(lo) and np.isfinite(hi)):
         raise InputError(
             where,
             f"{sol.kind} Solution",
-            f"valid at Omega = {float(reg.mu_lo[0]):g} only: with Omega estimated online "
-            "the controller needs a Solution over a range of Omega (a PINN)",
+            f"declares no finite range of Omega ([{lo:g}, {hi:g}]): with Omega estimated online "
+            "the controller needs a Solution over a range",
         )
-    return float(reg.mu_lo[0]), float(reg.mu_hi[0])
+    if not hi > lo:
+        raise InputError(
+            where,
+            f"{sol.kind} Solution",
+            f"valid at Omega = {lo:g} only: with Omega estimated online the controller needs a "
+            "Solution over a range of Omega (a PINN trained over one)",
+        )
+    return lo, hi
 
 
 @dataclass

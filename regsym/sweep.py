@@ -178,12 +178,13 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
     if "config" in job:
         job["config"] = _abs(base, job["config"])
     if command == "baseline":
-        from .baseline.methods import METHODS
+        from .baseline.methods import method
 
-        if job["method"] not in METHODS:
-            raise InputError(
-                path, f"{where}: method", f"unknown method {job['method']!r} (choose from {', '.join(METHODS)})"
-            )
+        try:  # the method and its options (an order for Taylor only, a solver for the collocations)
+            m = method(job["method"], order=job.get("order"), solver=job.get("solver", "newton"))
+        except OptionError as exc:
+            problem = exc.problem if exc.item == exc.option else f"{exc.item}: {exc.problem}"
+            raise InputError(path, f"{where}: {exc.option}", problem) from None
         sets = job.get("set", {})
         for k, v in sets.items():
             if not _check_type(v, _NUM):
@@ -199,18 +200,10 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
             raise InputError(
                 path, f"{where}: set", f"lacks {', '.join(missing)} (e.g. set = {{ {missing[0]} = 0.75 }})"
             )
-        if job["method"] in ("orbit", "disc") and "radius" not in job:
+        if m.needs_radius and "radius" not in job:
             raise InputError(path, f"{where}: radius", f"required for method {job['method']}")
         if "radius" in job and not job["radius"] > 0:
             raise InputError(path, f"{where}: radius", f"must be positive, got {job['radius']}")
-        if "order" in job and not 1 <= job["order"] <= 40:
-            raise InputError(path, f"{where}: order", f"must be 1 to 40, got {job['order']}")
-        from .baseline.methods import method
-
-        try:  # the options the method takes (an order for Taylor only, a solver for the collocations)
-            method(job["method"], order=job.get("order"), solver=job.get("solver", "newton"))
-        except OptionError as exc:
-            raise InputError(path, f"{where}: {exc.option}", f"{exc.item}: {exc.problem}") from None
     elif command == "train":
         from .pinn.config import check_against_model
         from .sweep_jobs import train_config

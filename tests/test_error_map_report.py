@@ -142,8 +142,9 @@ class Exact(Solution):
             torch.stack([-(om**2) * w1, -(om**3) * w2, 0 * u], dim=1),
         )
 
-    def region(self):
-        return Region(None, False, np.array([0.0]), np.array([np.inf]))
+    def region(self):  # any w, the Omega range the model declares
+        lo, hi = self.gen.meta["exo_param_ranges"]["Omega"]
+        return Region(None, False, np.array([float(lo)]), np.array([float(hi)]))
 
     def valid(self, w, mu):
         return np.ones(len(w), dtype=bool)

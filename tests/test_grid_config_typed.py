@@ -74,9 +74,9 @@ BAD = [
     (Estimator, {"noise": -1e-3}, "estimator.noise: must be a finite number >= 0 (metres), got -0.001"),
     (Estimator, {"seed": 1.5}, "estimator.seed: must be an integer >= 0, got 1.5"),
     (Estimator, {"seed": -1}, "estimator.seed: must be an integer >= 0, got -1"),
-    (Estimator, {"gain": 0}, "estimator: gain: must be a finite positive number, got 0"),
-    (Estimator, {"filter_bandwidth": math.nan}, "estimator: filter_bandwidth: must be a finite positive number"),
-    (Estimator, {"observer_bandwidth": "fast"}, "estimator: observer_bandwidth: must be a finite positive number"),
+    (Estimator, {"gain": 0}, "estimator.gain: must be a finite positive number, got 0"),
+    (Estimator, {"filter_bandwidth": math.nan}, "estimator.filter_bandwidth: must be a finite positive number"),
+    (Estimator, {"observer_bandwidth": "fast"}, "estimator.observer_bandwidth: must be a finite positive number"),
 ]
 
 

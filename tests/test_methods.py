@@ -88,17 +88,51 @@ def test_each_kind_declares_its_region_and_its_reference_points_lie_in_it(pendul
         assert sol.training_points() is None
 
 
-def test_the_jet_gives_torch_for_torch_and_numpy_for_numpy(pendulum_solutions):
+def test_the_jet_in_torch_is_the_derivative_along_the_flow_and_numpy_gives_numpy(pendulum_solutions):
+    """Each kind's jet, computed in torch: d1 and d2 are the first and second time derivatives of
+    sigma along the exosystem's orbit (central differences of sigma itself, an independent check
+    of the torch code); torch in gives float64 tensors, numpy in gives numpy."""
     _, sols = pendulum_solutions
-    w = orbit_w(np.array([0.3, 0.7, 1.0]), np.array([0.1, 2.0, -2.5]))
-    mu = np.full((3, 1), MU["Omega"])
+    om, h = MU["Omega"], 1e-3
+    t = np.array([0.3, 1.7, 4.0])
     for name, sol in sols.items():
-        as_np = sol.jet(w, mu)
-        as_t = sol.jet(torch.as_tensor(w), torch.as_tensor(mu))
+        r = 1.0 if name == "orbit" else 0.6
+        at = lambda s, r=r: torch.as_tensor(orbit_w(r, om * (t + s)))  # noqa: E731
+        mu = torch.full((len(t), 1), om, dtype=torch.float64)
+        sig, d1, d2 = sol.jet(at(0.0), mu)
+        assert all(isinstance(x, torch.Tensor) and x.dtype == torch.float64 for x in (sig, d1, d2)), name
+        plus, minus = sol.jet(at(h), mu)[0], sol.jet(at(-h), mu)[0]
+        assert torch.allclose(d1, (plus - minus) / (2 * h), atol=1e-5), name
+        assert torch.allclose(d2, (plus - 2 * sig + minus) / h**2, atol=1e-4), name
+        as_np = sol.jet(at(0.0).numpy(), mu.numpy())
         assert all(isinstance(a, np.ndarray) for a in as_np), name
-        assert all(isinstance(t, torch.Tensor) and t.dtype == torch.float64 for t in as_t), name
-        for a, t in zip(as_np, as_t):
-            assert np.array_equal(a, t.numpy()), name
+        assert np.array_equal(as_np[0], sig.numpy()), name
+
+
+def test_a_bounded_trajectory_clips_each_bounded_unknown_on_its_own_sides(pendulum_solutions):
+    """The bounded Solution's jet clips an unknown with a lower bound only, one with an upper bound
+    only, leaves one bounded on neither side alone; derivatives are 0 where clipped."""
+    from regsym.baseline.bounded import BoundedOrbitSolution
+
+    g, sols = pendulum_solutions
+    orbit = sols["orbit"]
+    names = g.formulation("general")["sigma_vars"]
+    w = orbit_w(1.0, np.linspace(0, 2 * np.pi, 40, endpoint=False))
+    mu = np.full((len(w), 1), MU["Omega"])
+    s, d1, d2 = orbit.jet(w, mu)
+    lo = float(np.median(s[:, 0]))  # clips about half the phases from below
+    hi = float(np.median(s[:, 1]))  # and from above
+    bounds = {names[0]: (lo, None), names[1]: (None, hi), names[2]: (None, None)}
+    bounded = BoundedOrbitSolution(
+        gen=g, formulation="general", arrays=orbit.arrays, config={**orbit.config, "bounds": bounds}
+    )
+    bs, b1, b2 = bounded.jet(w, mu)
+    assert np.array_equal(bs[:, 0], np.maximum(s[:, 0], lo)) and np.array_equal(bs[:, 1], np.minimum(s[:, 1], hi))
+    assert np.array_equal(bs[:, 2], s[:, 2]) and np.array_equal(b1[:, 2], d1[:, 2])
+    low, high = s[:, 0] < lo, s[:, 1] > hi
+    assert 0 < low.sum() < len(w) and 0 < high.sum() < len(w)
+    assert np.all(b1[low, 0] == 0) and np.all(b2[high, 1] == 0)
+    assert np.array_equal(b1[~low, 0], d1[~low, 0]) and np.array_equal(b2[~high, 1], d2[~high, 1])
 
 
 def test_orbit_phase_inverts_orbit_w_in_numpy_and_torch():

@@ -34,8 +34,9 @@ class PendulumClosedForm(Solution):
     def valid(self, w, mu):
         return np.ones(len(w), dtype=bool)
 
-    def region(self):
-        return Region(None, False, np.array([0.0]), np.array([np.inf]))
+    def region(self):  # any w, the Omega range the model declares
+        lo, hi = self.gen.meta["exo_param_ranges"]["Omega"]
+        return Region(None, False, np.array([float(lo)]), np.array([float(hi)]))
 
 
 @pytest.mark.slow

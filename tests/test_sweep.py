@@ -217,7 +217,7 @@ ORBIT = (
         (ORBIT.replace("radius = 1.0", 'radius = "big"'), "job 'a': radius: must be a finite number"),
         (ORBIT.replace("radius = 1.0\n", ""), "job 'a': radius: required for method orbit"),
         (ORBIT.replace("Omega = 0.75", "omega = 0.75"), "job 'a': set.omega: not an exosystem parameter"),
-        (ORBIT.replace('method = "orbit"', 'method = "spline"'), "job 'a': method: unknown method 'spline'"),
+        (ORBIT.replace('method = "orbit"', 'method = "spline"'), "job 'a': method: spline: unknown method (choose"),
         (ORBIT.replace('model = "pendulum"\n', ""), "job 'a': model: required for a baseline job"),
         (ORBIT + ORBIT, "job 'a': name: given to job 1 already"),
         (ORBIT.replace('name = "a"\n', ""), "job 1: name: required"),

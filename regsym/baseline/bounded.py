@@ -302,7 +302,7 @@ def _achieved(gen, X, radius, omega, mu_v) -> dict:
 
 def clipped_feedforward(ff, gen: Generated, sols: list):
     """A row-aligned feedforward whose inputs are clipped to each row's bounds (``config.bounds``
-    of its BoundedOrbitSolution), as :meth:`BoundedOrbitSolution.jet` clips them."""
+    of its BoundedOrbitSolution), as :meth:`BoundedOrbitSolution.tensor_jet` clips them."""
     import torch
 
     m = len(gen.meta["inputs"])

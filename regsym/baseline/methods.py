@@ -76,6 +76,11 @@ class Taylor(Method):
     name: ClassVar[str] = "taylor"
     needs_radius: ClassVar[bool] = False
 
+    def __post_init__(self):
+        from .taylor import check_order
+
+        check_order(self.order)
+
     def solve(self, gen, mu, *, radius=None, formulation=None, anchor="refuse"):
         """The series at ``mu``, valid on the disc ``radius`` (default: the model's exo_radius)."""
         from .taylor import solve_taylor

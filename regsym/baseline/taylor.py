@@ -270,6 +270,19 @@ def _homogeneous_part(g, d: int, n_dirs: int, *, rho: float = 1.0, n_fft: int = 
     return coef.real
 
 
+def check_order(order) -> None:
+    """OptionError (the option "order") unless ``order`` is an integer from 1 to MAX_ORDER."""
+    if not isinstance(order, int) or isinstance(order, bool) or order < 1:
+        raise OptionError("order", "order", f"must be a positive integer, got {order!r}")
+    if order > MAX_ORDER:
+        raise OptionError(
+            "order",
+            "order",
+            f"{order} is above the limit {MAX_ORDER} (the cost grows steeply "
+            "with the order: 30 takes about 20 s for the pendulum)",
+        )
+
+
 def solve_taylor(
     gen: Generated,
     *,
@@ -296,15 +309,7 @@ def solve_taylor(
     of least norm at every degree (and the trim of least norm): the member whose series has no
     component along any degree's null space (metrics ``null_dims``)."""
     t0 = time.perf_counter()
-    if not isinstance(order, int) or isinstance(order, bool) or order < 1:
-        raise OptionError("order", "order", f"must be a positive integer, got {order!r}")
-    if order > MAX_ORDER:
-        raise OptionError(
-            "order",
-            "order",
-            f"{order} is above the limit {MAX_ORDER} (the cost grows steeply "
-            "with the order: 30 takes about 20 s for the pendulum)",
-        )
+    check_order(order)
     form = check_square(gen, formulation)
     name = form["name"]
     K = len(form["sigma"])

@@ -244,7 +244,7 @@ def train(
     Where the trim is not unique (a steady state that is a family), ``validation.anchor`` "refuse"
     raises NotUnique before anything is trained; "min-norm" trains as usual (the loss does not see
     the free part), then evaluates the network projected on the minimum-norm member (the null space
-    of the trim's Jacobian, with zero mean on each orbit: :meth:`PINNSolution.jet`) and validates it
+    of the trim's Jacobian, with zero mean on each orbit: :meth:`PINNSolution.tensor_jet`) and validates it
     against orbit collocation's minimum-norm member, which also checks that projection."""
     t0 = time.perf_counter()
     rng_state = torch.get_rng_state()  # the caller's: the mlp network of method "auto" starts from it
