@@ -159,7 +159,7 @@ def summary_markdown(out: dict) -> str:
         *(
             (k, f"{v['median_s']:.3f} s (residual {v['residual_nodes']:.1e})", "< 5 s", "< 0.5 s")
             for k, v in out.items()
-            if k.startswith("orbit_")
+            if k.startswith("orbit_r")  # the timed orbits (orbit_newton_vs_ipopt has rows of its own)
         ),
         ("disc R=6, Omega=1", f"{out['disc_R6_Omega1']['median_s']:.2f} s", "", ""),
         ("Taylor order 9", f"{out['taylor_order9_Omega0.5']['median_s']:.3f} s", "", ""),
