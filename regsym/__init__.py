@@ -3,7 +3,8 @@
 The handful of things a user calls (imported lazily, so `import regsym` stays cheap)::
 
     from regsym import load_model, derive, load_generated, trim
-    from regsym import solve_taylor, solve_orbit, solve_disc, train, load_solution, steady_state
+    from regsym import method, solve_taylor, solve_orbit, solve_disc, load_solution, steady_state
+    from regsym import load_config, torch_settings, train  # with torch_settings(cfg.optim): train(gen, cfg)
 """
 
 __version__ = "0.1.0"
@@ -13,10 +14,13 @@ _PUBLIC = {
     "derive": "regsym.derive",
     "load_generated": "regsym.generated",
     "trim": "regsym.steady",
+    "method": "regsym.baseline.methods",
     "solve_taylor": "regsym.baseline.taylor",
     "solve_orbit": "regsym.baseline.orbit",
     "solve_disc": "regsym.baseline.disc",
     "train": "regsym.pinn.train",
+    "load_config": "regsym.pinn.config",
+    "torch_settings": "regsym.pinn.config",
     "load_solution": "regsym.loader",
     "steady_state": "regsym.solution",
     "simulate": "regsym.sim",
