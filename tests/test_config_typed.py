@@ -46,6 +46,7 @@ SAVED_DEFAULTS = {
         "lbfgs_batch": 3000,
         "lm_iterations": 300,
         "lm_rows": 9000,
+        "lm_weight_decay": 1e-12,
         "dtype": "float64",
         "seed": 0,
         "threads": 2,

@@ -455,3 +455,26 @@ def test_a_linear_plants_features_fit_stops_after_one_solve_with_nothing_left_to
     assert again["loss"] >= 0.999 * first["loss"]  # no step of the second fit gains anything
     pend, _ = _features_fit(gen, "pendulum", 40, 300)
     assert pend["iterations"] > 1 and "linear" not in pend["stop"], pend
+
+
+def test_lm_weight_decay_bounds_the_weights_and_is_reported_apart_from_the_loss(gen):
+    """LM minimises mean r^2 + weight_decay |p|^2: the entry's objective is its loss plus that
+    term at the final weights, and a larger decay ends with smaller weights."""
+    g = gen("pendulum")
+    base = {
+        "optim.method": "mlp",
+        "network.hidden": [8],
+        "optim.epochs": 1,
+        "optim.lm_iterations": 25,
+        "sampling.n_samples": 300,
+        "validation.enabled": False,
+    }
+    norms, entries = {}, {}
+    for wd in (0.0, 1e-3):
+        sol = seeded_train(g, load_config(None, **base, **{"optim.lm_weight_decay": wd}))
+        p = torch.cat([q.detach().reshape(-1) for q in sol.network().parameters() if q.requires_grad])
+        entries[wd], norms[wd] = sol.stats["history"][-1], float(p @ p)
+        assert entries[wd]["phase"] == "lm" and entries[wd]["weight_decay"] == wd
+        assert entries[wd]["objective"] == pytest.approx(entries[wd]["loss"] + wd * norms[wd], rel=1e-9)
+    assert norms[1e-3] < 0.9 * norms[0.0]
+    assert entries[0.0]["objective"] == entries[0.0]["loss"]

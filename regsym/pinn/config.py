@@ -173,6 +173,8 @@ class Optim(Section):
     lbfgs_batch: int = 3000
     lm_iterations: int = 300  # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
     lm_rows: int = 9000  # LM on at most this many residual rows (points x rows of the model)
+    lm_weight_decay: float = 1e-12  # LM minimises mean r^2 + this x |parameters|^2: without it LM drove
+    # the helicopter's hidden weights to 8e4 (near-step units: slivers where wx was off by 1e-2; docs/pinn.md)
     dtype: str = "float64"
     seed: int = 0
     threads: int = 2
@@ -199,6 +201,7 @@ class Optim(Section):
             self._count(key, lo=0 if key in nonneg else 1)
         self._finite("lr_init")
         self._finite("lr_final")
+        self._finite("lm_weight_decay", strict=False)
         if not self.lr_final <= self.lr_init:
             bad(
                 "optim.lr_final",

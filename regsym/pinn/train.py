@@ -595,9 +595,14 @@ def _levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
     input-bound penalty left out) at a subset of the points drawn by the seed: at most
     ``optim.lbfgs_batch`` points and ``optim.lm_rows`` residual rows in all (J^T J costs rows x
     parameters^2; at least 200 points), over the trainable parameters of ``net`` (frozen ones
-    stay). Per-point Jacobians by vmap(jacrev); the damped normal equations (J^T J + lam
-    diag(J^T J)) dp = -J^T r are solved by Cholesky. For small networks only: the normal matrix
-    is parameters x parameters."""
+    stay). The objective is mean r^2 + ``optim.lm_weight_decay`` |p|^2 over the parameters p: a
+    Tikhonov term that keeps the weights bounded (without it, saturated hidden units, whose
+    columns of J vanish and so are barely damped, grew to 8e4 on the helicopter: near-step units,
+    slivers of phase where the jet was wrong by 1e-2 between the error map's nodes; docs/pinn.md).
+    Per-point Jacobians by vmap(jacrev); the damped normal equations (J^T J + c I + lam diag(J^T J
+    + c I)) dp = -(J^T r + c p), c = m x weight decay, are solved by Cholesky. For small networks
+    only: the normal matrix is parameters x parameters. The entry's ``loss`` is mean r^2 (as every
+    phase's), ``objective`` with the weight term."""
     iterations = optim.lm_iterations
     n = len(W)
     m = min(n, optim.lbfgs_batch, max(200, optim.lm_rows // loss_fn.n_rows))
@@ -634,20 +639,28 @@ def _levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
     theta = torch.cat([p.detach().reshape(-1) for _, p in trainable])
     with torch.no_grad():
         r = residual(theta)
-    cost = float(r @ r) / m
-    before, lam, its, reason = cost, 1e-3, 0, "max_iter reached"
+    c_wd = m * optim.lm_weight_decay  # the weight term, in the sum of squares' units
+
+    def objective(r, theta):
+        return (float(r @ r) + c_wd * float(theta @ theta)) / m
+
+    cost = objective(r, theta)
+    before, lam, its, reason = float(r @ r) / m, 1e-3, 0, "max_iter reached"
     for its in range(1, iterations + 1):  # noqa: B007 (its: the count of iterations, read after the loop)
         with torch.no_grad():
             J = jac(theta, Wb, MUb).reshape(len(r), -1)
             A = J.T @ J
             g = J.T @ r
+            if c_wd:
+                A = A + c_wd * torch.eye(len(theta), dtype=A.dtype, device=A.device)
+                g = g + c_wd * theta
             d = torch.diagonal(A).clamp_min(1e-12)
             while True:
                 L, info = torch.linalg.cholesky_ex(A + lam * torch.diag(d))
                 if int(info) == 0:
                     step = -torch.cholesky_solve(g[:, None], L)[:, 0]
                     r_new = residual(theta + step)
-                    c_new = float(r_new @ r_new) / m
+                    c_new = objective(r_new, theta + step)
                     if np.isfinite(c_new) and c_new < cost:
                         break
                 lam *= 4.0
@@ -666,7 +679,9 @@ def _levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
             p.copy_(v.view(p.shape))
     return {
         "phase": "lm",
-        "loss": cost,
+        "loss": float(r @ r) / m,
+        "objective": cost,
+        "weight_decay": optim.lm_weight_decay,
         "points": m,
         "loss_before": before,
         "iterations": its,
