@@ -11,18 +11,20 @@ through :func:`as_feedforward`. A Solution itself is evaluated where it is (nump
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Callable
 
 
-class Feedforward:
+class Feedforward(abc.ABC):
     """Base class: subclasses implement ``__call__`` and may override what is declared here."""
 
     row_aligned = False  # row b is orbit b: simulate() must call it on the whole batch
     # None, or a method along(W [B, P, nw], mu [B, nmu]) -> (pi [B, P, nx], c [B, P, nu])
     along: Callable[..., tuple] | None = None
 
-    def __call__(self, w, mu):
-        raise NotImplementedError
+    @abc.abstractmethod
+    def __call__(self, w, mu) -> tuple:
+        """(pi [B, nx], c [B, nu]) at w [B, nw], mu [B, nmu]."""
 
     def to(self, device) -> Feedforward:
         """This feedforward giving tensors on ``device``: by default evaluated on the CPU and its

@@ -27,7 +27,7 @@ from .errors import InputError, NumericalError, OptionError
 from .feedforward import Feedforward, feedforward_on, on_device
 from .fourier import fourier_basis, fourier_derivative, fourier_series, real_fourier_coefficients, truncate_harmonics
 from .generated import Generated
-from .grid_config import Axis, GridConfig, OmegaAxis, W1Axis
+from .grid_config import Axis, GridConfig, Lqr, OmegaAxis, Sim, Stabilizer, W1Axis
 from .paper_pd import stabilizer_controller
 from .sim import lqr_gain, simulate, solution_feedforward
 from .solution import Solution, apply_to_jet, steady_state
@@ -456,6 +456,26 @@ def _check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str
         f"{where}: {count}, simulated anyway and marked valid: false; the first, {cell}: {why}",
         RangeWarning,
         stacklevel=3,
+    )
+
+
+def simulate_in_grid_loop(gen: Generated, ff, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, **options):
+    """:func:`regsym.sim.simulate` of runs from w0 at mu with the feedforward ``ff`` in a grid's
+    loop: its LQR weights and stabilizer, horizon, RK4 step and state bound (the sections of its
+    GridConfig); ``options`` go to simulate (e.g. record_every). What the report's traces and
+    the bounded cells run, so that they are the loop the grid's cells ran."""
+    L = lqr_gain(gen, q=lqr.q, r=lqr.r)
+    return simulate(
+        gen,
+        ff,
+        L.K,
+        w0,
+        mu,
+        T=sim.T,
+        dt=sim.dt,
+        state_bound=sim.state_bound,
+        controller=stabilizer_controller(stabilizer.kind, gen, ff),
+        **options,
     )
 
 

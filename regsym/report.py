@@ -21,7 +21,7 @@ from .errors import InputError
 from .fsutil import check_output_folder, write_tree_atomically
 from .grid_config import GridConfig, Lqr, Sim, Stabilizer
 from .loader import load_solution
-from .sim import lqr_gain, simulate, solution_feedforward
+from .sim import solution_feedforward
 from .solution import residual
 from .steady import orbit_w
 
@@ -61,25 +61,11 @@ def traces(sol, cells, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=None
     """Closed-loop time series for the showcase cells, in the grid's loop: its horizon, RK4 step
     and state bound (``sim``), its LQR weights and stabilizer; ``error`` names the error traced
     (default: the grid's headline error; ``worst``: the largest |e_k| at each time)."""
-    from .grid import error_names, headline_error
-    from .paper_pd import stabilizer_controller
+    from .grid import error_names, headline_error, simulate_in_grid_loop
 
-    L = lqr_gain(sol.gen, q=lqr.q, r=lqr.r)
-    ff = solution_feedforward(sol)
     w0 = np.array([[a, 0.0] for a, _ in cells])
     mu = np.array([[om] for _, om in cells])
-    res = simulate(
-        sol.gen,
-        ff,
-        L.K,
-        w0,
-        mu,
-        T=sim.T,
-        dt=sim.dt,
-        state_bound=sim.state_bound,
-        controller=stabilizer_controller(stabilizer.kind, sol.gen, ff),
-        record_every=1,
-    )
+    res = simulate_in_grid_loop(sol.gen, solution_feedforward(sol), w0, mu, sim, lqr, stabilizer, record_every=1)
     error = error or headline_error(sol.gen.meta)
     names = error_names(sol.gen.meta)
     e = res.traces["e"]

@@ -25,3 +25,25 @@ def gen():
     from regsym.generated import load_generated
 
     return functools.lru_cache(maxsize=None)(load_generated)
+
+
+@pytest.fixture(scope="session")
+def short_helicopter_pinn(gen):
+    """A short, inaccurate helicopter PINN ([16, 24] with a linear skip, 300 polar points, 2 Adam
+    epochs, no LM, no validation), trained once per session: what the export and grid-feedforward
+    tests compare is two ways of evaluating one network, not its accuracy."""
+    from seeded import seeded_train
+
+    from regsym.pinn.config import load_config
+
+    overrides = {
+        "network.hidden": [16, 24],
+        "sampling.n_samples": 300,
+        "optim.epochs": 2,
+        "network.linear_skip": True,
+        "sampling.kind": "polar",
+        "loss.kind": "norm",
+        "optim.lm_iterations": 0,
+        "validation.enabled": False,
+    }
+    return seeded_train(gen("helicopter"), load_config(None, **overrides))

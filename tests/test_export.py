@@ -16,25 +16,8 @@ from regsym.solution import steady_state
 
 
 @pytest.fixture(scope="module")
-def pinn(gen):
-    g = gen("helicopter")
-    return seeded_train(
-        g,
-        load_config(
-            None,
-            **{
-                "network.hidden": [16, 24],
-                "sampling.n_samples": 300,
-                "optim.epochs": 2,
-                "network.linear_skip": True,
-                # the earlier defaults: a short, inaccurate network (its error is what is compared)
-                "sampling.kind": "polar",
-                "loss.kind": "norm",
-                "optim.lm_iterations": 0,
-                "validation.enabled": False,
-            },
-        ),
-    )
+def pinn(short_helicopter_pinn):
+    return short_helicopter_pinn  # conftest.py: one short training, shared with the other module
 
 
 def _points(n, seed=0):

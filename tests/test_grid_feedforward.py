@@ -5,33 +5,15 @@ plant (the earlier path, kept as the second method)."""
 import numpy as np
 import pytest
 import torch
-from seeded import seeded_train
 
 from regsym.grid import run_grid, solution_orbit_feedforward, stage_band
 from regsym.grid_config import GridConfig, OmegaAxis, Sim, W1Axis
-from regsym.pinn.config import load_config
 from regsym.sim import solution_feedforward
 
 
 @pytest.fixture(scope="module")
-def pinn(gen):
-    # a short training: what is compared is two ways of evaluating one network, not its accuracy
-    return seeded_train(
-        gen("helicopter"),
-        load_config(
-            None,
-            **{
-                "network.hidden": [16, 24],
-                "sampling.n_samples": 300,
-                "optim.epochs": 2,
-                "network.linear_skip": True,
-                "sampling.kind": "polar",
-                "loss.kind": "norm",
-                "optim.lm_iterations": 0,
-                "validation.enabled": False,
-            },
-        ),
-    )
+def pinn(short_helicopter_pinn):
+    return short_helicopter_pinn  # conftest.py: one short training, shared with the other module
 
 
 def test_fourier_grid_gives_the_per_stage_errors(pinn):

@@ -328,9 +328,7 @@ def fill_bounded_cells(gen: Generated, result: dict, cfg: GridConfig, progress=N
     simulated in closed loop like the others (one batch, the grid's stabiliser and horizon), its row records the
     closed loop's errors, ``bounded: true`` and the trajectory's own ``achievable_<error>``; the
     summary gets ``bounded`` (how many of those cells got a finite error, their median)."""
-    from ..grid import stacked_orbit_feedforward
-    from ..paper_pd import stabilizer_controller
-    from ..sim import lqr_gain, simulate
+    from ..grid import simulate_in_grid_loop, stacked_orbit_feedforward
 
     t0 = time.perf_counter()
     cells, s = result["cells"], result["summary"]
@@ -353,22 +351,10 @@ def fill_bounded_cells(gen: Generated, result: dict, cfg: GridConfig, progress=N
         cells[i]["reason"] = f"no feasible steady state, and no bounded trajectory: {why}"
     res = None
     if sols:
-        L = lqr_gain(gen, q=cfg.lqr.q, r=cfg.lqr.r)
         ff = clipped_feedforward(stacked_orbit_feedforward(gen, sols), gen, sols)
-        ctl = stabilizer_controller(cfg.stabilizer.kind, gen, ff)
         w0 = np.array([[cells[i]["w1"], 0.0] for i in rows])
         mu = np.array([[cells[i]["Omega"]] for i in rows])
-        res = simulate(
-            gen,
-            ff,
-            L.K,
-            w0,
-            mu,
-            T=cfg.sim.T,
-            dt=cfg.sim.dt,
-            state_bound=cfg.sim.state_bound,
-            controller=ctl,
-        )
+        res = simulate_in_grid_loop(gen, ff, w0, mu, cfg.sim, cfg.lqr, cfg.stabilizer)
     for k, (i, sol) in enumerate(zip(rows, sols)):
         assert res is not None  # simulated: there are sols
         c = cells[i]
