@@ -225,7 +225,85 @@ def underactuated(w, mu):
     return underactuated_family(w, mu)
 
 
+def maglev(w, mu):
+    """Closed form: x_m = 1 + w1, v_m = Omega w2, i_c = (1 + w1) sqrt(g + Omega^2 w1) (models/maglev.py)."""
+    p = model_params("maglev")
+    w1, w2, om = w[:, 0], w[:, 1], mu[:, 0]
+    return {"x_m": 1 + w1, "v_m": om * w2, "i_c": (1 + w1) * np.sqrt((p["g"] + om**2 * w1) / p["k_m"])}
+
+
+# --- Taylor coefficients, degree by degree, in the basis w1^(d - j) w2^j, j = 0..d ---------------
+
+
+def _homogeneous(expr, d: int, w1, w2) -> np.ndarray:
+    """[d + 1]: the coefficients of w1^(d - j) w2^j in the polynomial ``expr`` (sympy)."""
+    import sympy as sp
+
+    poly = sp.Poly(sp.expand(expr), w1, w2)
+    return np.array([float(poly.coeff_monomial(w1 ** (d - j) * w2**j)) for j in range(d + 1)])
+
+
+def maglev_series(omega: float, top: int) -> dict:
+    """{(name, d): [d + 1]} for d <= top: the closed form's Taylor coefficients (sympy's series of
+    sqrt in w1; i_c depends on w1 alone)."""
+    import sympy as sp
+
+    p = model_params("maglev")
+    w1, w2 = sp.symbols("w1 w2")
+    t = sp.Symbol("t")
+    i_c = sp.expand(sp.series((1 + t * w1) * sp.sqrt((p["g"] + omega**2 * t * w1) / p["k_m"]), t, 0, top + 1).removeO())
+    out = {}
+    for d in range(top + 1):
+        out["i_c", d] = _homogeneous(i_c.coeff(t, d), d, w1, w2)
+        out["x_m", d] = _homogeneous(sp.Integer(1) if d == 0 else (w1 if d == 1 else sp.Integer(0)), d, w1, w2)
+        out["v_m", d] = _homogeneous(omega * w2 if d == 1 else sp.Integer(0), d, w1, w2)
+    return out
+
+
+def ball_beam_series(omega: float, top: int) -> dict:
+    """{(name, d): [d + 1]} for d <= top: the ball and beam's steady state as a power series, by its
+    own recursion (models/ball_beam.py's docstring). With r_b = w1 the ball's equation is
+    B g th = Omega^2 w1 + B w1 (L_s th)^2 + B g (th - sin th), whose degree-d part on the right
+    involves th's degrees below d only: th_1 = Omega^2 w1 / (B g), then each degree in turn.
+    The torque follows from the beam's equation, truncated degree by degree."""
+    import sympy as sp
+
+    p = model_params("ball_beam")
+    M, J, Jb, g = p["M"], p["J"], p["J_b"], p["g"]
+    B = M / (Jb / p["R_b"] ** 2 + M)
+    w1, w2, t = sp.symbols("w1 w2 t")
+
+    def lie(q):
+        return sp.expand(omega * w2 * sp.diff(q, w1) - omega * w1 * sp.diff(q, w2))
+
+    def trunc(q, d):  # the part of q of degree <= d (q a polynomial in w1, w2)
+        q = sp.expand(q.subs({w1: t * w1, w2: t * w2}, simultaneous=True))
+        return sp.expand(sum(q.coeff(t, k) for k in range(d + 1)))
+
+    def sin_(x, d):
+        return trunc(sum((-1) ** k * x ** (2 * k + 1) / sp.factorial(2 * k + 1) for k in range(d // 2 + 1)), d)
+
+    def cos_(x, d):
+        return trunc(sum((-1) ** k * x ** (2 * k) / sp.factorial(2 * k) for k in range(d // 2 + 1)), d)
+
+    th = sp.Integer(0)
+    for d in range(1, top + 1):
+        rhs = omega**2 * w1 + B * w1 * lie(th) ** 2 + B * g * (th - sin_(th, d))
+        part = sp.expand(trunc(rhs, d) - trunc(rhs, d - 1))
+        th = th + part / (B * g)
+    thd = lie(th)
+    tau = trunc((M * w1**2 + J + Jb) * lie(thd) + 2 * M * w1 * omega * w2 * thd + M * g * w1 * cos_(th, top), top)
+    series = {"r_b": w1, "rd_b": omega * w2, "th": th, "thd": thd, "tau": tau}
+    out = {}
+    for name, q in series.items():
+        q = sp.expand(sp.sympify(q).subs({w1: t * w1, w2: t * w2}, simultaneous=True))
+        for d in range(top + 1):
+            out[name, d] = _homogeneous(q.coeff(t, d), d, w1, w2)
+    return out
+
+
 REFERENCES = {
+    "maglev": maglev,
     "pendulum": pendulum,
     "linear_mimo": linear_mimo,
     "nmp_scalar": nmp_scalar,

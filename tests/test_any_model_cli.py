@@ -139,7 +139,7 @@ def test_simulate_inside_the_solutions_validity_runs_without_a_word(sols, tmp_pa
             ["point (w1 = 1, w2 = 0, Omega = 1)", "Omega = 1 is not the Solution's Omega = 0.75"],
         ),
         ("disc", ["w1=1.2", "Omega=0.75"], ["|w| = 1.2 is beyond the radius 1"]),
-        ("taylor", ["w1=1.4", "Omega=0.75"], ["estimated truncation error", "above the tolerance"]),
+        ("taylor", ["w1=1.4", "Omega=0.75"], ["estimated error", "above the tolerance"]),
     ],
     ids=["orbit-radius", "orbit-mu", "disc-radius", "taylor-estimate"],
 )
@@ -222,7 +222,7 @@ def test_grid_with_cells_outside_the_solution_is_refused_unless_allowed(sols, tm
         ["grid", sols["taylor"], "--config", sols["short"], "--out", tmp_path / "t"],
         capsys,
         str(sols["taylor"]),
-        "estimated truncation error",
+        "estimated error",
     )
 
 

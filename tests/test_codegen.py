@@ -13,7 +13,7 @@ from regsym.codegen import generate, write_generated
 from regsym.codegen.exprs import functions_for
 from regsym.generated import load_generated
 
-MODELS = ["helicopter", "pendulum", "linear_mimo", "underactuated"]
+MODELS = ["helicopter", "pendulum", "linear_mimo", "underactuated", "ball_beam", "maglev"]
 
 
 def _random_args(fn, rng, model):

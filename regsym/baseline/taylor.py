@@ -12,7 +12,9 @@ Francis/Sylvester equation; every degree is a linear solve with the same
 structure. q_d is the d-th Taylor coefficient along rays w = t u, computed by
 the Cauchy integral over a circle of complex t (the generated residual is
 analytic and runs in complex arithmetic): exact for the polynomial part, with
-round-off ~1e-16 / rho^d, where nested forward-mode AD would cost 2^d passes. The smallest singular value of each
+round-off ~1e-16 / rho^d, where nested forward-mode AD would cost 2^d passes. The
+circle must hold no singularity of the residual (a plant's denominator vanishing at a
+complex w): it starts at min(1, radius) and is halved until two circles agree. The smallest singular value of each
 degree's operator is reported: it vanishes at a resonance k omega = an
 eigenfrequency of the zero dynamics.
 """
@@ -35,6 +37,8 @@ from .common import DiscValidity, check_baseline_arrays, check_mu_arrays, check_
 MAX_ORDER = 40  # the highest order accepted
 DEFAULT_TOL = 1e-4  # estimated truncation error (relative to max(1, |value|)) above which points are invalid
 SINGULAR_RTOL = 1e-11  # a degree's operator with s_min <= this * s_max is singular: refused
+RESIDUAL_SAFETY = 10.0  # an error implied by the residual above this times the truncation estimate: contradicted
+RESIDUAL_FLOOR = 1e-9  # ... and above this (relative): below it the residual is round-off
 
 
 def lie_matrix(d: int, omega: float) -> np.ndarray:
@@ -109,30 +113,74 @@ class TaylorSolution(DiscValidity, Solution):
         return out
 
     def error_estimate(self, w, mu) -> np.ndarray | None:
-        """[N] estimated truncation error of every state and input (the series to two further
-        degrees minus this one, relative to max(1, |value|)); None for a Solution without them."""
+        """[N] estimated error of every state and input, relative to max(1, |value|): the larger of the
+        truncation estimate (the series to two further degrees minus this one) and the error the
+        residual implies (:meth:`_estimates`); None for a Solution without further degrees."""
         if "est_order" not in self.arrays:
             return None
-        return self._truncation_estimate(w, mu)
+        return np.max(self._estimates(w, mu), axis=0)
 
     def _truncation_estimate(self, w, mu) -> np.ndarray:
         """:meth:`error_estimate` of a Solution that has the further degrees (``est_order``)."""
+        return self._estimates(w, mu)[0]
+
+    def _estimates(self, w, mu) -> tuple[np.ndarray, np.ndarray]:
+        """([N] truncation estimate, [N] the error its residual implies), both relative to
+        max(1, |value|); inf where not finite.
+
+        The truncation estimate is the series to two further degrees minus this one. The implied
+        error is the Solution's own residual of the regulator equations over a bound C on how much
+        an error moves the residual (:meth:`_residual_gain`): an error delta gives |r| <= C |delta|, so
+        |delta| >= |r| / C. A series can be wrong in every degree alike (its further degrees as
+        wrong as the kept ones, so their difference is small); its residual cannot hide that."""
         w, mu = np.atleast_2d(np.asarray(w, dtype=float)), np.atleast_2d(np.asarray(mu, dtype=float))
         n, hi = int(self.arrays["order"]), int(self.arrays["est_order"])
         lo = n if hi > n else max(0, n - 2)  # without further degrees: the last two kept ones
         rec = self.gen.reconstruct_fn(self.formulation)
+        res = self.gen.residual_fn(self.formulation)
         W, MU = torch.as_tensor(w), torch.as_tensor(mu)
 
+        def jets(top):
+            return [evaluate([self.arrays[f"{k}_{d}"] for d in range(top + 1)], W) for k in ("sig", "d1", "d2")]
+
         def outputs(top):
-            jets = [evaluate([self.arrays[f"{k}_{d}"] for d in range(top + 1)], W) for k in ("sig", "d1", "d2")]
             with torch.no_grad():
-                pi, c = rec(*jets, W, MU)
+                pi, c = rec(*jets(top), W, MU)
             return torch.cat([pi, c], dim=-1).numpy()
 
         with np.errstate(all="ignore"):
             a, b = outputs(hi), outputs(lo)
+            scale = np.maximum(1.0, np.abs(outputs(n)))
             est = np.max(np.abs(a - b) / np.maximum(1.0, np.abs(a)), axis=1)
-        return np.where(np.isfinite(est), est, np.inf)
+            with torch.no_grad():
+                r = res(*jets(n), W, MU).numpy()
+            implied = np.max(np.abs(r), axis=1) / self._residual_gain() / np.max(scale, axis=1)
+        return np.where(np.isfinite(est), est, np.inf), np.where(np.isfinite(implied), implied, np.inf)
+
+    def _residual_gain(self) -> float:
+        """C with |residual| <= C |error| (max norms) to first order: |A0| + |A1| k Omega + |A2| (k Omega)^2,
+        A_i the residual's Jacobian in the i-th jet at the trim and k the highest degree the
+        Solution holds (by Bernstein's inequality, L_s = Omega d/dtheta multiplies a degree-k
+        polynomial's largest value on a circle by at most k Omega)."""
+        if getattr(self, "_gain", None) is None:
+            res = self.gen.residual_fn(self.formulation)
+            sig0 = torch.as_tensor(self.arrays["sig_0"][:, 0], dtype=torch.float64)
+            z = torch.zeros_like(sig0)
+            w0 = torch.zeros(len(self.gen.meta["exo_states"]), dtype=torch.float64)
+            mu = torch.as_tensor(np.atleast_1d(self.arrays["mu"]), dtype=torch.float64)
+
+            def at_trim(i, v):
+                jet = [sig0, z, z]
+                jet[i] = jet[i] + v
+                return res(*jet, w0, mu)
+
+            norms = [
+                float(np.max(np.abs(torch.func.jacrev(lambda v, i=i: at_trim(i, v))(z).numpy()).sum(axis=1), initial=0))
+                for i in range(3)
+            ]
+            k = int(self.arrays.get("est_order", self.arrays["order"])) * abs(float(self.arrays["omega"]))
+            self._gain = max(norms[0] + norms[1] * k + norms[2] * k * k, 1e-300)
+        return self._gain
 
     def check_layout(self, where) -> None:
         """Refuse an order outside 1..MAX_ORDER or unlike the config's, a missing coefficient array
@@ -156,6 +204,10 @@ class TaylorSolution(DiscValidity, Solution):
             which, _, deg = name.partition("_")
             if which in ("sig", "d1", "d2") and deg.isdigit():
                 check_shape(self, where, name, (K, int(deg) + 1))
+        if "valid_radius" in self.arrays:
+            check_shape(self, where, "valid_radius", ())
+            if not float(self.arrays["valid_radius"]) >= 0:
+                raise array_error(where, "valid_radius", f"must be >= 0, got {float(self.arrays['valid_radius'])}")
         if "decay_radius" in self.arrays:
             check_shape(self, where, "decay_radius", ())
             if not float(self.arrays["decay_radius"]) >= 0:
@@ -167,35 +219,58 @@ class TaylorSolution(DiscValidity, Solution):
         """[N] the largest :meth:`error_estimate` on the exosystem's orbit through each point (the
         circle |w| = const): a steady state is a whole orbit's, so the series reaches it at a point
         only if it does on all of its orbit (inf where unknown)."""
+        return self._orbit_estimates(w, mu, n_phase)[0]
+
+    def _orbit_estimates(self, w, mu, n_phase: int = 24) -> tuple[np.ndarray, np.ndarray]:
+        """([N] the largest error estimate on each point's orbit, [N] bool: somewhere on the orbit the
+        residual implies an error above RESIDUAL_SAFETY times the truncation estimate there (and above
+        the floor RESIDUAL_FLOOR): the Solution contradicts itself)."""
         w, mu = np.atleast_2d(np.asarray(w, dtype=float)), np.atleast_2d(np.asarray(mu, dtype=float))
         r = np.hypot(w[:, 0], w[:, 1])
         th = 2 * np.pi * (np.arange(n_phase) + 0.25) / n_phase
         W = orbit_w(r[:, None], th).reshape(-1, 2)
-        est = self._truncation_estimate(np.vstack([w, W]), np.vstack([mu, np.repeat(mu, n_phase, 0)]))
-        est = np.maximum(est[: len(w)], est[len(w) :].reshape(len(w), n_phase).max(axis=1))
-        return np.where(np.isfinite(est), est, np.inf)
+        trunc, implied = self._estimates(np.vstack([w, W]), np.vstack([mu, np.repeat(mu, n_phase, 0)]))
+        est = np.maximum(trunc, implied)
+        bad = ~(implied <= RESIDUAL_SAFETY * trunc + RESIDUAL_FLOOR)
+
+        def on_orbit(x, fold):
+            return fold(x[: len(w)], fold.reduce(x[len(w) :].reshape(len(w), n_phase), axis=1))
+
+        est = on_orbit(est, np.maximum)
+        return np.where(np.isfinite(est), est, np.inf), on_orbit(bad, np.logical_or)
 
     def valid(self, w, mu):
-        """[N] bool: in the domain and, with an error estimate, inside the decay radius with the
-        largest estimate on the point's orbit within tol."""
+        """[N] bool: in the domain and, with an error estimate, inside the decay radius and the valid
+        radius (every circle inside it valid), with the largest estimate on the point's orbit within
+        tol and a residual there consistent with it."""
         ok = self.in_domain(w, mu)
         if "est_order" in self.arrays:
+            w = np.atleast_2d(np.asarray(w, dtype=float))
             r = np.hypot(w[:, 0], w[:, 1])
-            ok &= (r <= float(self.arrays["decay_radius"]) * (1 + 1e-12)) & (self.orbit_estimate(w, mu) <= self.tol)
+            est, contradicted = self._orbit_estimates(w, mu)
+            ok &= (r <= self._radius_limit() * (1 + 1e-12)) & (est <= self.tol) & ~contradicted
         return ok
 
+    def _radius_limit(self) -> float:
+        """The decay radius, and the valid radius where the Solution records one at its own tol."""
+        lim = float(self.arrays["decay_radius"])
+        if "valid_radius" in self.arrays and self.tol == float(self.config.get("tol", DEFAULT_TOL)):
+            lim = min(lim, float(self.arrays["valid_radius"]))
+        return lim
+
     def invalid_reason(self, w, mu) -> list[str]:
-        """Per point, why it is not valid: outside the disc, beyond the decay radius, or the estimated
-        truncation error on its orbit above tol ('' where valid)."""
+        """Per point, why it is not valid: outside the disc, beyond the decay or valid radius, a
+        residual that contradicts the error estimate, or the estimated error on its orbit above tol
+        ('' where valid)."""
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         dom = self.in_domain(w, mu)
-        est = self.orbit_estimate(w, mu) if "est_order" in self.arrays else None
+        est, bad = self._orbit_estimates(w, mu) if "est_order" in self.arrays else (None, None)
         r = np.hypot(w[:, 0], w[:, 1])
         out = []
         for i in range(len(w)):
             if not dom[i]:
                 out.append(f"outside the region this taylor Solution is valid for ({self.describe_validity()})")
-            elif est is None:
+            elif est is None or bad is None:
                 out.append("")
             elif r[i] > float(self.arrays["decay_radius"]) * (1 + 1e-12):
                 out.append(
@@ -203,11 +278,22 @@ class TaylorSolution(DiscValidity, Solution):
                     f"{float(self.arrays['decay_radius']):.4g}, outside its radius of convergence (the steady "
                     "state may not exist there)"
                 )
+            elif bad[i]:
+                out.append(
+                    f"no steady state reached on the orbit |w| = {r[i]:.4g}: the series' residual of the "
+                    "regulator equations there implies a larger error than its truncation estimate (the "
+                    "series contradicts itself: not trusted)"
+                )
             elif not (np.isfinite(est[i]) and est[i] <= self.tol):
                 out.append(
-                    f"no steady state reached on the orbit |w| = {r[i]:.4g}: the series' estimated truncation "
+                    f"no steady state reached on the orbit |w| = {r[i]:.4g}: the series' estimated "
                     f"error there, {est[i]:.2e}, is above the tolerance {self.tol:g} (the steady state may "
                     "not exist there, or a higher order is needed)"
+                )
+            elif r[i] > self._radius_limit() * (1 + 1e-12):
+                out.append(
+                    f"no steady state reached: beyond |w| = {self._radius_limit():.4g}, inside which every "
+                    "orbit is valid, a smaller orbit is not (the series is not trusted further out)"
                 )
             else:
                 out.append("")
@@ -260,14 +346,48 @@ def _singular(d: int, s: np.ndarray, Vt: np.ndarray, names: list, consistent: bo
     )
 
 
-def _homogeneous_part(g, d: int, n_dirs: int, *, rho: float = 1.0, n_fft: int = 48) -> np.ndarray:
-    """d-th Taylor coefficient in t of g(t) [n_dirs, rows] at t = 0, by the Cauchy integral on |t| = rho
-    (trapezoidal rule in complex arithmetic: exact for polynomials of degree < n_fft, well conditioned)."""
-    phase = np.exp(2j * np.pi * np.arange(n_fft) / n_fft)
+CAUCHY_NFFT = 64  # points on each Cauchy circle: exact for the polynomial part up to degree 63
+CAUCHY_AGREE = 1e-10  # two circles' coefficients agreeing to this (relative) mean g is analytic inside
+CAUCHY_HALVINGS = 12  # the circle shrinks at most this often (to 1/4096 of its start) before refusing
+
+
+def _cauchy_coefficient(g, d: int, n_dirs: int, rho: float) -> tuple[np.ndarray, float]:
+    """d-th Taylor coefficient in t of g(t) [n_dirs, rows] at t = 0 by the trapezoidal rule on |t| = rho
+    (exact for the polynomial part of degree < CAUCHY_NFFT if g is analytic on the closed disc),
+    and its round-off floor (1e-13 max(1, max |g|) / rho^d; inf where g is not finite on the circle)."""
+    phase = np.exp(2j * np.pi * np.arange(CAUCHY_NFFT) / CAUCHY_NFFT)
     t = torch.as_tensor(np.repeat(rho * phase[:, None], n_dirs, axis=1).ravel(), dtype=torch.complex128)
-    vals = g(t).reshape(n_fft, n_dirs, -1).numpy()
-    coef = np.tensordot(phase ** (-d), vals, axes=(0, 0)) / n_fft / rho**d
-    return coef.real
+    with np.errstate(all="ignore"):
+        vals = g(t).reshape(CAUCHY_NFFT, n_dirs, -1).numpy()
+        coef = np.tensordot(phase ** (-d), vals, axes=(0, 0)) / CAUCHY_NFFT / rho**d
+    if not np.all(np.isfinite(vals)):
+        return coef.real, float("inf")
+    return coef.real, 1e-13 * max(1.0, float(np.max(np.abs(vals)))) / rho**d
+
+
+def _homogeneous_part(g, d: int, n_dirs: int, rho: float) -> tuple[np.ndarray, float]:
+    """(coefficient, rho used): the d-th Taylor coefficient in t of g(t) at t = 0 by the Cauchy
+    integral on the largest circle |t| = rho / 2^k (k = 0, 1, ...) inside which g is analytic.
+
+    The trapezoidal rule on |t| = rho gives the Taylor coefficient only if g has no singularity on
+    or inside the circle: a pole inside adds its residue, one on the circle makes the sum blow up,
+    one just outside aliases. g is a plant's residual, whose singularities (a denominator such as
+    x^2 or M r^2 + J vanishing at complex w) can lie at any distance from w = 0, so the circle is
+    checked: the coefficient on |t| = rho is accepted when the one on |t| = rho / 2 agrees with it
+    to CAUCHY_AGREE (or within both round-off floors); otherwise the circle is halved. NumericalError
+    if no circle down to rho / 2^CAUCHY_HALVINGS is clear of singularities."""
+    a, noise_a = _cauchy_coefficient(g, d, n_dirs, rho)
+    for _ in range(CAUCHY_HALVINGS):
+        b, noise_b = _cauchy_coefficient(g, d, n_dirs, rho / 2)
+        gap = float(np.max(np.abs(a - b), initial=0.0)) if np.isfinite(noise_a) else float("inf")
+        scale = float(np.max(np.abs(b), initial=0.0))
+        if gap <= CAUCHY_AGREE * scale + 10 * (noise_a + noise_b):
+            return a, rho
+        a, noise_a, rho = b, noise_b, rho / 2
+    raise NumericalError(
+        f"Taylor series: the degree-{d} part of the regulator equations' residual is not analytic on any "
+        f"circle |w| >= {rho:.3g} about w = 0 (a singularity of the plant's equations at the trim?)"
+    )
 
 
 def check_order(order) -> None:
@@ -339,6 +459,7 @@ def solve_taylor(
     d2 = [np.zeros((K, 1))]
     smin = []
     null_dims = {}
+    cauchy_rho = min(1.0, radius)  # the Cauchy circle in t (|w| = t): shrunk where the residual is singular
     extra = 2  # two degrees beyond the order: the truncation error estimate, never evaluated
     for d in range(1, order + extra + 1):
         ndir = 2 * (d + 1)
@@ -351,7 +472,7 @@ def solve_taylor(
             mus = mu_t.to(torch.complex128).expand(len(tt), -1)
             return res_fn(evaluate(sig, w), evaluate(d1, w), evaluate(d2, w), w, mus)
 
-        q_dir = _homogeneous_part(g, d, ndir)
+        q_dir, cauchy_rho = _homogeneous_part(g, d, ndir, cauchy_rho)
         V = monomials(U, d).numpy()  # [ndir, d+1]
         q = np.linalg.lstsq(V, q_dir, rcond=None)[0].T  # [rows, d+1]
         L = lie_matrix(d, omega)
@@ -403,8 +524,10 @@ def solve_taylor(
     if report_radii is None:
         report_radii = [radius * f for f in (0.25, 0.5, 0.75, 1.0)]
     valid_radius = _valid_radius(sol, radius, mu_v)
+    sol.arrays["valid_radius"] = np.array(valid_radius)  # valid() holds every point to it (at this tol)
     sol.metrics = {
         "smallest_singular_value_by_degree": smin,
+        "cauchy_radius": cauchy_rho,
         **({"null_dims": null_dims, "anchor": anchor} if null_dims else {}),
         "residual_on_circles": _truncation_table(sol, order, report_radii, mu_v),
         "decay_radius": min(rho, radius),
@@ -417,7 +540,8 @@ def solve_taylor(
         why = (
             f"its terms stop decaying beyond |w| = {rho:.3g}"
             if rho < radius
-            else f"its estimated truncation error exceeds {tol:g} beyond |w| = {valid_radius:.3g}"
+            else f"its estimated error exceeds {tol:g}, or its residual contradicts its truncation estimate, "
+            f"beyond |w| = {valid_radius:.3g}"
         )
         warnings.warn(
             f"Taylor series of order {order} at mu = {mu_v.tolist()}: {why}, inside the requested "
@@ -434,19 +558,22 @@ def _estimate_on_circle(sol: TaylorSolution, r: float, mu_v) -> float:
     theta = np.linspace(0, 2 * np.pi, 72, endpoint=False)
     w = orbit_w(r, theta)
     with np.errstate(all="ignore"):
-        est = sol._truncation_estimate(w, np.repeat(mu_v[None], len(w), 0))
-    return float(np.max(est)) if np.all(np.isfinite(est)) else float("inf")
+        est = sol.error_estimate(w, np.repeat(mu_v[None], len(w), 0))
+    return float(np.max(est)) if est is not None and np.all(np.isfinite(est)) else float("inf")
 
 
 def _valid_radius(sol: TaylorSolution, radius: float, mu_v, n_r: int = 200) -> float:
-    """The largest r <= radius such that every circle |w| <= r is valid (0 if only w = 0)."""
+    """The largest r <= radius such that every circle |w| <= r is valid (0 if only w = 0): each
+    circle's points judged as :meth:`TaylorSolution.valid` judges an orbit."""
     theta = np.linspace(0, 2 * np.pi, 36, endpoint=False)
     last = 0.0
     for r in np.linspace(0, radius, n_r + 1)[1:]:
         w = orbit_w(r, theta)
         with np.errstate(all="ignore"):  # the whole circle at once: what valid() checks at each of its points
-            est = sol._truncation_estimate(w, np.repeat(mu_v[None], len(w), 0))
-            if r > float(sol.arrays["decay_radius"]) * (1 + 1e-12) or not np.all(est <= sol.tol):
+            trunc, implied = sol._estimates(w, np.repeat(mu_v[None], len(w), 0))
+            est = np.maximum(trunc, implied)
+            contradicted = not np.all(implied <= RESIDUAL_SAFETY * trunc + RESIDUAL_FLOOR)
+            if r > float(sol.arrays["decay_radius"]) * (1 + 1e-12) or not np.all(est <= sol.tol) or contradicted:
                 break
         last = float(r)
     return last
