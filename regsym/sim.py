@@ -339,5 +339,6 @@ def simulate(
     )
     if record_every:
         res.times = np.array(rec_t)
-        res.traces = {k: np.stack(v, axis=1) for k, v in rec.items()}
+        empty = {"e": (Bn, 0, p), "w1": (Bn, 0), "u": (Bn, 0, len(meta["inputs"]))}  # diverged before a sample
+        res.traces = {k: np.stack(v, axis=1) if v else np.zeros(empty[k]) for k, v in rec.items()}
     return res

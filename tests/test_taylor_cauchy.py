@@ -175,3 +175,17 @@ def test_the_valid_radius_the_warning_states_is_what_eval_applies(gen):
     w_in, w_out = circle(0.98 * vr), circle(min(1.2, 1.02 * vr) + 1e-3)
     mu = np.ones((len(w_in), 1))
     assert sol.valid(w_in, mu).all() and not sol.valid(w_out, mu).any()
+
+
+def test_simulate_an_exploding_feedforward_is_a_diverged_run(gen, monkeypatch, tmp_path, capsys):
+    """The planted maglev series (answers off by 1e25) simulated anyway: the loop diverges at
+    t = 0, exit 3 with the reason, never a traceback (np.stack of no samples)."""
+    from regsym import cli
+
+    sol = _wrong_everywhere(gen("maglev"), 7, 1.5, 0.5, monkeypatch)
+    folder = sol.save(tmp_path / "tay")
+    args = ["simulate", folder, "--set", "w1=0.1", "--set", "Omega=1.5", "--T", "1", "--allow-invalid"]
+    code = cli.main([str(a) for a in [*args, "--out", tmp_path / "s"]])
+    out, err = capsys.readouterr()
+    assert code == 3 and "Traceback" not in out + err, err
+    assert "diverged at t = 0.00 s" in err and "non-finite or beyond" in err
