@@ -42,12 +42,14 @@ def cmd_simulate(args) -> int:
     import io
 
     from . import cli_estimated
+    from .cli_progress import Progress, say_work
     from .device import resolve_device
     from .feedforward import feedforward_on
     from .grid import error_names, orbit_feedforward
     from .loader import load_solution
     from .paper_pd import stabilizer_controller
-    from .sim import LQR_Q, LQR_R, lqr_gain, simulate
+    from .sim import LQR_Q, LQR_R, check_horizon, lqr_gain, simulate
+    from .work import simulate_work
 
     one_thread()
     device = resolve_device(args.device)
@@ -63,6 +65,8 @@ def cmd_simulate(args) -> int:
         raise InputError("--set", ", ".join(sets), "not an exosystem state or parameter")
     if not (args.T > 0 and args.dt > 0):
         raise InputError("--T/--dt", f"{args.T}/{args.dt}", "must be positive")
+    work = simulate_work(check_horizon(args.T, args.dt))
+    work.check(f"--T {args.T:g} --dt {args.dt:g}", force=args.force)
     if cli_estimated.wanted(args):  # Omega unknown: refuse a Solution for one Omega before anything else
         from .sim_estimated import omega_range
 
@@ -72,16 +76,28 @@ def cmd_simulate(args) -> int:
     args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r
     cli_estimated.check_weights(args.lqr_q, meta["states"], "--lqr-q")
     L = lqr_gain(sol.gen, q=args.lqr_q, r=args.lqr_r)
+    say_work(work)
+    progress = Progress("simulate")
     if cli_estimated.wanted(args):  # Omega unknown, estimated online
         if device.type != "cpu":
             raise InputError("--device", args.device, "--estimate-omega runs on the CPU only")
-        return cli_estimated.run(args, sol, L, w0, mu, write_results)
+        return cli_estimated.run(args, sol, L, w0, mu, write_results, progress=progress)
     every = max(1, int(round(0.05 / args.dt)))
     ff, _ = orbit_feedforward(sol, [w0], [mu], args.T, args.dt)  # w(t) is exogenous: computed once
     ff = feedforward_on(ff, device)
     ctl = stabilizer_controller(args.stabilizer, sol.gen, ff)
     res = simulate(
-        sol.gen, ff, L.K, [w0], [mu], T=args.T, dt=args.dt, record_every=every, controller=ctl, device=device
+        sol.gen,
+        ff,
+        L.K,
+        [w0],
+        [mu],
+        T=args.T,
+        dt=args.dt,
+        record_every=every,
+        controller=ctl,
+        device=device,
+        progress=progress,
     )
     e_names = error_names(meta)
     summary = {
@@ -115,11 +131,14 @@ def cmd_simulate(args) -> int:
 def cmd_grid(args) -> int:
     """``regsym grid DIR``: the closed-loop grid (regsym.grid.run_grid) written to --out; prints
     its summary."""
+    from .cli_progress import Progress, say_work
     from .device import resolve_device
     from .grid import run_grid
     from .grid_config import load_grid_config
     from .grid_output import grid_axes, grid_files
     from .loader import load_solution
+    from .sim import check_horizon
+    from .work import grid_work
 
     one_thread()
     device = resolve_device(args.device)
@@ -133,6 +152,10 @@ def cmd_grid(args) -> int:
             "needs --reference orbit (the cells without a feasible steady state get the best bounded trajectory)",
         )
     cfg = load_grid_config(args.config, axes=grid_axes(sol, args.reference))
+    work = grid_work(len(cfg.w1.values()) * len(cfg.Omega.values()), check_horizon(cfg.sim.T, cfg.sim.dt))
+    work.check(str(args.config or f"the default grid axes of {args.dir}"), force=args.force)
+    say_work(work)
+    progress = Progress("grid")
     result = run_grid(
         sol.gen,
         sol,
@@ -142,11 +165,12 @@ def cmd_grid(args) -> int:
         invalid="warn" if args.allow_invalid else "refuse",
         where=str(args.dir),
         device=device,
+        progress=progress,
     )
     if args.bounded:
         from .baseline.bounded import fill_bounded_cells
 
-        result = fill_bounded_cells(sol.gen, result, cfg)
+        result = fill_bounded_cells(sol.gen, result, cfg, progress=progress)
     write_results(Path(args.out), grid_files(result, cfg, str(args.dir), args.reference, args.bounded))
     print(json.dumps(result["summary"]))
     return 0
@@ -164,7 +188,10 @@ def cmd_report(args) -> int:
 
 def add_closed_loop_commands(sub) -> None:
     """Add the report, simulate and grid subcommands to ``sub``."""
+    from .cli import FORCE_HELP
     from .cli_estimated import add_flags, weights
+
+    force_help = f"{FORCE_HELP}; and run past the work limits of docs/budgets.md"
 
     rp = sub.add_parser("report", help="figures and a results table from a grid folder")
     rp.add_argument("dir")
@@ -199,6 +226,7 @@ def add_closed_loop_commands(sub) -> None:
     )
     sm.add_argument("--device", default="cpu", help=DEVICE_HELP)
     sm.add_argument("--out", required=True)
+    sm.add_argument("--force", action="store_true", help=force_help)
     add_flags(sm)
     sm.set_defaults(func=cmd_simulate)
 
@@ -220,4 +248,5 @@ def add_closed_loop_commands(sub) -> None:
     )
     gr.add_argument("--device", default="cpu", help=DEVICE_HELP)
     gr.add_argument("--out", required=True)
+    gr.add_argument("--force", action="store_true", help=force_help)
     gr.set_defaults(func=cmd_grid)

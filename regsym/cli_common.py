@@ -5,11 +5,11 @@ line's terms (the library names options, not flags: :mod:`regsym.errors`). No nu
 from __future__ import annotations
 
 import csv
-import io
 import math
 from pathlib import Path
 
 from .errors import InputError, NumericalError, OptionError
+from .infile import regular_file
 
 DEVICE_HELP = (
     "cpu (default), cuda or auto (cuda where there is one): where the closed loop's tensors live (regsym.device)"
@@ -91,21 +91,52 @@ def positive_int(text: str) -> int:
 
 def read_points(path: Path, names: list[str]):
     """Points [N, len(names)] from a CSV with a header naming exactly ``names`` (any order).
-    InputError naming the file and line for a binary file, a missing, unknown or repeated column,
-    a row with too many or too few values, or a value that is not a finite number."""
+    InputError naming the file and line for a path that is not a regular file (regsym.infile), a
+    binary file, a missing, unknown or repeated column, a row with too many or too few values, or
+    a value that is not a finite number. The values are kept as float64 as they are read (8 bytes
+    each, not a Python list per row: a million points take 24 MB for three columns)."""
+    from array import array
+
     import numpy as np
 
-    if not path.is_file():
-        raise InputError(path, "file", "no such points file")
-    data = path.read_bytes()
-    nul = data.find(bytes(1))
-    if nul >= 0:
-        raise InputError(path, "file", f"is binary (a NUL byte at offset {nul}), not a CSV of points")
+    path = regular_file(path, "points")
+    _check_text(path)
+    values = array("d")
     try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(path, "file", f"is not UTF-8 text (byte {exc.start}): not a CSV of points") from None
-    reader = csv.reader(io.StringIO(text, newline=""))
+        with path.open(encoding="utf-8-sig", newline="") as fh:
+            _read_rows(path, csv.reader(fh), names, values)
+    except UnicodeDecodeError:  # the file changed since it was checked
+        raise InputError(path, "file", "is not UTF-8 text: not a CSV of points") from None
+    if not values:
+        raise InputError(path, "rows", "no points")
+    return np.frombuffer(values, dtype=np.float64).reshape(-1, len(names)).copy()
+
+
+def _check_text(path: Path, block: int = 1 << 20) -> None:
+    """InputError unless the file is UTF-8 text without NUL bytes, read a block at a time."""
+    import codecs
+
+    decoder = codecs.getincrementaldecoder("utf-8")()
+    offset = 0
+    with path.open("rb") as fh:
+        while True:
+            data = fh.read(block)
+            nul = data.find(bytes(1))
+            if nul >= 0:
+                raise InputError(path, "file", f"is binary (a NUL byte at offset {offset + nul}), not a CSV of points")
+            pending = len(decoder.getstate()[0])  # bytes of a character the last block cut
+            try:
+                decoder.decode(data, final=not data)
+            except UnicodeDecodeError as exc:
+                at = offset - pending + exc.start
+                raise InputError(path, "file", f"is not UTF-8 text (byte {at}): not a CSV of points") from None
+            if not data:
+                return
+            offset += len(data)
+
+
+def _read_rows(path: Path, reader, names: list[str], values) -> None:
+    """The rows of the points CSV ``reader`` appended to ``values`` (names' order)."""
     try:
         header = [h.strip() for h in next(reader, [])]
         dup = sorted({h for h in header if header.count(h) > 1})
@@ -118,14 +149,12 @@ def read_points(path: Path, names: list[str]):
         if extra:
             raise InputError(path, "header", f"unknown column(s) {', '.join(extra)} (need {','.join(names)})")
         col = [header.index(n) for n in names]
-        rows = []
         for row in reader:
             i = reader.line_num
             if not row or all(not v.strip() for v in row):
                 continue
             if len(row) != len(header):
                 raise InputError(path, f"line {i}", f"has {len(row)} value(s), the header has {len(header)} columns")
-            vals = []
             for n, k in zip(names, col):
                 try:
                     v = float(row[k])
@@ -133,13 +162,9 @@ def read_points(path: Path, names: list[str]):
                     raise InputError(path, f"line {i}", f"{n}: {row[k]!r} is not a number") from None
                 if not math.isfinite(v):
                     raise InputError(path, f"line {i}", f"{n}: {row[k]!r} is not finite")
-                vals.append(v)
-            rows.append(vals)
+                values.append(v)
     except csv.Error as exc:
         raise InputError(path, f"line {reader.line_num}", f"not valid CSV ({exc})") from None
-    if not rows:
-        raise InputError(path, "rows", "no points")
-    return np.array(rows)
 
 
 def json_safe(x):

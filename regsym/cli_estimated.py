@@ -75,8 +75,9 @@ def wanted(args) -> bool:
     return bool(args.estimate_omega)
 
 
-def run(args, sol, L, w0: list, mu: list, write) -> int:
-    """The run, its summary.json and trace.csv (``write(files)``), the summary printed."""
+def run(args, sol, L, w0: list, mu: list, write, progress=None) -> int:
+    """The run, its summary.json and trace.csv (``write(files)``), the summary printed;
+    ``progress`` is told of the run's steps (regsym.cli_progress)."""
     import numpy as np
 
     from .estimator import FrequencyEstimator
@@ -113,6 +114,7 @@ def run(args, sol, L, w0: list, mu: list, write) -> int:
         dt=args.dt,
         controller=ctl,
         record_every=every,
+        progress=progress,
     )
     names = error_names(meta)
     head = headline_error(meta)

@@ -41,11 +41,16 @@ def cmd_baseline(args) -> int:
 
 def cmd_eval(args) -> int:
     """``regsym eval DIR --points FILE``: the steady state, validity, feasibility and error
-    estimate at each point, printed (JSON with --json)."""
+    estimate at each point, printed (JSON with --json) as it is computed, EVAL_CHUNK points at a
+    time (regsym.work: the memory does not grow with the points; more than EVAL_MAX_POINTS
+    need --force)."""
+    import sys
+
     import numpy as np
 
+    from .cli_progress import Progress, say_work
     from .loader import load_solution
-    from .solution import steady_state
+    from .work import EVAL_CHUNK, eval_work
 
     sol = load_solution(args.dir)
     if args.tol is not None:
@@ -55,9 +60,41 @@ def cmd_eval(args) -> int:
     meta = sol.gen.meta
     names = meta["exo_states"] + meta["exo_params"]
     pts = read_points(Path(args.points), names)
+    work = eval_work(len(pts))
+    work.check(args.points, force=args.force)
+    say_work(work)
+    progress = Progress("eval")
+    out = sys.stdout
+    if args.json:
+        out.write(f'{{"model": {json.dumps(sol.gen.name)}, "kind": {json.dumps(sol.kind)}, "points": [')
+    estimated = False
+    for start in range(0, len(pts), EVAL_CHUNK):
+        points, est = _eval_points(sol, pts[start : start + EVAL_CHUNK], names)
+        estimated = est is not None
+        if args.json:
+            out.write(", " if start else "")
+            out.write(", ".join(json.dumps(json_safe(p), allow_nan=False) for p in points))
+        else:
+            out.write("".join(f"{p}\n" for p in points))
+        progress({"phase": "evaluation", "point": start + len(points), "of": len(pts)})
+    if args.json:
+        out.write("]" + (f', "tol": {json.dumps(json_safe(sol.tol), allow_nan=False)}' if estimated else "") + "}\n")
+    out.flush()
+    return 0
+
+
+def _eval_points(sol, pts, names: list) -> tuple[list[dict], Any]:
+    """eval's record of each point of ``pts`` [N, len(names)] and the error estimates (None where
+    the Solution carries none); the reasons asked only of the points that are not valid."""
+    import numpy as np
+
+    from .solution import steady_state
+
+    meta = sol.gen.meta
     nw = len(meta["exo_states"])
     ss = steady_state(sol, pts[:, :nw], pts[:, nw:])
-    reasons = sol.invalid_reason(pts[:, :nw], pts[:, nw:])
+    bad = np.nonzero(~np.asarray(ss["valid"], dtype=bool))[0]
+    reasons = dict(zip(bad.tolist(), sol.invalid_reason(pts[bad, :nw], pts[bad, nw:]) if len(bad) else []))
     est = sol.error_estimate(pts[:, :nw], pts[:, nw:])
     points = []
     for i in range(len(pts)):
@@ -75,16 +112,7 @@ def cmd_eval(args) -> int:
         if not valid:
             p["reason"] = reasons[i] or "non-finite steady state"
         points.append(p)
-    out = {"model": sol.gen.name, "kind": sol.kind, "points": points}
-    if est is not None:
-        out["tol"] = sol.tol
-    out = json_safe(out)
-    if args.json:
-        print(json.dumps(out, allow_nan=False))
-    else:
-        for p in points:
-            print(p)
-    return 0
+    return points, est
 
 
 def cmd_compare(args) -> int:
@@ -171,4 +199,7 @@ def add_solver_commands(sub) -> None:
         help="a PINN's points whose estimated error exceeds this are not valid (default: its training's, 1e-4)",
     )
     e.add_argument("--json", action="store_true")
+    e.add_argument(
+        "--force", action="store_true", help="evaluate more points than the limit of docs/budgets.md (EVAL_MAX_POINTS)"
+    )
     e.set_defaults(func=cmd_eval)

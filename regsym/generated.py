@@ -99,4 +99,12 @@ def load_generated(model: str | Path, root: Path | None = None, check_stale: boo
                 "manifest.json",
                 f"stale: {model_path.name} changed since generation; run `regsym derive {name}`",
             )
+    exo = manifest.get("meta", {}).get("exo_states") if isinstance(manifest.get("meta"), dict) else None
+    if isinstance(exo, list) and len(exo) != 2:  # derived before derive refused it (regsym.model)
+        raise InputError(
+            folder,
+            "exo_states",
+            f"{len(exo)} exosystem states: regsym supports one harmonic exosystem of two states "
+            "(several tones or a constant bias are not supported yet)",
+        )
     return Generated(folder=folder, manifest=manifest)

@@ -509,7 +509,8 @@ def run_grid(
     "warn" (a RangeWarning, then simulated). They are recorded ``valid: false`` either way.
 
     ``device``: where the closed loop's tensors live (regsym.device); the estimator's grid runs on
-    the CPU only."""
+    the CPU only. ``progress(event)``, when given, is told of each cell's feasibility, the
+    feedforward's start and end and the simulation's steps ({"phase", unit: done, "of"})."""
     import torch
 
     device = torch.device(device)
@@ -546,6 +547,8 @@ def run_grid(
     w0 = np.array([[cells[i][0], 0.0] for i in idx])
     mu = np.array([[cells[i][1]] for i in idx])
     t_ff = time.perf_counter()
+    if progress is not None:
+        progress({"phase": "feedforward", "cell": 0, "of": len(idx)})
     ff_info = {"kind": "orbit"}
     est_on = cfg.estimator.enabled
     if est_on and reference is None:
@@ -564,6 +567,8 @@ def run_grid(
         raise InputError("feedforward", feedforward, "choose fourier or per-stage")
     ff = feedforward_on(ff, device)
     ctl = stabilizer_controller(cfg.stabilizer.kind, gen, ff)
+    if progress is not None:
+        progress({"phase": "feedforward", "cell": len(idx), "of": len(idx)})
     t1 = time.perf_counter()
     names = error_names(gen.meta)
     head = headline_error(gen.meta)
@@ -584,6 +589,7 @@ def run_grid(
                 reference=reference,
                 where=where,
                 headline=names.index(head) if head in names else None,
+                progress=progress,
             )
             if len(idx)
             else (None, [], {})
@@ -602,6 +608,7 @@ def run_grid(
                 controller=ctl,
                 plant="torch" if feedforward == "per-stage" else "c",
                 device=device,
+                progress=progress,
             )
             if len(idx)
             else None

@@ -59,11 +59,13 @@ def simulate_cells(
     reference=None,
     where: str = "solution",
     headline: int | None = None,
+    progress=None,
 ):
     """The feasible cells (rows of w0 [n, 2], mu [n, 1]) with Omega estimated (the grid's
     ``sim`` and ``est`` sections). Returns
     (result for :func:`regsym.grid.run_grid`, one dict of :data:`COLUMNS` per row, a summary);
-    ``headline`` is the index of the error the columns report (None: the largest of the errors)."""
+    ``headline`` is the index of the error the columns report (None: the largest of the errors);
+    ``progress`` goes to :func:`regsym.sim_estimated.simulate_estimated`."""
     if reference is not None:
         raise InputError(
             where,
@@ -92,6 +94,7 @@ def simulate_cells(
         dt=sim.dt,
         state_bound=sim.state_bound,
         controller=controller,
+        progress=progress,
     )
 
     def last(k):

@@ -20,16 +20,20 @@ naming the file, the item and the problem.
 
 from __future__ import annotations
 
+import ast
 import hashlib
-import importlib.util
+import inspect
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import sympy as sp
 
-from .errors import Interrupted, ModelError
+from .errors import InputError, ModelError
+from .infile import regular_file
+from .model_import import import_file, run_in_child
 from .paths import resolve_model_path
 
 # names the generated code uses for its arguments, outputs and modules
@@ -112,34 +116,19 @@ class Model:
         return {k: (lo + hi) / 2 for k, (lo, hi) in self.exo_params.items()}
 
 
-def _import_file(path: Path):
-    modname = f"regsym_model_{path.stem}"
-    spec = importlib.util.spec_from_file_location(modname, path)
-    if spec is None or spec.loader is None:
-        raise ModelError(path, "file", "cannot be imported as a Python module")
-    module = importlib.util.module_from_spec(spec)
-    try:
-        spec.loader.exec_module(module)
-    except ModelError:
-        raise
-    except KeyboardInterrupt:  # Ctrl-C (or the file raising it): an interruption, named
-        raise Interrupted(f"while importing the model file {path}") from None
-    except SystemExit as exc:  # sys.exit()/exit() in a model file must not end regsym silently
-        raise ModelError(
-            path, "file", f"called sys.exit({exc.code!r}) while being imported; a model file only defines names"
-        ) from None
-    except BaseException as exc:  # the user's file failed: say where
-        raise ModelError(path, "file", f"raised {type(exc).__name__}: {exc}") from exc
-    return module
-
-
 def load_model(name_or_path: str | Path) -> Model:
-    """Import and validate a model file (a name under ``models/`` or a path)."""
+    """Import and validate a model file (a name under ``models/`` or a path). The file runs in a
+    child process (regsym.model_import): a file that ends the process is a ModelError too."""
     path = resolve_model_path(name_or_path)
-    if not path.is_file():
-        raise ModelError(path, "file", "no such model file")
-    mod = _import_file(path)
-    return build_model(mod, path)
+    try:
+        path = regular_file(path, "model")
+    except InputError as exc:
+        raise ModelError(exc.where, exc.item, exc.problem) from None
+    return run_in_child(path, _load)
+
+
+def _load(path: Path) -> Model:
+    return build_model(import_file(path), path)
 
 
 def _mapping(mod, path, item, value, example) -> Mapping:
@@ -179,9 +168,105 @@ def _expr_list(mod, path, item) -> tuple:
     return seq
 
 
+# the names regsym reads from a model file (the module docstring; docs/new-model.md)
+MODEL_NAMES = (
+    "states",
+    "inputs",
+    "exo_states",
+    "exo_params",
+    "params",
+    "f",
+    "h",
+    "s",
+    "input_bounds",
+    "exo_radius",
+    "reduction",
+    "error_names",
+    "reference_figures",
+)
+
+
+def _is_helper(value) -> bool:
+    """Whether a module-level value is a helper a model file may define under any name: a sympy
+    object (a symbol, an expression, a matrix), a non-empty list or tuple of them, a module, a
+    function or a class (e.g. Pin, Reduction, Solve, or sp.Function("g"))."""
+    if isinstance(value, (sp.Basic, sp.MatrixBase)) or inspect.ismodule(value) or inspect.isclass(value):
+        return True
+    if inspect.isroutine(value):
+        return True
+    if isinstance(value, (list, tuple)) and value:
+        return all(isinstance(v, (sp.Basic, sp.MatrixBase)) for v in value)
+    return False
+
+
+def _not_declarations(path: Path, mod) -> set[str]:
+    """Names the file binds by an import (all the names of a ``from M import *``), a ``for`` or
+    ``with`` target: never declarations, whatever their value."""
+    try:
+        tree = ast.parse(path.read_bytes(), filename=str(path))
+    except (SyntaxError, ValueError, OSError):
+        return set()
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            for a in node.names:
+                if a.name == "*" and isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                    src = sys.modules.get(node.module)
+                    out.update(getattr(src, "__all__", None) or (dir(src) if src is not None else ()))
+                else:
+                    out.add(a.asname or a.name.split(".")[0])
+        elif isinstance(node, (ast.For, ast.AsyncFor)):
+            out.update(n.id for n in ast.walk(node.target) if isinstance(n, ast.Name))
+        elif isinstance(node, (ast.With, ast.AsyncWith)):
+            for item in node.items:
+                if item.optional_vars is not None:
+                    out.update(n.id for n in ast.walk(item.optional_vars) if isinstance(n, ast.Name))
+    return out
+
+
+def _check_names(mod, path: Path) -> None:
+    """ModelError naming every public module-level name that regsym does not read and that is not
+    a helper (:func:`_is_helper`): a declaration regsym would silently ignore, such as
+    ``time = "discrete"`` or ``family = {...}``. A leading underscore marks a helper of any kind."""
+    skip = _not_declarations(path, mod)
+    unknown = sorted(
+        name
+        for name, value in vars(mod).items()
+        if not name.startswith("_") and name not in MODEL_NAMES and name not in skip and not _is_helper(value)
+    )
+    if unknown:
+        raise ModelError(
+            path,
+            ", ".join(unknown),
+            f"{'is not a name' if len(unknown) == 1 else 'are not names'} regsym reads from a model file "
+            f"({', '.join(MODEL_NAMES)}), and would be ignored; a helper that is not a sympy object, a module, "
+            f"a function or a class takes a leading underscore, e.g. _{unknown[0]} (docs/new-model.md)",
+        )
+
+
+def _check_exosystem(path: Path, exo_states: tuple, s: tuple) -> None:
+    """ModelError unless the exosystem is the one every solver and the closed loop assume: two
+    states and s = [k w2, -k w1], with k free of w and not zero (one tone of frequency k)."""
+    what = (
+        "regsym supports one harmonic exosystem of two states, s = [k*w2, -k*w1] with k free of w "
+        "(e.g. k = Omega); several tones, a constant bias or other exosystems are not supported yet"
+    )
+    if len(exo_states) != 2:
+        raise ModelError(path, "exo_states", f"has {len(exo_states)} states: {what}")
+    w1, w2 = exo_states
+    k = sp.diff(s[0], w2)
+
+    def zero(e) -> bool:
+        return sp.expand(e) == 0 or sp.simplify(e) == 0
+
+    if k.free_symbols & {w1, w2} or zero(k) or not zero(s[0] - k * w2) or not zero(s[1] + k * w1):
+        raise ModelError(path, "s", f"[{s[0]}, {s[1]}] is not of that form: {what}")
+
+
 def build_model(mod, path: Path) -> Model:
     """The Model that the module ``mod`` (the model file at ``path``) describes; ModelError naming
-    the item for anything missing or inconsistent."""
+    the item for anything missing or inconsistent, or any public name regsym does not read."""
+    _check_names(mod, path)
     states = _symbol_list(mod, path, "states")
     inputs = _symbol_list(mod, path, "inputs")
     exo_states = _symbol_list(mod, path, "exo_states")
@@ -266,6 +351,7 @@ def build_model(mod, path: Path) -> Model:
                 "the exosystem field may depend only on exosystem states "
                 f"and parameters, not on {', '.join(sorted(map(str, bad)))}",
             )
+    _check_exosystem(path, exo_states, s)
 
     used_f = set().union(*(e.free_symbols for e in f))
     used_h = set().union(*(e.free_symbols for e in h))

@@ -125,6 +125,7 @@ def exo_stages(gen: Generated, w, mu, dt: float, n: int):
     return torch.stack(pts, 1), torch.stack(ks, 1), w
 
 
+PROGRESS_STEPS = 100  # simulate's progress callback, every so many steps
 CHUNK = 250  # RK4 steps whose feedforward a row-aligned feedforward with along() gives in one call
 
 _PLANT_WRAPPER = r"""
@@ -231,6 +232,7 @@ def simulate(
     controller=None,
     plant: str = "c",
     device: str | torch.device = "cpu",
+    progress=None,
 ) -> SimResult:
     """Batched RK4 of plant + exosystem under u = c(w) + K (x - pi(w)); x(0) = pi(w(0)) + offset.
 
@@ -246,6 +248,9 @@ def simulate(
     ``device``: where every tensor of the loop lives (``feedforward`` and ``controller`` must give
     tensors there: :func:`regsym.feedforward.feedforward_on`); the C plant is the CPU's, so on another
     device the plant is the torch code. The results are numpy arrays either way.
+
+    ``progress``, when given, is called every PROGRESS_STEPS steps and at the last with
+    ``{"phase": "simulation", "step": k, "of": steps}``.
     """
     steps = check_horizon(T, dt)
     feedforward = as_feedforward(feedforward)
@@ -331,6 +336,8 @@ def simulate(
             rec["e"].append(ee.cpu().numpy().copy())
             rec["w1"].append(w[:, 0].cpu().numpy().copy())
             rec["u"].append(control(x, w, mu).cpu().numpy().copy())
+        if progress is not None and (k % PROGRESS_STEPS == 0 or k == steps):
+            progress({"phase": "simulation", "step": k, "of": steps})
     diverged = ~alive.cpu().numpy()
     mean = (sum_e / steps).cpu().numpy()
     mean[diverged] = np.nan

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 from .errors import InputError, OptionError
 from .estimator import FrequencyEstimator
 from .feedforward import as_feedforward
-from .sim import check_horizon
+from .sim import PROGRESS_STEPS, check_horizon
 from .steady import feasible_inputs
 
 CONVERGED_TOL = 1e-3  # |Omega_hat - Omega| below this from some time to the end: converged
@@ -100,12 +100,13 @@ def simulate_estimated(
     controller=None,
     record_every: int = 0,
     tol: float = CONVERGED_TOL,
+    progress=None,
 ) -> EstimatedResult:
     """Batched RK4 of plant + exosystem + estimator. ``w0`` [B, 2], ``mu`` [B, 1] the true
     exosystem; ``omega0`` the initial guesses, ``noise`` the measurement's standard deviation (m)
     and ``known`` (rows whose controller is given the true w and Omega: the comparison), each a
     number or one per row; ``controller(x, w, mu) -> u``, when given, replaces ``c + K (x - pi)``
-    and is called with the estimate (w_hat, Omega_c)."""
+    and is called with the estimate (w_hat, Omega_c). ``progress`` as for :func:`regsym.sim.simulate`."""
     steps = check_horizon(T, dt)
     estimator = estimator or FrequencyEstimator()
     if as_feedforward(feedforward).row_aligned:
@@ -199,6 +200,8 @@ def simulate_estimated(
             rec["u"].append(control(x, eta, w).numpy().copy())
             rec["omega_hat"].append(omega_hat(eta).numpy().copy())
             rec["w_hat"].append(belief(eta, w)[0].numpy().copy())
+        if progress is not None and (k % PROGRESS_STEPS == 0 or k == steps):
+            progress({"phase": "simulation", "step": k, "of": steps})
     diverged = ~alive.numpy()
     mean = (sum_e / steps).numpy()
     mean_last = (sum_last / max(steps - k_last, 1)).numpy() if steps > k_last else e.numpy().copy()

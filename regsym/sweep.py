@@ -27,6 +27,7 @@ import tomllib
 from pathlib import Path
 
 from .errors import InputError, NumericalError, OptionError
+from .infile import regular_file
 from .sweep_folder import SIGNATURE, clean, file_sha256, job_folder, read_record, solution_folder, write_record
 
 COMMANDS = ("baseline", "train", "grid")
@@ -92,9 +93,7 @@ def load_sweep(path: str | Path) -> list[dict]:
     key, a value of the wrong type, a repeated name, a model that is not derived, an exosystem
     parameter a baseline lacks, a config file that is missing or refused, or a ``from_job`` that
     names no earlier job."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "file", "no such sweep file")
+    path = regular_file(path, "sweep")
     try:
         raw = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -334,8 +333,12 @@ def write_table(out: Path, rows: list[dict]) -> None:
 # --- running ------------------------------------------------------------------------------------
 
 
+SCHEDULER_TIMEOUT = 30.0  # seconds: --scheduler's connection and handshake, then its first worker
+
+
 def _client(scheduler: str | None, n_workers: int):
-    """A Dask client: of ``scheduler`` (an address), or of a new LocalCluster of processes."""
+    """A Dask client: of ``scheduler`` (an address: :func:`_connect`), or of a new LocalCluster
+    of processes."""
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -347,10 +350,7 @@ def _client(scheduler: str | None, n_workers: int):
     import logging
 
     if scheduler is not None:
-        try:
-            return Client(scheduler, timeout=30), None
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise OptionError("scheduler", scheduler, f"cannot connect ({exc})") from None
+        return _connect(scheduler, SCHEDULER_TIMEOUT), None
     cluster = LocalCluster(  # dashboard_address=None: no dashboard (dask's annotation says str only)
         n_workers=n_workers,
         threads_per_worker=1,
@@ -359,6 +359,66 @@ def _client(scheduler: str | None, n_workers: int):
         silence_logs=logging.ERROR,
     )
     return Client(cluster), cluster
+
+
+def _connect(scheduler: str, timeout: float):
+    """A Client of the Dask scheduler at ``scheduler`` with at least one worker; OptionError
+    naming the address and the reason within about 2 ``timeout`` + 5 seconds otherwise: refused, not
+    answering (distributed waits for a handshake without a limit, so the client is made in a
+    thread that is given up after ``timeout``), answering with bytes that are not Dask's (its
+    reader may then try to allocate exbibytes), or no worker joining it in ``timeout``."""
+    import threading
+
+    from dask.distributed import Client
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import get_backend
+
+    try:  # the address itself, before anything waits on it
+        scheme, location = parse_address(scheduler)
+        get_backend(scheme)
+        if scheme in ("tcp", "tls"):
+            parse_host_port(location)
+    except ValueError as exc:
+        raise OptionError("scheduler", scheduler, f"not a scheduler address such as tcp://HOST:PORT ({exc})") from None
+    made: dict = {}
+
+    def connect():
+        try:
+            made["client"] = Client(scheduler, timeout=timeout)
+        except BaseException as exc:  # noqa: BLE001 - every failure is the scheduler's, reported below
+            made["error"] = exc
+
+    thread = threading.Thread(target=connect, name="regsym-scheduler-connect", daemon=True)
+    thread.start()
+    thread.join(timeout + 5)  # distributed's own timeout first: it names a refused connection
+    if thread.is_alive():
+        raise OptionError(
+            "scheduler", scheduler, f"no Dask handshake within {timeout:g} s (is a Dask scheduler listening there?)"
+        )
+    if "error" in made:
+        raise OptionError("scheduler", scheduler, _connect_failure(made["error"]))
+    client = made["client"]
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except Exception as exc:  # noqa: BLE001 - a timeout, or the scheduler gone meanwhile
+        client.close()
+        why = f"no worker joined it within {timeout:g} s" if isinstance(exc, TimeoutError) else _reason(exc)
+        raise OptionError("scheduler", scheduler, f"cannot run jobs: {why}") from None
+    return client
+
+
+def _reason(exc: BaseException) -> str:
+    """An exception as one short line: its type and message."""
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text[:200]}" if text else type(exc).__name__
+
+
+def _connect_failure(exc: BaseException) -> str:
+    """Why connecting to a scheduler failed, in words: a connection that failed or closed, or an
+    answer that is not Dask's protocol."""
+    if isinstance(exc, (OSError, TimeoutError)):
+        return f"cannot connect ({_reason(exc)})"
+    return f"what answers there does not speak Dask's protocol ({_reason(exc)})"
 
 
 def default_workers(n_jobs: int, threads: int) -> int:
@@ -427,6 +487,8 @@ def run_sweep(
             for fut in as_completed(list(futures.values())):
                 name = by_key[fut.key]
                 job = next(j for j in jobs if j["name"] == name)
+                if fut.status == "cancelled":  # the scheduler went away (or cancelled it)
+                    raise _lost_scheduler(scheduler, f"job {name!r} was cancelled")
                 if fut.status == "error":  # the worker died or the task could not run: recorded here
                     rec = _lost_record(out, job, fut)
                 else:
@@ -438,12 +500,23 @@ def run_sweep(
                     + (f" ({rec['error']})" if rec.get("error") else "")
                     + f", {rec.get('seconds') or 0:.1f} s"
                 )
+        except (OSError, TimeoutError) as exc:  # the connection to the scheduler failed mid-run
+            raise _lost_scheduler(scheduler, _reason(exc)) from None
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
         log(f"sweep: {len(todo)} job(s) run in {time.perf_counter() - t0:.1f} s, {len(finished)} skipped")
     return list(rows.values())
+
+
+def _lost_scheduler(scheduler: str | None, why: str) -> InputError:
+    """The error for a scheduler lost during the sweep (OptionError naming ``scheduler``, or the
+    local cluster): the jobs recorded so far stay, and a rerun skips them."""
+    problem = f"lost during the sweep ({why}); the jobs finished so far are recorded, a rerun skips them"
+    if scheduler is None:
+        return InputError("regsym sweep", "the local Dask cluster", problem)
+    return OptionError("scheduler", scheduler, problem)
 
 
 def _lost_record(out: Path, job: dict, fut) -> dict:

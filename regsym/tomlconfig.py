@@ -7,15 +7,17 @@ import tomllib
 from pathlib import Path
 
 from .errors import InputError
+from .infile import regular_file
 
 
 def read_toml(path: str | Path, what: str = "config") -> dict:
-    """The TOML file's content; InputError for a missing file or invalid TOML."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "file", f"no such {what} file")
+    """The TOML file's content; InputError for a missing file, a path that is not a regular file
+    (a folder, a FIFO, a device: regsym.infile), text that is not UTF-8, or invalid TOML."""
+    path = regular_file(path, what)
     try:
         return tomllib.loads(path.read_text())
+    except UnicodeDecodeError as exc:
+        raise InputError(path, "file", f"is not UTF-8 text (byte {exc.start}): not a {what} file") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(path, "toml", str(exc)) from None
 

@@ -200,11 +200,15 @@ def test_baseline_bad_input_exit_2(args, needle, tmp_path):
     assert r.returncode == 2 and needle in r.stderr and r.stderr.count("\n") == 1, r.stderr
 
 
-def test_orbit_refuses_non_harmonic_exosystem(tmp_path):
+def test_orbit_refuses_non_harmonic_exosystem(tmp_path, monkeypatch):
+    """derive refuses a ramp exosystem (regsym.model); the orbit's own check stays, for generated
+    code made without that check."""
     import textwrap
 
+    import regsym.model
     from regsym.codegen import write_generated
     from regsym.derive import derive
+    from regsym.errors import ModelError
     from regsym.generated import load_generated
     from regsym.model import load_model
 
@@ -217,6 +221,10 @@ def test_orbit_refuses_non_harmonic_exosystem(tmp_path):
         f = [-a * x1 + u1]; h = [x1 - w1]; s = [w2, 0 * w1]
     """)
     )
+    with pytest.raises(ModelError, match="harmonic exosystem of two states") as info:
+        load_model(p)
+    assert info.value.item == "s" and str(p) in str(info.value)
+    monkeypatch.setattr(regsym.model, "_check_exosystem", lambda *a: None)
     write_generated(derive(load_model(p)), root=tmp_path / "gen")
     g = load_generated(p, root=tmp_path / "gen")
     with pytest.raises(InputError, match="not harmonic"):

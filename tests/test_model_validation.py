@@ -112,3 +112,89 @@ def test_expression_without_printing_rule_is_a_model_error(tmp_path):
     with pytest.raises(ModelError) as info:
         generate(derive(load_model(path)))
     assert info.value.item == "expressions" and "Piecewise" in info.value.problem
+
+
+# --- names regsym does not read, and the exosystem it supports (issue 23, item 2) ------------------------
+
+
+@pytest.mark.parametrize(
+    "edit, names",
+    [
+        ('time = "discrete"', "time"),
+        ("family = {Omega: [0.5, 1.0]}", "family"),
+        ("input_weights = {u1: 1.0}\nL = 0.5", "L, input_weights"),
+        ("outputs = [x1, 2.0]", "outputs"),
+        ("sampling_time = sp.Symbol('T_s')\nsampling_time = 0.01", "sampling_time"),
+    ],
+)
+def test_a_name_regsym_does_not_read_is_refused_naming_it(tmp_path, edit, names):
+    path = write(tmp_path, GOOD + "\n" + edit + "\n")
+    with pytest.raises(ModelError) as info:
+        load_model(path)
+    err = info.value
+    assert str(path) in str(err) and err.item == names, str(err)
+    assert "not" in err.problem and "leading underscore" in err.problem and "reference_figures" in err.problem
+
+
+def test_helpers_of_every_kind_a_model_file_defines_are_accepted(tmp_path):
+    helpers = """
+import math
+from math import pi
+import numpy as np
+from sympy import *
+B = a / (1 + a)                      # an intermediate expression (models/ball_beam.py)
+A = sp.Matrix([[0, 1], [-a, 0]])      # matrices (models/linear_mimo.py)
+xs = sp.symbols("y1:3")               # a tuple of symbols
+pair = [x1 + x2, x1 * x2]             # a list of expressions
+G = sp.Function("G")                  # an undefined function: a class
+half = sp.Rational(1, 2)
+def helper(z):
+    return 2 * z
+for k in range(2):
+    pass
+_table = {"anything": 1}              # any value, with a leading underscore
+_L = 0.5
+exo_radius = 1.0
+error_names = ["err"]
+"""
+    m = load_model(write(tmp_path, GOOD + helpers))
+    assert m.exo_radius == 1.0 and m.error_names == ("err",)
+
+
+def test_every_shipped_model_loads():
+    from regsym.paths import MODELS_DIR
+
+    names = sorted(p.stem for p in MODELS_DIR.glob("*.py"))
+    assert {"ball_beam", "helicopter", "maglev", "pendulum"} <= set(names)
+    for name in names:
+        m = load_model(name)
+        assert len(m.exo_states) == 2 and m.name == name
+
+
+@pytest.mark.parametrize(
+    "edit, item",
+    [
+        (
+            "w3 = sp.Symbol('w3')\nexo_states = [w1, w2, w3]\n"
+            "s = [Omega * w2, -Omega * w1, 0 * w3]\nh = [x1 - w1 - w3]",
+            "exo_states",
+        ),
+        ("s = [w2, 0 * w1]", "s"),  # a ramp
+        ("s = [Omega * w2 + 1, -Omega * w1]", "s"),  # a bias in the field
+        ("s = [Omega * w2, -2 * Omega * w1]", "s"),  # not skew-symmetric: an ellipse
+        ("s = [Omega * w1 * w2, -Omega * w1]", "s"),  # not linear
+        ("s = [0 * w2, 0 * w1]\nexo_params = {}", "s"),  # no tone at all
+    ],
+    ids=["tone-and-bias", "ramp", "biased-field", "ellipse", "nonlinear", "constant"],
+)
+def test_an_exosystem_other_than_one_tone_is_refused_at_load(tmp_path, edit, item):
+    path = write(tmp_path, GOOD + "\n" + edit + "\n")
+    with pytest.raises(ModelError) as info:
+        load_model(path)
+    err = info.value
+    assert str(path) in str(err) and err.item == item and "not supported yet" in err.problem, str(err)
+
+
+@pytest.mark.parametrize("s", ["[2 * Omega * w2, -2 * Omega * w1]", "[-Omega * w2, Omega * w1]"])
+def test_one_tone_of_any_frequency_expression_loads(tmp_path, s):
+    assert len(load_model(write(tmp_path, GOOD + f"\ns = {s}\n")).s) == 2
