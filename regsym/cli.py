@@ -122,6 +122,7 @@ def main(argv=None) -> int:
     input or a file error, 3 a numerical failure, 130 interrupted."""
     from .errors import Interrupted
     from .fsutil import check_output_folder, forcing
+    from .locks import output_lock
 
     try:
         parser = build_parser()
@@ -133,6 +134,9 @@ def main(argv=None) -> int:
             with forcing(getattr(args, "force", False)):
                 if getattr(args, "out", None) is not None and args.command in OUT_KINDS:
                     check_output_folder(args.out, OUT_KINDS[args.command])
+                    line = " ".join(map(str, sys.argv[1:] if argv is None else argv))
+                    with output_lock(args.out, command=f"regsym {line}"):
+                        return args.func(args)  # one writer of --out at a time: a second is refused
                 return args.func(args)
     except InputError as exc:
         print(f"regsym: error: {_one_line(cli_message(exc))}", file=sys.stderr)

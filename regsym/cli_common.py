@@ -47,6 +47,9 @@ REMEDY_FLAGS = {
     ("invalid", "warn"): "--allow-invalid",
     ("force", True): "--force",
 }
+# the flags that take an error's remedy's value (option: flag with the value's place), e.g. the
+# folder a checkpoint is resumed from
+REMEDY_VALUE_FLAGS = {"resume": "regsym train MODEL --resume {}"}
 
 
 def cli_message(exc: InputError | NumericalError) -> str:
@@ -58,6 +61,7 @@ def cli_message(exc: InputError | NumericalError) -> str:
     else:
         text = str(exc)
     flags = [REMEDY_FLAGS[k, v] for k, v in exc.remedy.items() if (k, v) in REMEDY_FLAGS]
+    flags += [REMEDY_VALUE_FLAGS[k].format(v) for k, v in exc.remedy.items() if k in REMEDY_VALUE_FLAGS]
     return text + (f" (on the command line: {' '.join(flags)})" if flags else "")
 
 

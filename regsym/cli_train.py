@@ -134,8 +134,8 @@ def cmd_train(args) -> int:
             )
         else:
             print(
-                f"\ninterrupted: the last completed epoch ({epochs}) is saved in {args.out} "
-                f"(continue with --resume {args.out})",
+                f"\ninterrupted: the last completed epoch ({epochs}) is saved in {args.out} as a checkpoint, "
+                f"which every command but --resume refuses (continue with --resume {args.out})",
                 file=sys.stderr,
             )
         return 130

@@ -21,7 +21,16 @@ import numpy as np
 
 from .errors import InputError
 from .generated import load_generated
-from .solution import ARRAYS, SOLUTION_JSON, Solution, _meta_digest, _sha256, residual, solution_class
+from .solution import (
+    ARRAYS,
+    SOLUTION_JSON,
+    Solution,
+    _meta_digest,
+    _sha256,
+    refuse_unfinished,
+    residual,
+    solution_class,
+)
 
 
 def solution_kinds() -> tuple[type[Solution], ...]:
@@ -36,9 +45,10 @@ def solution_kinds() -> tuple[type[Solution], ...]:
     return TaylorSolution, OrbitSolution, DiscSolution, BoundedOrbitSolution, PINNSolution
 
 
-def load_solution(folder: str | Path) -> Solution:
+def load_solution(folder: str | Path, *, allow_unfinished: bool = False) -> Solution:
     """The Solution in ``folder`` (any kind), checked whole; InputError naming the file and item
-    for anything that does not fit."""
+    for anything that does not fit, and for a checkpoint saved while a training ran unless
+    ``allow_unfinished`` (the resume's: :func:`regsym.solution.refuse_unfinished`)."""
     folder = Path(folder)
     meta_path = folder / SOLUTION_JSON
     if not folder.is_dir():
@@ -56,6 +66,8 @@ def load_solution(folder: str | Path) -> Solution:
         cls = solution_class(meta["kind"])
     if cls is None:
         raise InputError(meta_path, "kind", f"unknown Solution kind {meta['kind']!r}")
+    if not allow_unfinished:
+        refuse_unfinished(folder, meta, cls)
     gen = load_generated(meta["model"])
     if gen.code_hash != meta["code_hash"]:
         raise InputError(

@@ -10,7 +10,11 @@ plus feasibility against the input bounds. On disk a Solution is a folder:
 * ``arrays.npz`` -- its coefficients or weights.
 
 ``solution.json`` records the sha256 of every file regsym wrote into the folder and a digest
-of its own content (``integrity``). Loading a folder is :func:`regsym.loader.load_solution`'s
+of its own content (``integrity``). A folder saved before its computation ended (a training's
+checkpoint) records why it is not finished (``unfinished``): every reader refuses it
+(:func:`refuse_unfinished`) but the training that resumes it.
+
+Loading a folder is :func:`regsym.loader.load_solution`'s
 (which imports every kind); this module imports no solver: each kind's class registers itself
 (:func:`register`) and checks its own arrays (:meth:`Solution.check_layout`).
 """
@@ -37,6 +41,7 @@ from .steady import feasible_inputs, orbit_w
 
 SOLUTION_JSON = "solution.json"
 ARRAYS = "arrays.npz"
+UNFINISHED = "unfinished"  # solution.json's record of a folder saved before its computation ended
 _KINDS: dict = {}
 
 
@@ -195,10 +200,19 @@ class Solution(abc.ABC):
         """Further files of the folder ({name: bytes}), e.g. a training history."""
         return {}
 
+    @classmethod
+    def unfinished_reason(cls, meta: dict) -> str | None:
+        """Why the folder whose solution.json is ``meta`` holds no finished Solution (its
+        ``unfinished`` record: a checkpoint saved while the computation ran), or None."""
+        why = meta.get(UNFINISHED)
+        return None if why is None else str(why)
+
     # --- on disk -------------------------------------------------------------------
-    def save(self, folder: Path) -> Path:
+    def save(self, folder: Path, *, unfinished: str | None = None) -> Path:
         """Write the folder atomically; NumericalError (nothing written, the folder keeps what it
-        held) if an array holds a non-finite number: a failed state is never saved as a Solution."""
+        held) if an array holds a non-finite number: a failed state is never saved as a Solution.
+        ``unfinished``: why this is not a finished Solution (a training's checkpoint, saved while
+        it runs), recorded in solution.json: loading the folder is then refused but to resume it."""
         folder = Path(folder)
         for k, a in self.arrays.items():
             bad = _non_finite(self.kind, k, np.asarray(a))
@@ -226,11 +240,27 @@ class Solution(abc.ABC):
             },
         }
         files = {ARRAYS: buf.getvalue(), **self.extra_files()}
+        if unfinished is not None:
+            meta[UNFINISHED] = unfinished
         meta = _jsonable(meta)
         meta["integrity"] = {"files": {n: _sha256(b) for n, b in sorted(files.items())}, "metadata": _meta_digest(meta)}
         files[SOLUTION_JSON] = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
         write_tree_atomically(folder, files)
         return folder
+
+
+def refuse_unfinished(folder: Path, meta: dict, cls: type[Solution]) -> None:
+    """InputError naming ``folder`` where its solution.json ``meta`` (of kind ``cls``) is not a
+    finished Solution (:meth:`Solution.unfinished_reason`): a checkpoint has no validation and no
+    error map, so nothing may take it for a result; its remedy is resuming it (``resume``)."""
+    why = cls.unfinished_reason(meta)
+    if why is not None:
+        raise InputError(
+            folder,
+            UNFINISHED,
+            f"not a finished Solution: {why}; only resuming that training reads it (or train again)",
+            remedy={"resume": str(folder)},
+        )
 
 
 # arrays where +inf is a value, not a failure: a Taylor series whose decay radius is unknown

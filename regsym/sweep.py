@@ -7,7 +7,8 @@ yet are submitted to a Dask cluster (a LocalCluster, or ``scheduler``'s), each w
 
 Layout of ``DIR`` (:mod:`regsym.sweep_folder`): ``sweep.json`` (what made the folder a sweep's),
 ``jobs/NAME/`` (each job's own output: a Solution folder or a grid folder), ``records/NAME.json``
-(each job's status, error and figures), ``table.csv`` and ``table.json``. A job is finished when
+(each job's status, error and figures), ``table.csv`` and ``table.json``; the lock ``.DIR.lock``
+beside it while a sweep runs (regsym.locks: one sweep per folder at a time). A job is finished when
 its record says ``ok``, was made from the same job description (its keys and the digests of the
 files it names) and its output folder still holds the file the record names with the same sha256;
 a grid job also needs its Solution unchanged (and its upstream job finished). Anything else (no
@@ -437,7 +438,17 @@ def run_sweep(
 ) -> list[dict]:
     """Run the jobs of a sweep file not finished in ``out``; the table's rows (also written to
     ``out``). ``log(line)`` is told of each job as it is skipped or ends. Failed jobs are rows with
-    status "failed" and their error; the others run to their end regardless."""
+    status "failed" and their error; the others run to their end regardless. The sweep holds the
+    lock of ``out`` throughout (regsym.locks): a second sweep of the same folder is refused at
+    once (InputError naming the process running the first), not run beside it."""
+    from .locks import output_lock
+
+    with output_lock(out, command=f"regsym sweep {sweep_path} --out {out}"):
+        return _run_sweep(sweep_path, out, scheduler=scheduler, workers=workers, threads=threads, log=log)
+
+
+def _run_sweep(sweep_path, out, *, scheduler, workers, threads, log) -> list[dict]:
+    """:func:`run_sweep`'s work, under the folder's lock."""
     from .fsutil import write_bytes_atomically
     from .sweep_jobs import run_job
 

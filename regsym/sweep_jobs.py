@@ -8,6 +8,7 @@ so one job's failure does not stop the others.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 import traceback
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .errors import InputError, NumericalError
+from .locks import output_lock
 from .sweep_folder import SIGNATURE, file_sha256, job_folder, read_record, solution_folder, write_record
 
 if TYPE_CHECKING:
@@ -142,9 +144,10 @@ def run_job(job: dict, out: str | Path, threads: int = 1, upstream: dict | None 
         "error": None,
     }
     t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
+    with warnings.catch_warnings(record=True) as caught, contextlib.ExitStack() as held:
         warnings.simplefilter("always")
-        try:
+        try:  # the job folder's lock (regsym.locks): no other writer of it while the job runs
+            held.enter_context(output_lock(folder, "job folder", command=f"regsym sweep job {job['name']} of {out}"))
             if upstream is not None and upstream.get("status") != "ok":
                 raise InputError("from_job", job["from_job"], "the upstream job failed; this grid was not run")
             if job["command"] == "baseline":

@@ -132,7 +132,7 @@ def test_resume_continues_the_same_history(gen, tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         seeded_train(g, cfg4, out=tmp_path / "run", progress=stop_after_two)
-    assert len(load_solution(tmp_path / "run").stats["history"]) == 2
+    assert len(load_solution(tmp_path / "run", allow_unfinished=True).stats["history"]) == 2  # a checkpoint
     resumed = seeded_train(g, cfg4, out=tmp_path / "run", resume=tmp_path / "run")
     assert [h["loss"] for h in resumed.stats["history"]] == [h["loss"] for h in straight.stats["history"]]
 

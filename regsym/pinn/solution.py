@@ -248,6 +248,17 @@ class PINNSolution(Solution):
             f"{self.arrays['mu_hi'].tolist()}]"
         )
 
+    @classmethod
+    def unfinished_reason(cls, meta: dict) -> str | None:
+        """The checkpoint's record (Solution.unfinished_reason); a folder from before checkpoints
+        recorded it is one too where its metrics lack the figures every finished training has
+        recorded since the first (train_residual_max: its checkpoints held the loss and epochs only)."""
+        why = super().unfinished_reason(meta)
+        metrics = meta.get("metrics")
+        if why is None and isinstance(metrics, dict) and "train_residual_max" not in metrics:
+            why = "the checkpoint of a training that did not finish (no training figures: not validated, no error map)"
+        return why
+
     def extra_files(self) -> dict:
         """config.toml (the training config), history.jsonl and, when there is one, checkpoint.pt."""
         files = {"config.toml": to_toml(self.config["train"]).encode()}

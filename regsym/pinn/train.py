@@ -11,7 +11,9 @@
 
 ``train`` is pure numerics: progress goes to a callback, the only I/O is the
 optional checkpoint folder (written atomically after every epoch, so an
-interrupted or failed run leaves the last good state usable and resumable).
+interrupted, failed or killed run leaves the last good state resumable). A checkpoint's
+solution.json says it is one (``unfinished``): every command but ``--resume`` refuses it, and the
+finished Solution, saved over it at the end, does not say so.
 
 ``device`` (``train --device``): every tensor of the training lives there -- the points, the
 network, the loss and the residual rows, Adam, L-BFGS, Levenberg-Marquardt and the features'
@@ -270,7 +272,7 @@ def train(
             r, _ = loss_fn.rows(net, W, MU)
             loss_fn.row_scale = r.pow(2).mean(0).sqrt().clamp_min(1e-12)
     if resume is not None:
-        prev = load_solution(resume)
+        prev = load_solution(resume, allow_unfinished=True)  # a checkpoint, or a finished training to go on with
         if not isinstance(prev, PINNSolution):
             raise InputError(resume, "kind", "resuming needs a PINN Solution folder")
         if o.method == "features" or prev.metrics.get("method") == "features":
@@ -310,9 +312,9 @@ def train(
             gen, form, net, cfg, info, history, {"seconds": time.perf_counter() - t0}, opt_state=opt.state_dict()
         )
 
-    def checkpoint():  # only where there is a folder to keep it in
+    def checkpoint():  # only where there is a folder to keep it in; marked unfinished: only a resume reads it
         if out is not None:
-            snapshot().save(out)
+            snapshot().save(out, unfinished=_checkpoint_note(gen, history, o))
 
     for epoch in range(start, o.epochs):
         if cfg.sampling.resample:
@@ -358,6 +360,17 @@ def train(
     if out is not None:
         keep.save(out)
     return keep
+
+
+def _checkpoint_note(gen: Generated, history: list, optim: Optim) -> str:
+    """What a checkpoint's solution.json records as why it is not finished (Solution.save's ``unfinished``)."""
+    done = sum(1 for h in history if h.get("phase") == "adam")
+    later = [n for n, k in (("L-BFGS", optim.lbfgs_iterations), ("LM", optim.lm_iterations)) if k > 0]
+    return (
+        f"the checkpoint of a {gen.name} training saved after Adam epoch {done} of {optim.epochs}"
+        + (f" ({' and '.join(later)} to follow)" if later else "")
+        + ", not validated, no error map"
+    )
 
 
 def _record(history: list, entry: dict, progress=None) -> None:
