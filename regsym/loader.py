@@ -7,8 +7,8 @@ the base class; this module imports the kinds, so that ``solution`` never import
 digest differs from what ``solution.json`` records (a flipped byte, an ``arrays.npz`` copied from
 another Solution), arrays whose names, shapes or dtypes do not fit the model's generated manifest
 and the Solution's own metadata (each kind's :meth:`~regsym.solution.Solution.check_layout`), or
-non-finite numbers. A folder written before the digests existed gets every check but the digests,
-and a baseline there must solve its own equations where it is exact.
+non-finite numbers. A folder without the digests (written before regsym recorded them, or with
+the record removed) is refused: without them no edit of its arrays or its error map could be seen.
 """
 
 from __future__ import annotations
@@ -21,16 +21,7 @@ import numpy as np
 
 from .errors import InputError
 from .generated import load_generated
-from .solution import (
-    ARRAYS,
-    SOLUTION_JSON,
-    Solution,
-    _meta_digest,
-    _sha256,
-    refuse_unfinished,
-    residual,
-    solution_class,
-)
+from .solution import ARRAYS, SOLUTION_JSON, Solution, _meta_digest, _sha256, refuse_unfinished, solution_class
 
 
 def solution_kinds() -> tuple[type[Solution], ...]:
@@ -99,16 +90,20 @@ def load_solution(folder: str | Path, *, allow_unfinished: bool = False) -> Solu
             "metrics.diverged",
             f"the training that wrote this Solution diverged ({sol.metrics['diverged']}): train again",
         )
-    if "integrity" not in meta:
-        _check_legacy_residual(sol, meta_path)
     return sol
 
 
 def _check_integrity(folder: Path, meta_path: Path, meta: dict, arrays_bytes: bytes) -> None:
-    """The digests solution.json records (absent in folders written before they existed)."""
+    """The digests solution.json records; a folder without them is refused."""
     rec = meta.get("integrity")
     if rec is None:
-        return
+        raise InputError(
+            meta_path,
+            "integrity",
+            "missing: solution.json records no digests of the folder's files (written by a regsym "
+            "before 2026-12-14, which did not record them, or edited), so no change to its arrays or "
+            "error map could be detected; solve or train again",
+        )
     if not (isinstance(rec, dict) and isinstance(rec.get("files"), dict) and isinstance(rec.get("metadata"), str)):
         raise InputError(meta_path, "integrity", "malformed record of the folder's digests: corrupt")
     if _meta_digest(meta) != rec["metadata"]:
@@ -149,23 +144,3 @@ def _check_meta_types(meta_path: Path, meta) -> None:
     for key in ("config", "metrics", "stats"):
         if not isinstance(meta.get(key, {}), dict):
             raise InputError(meta_path, key, f"must be an object, got {type(meta[key]).__name__}: corrupt")
-
-
-def _check_legacy_residual(sol: Solution, where) -> None:
-    """A folder without digests: a baseline must still solve its own equations where it is exact
-    (the trim w = 0 for Taylor and disc, the nodes for an orbit); arrays copied from another
-    model's Solution of the same shapes do not."""
-    points = sol.exact_points()
-    if points is None:
-        return
-    w, mu = points
-    with np.errstate(all="ignore"):
-        res = residual(sol, w, mu)
-    worst = float(np.max(np.abs(res))) if res.size else 0.0
-    if not worst <= 1e-6:
-        raise InputError(
-            where,
-            ARRAYS,
-            f"the {sol.kind} Solution does not solve {sol.gen.name}'s equations "
-            f"(residual {worst:.3g} where it is exact): arrays from another Solution",
-        )

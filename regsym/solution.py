@@ -165,11 +165,6 @@ class Solution(abc.ABC):
         grid marks them), or None (a baseline solves its equations, it is not trained)."""
         return None
 
-    def exact_points(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """Points (w, mu) where the Solution solves its equations to round-off (a baseline's trim
-        or collocation nodes; what a folder without digests is checked at), or None (a trained one)."""
-        return None
-
     @abc.abstractmethod
     def valid(self, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
         """[N] bool: inside the region this Solution is valid for."""

@@ -707,12 +707,23 @@ def _del(name):
     return lambda d, fx: _edit_arrays(d, lambda a: a.pop(name))
 
 
-def _legacy_swap(other):
+def _undigested(edit):
+    """Remove solution.json's digests after an edit of the arrays (what deleting one key of the
+    JSON did: the folder was then checked as one from before the digests, and the edit passed)."""
+
     def prep(d, fixtures):
+        _edit_arrays(d, edit, resign=False)
         _drop_digests(d)
-        shutil.copy(fixtures[other] / "arrays.npz", d / "arrays.npz")
 
     return prep
+
+
+def _scaled(prefix):
+    def edit(a):
+        for k in [k for k in a if k.startswith(prefix)]:
+            a[k] = a[k] * 1.5
+
+    return edit
 
 
 def _nan_at(a, idx=(0,)):
@@ -727,8 +738,9 @@ ARRAY_CASES = {
     # (Solution, preparation, message)
     "heli_arrays_in_pendulum": ("sol", _swap_from("heli"), "do not match solution.json (sha256 differs)"),
     "orbit_arrays_in_taylor": ("sol", _swap_from("orbit"), "copied from another Solution"),
-    "heli_arrays_legacy_folder": ("sol", _legacy_swap("heli"), "does not solve pendulum's equations"),
-    "orbit_arrays_legacy_folder": ("sol", _legacy_swap("orbit"), "lacks array 'order'"),
+    "taylor_scaled_no_digests": ("sol", _undigested(_scaled("sig_")), "integrity: missing: solution.json records no"),
+    "pinn_scaled_no_digests": ("pinn", _undigested(_scaled("net.")), "integrity: missing: solution.json records no"),
+    "orbit_no_digests": ("orbit", _undigested(lambda a: None), "integrity: missing"),
     "missing_array": ("sol", _del("sig_2"), "lacks array 'sig_2' (order 2)"),
     "missing_required": ("orbit", _del("omega"), "lacks array 'omega'"),
     "wrong_shape": ("sol", _set("sig_1", lambda a: a[:2]), "sig_1: shape (2, 2) does not fit pendulum"),
@@ -951,18 +963,13 @@ def test_corrupted_solution_folders_never_give_a_traceback_or_a_wrong_answer(
     sol, heli_taylor, orbit_sol, tiny_pinn, tmp_path, capsys, monkeypatch
 ):
     """Seeded: random truncations, byte flips and swapped files (arrays.npz, solution.json, checkpoint.pt,
-    the marker, ...) of Taylor, orbit and PINN folders, with digests and without (a folder from before
-    them). eval either refuses (exit 2, one line) or answers exactly what the intact folder answers;
+    the marker, ...) of Taylor, orbit and PINN folders. eval either refuses (exit 2, one line) or
+    answers exactly what the intact folder answers;
     a damaged checkpoint is refused by --resume; a pickle planted in arrays.npz or checkpoint.pt never runs."""
     import random
 
     _no_tqdm(monkeypatch)
-    legacy = {}
-    for k, src in (("taylor_legacy", sol), ("orbit_legacy", orbit_sol)):
-        legacy[k] = tmp_path / "fixtures" / k
-        shutil.copytree(src, legacy[k])
-        _drop_digests(legacy[k])
-    fixtures = {"taylor": sol, "heli": heli_taylor, "orbit": orbit_sol, "pinn": tiny_pinn, **legacy}
+    fixtures = {"taylor": sol, "heli": heli_taylor, "orbit": orbit_sol, "pinn": tiny_pinn}
     pts = tmp_path / "pts.csv"
     pts.write_text("w1,w2,Omega\n1,0,0.75\n0,1,0.75\n")
     intact = {}
@@ -1025,3 +1032,19 @@ def test_corrupted_solution_folders_never_give_a_traceback_or_a_wrong_answer(
         assert rc == 2 and "Traceback" not in err and last.startswith("regsym: error: "), (trial, err)
         assert not ran.exists(), "unpickling ran code"
         assert not (tmp_path / f"o{trial}").exists()
+
+
+def test_a_pinn_without_its_error_map_has_no_valid_point(tiny_pinn, tmp_path, capsys):
+    """The tiny PINN (trained without validation, so without an error map): eval answers every point
+    valid: false, naming the missing map, and simulate refuses it without --allow-invalid."""
+    import json
+
+    pts = tmp_path / "pts.csv"
+    pts.write_text("w1,w2,Omega\n1,0,0.75\n0,0.2,0.5\n")
+    rc, out, err = run(["eval", tiny_pinn, "--points", pts, "--json"], capsys)
+    assert rc == 0, err
+    rows = json.loads(out)["points"] if isinstance(json.loads(out), dict) else json.loads(out)
+    assert rows and all(r["valid"] is False for r in rows), rows
+    assert all("no error map" in r["reason"] for r in rows), rows
+    rc, out, err = run(["simulate", tiny_pinn, "--set", "Omega=0.75", "--T", "0.1", "--out", tmp_path / "s"], capsys)
+    assert rc == 2 and "no error map" in err, err

@@ -78,10 +78,6 @@ class BoundedOrbitSolution(OrbitSolution):
             s[:, k], d1[hit, k], d2[hit, k] = clipped, 0.0, 0.0
         return s, d1, d2
 
-    def exact_points(self):
-        """None: a bounded trajectory does not solve the regulator equations where it clips."""
-        return None
-
     def describe_validity(self):
         """The orbit's validity, marked as a bounded periodic trajectory rather than a steady state."""
         return super().describe_validity() + " (a bounded periodic trajectory, not a steady state)"

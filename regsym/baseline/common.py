@@ -132,11 +132,6 @@ class DiscValidity:
         mu = np.asarray(self.arrays["mu"], dtype=float)
         return Region(float(self.arrays["radius"]), False, mu, mu)
 
-    def exact_points(self):
-        """The trim w = 0, where the series' constant term (the disc's centre ring) solves the
-        equations to round-off."""
-        return np.zeros((1, 2)), np.asarray(self.arrays["mu"], dtype=float)[None]
-
 
 # --- the arrays every baseline stores (its check_layout's part) ------------------------------------
 

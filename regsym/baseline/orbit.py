@@ -95,12 +95,6 @@ class OrbitSolution(Solution):
         mu = np.asarray(self.arrays["mu"], dtype=float)
         return Region(self.radius, True, mu, mu)
 
-    def exact_points(self):
-        """Eight phases of the orbit: the collocation solves the equations there to round-off
-        (between the nodes too, to its interpolation tolerance)."""
-        w = orbit_w(self.radius, 2 * np.pi * np.arange(8) / 8)
-        return w, np.repeat(np.asarray(self.arrays["mu"], dtype=float)[None], len(w), 0)
-
     def tensor_jet(self, w, mu):
         """(sigma, d1, d2) [N, K] at w: the Fourier interpolation of the nodes at the points' phase;
         d1, d2 the phase derivatives times Omega, Omega^2."""

@@ -131,12 +131,13 @@ class PINNSolution(Solution):
         return estimate(emap, np.atleast_2d(w), np.atleast_2d(mu))
 
     def valid(self, w, mu):
-        """[N] bool: in the trained domain and, with an error map, with a finite estimate within tol."""
+        """[N] bool: in the trained domain with a finite estimate within tol; nowhere without an
+        error map (a network's error is unknown until it is measured)."""
         ok = self.in_domain(w, mu)
         est = self.error_estimate(w, mu)
-        if est is not None:
-            ok &= np.isfinite(est) & (est <= self.tol)
-        return ok
+        if est is None:
+            return np.zeros_like(ok)
+        return ok & np.isfinite(est) & (est <= self.tol)
 
     def invalid_reason(self, w, mu) -> list[str]:
         """Why each point is not valid ('' where it is)."""
@@ -147,13 +148,18 @@ class PINNSolution(Solution):
         for i in range(len(w)):
             if not dom[i]:
                 out.append(f"outside the trained region ({self.describe_validity()})")
-            elif est is not None and not np.isfinite(est[i]):
+            elif est is None:
+                out.append(
+                    "its error is unknown: the Solution has no error map (trained with validation.enabled "
+                    "= false, or the map was removed); train with validation to use it"
+                )
+            elif not np.isfinite(est[i]):
                 out.append(
                     "no steady state reached: orbit collocation found no reference at a neighbouring node of "
                     "the error map (no steady state there, one that is not unique, or no convergence), so "
                     "the error is unknown"
                 )
-            elif est is not None and est[i] > self.tol:
+            elif est[i] > self.tol:
                 out.append(f"estimated error {est[i]:.2e} above the tolerance {self.tol:g}")
             else:
                 out.append("")
