@@ -7,7 +7,16 @@ The handful of things a user calls (imported lazily, so `import regsym` stays ch
     from regsym import load_config, torch_settings, train  # with torch_settings(cfg.optim): train(gen, cfg)
 """
 
+import os
+
 __version__ = "0.1.0"
+
+# torch's CPU threads wait for work in OpenMP barriers; by default they spin. Beside other busy
+# processes on 2 cores, spinning threads take each other's core: a training step took 4x as long
+# with 2 threads as with 1 (bench/threads.py). Sleeping waiters keep 2 threads faster than 1 under
+# load. libgomp reads this once, when torch is first imported, so it is set before any regsym
+# module imports torch; a value the user set is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 _PUBLIC = {
     "load_model": "regsym.model",
