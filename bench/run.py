@@ -127,6 +127,11 @@ def main() -> int:
         "validation": pinn.metrics.get("validation"),
         "held_out": [{k: e.get(k) for k in ("radius", "mu", "worst", "where", "error", "reason")} for e in orbits],
     }
+    # the certificate: over the grid's cells, where the error map says valid, is it right, and where
+    # it is right, does it say valid (against orbit collocation on each cell's orbit)
+    from bench.error_map_coverage import measure as coverage
+
+    out["coverage"] = {k: v for k, v in coverage(pinn).items() if k != "cell_list"}
     # the grid with the feedforward once per cell (the default) and, in the same run, at every RK4 stage
     from bench.grid import compare
 
@@ -178,6 +183,14 @@ def summary_markdown(out: dict) -> str:
                 "< 1e-6",
             )
             for e in out["pinn_train"]["held_out"]
+        ),
+        (
+            "error map: accurate cells certified (valid though wrong)",
+            f"{out['coverage']['counts']['valid_accurate']} of "
+            f"{out['coverage']['counts']['valid_accurate'] + out['coverage']['counts']['refused_accurate']} "
+            f"({out['coverage']['coverage']:.0%}; {out['coverage']['counts']['valid_wrong']} wrong)",
+            ">= 95 %, 0 wrong",
+            "",
         ),
         ("grid median of mean abs e_z", f"{out['grid']['median']:.2e} m", "< 1e-2 m", "< 1e-5 m"),
         (

@@ -52,16 +52,18 @@ def measure(reps: int) -> dict:
         for p in ("ACTIVE", "PASSIVE"):
             for t in (1, 2):
                 runs[f"{p.lower()}_{t}"].append(timed(t, p))
-    return {k: statistics.median(v) for k, v in runs.items()}
+    out = {k: statistics.median(v) for k, v in runs.items()}
+    out["active_2_over_passive_2"] = out["active_2"] / out["passive_2"]
+    return out
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description="Training-step time under load, OpenMP threads spinning or sleeping")
     ap.add_argument("--busy", type=int, default=2, help="busy processes beside the timed one (default 2)")
     ap.add_argument("--reps", type=int, default=3, help="runs per configuration (default 3)")
     ap.add_argument("--out", help="write the JSON here")
     args = ap.parse_args()
-    result = {"quiet": measure(args.reps)}
+    result: dict = {"quiet": measure(args.reps), "cpus": os.cpu_count()}
     stop = mp.Event()
     busy = [mp.Process(target=spin, args=(stop,)) for _ in range(args.busy)]
     for p in busy:
@@ -73,9 +75,6 @@ def main():
         stop.set()
         for p in busy:
             p.join()
-    for k, v in list(result.items()):
-        result[k]["active_2_over_passive_2"] = v["active_2"] / v["passive_2"]
-    result["cpus"] = os.cpu_count()
     text = json.dumps(result, indent=1)
     print(text)
     if args.out:

@@ -22,7 +22,9 @@ from .errors import InputError, NumericalError
 from .solution import Solution, steady_state
 from .steady import orbit_w, trim
 
-SAFETY = 3.0  # estimate = SAFETY * max error at the enclosing cell's corners
+SAFETY = 2.0  # estimate = SAFETY * max error at the enclosing cell's corners (docs/pinn.md: why 2)
+KINK_LIMIT = 1e4  # a jet whose kink indicator exceeds this on a node's orbit: the node's error is unknown
+KINK_PHASES = 8192  # phases of each node's orbit the indicator samples (spacing 7.7e-4 rad)
 
 
 def steady_state_names(sol: Solution) -> list[str]:
@@ -123,34 +125,145 @@ def summarize(entries: list[dict], names: list[str]) -> dict:
 
 
 def error_map(
-    sol: Solution, radius: float, mu_lo, mu_hi, n_radius: int = 8, n_mu: int = 8, n_phase: int = 96, progress=None
+    sol: Solution,
+    radius: float,
+    mu_lo,
+    mu_hi,
+    n_radius: int = 8,
+    n_mu: int = 8,
+    n_phase: int = 96,
+    progress=None,
+    *,
+    refine_tol: float | None = None,
+    max_nodes: int = 0,
+    kink_limit: float | None = None,
 ) -> dict:
-    """Worst error over all names at the nodes r in {0, R/n, ..., R} x the mu grid."""
-    radii = [radius * k / n_radius for k in range(n_radius + 1)]
-    mus = _mu_grid(mu_lo, mu_hi, n_mu)
-    worst = np.full((len(radii), len(mus)), np.nan)
-    worst_name = [["" for _ in mus] for _ in radii]
-    entries = []
-    for j, m in enumerate(mus):
-        for i, r in enumerate(radii):
-            e = orbit_error(sol, r, m, n_phase)
-            entries.append(e)
-            if e["error"] is not None:
-                worst[i, j] = e["worst"]
-                worst_name[i][j] = e["where"]["name"]
-            if progress is not None:
-                progress(e)
+    """Worst error over all names at the nodes r in {0, R/n, ..., R} x the mu grid; with
+    ``refine_tol`` and ``max_nodes`` > the base grid's nodes, refined where that helps
+    (:func:`_refinements`) until no cell asks for it or the next node would pass ``max_nodes``.
+    With ``kink_limit``, each node's orbit is also checked for a kink (:func:`kink_indicator`):
+    a node above the limit is listed in ``kinks`` and its error counts as infinite (:func:`estimate`)."""
+    axes = [[radius * k / n_radius for k in range(n_radius + 1)]] + [a.tolist() for a in _mu_axes(mu_lo, mu_hi, n_mu)]
+    nodes: dict[tuple, dict] = {}  # node coordinates -> its orbit_error entry
+
+    def measure():
+        for key in itertools.product(*axes):
+            if key not in nodes:
+                nodes[key] = orbit_error(sol, key[0], np.array(key[1:]), n_phase)
+                if kink_limit is not None and key[0] > 0:
+                    nodes[key]["kink"] = kink_indicator(sol, key[0], np.array(key[1:]))
+                if progress is not None:
+                    progress(nodes[key])
+
+    measure()
+    base, rounds = len(nodes), 0
+    while refine_tol is not None and max_nodes > len(nodes):
+        picks = _refinements(axes, _node_values(axes, nodes), refine_tol / SAFETY, max_nodes)
+        if not picks:
+            break
+        for d, x in picks:
+            axes[d] = sorted(set(axes[d]) | {x})
+        measure()
+        rounds += 1
+    vals = _node_values(axes, nodes).reshape(len(axes[0]), -1)
+    keys = list(itertools.product(*axes))
+    names_by_key = {k: (nodes[k]["where"]["name"] if nodes[k]["error"] is not None else "") for k in keys}
+    worst_name = [[names_by_key[(r, *m)] for m in itertools.product(*axes[1:])] for r in axes[0]]
     names = steady_state_names(sol)
     return {
-        "radii": radii,
-        "mu_axes": [a.tolist() for a in _mu_axes(mu_lo, mu_hi, n_mu)],
-        "worst": [[None if not np.isfinite(v) else float(v) for v in row] for row in worst],
+        "radii": axes[0],
+        "mu_axes": axes[1:],
+        "worst": [[None if not np.isfinite(v) else float(v) for v in row] for row in vals],
         "worst_name": worst_name,
         "safety": SAFETY,
         "n_phase": n_phase,
-        "worst_by_name": summarize(entries, names)["worst"],
+        "worst_by_name": summarize([nodes[k] for k in keys], names)["worst"],
+        "refined": {"base_nodes": base, "nodes": len(keys), "rounds": rounds},
+        **(
+            {
+                "kink_limit": kink_limit,
+                "kink_indicator_max": max((nodes[k].get("kink", 0.0) for k in keys), default=0.0),
+                "kinks": [list(k) for k in keys if nodes[k].get("kink", 0.0) > kink_limit],
+            }
+            if kink_limit is not None
+            else {}
+        ),
         "metric": "max over states and inputs of |v - ref| / max(1, |ref|), ref = orbit collocation",
     }
+
+
+def kink_indicator(sol: Solution, radius: float, mu, n_phase: int = KINK_PHASES) -> float:
+    """How far from smooth the Solution's L_s sigma is along the orbit |w| = radius at mu: over
+    every unknown, the largest |second difference| along ``n_phase`` phases over its median (0 where
+    the largest is at round-off). A smooth jet sampled finely gives tens to hundreds (the default
+    helicopter network: 272 over 24 orbits); a near-step unit of a network, a sliver of phase a few
+    1e-5 wide that no node's 96 phases see, gives 1e7. inf where the jet is not finite."""
+    th = 2 * np.pi * (np.arange(n_phase) + 0.5) / n_phase
+    w = orbit_w(radius, th)
+    m = np.repeat(np.atleast_1d(np.asarray(mu, dtype=float))[None], n_phase, 0)
+    d1 = np.asarray(sol.jet(w, m)[1], dtype=float)
+    if not np.all(np.isfinite(d1)):
+        return float("inf")
+    dd = np.abs(np.roll(d1, -1, axis=0) - 2 * d1 + np.roll(d1, 1, axis=0))
+    top, med = dd.max(axis=0), np.median(dd, axis=0)
+    floor = 1e-12 * np.maximum(1.0, np.abs(d1).max(axis=0))
+    ratio = np.where(top <= floor, 0.0, top / np.maximum(med, floor))
+    return float(ratio.max(initial=0.0))
+
+
+def _node_values(axes: list[list[float]], nodes: dict) -> np.ndarray:
+    """The worst error at every node of the tensor grid ``axes`` [len(a) for a in axes], nan where
+    the node has no reference."""
+    vals = [np.nan if nodes[k]["error"] is None else float(nodes[k]["worst"]) for k in itertools.product(*axes)]
+    return np.array(vals, dtype=float).reshape([len(a) for a in axes])
+
+
+MIN_SPLIT = 1 / 64  # a cell is not split below this share of its axis' span
+
+
+def _refinements(axes: list[list[float]], vals: np.ndarray, limit: float, max_nodes: int) -> list[tuple[int, float]]:
+    """New axis values (axis, value) that make the map's estimate local where it is not.
+
+    A point's estimate is SAFETY x the largest error at its cell's corners, so a cell whose worst
+    corner is above ``limit`` (tol / SAFETY) refuses every point in it, even where its other
+    corners say the network is accurate: a steep rise towards a singular band, or a node without
+    a reference beside nodes with one. Such a cell (at least one corner within ``limit``, one
+    above or unknown) is split at its midpoint along the axis where its corners disagree most
+    (the largest ratio along an edge; unknown counts as infinite). Split first the cells whose best
+    corner is smallest (the likeliest to be certified), while the grid stays within ``max_nodes``;
+    a split adds a whole row of the tensor grid."""
+    dims = [len(a) for a in axes]
+    logv = np.log10(np.where(np.isfinite(vals), np.maximum(vals, 1e-300), np.inf))
+    wanted = []
+    for cell in itertools.product(*[range(n - 1) for n in dims]):
+        block = logv[tuple(slice(i, i + 2) for i in cell)]
+        lo, hi = float(block.min()), float(block.max())
+        if hi <= np.log10(limit) or lo > np.log10(limit):
+            continue
+        spread = []
+        for d in range(len(dims)):
+            a, b = np.take(block, 0, axis=d), np.take(block, 1, axis=d)
+            with np.errstate(invalid="ignore"):
+                gap = np.where(np.isinf(a) | np.isinf(b), np.where(a == b, 0.0, np.inf), np.abs(a - b))
+            span = axes[d][-1] - axes[d][0]
+            small = axes[d][cell[d] + 1] - axes[d][cell[d]] <= MIN_SPLIT * span
+            spread.append(-1.0 if small else float(gap.max()))
+        d = int(np.argmax(spread))
+        if spread[d] < 0:
+            continue
+        wanted.append((lo, d, 0.5 * (axes[d][cell[d]] + axes[d][cell[d] + 1])))
+    picks: list[tuple[int, float]] = []
+    sizes = list(dims)
+    for _, d, x in sorted(wanted):
+        if (d, x) in picks:
+            continue
+        grown = list(sizes)
+        grown[d] += 1
+        if int(np.prod(grown)) > max_nodes:
+            continue
+        picks.append((d, x))
+        sizes = grown
+    return picks
 
 
 def node_errors(emap: dict) -> np.ndarray:
@@ -171,7 +284,8 @@ def check_error_map(emap, where) -> None:
 
 def estimate(emap: dict, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
     """[N] error estimate at points (w, mu): SAFETY x the largest node error at the corners of the
-    enclosing (r, mu) cell; nan where a corner has no reference or the point is off the map."""
+    enclosing (r, mu) cell; nan where a corner has no reference or the point is off the map, inf
+    where a corner's orbit has a kink (the map's ``kinks``)."""
     r = np.hypot(w[:, 0], w[:, 1])
     radii = np.asarray(emap["radii"], dtype=float)
     axes = [np.asarray(a, dtype=float) for a in emap["mu_axes"]]
@@ -188,6 +302,9 @@ def estimate(emap: dict, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
             continue
         i = np.clip(np.searchsorted(g, x, side="right") - 1, 0, len(g) - 2)
         corner_idx.append([i, i + 1])
+    for node in emap.get("kinks", []):  # a kink on a node's orbit: its error is unknown, and large
+        at = [int(np.argmin(np.abs(g - x))) for g, x in zip(grids, node)]
+        vals[tuple(at)] = np.inf
     out = np.full(len(r), -np.inf)
     for combo in itertools.product(*corner_idx):
         v = vals[tuple(combo)]

@@ -140,6 +140,7 @@ class Validation(Section):
     enabled: bool = True
     n_radius: int = 6
     n_mu: int = 6  # nodes r in {0, R/n, ..., R} x n_mu values of each parameter
+    max_nodes: int = 160  # the map refined where a cell's corners disagree, up to this many nodes (0: never)
     tol: float = 1e-4  # points whose estimated error exceeds tol are not valid
     min_share: float = 0.75  # fewer map nodes within tol than this share: the training failed
     anchor: str = "refuse"  # a steady state that is not unique: "refuse" (exit 3) or "min-norm"
@@ -150,6 +151,7 @@ class Validation(Section):
         self._check_choices()
         self._count("n_radius", lo=1)
         self._count("n_mu", lo=1)
+        self._count("max_nodes", lo=0)
         self._flag("enabled")
         self._finite("tol")
         x = self.min_share

@@ -153,6 +153,11 @@ class PINNSolution(Solution):
                     "its error is unknown: the Solution has no error map (trained with validation.enabled "
                     "= false, or the map was removed); train with validation to use it"
                 )
+            elif np.isposinf(est[i]):
+                out.append(
+                    "not trusted: the network's L_s sigma has a kink (a near-step, narrower than the error "
+                    "map's phases) on the orbit of a neighbouring node of its error map"
+                )
             elif not np.isfinite(est[i]):
                 out.append(
                     "no steady state reached: orbit collocation found no reference at a neighbouring node of "

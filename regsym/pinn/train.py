@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..accuracy import error_map, node_errors
+from ..accuracy import KINK_LIMIT, error_map, node_errors
 from ..baseline.common import check_square
 from ..errors import InputError, NumericalError
 from ..generated import Generated
@@ -508,7 +508,17 @@ def validate(sol: PINNSolution, validation: Validation, progress=None) -> str:
     t = time.perf_counter()
     a = sol.arrays
     try:
-        emap = error_map(sol, float(a["radius"]), a["mu_lo"], a["mu_hi"], validation.n_radius, validation.n_mu)
+        emap = error_map(
+            sol,
+            float(a["radius"]),
+            a["mu_lo"],
+            a["mu_hi"],
+            validation.n_radius,
+            validation.n_mu,
+            refine_tol=validation.tol,
+            max_nodes=validation.max_nodes,
+            kink_limit=KINK_LIMIT,
+        )
     except InputError as exc:  # e.g. an exosystem without circular orbits: no reference
         sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
         return "not validated"
@@ -525,6 +535,9 @@ def validate(sol: PINNSolution, validation: Validation, progress=None) -> str:
         "nodes_within_tol": int(within.sum()),
         "worst": float(np.nanmax(node)) if have.any() else None,
         "worst_by_name": emap["worst_by_name"],
+        "refined": emap["refined"],
+        "kinks": len(emap["kinks"]),
+        "kink_indicator_max": emap["kink_indicator_max"],
         "seconds": time.perf_counter() - t,
     }
     if progress is not None:

@@ -1,0 +1,133 @@
+"""Coverage of a Solution's certificate over a grid's cells: where it says valid, is it right, and
+where it is right, does it say valid?
+
+Usage: python bench/error_map_coverage.py SOLUTION_DIR [--tol 1e-4] [--phases 32] [--remap N] [--out FILE.json]
+
+--remap N measures a PINN's error map again before classifying, refined up to N nodes (0: the
+coarse grid alone, as regsym made it before refinement), with the validation's own settings:
+the same network judged by two maps in one run.
+
+Every cell (w1(0), Omega) of the model's default grid (for the helicopter the paper's 264) is an
+orbit of radius w1(0). Orbit collocation solves it (the reference); the Solution is evaluated on
+``--phases`` points of that orbit, and its error is the worst over every state and input of
+|value - ref| / max(1, |ref|). Each cell is one of:
+
+  valid_accurate     the Solution calls it valid and is within tol
+  valid_wrong        valid, but off by more than tol (must be 0)
+  refused_wrong      not valid, and indeed off by more than tol (a right refusal)
+  refused_accurate   not valid, though within tol (what the certificate loses)
+  no_steady_state    orbit collocation finds none
+
+``coverage`` = valid_accurate / (valid_accurate + refused_accurate): the share of the accurate
+cells the Solution certifies. The JSON lists every cell too.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from regsym.accuracy import KINK_LIMIT, error_map, orbit_error  # noqa: E402
+from regsym.grid import default_axes  # noqa: E402
+from regsym.loader import load_solution  # noqa: E402
+from regsym.steady import orbit_w  # noqa: E402
+
+KINDS = ("valid_accurate", "valid_wrong", "refused_wrong", "refused_accurate", "no_steady_state")
+
+
+def classify(sol, r: float, om: float, tol: float, n_phase: int) -> dict:
+    """One cell's entry: its error against orbit collocation, the Solution's estimate and verdict."""
+    e = orbit_error(sol, r, np.array([om]), n_phase)
+    w = orbit_w(r, np.array([0.0]))
+    mu = np.array([[om]])
+    valid = bool(sol.valid(w, mu)[0])
+    est = sol.error_estimate(w, mu)
+    cell = {"w1": r, "Omega": om, "valid": valid, "error": e["worst"]}
+    cell["estimate"] = None if est is None or not np.isfinite(est[0]) else float(est[0])
+    if e["error"] is None:
+        cell["kind"] = "no_steady_state"
+    else:
+        right = e["worst"] <= tol
+        cell["kind"] = ("valid_" if valid else "refused_") + ("accurate" if right else "wrong")
+        cell["worst_name"] = e["where"]["name"]
+    return cell
+
+
+def measure(sol, tol: float = 1e-4, n_phase: int = 32) -> dict:
+    """Every cell of the model's default grid classified (see the module's docstring): the counts,
+    the coverage, the refused-though-accurate and valid-though-wrong cells, every cell."""
+    axes = default_axes(sol.gen, sol)
+    t0 = time.perf_counter()
+    cells = [
+        classify(sol, float(r), float(om), tol, n_phase) for om in axes["Omega"].values() for r in axes["w1"].values()
+    ]
+    counts = {k: sum(c["kind"] == k for c in cells) for k in KINDS}
+    accurate = counts["valid_accurate"] + counts["refused_accurate"]
+
+    def listed(kind):
+        return [(c["w1"], c["Omega"], c["error"], c["estimate"]) for c in cells if c["kind"] == kind]
+
+    emap = sol.metrics.get("error_map") or {}
+    return {
+        "model": sol.gen.name,
+        "tol": tol,
+        "phases": n_phase,
+        "cells": len(cells),
+        "counts": counts,
+        "coverage": counts["valid_accurate"] / accurate if accurate else None,
+        "seconds": time.perf_counter() - t0,
+        "safety": emap.get("safety"),
+        "map": {k: emap.get(k) for k in ("refined", "kink_indicator_max", "kinks")},
+        "refused_accurate": listed("refused_accurate"),
+        "valid_wrong": listed("valid_wrong"),
+        "cell_list": cells,
+    }
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description="Coverage of a Solution's certificate over a grid's cells")
+    ap.add_argument("solution", help="a Solution folder (e.g. runs/pinn)")
+    ap.add_argument("--tol", type=float, default=1e-4, help="the accuracy a cell must reach (default 1e-4)")
+    ap.add_argument("--phases", type=int, default=32, help="points per orbit (default 32)")
+    ap.add_argument("--remap", type=int, help="measure the error map again, refined up to this many nodes")
+    ap.add_argument("--safety", type=float, help="with --remap: the map's safety factor (default regsym's)")
+    ap.add_argument("--out", help="write the JSON here (default: print it)")
+    args = ap.parse_args(argv)
+    sol = load_solution(args.solution)
+    remap_seconds = None
+    if args.remap is not None:
+        v, a = sol.config["train"]["validation"], sol.arrays
+        t = time.perf_counter()
+        sol.metrics["error_map"] = error_map(
+            sol,
+            float(a["radius"]),
+            a["mu_lo"],
+            a["mu_hi"],
+            v["n_radius"],
+            v["n_mu"],
+            refine_tol=v["tol"],
+            max_nodes=args.remap,
+            kink_limit=KINK_LIMIT,
+        )
+        remap_seconds = time.perf_counter() - t
+        if args.safety is not None:
+            sol.metrics["error_map"]["safety"] = args.safety
+    result = {"solution": str(args.solution), **measure(sol, args.tol, args.phases)}
+    result.update(remap=args.remap, remap_seconds=remap_seconds)
+    text = json.dumps(result, indent=1) + "\n"
+    if args.out:
+        Path(args.out).write_text(text)
+    keys = ("model", "cells", "counts", "coverage", "seconds", "remap_seconds", "safety", "map")
+    summary = {k: result[k] for k in keys}
+    print(json.dumps(summary, indent=1))
+    return result
+
+
+if __name__ == "__main__":
+    main()
