@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
 from .cli_common import ANCHOR_HELP, json_safe, parse_sets, positive_int, read_points
-from .errors import InputError, NumericalError
+from .errors import InputError, NumericalError, RangeWarning
 
 
 def cmd_baseline(args) -> int:
@@ -136,7 +137,16 @@ def cmd_export(args) -> int:
     from .export import export
     from .loader import load_solution
 
-    out = export(load_solution(args.dir), Path(args.out), args.format, precision=args.precision)
+    sol = load_solution(args.dir)
+    if getattr(sol, "error_map", "n/a") is None:  # a PINN trained without validation
+        problem = (
+            "the PINN has no error map (trained with validation.enabled = false), so its error is unknown "
+            "everywhere: exported, it would be a controller no measurement vouches for"
+        )
+        if not args.allow_invalid:
+            raise InputError(args.dir, "error_map", f"{problem}; train with validation, or pass --allow-invalid")
+        warnings.warn(f"{args.dir}: {problem}; exported anyway (--allow-invalid)", RangeWarning, stacklevel=2)
+    out = export(sol, Path(args.out), args.format, precision=args.precision)
     print(f"wrote {out}")
     return 0
 
@@ -151,6 +161,11 @@ def add_export_command(sub) -> None:
         "--precision",
         default="float64",
         help="float64 | float32: the C network's arithmetic (float32: about twice as fast, about 1e-6 relative)",
+    )
+    ex.add_argument(
+        "--allow-invalid",
+        action="store_true",
+        help="export a PINN that has no error map (trained without validation), with a warning",
     )
     ex.set_defaults(func=cmd_export)
 

@@ -44,6 +44,12 @@ def null_space(J: np.ndarray, rtol: float = SINGULAR_RTOL, info: dict | None = N
     J = np.atleast_2d(J)
     if J.size == 0:
         return np.zeros((J.shape[1], 0))
+    if not np.all(np.isfinite(J)):
+        raise NumericalError(
+            f"the Jacobian of the equations holds {int(np.sum(~np.isfinite(J)))} non-finite value(s) "
+            "(e.g. exp(-1/x^2) or x / x evaluated at x = 0, or a division by zero at the point): no "
+            "linearisation there; write the model so that its derivatives are finite at the trim"
+        )
     s = np.linalg.svd(J, compute_uv=False)  # the cheap test first: most Jacobians are regular
     if info is not None:
         info["conditioning"] = float(s[-1] / s[0]) if J.shape[0] >= J.shape[1] and s[0] > 0 else 0.0

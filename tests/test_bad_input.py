@@ -837,7 +837,9 @@ def test_export_of_non_finite_weights_is_refused(tiny_pinn, tmp_path, capsys):
     d = tmp_path / "s"
     shutil.copytree(tiny_pinn, d)
     _edit_arrays(d, lambda a: a.__setitem__("net.layers.1.bias", a["net.layers.1.bias"] * np.inf))
-    refused(["export", d, "--format", "c", "--out", tmp_path / "c"], capsys, needle="non-finite", watch=[tmp_path])
+    args = ["export", d, "--format", "c", "--allow-invalid", "--out", tmp_path / "c"]  # tiny_pinn: no error map
+    code, out, err = run([str(a) for a in args], capsys)
+    assert code == 2 and "non-finite" in err and not (tmp_path / "c").exists(), err
     s = load_solution(tiny_pinn)  # the library path: a Solution whose weights went bad in memory
     s.arrays["net.layers.0.weight"] = s.arrays["net.layers.0.weight"] * np.nan
     with pytest.raises(InputError, match="net.layers.0.weight: holds 12 non-finite"):
@@ -1048,3 +1050,19 @@ def test_a_pinn_without_its_error_map_has_no_valid_point(tiny_pinn, tmp_path, ca
     assert all("no error map" in r["reason"] for r in rows), rows
     rc, out, err = run(["simulate", tiny_pinn, "--set", "Omega=0.75", "--T", "0.1", "--out", tmp_path / "s"], capsys)
     assert rc == 2 and "no error map" in err, err
+
+
+def test_export_of_a_pinn_without_its_error_map_needs_allow_invalid(tiny_pinn, tmp_path, capsys):
+    """The tiny PINN was trained without validation: export refuses it (its error is unknown
+    everywhere) unless --allow-invalid, which exports it with one warning."""
+    refused(
+        ["export", tiny_pinn, "--format", "casadi", "--out", tmp_path / "e"],
+        capsys,
+        needle="has no error map",
+        watch=[tmp_path],
+    )
+    code, out, err = run(
+        ["export", str(tiny_pinn), "--format", "casadi", "--allow-invalid", "--out", str(tmp_path / "e")], capsys
+    )
+    assert code == 0 and err.startswith("regsym: warning: ") and "exported anyway" in err, err
+    assert (tmp_path / "e" / "export.json").is_file()

@@ -306,3 +306,16 @@ def test_a_killed_holders_lock_does_not_block_and_a_lock_leaves_nothing_behind(t
     with output_lock(fresh):
         assert lock_path(fresh).exists()
     assert not (tmp_path / "new").exists()  # the folders made for the lock file, removed again
+
+
+def test_resume_refuses_another_models_checkpoint(checkpoint, tmp_path, capsys):
+    """A pendulum checkpoint resumed as a training of linear_mimo: refused before its weights are
+    read, naming both models (it started from the pendulum's weights and history)."""
+    cfg = _config(tmp_path, 50)
+    before = _tree(checkpoint)
+    rc, out, err = run(
+        ["train", "linear_mimo", "--config", cfg, "--resume", checkpoint, "--out", tmp_path / "r"], capsys
+    )
+    assert rc == 2 and "Traceback" not in err, err
+    assert "a training of pendulum" in err and "not of linear_mimo" in err, err
+    assert not (tmp_path / "r").exists() and _tree(checkpoint) == before

@@ -275,6 +275,14 @@ def train(
         prev = load_solution(resume, allow_unfinished=True)  # a checkpoint, or a finished training to go on with
         if not isinstance(prev, PINNSolution):
             raise InputError(resume, "kind", "resuming needs a PINN Solution folder")
+        if prev.gen.name != gen.name or prev.gen.code_hash != gen.code_hash or prev.formulation != form:
+            raise InputError(
+                resume,
+                "model",
+                f"the checkpoint is a training of {prev.gen.name} ({prev.formulation} formulation, generated code "
+                f"{prev.gen.code_hash[:12]}), not of {gen.name} ({form}, {gen.code_hash[:12]}): resume it with its "
+                "own model, or train again",
+            )
         if o.method == "features" or prev.metrics.get("method") == "features":
             raise InputError(
                 resume,
