@@ -421,3 +421,21 @@ def test_config_and_sweep_files_that_are_not_files_say_what_they_are(kind, odd_p
 def test_a_missing_file_is_still_no_such_file(orbit, tmp_path, capsys):
     refused(["eval", orbit / "orbit", "--points", tmp_path / "none.csv"], capsys, "no such points file")
     refused(["sweep", tmp_path / "none.toml", "--out", tmp_path / "s"], capsys, "no such sweep file")
+
+
+@pytest.mark.parametrize("cmd", [["trim"], ["baseline", "--method", "orbit", "--radius", "0.3", "--set", "Omega=0.75"]])
+def test_a_jacobian_that_is_not_finite_at_the_trim_is_a_numerical_failure(tmp_path, capsys, monkeypatch, cmd):
+    """exp(-1/x1^2) is smooth, but its derivative evaluates to nan at x1 = 0: exit 3 naming the
+    Jacobian, not numpy's 'SVD did not converge' traceback."""
+    import regsym.generated
+    from regsym.codegen import write_generated
+    from regsym.derive import derive
+    from regsym.model import load_model
+
+    path = write_model(tmp_path, TOY.replace("-a * x1 + u1", "-a * x1 + u1 - sp.exp(-1 / x1**2)"), "edges_flat")
+    write_generated(derive(load_model(path)), root=tmp_path / "gen")
+    monkeypatch.setattr(regsym.generated, "GENERATED_DIR", tmp_path / "gen")
+    args = [cmd[0], path, *cmd[1:]] + (["--out", tmp_path / "o"] if cmd[0] == "baseline" else [])
+    code, out, err = run(args, capsys)
+    assert code == 3 and "Traceback" not in out + err, err
+    assert "Jacobian of the equations holds" in err and "non-finite" in err, err
