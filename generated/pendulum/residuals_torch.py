@@ -12,8 +12,14 @@ def _atan2(y, x):
 
 
 def _zeros(*args):
-    """A zero tensor of the broadcast batch shape, dtype and device of the arguments."""
-    shape = torch.broadcast_shapes(*(a.shape[:-1] for a in args))
+    """A zero tensor of the broadcast batch shape, dtype and device of the arguments (broadcast
+    here: torch.broadcast_shapes imports torch's symbolic-shape machinery, seconds, on first use)."""
+    shapes = [tuple(a.shape[:-1]) for a in args]
+    n = max(len(s) for s in shapes)
+    shape = []
+    for i in range(n):
+        sizes = [s[i - n + len(s)] for s in shapes if i - n + len(s) >= 0]
+        shape.append(next((d for d in sizes if d != 1), 1))
     return torch.zeros(shape, dtype=args[0].dtype, device=args[0].device)
 
 
