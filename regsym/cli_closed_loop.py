@@ -162,7 +162,7 @@ def cmd_grid(args) -> int:
         cfg,
         reference=args.reference,
         training_points=sol.training_points(),
-        invalid="warn" if args.allow_invalid else "refuse",
+        invalid="warn" if args.allow_invalid else "skip",
         where=str(args.dir),
         device=device,
         progress=progress,
@@ -244,7 +244,8 @@ def add_closed_loop_commands(sub) -> None:
         "--allow-invalid",
         action="store_true",
         help="simulate cells where the Solution is not valid (outside its region, or its error "
-        "estimate above tol or unknown): a warning instead of a refusal",
+        "estimate above tol or unknown) too; without it they are not simulated (valid: false, with "
+        "the reason) and one warning counts them",
     )
     gr.add_argument("--device", default="cpu", help=DEVICE_HELP)
     gr.add_argument("--out", required=True)

@@ -4,7 +4,8 @@ Numerics only: returns the cells and a summary; the CLI writes them. The default
 from the model (its ``exo_radius`` and ``exo_params`` range, :func:`default_axes`), within the
 Solution's region; each cell records every error of the model by name (:func:`error_names`) and
 the summary one of them (:func:`headline_error`). With ``invalid="refuse"`` a cell to simulate
-where the Solution is not valid is an InputError (:func:`validity_problem` says why).
+where the Solution is not valid is an InputError (:func:`validity_problem` says why); with
+``invalid="skip"`` (the CLI's default) such cells are not simulated, and say why.
 
 A cell (w1(0), Omega) follows the exosystem orbit that starts at (w1(0), 0): the circle
 |w| = w1(0) at mu = Omega. Where the Solution carries an error estimate (a PINN's error map, a
@@ -432,19 +433,31 @@ def validated_region_summary(cells: list[dict], tol: float | None) -> dict:
     }
 
 
-def _check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str) -> None:
-    """Refuse (InputError) or warn (RangeWarning) about the feasible cells where ``sol`` is not valid."""
+INVALID = ("ignore", "refuse", "warn", "skip")
+
+
+def _check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str) -> dict[int, str]:
+    """Refuse (InputError), warn (RangeWarning) about, or skip (a RangeWarning; the returned {cell
+    index: why}, not to be simulated) the feasible cells where ``sol`` is not valid."""
     import warnings
 
     from .errors import RangeWarning
 
     bad = [i for i in range(len(cells)) if feasible[i] and estimates[i] is not None and not estimates[i]["valid"]]
     if not bad:
-        return
+        return {}
     a, om = cells[bad[0]]
     why = validity_problem(sol, float(a), np.array([om])) or "not valid there"
     cell = f"cell (w1(0), Omega) = ({a:g}, {om:g})"
     count = f"{len(bad)} of the {int(np.sum(feasible))} cells to simulate are outside the Solution's validity"
+    if invalid == "skip":
+        warnings.warn(
+            f"{where}: {count}: not simulated (valid: false, with the reason in each cell; --allow-invalid "
+            f"simulates them); the first, {cell}: {why}",
+            RangeWarning,
+            stacklevel=3,
+        )
+        return {i: validity_problem(sol, float(cells[i][0]), np.array([cells[i][1]])) or "not valid there" for i in bad}
     if invalid == "refuse":
         raise InputError(
             where,
@@ -457,6 +470,7 @@ def _check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str
         RangeWarning,
         stacklevel=3,
     )
+    return {}
 
 
 def simulate_in_grid_loop(gen: Generated, ff, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, **options):
@@ -505,8 +519,10 @@ def run_grid(
 
     ``invalid`` says what to do with cells to simulate where ``sol`` is not valid (outside its
     region, or its error estimate above tol or unknown): "ignore", "refuse" (InputError naming
-    ``where`` (the Solution's folder), the first such cell and why, before any simulation) or
-    "warn" (a RangeWarning, then simulated). They are recorded ``valid: false`` either way.
+    ``where`` (the Solution's folder), the first such cell and why, before any simulation), "warn"
+    (a RangeWarning, then simulated) or "skip" (a RangeWarning; not simulated, each with its
+    reason, and counted in the summary's ``not_simulated_invalid``). They are recorded ``valid:
+    false`` in every case.
 
     ``device``: where the closed loop's tensors live (regsym.device); the estimator's grid runs on
     the CPU only. ``progress(event)``, when given, is told of each cell's feasibility, the
@@ -540,9 +556,14 @@ def run_grid(
         if progress is not None:
             progress({"phase": "feasibility", "cell": i + 1, "of": len(cells)})
     t_feas = time.perf_counter() - t0
+    if invalid not in INVALID:
+        raise OptionError("invalid", invalid, f"choose from {', '.join(INVALID)}")
+    skipped: dict[int, str] = {}
     if reference is None and invalid != "ignore":
-        _check_cells_valid(sol, cells, feasible, estimates, invalid, where)
-    idx = np.nonzero(feasible)[0]
+        skipped = _check_cells_valid(sol, cells, feasible, estimates, invalid, where)
+    simulated = feasible.copy()
+    simulated[list(skipped)] = False
+    idx = np.nonzero(simulated)[0]
     L = lqr_gain(gen, q=cfg.lqr.q, r=cfg.lqr.r)
     w0 = np.array([[cells[i][0], 0.0] for i in idx])
     mu = np.array([[cells[i][1]] for i in idx])
@@ -635,8 +656,8 @@ def run_grid(
             row.update(dict.fromkeys(COLUMNS))
         for n in others:
             row[f"mean_abs_{n}"] = row[f"max_abs_{n}"] = None
-        if feasible[i]:
-            assert res is not None  # a feasible cell was simulated
+        if simulated[i]:
+            assert res is not None  # a simulated cell has a result
             k = k_of[i]
             row["diverged"] = bool(res.diverged[k])
             row["t_end"] = float(res.t_end[k])
@@ -650,6 +671,8 @@ def run_grid(
                 if head == "worst":
                     row[col] = float(res.mean_abs_error[k].max())
                     row["max_abs_worst"] = float(res.max_abs_error[k].max())
+        elif i in skipped:
+            row["reason"] = f"not simulated: the Solution is not valid here ({skipped[i]})"
         else:
             row["reason"] = "no feasible steady state on this orbit"
         est = estimates[i]
@@ -658,6 +681,7 @@ def run_grid(
         out_cells.append(row)
     ok = [c[col] for c in out_cells if c[col] is not None]
     n_feas = int(feasible.sum())
+    n_sim = int(simulated.sum())
     summary = {
         "cells": len(cells),
         "feasible": n_feas,
@@ -665,8 +689,9 @@ def run_grid(
         "median": float(np.median(ok)) if ok else None,
         "mean": float(np.mean(ok)) if ok else None,
         "max": float(np.max(ok)) if ok else None,
-        "share_diverged": (sum(c["diverged"] for c in out_cells) / n_feas) if n_feas else None,
+        "share_diverged": (sum(c["diverged"] for c in out_cells) / n_sim) if n_sim else None,
         "share_infeasible": 1 - n_feas / len(cells),
+        "not_simulated_invalid": len(skipped),
         "stabilizer": cfg.stabilizer.kind,
         "lqr": {
             **cfg.lqr.as_dict(),

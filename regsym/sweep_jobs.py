@@ -116,7 +116,7 @@ def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
         cfg,
         reference=reference,
         training_points=sol.training_points(),
-        invalid="warn" if job.get("allow_invalid") else "refuse",
+        invalid="warn" if job.get("allow_invalid") else "skip",
         where=str(solution),
         device=device,
     )

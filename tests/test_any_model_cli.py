@@ -3,9 +3,10 @@
 Small Solutions of the pendulum (one error, no reference figures) and a tiny PINN (a few
 seconds). Every case runs the CLI in this process.
 
-* item 7: simulate and grid refuse, with one line naming the Solution's folder, the point or
-  cell and why, to run a Solution where it is not valid; ``--allow-invalid`` runs it with one
-  warning. A ``--reference orbit`` grid does not use the Solution's steady state and is not refused.
+* item 7: simulate refuses, with one line naming the Solution's folder, the point and why, to
+  run a Solution where it is not valid, and grid does not simulate such cells (one warning, each
+  cell's reason); ``--allow-invalid`` runs them with one warning. A ``--reference orbit`` grid
+  does not use the Solution's steady state and is not refused.
 * item 8: the grid's default axes come from the model (its ``exo_radius`` and ``exo_params``)
   within the Solution's region; its columns are named after the model's errors; the report
   speaks of the paper only where the model declares ``reference_figures``.
@@ -202,23 +203,32 @@ def test_grid_of_a_pendulum_orbit_uses_its_own_cell_and_error_names(sols, tmp_pa
     assert rows[0]["valid"] == "True"
 
 
-def test_grid_with_cells_outside_the_solution_is_refused_unless_allowed(sols, tmp_path, capsys):
+def test_grid_with_cells_outside_the_solution_simulates_only_the_valid_ones_unless_allowed(sols, tmp_path, capsys):
+    """Without --allow-invalid the cell where the Solution is not valid is not simulated (valid:
+    false, the reason in the cell), one warning counts it, and the valid cell runs; with it both run."""
     args = ["grid", sols["orbit"], "--config", sols["outside"], "--out", tmp_path / "g"]
-    refused(
+    out = warned(
         args,
         capsys,
         str(sols["orbit"]),
         "cell (w1(0), Omega) = (0.5, 0.75)",
         "|w| = 0.5 is not the orbit's radius 1",
         "1 of the 2 cells to simulate",
+        "not simulated",
         "--allow-invalid",
     )
-    assert not (tmp_path / "g").exists()
-    out = warned(args + ["--allow-invalid"], capsys, "1 of the 2 cells", "simulated anyway", "valid: false")
     cells = json.loads((tmp_path / "g" / "cells.json").read_text())
+    assert [c["valid"] for c in cells] == [False, True]
+    assert cells[0]["mean_abs_e1"] is None and cells[0]["reason"].startswith("not simulated: the Solution is not valid")
+    assert cells[1]["mean_abs_e1"] is not None and cells[1]["mean_abs_e1"] < 1e-8
+    s = json.loads(out)
+    assert s["simulated_ok"] == 1 and s["not_simulated_invalid"] == 1 and s["feasible"] == 2
+    args[-1] = tmp_path / "g2"
+    out = warned(args + ["--allow-invalid"], capsys, "1 of the 2 cells", "simulated anyway", "valid: false")
+    cells = json.loads((tmp_path / "g2" / "cells.json").read_text())
     assert [c["valid"] for c in cells] == [False, True] and json.loads(out)["simulated_ok"] == 2
-    # a Taylor series beyond where its estimate is within tol
-    refused(
+    # a Taylor series beyond where its estimate is within tol: those cells not simulated, said why
+    warned(
         ["grid", sols["taylor"], "--config", sols["short"], "--out", tmp_path / "t"],
         capsys,
         str(sols["taylor"]),
