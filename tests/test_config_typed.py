@@ -21,7 +21,8 @@ from regsym.pinn.config import (
     to_toml,
 )
 
-# the defaults as the nested dict held them before the typed config: what config["train"] of a
+# the defaults as the nested dict held them before the typed config (and validation.max_nodes,
+# added 2026-12-20 with the refined error map): what config["train"] of a
 # Solution trained with the defaults says, key for key and in this order
 SAVED_DEFAULTS = {
     "network": {"hidden": [32, 32], "linear_skip": False, "features": None, "feature_scale": 1.0, "mu_input": "auto"},
@@ -36,7 +37,15 @@ SAVED_DEFAULTS = {
         "boundary": 0.1,
     },
     "loss": {"kind": "squared", "row_scaling": "none", "lambda_bc": 0.1, "row_weights": None},
-    "validation": {"enabled": True, "n_radius": 6, "n_mu": 6, "tol": 1e-4, "min_share": 0.75, "anchor": "refuse"},
+    "validation": {
+        "enabled": True,
+        "n_radius": 6,
+        "n_mu": 6,
+        "max_nodes": 160,
+        "tol": 1e-4,
+        "min_share": 0.75,
+        "anchor": "refuse",
+    },
     "optim": {
         "epochs": 10,
         "batch_size": 128,
