@@ -157,6 +157,7 @@ def error_map(
 
     measure()
     base, rounds = len(nodes), 0
+    base_axes = [list(a) for a in axes]
     while refine_tol is not None and max_nodes > len(nodes):
         picks = _refinements(axes, _node_values(axes, nodes), refine_tol / SAFETY, max_nodes)
         if not picks:
@@ -178,7 +179,7 @@ def error_map(
         "safety": SAFETY,
         "n_phase": n_phase,
         "worst_by_name": summarize([nodes[k] for k in keys], names)["worst"],
-        "refined": {"base_nodes": base, "nodes": len(keys), "rounds": rounds},
+        "refined": {"base_nodes": base, "nodes": len(keys), "rounds": rounds, "base_axes": base_axes},
         **(
             {
                 "kink_limit": kink_limit,
@@ -264,6 +265,16 @@ def _refinements(axes: list[list[float]], vals: np.ndarray, limit: float, max_no
         picks.append((d, x))
         sizes = grown
     return picks
+
+
+def base_nodes(emap: dict) -> np.ndarray:
+    """[radii, mu nodes] bool: the nodes of the coarse grid the map was refined from (all of them
+    in a map that was not refined): the same nodes for every network of one validation config."""
+    axes = [emap["radii"], *emap["mu_axes"]]
+    base = emap.get("refined", {}).get("base_axes", axes)
+    on = [np.isin(np.asarray(a, dtype=float), np.asarray(b, dtype=float)) for a, b in zip(axes, base)]
+    mask = on[0][:, None] & np.array([all(p) for p in itertools.product(*on[1:])], dtype=bool)[None, :]
+    return mask
 
 
 def node_errors(emap: dict) -> np.ndarray:

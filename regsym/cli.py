@@ -7,15 +7,11 @@ import json
 import sys
 import warnings
 
-from .cli_common import cli_message, parse_sets
+from .cli_common import FORCE_HELP, cli_message, parse_sets
 from .errors import InputError, NumericalError, RangeWarning
 
 # the kind of output each command writes to its --out folder (regsym.fsutil)
 OUT_KINDS = {"baseline": "solution", "train": "solution", "simulate": "simulate", "grid": "grid", "export": "export"}
-FORCE_HELP = (
-    "replace DIR even if it is not regsym output of this kind: the old folder is moved aside "
-    "to DIR.old-<n>, never deleted"
-)
 
 
 def cmd_derive(args) -> int:

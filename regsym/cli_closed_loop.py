@@ -188,7 +188,7 @@ def cmd_report(args) -> int:
 
 def add_closed_loop_commands(sub) -> None:
     """Add the report, simulate and grid subcommands to ``sub``."""
-    from .cli import FORCE_HELP
+    from .cli_common import FORCE_HELP
     from .cli_estimated import add_flags, weights
 
     force_help = f"{FORCE_HELP}; and run past the work limits of docs/budgets.md"

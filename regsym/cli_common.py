@@ -11,6 +11,11 @@ from pathlib import Path
 from .errors import InputError, NumericalError, OptionError
 from .infile import regular_file
 
+FORCE_HELP = (
+    "replace DIR even if it is not regsym output of this kind: the old folder is moved aside "
+    "to DIR.old-<n>, never deleted"
+)
+
 DEVICE_HELP = (
     "cpu (default), cuda or auto (cuda where there is one): where the closed loop's tensors live (regsym.device)"
 )

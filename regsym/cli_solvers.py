@@ -136,9 +136,10 @@ def cmd_export(args) -> int:
     """``regsym export DIR --format c|torch|casadi``: the exported regulator and controller in --out."""
     from .export import export
     from .loader import load_solution
+    from .pinn.solution import PINNSolution
 
     sol = load_solution(args.dir)
-    if getattr(sol, "error_map", "n/a") is None:  # a PINN trained without validation
+    if isinstance(sol, PINNSolution) and sol.error_map is None:  # trained without validation
         problem = (
             "the PINN has no error map (trained with validation.enabled = false), so its error is unknown "
             "everywhere: exported, it would be a controller no measurement vouches for"

@@ -71,6 +71,7 @@ def test_refinement_certifies_accurate_cells_the_coarse_map_refused(synthetic):
     assert c_wrong == 0 and f_wrong == 0  # never valid where wrong, before or after
     assert f_ok > c_ok and f_lost < c_lost / 3, (c_ok, c_lost, f_ok, f_lost)
     assert fine["refined"]["base_nodes"] == 42 and 42 < fine["refined"]["nodes"] <= 160
+    assert int(accuracy.base_nodes(fine).sum()) == 42 and accuracy.base_nodes(coarse).all()
     assert len(set(synthetic)) == len(synthetic)  # every node measured once
     # the map keeps its format: a tensor grid whose axes grew, the node values where they were
     assert len(fine["worst"]) == len(fine["radii"]) and len(fine["worst"][0]) == len(fine["mu_axes"][0])
@@ -80,7 +81,7 @@ def test_refinement_certifies_accurate_cells_the_coarse_map_refused(synthetic):
 
 def test_no_refinement_without_a_budget(synthetic):
     emap = accuracy.error_map(NO_SOLUTION, R, [LO], [HI], 6, 6, refine_tol=TOL, max_nodes=0)
-    assert emap["refined"] == {"base_nodes": 42, "nodes": 42, "rounds": 0} and len(synthetic) == 42
+    assert (emap["refined"]["nodes"], emap["refined"]["rounds"], len(synthetic)) == (42, 0, 42)
 
 
 def test_a_split_goes_along_the_axis_where_corners_disagree():

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..accuracy import KINK_LIMIT, error_map, node_errors
+from ..accuracy import KINK_LIMIT, base_nodes, error_map, node_errors
 from ..baseline.common import check_square
 from ..errors import InputError, NumericalError
 from ..generated import Generated
@@ -530,7 +530,11 @@ def validate(sol: PINNSolution, validation: Validation, progress=None) -> str:
     except InputError as exc:  # e.g. an exosystem without circular orbits: no reference
         sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
         return "not validated"
-    node = node_errors(emap)
+    # the verdict and the counts on the coarse grid's nodes, the same for every candidate of one
+    # config (the refinement adds nodes where a network straddles tol: counting them would rank
+    # networks on different nodes); the worst over every node
+    every = node_errors(emap)
+    node = every[base_nodes(emap)]
     have = np.isfinite(node)
     within = have & (node <= validation.tol)
     status = "ok" if have.any() and within.sum() >= validation.min_share * have.sum() else "above tolerance"
@@ -541,7 +545,7 @@ def validate(sol: PINNSolution, validation: Validation, progress=None) -> str:
         "nodes": int(node.size),
         "nodes_with_reference": int(have.sum()),
         "nodes_within_tol": int(within.sum()),
-        "worst": float(np.nanmax(node)) if have.any() else None,
+        "worst": float(np.nanmax(every)) if np.isfinite(every).any() else None,
         "worst_by_name": emap["worst_by_name"],
         "refined": emap["refined"],
         "kinks": len(emap["kinks"]),
