@@ -452,8 +452,7 @@ def _check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str
     count = f"{len(bad)} of the {int(np.sum(feasible))} cells to simulate are outside the Solution's validity"
     if invalid == "skip":
         warnings.warn(
-            f"{where}: {count}: not simulated (valid: false, with the reason in each cell; --allow-invalid "
-            f"simulates them); the first, {cell}: {why}",
+            f"{where}: {count}: not simulated (valid: false, with the reason in each cell); the first, {cell}: {why}",
             RangeWarning,
             stacklevel=3,
         )

@@ -215,7 +215,6 @@ def test_grid_with_cells_outside_the_solution_simulates_only_the_valid_ones_unle
         "|w| = 0.5 is not the orbit's radius 1",
         "1 of the 2 cells to simulate",
         "not simulated",
-        "--allow-invalid",
     )
     cells = json.loads((tmp_path / "g" / "cells.json").read_text())
     assert [c["valid"] for c in cells] == [False, True]
