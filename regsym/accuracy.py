@@ -196,9 +196,10 @@ def error_map(
 def kink_indicator(sol: Solution, radius: float, mu, n_phase: int = KINK_PHASES) -> float:
     """How far from smooth the Solution's L_s sigma is along the orbit |w| = radius at mu: over
     every unknown, the largest |second difference| along ``n_phase`` phases over its median (0 where
-    the largest is at round-off). A smooth jet sampled finely gives tens to hundreds (the default
-    helicopter network: 272 over 24 orbits); a near-step unit of a network, a sliver of phase a few
-    1e-5 wide that no node's 96 phases see, gives 1e7. inf where the jet is not finite."""
+    the largest is at round-off). A smooth jet sampled finely gives tens to a few thousand (the
+    default helicopter network: at most 1749 over its 42 coarse nodes); the near-step units of the
+    LM without weight decay, slivers of phase a few 1e-5 wide that no node's 96 phases see, gave
+    1.3e7. inf where the jet is not finite."""
     th = 2 * np.pi * (np.arange(n_phase) + 0.5) / n_phase
     w = orbit_w(radius, th)
     m = np.repeat(np.atleast_1d(np.asarray(mu, dtype=float))[None], n_phase, 0)

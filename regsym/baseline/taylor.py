@@ -120,10 +120,6 @@ class TaylorSolution(DiscValidity, Solution):
             return None
         return np.max(self._estimates(w, mu), axis=0)
 
-    def _truncation_estimate(self, w, mu) -> np.ndarray:
-        """:meth:`error_estimate` of a Solution that has the further degrees (``est_order``)."""
-        return self._estimates(w, mu)[0]
-
     def _estimates(self, w, mu) -> tuple[np.ndarray, np.ndarray]:
         """([N] truncation estimate, [N] the error its residual implies), both relative to
         max(1, |value|); inf where not finite.
@@ -143,17 +139,18 @@ class TaylorSolution(DiscValidity, Solution):
         def jets(top):
             return [evaluate([self.arrays[f"{k}_{d}"] for d in range(top + 1)], W) for k in ("sig", "d1", "d2")]
 
-        def outputs(top):
+        def outputs(jet):
             with torch.no_grad():
-                pi, c = rec(*jets(top), W, MU)
+                pi, c = rec(*jet, W, MU)
             return torch.cat([pi, c], dim=-1).numpy()
 
+        kept = jets(n)  # the Solution's own series: its residual, and the lower end of the estimate
         with np.errstate(all="ignore"):
-            a, b = outputs(hi), outputs(lo)
-            scale = np.maximum(1.0, np.abs(outputs(n)))
-            est = np.max(np.abs(a - b) / np.maximum(1.0, np.abs(a)), axis=1)
+            a, b = outputs(jets(hi)), outputs(kept if lo == n else jets(lo))
+            scale = np.maximum(1.0, np.abs(a))
+            est = np.max(np.abs(a - b) / scale, axis=1)
             with torch.no_grad():
-                r = res(*jets(n), W, MU).numpy()
+                r = res(*kept, W, MU).numpy()
             implied = np.max(np.abs(r), axis=1) / self._residual_gain() / np.max(scale, axis=1)
         return np.where(np.isfinite(est), est, np.inf), np.where(np.isfinite(implied), implied, np.inf)
 
@@ -163,21 +160,12 @@ class TaylorSolution(DiscValidity, Solution):
         Solution holds (by Bernstein's inequality, L_s = Omega d/dtheta multiplies a degree-k
         polynomial's largest value on a circle by at most k Omega)."""
         if getattr(self, "_gain", None) is None:
-            res = self.gen.residual_fn(self.formulation)
-            sig0 = torch.as_tensor(self.arrays["sig_0"][:, 0], dtype=torch.float64)
-            z = torch.zeros_like(sig0)
-            w0 = torch.zeros(len(self.gen.meta["exo_states"]), dtype=torch.float64)
-            mu = torch.as_tensor(np.atleast_1d(self.arrays["mu"]), dtype=torch.float64)
-
-            def at_trim(i, v):
-                jet = [sig0, z, z]
-                jet[i] = jet[i] + v
-                return res(*jet, w0, mu)
-
-            norms = [
-                float(np.max(np.abs(torch.func.jacrev(lambda v, i=i: at_trim(i, v))(z).numpy()).sum(axis=1), initial=0))
-                for i in range(3)
-            ]
+            A = trim_jacobians(
+                self.gen.residual_fn(self.formulation),
+                torch.as_tensor(self.arrays["sig_0"][:, 0], dtype=torch.float64),
+                torch.as_tensor(np.atleast_1d(self.arrays["mu"]), dtype=torch.float64),
+            )
+            norms = [float(np.max(np.abs(a).sum(axis=1), initial=0)) for a in A]
             k = int(self.arrays.get("est_order", self.arrays["order"])) * abs(float(self.arrays["omega"]))
             self._gain = max(norms[0] + norms[1] * k + norms[2] * k * k, 1e-300)
         return self._gain
@@ -215,23 +203,18 @@ class TaylorSolution(DiscValidity, Solution):
         check_baseline_arrays(self, where)
         check_mu_arrays(self, where)
 
-    def orbit_estimate(self, w, mu, n_phase: int = 24) -> np.ndarray:
-        """[N] the largest :meth:`error_estimate` on the exosystem's orbit through each point (the
-        circle |w| = const): a steady state is a whole orbit's, so the series reaches it at a point
-        only if it does on all of its orbit (inf where unknown)."""
-        return self._orbit_estimates(w, mu, n_phase)[0]
-
     def _orbit_estimates(self, w, mu, n_phase: int = 24) -> tuple[np.ndarray, np.ndarray]:
-        """([N] the largest error estimate on each point's orbit, [N] bool: somewhere on the orbit the
-        residual implies an error above RESIDUAL_SAFETY times the truncation estimate there (and above
-        the floor RESIDUAL_FLOOR): the Solution contradicts itself)."""
+        """([N] the largest :meth:`error_estimate` on the exosystem's orbit through each point (the
+        circle |w| = const: a steady state is a whole orbit's, so the series reaches it at a point
+        only if it does on all of its orbit; inf where unknown), [N] bool: somewhere on the orbit the
+        Solution contradicts itself (:func:`_contradicted`))."""
         w, mu = np.atleast_2d(np.asarray(w, dtype=float)), np.atleast_2d(np.asarray(mu, dtype=float))
         r = np.hypot(w[:, 0], w[:, 1])
         th = 2 * np.pi * (np.arange(n_phase) + 0.25) / n_phase
         W = orbit_w(r[:, None], th).reshape(-1, 2)
         trunc, implied = self._estimates(np.vstack([w, W]), np.vstack([mu, np.repeat(mu, n_phase, 0)]))
         est = np.maximum(trunc, implied)
-        bad = ~(implied <= RESIDUAL_SAFETY * trunc + RESIDUAL_FLOOR)
+        bad = _contradicted(trunc, implied)
 
         def on_orbit(x, fold):
             return fold(x[: len(w)], fold.reduce(x[len(w) :].reshape(len(w), n_phase), axis=1))
@@ -298,6 +281,26 @@ class TaylorSolution(DiscValidity, Solution):
             else:
                 out.append("")
         return out
+
+
+def _contradicted(trunc: np.ndarray, implied: np.ndarray) -> np.ndarray:
+    """[N] bool: the residual implies an error above RESIDUAL_SAFETY times the truncation estimate
+    (and above the round-off floor RESIDUAL_FLOOR), or either is unknown."""
+    return ~(implied <= RESIDUAL_SAFETY * trunc + RESIDUAL_FLOOR)
+
+
+def trim_jacobians(res_fn, sig0: torch.Tensor, mu: torch.Tensor) -> list[np.ndarray]:
+    """[A0, A1, A2]: the residual's Jacobian in sigma, L_s sigma and L_s^2 sigma at the trim
+    (sigma = sig0, its Lie derivatives 0, w = 0): the operators of every degree's equations."""
+    z = torch.zeros_like(sig0)
+    w0 = torch.zeros(2, dtype=torch.float64)
+
+    def at_trim(i, v):
+        jet = [sig0, z, z]
+        jet[i] = jet[i] + v
+        return res_fn(*jet, w0, mu)
+
+    return [torch.func.jacrev(lambda v, i=i: at_trim(i, v))(z).numpy() for i in range(3)]
 
 
 def term_sizes(coefs: list, n_theta: int = 96) -> np.ndarray:
@@ -441,15 +444,7 @@ def solve_taylor(
     check_anchor(anchor)
     t = trim(gen, mu_v, name, anchor=anchor)
     sig0 = torch.tensor([t[n] for n in form["sigma"]], dtype=torch.float64)
-    z = torch.zeros(K, dtype=torch.float64)
-    w0 = torch.zeros(2, dtype=torch.float64)
-
-    def at_trim(i, v):
-        jet = [sig0, z, z]
-        jet[i] = jet[i] + v
-        return res_fn(*jet, w0, mu_t)
-
-    A = [torch.func.jacrev(lambda v, i=i: at_trim(i, v))(z).numpy() for i in range(3)]
+    A = trim_jacobians(res_fn, sig0, mu_t)
     s0 = np.linalg.svd(A[0], compute_uv=False) if K else np.zeros(0)
     if K and s0[-1] <= SINGULAR_RTOL * s0[0] and anchor != "min-norm":
         _, s0, Vt0 = np.linalg.svd(A[0])
@@ -572,7 +567,7 @@ def _valid_radius(sol: TaylorSolution, radius: float, mu_v, n_r: int = 200) -> f
         with np.errstate(all="ignore"):  # the whole circle at once: what valid() checks at each of its points
             trunc, implied = sol._estimates(w, np.repeat(mu_v[None], len(w), 0))
             est = np.maximum(trunc, implied)
-            contradicted = not np.all(implied <= RESIDUAL_SAFETY * trunc + RESIDUAL_FLOOR)
+            contradicted = bool(_contradicted(trunc, implied).any())
             if r > float(sol.arrays["decay_radius"]) * (1 + 1e-12) or not np.all(est <= sol.tol) or contradicted:
                 break
         last = float(r)
