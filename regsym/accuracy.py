@@ -15,6 +15,8 @@ points next to it get no estimate and are reported as such.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -50,10 +52,47 @@ def orbit_points(radius: float, mu: np.ndarray, n_phase: int = 96) -> tuple[np.n
     return w, np.repeat(np.atleast_1d(mu)[None].astype(float), n_phase, 0)
 
 
+_REFERENCES: dict | None = None  # within cached_references(): orbit key -> (w, mu, ref) or the NumericalError
+
+
+@contextmanager
+def cached_references() -> Iterator[None]:
+    """Within the block, :func:`reference_on_orbit` computes each orbit's reference once (keyed by the
+    generated code's hash, the formulation, the orbit, the phases and the anchor; a failure is kept
+    and raised again): a training validates several candidate networks on the same nodes, and the
+    collocation, not the network, is what the validation spends its time on. Outside such a block
+    nothing is kept (a later call sees any change to the solver)."""
+    global _REFERENCES
+    outer = _REFERENCES
+    if outer is None:
+        _REFERENCES = {}
+    try:
+        yield
+    finally:
+        _REFERENCES = outer
+
+
 def reference_on_orbit(gen, form: str, radius: float, mu: np.ndarray, n_phase: int = 96, anchor: str = "refuse"):
     """(w, mu, steady state by name) of orbit collocation on |w| = radius; the trim at radius 0.
     Raises NumericalError where no reference steady state is found, or where it is not unique
-    and ``anchor`` is "refuse" (regsym.solvability)."""
+    and ``anchor`` is "refuse" (regsym.solvability). Within :func:`cached_references`, computed once
+    per orbit."""
+    if _REFERENCES is None:
+        return _reference_on_orbit(gen, form, radius, mu, n_phase, anchor)
+    key = (gen.code_hash, form, float(radius), tuple(np.atleast_1d(mu).astype(float).tolist()), n_phase, anchor)
+    if key not in _REFERENCES:
+        try:
+            _REFERENCES[key] = _reference_on_orbit(gen, form, radius, mu, n_phase, anchor)
+        except NumericalError as exc:
+            _REFERENCES[key] = exc
+    got = _REFERENCES[key]
+    if isinstance(got, NumericalError):
+        raise got
+    w, m, ref = got
+    return w.copy(), m.copy(), {k: np.array(v, copy=True) for k, v in ref.items()}
+
+
+def _reference_on_orbit(gen, form: str, radius: float, mu: np.ndarray, n_phase: int, anchor: str):
     from .baseline.orbit import solve_orbit
 
     w, m = orbit_points(radius, mu, n_phase if radius > 0 else 1)

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..accuracy import KINK_LIMIT, base_nodes, error_map, node_errors
+from ..accuracy import KINK_LIMIT, base_nodes, cached_references, error_map, node_errors
 from ..baseline.common import check_square
 from ..errors import InputError, NumericalError
 from ..generated import Generated
@@ -247,7 +247,16 @@ def train(
     raises NotUnique before anything is trained; "min-norm" trains as usual (the loss does not see
     the free part), then evaluates the network projected on the minimum-norm member (the null space
     of the trim's Jacobian, with zero mean on each orbit: :meth:`PINNSolution.tensor_jet`) and validates it
-    against orbit collocation's minimum-norm member, which also checks that projection."""
+    against orbit collocation's minimum-norm member, which also checks that projection.
+
+    The orbit references of the validation are computed once per training (the candidates share
+    their nodes: :func:`regsym.accuracy.cached_references`)."""
+    with cached_references():
+        return _train(gen, cfg, formulation, out, resume, progress, device)
+
+
+def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution:
+    """:func:`train`'s body."""
     t0 = time.perf_counter()
     rng_state = torch.get_rng_state()  # the caller's: the mlp network of method "auto" starts from it
     dev = torch.device(device)
@@ -307,6 +316,7 @@ def train(
     if o.method == "features" or (o.method == "auto" and resume is None and cfg.validation.enabled):
         fsol, others = _features_solution(gen, form, cfg, info, loss_fn, W, MU, t0, progress)
         if o.method == "features" or _all_within(fsol):
+            _refine(fsol, cfg.validation, progress)
             _record_candidates(fsol, others, t0)
             if out is not None:
                 fsol.save(out)
@@ -361,9 +371,11 @@ def train(
     sol = snapshot()
     if fsol is None:
         return _finish(sol, net, loss_fn, W, MU, cfg.validation, t0, progress, out, "mlp")
-    # auto, and the features were not within tol everywhere: keep the better error map
-    _finish(sol, net, loss_fn, W, MU, cfg.validation, t0, progress, None, "mlp")
+    # auto, and the features were not within tol everywhere: keep the better error map (the
+    # candidates' coarse maps rank them; only the one kept is refined)
+    _finish(sol, net, loss_fn, W, MU, cfg.validation, t0, progress, None, "mlp", refine=False)
     keep, other = (sol, fsol) if _better(sol, fsol) else (fsol, sol)
+    _refine(keep, cfg.validation, progress)
     _record_candidates(keep, [other] + others, t0)
     if out is not None:
         keep.save(out)
@@ -465,17 +477,16 @@ def _features_solution(gen, form, cfg: TrainConfig, info, loss_fn, W, MU, t0, pr
         ccfg = replace(cfg, network=replace(cfg.network, mu_input=mu_input))  # what this candidate saves
         fnet, fhist = _random_features(gen, form, ccfg.network, cfg.optim, info["radius"], loss_fn, W, MU, t0, progress)
         fsol = _solution(gen, form, fnet, ccfg, info, fhist, {"seconds": time.perf_counter() - t0})
-        sols.append(_finish(fsol, fnet, loss_fn, W, MU, cfg.validation, t0, progress, None, "features"))
+        sols.append(_finish(fsol, fnet, loss_fn, W, MU, cfg.validation, t0, progress, None, "features", refine=False))
     best = sols[0]
     for c in sols[1:]:
         best = c if _better(c, best) else best
     return best, [c for c in sols if c is not best]
 
 
-def _finish(
-    sol, net, loss_fn, W, MU, validation: Validation, t0, progress, out, method, validated=False
-) -> PINNSolution:
-    """Training metrics, the validation (if enabled and not done already), and the save."""
+def _finish(sol, net, loss_fn, W, MU, validation: Validation, t0, progress, out, method, refine=True) -> PINNSolution:
+    """Training metrics, the validation (if enabled; its map refined unless ``refine`` is false:
+    a candidate's coarse map ranks it, :func:`_refine` finishes the one kept), and the save."""
     with torch.no_grad():
         r, sig = loss_fn.rows(net, W, MU)
     sol.metrics.update(
@@ -488,8 +499,8 @@ def _finish(
         }
     )
     sol.stats["training_seconds"] = time.perf_counter() - t0
-    if validation.enabled and not validated:
-        validate(sol, validation, progress)
+    if validation.enabled:
+        validate(sol, validation, progress, refine=refine)
     sol.stats["seconds"] = time.perf_counter() - t0
     if out is not None:
         sol.save(out)
@@ -509,10 +520,21 @@ def _random_features(gen, form, network: Network, optim: Optim, radius: float, l
     return net, history
 
 
-def validate(sol: PINNSolution, validation: Validation, progress=None) -> str:
+def _refine(sol: PINNSolution, validation: Validation, progress=None) -> None:
+    """The kept candidate's map refined (validated again with the refinement; within the training's
+    :func:`cached_references` its coarse nodes' collocation is not repeated). The verdict and the
+    node counts are the coarse grid's, so they do not change."""
+    if validation.enabled and validation.max_nodes > 0 and "error_map" in sol.metrics:
+        t = sol.metrics["validation"]["seconds"]
+        validate(sol, validation, progress)
+        sol.metrics["validation"]["seconds"] += t
+
+
+def validate(sol: PINNSolution, validation: Validation, progress=None, refine: bool = True) -> str:
     """Measure the trained network against orbit collocation on the error-map grid of the
     ``validation`` section and store the map and its summary in ``sol.metrics`` (``error_map``,
-    ``validation``); returns the status."""
+    ``validation``); returns the status. With ``refine`` false the map stays on the coarse grid
+    (the verdict and the counts are the coarse grid's either way)."""
     t = time.perf_counter()
     a = sol.arrays
     try:
@@ -523,7 +545,7 @@ def validate(sol: PINNSolution, validation: Validation, progress=None) -> str:
             a["mu_hi"],
             validation.n_radius,
             validation.n_mu,
-            refine_tol=validation.tol,
+            refine_tol=validation.tol if refine else None,
             max_nodes=validation.max_nodes,
             kink_limit=KINK_LIMIT,
         )
@@ -628,6 +650,23 @@ def _lbfgs(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
     }
 
 
+GRAM_BLOCKS = 4  # J^T J by this many block rows of its lower triangle (bench: 0.24 s for 0.40 s at 8742 x 1283)
+
+
+def gram(J: torch.Tensor) -> torch.Tensor:
+    """J^T J, symmetric, computed by block rows of its lower triangle (each block of columns against
+    the columns up to it) and mirrored: 5/8 of a full product's flops with 4 blocks. Its entries
+    differ from ``J.T @ J``'s only by the order of the sums (round-off)."""
+    n = J.shape[1]
+    edges = [round(i * n / GRAM_BLOCKS) for i in range(GRAM_BLOCKS + 1)]
+    A = torch.empty((n, n), dtype=J.dtype, device=J.device)
+    for lo, hi in zip(edges, edges[1:]):
+        block = J[:, lo:hi].T @ J[:, :hi]  # rows lo:hi of the lower triangle and the diagonal block
+        A[lo:hi, :hi] = block
+        A[:lo, lo:hi] = block[:, :lo].T
+    return A
+
+
 def _levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
     """Levenberg-Marquardt (``optim.lm_iterations``) on the weighted residual rows (squared loss,
     input-bound penalty left out) at a subset of the points drawn by the seed: at most
@@ -687,7 +726,7 @@ def _levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
     for its in range(1, iterations + 1):  # noqa: B007 (its: the count of iterations, read after the loop)
         with torch.no_grad():
             J = jac(theta, Wb, MUb).reshape(len(r), -1)
-            A = J.T @ J
+            A = gram(J)
             g = J.T @ r
             if c_wd:
                 A = A + c_wd * torch.eye(len(theta), dtype=A.dtype, device=A.device)

@@ -1,0 +1,94 @@
+"""What the training spends less on, without changing what it computes: the orbit references
+computed once per training (accuracy.cached_references), only the kept candidate's map refined,
+and LM's J^T J by block rows of its triangle (train.gram)."""
+
+import numpy as np
+import pytest
+import torch
+from seeded import seeded_train
+
+import regsym.accuracy as accuracy
+import regsym.baseline.orbit as orbit
+from regsym.errors import NumericalError
+from regsym.pinn.config import load_config
+from regsym.pinn.train import gram
+
+
+@pytest.mark.parametrize("shape", [(37, 23), (5, 3), (200, 1), (64, 64)])
+def test_gram_is_the_full_product_to_round_off(shape):
+    g = torch.Generator().manual_seed(1)
+    J = torch.randn(shape, generator=g, dtype=torch.float64)
+    A = gram(J)
+    full = J.T @ J
+    assert torch.allclose(A, full, rtol=0, atol=1e-12 * float(full.abs().max()))
+    assert torch.allclose(A, A.T, rtol=0, atol=1e-12 * float(full.abs().max()))
+
+
+def _counting(monkeypatch, fail_at=None):
+    calls = []
+    real = orbit.solve_orbit
+
+    def counted(gen, radius, mu, **kw):
+        calls.append((float(radius), tuple(mu.values())))
+        if fail_at is not None and abs(radius - fail_at) < 1e-12:
+            raise NumericalError("planted: no steady state on this orbit")
+        return real(gen, radius=radius, mu=mu, **kw)
+
+    monkeypatch.setattr(orbit, "solve_orbit", counted)
+    return calls
+
+
+def test_references_are_computed_once_within_the_block_and_every_time_outside(gen, monkeypatch):
+    g = gen("pendulum")
+    calls = _counting(monkeypatch, fail_at=0.3)
+    mu = np.array([1.0])
+    a = accuracy.reference_on_orbit(g, "general", 0.2, mu)
+    accuracy.reference_on_orbit(g, "general", 0.2, mu)
+    assert len(calls) == 2  # no block: no cache
+    with accuracy.cached_references():
+        b = accuracy.reference_on_orbit(g, "general", 0.2, mu)
+        b[2][next(iter(b[2]))][:] = 123.0  # a caller's change does not reach the next caller
+        c = accuracy.reference_on_orbit(g, "general", 0.2, mu)
+        for _ in range(2):
+            with pytest.raises(NumericalError, match="planted"):
+                accuracy.reference_on_orbit(g, "general", 0.3, mu)
+        accuracy.reference_on_orbit(g, "general", 0.2, np.array([1.25]))  # another orbit: computed
+    assert len(calls) == 2 + 3
+    for k in a[2]:
+        np.testing.assert_array_equal(a[2][k], c[2][k])
+    accuracy.reference_on_orbit(g, "general", 0.2, mu)
+    assert len(calls) == 6  # the block's cache is gone after it
+
+
+@pytest.mark.slow
+def test_only_the_kept_candidate_is_refined_and_each_orbit_is_solved_once(gen, monkeypatch):
+    """Method auto on the pendulum with too few features to be within tol: the features and the
+    mlp are validated on the coarse grid, the kept one's map is refined, and no orbit's reference
+    is computed twice in the training."""
+    g = gen("pendulum")
+    calls = _counting(monkeypatch)
+    cfg = load_config(
+        None,
+        **{
+            "network.hidden": [8],
+            "network.features": 3,
+            "network.mu_input": "linear",
+            "optim.feature_iterations": 1,
+            "sampling.n_samples": 200,
+            "optim.epochs": 2,
+            "optim.lm_iterations": 20,
+            "validation.tol": 0.15,  # the kept network (worst node 0.06 to 0.2) straddles tol / 2: refined
+            "validation.n_radius": 2,
+            "validation.n_mu": 2,
+            "validation.max_nodes": 12,
+        },
+    )
+    sol = seeded_train(g, cfg)
+    assert [c["method"] for c in sol.metrics["candidates"]] != []
+    refined = sol.metrics["error_map"]["refined"]
+    assert refined["nodes"] > refined["base_nodes"]  # the kept map was refined
+    assert len(calls) == len(set(calls))  # every orbit solved once, the candidates' shared nodes too
+    # the coarse nodes with r > 0 were solved before the refinement, once for both candidates
+    assert len(calls) == sum(1 for r in sol.metrics["error_map"]["radii"] if r > 0) * len(
+        sol.metrics["error_map"]["mu_axes"][0]
+    )
