@@ -13,6 +13,21 @@ from .errors import InputError, NumericalError, RangeWarning
 # the kind of output each command writes to its --out folder (regsym.fsutil)
 OUT_KINDS = {"baseline": "solution", "train": "solution", "simulate": "simulate", "grid": "grid", "export": "export"}
 
+# one example per command, at the end of its --help (on the default model, in the order of a first session)
+EXAMPLES = {
+    "derive": "regsym derive helicopter",
+    "trim": "regsym trim helicopter --set Omega=1",
+    "baseline": "regsym baseline helicopter --method orbit --radius 2 --set Omega=1 --out runs/orbit",
+    "train": "regsym train helicopter --out runs/pinn",
+    "eval": "regsym eval runs/pinn --points points.csv   # points.csv: w1,w2,Omega then a row per point",
+    "compare": "regsym compare runs/pinn --reference runs/orbit",
+    "simulate": "regsym simulate runs/pinn --set w1=2 --set Omega=1 --out runs/sim",
+    "grid": "regsym grid runs/pinn --out runs/grid",
+    "report": "regsym report runs/grid",
+    "export": "regsym export runs/pinn --format c --out runs/c",
+    "sweep": "regsym sweep configs/sweep_pendulum.toml --out runs/sweep",
+}
+
 
 def cmd_derive(args) -> int:
     """``regsym derive MODEL``: derive the regulator equations and write generated/MODEL/; exit 0."""
@@ -50,11 +65,20 @@ def cmd_trim(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The ``regsym`` argument parser: derive and trim here, the other subcommands from the
     cli_* modules."""
-    p = argparse.ArgumentParser(prog="regsym", description="Nonlinear output regulation toolchain.")
+    from . import __version__
+
+    p = argparse.ArgumentParser(
+        prog="regsym",
+        description="Nonlinear output regulation toolchain: derive the regulator equations of a symbolic "
+        "plant, solve them (classical methods, a PINN operator), close the loop.",
+        epilog="a first session: regsym derive helicopter; regsym train helicopter --out runs/pinn; "
+        "regsym grid runs/pinn --out runs/grid; regsym report runs/grid",
+    )
+    p.add_argument("--version", action="version", version=f"regsym {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("derive", help="derive regulator equations and write generated/MODEL/")
-    d.add_argument("model")
+    d.add_argument("model", help="a model name (models/NAME.py) or the path of a model file")
     d.add_argument(
         "--force",
         action="store_true",
@@ -63,10 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=cmd_derive)
 
     t = sub.add_parser("trim", help="steady state at w = 0")
-    t.add_argument("model")
+    t.add_argument("model", help="a derived model's name (generated/NAME/; run regsym derive first)")
     t.add_argument("--set", action="append", metavar="NAME=VALUE", help="exosystem parameter value")
     t.add_argument("--formulation", default=None, help="general or reduced (default: the model's default)")
-    t.add_argument("--json", action="store_true")
+    t.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     t.add_argument(
         "--anchor",
         default="refuse",
@@ -85,6 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_command(sub)
     add_solver_commands(sub)  # compare, baseline, eval
     add_sweep_command(sub)
+    for name, command in sub.choices.items():
+        command.epilog = f"example:\n  {EXAMPLES[name]}"
+        command.formatter_class = argparse.RawDescriptionHelpFormatter  # the example's line as written
     for name in (*OUT_KINDS, "report"):  # every command that writes a folder takes --force
         if name in sub.choices:
             try:

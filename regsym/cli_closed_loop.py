@@ -194,15 +194,15 @@ def add_closed_loop_commands(sub) -> None:
     force_help = f"{FORCE_HELP}; and run past the work limits of docs/budgets.md"
 
     rp = sub.add_parser("report", help="figures and a results table from a grid folder")
-    rp.add_argument("dir")
+    rp.add_argument("dir", help="a grid folder (regsym grid ... --out DIR)")
     rp.add_argument("--reference-grid", default=None, help="a grid folder made with --reference orbit")
     rp.set_defaults(func=cmd_report)
 
     sm = sub.add_parser("simulate", help="one closed-loop run of the full plant")
-    sm.add_argument("dir")
+    sm.add_argument("dir", help="the Solution folder whose steady state the controller tracks")
     sm.add_argument("--set", action="append", metavar="NAME=VALUE", help="w1=..., Omega=...")
-    sm.add_argument("--T", type=float, default=30.0)
-    sm.add_argument("--dt", type=float, default=0.01)
+    sm.add_argument("--T", type=float, default=30.0, help="the horizon in seconds (default 30)")
+    sm.add_argument("--dt", type=float, default=0.01, help="the RK4 step in seconds (default 0.01)")
     sm.add_argument(
         "--lqr-q",
         type=weights,
@@ -217,7 +217,7 @@ def add_closed_loop_commands(sub) -> None:
         "with the LQR gain (default), or the paper's section V law "
         "as printed / damping relative to the steady state (docs/closed-loop.md)",
     )
-    sm.add_argument("--json", action="store_true")
+    sm.add_argument("--json", action="store_true", help="print the run's summary as JSON")
     sm.add_argument(
         "--allow-invalid",
         action="store_true",
@@ -225,14 +225,18 @@ def add_closed_loop_commands(sub) -> None:
         "a warning instead of a refusal",
     )
     sm.add_argument("--device", default="cpu", help=DEVICE_HELP)
-    sm.add_argument("--out", required=True)
+    sm.add_argument("--out", required=True, help="the folder to write (trajectory, summary, config)")
     sm.add_argument("--force", action="store_true", help=force_help)
     add_flags(sm)
     sm.set_defaults(func=cmd_simulate)
 
     gr = sub.add_parser("grid", help="the paper's grid of closed-loop runs over w1(0) x Omega")
-    gr.add_argument("dir")
-    gr.add_argument("--config", default=None)
+    gr.add_argument("dir", help="the Solution folder the grid's controllers track")
+    gr.add_argument(
+        "--config",
+        default=None,
+        help="a grid config TOML: axes, horizon, stabilizer (docs/closed-loop.md; default: the paper's grid)",
+    )
     gr.add_argument("--reference", default=None, help="orbit: grid the exact reference instead")
     gr.add_argument(
         "--bounded",
@@ -248,6 +252,6 @@ def add_closed_loop_commands(sub) -> None:
         "the reason) and one warning counts them",
     )
     gr.add_argument("--device", default="cpu", help=DEVICE_HELP)
-    gr.add_argument("--out", required=True)
+    gr.add_argument("--out", required=True, help="the grid folder to write (cells.csv, summary.json, ...)")
     gr.add_argument("--force", action="store_true", help=force_help)
     gr.set_defaults(func=cmd_grid)

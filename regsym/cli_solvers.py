@@ -155,9 +155,9 @@ def cmd_export(args) -> int:
 def add_export_command(sub) -> None:
     """Add the export subcommand to ``sub``."""
     ex = sub.add_parser("export", help="the learned regulator and controller as C, torch.export or CasADi")
-    ex.add_argument("dir")
+    ex.add_argument("dir", help="a Solution folder (a PINN, or an orbit Solution for --format casadi)")
     ex.add_argument("--format", required=True, help="c | torch | casadi (regsym.export.FORMATS)")
-    ex.add_argument("--out", required=True)
+    ex.add_argument("--out", required=True, help="the folder to write (written whole or not at all)")
     ex.add_argument(
         "--precision",
         default="float64",
@@ -178,18 +178,20 @@ def add_solver_commands(sub) -> None:
         help="errors of every state and input against a reference Solution, "
         "or (no --reference) against orbit collocation on held-out orbits",
     )
-    c.add_argument("dir")
-    c.add_argument("--reference", default=None)
-    c.add_argument("--json", action="store_true")
+    c.add_argument("dir", help="the Solution folder to check")
+    c.add_argument(
+        "--reference", default=None, help="a second Solution folder to compare with (default: orbit collocation)"
+    )
+    c.add_argument("--json", action="store_true", help="print the comparison as JSON instead of a table")
     c.set_defaults(func=cmd_compare)
 
     b = sub.add_parser("baseline", help="solve the regulator equations by a classical method")
-    b.add_argument("model")
+    b.add_argument("model", help="a derived model's name (generated/NAME/)")
     b.add_argument("--method", required=True, help="taylor | orbit | disc")
     b.add_argument("--set", action="append", metavar="NAME=VALUE", help="exosystem parameter (required)")
     b.add_argument("--radius", type=float, default=None, help="orbit/disc radius (Taylor: validity radius)")
     b.add_argument("--order", default=None, help="Taylor order (default 7)")
-    b.add_argument("--formulation", default=None)
+    b.add_argument("--formulation", default=None, help="general or reduced unknowns (default: the model's default)")
     b.add_argument("--anchor", default="refuse", help=ANCHOR_HELP)
     b.add_argument(
         "--solver",
@@ -206,15 +208,17 @@ def add_solver_commands(sub) -> None:
     b.set_defaults(func=cmd_baseline)
 
     e = sub.add_parser("eval", help="evaluate any Solution at points from a CSV")
-    e.add_argument("dir")
-    e.add_argument("--points", required=True)
+    e.add_argument("dir", help="a Solution folder (any kind)")
+    e.add_argument(
+        "--points", required=True, help="a CSV file with a column per exosystem state and parameter (w1,w2,Omega)"
+    )
     e.add_argument(
         "--tol",
         type=float,
         default=None,
         help="a PINN's points whose estimated error exceeds this are not valid (default: its training's, 1e-4)",
     )
-    e.add_argument("--json", action="store_true")
+    e.add_argument("--json", action="store_true", help="print JSON instead of CSV")
     e.add_argument(
         "--force", action="store_true", help="evaluate more points than the limit of docs/budgets.md (EVAL_MAX_POINTS)"
     )

@@ -165,10 +165,10 @@ def cmd_train(args) -> int:
 def add_train_command(sub) -> None:
     """Add the train subcommand to ``sub``."""
     t = sub.add_parser("train", help="train the PINN operator solver")
-    t.add_argument("model")
+    t.add_argument("model", help="a derived model's name (generated/NAME/)")
     t.add_argument("--config", default=None, help="TOML file (see configs/)")
-    t.add_argument("--epochs", type=int, default=None)
-    t.add_argument("--seed", type=int, default=None)
+    t.add_argument("--epochs", type=int, default=None, help="Adam epochs of the trained network (optim.epochs)")
+    t.add_argument("--seed", type=int, default=None, help="the seed of every random draw (optim.seed, default 0)")
     t.add_argument("--resume", default=None, help="continue the training saved in this folder")
     t.add_argument(
         "--tol",
@@ -179,5 +179,5 @@ def add_train_command(sub) -> None:
     )
     t.add_argument("--anchor", default=None, help=ANCHOR_HELP + " (the config's validation.anchor)")
     t.add_argument("--device", default="cpu", help=DEVICE_HELP)
-    t.add_argument("--out", required=True)
+    t.add_argument("--out", required=True, help="the Solution folder to write (a checkpoint while training)")
     t.set_defaults(func=cmd_train)
