@@ -33,7 +33,7 @@ lint: install
 	.venv/bin/basedpyright -p pyproject.toml   # this project's settings, not a pyrightconfig.json above it
 
 demo: install
-	$(PY) -m regsym.demo
+	$(PY) -m regsym.cli.demo
 
 bench: install
 	$(PY) bench/run.py

@@ -11,7 +11,7 @@ that pays:
   the output layer by least squares);
 * each student's error against the Solution on fresh points, and the Solution's and the
   student's error against orbit collocation on bench/run.py's held-out orbits (the metric of
-  regsym.accuracy: |v - ref| / max(1, |ref|), the worst state or input);
+  regsym.solution.accuracy: |v - ref| / max(1, |ref|), the worst state or input);
 * the student's forward pass as C (the export's panels and tanh, one stream instead of three;
   its output checked against the torch student), timed by bench/latency.c in turn with the
   exported jet in float64 and float32 (bench/export.py's runs in turn, so that all see the same
@@ -63,7 +63,7 @@ def _domain_points(sol, n: int, rng):
 
 
 def _teacher(sol, w, mu) -> np.ndarray:
-    from regsym.solution import steady_state
+    from regsym.solution.protocol import steady_state
 
     ss = steady_state(sol, w, mu)
     return np.stack([ss[k] for k in _names(sol)], 1)
@@ -163,7 +163,7 @@ def fit_features(sol, w, mu, Y, width, scale=2.0, seed=2) -> Student:
 
 def orbit_errors(sol, student) -> list[dict]:
     """The Solution's and the student's worst error against orbit collocation on HELD_OUT."""
-    from regsym.accuracy import reference_on_orbit, scaled_errors
+    from regsym.solution.accuracy import reference_on_orbit, scaled_errors
 
     names, out = _names(sol), []
     for r, om in HELD_OUT:
@@ -284,11 +284,11 @@ long regsym_controller_batch(long n, const double *x, const double *w, const dou
 
 
 def measure(sol, workdir: Path, students=STUDENTS) -> dict:
+    from regsym.closed_loop.simulate import lqr_gain
     from regsym.export import export
     from regsym.export.c_kernel import header
     from regsym.export.c_library import CRegulator, build_shared_library
-    from regsym.pinn.network import NetworkArrays
-    from regsym.sim import lqr_gain
+    from regsym.solution.pinn.network import NetworkArrays
 
     torch.set_num_threads(1)
     K = lqr_gain(sol.gen).K
@@ -370,7 +370,7 @@ def main() -> int:
     if len(sys.argv) < 2:
         print(__doc__)
         return 2
-    from regsym.loader import load_solution
+    from regsym.solution.loader import load_solution
 
     sol = load_solution(sys.argv[1])
     students = QUICK if "--quick" in sys.argv else STUDENTS

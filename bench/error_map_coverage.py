@@ -33,10 +33,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from regsym.accuracy import KINK_LIMIT, error_map, orbit_error  # noqa: E402
-from regsym.grid import default_axes  # noqa: E402
-from regsym.loader import load_solution  # noqa: E402
-from regsym.steady import orbit_w  # noqa: E402
+from regsym.closed_loop.grid.run import default_axes  # noqa: E402
+from regsym.solution.accuracy import KINK_LIMIT, error_map, orbit_error  # noqa: E402
+from regsym.solution.loader import load_solution  # noqa: E402
+from regsym.solution.steady import orbit_w  # noqa: E402
 
 KINDS = ("valid_accurate", "valid_wrong", "refused_wrong", "refused_accurate", "no_steady_state")
 

@@ -23,12 +23,14 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from regsym.estimator import FrequencyEstimator  # noqa: E402
+from regsym.closed_loop.estimator import FrequencyEstimator  # noqa: E402
+from regsym.closed_loop.grid.cells import orbit_feasible  # noqa: E402
+from regsym.closed_loop.grid.run import default_axes, headline_error  # noqa: E402
+from regsym.closed_loop.simulate import LQR_Q, LQR_R, lqr_gain, solution_feedforward  # noqa: E402
+from regsym.closed_loop.simulate_estimated import omega_range, simulate_estimated  # noqa: E402
 from regsym.fsutil import write_bytes_atomically  # noqa: E402
-from regsym.grid import default_axes, error_names, headline_error, orbit_feasible  # noqa: E402
-from regsym.loader import load_solution  # noqa: E402
-from regsym.sim import LQR_Q, LQR_R, lqr_gain, solution_feedforward  # noqa: E402
-from regsym.sim_estimated import omega_range, simulate_estimated  # noqa: E402
+from regsym.solution.loader import load_solution  # noqa: E402
+from regsym.symbolic.generated import error_names  # noqa: E402
 
 NOISE = 1e-3
 

@@ -96,9 +96,9 @@ def _runs_in_turn(exes: dict) -> dict:
 
 
 def paper_size_solution():
-    from regsym.generated import load_generated
-    from regsym.pinn.config import load_config, torch_settings
-    from regsym.pinn.train import train
+    from regsym.solution.pinn.config import load_config, torch_settings
+    from regsym.solution.pinn.train import train
+    from regsym.symbolic.generated import load_generated
 
     cfg = load_config(
         ROOT / "configs" / "paper.toml",
@@ -109,10 +109,10 @@ def paper_size_solution():
 
 
 def measure(sol, workdir: Path) -> dict:
+    from regsym.closed_loop.simulate import lqr_gain, solution_feedforward
     from regsym.export import export
     from regsym.export.c_library import DEFAULT_FLAGS, CRegulator, build_shared_library
-    from regsym.pinn.network import NetworkArrays
-    from regsym.sim import lqr_gain, solution_feedforward
+    from regsym.solution.pinn.network import NetworkArrays
 
     torch.set_num_threads(1)
     g = sol.gen
@@ -149,7 +149,7 @@ def measure(sol, workdir: Path) -> dict:
         out["torch_export"]["max_abs_diff_vs_eager"] = float(np.abs(ctl_export(tx, tw, tmu).numpy() - u_ref).max())
 
     # the orbit series simulate uses (grid.orbit_feedforward): one sample on the first point's circle
-    from regsym.grid import orbit_feedforward
+    from regsym.closed_loop.orbit_feedforward import orbit_feedforward
 
     orb, _ = orbit_feedforward(sol, w[:1], mu[:1], 30.0, 0.01)
     with torch.no_grad():
@@ -220,7 +220,7 @@ def measure(sol, workdir: Path) -> dict:
 
 def main() -> int:
     if len(sys.argv) > 1:
-        from regsym.loader import load_solution
+        from regsym.solution.loader import load_solution
 
         sol = load_solution(sys.argv[1])
     else:

@@ -18,9 +18,9 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from regsym.grid import run_grid  # noqa: E402
-from regsym.grid_config import load_grid_config  # noqa: E402
-from regsym.loader import load_solution  # noqa: E402
+from regsym.closed_loop.grid.config import load_grid_config  # noqa: E402
+from regsym.closed_loop.grid.run import run_grid  # noqa: E402
+from regsym.solution.loader import load_solution  # noqa: E402
 
 
 def grid_errors_diff(a: dict, b: dict) -> float:

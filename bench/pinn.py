@@ -9,11 +9,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from regsym.baseline.methods import method  # noqa: E402
-from regsym.compare import compare  # noqa: E402
-from regsym.generated import load_generated  # noqa: E402
-from regsym.pinn.config import load_config, torch_settings  # noqa: E402
-from regsym.pinn.train import train  # noqa: E402
+from regsym.solution.baseline.methods import method  # noqa: E402
+from regsym.solution.compare import compare  # noqa: E402
+from regsym.solution.pinn.config import load_config, torch_settings  # noqa: E402
+from regsym.solution.pinn.train import train  # noqa: E402
+from regsym.symbolic.generated import load_generated  # noqa: E402
 
 cfg_path = sys.argv[1] if len(sys.argv) > 1 else str(ROOT / "configs" / "paper.toml")
 out = Path(sys.argv[sys.argv.index("--out") + 1]) if "--out" in sys.argv else ROOT / "runs" / "bench_pinn"

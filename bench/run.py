@@ -51,8 +51,8 @@ def timed(fn, repeats: int, warmup: int = 1):
 
 
 def main() -> int:
-    from regsym.baseline.methods import method
-    from regsym.generated import load_generated
+    from regsym.solution.baseline.methods import method
+    from regsym.symbolic.generated import load_generated
 
     torch.set_num_threads(1)
     out = {
@@ -104,9 +104,9 @@ def main() -> int:
 
     # PINN: the default training (no config) unless --full (the paper's) or --quick; every state
     # and input against orbit collocation on held-out orbits; then its grid
-    from regsym.accuracy import orbit_error
-    from regsym.pinn.config import load_config, torch_settings
-    from regsym.pinn.train import train
+    from regsym.solution.accuracy import orbit_error
+    from regsym.solution.pinn.config import load_config, torch_settings
+    from regsym.solution.pinn.train import train
 
     cfg_name = "paper" if "--full" in sys.argv else "quick" if "--quick" in sys.argv else "default"
     cfg = load_config(None if cfg_name == "default" else ROOT / "configs" / f"{cfg_name}.toml")

@@ -14,9 +14,9 @@ def measure_solvers(repeats: int = 3) -> list[dict]:
     """Per orbit and solver: median seconds (after a warm-up), iterations (summed over the
     continuation and harmonic refinement), collocation solves, Ipopt's statuses, and the largest
     difference between the two solutions over the orbit."""
-    from regsym.baseline.methods import method
-    from regsym.generated import load_generated
-    from regsym.steady import orbit_w
+    from regsym.solution.baseline.methods import method
+    from regsym.solution.steady import orbit_w
+    from regsym.symbolic.generated import load_generated
 
     rows = []
     for model, R, om in ORBITS:

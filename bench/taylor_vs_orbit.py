@@ -7,9 +7,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from regsym.baseline.methods import method  # noqa: E402
-from regsym.generated import load_generated  # noqa: E402
-from regsym.steady import orbit_w  # noqa: E402
+from regsym.solution.baseline.methods import method  # noqa: E402
+from regsym.solution.steady import orbit_w  # noqa: E402
+from regsym.symbolic.generated import load_generated  # noqa: E402
 
 g = load_generated("helicopter")
 om = float(sys.argv[1]) if len(sys.argv) > 1 else 0.5

@@ -19,21 +19,21 @@ __version__ = "0.1.0"
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 _PUBLIC = {
-    "load_model": "regsym.model",
-    "derive": "regsym.derive",
-    "load_generated": "regsym.generated",
-    "trim": "regsym.steady",
-    "method": "regsym.baseline.methods",
-    "solve_taylor": "regsym.baseline.taylor",
-    "solve_orbit": "regsym.baseline.orbit",
-    "solve_disc": "regsym.baseline.disc",
-    "train": "regsym.pinn.train",
-    "load_config": "regsym.pinn.config",
-    "torch_settings": "regsym.pinn.config",
-    "load_solution": "regsym.loader",
-    "steady_state": "regsym.solution",
-    "simulate": "regsym.sim",
-    "lqr_gain": "regsym.sim",
+    "load_model": "regsym.symbolic.model",
+    "derive": "regsym.symbolic.derive",
+    "load_generated": "regsym.symbolic.generated",
+    "trim": "regsym.solution.steady",
+    "method": "regsym.solution.baseline.methods",
+    "solve_taylor": "regsym.solution.baseline.taylor",
+    "solve_orbit": "regsym.solution.baseline.orbit",
+    "solve_disc": "regsym.solution.baseline.disc",
+    "train": "regsym.solution.pinn.train",
+    "load_config": "regsym.solution.pinn.config",
+    "torch_settings": "regsym.solution.pinn.config",
+    "load_solution": "regsym.solution.loader",
+    "steady_state": "regsym.solution.protocol",
+    "simulate": "regsym.closed_loop.simulate",
+    "lqr_gain": "regsym.closed_loop.simulate",
 }
 __all__ = sorted(_PUBLIC)
 

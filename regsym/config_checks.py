@@ -1,5 +1,5 @@
-"""What the typed configs share (the training's :mod:`regsym.pinn.config`, the grid's
-:mod:`regsym.grid_config`): a frozen section's conversion from and to plain mappings, and the
+"""What the typed configs share (the training's :mod:`regsym.solution.pinn.config`, the grid's
+:mod:`regsym.closed_loop.grid.config`): a frozen section's conversion from and to plain mappings, and the
 helpers of its checks.
 
 A section is a frozen dataclass deriving from :class:`Section`, with the name of its TOML table in

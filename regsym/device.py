@@ -2,7 +2,7 @@
 
 The RK4 loop, the plant, the stabilizer and the grid's Fourier feedforward run on the chosen
 device; a Solution itself is evaluated where it is (numpy and CPU torch) and only while a
-feedforward is built or for points outside its Fourier band (:func:`regsym.feedforward.on_device`
+feedforward is built or for points outside its Fourier band (:func:`regsym.solution.feedforward.on_device`
 moves those values). The plant through the generated C (``sim.c_plant``) is the CPU's; on another device the
 plant is the generated torch code.
 """

@@ -1,8 +1,8 @@
 """One writer per output folder: a lock held for the whole run of whatever writes it.
 
 ``regsym train``, ``baseline``, ``simulate``, ``grid`` and ``export`` hold the lock of their
-``--out`` (regsym.cli), a sweep the lock of its folder and each of its jobs the lock of its job
-folder (regsym.sweep, regsym.sweep_jobs). A second writer of the same folder is refused at once
+``--out`` (regsym.cli.main), a sweep the lock of its folder and each of its jobs the lock of its job
+folder (regsym.sweep.run, regsym.sweep.jobs). A second writer of the same folder is refused at once
 (InputError, exit 2 on the command line) naming the process that holds it, instead of both
 running and one result silently replacing the other.
 

@@ -8,8 +8,8 @@ torch.set_num_threads(1)
 
 @functools.cache
 def _eqs(name):
-    from regsym.derive import derive
-    from regsym.model import load_model
+    from regsym.symbolic.derive import derive
+    from regsym.symbolic.model import load_model
 
     return derive(load_model(name))
 
@@ -22,7 +22,7 @@ def derived():
 
 @pytest.fixture(scope="session")
 def gen():
-    from regsym.generated import load_generated
+    from regsym.symbolic.generated import load_generated
 
     return functools.lru_cache(maxsize=None)(load_generated)
 
@@ -34,7 +34,7 @@ def short_helicopter_pinn(gen):
     tests compare is two ways of evaluating one network, not its accuracy."""
     from seeded import seeded_train
 
-    from regsym.pinn.config import load_config
+    from regsym.solution.pinn.config import load_config
 
     overrides = {
         "network.hidden": [16, 24],

@@ -1,10 +1,10 @@
 """train() as `regsym train` calls it: with the config's seed and thread count set first
-(train() sets neither; see regsym.pinn.config.torch_settings)."""
+(train() sets neither; see regsym.solution.pinn.config.torch_settings)."""
 
 from __future__ import annotations
 
-from regsym.pinn.config import TrainConfig, torch_settings
-from regsym.pinn.train import train
+from regsym.solution.pinn.config import TrainConfig, torch_settings
+from regsym.solution.pinn.train import train
 
 
 def seeded_train(gen, cfg: TrainConfig, **options):

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from regsym import cli
+import regsym.cli.main as cli
 from regsym.errors import ModelError
 
 REPO = Path(__file__).resolve().parent.parent
@@ -61,10 +61,10 @@ def warned(args, capsys, *needles):
 def sols(tmp_path_factory):
     """Pendulum baselines: an orbit (r = 1, Omega = 0.75), a disc (r = 1, Omega = 0.75), a Taylor
     series of order 3 (valid only near w = 0), and a short grid config."""
-    from regsym.baseline.disc import solve_disc
-    from regsym.baseline.orbit import solve_orbit
-    from regsym.baseline.taylor import solve_taylor
-    from regsym.generated import load_generated
+    from regsym.solution.baseline.disc import solve_disc
+    from regsym.solution.baseline.orbit import solve_orbit
+    from regsym.solution.baseline.taylor import solve_taylor
+    from regsym.symbolic.generated import load_generated
 
     root = tmp_path_factory.mktemp("sols")
     gen = load_generated("pendulum")
@@ -173,10 +173,10 @@ def test_simulate_a_pinn_outside_its_trained_range_is_refused(pinn, tmp_path, ca
 
 
 def test_grid_default_axes_come_from_the_model_within_the_solution(sols):
-    from regsym.generated import load_generated
-    from regsym.grid import default_axes
-    from regsym.grid_config import GridConfig
-    from regsym.loader import load_solution
+    from regsym.closed_loop.grid.config import GridConfig
+    from regsym.closed_loop.grid.run import default_axes
+    from regsym.solution.loader import load_solution
+    from regsym.symbolic.generated import load_generated
 
     heli = default_axes(load_generated("helicopter"))
     defaults = GridConfig()
@@ -261,7 +261,7 @@ def test_report_of_a_model_without_reference_figures(sols, tmp_path, capsys):
 
 
 def test_model_reference_figures_and_error_names_are_checked(tmp_path):
-    from regsym.model import load_model
+    from regsym.symbolic.model import load_model
 
     base = (REPO / "models" / "pendulum.py").read_text()
     cases = [
@@ -298,8 +298,8 @@ def test_model_reference_figures_and_error_names_are_checked(tmp_path):
 
 
 def test_helicopter_declares_the_papers_figures():
-    from regsym.generated import load_generated
-    from regsym.grid import error_names, headline_error
+    from regsym.closed_loop.grid.run import headline_error
+    from regsym.symbolic.generated import error_names, load_generated
 
     meta = load_generated("helicopter").meta
     assert error_names(meta) == ["ex", "ey", "ez"] and headline_error(meta) == "ez"
@@ -312,8 +312,8 @@ def test_helicopter_declares_the_papers_figures():
 
 
 def test_compare_a_baseline_at_an_untrained_omega_with_a_pinn(pinn, tmp_path, capsys):
-    from regsym.baseline.orbit import solve_orbit
-    from regsym.generated import load_generated
+    from regsym.solution.baseline.orbit import solve_orbit
+    from regsym.symbolic.generated import load_generated
 
     folder, _ = pinn
     orb = tmp_path / "orb"

@@ -1,6 +1,6 @@
 """Bad input never gets a traceback or touches the disk (issue 12, items 2, 6, 8 and 9).
 
-Each refusal case runs the CLI (``regsym.cli.main`` in this process, or a
+Each refusal case runs the CLI (``regsym.cli.main.main`` in this process, or a
 subprocess where a real signal is sent) and checks: the exit status, that the
 one-line message names the item, that no traceback is printed, and that every
 watched folder (the case's scratch folder, the Solution it reads, the shipped
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from regsym import cli
+import regsym.cli.main as cli
 from regsym.errors import InputError
 from regsym.fsutil import MARKER, read_marker, write_tree_atomically
 
@@ -75,8 +75,8 @@ def refused(args, capsys, *, code=2, needle, watch=()):
 @pytest.fixture(scope="module")
 def sol(tmp_path_factory):
     """A small Taylor Solution of the pendulum (order 2, under a second)."""
-    from regsym.baseline.taylor import solve_taylor
-    from regsym.generated import load_generated
+    from regsym.solution.baseline.taylor import solve_taylor
+    from regsym.symbolic.generated import load_generated
 
     folder = tmp_path_factory.mktemp("sol") / "taylor"
     solve_taylor(load_generated("pendulum"), order=2, mu={"Omega": 0.75}).save(folder)
@@ -382,10 +382,10 @@ def test_derive_of_another_file_with_a_shipped_name_is_refused(tmp_path, capsys)
 
 
 def test_write_generated_with_force_replaces_a_folder_from_another_source(tmp_path, derived):
-    from regsym.codegen import write_generated
-    from regsym.derive import derive
     from regsym.errors import ModelError
-    from regsym.model import load_model
+    from regsym.symbolic.codegen import write_generated
+    from regsym.symbolic.derive import derive
+    from regsym.symbolic.model import load_model
 
     root = tmp_path / "gen"
     write_generated(derived("pendulum"), root=root)
@@ -431,7 +431,7 @@ def _fake_grid(folder: Path, sol: Path):
 
 
 def test_interrupted_report_keeps_the_previous_report(sol, tmp_path, capsys, monkeypatch):
-    import regsym.plots as plots
+    import regsym.closed_loop.plots as plots
 
     grid = tmp_path / "grid"
     _fake_grid(grid, sol)
@@ -617,7 +617,7 @@ def _resign(folder: Path) -> None:
     array checks must hold even where the digests agree (a writer's bug, not a damaged file)."""
     import json
 
-    from regsym.solution import _meta_digest, _sha256
+    from regsym.solution.protocol import _meta_digest, _sha256
 
     meta = json.loads((folder / "solution.json").read_text())
     files = {n: _sha256((folder / n).read_bytes()) for n in meta["integrity"]["files"] if (folder / n).is_file()}
@@ -653,8 +653,8 @@ def _drop_digests(folder: Path) -> None:
 @pytest.fixture(scope="module")
 def heli_taylor(tmp_path_factory):
     """The helicopter's Taylor Solution at the same Omega, radius and order as ``sol``: same shapes."""
-    from regsym.baseline.taylor import solve_taylor
-    from regsym.generated import load_generated
+    from regsym.solution.baseline.taylor import solve_taylor
+    from regsym.symbolic.generated import load_generated
 
     folder = tmp_path_factory.mktemp("heli") / "taylor"
     solve_taylor(load_generated("helicopter"), order=2, mu={"Omega": 0.75}, radius=1.5).save(folder)
@@ -663,8 +663,8 @@ def heli_taylor(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def orbit_sol(tmp_path_factory):
-    from regsym.baseline.orbit import solve_orbit
-    from regsym.generated import load_generated
+    from regsym.solution.baseline.orbit import solve_orbit
+    from regsym.symbolic.generated import load_generated
 
     folder = tmp_path_factory.mktemp("orbit") / "orbit"
     solve_orbit(load_generated("pendulum"), radius=1.0, mu={"Omega": 0.75}).save(folder)
@@ -682,8 +682,8 @@ def tiny_pinn(tmp_path_factory):
     """A PINN of the pendulum trained for one epoch on 60 points (about a second), with checkpoint."""
     from seeded import seeded_train
 
-    from regsym.generated import load_generated
-    from regsym.pinn.config import load_config
+    from regsym.solution.pinn.config import load_config
+    from regsym.symbolic.generated import load_generated
 
     root = tmp_path_factory.mktemp("pinn")
     (root / "tiny.toml").write_text(TINY)
@@ -832,7 +832,7 @@ def test_export_of_non_finite_weights_is_refused(tiny_pinn, tmp_path, capsys):
     import numpy as np
 
     from regsym.export import export_files
-    from regsym.loader import load_solution
+    from regsym.solution.loader import load_solution
 
     d = tmp_path / "s"
     shutil.copytree(tiny_pinn, d)
@@ -850,7 +850,7 @@ def test_save_refuses_non_finite_arrays(sol, tmp_path):
     import numpy as np
 
     from regsym.errors import NumericalError
-    from regsym.loader import load_solution
+    from regsym.solution.loader import load_solution
 
     s = load_solution(sol)
     target = tmp_path / "copy"
@@ -871,7 +871,7 @@ def _no_tqdm(monkeypatch):
 
 
 def test_ctrl_c_before_the_first_epoch_says_nothing_was_saved(tmp_path, capsys, monkeypatch):
-    import regsym.pinn.train as tr
+    import regsym.solution.pinn.train as tr
 
     _no_tqdm(monkeypatch)
     cfg = tmp_path / "tiny.toml"
@@ -892,7 +892,7 @@ def test_ctrl_c_before_the_first_epoch_says_nothing_was_saved(tmp_path, capsys, 
 
 
 def test_ctrl_c_after_an_epoch_names_the_saved_epoch(tmp_path, capsys, monkeypatch):
-    import regsym.pinn.train as tr
+    import regsym.solution.pinn.train as tr
 
     _no_tqdm(monkeypatch)
     cfg = tmp_path / "tiny.toml"
@@ -901,7 +901,7 @@ def test_ctrl_c_after_an_epoch_names_the_saved_epoch(tmp_path, capsys, monkeypat
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(tr, "_levenberg_marquardt", interrupted)  # after both Adam epochs
+    monkeypatch.setattr(tr, "levenberg_marquardt", interrupted)  # after both Adam epochs
     rc, out, err = run(["train", "pendulum", "--config", cfg, "--out", tmp_path / "out"], capsys)
     assert rc == 130 and "Traceback" not in err, err
     last = err.strip().splitlines()[-1]

@@ -11,13 +11,13 @@ import torch
 from scipy.integrate import solve_ivp
 from test_trim_and_exact_models import _francis
 
-from regsym.baseline.disc import solve_disc
-from regsym.baseline.orbit import solve_orbit
-from regsym.baseline.taylor import solve_taylor
 from regsym.errors import InputError
-from regsym.loader import load_solution
-from regsym.solution import steady_state
-from regsym.steady import trim
+from regsym.solution.baseline.disc import solve_disc
+from regsym.solution.baseline.orbit import solve_orbit
+from regsym.solution.baseline.taylor import solve_taylor
+from regsym.solution.loader import load_solution
+from regsym.solution.protocol import steady_state
+from regsym.solution.steady import trim
 
 
 def circle(r, n=40, phase=0.1):
@@ -201,16 +201,16 @@ def test_baseline_bad_input_exit_2(args, needle, tmp_path):
 
 
 def test_orbit_refuses_non_harmonic_exosystem(tmp_path, monkeypatch):
-    """derive refuses a ramp exosystem (regsym.model); the orbit's own check stays, for generated
+    """derive refuses a ramp exosystem (regsym.symbolic.model); the orbit's own check stays, for generated
     code made without that check."""
     import textwrap
 
-    import regsym.model
-    from regsym.codegen import write_generated
-    from regsym.derive import derive
+    import regsym.symbolic.model
     from regsym.errors import ModelError
-    from regsym.generated import load_generated
-    from regsym.model import load_model
+    from regsym.symbolic.codegen import write_generated
+    from regsym.symbolic.derive import derive
+    from regsym.symbolic.generated import load_generated
+    from regsym.symbolic.model import load_model
 
     p = tmp_path / "ramp.py"
     p.write_text(
@@ -224,7 +224,7 @@ def test_orbit_refuses_non_harmonic_exosystem(tmp_path, monkeypatch):
     with pytest.raises(ModelError, match="harmonic exosystem of two states") as info:
         load_model(p)
     assert info.value.item == "s" and str(p) in str(info.value)
-    monkeypatch.setattr(regsym.model, "_check_exosystem", lambda *a: None)
+    monkeypatch.setattr(regsym.symbolic.model, "_check_exosystem", lambda *a: None)
     write_generated(derive(load_model(p)), root=tmp_path / "gen")
     g = load_generated(p, root=tmp_path / "gen")
     with pytest.raises(InputError, match="not harmonic"):

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 import regsym
-from regsym.cli import build_parser
+from regsym.cli.main import build_parser
 
 
 def commands() -> dict[str, argparse.ArgumentParser]:

@@ -9,9 +9,9 @@ import pytest
 import sympy as sp
 import torch
 
-from regsym.codegen import generate, write_generated
-from regsym.codegen.exprs import functions_for
-from regsym.generated import load_generated
+from regsym.symbolic.codegen import generate, write_generated
+from regsym.symbolic.codegen.exprs import functions_for
+from regsym.symbolic.generated import load_generated
 
 MODELS = ["helicopter", "pendulum", "linear_mimo", "underactuated", "ball_beam", "maglev"]
 
@@ -121,7 +121,7 @@ def test_failed_derive_leaves_old_folder_untouched(tmp_path, derived, monkeypatc
     target = write_generated(eqs, root=tmp_path)
     before = {p.relative_to(target): p.read_bytes() for p in target.rglob("*") if p.is_file()}
 
-    import regsym.codegen as cg
+    import regsym.symbolic.codegen as cg
 
     def broken(_eqs):
         files = generate(_eqs)
@@ -143,8 +143,8 @@ def test_stale_generated_code_is_refused(tmp_path, derived):
 
     model_file = tmp_path / "pendulum.py"
     shutil.copy(derived("pendulum").model.path, model_file)
-    from regsym.derive import derive
-    from regsym.model import load_model
+    from regsym.symbolic.derive import derive
+    from regsym.symbolic.model import load_model
 
     write_generated(derive(load_model(model_file)), root=tmp_path / "gen")
     load_generated(model_file, root=tmp_path / "gen")

@@ -1,4 +1,4 @@
-"""The typed training config (regsym.pinn.config): each section refuses a bad value itself,
+"""The typed training config (regsym.solution.pinn.config): each section refuses a bad value itself,
 naming the key; as_dict() is the plain JSON a Solution saves, and reads back to the same config."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import math
 import pytest
 
 from regsym.errors import InputError
-from regsym.pinn.config import (
+from regsym.solution.pinn.config import (
     Loss,
     Network,
     Optim,

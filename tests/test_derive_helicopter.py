@@ -9,7 +9,7 @@ import pytest
 import sympy as sp
 from scipy.optimize import newton
 
-from regsym.derive import jet_symbol
+from regsym.symbolic.derive import jet_symbol
 
 RNG = np.random.default_rng(7)
 

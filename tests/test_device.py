@@ -2,7 +2,7 @@
 
 This machine has no GPU, so the check that the device reaches every tensor is a mock: a torch
 function mode sees every tensor factory (torch.tensor, zeros, arange, ...) called from the closed
-loop's code (regsym/sim.py, the grid's Fourier feedforward) while a simulation and a grid run, and
+loop's code (regsym/closed_loop/simulate.py, the grid's Fourier feedforward) while a simulation and a grid run, and
 each must name the chosen device (a factory without one would put its tensor on the CPU whatever
 the device). The Solution's own evaluation is the CPU's by design (regsym.device) and is not
 counted. The flag itself: cuda without a CUDA device, or an unknown name, is refused (exit 2);
@@ -19,7 +19,7 @@ import pytest
 import torch
 from torch.overrides import TorchFunctionMode
 
-from regsym import cli
+import regsym.cli.main as cli
 
 FACTORIES = {
     torch.tensor,
@@ -35,10 +35,10 @@ FACTORIES = {
     torch.randn,
 }
 LOOP_CODE = {
-    ("sim.py", None),
-    ("grid.py", "along"),
+    ("simulate.py", None),
+    ("orbit_feedforward.py", "along"),
     ("fourier.py", "fourier_basis"),
-    ("grid.py", "to"),
+    ("orbit_feedforward.py", "to"),
     ("device.py", None),
 }
 
@@ -64,8 +64,8 @@ class Factories(TorchFunctionMode):
 
 @pytest.fixture(scope="module")
 def orbit(tmp_path_factory):
-    from regsym.baseline.orbit import solve_orbit
-    from regsym.generated import load_generated
+    from regsym.solution.baseline.orbit import solve_orbit
+    from regsym.symbolic.generated import load_generated
 
     folder = tmp_path_factory.mktemp("dev") / "orbit"
     solve_orbit(load_generated("pendulum"), radius=1.0, mu={"Omega": 0.75}).save(folder)
@@ -73,11 +73,12 @@ def orbit(tmp_path_factory):
 
 
 def test_every_tensor_of_simulate_and_grid_is_made_on_the_chosen_device(orbit):
-    from regsym.feedforward import feedforward_on
-    from regsym.grid import orbit_feedforward, run_grid
-    from regsym.grid_config import GridConfig, OmegaAxis, Sim, W1Axis
-    from regsym.loader import load_solution
-    from regsym.sim import lqr_gain, simulate
+    from regsym.closed_loop.grid.config import GridConfig, OmegaAxis, Sim, W1Axis
+    from regsym.closed_loop.grid.run import run_grid
+    from regsym.closed_loop.orbit_feedforward import orbit_feedforward
+    from regsym.closed_loop.simulate import lqr_gain, simulate
+    from regsym.solution.feedforward import feedforward_on
+    from regsym.solution.loader import load_solution
 
     sol = load_solution(orbit)
     dev = torch.device("cpu")
@@ -88,7 +89,7 @@ def test_every_tensor_of_simulate_and_grid_is_made_on_the_chosen_device(orbit):
         res = simulate(sol.gen, ff, L.K, [[1.0, 0.0]], [[0.75]], T=0.5, dt=0.01, record_every=5, device=dev)
     assert not res.diverged[0] and res.mean_abs_error[0, 0] < 1e-8
     files = {c[0] for c in mode.calls}
-    assert "sim.py" in files and len(mode.calls) >= 5, mode.calls  # the mode saw the loop's factories
+    assert "simulate.py" in files and len(mode.calls) >= 5, mode.calls  # the mode saw the loop's factories
     missing = sorted({c for c in mode.calls if c[3] is None})
     assert not missing, f"factories without a device: {missing}"
     assert all(torch.device(c[3]) == dev for c in mode.calls), mode.calls
@@ -99,7 +100,7 @@ def test_every_tensor_of_simulate_and_grid_is_made_on_the_chosen_device(orbit):
     with Factories() as mode:
         out = run_grid(sol.gen, sol, cfg, device=dev)
     assert out["summary"]["simulated_ok"] == 1 and out["summary"]["median"] < 1e-8
-    assert {("grid.py", "along"), ("fourier.py", "fourier_basis")} <= {c[:2] for c in mode.calls}, mode.calls
+    assert {("orbit_feedforward.py", "along"), ("fourier.py", "fourier_basis")} <= {c[:2] for c in mode.calls}, mode.calls
     missing = sorted({c for c in mode.calls if c[3] is None})
     assert not missing, f"factories without a device: {missing}"
 
@@ -107,7 +108,7 @@ def test_every_tensor_of_simulate_and_grid_is_made_on_the_chosen_device(orbit):
 def test_the_fourier_feedforward_moves_every_tensor():
     """StackedFourierFeedforward.to: every tensor attribute on the device asked for (the meta
     device, which needs no GPU), the original untouched."""
-    from regsym.grid import StackedFourierFeedforward
+    from regsym.closed_loop.orbit_feedforward import StackedFourierFeedforward
 
     C = torch.zeros(2, 3, 4, 5).numpy()
     ff = StackedFourierFeedforward(

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from regsym import cli
+import regsym.cli.main as cli
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -76,8 +76,8 @@ def write_model(folder: Path, text: str, name: str) -> Path:
 @pytest.fixture(scope="module")
 def orbit(tmp_path_factory):
     """The pendulum's orbit collocation at r = 1, Omega = 0.75, and a two-cell grid config on it."""
-    from regsym.baseline.orbit import solve_orbit
-    from regsym.generated import load_generated
+    from regsym.solution.baseline.orbit import solve_orbit
+    from regsym.symbolic.generated import load_generated
 
     root = tmp_path_factory.mktemp("edges")
     solve_orbit(load_generated("pendulum"), radius=1.0, mu={"Omega": 0.75}).save(root / "orbit")
@@ -101,15 +101,15 @@ def test_derive_refuses_a_three_state_exosystem_naming_the_file(tmp_path, capsys
 def test_code_derived_from_a_three_state_exosystem_is_refused_by_train(tmp_path, capsys, monkeypatch):
     """Code generated before derive refused such a model (here: with the check switched off) is
     refused where it is loaded, not an IndexError in the generated reconstruction."""
-    import regsym.generated
-    import regsym.model
-    from regsym.codegen import write_generated
-    from regsym.derive import derive
+    import regsym.symbolic.generated
+    import regsym.symbolic.model
+    from regsym.symbolic.codegen import write_generated
+    from regsym.symbolic.derive import derive
 
     path = write_model(tmp_path, BIASED, "biased")
-    monkeypatch.setattr(regsym.model, "_check_exosystem", lambda *a: None)
-    write_generated(derive(regsym.model.load_model(path)), root=tmp_path / "gen")
-    monkeypatch.setattr(regsym.generated, "GENERATED_DIR", tmp_path / "gen")
+    monkeypatch.setattr(regsym.symbolic.model, "_check_exosystem", lambda *a: None)
+    write_generated(derive(regsym.symbolic.model.load_model(path)), root=tmp_path / "gen")
+    monkeypatch.setattr(regsym.symbolic.generated, "GENERATED_DIR", tmp_path / "gen")
     refused(["train", path, "--out", tmp_path / "pinn"], capsys, "3 exosystem states", "two states")
     assert not (tmp_path / "pinn").exists()
 
@@ -141,13 +141,13 @@ def test_derive_of_a_model_file_calling_os_exit_is_exit_2(tmp_path):
     ids=["sigkill", "libc-exit", "exec"],
 )
 def test_a_model_file_that_ends_its_process_is_a_model_error(tail, needle, tmp_path):
-    import regsym.model
+    import regsym.symbolic.model
     from regsym.errors import ModelError
-    from regsym.model import load_model
-    from regsym.model_import import can_fork
+    from regsym.symbolic.model import load_model
+    from regsym.symbolic.model_import import can_fork
 
     # a regsym that imports model files in its own process would end pytest with the file
-    assert getattr(regsym.model, "run_in_child", None) is not None, "model files are not imported in a child"
+    assert getattr(regsym.symbolic.model, "run_in_child", None) is not None, "model files are not imported in a child"
     if not can_fork():
         pytest.skip("the model file is imported in this process here (no fork)")
 
@@ -158,7 +158,7 @@ def test_a_model_file_that_ends_its_process_is_a_model_error(tail, needle, tmp_p
 
 
 def test_a_model_file_imported_in_the_child_gives_the_same_model_and_prints_once(tmp_path, capfd):
-    from regsym.model import load_model
+    from regsym.symbolic.model import load_model
 
     path = write_model(tmp_path, TOY + "\nprint('hello from the model')\n", "chatty")
     m = load_model(path)
@@ -221,9 +221,9 @@ def sweep_file(tmp_path):
 def test_a_scheduler_that_is_not_dask_is_exit_2_in_bounded_time(
     answer, needle, sweep_file, tmp_path, capsys, monkeypatch
 ):
-    import regsym.sweep
+    import regsym.sweep.run
 
-    monkeypatch.setattr(regsym.sweep, "SCHEDULER_TIMEOUT", 1.0)
+    monkeypatch.setattr(regsym.sweep.run, "SCHEDULER_TIMEOUT", 1.0)
     server = _Server(answer)
     try:
         t0 = time.monotonic()
@@ -263,11 +263,11 @@ def test_simulate_past_its_step_limit_needs_force(orbit, tmp_path, capsys, monke
 
 
 def test_grid_past_its_cell_limit_is_refused_before_it_starts(orbit, tmp_path, capsys, monkeypatch):
-    import regsym.grid
+    import regsym.closed_loop.grid.run
     import regsym.work
 
     monkeypatch.setattr(regsym.work, "GRID_MAX_CELLS", 0)
-    monkeypatch.setattr(regsym.grid, "run_grid", lambda *a, **k: pytest.fail("the grid started"))
+    monkeypatch.setattr(regsym.closed_loop.grid.run, "run_grid", lambda *a, **k: pytest.fail("the grid started"))
     refused(
         ["grid", orbit / "orbit", "--config", orbit / "grid.toml", "--out", tmp_path / "g"],
         capsys,
@@ -299,7 +299,7 @@ def test_eval_past_its_point_limit_needs_force(orbit, tmp_path, capsys, monkeypa
 
 
 def test_eval_in_chunks_gives_what_one_pass_gives_and_holds_a_chunk_at_a_time(orbit, tmp_path, capsys, monkeypatch):
-    import regsym.solution
+    import regsym.solution.protocol
     import regsym.work
 
     pts = tmp_path / "p.csv"
@@ -309,13 +309,13 @@ def test_eval_in_chunks_gives_what_one_pass_gives_and_holds_a_chunk_at_a_time(or
     code, whole, _ = run(args, capsys)
     assert code == 0
     sizes = []
-    steady_state = regsym.solution.steady_state
+    steady_state = regsym.solution.protocol.steady_state
 
     def counted(sol, w, mu):
         sizes.append(len(w))
         return steady_state(sol, w, mu)
 
-    monkeypatch.setattr(regsym.solution, "steady_state", counted)
+    monkeypatch.setattr(regsym.solution.protocol, "steady_state", counted)
     monkeypatch.setattr(regsym.work, "EVAL_CHUNK", 3)
     monkeypatch.setattr(regsym.work, "EVAL_SAY_POINTS", 5)
     code, chunked, err = run(args, capsys)
@@ -335,7 +335,7 @@ def test_eval_in_chunks_gives_what_one_pass_gives_and_holds_a_chunk_at_a_time(or
 
 
 def test_simulate_reports_progress_of_its_steps(gen):
-    from regsym.sim import simulate
+    from regsym.closed_loop.simulate import simulate
 
     g = gen("pendulum")
     events = []
@@ -357,7 +357,7 @@ def _pendulum_ff(w, mu):
 def test_progress_lines_start_after_a_few_seconds_then_come_every_few_more():
     import io
 
-    from regsym.cli_progress import Progress
+    from regsym.cli.progress import Progress
 
     now = [0.0]
     buf = io.StringIO()
@@ -427,14 +427,14 @@ def test_a_missing_file_is_still_no_such_file(orbit, tmp_path, capsys):
 def test_a_jacobian_that_is_not_finite_at_the_trim_is_a_numerical_failure(tmp_path, capsys, monkeypatch, cmd):
     """exp(-1/x1^2) is smooth, but its derivative evaluates to nan at x1 = 0: exit 3 naming the
     Jacobian, not numpy's 'SVD did not converge' traceback."""
-    import regsym.generated
-    from regsym.codegen import write_generated
-    from regsym.derive import derive
-    from regsym.model import load_model
+    import regsym.symbolic.generated
+    from regsym.symbolic.codegen import write_generated
+    from regsym.symbolic.derive import derive
+    from regsym.symbolic.model import load_model
 
     path = write_model(tmp_path, TOY.replace("-a * x1 + u1", "-a * x1 + u1 - sp.exp(-1 / x1**2)"), "edges_flat")
     write_generated(derive(load_model(path)), root=tmp_path / "gen")
-    monkeypatch.setattr(regsym.generated, "GENERATED_DIR", tmp_path / "gen")
+    monkeypatch.setattr(regsym.symbolic.generated, "GENERATED_DIR", tmp_path / "gen")
     args = [cmd[0], path, *cmd[1:]] + (["--out", tmp_path / "o"] if cmd[0] == "baseline" else [])
     code, out, err = run(args, capsys)
     assert code == 3 and "Traceback" not in out + err, err

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-import regsym.accuracy as accuracy
+import regsym.solution.accuracy as accuracy
 
 TOL = 1e-4
 NO_SOLUTION: Any = None  # orbit_error is replaced: the map never reads the Solution
@@ -98,7 +98,7 @@ def test_a_planted_sliver_in_the_jet_is_a_kink_and_its_cells_are_not_valid(gen, 
     L_s sigma (a bump 1e-2 high, 1e-3 rad wide, about the sampling step: like the near-step units
     of an over-grown network) has a kink indicator above the limit, and a map that lists the node
     refuses its cells."""
-    from regsym.baseline.orbit import solve_orbit
+    from regsym.solution.baseline.orbit import solve_orbit
 
     sol = solve_orbit(gen("pendulum"), mu={"Omega": 0.75}, radius=1.0)
     smooth = accuracy.kink_indicator(sol, 1.0, [0.75])

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 import torch
 
-from regsym.cli import main
-from regsym.grid import run_grid
-from regsym.grid_config import load_grid_config
-from regsym.loader import load_solution
-from regsym.solution import Region, Solution
+from regsym.cli.main import main
+from regsym.closed_loop.grid.config import load_grid_config
+from regsym.closed_loop.grid.run import run_grid
+from regsym.solution.loader import load_solution
+from regsym.solution.protocol import Region, Solution
 
 TRAIN = {
     "network.hidden": [8],
@@ -37,7 +37,7 @@ GRID_TOML = "[w1]\nstart = 0.5\nstop = 2.0\nstep = 0.5\n[Omega]\nstart = 0.5\nst
 def pinn(gen, tmp_path_factory):
     from seeded import seeded_train
 
-    from regsym.pinn.config import load_config
+    from regsym.solution.pinn.config import load_config
 
     folder = tmp_path_factory.mktemp("pinn") / "pinn"
     extra = {"optim.method": "mlp"}  # a plain network, not features
@@ -151,7 +151,7 @@ class Exact(Solution):
 
 
 def test_a_solution_without_an_estimate_gets_empty_values(gen, grid_cfg):
-    from regsym.report import error_map_table
+    from regsym.closed_loop.report import error_map_table
 
     sol = Exact(gen=gen("pendulum"), formulation="general", arrays={})
     cfg = load_grid_config(grid_cfg)
@@ -194,7 +194,7 @@ def test_report_shows_the_stored_error_map(pinn, grid_dir):
 def test_error_map_table_marks_unknown_nodes_and_nodes_above_tol(pinn, tmp_path):
     """An in-memory map with one node without a reference and a tol between the others."""
     from regsym import plots
-    from regsym.report import error_map_lines, error_map_table
+    from regsym.closed_loop.report import error_map_lines, error_map_table
 
     sol = load_solution(pinn)
     emap = sol.metrics["error_map"]

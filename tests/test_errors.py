@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from regsym.cli import main
-from regsym.cli_common import cli_message
+from regsym.cli.common import cli_message
+from regsym.cli.main import main
 from regsym.errors import InputError, ModelError, NumericalError, OptionError
 
 ROOT = Path(__file__).resolve().parents[1] / "regsym"
@@ -28,10 +28,10 @@ def test_the_errors_are_value_and_runtime_errors():
 
 def test_no_error_or_warning_of_the_library_names_a_flag():
     """Every string in the arguments of an error or a warning raised in regsym/ outside the CLI's
-    modules (cli*.py, demo.py) is free of '--name'."""
+    package (regsym/cli/) is free of '--name'."""
     found = []
     for path in sorted(ROOT.rglob("*.py")):
-        if path.name.startswith("cli") or path.name == "demo.py":
+        if (ROOT / "cli") in path.parents:
             continue
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             name = getattr(node, "func", None)
@@ -44,8 +44,8 @@ def test_no_error_or_warning_of_the_library_names_a_flag():
 
 
 def test_an_option_error_names_the_option_and_the_cli_its_flag(gen, tmp_path, capsys):
-    from regsym.baseline.orbit import solve_orbit
-    from regsym.solvability import not_unique
+    from regsym.solution.baseline.orbit import solve_orbit
+    from regsym.solution.solvability import not_unique
 
     with pytest.raises(OptionError, match=r"^radius: radius: must be a finite positive number") as info:
         solve_orbit(gen("pendulum"), radius=float("inf"), mu={"Omega": 0.8})

@@ -5,10 +5,10 @@ refusal of a Solution for one Omega only."""
 import numpy as np
 import pytest
 
+from regsym.closed_loop.estimator import EstimatorGains, FrequencyEstimator, run_on_signal
+from regsym.closed_loop.simulate import lqr_gain, solution_feedforward
+from regsym.closed_loop.simulate_estimated import omega_range, simulate_estimated
 from regsym.errors import InputError
-from regsym.estimator import EstimatorGains, FrequencyEstimator, run_on_signal
-from regsym.sim import lqr_gain, solution_feedforward
-from regsym.sim_estimated import omega_range, simulate_estimated
 
 # (r, Omega, Omega0): guesses above and below, both ends of the helicopter's range
 CASES = [(2.25, 0.75, 1.0), (0.5, 1.4, 0.4), (4.0, 0.3, 1.2)]
@@ -96,8 +96,8 @@ def test_closed_loop_with_omega_estimated_at_one_cell(gen):
 
 
 def test_a_solution_for_one_omega_is_refused(gen, tmp_path, capsys):
-    from regsym.baseline.orbit import solve_orbit
-    from regsym.cli import main
+    from regsym.cli.main import main
+    from regsym.solution.baseline.orbit import solve_orbit
 
     orb = solve_orbit(gen("pendulum"), radius=1.0, mu={"Omega": 0.75})
     with pytest.raises(InputError, match=r"valid at Omega = 0\.75 only.*range of Omega"):
@@ -140,8 +140,8 @@ def test_a_solution_for_one_omega_is_refused(gen, tmp_path, capsys):
 
 
 def test_grid_estimator_section(gen, tmp_path):
-    from regsym.grid import run_grid
-    from regsym.grid_config import load_grid_config
+    from regsym.closed_loop.grid.config import load_grid_config
+    from regsym.closed_loop.grid.run import run_grid
 
     p = tmp_path / "g.toml"
     p.write_text(
@@ -164,7 +164,7 @@ def test_grid_estimator_section(gen, tmp_path):
 
 
 def test_lqr_weights_flag_takes_one_or_one_per_state():
-    from regsym.cli_estimated import check_weights, weights
+    from regsym.cli.estimated import check_weights, weights
 
     assert weights("3") == 3.0 and weights("1,2.5") == [1.0, 2.5]
     check_weights([1.0, 2.0], ["theta", "omega"], "--lqr-q")

@@ -6,13 +6,13 @@ import pytest
 import torch
 from seeded import seeded_train
 
+from regsym.closed_loop.simulate import lqr_gain, simulate, solution_feedforward
 from regsym.errors import InputError
 from regsym.export import export
 from regsym.export.c_library import CRegulator, build_shared_library
-from regsym.loader import load_solution
-from regsym.pinn.config import load_config
-from regsym.sim import lqr_gain, simulate, solution_feedforward
-from regsym.solution import steady_state
+from regsym.solution.loader import load_solution
+from regsym.solution.pinn.config import load_config
+from regsym.solution.protocol import steady_state
 
 
 @pytest.fixture(scope="module")
@@ -151,7 +151,7 @@ def test_c_controller_in_the_closed_loop_gives_the_torch_error(pinn, tmp_path):
 
 
 def test_export_refuses_a_baseline_and_bad_folders(gen, tmp_path):
-    from regsym.baseline.orbit import solve_orbit
+    from regsym.solution.baseline.orbit import solve_orbit
 
     with pytest.raises(InputError, match="only PINN"):
         export(solve_orbit(gen("helicopter"), radius=1.0, mu={"Omega": 0.5}), tmp_path / "x", "c")

@@ -1,4 +1,4 @@
-"""The grid's typed config (regsym.grid_config, issue 16 item 3): each section checks its own
+"""The grid's typed config (regsym.closed_loop.grid.config, issue 16 item 3): each section checks its own
 values, naming the key; as_dict() is the JSON a grid folder saved before the sections were typed."""
 
 from __future__ import annotations
@@ -9,9 +9,8 @@ import math
 
 import pytest
 
-from regsym.errors import InputError
-from regsym.estimator import EstimatorGains
-from regsym.grid_config import (
+from regsym.closed_loop.estimator import EstimatorGains
+from regsym.closed_loop.grid.config import (
     MAX_AXIS,
     Estimator,
     GridConfig,
@@ -22,8 +21,9 @@ from regsym.grid_config import (
     W1Axis,
     load_grid_config,
 )
+from regsym.errors import InputError
 
-# GRID_DEFAULTS as regsym/grid.py wrote it before the typed sections (with ESTIMATOR_DEFAULTS):
+# GRID_DEFAULTS as regsym/closed_loop/grid/run.py wrote it before the typed sections (with ESTIMATOR_DEFAULTS):
 # the defaults' config.json must stay this, key order included.
 OLD_DEFAULTS = {
     "w1": {"start": 0.25, "stop": 6.0, "step": 0.25},
@@ -160,7 +160,7 @@ def test_load_grid_config_merges_the_file_over_the_axes_and_defaults(tmp_path):
 
 
 def test_the_report_reads_a_grid_folders_config_back(tmp_path):
-    from regsym.report import load_grid
+    from regsym.closed_loop.report import load_grid
 
     for name, text in (("summary.json", "{}"), ("cells.json", "[]")):
         (tmp_path / name).write_text(text)

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from regsym.grid import run_grid, solution_orbit_feedforward, stage_band
-from regsym.grid_config import GridConfig, OmegaAxis, Sim, W1Axis
-from regsym.sim import solution_feedforward
+from regsym.closed_loop.grid.config import GridConfig, OmegaAxis, Sim, W1Axis
+from regsym.closed_loop.grid.run import run_grid
+from regsym.closed_loop.orbit_feedforward import solution_orbit_feedforward, stage_band
+from regsym.closed_loop.simulate import solution_feedforward
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +72,8 @@ def test_fourier_feedforward_is_the_solution_within_its_band_and_outside_it(pinn
 
 
 def test_simulate_with_the_orbit_feedforward_from_any_phase_gives_the_per_stage_errors(pinn):
-    from regsym.grid import orbit_feedforward
-    from regsym.sim import lqr_gain, simulate
+    from regsym.closed_loop.orbit_feedforward import orbit_feedforward
+    from regsym.closed_loop.simulate import lqr_gain, simulate
 
     g = pinn.gen
     K = lqr_gain(g).K
@@ -88,7 +89,7 @@ def test_simulate_with_the_orbit_feedforward_from_any_phase_gives_the_per_stage_
 
 @pytest.mark.parametrize("model", ["helicopter", "pendulum"])
 def test_c_plant_is_the_torch_plant(gen, model):
-    from regsym.sim import c_plant
+    from regsym.closed_loop.simulate import c_plant
 
     g = gen(model)
     meta = g.meta

@@ -134,7 +134,7 @@ def describe(graph: dict[str, set[str]], comps: list[list[str]]) -> str:
 
 def test_regsym_has_no_import_cycle():
     graph = import_graph(ROOT)
-    assert len(graph) > 40 and "regsym.loader" in graph["regsym.cli_solvers"], sorted(graph)
+    assert len(graph) > 40 and "regsym.solution.loader" in graph["regsym.cli.solvers"], sorted(graph)
     comps = cycles(graph)
     assert not comps, "import cycles in regsym/:\n" + describe(graph, comps)
 
@@ -165,3 +165,28 @@ def test_each_lazily_imported_public_name_resolves():
     assert sorted(regsym.__all__) == sorted(regsym._PUBLIC)
     for name, module in regsym._PUBLIC.items():
         assert hasattr(importlib.import_module(module), name), (name, module)
+
+
+# the layers of the package, in the order data flows through them: each imports only from those before it
+LAYERS = ["root", "symbolic", "solution", "closed_loop", "export", "sweep", "cli"]
+FACES = {"regsym.__main__", "regsym.model"}  # the entry point, and what a model file imports: they hand names on
+
+
+def layer_of(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) >= 2 and parts[1] in LAYERS else "root"
+
+
+def test_each_layer_imports_only_the_layers_before_it():
+    """symbolic never imports a Solution, the solvers never the closed loop, nothing but the CLI
+    the command line (in every import, at the top of a module or inside a function)."""
+    graph = import_graph(ROOT)
+    assert {layer_of(m) for m in graph} == set(LAYERS)
+    upward = sorted(
+        f"{a} -> {d}"
+        for a, deps in graph.items()
+        if a not in FACES
+        for d in deps
+        if LAYERS.index(layer_of(d)) > LAYERS.index(layer_of(a))
+    )
+    assert upward == []

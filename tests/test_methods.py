@@ -6,13 +6,13 @@ import pytest
 import torch
 from references import reference
 
-from regsym.baseline.disc import solve_disc
-from regsym.baseline.methods import METHODS, BoundedOrbit, Disc, Orbit, Taylor, method
-from regsym.baseline.orbit import solve_orbit
-from regsym.baseline.taylor import solve_taylor
 from regsym.errors import OptionError
-from regsym.solution import steady_state
-from regsym.steady import orbit_phase, orbit_w
+from regsym.solution.baseline.disc import solve_disc
+from regsym.solution.baseline.methods import METHODS, BoundedOrbit, Disc, Orbit, Taylor, method
+from regsym.solution.baseline.orbit import solve_orbit
+from regsym.solution.baseline.taylor import solve_taylor
+from regsym.solution.protocol import steady_state
+from regsym.solution.steady import orbit_phase, orbit_w
 
 MU = {"Omega": 0.8}
 
@@ -112,7 +112,7 @@ def test_the_jet_in_torch_is_the_derivative_along_the_flow_and_numpy_gives_numpy
 def test_a_bounded_trajectory_clips_each_bounded_unknown_on_its_own_sides(pendulum_solutions):
     """The bounded Solution's jet clips an unknown with a lower bound only, one with an upper bound
     only, leaves one bounded on neither side alone; derivatives are 0 where clipped."""
-    from regsym.baseline.bounded import BoundedOrbitSolution
+    from regsym.solution.baseline.bounded import BoundedOrbitSolution
 
     g, sols = pendulum_solutions
     orbit = sols["orbit"]

@@ -6,11 +6,11 @@ import pytest
 from sympy import Symbol as sp_symbol
 
 from regsym.errors import ModelError
-from regsym.model import load_model
+from regsym.symbolic.model import load_model
 
 GOOD = """
 import sympy as sp
-from regsym.model import Pin, Reduction, Solve
+from regsym.symbolic.model import Pin, Reduction, Solve
 x1, x2 = sp.symbols("x1 x2")
 u1 = sp.Symbol("u1")
 w1, w2 = sp.symbols("w1 w2")
@@ -81,7 +81,7 @@ def test_bad_model_is_refused_with_file_item_problem(tmp_path, edit, item, probl
     with pytest.raises(ModelError) as info:
         m = load_model(path)
         # structural problems of a reduction surface when deriving
-        from regsym.derive import derive
+        from regsym.symbolic.derive import derive
 
         derive(m)
     err = info.value
@@ -105,8 +105,8 @@ def test_all_shipped_models_load():
 
 
 def test_expression_without_printing_rule_is_a_model_error(tmp_path):
-    from regsym.codegen import generate
-    from regsym.derive import derive
+    from regsym.symbolic.codegen import generate
+    from regsym.symbolic.derive import derive
 
     path = write(tmp_path, GOOD + "\nf = [x2, sp.Piecewise((u1, x1 > 0), (-u1, True)) - a * x1]\n")
     with pytest.raises(ModelError) as info:

@@ -9,9 +9,9 @@ import sympy as sp
 from references import model_module, reference
 from scipy.integrate import solve_ivp
 
-from regsym.baseline.orbit import solve_orbit
-from regsym.solution import steady_state
-from regsym.steady import trim
+from regsym.solution.baseline.orbit import solve_orbit
+from regsym.solution.protocol import steady_state
+from regsym.solution.steady import trim
 
 NEW = ("nmp_scalar", "poly_cascade")
 ORBITS = {  # (radius, Omega): the exo_radius, both ends of the Omega range

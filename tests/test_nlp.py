@@ -1,5 +1,5 @@
-"""Ipopt on the collocation systems (regsym.baseline.nlp) against Newton, a closed form and the
-plant integrated in time; the bounded periodic trajectory (regsym.baseline.bounded)."""
+"""Ipopt on the collocation systems (regsym.solution.baseline.nlp) against Newton, a closed form and the
+plant integrated in time; the bounded periodic trajectory (regsym.solution.baseline.bounded)."""
 
 import json
 import subprocess
@@ -11,13 +11,13 @@ import pytest
 from references import reference, underactuated_family
 from scipy.integrate import solve_ivp
 
-from regsym.baseline.bounded import solve_bounded
-from regsym.baseline.disc import solve_disc
-from regsym.baseline.nlp import ipopt, solve_collocation
-from regsym.baseline.orbit import _Collocation, solve_orbit
 from regsym.errors import InputError, NumericalError
-from regsym.loader import load_solution
-from regsym.solution import steady_state
+from regsym.solution.baseline.bounded import solve_bounded
+from regsym.solution.baseline.disc import solve_disc
+from regsym.solution.baseline.nlp import ipopt, solve_collocation
+from regsym.solution.baseline.orbit import _Collocation, solve_orbit
+from regsym.solution.loader import load_solution
+from regsym.solution.protocol import steady_state
 
 
 def circle(r, n=101, phase=0.1):
@@ -202,8 +202,8 @@ def test_grid_cells_without_a_steady_state_get_the_bounded_trajectory_simulated(
     (RK4 of the plant over one period, from the trajectory) gives the mean |e| that the
     trajectory promises (its regularisers, not the bounds, make it nonzero here); the feasible
     cell is left as it was."""
-    from regsym.baseline.bounded import fill_bounded_cells
-    from regsym.grid_config import GridConfig, Sim
+    from regsym.closed_loop.grid.bounded import fill_bounded_cells
+    from regsym.closed_loop.grid.config import GridConfig, Sim
 
     g = gen("pendulum")
     cfg = GridConfig(sim=Sim(T=round(2 * np.pi / 0.8, 2)))

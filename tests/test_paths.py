@@ -21,7 +21,7 @@ def _python(code: str, **env) -> Any:  # the JSON the code prints
 
 def test_loading_generated_code_imports_neither_sympy_nor_casadi():
     got = _python(
-        "import json, sys\nfrom regsym.generated import load_generated\ng = load_generated('pendulum')\n"
+        "import json, sys\nfrom regsym.symbolic.generated import load_generated\ng = load_generated('pendulum')\n"
         "print(json.dumps({'heavy': [m for m in ('sympy', 'casadi') if m in sys.modules],"
         " 'rows': len(g.formulation()['rows'])}))"
     )

@@ -10,14 +10,14 @@ import pytest
 import torch
 from seeded import seeded_train
 
-from regsym.baseline.orbit import solve_orbit
 from regsym.errors import InputError, NumericalError
-from regsym.loader import load_solution
-from regsym.pinn.config import load_config, torch_settings
-from regsym.pinn.network import RegulatorNet, lie_jet
-from regsym.pinn.solution import PINNSolution
-from regsym.pinn.train import train
-from regsym.steady import trim
+from regsym.solution.baseline.orbit import solve_orbit
+from regsym.solution.loader import load_solution
+from regsym.solution.pinn.config import load_config, torch_settings
+from regsym.solution.pinn.network import RegulatorNet, lie_jet
+from regsym.solution.pinn.solution import PINNSolution
+from regsym.solution.pinn.train import train
+from regsym.solution.steady import trim
 
 TINY = {
     "network.hidden": [16, 16],
@@ -174,7 +174,7 @@ def test_crafted_checkpoint_runs_no_code_on_resume(gen, tmp_path):
 
 
 def test_nan_in_the_data_stops_training_with_a_message(gen, tmp_path, monkeypatch):
-    import regsym.pinn.train as tr
+    import regsym.solution.pinn.train as tr
 
     g = gen("pendulum")
     real = tr.training_set
@@ -212,7 +212,7 @@ def _worst_by_name(sol, model, w, mu):
     """max |v - ref| / max(1, |ref|) of every state and input against tests/references.py."""
     from references import reference
 
-    from regsym.solution import steady_state
+    from regsym.solution.protocol import steady_state
 
     ss, ref = steady_state(sol, w, mu), reference(model, w, mu)
     return {n: float(np.max(np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])))) for n in ref}
@@ -336,7 +336,7 @@ def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path
     est = sol.error_estimate(w, mu)
     assert est is not None  # a PINN carries its error map
     ref = reference("pendulum", w, mu)
-    from regsym.solution import steady_state
+    from regsym.solution.protocol import steady_state
 
     ss = steady_state(sol, w, mu)
     true = np.max([np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])) for n in ("theta", "omega", "u_tau")], axis=0)
@@ -426,10 +426,11 @@ def _features_fit(gen, model, width, n_samples):
     import time
     from dataclasses import replace
 
-    from regsym.baseline.common import check_square
-    from regsym.pinn.features import fit_output_layer, randomize_hidden_layer
-    from regsym.pinn.sampling import training_set
-    from regsym.pinn.train import Loss, build_network
+    from regsym.solution.baseline.common import check_square
+    from regsym.solution.pinn.features import fit_output_layer, randomize_hidden_layer
+    from regsym.solution.pinn.loss import Loss
+    from regsym.solution.pinn.sampling import training_set
+    from regsym.solution.pinn.train import build_network
 
     g = gen(model)
     cfg = load_config(None, **{"network.features": width, "sampling.n_samples": n_samples})

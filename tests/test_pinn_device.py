@@ -6,7 +6,7 @@ reaches every tensor is checked on torch's meta device, which holds no data and,
 an operation that mixes its tensors with the CPU's: a whole short training (Adam, L-BFGS,
 Levenberg-Marquardt, the features' Gauss-Newton fit) runs on it, under a torch function mode that
 answers the few questions that need a value (a loss as a float, a finite check) with made-up numbers
-and records every tensor that an operation of the training's code (regsym/pinn/, the generated
+and records every tensor that an operation of the training's code (regsym/solution/pinn/, the generated
 residuals) leaves on the CPU; only the seeded draws, made on the CPU on purpose and then moved, and
 the Solution's CPU copies may be there. The features' least squares off the CPU (through the SVD:
 CUDA's lstsq has no rank-revealing driver) is checked against gelsd on the CPU.
@@ -23,9 +23,9 @@ import torch
 from seeded import seeded_train
 from torch.overrides import TorchFunctionMode
 
-from regsym import cli
-from regsym.pinn.config import load_config
-from regsym.pinn.solution import PINNSolution
+import regsym.cli.main as cli
+from regsym.solution.pinn.config import load_config
+from regsym.solution.pinn.solution import PINNSolution
 
 TINY = {
     "network.hidden": [8, 8],
@@ -52,8 +52,8 @@ FEATURES = {
 # same draws on every device, then moved), the network's initialisation before it is moved, and the
 # Solution's arrays and optimizer state (saved as the CPU's)
 CPU_BY_DESIGN = {
-    ("train.py", "_seeded_permutation", "randperm"),
-    ("train.py", "_seeded_permutation", "__getitem__"),  # the randperm's first m, before .to(device)
+    ("optimizers.py", "seeded_permutation", "randperm"),
+    ("optimizers.py", "seeded_permutation", "__getitem__"),  # the randperm's first m, before .to(device)
     ("features.py", "randomize_hidden_layer", "randn"),
     ("features.py", "randomize_hidden_layer", "rand"),
     ("features.py", "randomize_hidden_layer", "mul"),  # the draws scaled, before .to(device)
@@ -67,7 +67,7 @@ VALUES = {"__bool__": True, "__float__": 1.0, "__int__": 0, "item": 1.0}
 
 
 def _training_code(filename: str) -> bool:
-    return "/regsym/pinn/" in filename or filename.endswith("residuals_torch.py")
+    return "/regsym/solution/pinn/" in filename or filename.endswith("residuals_torch.py")
 
 
 def _preparing(f) -> bool:
@@ -75,7 +75,7 @@ def _preparing(f) -> bool:
     device: the training set's screen, the trim, the Taylor steady state that scales the network."""
     while f is not None:
         if f.f_code.co_filename.endswith(
-            ("/regsym/pinn/sampling.py", "/regsym/steady.py", "/regsym/baseline/taylor.py")
+            ("/regsym/solution/pinn/sampling.py", "/regsym/solution/steady.py", "/regsym/solution/baseline/taylor.py")
         ):
             return True
         f = f.f_back
@@ -163,7 +163,7 @@ def test_every_tensor_of_a_training_is_on_its_device(gen, tmp_path, options):
     """A training on the meta device: nothing of the training's code is left on the CPU (but the
     seeded draws and the Solution's copies), nothing mixes the CPU's tensors with the device's, and
     the Solution it saves is the CPU's, loadable without the device."""
-    from regsym.loader import load_solution
+    from regsym.solution.loader import load_solution
 
     g = gen("pendulum")
     with OnMeta() as mode:
@@ -175,7 +175,7 @@ def test_every_tensor_of_a_training_is_on_its_device(gen, tmp_path, options):
     assert expected <= {f for f, _ in mode.seen} and "residuals_torch.py" in {f for f, _ in mode.seen}
     if options is TINY:
         assert phases == ["adam", "adam", "lbfgs", "lm"], phases
-        assert {("train.py", "_levenberg_marquardt"), ("train.py", "closure")} <= mode.seen
+        assert {("optimizers.py", "levenberg_marquardt"), ("optimizers.py", "closure")} <= mode.seen
         assert all(
             t.device.type == "cpu"
             for s in sol.checkpoint_state["optimizer"]["state"].values()
@@ -199,7 +199,7 @@ def test_every_tensor_of_a_training_is_on_its_device(gen, tmp_path, options):
 def test_features_least_squares_off_the_cpu_is_gelsd_through_the_svd():
     """svd_lstsq (what a GPU runs) and the CPU's gelsd: the same truncated solution on columns that
     are dependent (rank 5 of 9) and one that does not act (norm 1e-20, left out: x = 0 there)."""
-    from regsym.pinn.features import scaled_lstsq, svd_lstsq
+    from regsym.solution.pinn.features import scaled_lstsq, svd_lstsq
 
     g = torch.Generator().manual_seed(3)
     A = torch.randn(40, 5, generator=g, dtype=torch.float64)
@@ -238,7 +238,7 @@ def test_device_flag_of_train(tmp_path, capsys, monkeypatch):
     assert code == 2 and "--device: tpu: unknown device (choose from cpu, cuda, auto)" in err, err
     assert not (tmp_path / "t").exists()
 
-    import regsym.pinn.train as pinn_train
+    import regsym.solution.pinn.train as pinn_train
 
     asked = []
 

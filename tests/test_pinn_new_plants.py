@@ -10,8 +10,8 @@ import pytest
 from references import reference
 from seeded import seeded_train
 
-from regsym.pinn.config import load_config
-from regsym.solution import steady_state
+from regsym.solution.pinn.config import load_config
+from regsym.solution.protocol import steady_state
 
 # short random-feature trainings of the general formulation (every state and input an unknown):
 # far from the 1e-4 the default reaches on these plants with their reductions, which is the

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from regsym.baseline.orbit import solve_orbit
-from regsym.sim import lqr_gain, simulate, solution_feedforward
-from regsym.solution import Region, Solution
+from regsym.closed_loop.simulate import lqr_gain, simulate, solution_feedforward
+from regsym.solution.baseline.orbit import solve_orbit
+from regsym.solution.protocol import Region, Solution
 
 P = {"g": 9.81, "l": 0.5, "M": 1.2, "b": 0.3}
 
@@ -196,7 +196,7 @@ def test_paper_stabilizer_allocation_and_its_printed_damping_floor(gen):
     import torch
     from scipy.integrate import solve_ivp
 
-    from regsym.paper_pd import PAPER_GAINS, paper_pd
+    from regsym.closed_loop.paper_pd import PAPER_GAINS, paper_pd
 
     g = gen("helicopter")
     R, om = 2.25, 0.75
@@ -241,7 +241,7 @@ def test_paper_stabilizer_allocation_and_its_printed_damping_floor(gen):
 def test_row_aligned_orbit_feedforward_survives_a_diverged_row(gen):
     import torch
 
-    from regsym.grid import stacked_orbit_feedforward
+    from regsym.closed_loop.orbit_feedforward import stacked_orbit_feedforward
 
     g = gen("helicopter")
     orbs = [solve_orbit(g, radius=1.0, mu={"Omega": 0.5}), solve_orbit(g, radius=2.0, mu={"Omega": 0.75})]
@@ -260,9 +260,9 @@ def test_row_aligned_orbit_feedforward_survives_a_diverged_row(gen):
 def test_report_traces_run_the_grids_own_loop(gen, tmp_path):
     """The report's showcase traces use the grid's LQR weights and stabilizer, so a trace's largest
     error is the grid's figure for its cell; with the default weights instead it is not."""
-    from regsym.grid import run_grid
-    from regsym.grid_config import Lqr, load_grid_config
-    from regsym.report import traces
+    from regsym.closed_loop.grid.config import Lqr, load_grid_config
+    from regsym.closed_loop.grid.run import run_grid
+    from regsym.closed_loop.report import traces
 
     g = gen("pendulum")
     sol = PendulumClosedForm(gen=g, formulation="general", arrays={})

@@ -23,13 +23,13 @@ import pytest
 import torch
 from references import reference
 
-from regsym.baseline.disc import solve_disc
-from regsym.baseline.orbit import solve_orbit
-from regsym.baseline.taylor import solve_taylor
 from regsym.errors import NumericalError, SeriesWarning
-from regsym.loader import load_solution
-from regsym.solution import steady_state
-from regsym.steady import lm_step, newton, trim
+from regsym.solution.baseline.disc import solve_disc
+from regsym.solution.baseline.orbit import solve_orbit
+from regsym.solution.baseline.taylor import solve_taylor
+from regsym.solution.loader import load_solution
+from regsym.solution.protocol import steady_state
+from regsym.solution.steady import lm_step, newton, trim
 
 PVTOL = """
 import sympy as sp
@@ -89,10 +89,10 @@ s = [Omega * w2, -Omega * w1]
 @pytest.fixture(scope="module")
 def plants(tmp_path_factory):
     """{name: Generated} of the plants above, derived into a temporary folder."""
-    from regsym.codegen import write_generated
-    from regsym.derive import derive
-    from regsym.generated import load_generated
-    from regsym.model import load_model
+    from regsym.symbolic.codegen import write_generated
+    from regsym.symbolic.derive import derive
+    from regsym.symbolic.generated import load_generated
+    from regsym.symbolic.model import load_model
 
     root = tmp_path_factory.mktemp("plants")
     out = {}

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from regsym import cli
+import regsym.cli.main as cli
 
 TINY = (
     '[network]\nhidden = [8]\n[sampling]\nn_samples = 200\n[optim]\nmethod = "mlp"\nepochs = 2\n'
@@ -165,8 +165,8 @@ def test_sweep_collects_each_jobs_figures_and_a_rerun_skips_the_finished(files, 
 def test_what_counts_as_finished(files):
     """An interrupted job (no record), a changed job, a changed config file and an upstream job
     that is not finished are run again; is_finished reads only the folder."""
-    from regsym.sweep import is_finished, load_sweep
-    from regsym.sweep_folder import SIGNATURE, job_folder, record_path, write_record
+    from regsym.sweep.folder import SIGNATURE, job_folder, record_path, write_record
+    from regsym.sweep.run import is_finished, load_sweep
 
     out = files / "out"
     jobs = {j["name"]: j for j in load_sweep(files / "sweep.toml")}

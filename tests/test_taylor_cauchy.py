@@ -13,9 +13,9 @@ import pytest
 import sympy as sp
 from references import ball_beam_series, maglev_series, model_module, reference
 
-import regsym.baseline.taylor as taylor
-from regsym.baseline.orbit import solve_orbit
-from regsym.solution import steady_state
+import regsym.solution.baseline.taylor as taylor
+from regsym.solution.baseline.orbit import solve_orbit
+from regsym.solution.protocol import steady_state
 
 
 def circle(r, n=40, phase=0.11):
@@ -180,7 +180,7 @@ def test_the_valid_radius_the_warning_states_is_what_eval_applies(gen):
 def test_simulate_an_exploding_feedforward_is_a_diverged_run(gen, monkeypatch, tmp_path, capsys):
     """The planted maglev series (answers off by 1e25) simulated anyway: the loop diverges at
     t = 0, exit 3 with the reason, never a traceback (np.stack of no samples)."""
-    from regsym import cli
+    import regsym.cli.main as cli
 
     sol = _wrong_everywhere(gen("maglev"), 7, 1.5, 0.5, monkeypatch)
     folder = sol.save(tmp_path / "tay")

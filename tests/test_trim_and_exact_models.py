@@ -13,7 +13,7 @@ from references import francis as _francis  # noqa: F401  (test_baselines import
 from references import linear_mimo_matrices, reference
 from scipy.optimize import fsolve
 
-from regsym.derive import jet_symbol
+from regsym.symbolic.derive import jet_symbol
 
 
 def test_cli_trim_reproduces_paper_values():
@@ -46,7 +46,7 @@ def _full_trim(eqs, params):
 
 
 def test_trim_equals_full_equations_solution_and_printed_sign_breaks_it(derived, gen):
-    from regsym.steady import trim
+    from regsym.solution.steady import trim
 
     eqs = derived("helicopter")
     params = dict(eqs.model.params)

@@ -57,13 +57,13 @@ def test_no_steady_state_beyond_the_limit():
 
 import warnings  # noqa: E402
 
-from regsym import cli  # noqa: E402
-from regsym.baseline.orbit import solve_orbit  # noqa: E402
-from regsym.baseline.taylor import solve_taylor  # noqa: E402
+import regsym.cli.main as cli  # noqa: E402
 from regsym.errors import NumericalError  # noqa: E402
-from regsym.solution import steady_state  # noqa: E402
-from regsym.solvability import NotUnique  # noqa: E402
-from regsym.steady import trim  # noqa: E402
+from regsym.solution.baseline.orbit import solve_orbit  # noqa: E402
+from regsym.solution.baseline.taylor import solve_taylor  # noqa: E402
+from regsym.solution.protocol import steady_state  # noqa: E402
+from regsym.solution.solvability import NotUnique  # noqa: E402
+from regsym.solution.steady import trim  # noqa: E402
 
 NAMES = ["x1", "x2", "phi", "psi", "u_phi"]
 
@@ -161,7 +161,7 @@ def test_taylor_min_norm_and_existence_apart_from_feasibility(gen, tmp_path, cap
 
 def test_min_norm_member_of_another_family_member_start_is_still_the_minimum(gen):
     """The anchor is a rule, not the start: the projection moves a trim with psi = 0.7 back to 0."""
-    from regsym.solvability import anchored
+    from regsym.solution.solvability import anchored
 
     g = gen(NAME)
     t = trim(g, {"Omega": 1.0}, anchor="min-norm")
@@ -183,7 +183,7 @@ def test_pinn_with_min_norm_anchor_is_projected_on_the_minimum_norm_member(gen):
     this test's own 97-point mean), the other outputs untouched. (By default train refuses: above.)"""
     from seeded import seeded_train
 
-    from regsym.pinn.config import load_config
+    from regsym.solution.pinn.config import load_config
 
     cfg = load_config(
         None,
@@ -217,8 +217,8 @@ def test_pinn_validity_beyond_the_existence_limit_is_no_steady_state_not_infeasi
     Beyond the limit (Omega = 1.5: r < 0.89) collocation finds none, so the map's node is empty and
     points there are not valid, with a 'no steady state reached' reason (the plant has no input
     bounds: nothing is infeasible). The map's other nodes are stand-ins: only its holes matter."""
-    from regsym.accuracy import reference_on_orbit
-    from regsym.pinn.solution import PINNSolution
+    from regsym.solution.accuracy import reference_on_orbit
+    from regsym.solution.pinn.solution import PINNSolution
 
     g = gen(NAME)
     radii, oms = [0.0, 0.5, 1.0, 1.5], [0.5, 1.0, 1.5]
@@ -253,7 +253,7 @@ def test_pinn_validity_beyond_the_existence_limit_is_no_steady_state_not_infeasi
 def test_lqr_on_the_free_wheel_is_a_clear_numerical_error(gen):
     """simulate's stabilizer: psi is a mode no input moves (an eigenvalue 0 of A, uncontrollable),
     so no LQR gain stabilizes the linearisation: a NumericalError saying so, not scipy's traceback."""
-    from regsym.sim import lqr_gain
+    from regsym.closed_loop.simulate import lqr_gain
 
     with pytest.raises(NumericalError, match="LQR: no stabilizing gain .* not stabilizable"):
         lqr_gain(gen(NAME), {"Omega": 1.0})

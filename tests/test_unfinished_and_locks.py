@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from regsym import cli
+import regsym.cli.main as cli
 from regsym.errors import InputError
 
 REPO = Path(__file__).resolve().parent.parent
@@ -58,8 +58,8 @@ def _interrupted_training(folder: Path, config: Path, after: int = 1) -> None:
     ``folder`` holds the checkpoint of that epoch."""
     from seeded import seeded_train
 
-    from regsym.generated import load_generated
-    from regsym.pinn.config import load_config
+    from regsym.solution.pinn.config import load_config
+    from regsym.symbolic.generated import load_generated
 
     seen = []
 
@@ -99,7 +99,7 @@ def _assert_refused_as_checkpoint(rc, err, folder):
 
 
 def test_a_checkpoint_says_so_and_load_solution_refuses_it_but_to_resume(checkpoint):
-    from regsym.loader import load_solution
+    from regsym.solution.loader import load_solution
 
     meta = json.loads((checkpoint / "solution.json").read_text())
     assert "Adam epoch 1 of 50" in meta["unfinished"] and "no error map" in meta["unfinished"]
@@ -132,7 +132,7 @@ def test_every_reader_refuses_a_checkpoint_naming_the_folder_and_resume(command,
 def test_a_checkpoint_from_before_the_mark_is_refused_too(checkpoint, tmp_path, capsys):
     """A checkpoint written by a regsym that did not mark them (no 'unfinished', digests that
     agree): its metrics hold the loss and epochs only, which no finished training has."""
-    from regsym.solution import _meta_digest
+    from regsym.solution.protocol import _meta_digest
 
     old = tmp_path / "old"
     shutil.copytree(checkpoint, old)
@@ -178,10 +178,10 @@ def test_a_killed_training_leaves_a_checkpoint_that_only_resume_reads(tmp_path, 
 
 
 def test_a_sweep_job_interrupted_mid_training_leaves_a_folder_readers_refuse(tmp_path, monkeypatch, capsys):
-    import regsym.pinn.train as tr
-    from regsym.loader import load_solution
-    from regsym.sweep_folder import job_folder
-    from regsym.sweep_jobs import run_job
+    import regsym.solution.pinn.train as tr
+    from regsym.solution.loader import load_solution
+    from regsym.sweep.folder import job_folder
+    from regsym.sweep.jobs import run_job
 
     cfg = tmp_path / "job.toml"
     cfg.write_text(TINY.format(epochs=2).replace("lm_iterations = 0", "lm_iterations = 3"))
@@ -189,7 +189,7 @@ def test_a_sweep_job_interrupted_mid_training_leaves_a_folder_readers_refuse(tmp
     def killed(*a, **k):  # the job ends here, after its Adam epochs, as a killed worker's does
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(tr, "_levenberg_marquardt", killed)
+    monkeypatch.setattr(tr, "levenberg_marquardt", killed)
     job = {"name": "t", "command": "train", "model": "pendulum", "config": str(cfg), "digest": "d"}
     with pytest.raises(KeyboardInterrupt):
         run_job(job, tmp_path / "sweep")
@@ -273,8 +273,8 @@ def test_a_second_sweep_of_one_folder_is_refused_at_once(tmp_path, capsys):
 
 
 def test_a_sweep_job_whose_folder_has_another_writer_fails_naming_it(tmp_path):
-    from regsym.sweep_folder import job_folder, read_record
-    from regsym.sweep_jobs import run_job
+    from regsym.sweep.folder import job_folder, read_record
+    from regsym.sweep.jobs import run_job
 
     out = tmp_path / "sweep"
     job = {"name": "o", "command": "baseline", "model": "pendulum", "method": "orbit", "radius": 1.0}

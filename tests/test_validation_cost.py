@@ -1,17 +1,17 @@
 """What the training spends less on, without changing what it computes: the orbit references
 computed once per training (accuracy.cached_references), only the kept candidate's map refined,
-and LM's J^T J by block rows of its triangle (train.gram)."""
+and LM's J^T J by block rows of its triangle (optimizers.gram)."""
 
 import numpy as np
 import pytest
 import torch
 from seeded import seeded_train
 
-import regsym.accuracy as accuracy
-import regsym.baseline.orbit as orbit
+import regsym.solution.accuracy as accuracy
+import regsym.solution.baseline.orbit as orbit
 from regsym.errors import NumericalError
-from regsym.pinn.config import load_config
-from regsym.pinn.train import gram
+from regsym.solution.pinn.config import load_config
+from regsym.solution.pinn.optimizers import gram
 
 
 @pytest.mark.parametrize("shape", [(37, 23), (5, 3), (200, 1), (64, 64)])

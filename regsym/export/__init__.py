@@ -1,6 +1,6 @@
 """`regsym export`: a PINN Solution's regulator (w, mu) -> (pi, c) and controller
 u = c + K (x - pi) as CasADi Functions (``casadi``), plain C (``c``) or
-``torch.export`` programs (``torch``). K is the LQR gain of :mod:`regsym.sim`.
+``torch.export`` programs (``torch``). K is the LQR gain of :mod:`regsym.closed_loop.simulate`.
 """
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..closed_loop.simulate import lqr_gain
 from ..errors import InputError, OptionError
 from ..fsutil import write_tree_atomically
-from ..sim import lqr_gain
-from ..solution import Solution
+from ..solution.protocol import Solution
 from .casadi_fn import regulator_functions, require_pinn
 
 FORMATS = ("casadi", "c", "torch")

@@ -30,8 +30,8 @@ import casadi as ca
 import numpy as np
 
 from ..errors import OptionError
-from ..pinn.network import NetworkArrays
-from ..solution import Solution
+from ..solution.pinn.network import NetworkArrays
+from ..solution.protocol import Solution
 from .casadi_fn import exo_jet_function, reconstruct_function
 
 

@@ -13,8 +13,8 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from ..pinn.network import NetworkArrays
-from ..solution import Solution
+from ..solution.pinn.network import NetworkArrays
+from ..solution.protocol import Solution
 
 
 def require_pinn(sol: Solution) -> None:

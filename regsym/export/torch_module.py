@@ -15,8 +15,8 @@ import io
 import torch
 from torch import nn
 
-from ..pinn.network import lie_jet
-from ..solution import Solution
+from ..solution.pinn.network import lie_jet
+from ..solution.protocol import Solution
 
 
 class RegulatorModule(nn.Module):

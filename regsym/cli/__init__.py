@@ -1,0 +1,1 @@
+"""The ``regsym`` command line: one module per command group; parse, call the library, print."""

@@ -1,0 +1,211 @@
+"""The grid's configuration: typed sections with their defaults, TOML files, validation.
+
+A grid config is a frozen :class:`GridConfig` of six sections: the axes :class:`W1Axis` and
+:class:`OmegaAxis` (an :class:`Axis` each), :class:`Sim`, :class:`Lqr`, :class:`Stabilizer` and
+:class:`Estimator`. Each section checks the types, ranges and finiteness of its values when it is
+built (InputError naming where and "section.key"; :mod:`regsym.config_checks`), and each function
+of the grid receives the section it reads. The fields' defaults are the one place the defaults are
+written; the axes' are the helicopter's (the paper's 264 cells), which ``regsym grid`` replaces by
+the model's and the Solution's (:func:`regsym.closed_loop.grid.run.default_axes`).
+
+What a grid folder saves (config.json's ``grid``) is :meth:`GridConfig.as_dict`: plain JSON with
+lists where the sections hold tuples, the values as the file gave them (an integer stays one);
+:meth:`GridConfig.from_mapping` reads it back."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ...config_checks import Section, Sections, bad, is_finite, is_int, show
+from ...errors import InputError
+from ...tomlconfig import merge, read_toml
+from ..estimator import EstimatorGains
+from ..paper_pd import STABILIZERS
+from ..simulate import LQR_Q, LQR_R, MAX_STEPS
+
+MAX_AXIS = 10_000  # the most values on one grid axis
+
+
+@dataclass(frozen=True)
+class Axis(Section):
+    """One axis of the grid: start..stop inclusive in steps of ``step`` > 0, at most
+    :data:`MAX_AXIS` values (:meth:`values`). :class:`W1Axis` and :class:`OmegaAxis` are the
+    grid's two, with their section names and defaults."""
+
+    _name = "axis"
+
+    start: float
+    stop: float
+    step: float
+
+    def __post_init__(self):
+        for key in ("start", "stop", "step"):
+            v = getattr(self, key)
+            if not is_finite(v):
+                bad(self._key(key), f"must be a finite number, got {v!r}")
+        if not self.step > 0:
+            bad(self._key("step"), f"must be positive, got {self.step!r}")
+        if not self.stop >= self.start:
+            bad(self._key("stop"), f"{self.stop!r} is below start {self.start!r}: the axis is empty")
+        n = (self.stop - self.start) / self.step + 1
+        if n > MAX_AXIS:
+            bad(self._key("step"), f"gives {n:.3g} values; at most {MAX_AXIS} are allowed")
+
+    def values(self) -> np.ndarray:
+        """The axis' values, rounded to 10 decimals (stop included within 1e-9)."""
+        return np.round(np.arange(self.start, self.stop + 1e-9, self.step), 10)
+
+
+@dataclass(frozen=True)
+class W1Axis(Axis):
+    """The w1(0) axis: each cell's orbit starts at (w1(0), 0)."""
+
+    _name = "w1"
+
+    start: float = 0.25
+    stop: float = 6.0
+    step: float = 0.25
+
+
+@dataclass(frozen=True)
+class OmegaAxis(Axis):
+    """The Omega axis: each cell's exosystem frequency."""
+
+    _name = "Omega"
+
+    start: float = 0.25
+    stop: float = 1.5
+    step: float = 0.125
+
+
+@dataclass(frozen=True)
+class Sim(Section):
+    """Each cell's closed-loop run: horizon T and RK4 step dt (1 to MAX_STEPS steps), and the
+    state bound beyond which a run counts as diverged."""
+
+    _name = "sim"
+
+    T: float = 30.0
+    dt: float = 0.01
+    state_bound: float = 1e3
+
+    def __post_init__(self):
+        for key in ("T", "dt", "state_bound"):
+            v = getattr(self, key)
+            if not (is_finite(v) and v > 0):
+                bad(self._key(key), f"must be a finite positive number, got {v!r}")
+        steps = round(self.T / self.dt)
+        if not 1 <= steps <= MAX_STEPS:
+            bad("sim.dt", f"T / dt gives {self.T / self.dt:.3g} steps; between 1 and {MAX_STEPS:.0e} are allowed")
+
+
+@dataclass(frozen=True)
+class Lqr(Section):
+    """The LQR weights of the stabilizer's gain (:func:`regsym.closed_loop.simulate.lqr_gain`): one number for
+    every state (q) or input (r), or one per state or input."""
+
+    _name = "lqr"
+
+    q: float | tuple[float, ...] = LQR_Q
+    r: float | tuple[float, ...] = LQR_R
+
+    def __post_init__(self):
+        self._freeze("q", "r")
+        for key in ("q", "r"):
+            v = getattr(self, key)
+            vals = v if isinstance(v, tuple) else (v,)
+            if not vals or not all(is_finite(x) and x > 0 for x in vals):
+                bad(self._key(key), f"must be a positive finite number or a list of them, got {show(v)}")
+
+
+@dataclass(frozen=True)
+class Stabilizer(Section):
+    """The stabilizer: "lqr" (u = c + K (x - pi)), or the paper's section V law "paper" or
+    "paper-relative" (:mod:`regsym.closed_loop.paper_pd`)."""
+
+    _name = "stabilizer"
+    _choices = {"kind": STABILIZERS}
+
+    kind: str = "lqr"
+
+    def __post_init__(self):
+        self._check_choices()
+
+
+@dataclass(frozen=True)
+class Estimator(Section):
+    """Omega unknown, estimated online in each cell (:mod:`regsym.closed_loop.grid.estimated`); on as soon as
+    a grid config file has an ``[estimator]`` section (unless it says ``enabled = false``)."""
+
+    _name = "estimator"
+
+    enabled: bool = False
+    omega0: float | None = None  # the initial guess of Omega; None: the middle of the Solution's range
+    omega0_factor: float | None = None  # or a guess relative to each cell's Omega: omega0 = factor * Omega
+    noise: float = 0.0  # standard deviation of the noise on the measured w1 (m)
+    seed: int = 0
+    compare_known: bool = True  # also run every cell with Omega known (the comparison)
+    gain: float = EstimatorGains.gain
+    filter_bandwidth: float = EstimatorGains.filter_bandwidth
+    observer_bandwidth: float = EstimatorGains.observer_bandwidth
+
+    def __post_init__(self):
+        for key in ("enabled", "compare_known"):
+            if not isinstance(getattr(self, key), bool):
+                bad(self._key(key), f"must be true or false, got {getattr(self, key)!r}")
+        for key in ("omega0", "omega0_factor"):
+            v = getattr(self, key)
+            if v is not None and not (is_finite(v) and v > 0):
+                bad(self._key(key), f"must be a finite positive number, got {v!r}")
+        if self.omega0 is not None and self.omega0_factor is not None:
+            bad("estimator.omega0_factor", "give omega0 or omega0_factor, not both")
+        if not (is_finite(self.noise) and self.noise >= 0):
+            bad("estimator.noise", f"must be a finite number >= 0 (metres), got {self.noise!r}")
+        if not (is_int(self.seed) and self.seed >= 0):
+            bad("estimator.seed", f"must be an integer >= 0, got {self.seed!r}")
+        try:  # the gains' own check (regsym.closed_loop.estimator), named as this section's keys
+            self.gains().check()
+        except InputError as exc:
+            bad(self._key(exc.item), exc.problem)
+
+    def gains(self) -> EstimatorGains:
+        """The section's gains (the projection interval and floor: EstimatorGains' defaults)."""
+        return EstimatorGains(
+            gain=self.gain, filter_bandwidth=self.filter_bandwidth, observer_bandwidth=self.observer_bandwidth
+        )
+
+
+@dataclass(frozen=True)
+class GridConfig(Sections):
+    """A grid config: its six sections, each checked when built (the fields' defaults are the
+    default config). ``as_dict()`` is what a grid folder's config.json saves; :meth:`from_mapping`
+    reads it back (or a TOML file's tables)."""
+
+    w1: Axis = field(default_factory=W1Axis)
+    Omega: Axis = field(default_factory=OmegaAxis)
+    sim: Sim = field(default_factory=Sim)
+    lqr: Lqr = field(default_factory=Lqr)
+    stabilizer: Stabilizer = field(default_factory=Stabilizer)
+    estimator: Estimator = field(default_factory=Estimator)
+
+
+def load_grid_config(path: str | Path | None, *, axes: Mapping[str, Axis] | None = None) -> GridConfig:
+    """The grid config: the defaults, with ``axes`` ({"w1": ..., "Omega": ...}, e.g. from
+    :func:`regsym.closed_loop.grid.run.default_axes`) replacing the default axes (the helicopter's), overridden by
+    the TOML file ``path``'s sections (each key it names; an ``[estimator]`` section turns the
+    estimator on unless it says ``enabled = false``); checked (InputError naming the file, or
+    "defaults", and the key)."""
+    values = GridConfig().as_dict()
+    if axes is not None:
+        values.update({name: axis.as_dict() for name, axis in axes.items()})
+    if path is None:
+        return GridConfig.from_mapping(values, "defaults")
+    raw = read_toml(path, "grid config")
+    values = merge(values, raw, str(path))
+    if isinstance(raw.get("estimator"), dict) and "enabled" not in raw["estimator"]:
+        values["estimator"]["enabled"] = True
+    return GridConfig.from_mapping(values, str(path))

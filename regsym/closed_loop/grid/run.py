@@ -1,0 +1,340 @@
+"""The paper's grid experiment: w1(0) x Omega cells, each a 30 s closed-loop run.
+
+Numerics only: returns the cells and a summary; the CLI writes them. The default axes come
+from the model (its ``exo_radius`` and ``exo_params`` range, :func:`default_axes`), within the
+Solution's region; each cell records every error of the model by name (``error_names``) and
+the summary one of them (:func:`headline_error`). With ``invalid="refuse"`` a cell to simulate
+where the Solution is not valid is an InputError (:func:`.cells.validity_problem` says why); with
+``invalid="skip"`` (the CLI's default) such cells are not simulated, and say why.
+
+A cell (w1(0), Omega) follows the exosystem orbit that starts at (w1(0), 0): the circle
+|w| = w1(0) at mu = Omega. Where the Solution carries an error estimate (a PINN's error map, a
+Taylor series' truncation estimate), each cell records the largest estimate on that circle
+(``error_estimate``; empty where unknown) and whether the Solution is valid on all of it
+(``valid``); the summary counts the cells outside the validated region.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ...errors import InputError, NumericalError, OptionError
+from ...solution.baseline.orbit import solve_orbit
+from ...solution.feedforward import feedforward_on
+from ...solution.protocol import Solution
+from ...symbolic.generated import Generated, error_names
+from ..orbit_feedforward import orbit_feedforward, stacked_orbit_feedforward
+from ..paper_pd import stabilizer_controller
+from ..simulate import lqr_gain, simulate, solution_feedforward
+from .cells import INVALID, cell_error_estimate, check_cells_valid, orbit_feasible, validated_region_summary
+from .config import Axis, GridConfig, Lqr, OmegaAxis, Sim, Stabilizer, W1Axis
+
+if TYPE_CHECKING:
+    import torch
+
+W1_CELLS, OMEGA_CELLS = 24, 11  # default axis lengths (the helicopter's 264 cells)
+
+
+def default_axes(gen: Generated, sol: Solution | None = None) -> dict[str, Axis]:
+    """The grid's default axes for a model, {"w1": W1Axis, "Omega": OmegaAxis}: w1(0) = R/24 .. R
+    (24 values) with R the model's ``exo_radius``, and Omega over the range its ``exo_params``
+    declare (11 values); both within the region of ``sol`` where one is given (its radius, its
+    single mu or its mu range; an orbit Solution gives its one circle). For the helicopter these
+    are the paper's 264 cells (GridConfig's default axes)."""
+    meta = gen.meta
+    if list(meta["exo_params"]) != ["Omega"]:
+        raise InputError(
+            gen.folder,
+            "exo_params",
+            "the grid needs exactly one exosystem parameter, named Omega "
+            f"(this model has {', '.join(meta['exo_params']) or 'none'})",
+        )
+    lo, hi = (float(v) for v in meta["exo_param_ranges"]["Omega"])
+    R = meta.get("exo_radius")
+    orbit_r = None
+    if sol is not None:
+        reg = sol.region()
+        if reg.radius is not None:
+            if reg.on_orbit:
+                orbit_r = reg.radius
+            R = reg.radius if R is None else min(float(R), reg.radius)
+        if reg.single_mu:
+            lo = hi = float(reg.mu_lo[0])
+        else:
+            lo, hi = max(lo, float(reg.mu_lo[0])), min(hi, float(reg.mu_hi[0]))
+        if hi < lo:
+            raise InputError(
+                gen.folder,
+                "exo_params",
+                f"the {sol.kind} Solution's Omega range [{float(reg.mu_lo[0]):g}, {float(reg.mu_hi[0]):g}] "
+                f"lies outside the range {gen.name} declares: no default Omega axis; give the grid config's [Omega]",
+            )
+    where = f"the default grid axes of {gen.name}" + (f" within the {sol.kind} Solution's region" if sol else "")
+    if orbit_r is not None:
+        w1 = W1Axis.from_mapping({"start": orbit_r, "stop": orbit_r, "step": orbit_r}, where)
+    elif R is None:
+        raise InputError(gen.folder, "exo_radius", "the model declares none: give the grid config's [w1] axis")
+    else:
+        R = float(R)
+        w1 = W1Axis.from_mapping({"start": R / W1_CELLS, "stop": R, "step": R / W1_CELLS}, where)
+    step = (hi - lo) / (OMEGA_CELLS - 1) if hi > lo else 1.0
+    om = OmegaAxis.from_mapping({"start": lo, "stop": hi, "step": step}, where)
+    return {"w1": w1, "Omega": om}
+
+
+def headline_error(meta: dict) -> str:
+    """The error a grid summarises: the one the model's reference figures are about, else the
+    model's only error, else ``worst`` (per run, the largest of the errors' mean |e|)."""
+    fig = meta.get("reference_figures")
+    if fig:
+        return fig["error"]
+    names = error_names(meta)
+    return names[0] if len(names) == 1 else "worst"
+
+
+def simulate_in_grid_loop(gen: Generated, ff, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, **options):
+    """:func:`regsym.closed_loop.simulate.simulate` of runs from w0 at mu with the feedforward ``ff`` in a grid's
+    loop: its LQR weights and stabilizer, horizon, RK4 step and state bound (the sections of its
+    GridConfig); ``options`` go to simulate (e.g. record_every). What the report's traces and
+    the bounded cells run, so that they are the loop the grid's cells ran."""
+    L = lqr_gain(gen, q=lqr.q, r=lqr.r)
+    return simulate(
+        gen,
+        ff,
+        L.K,
+        w0,
+        mu,
+        T=sim.T,
+        dt=sim.dt,
+        state_bound=sim.state_bound,
+        controller=stabilizer_controller(stabilizer.kind, gen, ff),
+        **options,
+    )
+
+
+def run_grid(
+    gen: Generated,
+    sol: Solution | None,
+    cfg: GridConfig,
+    *,
+    reference: str | None = None,
+    training_points=None,
+    progress=None,
+    invalid: str = "ignore",
+    where: str = "solution",
+    feedforward: str = "fourier",
+    device: str | torch.device = "cpu",
+) -> dict:
+    """Simulate every feasible cell; reference='orbit' uses an orbit collocation per cell instead of sol.
+
+    ``cfg``: the grid config; each of its sections goes to the function that reads it (the axes
+    give the cells, ``sim`` the runs, ``lqr`` the gain, ``stabilizer`` the controller,
+    ``estimator`` :func:`regsym.closed_loop.grid.estimated.simulate_cells` where it is enabled).
+
+    ``feedforward``: "fourier" computes the Solution's (pi, c) once per cell along its orbit (w(t)
+    is exogenous; :func:`solution_orbit_feedforward`), "per-stage" evaluates the Solution at every
+    RK4 stage and the plant in torch (the earlier path: the same errors to about 1e-13, many times
+    slower; kept as the check of the first, which evaluates the plant through its generated C).
+
+    ``invalid`` says what to do with cells to simulate where ``sol`` is not valid (outside its
+    region, or its error estimate above tol or unknown): "ignore", "refuse" (InputError naming
+    ``where`` (the Solution's folder), the first such cell and why, before any simulation), "warn"
+    (a RangeWarning, then simulated) or "skip" (a RangeWarning; not simulated, each with its
+    reason, and counted in the summary's ``not_simulated_invalid``). They are recorded ``valid:
+    false`` in every case.
+
+    ``device``: where the closed loop's tensors live (regsym.device); the estimator's grid runs on
+    the CPU only. ``progress(event)``, when given, is told of each cell's feasibility, the
+    feedforward's start and end and the simulation's steps ({"phase", unit: done, "of"})."""
+    import torch
+
+    device = torch.device(device)
+    if cfg.estimator.enabled and device.type != "cpu":
+        raise OptionError("device", str(device), "the grid's [estimator] section runs on the CPU only")
+    t0 = time.perf_counter()
+    w1s, oms = cfg.w1.values(), cfg.Omega.values()
+    cells = [(a, b) for b in oms for a in w1s]
+    feasible = np.zeros(len(cells), dtype=bool)
+    groups = []
+    estimates: list[dict | None] = [None] * len(cells)
+    for i, (a, om) in enumerate(cells):
+        if reference is None:  # the Solution's own estimate; an orbit reference has none
+            assert sol is not None  # only an orbit reference runs without a Solution
+            estimates[i] = cell_error_estimate(sol, float(a), np.array([om]))
+        if reference == "orbit":
+            try:
+                orb = solve_orbit(gen, radius=float(a), mu={"Omega": float(om)})
+                feasible[i] = bool(orb.metrics["feasible"])
+                if feasible[i]:
+                    groups.append((np.array([i]), orb))
+            except NumericalError:
+                feasible[i] = False
+        else:
+            assert sol is not None
+            feasible[i] = orbit_feasible(sol, float(a), np.array([om]))
+        if progress is not None:
+            progress({"phase": "feasibility", "cell": i + 1, "of": len(cells)})
+    t_feas = time.perf_counter() - t0
+    if invalid not in INVALID:
+        raise OptionError("invalid", invalid, f"choose from {', '.join(INVALID)}")
+    skipped: dict[int, str] = {}
+    if reference is None and invalid != "ignore":
+        skipped = check_cells_valid(sol, cells, feasible, estimates, invalid, where)
+    simulated = feasible.copy()
+    simulated[list(skipped)] = False
+    idx = np.nonzero(simulated)[0]
+    L = lqr_gain(gen, q=cfg.lqr.q, r=cfg.lqr.r)
+    w0 = np.array([[cells[i][0], 0.0] for i in idx])
+    mu = np.array([[cells[i][1]] for i in idx])
+    t_ff = time.perf_counter()
+    if progress is not None:
+        progress({"phase": "feedforward", "cell": 0, "of": len(idx)})
+    ff_info = {"kind": "orbit"}
+    est_on = cfg.estimator.enabled
+    if est_on and reference is None:
+        feedforward = "per-stage"  # the estimate leaves the cells' orbits: the Solution at every stage
+    if reference == "orbit":
+        ff = stacked_orbit_feedforward(gen, [orb for _, orb in groups])  # row k <-> feasible cell k
+    elif feedforward == "fourier":
+        assert sol is not None
+        ff, ff_info = orbit_feedforward(
+            sol, w0.reshape(-1, 2), mu.reshape(-1, 1), cfg.sim.T, cfg.sim.dt
+        )  # row k <-> feasible cell k
+    elif feedforward == "per-stage":
+        assert sol is not None
+        ff, ff_info = solution_feedforward(sol), {"kind": "per-stage"}
+    else:
+        raise InputError("feedforward", feedforward, "choose fourier or per-stage")
+    ff = feedforward_on(ff, device)
+    ctl = stabilizer_controller(cfg.stabilizer.kind, gen, ff)
+    if progress is not None:
+        progress({"phase": "feedforward", "cell": len(idx), "of": len(idx)})
+    t1 = time.perf_counter()
+    names = error_names(gen.meta)
+    head = headline_error(gen.meta)
+    if est_on:  # Omega unknown: the estimator's closed loop (regsym.closed_loop.grid.estimated)
+        from .estimated import COLUMNS, simulate_cells
+
+        res, est_rows, est_summary = (
+            simulate_cells(
+                gen,
+                sol,
+                cfg.sim,
+                cfg.estimator,
+                L.K,
+                w0,
+                mu,
+                ff,
+                ctl,
+                reference=reference,
+                where=where,
+                headline=names.index(head) if head in names else None,
+                progress=progress,
+            )
+            if len(idx)
+            else (None, [], {})
+        )
+    else:
+        res = (
+            simulate(
+                gen,
+                ff,
+                L.K,
+                w0,
+                mu,
+                T=cfg.sim.T,
+                dt=cfg.sim.dt,
+                state_bound=cfg.sim.state_bound,
+                controller=ctl,
+                plant="torch" if feedforward == "per-stage" else "c",
+                device=device,
+                progress=progress,
+            )
+            if len(idx)
+            else None
+        )
+    t_sim = time.perf_counter() - t1
+    col = f"mean_abs_{head}"
+    out_cells = []
+    k_of = {int(i): k for k, i in enumerate(idx)}
+    train = {(round(a, 6), round(b, 6)) for a, b in (training_points or [])}
+    others = [n for n in names if n != head]
+    for i, (a, om) in enumerate(cells):
+        row = {
+            "w1": float(a),
+            "Omega": float(om),
+            "feasible": bool(feasible[i]),
+            "diverged": False,
+            col: None,
+            f"max_abs_{head}": None,
+            "t_end": None,
+            "reason": "",
+            "training": (round(float(a), 6), round(float(om), 6)) in train,
+        }
+        if est_on:
+            row.update(dict.fromkeys(COLUMNS))
+        for n in others:
+            row[f"mean_abs_{n}"] = row[f"max_abs_{n}"] = None
+        if simulated[i]:
+            assert res is not None  # a simulated cell has a result
+            k = k_of[i]
+            row["diverged"] = bool(res.diverged[k])
+            row["t_end"] = float(res.t_end[k])
+            row["reason"] = res.reason[k]
+            if est_on:
+                row.update(est_rows[k])
+            if not res.diverged[k]:
+                for j, n in enumerate(names):
+                    row[f"mean_abs_{n}"] = float(res.mean_abs_error[k, j])
+                    row[f"max_abs_{n}"] = float(res.max_abs_error[k, j])
+                if head == "worst":
+                    row[col] = float(res.mean_abs_error[k].max())
+                    row["max_abs_worst"] = float(res.max_abs_error[k].max())
+        elif i in skipped:
+            row["reason"] = f"not simulated: the Solution is not valid here ({skipped[i]})"
+        else:
+            row["reason"] = "no feasible steady state on this orbit"
+        est = estimates[i]
+        row["error_estimate"] = est["error_estimate"] if est is not None else None
+        row["valid"] = est["valid"] if est is not None else None
+        out_cells.append(row)
+    ok = [c[col] for c in out_cells if c[col] is not None]
+    n_feas = int(feasible.sum())
+    n_sim = int(simulated.sum())
+    summary = {
+        "cells": len(cells),
+        "feasible": n_feas,
+        "simulated_ok": len(ok),
+        "median": float(np.median(ok)) if ok else None,
+        "mean": float(np.mean(ok)) if ok else None,
+        "max": float(np.max(ok)) if ok else None,
+        "share_diverged": (sum(c["diverged"] for c in out_cells) / n_sim) if n_sim else None,
+        "share_infeasible": 1 - n_feas / len(cells),
+        "not_simulated_invalid": len(skipped),
+        "stabilizer": cfg.stabilizer.kind,
+        "lqr": {
+            **cfg.lqr.as_dict(),
+            "slowest_closed_loop_eigenvalue_real": float(np.real(L.closed_loop_eigenvalues).max()),
+            "max_abs_eigenvalue_times_dt": float(np.abs(L.closed_loop_eigenvalues).max() * cfg.sim.dt),
+        },
+        "seconds": {
+            "feasibility": t_feas,
+            "feedforward": t1 - t_ff,
+            "simulation": t_sim,
+            "total": time.perf_counter() - t0,
+        },
+        "feedforward": ff_info,
+        "reference": reference or "solution",
+        "error": head,
+        "column": col,
+        "error_names": names,
+    }
+    if est_on:
+        summary["estimator"] = est_summary
+    if any(e is not None and e["estimated"] for e in estimates):
+        assert sol is not None  # estimates are the Solution's
+        summary["validated_region"] = validated_region_summary(out_cells, sol.tol)
+    return {"cells": out_cells, "summary": summary}

@@ -1,0 +1,419 @@
+"""`regsym report GRID_DIR`: the paper's figures and a results table, from a grid folder.
+
+Computation (this module) is separate from drawing (:mod:`regsym.closed_loop.plots`, which
+imports matplotlib lazily). The figures need the Solution the grid ran on; its
+folder is recorded in the grid's config.json. Where that Solution carries an error map (a
+trained PINN, :mod:`regsym.solution.accuracy`), the report shows it: the validation, the worst error by
+name, the node errors as a table and as a heat map, and the grid cells outside the validated
+region.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..fsutil import check_output_folder, write_tree_atomically
+from ..solution.accuracy import node_errors
+from ..solution.loader import load_solution
+from ..solution.protocol import residual
+from ..solution.steady import orbit_w
+from .grid.config import GridConfig, Lqr, Sim, Stabilizer
+from .simulate import solution_feedforward
+
+ERROR_MAP_CAPTION = (
+    "Error map: colour = log10 of the worst error over states and inputs at each (r, mu) node "
+    "against orbit collocation; x: above tol; grey: no reference."
+)
+
+
+def load_grid(folder: Path) -> dict:
+    """A grid folder's summary, cells and config (keys "summary", "cells", "config"), and its
+    grid config read back (key "grid": a GridConfig, the defaults where config.json leaves a
+    section or key out); InputError for a missing or invalid file."""
+    folder = Path(folder)
+    out = {}
+    for name in ("summary.json", "cells.json", "config.json"):
+        p = folder / name
+        if not p.is_file():
+            raise InputError(folder, name, "missing: not a grid folder (run `regsym grid` first)")
+        try:
+            data = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(p, "json", f"truncated or invalid ({exc})") from None
+        want = list if name == "cells.json" else dict
+        if not isinstance(data, want):
+            what = "a list" if want is list else "an object"
+            raise InputError(p, "json", f"must be {what}, not {type(data).__name__}")
+        out[name.split(".")[0]] = data
+    grid = out["config"].get("grid", {})
+    if not isinstance(grid, dict):
+        raise InputError(folder / "config.json", "grid", f"must be an object of config sections, got {grid!r}")
+    out["grid"] = GridConfig.from_mapping(grid, folder / "config.json")
+    return out
+
+
+def traces(sol, cells, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=None):
+    """Closed-loop time series for the showcase cells, in the grid's loop: its horizon, RK4 step
+    and state bound (``sim``), its LQR weights and stabilizer; ``error`` names the error traced
+    (default: the grid's headline error; ``worst``: the largest |e_k| at each time)."""
+    from ..symbolic.generated import error_names
+    from .grid.run import headline_error, simulate_in_grid_loop
+
+    w0 = np.array([[a, 0.0] for a, _ in cells])
+    mu = np.array([[om] for _, om in cells])
+    res = simulate_in_grid_loop(sol.gen, solution_feedforward(sol), w0, mu, sim, lqr, stabilizer, record_every=1)
+    error = error or headline_error(sol.gen.meta)
+    names = error_names(sol.gen.meta)
+    e = res.traces["e"]
+    ez = np.abs(e).max(axis=2) if error not in names else e[:, :, names.index(error)]
+    return {"t": res.times, "w1": res.traces["w1"], "ez": ez, "diverged": res.diverged, "error": error}
+
+
+def learned_maps(sol, w1s, omega, T=30.0, n=600):
+    """sigma along the orbits that start at (w1, 0), against time."""
+    t = np.linspace(0, T, n)
+    out = {"t": t, "w1s": list(w1s), "sigma": sol.gen.formulation(sol.formulation)["sigma"], "values": []}
+    for a in w1s:
+        w = orbit_w(a, omega * t)
+        out["values"].append(sol.jet(w, np.full((n, 1), omega))[0])
+    return out
+
+
+def loss_landscape(sol, omega, radius, n=61):
+    """|residual| (2-norm over rows) of a Solution on a square of (w1, w2)."""
+    g = np.linspace(-radius, radius, n)
+    W1, W2 = np.meshgrid(g, g)
+    w = np.column_stack([W1.ravel(), W2.ravel()])
+    inside = np.hypot(w[:, 0], w[:, 1]) <= radius
+    val = np.full(len(w), np.nan)
+    with np.errstate(all="ignore"):
+        r = residual(sol, w[inside], np.full((inside.sum(), 1), omega))
+    val[inside] = np.linalg.norm(r, axis=1)
+    return {"w1": W1, "w2": W2, "residual": val.reshape(W1.shape), "omega": omega}
+
+
+def error_map_table(sol) -> dict | None:
+    """The Solution's error map as a table: rows the radii, columns the mu nodes (every
+    combination of the mu axes, in the map's order), entries the node error (nan: no reference);
+    None for a Solution without an error map."""
+    import itertools
+
+    emap = sol.error_map
+    if emap is None:
+        return None
+    validation = sol.metrics.get("validation", {})
+    tol = validation.get("tol")
+    mu_nodes = [list(p) for p in itertools.product(*emap["mu_axes"])]
+    return {
+        "radii": [float(r) for r in emap["radii"]],
+        "mu_names": list(sol.gen.meta["exo_params"]),
+        "mu_nodes": mu_nodes,
+        "errors": node_errors(emap),
+        "worst_name": emap.get("worst_name"),
+        "worst_by_name": emap.get("worst_by_name") or validation.get("worst_by_name") or {},
+        "tol": None if tol is None else float(tol),
+        "status": validation.get("status", "not recorded"),
+        "validation": validation,
+        "safety": emap.get("safety"),
+        "metric": emap.get("metric", ""),
+    }
+
+
+def _fmt_error(v: float, tol: float | None) -> str:
+    """A node error for a table: '3.2e-06', '-' without a reference, bold above tol."""
+    if not np.isfinite(v):
+        return "-"
+    text = f"{v:.1e}"
+    return f"**{text}**" if tol is not None and v > tol else text
+
+
+def error_map_lines(table: dict, validated: dict | None) -> list[str]:
+    """The report's section on the error map (markdown lines)."""
+    v, tol = table["validation"], table["tol"]
+    tol_text = "not recorded" if tol is None else f"{tol:g}"
+    lines = [
+        "## Error map of the PINN",
+        "",
+        f"Validation against orbit collocation: status **{table['status']}**, tol = {tol_text}.",
+    ]
+    if "nodes_with_reference" in v:
+        lines.append(
+            f"{v.get('nodes_within_tol')} of the {v['nodes_with_reference']} nodes with a reference "
+            f"({v.get('nodes')} nodes in all) are within tol."
+        )
+    if table["metric"]:
+        lines.append(f"Error: {table['metric']}.")
+    if table["safety"] is not None:
+        lines.append(
+            f"The error estimate at a point is {table['safety']:g} x the largest node error at the "
+            "corners of its (r, mu) cell."
+        )
+    lines.append("")
+    lines += ["| name | worst error |", "|---|---|"]
+    for name, worst in table["worst_by_name"].items():
+        lines.append(f"| {name} | {'-' if worst is None else _fmt_error(float(worst), tol)} |")
+    lines.append("")
+    names = table["mu_names"]
+    label = lambda m: ", ".join(f"{x:g}" for x in m)  # noqa: E731
+    head = names[0] if len(names) == 1 else "(" + ", ".join(names) + ")" if names else "mu (none)"
+    lines.append(f"Node errors (rows: radius r, columns: {head}; bold: above tol, -: no reference):")
+    lines += [
+        "",
+        "| r | " + " | ".join(label(m) for m in table["mu_nodes"]) + " |",
+        "|---|" + "---|" * len(table["mu_nodes"]),
+    ]
+    for r, row in zip(table["radii"], table["errors"]):
+        lines.append(f"| {r:g} | " + " | ".join(_fmt_error(x, tol) for x in row) + " |")
+    lines.append("")
+    if validated is not None:
+        vt = "not recorded" if validated.get("tol") is None else f"{validated['tol']:g}"
+        lines.append(
+            f"Grid cells outside the validated region (estimate above tol = {vt} or "
+            f"unknown): {validated['outside_validated']} of {validated['cells']} "
+            f"({validated['above_tol']} above tol, {validated['unknown']} unknown)."
+        )
+        lines.append("")
+    return lines
+
+
+def make_report(grid_dir: Path, *, reference_grid: Path | None = None) -> Path:
+    """Write ``GRID_DIR/report/`` (figures and report.md) atomically; returns report.md's path."""
+    grid_dir = Path(grid_dir)
+    grid = load_grid(grid_dir)
+    sol = load_solution(grid["config"]["solution"])
+    ref = load_grid(reference_grid) if reference_grid is not None else None
+    target = grid_dir / "report"
+    check_output_folder(target, "report", item="report folder")
+    # figures are drawn into a scratch folder and the whole report folder is swapped in at
+    # the end: an error or Ctrl-C leaves the previous report (or none) as it was
+    with tempfile.TemporaryDirectory(dir=grid_dir, prefix=".report.draw.") as scratch:
+        out = Path(scratch)
+        text = _draw(grid, sol, ref, out)
+        files = {p.name: p.read_bytes() for p in sorted(out.iterdir()) if p.is_file()}
+    files["report.md"] = text.encode()
+    write_tree_atomically(target, files, kind="report", item="report folder")
+    return target / "report.md"
+
+
+def headline(grid: dict, meta: dict) -> dict:
+    """What the report says about the grid's summarised error: its name, cell column, a label
+    and, where the model declares reference figures about this error, those figures."""
+    from .grid.run import headline_error
+
+    s = grid["summary"]
+    name = s.get("error") or (
+        "ez" if "mean_abs_ez" in (grid["cells"][0] if grid["cells"] else {}) else headline_error(meta)
+    )
+    column = s.get("column") or f"mean_abs_{name}"
+    fig = meta.get("reference_figures")
+    if fig is not None and fig.get("error") != name:
+        fig = None
+    unit = f" ({fig['unit']})" if fig and fig.get("unit") else ""
+    what = fig.get("quantity", f"error {name}") if fig else ("largest error" if name == "worst" else f"error {name}")
+    return {
+        "name": name,
+        "column": column,
+        "what": what,
+        "unit": unit,
+        "figures": fig,
+        "symbol": "max_k |e_k|" if name == "worst" else f"|{name}|",
+    }
+
+
+def _showcase(grid: dict, hl: dict) -> list:
+    """The (w1(0), Omega) cells of the trace figures: the reference figures', else the cells with
+    the median and the largest error among those simulated."""
+    fig = hl["figures"]
+    if fig and fig.get("showcase"):
+        return [tuple(c) for c in fig["showcase"]]
+    ok = sorted((c for c in grid["cells"] if c.get(hl["column"]) is not None), key=lambda c: c[hl["column"]])
+    picks = [ok[len(ok) // 2], ok[-1]] if ok else []
+    out = []
+    for c in picks:
+        if (c["w1"], c["Omega"]) not in out:
+            out.append((c["w1"], c["Omega"]))
+    return out
+
+
+def _figure_omega(sol, grid: dict, hl: dict) -> float:
+    """Omega of the learned-maps and residual figures: the reference figures', else the
+    Solution's own mu, else the grid's Omega nearest the middle of its axis."""
+    fig = hl["figures"]
+    if fig and "maps_Omega" in fig:
+        return float(fig["maps_Omega"])
+    reg = sol.region()
+    if reg.single_mu:
+        return float(reg.mu_lo[0])
+    oms = sorted({c["Omega"] for c in grid["cells"]}) or [1.0]
+    mid = (oms[0] + oms[-1]) / 2
+    return float(min(oms, key=lambda v: abs(v - mid)))
+
+
+def _maps_w1(sol, grid: dict, hl: dict) -> list:
+    fig = hl["figures"]
+    if fig and fig.get("maps_w1"):
+        return list(fig["maps_w1"])
+    w1s = sorted({c["w1"] for c in grid["cells"]})
+    R = sol.region().radius
+    if R is not None:
+        w1s = [a for a in w1s if a <= R * (1 + 1e-12)] or w1s
+    if len(w1s) <= 5:
+        return w1s
+    return [w1s[int(round(k))] for k in np.linspace(0, len(w1s) - 1, 5)]
+
+
+def _draw(grid, sol, ref, out: Path) -> str:
+    """Draw the figures into ``out``; the text of report.md."""
+    from . import plots
+
+    hl = headline(grid, sol.gen.meta)
+    fig = hl["figures"]
+    cfg: GridConfig = grid["grid"]
+    T = cfg.sim.T
+    label = {"column": hl["column"], "symbol": hl["symbol"], "unit": hl["unit"], "what": hl["what"]}
+    files = {}
+    files["grid"] = plots.grid_heatmap(
+        grid["cells"], out / "grid.png", title=f"{sol.kind}: mean {hl['symbol']} over {T:g} s", label=label
+    )
+    if ref is not None and ref["summary"].get("bounded"):  # a reference grid made with --bounded
+        files["grid_reference"] = plots.grid_heatmap(
+            ref["cells"],
+            out / "grid_reference.png",
+            label=label,
+            title=f"orbit collocation, --bounded: mean {hl['symbol']}",
+        )
+    if any(c.get(hl["column"]) is not None for c in grid["cells"]):
+        files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, T=T)
+    showcase = _showcase(grid, hl)
+    if showcase:
+        tr = traces(sol, showcase, cfg.sim, cfg.lqr, cfg.stabilizer, error=hl["name"])
+        for k, (a, om) in enumerate(showcase):
+            files[f"trace_{a}_{om}"] = plots.trace(
+                tr, k, out / f"trace_w1_{a}_Omega_{om}.png", title=f"(w1(0), Omega) = ({a}, {om})", label=label
+            )
+    if showcase and cfg.estimator.enabled:  # Omega unknown
+        from ..symbolic.generated import error_names
+        from .grid.estimated import traces as estimator_traces
+
+        names = error_names(sol.gen.meta)
+        et = estimator_traces(
+            sol,
+            showcase,
+            cfg.sim,
+            cfg.lqr,
+            cfg.stabilizer,
+            cfg.estimator,
+            error=names.index(hl["name"]) if hl["name"] in names else None,
+        )
+        for k, (a, om) in enumerate(showcase):
+            files[f"estimate_{a}_{om}"] = plots.estimator_trace(
+                et,
+                k,
+                out / f"estimate_w1_{a}_Omega_{om}.png",
+                title=f"Omega unknown: (w1(0), Omega) = ({a}, {om})",
+                label=label,
+            )
+    omega = _figure_omega(sol, grid, hl)
+    maps = learned_maps(sol, _maps_w1(sol, grid, hl), omega)
+    files["maps"] = plots.maps(maps, out / "learned_maps.png")
+    radius = sol.region().radius or max(c["w1"] for c in grid["cells"])
+    files["landscape"] = plots.landscape(loss_landscape(sol, omega, radius), out / "loss_landscape.png")
+    table = error_map_table(sol)
+    if table is not None:
+        files["error_map"] = plots.error_map_heatmap(
+            table, out / "error_map.png", title=f"{sol.gen.name} PINN: error map vs orbit collocation"
+        )
+    s = grid["summary"]
+    stab = s.get("stabilizer", "lqr")
+    stab_text = f"LQR stabilizer (q = {s['lqr']['q']}, r = {s['lqr']['r']})" if stab == "lqr" else f"stabilizer {stab}"
+    lines = [
+        f"# regsym report: {sol.gen.name}, {sol.kind} Solution",
+        "",
+        f"Grid: {s['cells']} cells (w1(0) x Omega), {s['feasible']} with a feasible steady state; "
+        f"T = {T} s, dt = {cfg.sim.dt} s, {stab_text}.",
+        "",
+        f"| | median of mean abs {hl['what']}{hl['unit']} | mean{hl['unit']} | max{hl['unit']} | diverged | "
+        "infeasible |",
+        "|---|---|---|---|---|---|",
+    ]
+
+    def row(label, sm):
+        fmt = lambda v: "n/a" if v is None else f"{v:.2e}"  # noqa: E731
+        pct = lambda v: "n/a" if v is None else f"{v:.1%}"  # noqa: E731
+        lines.append(
+            f"| {label} | {fmt(sm['median'])} | {fmt(sm['mean'])} | {fmt(sm['max'])} | "
+            f"{pct(sm['share_diverged'])} | {pct(sm['share_infeasible'])} |"
+        )
+
+    row(sol.kind, s)
+    if ref is not None:
+        row("orbit collocation (exact reference)", ref["summary"])
+    if fig is not None:
+        ref_median = float(fig["median_mean_abs_error"])
+        source = fig.get("source", "the reference")
+        lines.append(f"| {fig.get('label', source)} | about {ref_median:.0e} | | | | |")
+    lines.append("")
+    b = ref["summary"].get("bounded") if ref is not None else None
+    if b:
+        fmt = lambda v: "n/a" if v is None else f"{v:.2e}{hl['unit']}"  # noqa: E731
+        lines += [
+            f"Without a feasible steady state: {b['infeasible_cells']} cells of the reference grid; with "
+            f"--bounded, {b['finite_error']} of them get a finite error from the best bounded trajectory "
+            f"(closed-loop median of mean abs {hl['what']} {fmt(b['median'])}, the trajectories' own "
+            f"{fmt(b['median_achievable'])}; triangles in grid_reference.png), {b['diverged']} diverged, "
+            f"{b['failed']} without a trajectory. They are not in the table's median.",
+            "",
+        ]
+    if s["median"] is not None:
+        if fig is not None:
+            ratio = ref_median / s["median"]
+            lines.append(
+                f"The median is {ratio:.0f} times below {source}'s."
+                if ratio >= 1
+                else f"The median is {1 / ratio:.1f} times above {source}'s."
+            )
+        if ref is not None and ref["summary"]["median"]:
+            lines.append(
+                f"With the exact reference the median is {s['median'] / ref['summary']['median']:.1e} "
+                "times smaller: the limit that the simulation itself imposes."
+            )
+    lines.append("")
+    if s.get("estimator"):
+        from .grid.estimated import report_lines
+
+        lines += report_lines(s["estimator"], hl["unit"])
+    if table is not None:
+        lines += error_map_lines(table, s.get("validated_region"))
+        lines += [f"![error_map]({Path(files.pop('error_map')).name})", "", f"*{ERROR_MAP_CAPTION}*", ""]
+    sym = hl["symbol"]
+    captions = {
+        "grid": f"Grid of experiments: colour = log10 mean {sym} over {T:g} s; white dots: training configurations; "
+        "x: diverged; grey: no feasible steady state"
+        + (
+            "; black squares: cells where the Solution is not valid (outside its region, or its "
+            "estimated error above tol or unknown)."
+            if any(c.get("valid") is False for c in grid["cells"])
+            else "."
+        ),
+        "histogram": f"Histogram of the cells' mean {sym} with mean (red) and median (black) lines.",
+        "maps": f"Learned maps along orbits starting at w1(0) = {', '.join(f'{a:g}' for a in maps['w1s'])}, "
+        f"Omega = {omega:g}.",
+        "landscape": f"Residual norm of the Solution over (w1, w2) at Omega = {omega:g}.",
+    }
+    captions.update(
+        {
+            k: f"Omega unknown: the estimate Omega_hat(t) (top; grey: the Solution's range) and "
+            f"{sym} (bottom, log scale; grey: the last third, where mean_abs_error_last is measured)."
+            for k in files
+            if k.startswith("estimate_")
+        }
+    )
+    for key, path in files.items():
+        cap = captions.get(key, f"Reference w1 and the {hl['what']} {sym}; bottom: the error x100 over a window.")
+        lines += [f"![{key}]({Path(path).name})", "", f"*{cap}*", ""]
+    return "\n".join(lines)

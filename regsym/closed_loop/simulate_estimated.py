@@ -1,0 +1,226 @@
+"""Closed loop with Omega unknown: certainty-equivalence control on the online estimate.
+
+The plant, the exosystem and the estimator (:mod:`regsym.closed_loop.estimator`) are integrated together by
+classical RK4, batched over trajectories. The controller sees only the measured
+``y = w1 + n`` (``n``: Gaussian, standard deviation ``noise``, drawn once per step and held over
+it) and uses the estimate: ``u = c(w_hat, Omega_c) + K (x - pi(w_hat, Omega_c))`` where ``Omega_c``
+is Omega_hat clamped to the Solution's range of Omega (it is never evaluated outside it). The plant
+starts on the manifold the controller believes in, ``x(0) = pi(w_hat(0), Omega_c(0))`` with
+``w_hat(0) = (y(0), 0)``. Rows marked ``known`` run the same loop with (w, Omega) given to the
+controller: the comparison, measured the same way and in the same batch.
+
+Divergence is detected as in :mod:`regsym.closed_loop.simulate` (non-finite state, beyond the state bound, an
+input outside its bounds): the plant's row is frozen; its exosystem and estimator go on, so
+the estimate's convergence is recorded for every row.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike
+
+from ..errors import InputError, OptionError
+from ..solution.feedforward import as_feedforward
+from ..solution.steady import feasible_inputs
+from .estimator import FrequencyEstimator
+from .simulate import PROGRESS_STEPS, check_horizon
+
+CONVERGED_TOL = 1e-3  # |Omega_hat - Omega| below this from some time to the end: converged
+
+
+def omega_range(sol, where) -> tuple[float, float]:
+    """The range [lo, hi] of Omega that ``sol`` is valid over (its region's, a PINN's trained range);
+    InputError naming ``where`` (its folder) unless that is a finite range of more than one value:
+    a Solution for one Omega only (an orbit, disc or Taylor baseline) cannot follow an estimate of
+    Omega."""
+    names = list(sol.gen.meta["exo_params"])
+    if names != ["Omega"]:
+        raise InputError(
+            where,
+            "exo_params",
+            "estimating Omega needs exactly one exosystem parameter, named Omega "
+            f"(this model has {', '.join(names) or 'none'})",
+        )
+    if list(sol.gen.meta["exo_states"]) and len(sol.gen.meta["exo_states"]) != 2:
+        raise InputError(where, "exo_states", "the estimator needs the two-state harmonic exosystem (w1, w2)")
+    reg = sol.region()
+    lo, hi = float(reg.mu_lo[0]), float(reg.mu_hi[0])
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise InputError(
+            where,
+            f"{sol.kind} Solution",
+            f"declares no finite range of Omega ([{lo:g}, {hi:g}]): with Omega estimated online "
+            "the controller needs a Solution over a range",
+        )
+    if not hi > lo:
+        raise InputError(
+            where,
+            f"{sol.kind} Solution",
+            f"valid at Omega = {lo:g} only: with Omega estimated online the controller needs a "
+            "Solution over a range of Omega (a PINN trained over one)",
+        )
+    return lo, hi
+
+
+@dataclass
+class EstimatedResult:
+    t_end: np.ndarray  # [B] time the plant reached (T unless diverged)
+    diverged: np.ndarray  # [B] bool
+    reason: list  # [B]
+    mean_abs_error: np.ndarray  # [B, p] mean |e_k| over [0, T] (nan: diverged)
+    max_abs_error: np.ndarray  # [B, p]
+    mean_abs_error_last: np.ndarray  # [B, p] mean |e_k| over the last third [2T/3, T] (nan: diverged)
+    omega_final: np.ndarray  # [B] Omega_hat(T) (the true Omega when known)
+    t_converged: np.ndarray  # [B] first time after which |Omega_hat - Omega| < tol to the end; nan: never
+    time_clamped: np.ndarray  # [B] seconds with Omega_hat outside the Solution's range (clamped)
+    times: np.ndarray | None = None
+    traces: dict = field(default_factory=dict)
+
+
+def simulate_estimated(
+    gen,
+    feedforward,
+    K,
+    w0,
+    mu,
+    *,
+    omega_range: tuple,
+    estimator: FrequencyEstimator | None = None,
+    omega0: ArrayLike = 1.0,
+    noise: ArrayLike = 0.0,
+    known: ArrayLike = False,
+    seed: int = 0,
+    T: float = 60.0,
+    dt: float = 0.01,
+    state_bound: float = 1e3,
+    controller=None,
+    record_every: int = 0,
+    tol: float = CONVERGED_TOL,
+    progress=None,
+) -> EstimatedResult:
+    """Batched RK4 of plant + exosystem + estimator. ``w0`` [B, 2], ``mu`` [B, 1] the true
+    exosystem; ``omega0`` the initial guesses, ``noise`` the measurement's standard deviation (m)
+    and ``known`` (rows whose controller is given the true w and Omega: the comparison), each a
+    number or one per row; ``controller(x, w, mu) -> u``, when given, replaces ``c + K (x - pi)``
+    and is called with the estimate (w_hat, Omega_c). ``progress`` as for
+    :func:`regsym.closed_loop.simulate.simulate`."""
+    steps = check_horizon(T, dt)
+    estimator = estimator or FrequencyEstimator()
+    if as_feedforward(feedforward).row_aligned:
+        raise InputError(
+            "feedforward",
+            "row-aligned",
+            "one Solution per row has one Omega per row: it cannot follow an estimate of Omega",
+        )
+    meta = gen.meta
+    f, s, h = gen.torch.dynamics, gen.torch.exo_field, gen.torch.output
+    w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float))
+    mu = torch.tensor(np.array(np.atleast_2d(mu), dtype=float))
+    Bn = len(w)
+    Kt = torch.as_tensor(K, dtype=torch.float64)
+    lo, hi = (float(v) for v in omega_range)
+    sigma = np.broadcast_to(np.asarray(noise, dtype=float), (Bn,)).copy()
+    if not np.all(np.isfinite(sigma) & (sigma >= 0)):
+        raise OptionError("noise", str(noise), "must be a finite number >= 0 (metres)")
+    known = torch.as_tensor(np.broadcast_to(np.asarray(known, dtype=bool), (Bn,)).copy())
+    rng = np.random.default_rng(seed)
+    draw = (lambda: torch.as_tensor(sigma * rng.standard_normal(Bn))) if sigma.any() else (lambda: torch.zeros(Bn))
+    om0 = torch.as_tensor(np.broadcast_to(np.asarray(omega0, dtype=float), (Bn,)).copy())
+    y0 = w[:, 0] + draw()
+    eta = estimator.initial_state(torch.stack([y0, torch.zeros(Bn, dtype=torch.float64)], 1), om0)
+
+    def omega_hat(eta):  # [B]; the true Omega on the known rows
+        return torch.where(known, mu[:, 0], estimator.omega(eta))
+
+    def belief(eta, w):  # what the controller uses: (w_hat, Omega_c), or (w, Omega) on the known rows
+        return (torch.where(known.unsqueeze(1), w, estimator.w_hat(eta)), omega_hat(eta).clamp(lo, hi).unsqueeze(1))
+
+    def control(x, eta, w):
+        wh, mh = belief(eta, w)
+        if controller is not None:
+            return controller(x, wh, mh)
+        pi, c = feedforward(wh, mh)
+        return c + (x - pi) @ Kt.T
+
+    def rhs(x, w, eta, n):
+        u = control(x, eta, w)
+        return f(x, u, w, mu), s(w, mu), estimator.rhs(eta, w[:, 0] + n), u
+
+    x = feedforward(*belief(eta, w))[0].clone()
+    alive = torch.ones(Bn, dtype=torch.bool)
+    t_end = np.full(Bn, float(T))
+    reason = [""] * Bn
+    p = int(meta["errors"])
+    k_last = int(math.ceil(2 * steps / 3))
+    sum_e = torch.zeros(Bn, p, dtype=torch.float64)
+    sum_last = torch.zeros(Bn, p, dtype=torch.float64)
+    e = h(x, w, mu).abs()
+    sum_e += 0.5 * e
+    if k_last == 0:
+        sum_last += 0.5 * e
+    max_e = e.clone()
+    om_true = mu[:, 0].numpy()
+    last_bad = np.where(np.abs(omega_hat(eta).numpy() - om_true) >= tol, 0, -1)
+    clamped = np.zeros(Bn)
+    rec_t, rec = [], {"e": [], "w1": [], "u": [], "omega_hat": [], "w_hat": []}
+    for k in range(1, steps + 1):
+        n = draw()
+        k1x, k1w, k1e, u1 = rhs(x, w, eta, n)
+        k2x, k2w, k2e, _ = rhs(x + 0.5 * dt * k1x, w + 0.5 * dt * k1w, eta + 0.5 * dt * k1e, n)
+        k3x, k3w, k3e, _ = rhs(x + 0.5 * dt * k2x, w + 0.5 * dt * k2w, eta + 0.5 * dt * k2e, n)
+        k4x, k4w, k4e, _ = rhs(x + dt * k3x, w + dt * k3w, eta + dt * k3e, n)
+        xn = x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        w = w + dt / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
+        om_c = omega_hat(eta).numpy()
+        clamped += dt * ((om_c < lo) | (om_c > hi))
+        eta = eta + dt / 6 * (k1e + 2 * k2e + 2 * k3e + k4e)
+        bad_state = ~torch.isfinite(xn).all(-1) | (xn.abs() > state_bound).any(-1)
+        bad_input = torch.as_tensor(~feasible_inputs(gen, u1.numpy()))
+        bad = (bad_state | bad_input) & alive
+        for j, by_state in zip(bad.nonzero().squeeze(-1).tolist(), bad_state[bad].tolist()):
+            t_end[j] = (k - 1) * dt
+            reason[j] = f"state non-finite or beyond {state_bound:g}" if by_state else "input outside its bounds"
+        alive &= ~bad
+        x = torch.where(alive.unsqueeze(1), xn, x)
+        e = h(x, w, mu).abs()
+        weight = 0.5 if k == steps else 1.0
+        sum_e[alive] += weight * e[alive]
+        if k >= k_last:
+            sum_last[alive] += (0.5 if k in (k_last, steps) else 1.0) * e[alive]
+        max_e[alive] = torch.maximum(max_e[alive], e[alive])
+        err = np.abs(omega_hat(eta).numpy() - om_true)
+        last_bad[err >= tol] = k
+        if record_every and k % record_every == 0:
+            rec_t.append(k * dt)
+            rec["e"].append(h(x, w, mu).numpy().copy())
+            rec["w1"].append(w[:, 0].numpy().copy())
+            rec["u"].append(control(x, eta, w).numpy().copy())
+            rec["omega_hat"].append(omega_hat(eta).numpy().copy())
+            rec["w_hat"].append(belief(eta, w)[0].numpy().copy())
+        if progress is not None and (k % PROGRESS_STEPS == 0 or k == steps):
+            progress({"phase": "simulation", "step": k, "of": steps})
+    diverged = ~alive.numpy()
+    mean = (sum_e / steps).numpy()
+    mean_last = (sum_last / max(steps - k_last, 1)).numpy() if steps > k_last else e.numpy().copy()
+    mean[diverged] = np.nan
+    mean_last[diverged] = np.nan
+    t_conv = np.where(last_bad >= steps, np.nan, (last_bad + 1) * dt)
+    res = EstimatedResult(
+        t_end=t_end,
+        diverged=diverged,
+        reason=reason,
+        mean_abs_error=mean,
+        max_abs_error=max_e.numpy(),
+        mean_abs_error_last=mean_last,
+        omega_final=omega_hat(eta).numpy().copy(),
+        t_converged=t_conv,
+        time_clamped=clamped,
+    )
+    if record_every:
+        res.times = np.array(rec_t)
+        res.traces = {k: np.stack(v, axis=1) for k, v in rec.items()}
+    return res

@@ -1,0 +1,168 @@
+"""What the baselines share: the harmonic exosystem, the formulation's residual, Newton."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ...errors import InputError, NumericalError, OptionError
+from ...symbolic.generated import Generated
+from ..protocol import Region, array_error, check_radius_array, check_shape, close, layout_dims
+from ..solvability import SINGULAR_RTOL
+from ..steady import ROUNDOFF, row_scale
+
+
+def harmonic_frequency(gen: Generated, mu: np.ndarray) -> float:
+    """omega such that s(w) = [[0, omega], [-omega, 0]] w at these parameters, else InputError."""
+    if len(gen.meta["exo_states"]) != 2:
+        raise InputError(gen.folder, "exosystem", "needs two exosystem states for a harmonic exosystem")
+    m = torch.as_tensor(mu, dtype=torch.float64)
+    pts = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.3, -0.7], [2.0, 1.5]], dtype=torch.float64)
+    s = gen.torch.exo_field(pts, m.expand(4, -1)).numpy()
+    S = np.column_stack([s[0], s[1]])
+    lin = S @ pts.numpy().T
+    if not np.allclose(lin.T, s, atol=1e-12) or not np.allclose(S, -S.T, atol=1e-12) or S[0, 1] == 0:
+        raise InputError(
+            gen.folder,
+            "exosystem",
+            f"{gen.name}'s exosystem is not harmonic (s(w) = S w with S skew-symmetric): no circular orbits",
+        )
+    return float(S[0, 1])
+
+
+def check_radius(radius) -> float:
+    """A finite positive radius of the w-domain (OptionError naming the option "radius" otherwise)."""
+    try:
+        r = float(radius)
+    except (TypeError, ValueError):
+        raise OptionError("radius", "radius", f"must be a number, got {radius!r}") from None
+    if not (np.isfinite(r) and r > 0):
+        raise OptionError("radius", "radius", f"must be a finite positive number, got {radius}")
+    return r
+
+
+def check_square(gen: Generated, formulation: str | None) -> dict:
+    """The formulation (None: the model's default) as a dict; InputError unless it has as many
+    rows as unknowns."""
+    form = gen.formulation(formulation)
+    if len(form["rows"]) != len(form["sigma"]):
+        raise InputError(
+            gen.folder,
+            f"formulation {form['name']}",
+            f"{len(form['rows'])} rows for {len(form['sigma'])} unknowns: not square",
+        )
+    return form
+
+
+def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 60, min_norm: bool = False):
+    """Damped Newton for a square system; returns (x, iterations, residual max-norm).
+
+    ``min_norm``: minimum-norm least-squares steps (SVD, singular values below
+    ``solvability.SINGULAR_RTOL`` dropped), which never move along the Jacobian's null space: the
+    steps of the anchor "min-norm" rule (:mod:`regsym.solution.solvability`) where the system is singular.
+
+    Converged when max |r| < ``tol``, or when every row is at its round-off level relative to the
+    size of its terms (``ROUNDOFF *`` :func:`regsym.solution.steady.row_scale`, a componentwise backward
+    error): rows whose terms are large (an input of size 10^4) cannot reach an absolute 1e-13, and
+    a Newton step from round-off only adds noise amplified by the Jacobian's conditioning.
+
+    Not :func:`regsym.solution.steady.newton` (Levenberg-Marquardt by SVD, with restarts), on purpose: this
+    one solves the orbit collocation, square systems of up to thousands of unknowns (K x M) started
+    by continuation close to the root, where one LU solve per step is what it costs and an SVD per
+    step (only ``min_norm`` takes one) would be several times more; the backtracking line search on
+    max |r| keeps it from diverging where continuation's start is less close. ``steady.newton``
+    solves the trim (a few unknowns, from zero)."""
+    x = np.array(x0, dtype=float)
+    r = fun(x)
+    norm = np.max(np.abs(r)) if r.size else 0.0
+    scale = None
+    for it in range(1, max_iter + 1):
+        if not np.all(np.isfinite(r)):
+            raise NumericalError("Newton reached a point where the residual is not finite")
+        if norm < tol:
+            return x, it - 1, norm
+        J = jac(x)
+        scale = row_scale(J, x)
+        if np.all(np.abs(r) <= ROUNDOFF * scale):  # at round-off: a further step would only add noise
+            return x, it - 1, norm
+        try:
+            dx = np.linalg.lstsq(J, -r, rcond=SINGULAR_RTOL)[0] if min_norm else np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            raise NumericalError("singular Jacobian in Newton iteration (resonance?)") from None
+        step = 1.0
+        while step > 1e-4:
+            xn = x + step * dx
+            rn = fun(xn)
+            nn = np.max(np.abs(rn))
+            if np.isfinite(nn) and nn < (1 - 1e-4 * step) * norm or nn < tol:
+                break
+            step /= 2
+        else:
+            if norm < 1e3 * tol or np.all(np.abs(r) <= 1e3 * ROUNDOFF * scale):  # stagnation at round-off
+                return x, it - 1, norm
+            raise NumericalError(f"Newton line search failed (residual {norm:.3g})")
+        x, r, norm = xn, rn, nn
+    if norm < tol * 100 or (scale is not None and np.all(np.abs(r) <= 100 * ROUNDOFF * scale)):
+        return x, max_iter, norm
+    raise NumericalError(f"Newton did not converge in {max_iter} iterations (residual {norm:.3g})")
+
+
+def at_mu(arrays: dict, mu: np.ndarray) -> np.ndarray:
+    """[N] bool: the points' exosystem parameters equal the Solution's single mu."""
+    ref = arrays["mu"]
+    return np.all(np.abs(mu - ref[None, :]) <= 1e-12 * (1 + np.abs(ref)), axis=1)
+
+
+class DiscValidity:
+    """Mixin for Solutions valid on the disc |w| <= radius at one mu (Taylor, disc collocation)."""
+
+    arrays: dict  # the Solution's
+
+    def valid(self, w, mu):
+        """[N] bool: inside the disc |w| <= radius (relative slack 1e-12) at the Solution's mu."""
+        r = np.hypot(w[:, 0], w[:, 1])
+        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & at_mu(self.arrays, mu)
+
+    def describe_validity(self):
+        """The disc and mu the Solution is valid on, in words."""
+        return f"the disc |w| <= {float(self.arrays['radius']):g} at mu = {self.arrays['mu'].tolist()}"
+
+    def region(self) -> Region:
+        """The disc |w| <= radius at the Solution's mu."""
+        mu = np.asarray(self.arrays["mu"], dtype=float)
+        return Region(float(self.arrays["radius"]), False, mu, mu)
+
+
+# --- the arrays every baseline stores (its check_layout's part) ------------------------------------
+
+
+def check_baseline_arrays(sol, where) -> None:
+    """omega, mu and radius by shape, and radius against the Solution's config radius."""
+    _, p, _ = layout_dims(sol)
+    for name, shape in (("omega", ()), ("mu", (p,)), ("radius", ())):
+        check_shape(sol, where, name, shape)
+    check_radius_array(sol, where, sol.config.get("radius"))
+
+
+def check_mu_arrays(sol, where) -> None:
+    """mu (the one exosystem parameter vector of a baseline) against config.mu and the model's exosystem."""
+    names = sol.gen.meta["exo_params"]
+    mu = sol.arrays["mu"]
+    cfg_mu = sol.config.get("mu")
+    if isinstance(cfg_mu, dict):
+        if sorted(cfg_mu) != sorted(names):
+            raise InputError(
+                where, "config.mu", f"names {sorted(cfg_mu)} are not {sol.gen.name}'s exosystem parameters {names}"
+            )
+        for k, n in enumerate(names):
+            v = cfg_mu[n]
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not close(v, mu[k]):
+                raise array_error(where, "mu", f"{mu.tolist()} does not match the Solution's config mu {cfg_mu}")
+    omega = harmonic_frequency(sol.gen, mu)
+    if not close(sol.arrays["omega"], omega):
+        raise array_error(
+            where,
+            "omega",
+            f"{float(sol.arrays['omega']):g} is not {sol.gen.name}'s exosystem "
+            f"frequency {omega:g} at mu = {mu.tolist()}: not this model's Solution",
+        )

@@ -1,0 +1,312 @@
+"""The PINN Solution: a trained network, the region it was trained for, and its measured error.
+
+Loading a trained PINN (eval, compare, export, grid) needs this module only, not the trainer.
+``solution.json`` carries, besides the training config, an *error map* (``metrics.error_map``,
+see :mod:`regsym.solution.accuracy`): the worst error of every state and input measured against orbit
+collocation on a grid of (r, mu) at the end of training. :meth:`PINNSolution.error_estimate`
+reads it, and :meth:`PINNSolution.valid` is true only where the estimate is within the
+tolerance asked for (``tol``), never where the error is known to be large or is unknown.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import torch
+
+from ...errors import InputError
+from ..accuracy import check_error_map, estimate
+from ..protocol import (
+    ARRAYS,
+    Region,
+    Solution,
+    array_error,
+    check_radius_array,
+    check_shape,
+    layout_dims,
+    refuse_unexpected,
+    register,
+)
+from ..steady import orbit_w
+from .config import to_toml
+from .network import PREFIX, NetworkArrays, RegulatorNet, layer_count, layer_keys, lie_jet
+
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
+DEFAULT_TOL = 1e-4
+ORBIT_PHASES = 64  # the orbit mean of the minimum-norm projection (trapezoidal: spectrally accurate)
+
+
+@register("pinn")
+class PINNSolution(Solution):
+    required_arrays = ("radius", "mu_lo", "mu_hi")
+    exportable = True
+    net: RegulatorNet | None = None
+    _tol: float | None = None
+    checkpoint_state: dict | None = None  # the optimizer's state a training leaves (checkpoint.pt), if any
+
+    def network(self) -> RegulatorNet:
+        """The RegulatorNet, built from the stored arrays on first use and kept."""
+        if self.net is None:
+            cfg = self.config
+            net = build_network_from_arrays(self, cfg)
+            self.net = net
+        return self.net
+
+    @property
+    def anchor(self) -> str:
+        """How a steady state that is not unique was pinned: "refuse" (it was unique) or "min-norm"."""
+        return self.config.get("anchor", {}).get("rule", "refuse")
+
+    def _net_jet(self, w: torch.Tensor, mu: torch.Tensor):
+        """The network's jet at float64 tensors w, mu, in the network's dtype, returned as float64."""
+        net = self.network()
+        dt = next(net.parameters()).dtype
+        with torch.no_grad():
+            out = lie_jet(net, w.to(dt), mu.to(dt), self.gen.torch.exo_jet)
+        return tuple(o.to(torch.float64) for o in out)
+
+    def tensor_jet(self, w, mu):
+        """(sigma, d1, d2) at w, mu from the network; with the min-norm anchor, sigma less its mean along
+        the trim's null space over the orbit through each point."""
+        s, d1, d2 = self._net_jet(w, mu)
+        if self.anchor != "min-norm":
+            return s, d1, d2
+        # the minimum-norm member: no mean along the trim's null space N on the orbit through each
+        # point (a function constant on orbits, so the Lie derivatives d1, d2 are unchanged)
+        N = torch.as_tensor(np.asarray(self.config["anchor"]["null"], dtype=float))  # [K, dim]
+        r = torch.hypot(w[:, 0], w[:, 1])
+        th = torch.as_tensor(2 * np.pi * np.arange(ORBIT_PHASES) / ORBIT_PHASES)
+        W = orbit_w(r[:, None], th).reshape(-1, 2)
+        mean = self._net_jet(W, mu.repeat_interleave(ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(dim=1)
+        return s - (mean @ N) @ N.T, d1, d2
+
+    def region(self) -> Region:
+        """The disc |w| <= radius over the trained mu range."""
+        return Region(
+            float(self.arrays["radius"]),
+            False,
+            np.ravel(np.asarray(self.arrays["mu_lo"], dtype=float)),
+            np.ravel(np.asarray(self.arrays["mu_hi"], dtype=float)),
+        )
+
+    def training_points(self) -> list | None:
+        """The (radius, mu) pairs on the training circles (sampling.radius_step apart, at the
+        sampling's mu values), which a grid marks."""
+        samp = self.config.get("sampling", {})
+        step = float(self.config["train"]["sampling"]["radius_step"])
+        radii = [round(step * k, 6) for k in range(int(round(samp.get("radius", 0) / step)) + 1)]
+        return [(r, m[0]) for r in radii for m in samp.get("mu_values", []) if m]
+
+    def in_domain(self, w, mu):
+        """[N] bool: inside the (w, mu) region the network was trained for."""
+        r = np.hypot(w[:, 0], w[:, 1])
+        lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
+        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & np.all(
+            (mu >= lo - 1e-12) & (mu <= hi + 1e-12), axis=1
+        )
+
+    @property
+    def tol(self) -> float:
+        """The tolerance on the estimated error (eval sets it; default: the validation's)."""
+        if self._tol is not None:
+            return self._tol
+        return float(self.metrics.get("validation", {}).get("tol", DEFAULT_TOL))
+
+    @tol.setter
+    def tol(self, value: float) -> None:
+        self._tol = float(value)
+
+    @property
+    def error_map(self) -> dict | None:
+        """The error map measured by the validation (metrics.error_map), or None."""
+        return self.metrics.get("error_map")
+
+    def error_estimate(self, w, mu):
+        """[N] estimated max error over states and inputs (nan: unknown), or None without a map."""
+        emap = self.error_map
+        if emap is None:
+            return None
+        return estimate(emap, np.atleast_2d(w), np.atleast_2d(mu))
+
+    def valid(self, w, mu):
+        """[N] bool: in the trained domain with a finite estimate within tol; nowhere without an
+        error map (a network's error is unknown until it is measured)."""
+        ok = self.in_domain(w, mu)
+        est = self.error_estimate(w, mu)
+        if est is None:
+            return np.zeros_like(ok)
+        return ok & np.isfinite(est) & (est <= self.tol)
+
+    def invalid_reason(self, w, mu) -> list[str]:
+        """Why each point is not valid ('' where it is)."""
+        w, mu = np.atleast_2d(w), np.atleast_2d(mu)
+        dom = self.in_domain(w, mu)
+        est = self.error_estimate(w, mu)
+        out = []
+        for i in range(len(w)):
+            if not dom[i]:
+                out.append(f"outside the trained region ({self.describe_validity()})")
+            elif est is None:
+                out.append(
+                    "its error is unknown: the Solution has no error map (trained with validation.enabled "
+                    "= false, or the map was removed); train with validation to use it"
+                )
+            elif np.isposinf(est[i]):
+                out.append(
+                    "not trusted: the network's L_s sigma has a kink (a near-step, narrower than the error "
+                    "map's phases) on the orbit of a neighbouring node of its error map"
+                )
+            elif not np.isfinite(est[i]):
+                out.append(
+                    "no steady state reached: orbit collocation found no reference at a neighbouring node of "
+                    "the error map (no steady state there, one that is not unique, or no convergence), so "
+                    "the error is unknown"
+                )
+            elif est[i] > self.tol:
+                out.append(f"estimated error {est[i]:.2e} above the tolerance {self.tol:g}")
+            else:
+                out.append("")
+        return out
+
+    def check_layout(self, where) -> None:
+        """Refuse a config dtype other than float32 or float64, missing or misshapen network arrays,
+        arrays not of the configured dtype, and a radius that does not fit the config."""
+        K, p, nw = layout_dims(self)
+        n_in = nw + p
+        train = self.config.get("train")
+        optim = train.get("optim") if isinstance(train, dict) else None
+        dtype = optim.get("dtype") if isinstance(optim, dict) else None
+        if dtype not in ("float32", "float64"):
+            raise InputError(
+                where,
+                "config.train.optim.dtype",
+                f"{dtype!r} is not float32 or float64: corrupt or not a PINN Solution",
+            )
+        n_layers = layer_count(self.arrays)
+        if n_layers == 0:
+            raise InputError(
+                where, ARRAYS, f"lacks the network's weights ({layer_keys(0)[0]}): truncated or not a PINN Solution"
+            )
+        expected = {"radius", "mu_lo", "mu_hi"} | {
+            f"net.{k}" for k in ("in_shift", "in_scale", "out_offset", "out_scale")
+        }
+        fan_in = n_in
+        for k in range(n_layers):
+            wname, bname = layer_keys(k)
+            W = self.arrays[wname]
+            out = K if k == n_layers - 1 else (W.shape[0] if W.ndim == 2 else 0)
+            check_shape(self, where, wname, (out, fan_in))
+            if bname not in self.arrays:
+                raise InputError(where, ARRAYS, f"lacks array '{bname}': truncated or not a PINN Solution")
+            check_shape(self, where, bname, (out,))
+            expected |= {wname, bname}
+            fan_in = out
+        if "net.skip.weight" in self.arrays:
+            check_shape(self, where, "net.skip.weight", (K, n_in))
+            expected.add("net.skip.weight")
+        if "net.in_log" in self.arrays:  # which inputs enter as their logarithm: 0/1, mu columns only
+            check_shape(self, where, "net.in_log", (n_in,))
+            flags = self.arrays["net.in_log"]
+            if not (np.all((flags == 0) | (flags == 1)) and not np.any(flags[: n_in - p])):
+                raise array_error(
+                    where, "net.in_log", f"{flags.tolist()} is not 0/1 on the exosystem parameters only: corrupt"
+                )
+            if np.any(flags[n_in - p :] * (self.arrays["mu_lo"] <= 0)):
+                raise array_error(
+                    where, "net.in_log", "takes the logarithm of a parameter whose range is not positive: corrupt"
+                )
+            expected.add("net.in_log")
+        for name, n in (("in_shift", n_in), ("in_scale", n_in), ("out_offset", K), ("out_scale", K)):
+            if f"net.{name}" not in self.arrays:
+                raise InputError(where, ARRAYS, f"lacks array 'net.{name}': truncated or not a PINN Solution")
+            check_shape(self, where, f"net.{name}", (n,))
+        refuse_unexpected(self, where, expected)
+        want = np.dtype(dtype)
+        for k in expected:
+            if k.startswith("net.") and self.arrays[k].dtype != want:
+                raise array_error(where, k, f"dtype {self.arrays[k].dtype} does not match the configured {dtype}")
+        for name, shape in (("radius", ()), ("mu_lo", (p,)), ("mu_hi", (p,))):
+            check_shape(self, where, name, shape)
+        samp = self.config.get("sampling")
+        check_radius_array(self, where, samp.get("radius") if isinstance(samp, dict) else None)
+        ranges = [self.gen.meta["exo_param_ranges"][n] for n in self.gen.meta["exo_params"]]
+        lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
+        for k, (a, b) in enumerate(ranges):  # the trained box lies in the model's declared range
+            tol = 1e-9 * max(1.0, abs(a), abs(b))
+            if not (a - tol <= lo[k] <= hi[k] <= b + tol):
+                raise array_error(
+                    where,
+                    "mu_lo/mu_hi",
+                    f"[{lo.tolist()}, {hi.tolist()}] is not within "
+                    f"{self.gen.name}'s range of {self.gen.meta['exo_params'][k]} "
+                    f"[{a:g}, {b:g}]: not this model's Solution",
+                )
+        if np.any(self.arrays["net.in_scale"] == 0):
+            raise array_error(where, "net.in_scale", "holds a zero: corrupt")
+
+    def check_arrays(self, where) -> None:
+        """The arrays' checks, then the error map's (check_error_map)."""
+        super().check_arrays(where)
+        if self.error_map is not None:
+            check_error_map(self.error_map, where)
+
+    def describe_validity(self):
+        """The disc and mu box the network was trained on, in words."""
+        return (
+            f"|w| <= {float(self.arrays['radius']):g}, mu in [{self.arrays['mu_lo'].tolist()}, "
+            f"{self.arrays['mu_hi'].tolist()}]"
+        )
+
+    @classmethod
+    def unfinished_reason(cls, meta: dict) -> str | None:
+        """The checkpoint's record (Solution.unfinished_reason); a folder from before checkpoints
+        recorded it is one too where its metrics lack the figures every finished training has
+        recorded since the first (train_residual_max: its checkpoints held the loss and epochs only)."""
+        why = super().unfinished_reason(meta)
+        metrics = meta.get("metrics")
+        if why is None and isinstance(metrics, dict) and "train_residual_max" not in metrics:
+            why = "the checkpoint of a training that did not finish (no training figures: not validated, no error map)"
+        return why
+
+    def extra_files(self) -> dict:
+        """config.toml (the training config), history.jsonl and, when there is one, checkpoint.pt."""
+        files = {"config.toml": to_toml(self.config["train"]).encode()}
+        hist = self.stats.get("history", [])
+        files["history.jsonl"] = "".join(json.dumps(h) + "\n" for h in hist).encode()
+        if self.checkpoint_state is not None:
+            buf = io.BytesIO()
+            torch.save(self.checkpoint_state, buf)
+            files["checkpoint.pt"] = buf.getvalue()
+        return files
+
+
+def build_network_from_arrays(sol: PINNSolution, cfg: dict) -> RegulatorNet:
+    """The RegulatorNet of the Solution's arrays (:class:`NetworkArrays`), in the configured dtype."""
+    try:
+        data = NetworkArrays.from_arrays(sol.arrays)
+    except KeyError as exc:
+        raise InputError(sol.gen.folder, "weights", f"lack {exc}") from None
+    n_in = len(sol.gen.meta["exo_states"]) + len(sol.gen.meta["exo_params"])
+    n_out = len(sol.gen.formulation(sol.formulation)["sigma"])
+    dt = DTYPES[cfg["train"]["optim"]["dtype"]]
+    # widths from the stored weights (a random-feature network's are not network.hidden)
+    net = RegulatorNet(
+        n_in,
+        n_out,
+        data.hidden,
+        in_shift=data.in_shift,
+        in_scale=data.in_scale,
+        out_offset=data.out_offset,
+        out_scale=data.out_scale,
+        skip_init=data.skip,
+        in_log=data.in_log,
+        dtype=dt,
+    )
+    state = {k[len(PREFIX) :]: torch.as_tensor(v).to(dt) for k, v in sol.arrays.items() if k.startswith(PREFIX)}
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as exc:
+        raise InputError(sol.gen.folder, "weights", f"do not fit the configured network ({exc})") from None
+    return net

@@ -1,0 +1,90 @@
+"""The end of a training: the network measured against orbit collocation on the error map's grid
+(:func:`validate`), the verdict, and the ranking of candidate networks by their coarse maps."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ...errors import InputError
+from ..accuracy import KINK_LIMIT, base_nodes, error_map, node_errors
+from .config import Validation
+from .solution import PINNSolution
+
+
+def refine_kept(sol: PINNSolution, validation: Validation, progress=None) -> None:
+    """The kept candidate's map refined (validated again with the refinement; within the training's
+    :func:`cached_references` its coarse nodes' collocation is not repeated). The verdict and the
+    node counts are the coarse grid's, so they do not change."""
+    if validation.enabled and validation.max_nodes > 0 and "error_map" in sol.metrics:
+        t = sol.metrics["validation"]["seconds"]
+        validate(sol, validation, progress)
+        sol.metrics["validation"]["seconds"] += t
+
+
+def validate(sol: PINNSolution, validation: Validation, progress=None, refine: bool = True) -> str:
+    """Measure the trained network against orbit collocation on the error-map grid of the
+    ``validation`` section and store the map and its summary in ``sol.metrics`` (``error_map``,
+    ``validation``); returns the status. With ``refine`` false the map stays on the coarse grid
+    (the verdict and the counts are the coarse grid's either way)."""
+    t = time.perf_counter()
+    a = sol.arrays
+    try:
+        emap = error_map(
+            sol,
+            float(a["radius"]),
+            a["mu_lo"],
+            a["mu_hi"],
+            validation.n_radius,
+            validation.n_mu,
+            refine_tol=validation.tol if refine else None,
+            max_nodes=validation.max_nodes,
+            kink_limit=KINK_LIMIT,
+        )
+    except InputError as exc:  # e.g. an exosystem without circular orbits: no reference
+        sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
+        return "not validated"
+    # the verdict and the counts on the coarse grid's nodes, the same for every candidate of one
+    # config (the refinement adds nodes where a network straddles tol: counting them would rank
+    # networks on different nodes); the worst over every node
+    every = node_errors(emap)
+    node = every[base_nodes(emap)]
+    have = np.isfinite(node)
+    within = have & (node <= validation.tol)
+    status = "ok" if have.any() and within.sum() >= validation.min_share * have.sum() else "above tolerance"
+    sol.metrics["error_map"] = emap
+    sol.metrics["validation"] = {
+        "status": status,
+        "tol": validation.tol,
+        "nodes": int(node.size),
+        "nodes_with_reference": int(have.sum()),
+        "nodes_within_tol": int(within.sum()),
+        "worst": float(np.nanmax(every)) if np.isfinite(every).any() else None,
+        "worst_by_name": emap["worst_by_name"],
+        "refined": emap["refined"],
+        "kinks": len(emap["kinks"]),
+        "kink_indicator_max": emap["kink_indicator_max"],
+        "seconds": time.perf_counter() - t,
+    }
+    if progress is not None:
+        progress(
+            {"phase": "validation", **{k: v for k, v in sol.metrics["validation"].items() if k != "worst_by_name"}}
+        )
+    return status
+
+
+def all_within(sol: PINNSolution) -> bool:
+    v = sol.metrics.get("validation", {})
+    return v.get("nodes_with_reference", 0) > 0 and v.get("nodes_within_tol") == v.get("nodes_with_reference")
+
+
+def better(a: PINNSolution, b: PINNSolution) -> bool:
+    """Whether a's error map is better than b's: more nodes within tol, then a smaller worst node."""
+
+    def rank(sol):
+        v = sol.metrics.get("validation", {})
+        worst = v.get("worst")
+        return v.get("nodes_within_tol", -1), -(np.inf if worst is None else worst)
+
+    return rank(a) > rank(b)

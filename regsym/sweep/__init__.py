@@ -1,0 +1,1 @@
+"""``regsym sweep``: independent jobs on Dask, their folder and their table."""

@@ -1,0 +1,115 @@
+"""Loading ``generated/<model>/``: the torch module, CasADi Functions, manifest; stale checks."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+from ..errors import InputError
+from ..paths import GENERATED_DIR, resolve_model_path
+
+
+@dataclass
+class Generated:
+    folder: Path
+    manifest: dict
+
+    @property
+    def meta(self) -> dict:
+        """The manifest's metadata: names, formulations, ranges."""
+        return self.manifest["meta"]
+
+    @property
+    def name(self) -> str:
+        """The model's name."""
+        return self.manifest["model"]
+
+    @property
+    def code_hash(self) -> str:
+        """One hash for all generated files (what a Solution records it was made with)."""
+        return hashlib.sha256(json.dumps(self.manifest["files"], sort_keys=True).encode()).hexdigest()
+
+    @cached_property
+    def torch(self):
+        """residuals_torch.py imported as a module (once per Generated)."""
+        path = self.folder / "residuals_torch.py"
+        spec = importlib.util.spec_from_file_location(f"regsym_generated_{self.name}", path)
+        if spec is None or spec.loader is None:
+            raise InputError(self.folder, "residuals_torch.py", "cannot be imported as a Python module")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    def casadi(self, function: str):
+        """The generated CasADi Function ``function``, deserialized; InputError if there is none."""
+        import casadi as ca
+
+        path = self.folder / "casadi" / f"{function}.casadi"
+        if not path.is_file():
+            raise InputError(self.folder, function, "no such generated CasADi function")
+        return ca.Function.deserialize(path.read_text())
+
+    def c_source(self) -> Path:
+        """The path of the generated C source of every CasADi function."""
+        return self.folder / "casadi" / f"{self.name}_regsym.c"
+
+    def formulation(self, name: str | None = None) -> dict:
+        """The formulation ``name`` (None: the default) as its metadata dict with its name;
+        InputError if it was not generated."""
+        name = name or self.meta["default"]
+        forms = self.meta["formulations"]
+        if name not in forms:
+            raise InputError(self.folder, "formulation", f"{name!r} not generated (have {', '.join(forms)})")
+        return dict(forms[name], name=name)
+
+    def residual_fn(self, formulation: str | None = None):
+        """The torch residual function of the formulation."""
+        return getattr(self.torch, f"{self.formulation(formulation)['name']}_residual")
+
+    def reconstruct_fn(self, formulation: str | None = None):
+        """The torch function that reconstructs (pi, c) from the formulation's jet."""
+        return getattr(self.torch, f"{self.formulation(formulation)['name']}_reconstruct")
+
+
+def load_generated(model: str | Path, root: Path | None = None, check_stale: bool = True) -> Generated:
+    """The generated code of a model; InputError if missing, corrupt or stale."""
+    model_path = resolve_model_path(model)
+    name = model_path.stem
+    folder = (Path(root) if root is not None else GENERATED_DIR) / name
+    mpath = folder / "manifest.json"
+    if not mpath.is_file():
+        raise InputError(folder, "manifest.json", f"missing: run `regsym derive {name}`")
+    try:
+        manifest = json.loads(mpath.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(mpath, "manifest", f"not valid JSON ({exc})") from None
+    for rel, digest in manifest.get("files", {}).items():
+        p = folder / rel
+        if not p.is_file() or hashlib.sha256(p.read_bytes()).hexdigest() != digest:
+            raise InputError(folder, rel, f"missing or modified since generation: run `regsym derive {name}`")
+    if check_stale and model_path.is_file():
+        current = hashlib.sha256(model_path.read_bytes()).hexdigest()
+        if current != manifest.get("model_sha256"):
+            raise InputError(
+                folder,
+                "manifest.json",
+                f"stale: {model_path.name} changed since generation; run `regsym derive {name}`",
+            )
+    exo = manifest.get("meta", {}).get("exo_states") if isinstance(manifest.get("meta"), dict) else None
+    if isinstance(exo, list) and len(exo) != 2:  # derived before derive refused it (regsym.symbolic.model)
+        raise InputError(
+            folder,
+            "exo_states",
+            f"{len(exo)} exosystem states: regsym supports one harmonic exosystem of two states "
+            "(several tones or a constant bias are not supported yet)",
+        )
+    return Generated(folder=folder, manifest=manifest)
+
+
+def error_names(meta: dict) -> list[str]:
+    """The names of a model's errors (rows of h): its ``error_names``, else e1..ep."""
+    return list(meta.get("error_names") or [f"e{k + 1}" for k in range(int(meta["errors"]))])

@@ -1,0 +1,530 @@
+"""The Model: a plant, its exosystem and its parameters, read from a sympy file.
+
+A model file under ``models/`` defines module-level names::
+
+    states      = [x1, x2, ...]              # plant state symbols (n)
+    inputs      = [u1, ...]                  # input symbols (m)
+    exo_states  = [w1, w2]                   # exosystem state symbols
+    exo_params  = {Omega: (0.25, 1.5)}       # exosystem parameters and their ranges
+    params      = {m: 4.9, g: 9.81}          # plant parameters and their values
+    f = [...]                                # dx/dt = f(x, u, w), one entry per state
+    h = [...]                                # regulation error e = h(x, w)
+    s = [...]                                # dw/dt = s(w, mu), one entry per exo state
+    input_bounds = {u1: (lo, hi)}            # optional; None for an open side
+    exo_radius  = 6.0                        # optional: the radius of the w-domain of interest
+    reduction   = Reduction(...)             # optional: elimination steps (see regsym.symbolic.derive)
+
+:func:`load_model` imports the file and validates it, raising :class:`ModelError`
+naming the file, the item and the problem.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import inspect
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import sympy as sp
+
+from ..errors import InputError, ModelError
+from ..infile import regular_file
+from ..paths import resolve_model_path
+from .model_import import import_file, run_in_child
+
+# names the generated code uses for its arguments, outputs and modules
+RESERVED = frozenset({"sig", "d1", "d2", "w", "mu", "x", "u", "r", "s", "f", "e", "pi", "c", "torch", "math", "ca"})
+
+
+@dataclass(frozen=True)
+class Pin:
+    """Fix a state or input of the steady state to an expression of ``w`` (e.g. psi = 0)."""
+
+    var: sp.Symbol
+    value: sp.Expr | float = sp.Integer(0)  # sympified
+
+
+@dataclass(frozen=True)
+class Solve:
+    """Solve the named rows of the full regulator equations for the named unknowns.
+
+    ``rows`` are row names (``dot_<state>`` for a dynamics row, ``h<k>`` for an
+    error row, 1-based). ``unknowns`` are states or inputs (then eliminated), or
+    jet names ``Ls2_<sigma>`` of the reduced unknowns (then the rows become the
+    normal-form residuals ``Ls2_<sigma> - F``). Where sympy finds several
+    solutions, ``near`` (unknown -> value) picks the one closest to it at the
+    reference point (w = 0, jets = 0, exosystem parameters at mid-range).
+    """
+
+    rows: Sequence[str]
+    unknowns: Sequence[sp.Symbol | str]
+    near: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Reduction:
+    """A reduced formulation: the unknown functions ``sigma`` and elimination steps."""
+
+    unknowns: Sequence[sp.Symbol]
+    steps: Sequence[Pin | Solve]
+
+
+@dataclass(frozen=True)
+class Model:
+    name: str
+    path: Path
+    description: str
+    states: tuple
+    inputs: tuple
+    exo_states: tuple
+    exo_params: dict  # symbol -> (lo, hi)
+    params: dict  # symbol -> float
+    f: tuple
+    h: tuple
+    s: tuple
+    input_bounds: dict  # symbol -> (lo | None, hi | None)
+    exo_radius: float | None
+    reduction: Reduction | None
+    error_names: tuple | None = None  # optional names of the rows of h (default e1..ep)
+    reference_figures: dict | None = None  # optional published figures the report compares with
+
+    @property
+    def n(self) -> int:
+        """The number of states."""
+        return len(self.states)
+
+    @property
+    def m(self) -> int:
+        """The number of inputs."""
+        return len(self.inputs)
+
+    @property
+    def p(self) -> int:
+        """The number of regulation errors (outputs h)."""
+        return len(self.h)
+
+    def file_hash(self) -> str:
+        """sha256 of the model file's bytes (what generated code records it was derived from)."""
+        return hashlib.sha256(self.path.read_bytes()).hexdigest()
+
+    def mu_mid(self) -> dict:
+        """Exosystem parameters at the middle of their ranges."""
+        return {k: (lo + hi) / 2 for k, (lo, hi) in self.exo_params.items()}
+
+
+def load_model(name_or_path: str | Path) -> Model:
+    """Import and validate a model file (a name under ``models/`` or a path). The file runs in a
+    child process (regsym.symbolic.model_import): a file that ends the process is a ModelError too."""
+    path = resolve_model_path(name_or_path)
+    try:
+        path = regular_file(path, "model")
+    except InputError as exc:
+        raise ModelError(exc.where, exc.item, exc.problem) from None
+    return run_in_child(path, _load)
+
+
+def _load(path: Path) -> Model:
+    return build_model(import_file(path), path)
+
+
+def _mapping(mod, path, item, value, example) -> Mapping:
+    if not isinstance(value, Mapping):
+        raise ModelError(path, item, f"must be a dict such as {example}, not a {type(value).__name__}")
+    return value
+
+
+def _required(mod, path, item):
+    if not hasattr(mod, item):
+        raise ModelError(path, item, "is missing (required)")
+    return getattr(mod, item)
+
+
+def _symbol_list(mod, path, item, required=True) -> tuple:
+    value = _required(mod, path, item) if required else getattr(mod, item, [])
+    try:
+        seq = tuple(value)
+    except TypeError:
+        raise ModelError(path, item, "must be a list of sympy symbols") from None
+    for x in seq:
+        if not isinstance(x, sp.Symbol):
+            raise ModelError(path, item, f"{x!r} is not a sympy Symbol")
+    if len(set(seq)) != len(seq):
+        raise ModelError(path, item, "lists a symbol twice")
+    return seq
+
+
+def _expr_list(mod, path, item) -> tuple:
+    value = _required(mod, path, item)
+    if isinstance(value, sp.MatrixBase):
+        value = value.flat()  # its entries row by row
+    try:
+        seq = tuple(sp.sympify(e) for e in value)
+    except (TypeError, sp.SympifyError) as exc:
+        raise ModelError(path, item, f"must be a list of sympy expressions ({exc})") from None
+    return seq
+
+
+# the names regsym reads from a model file (the module docstring; docs/new-model.md)
+MODEL_NAMES = (
+    "states",
+    "inputs",
+    "exo_states",
+    "exo_params",
+    "params",
+    "f",
+    "h",
+    "s",
+    "input_bounds",
+    "exo_radius",
+    "reduction",
+    "error_names",
+    "reference_figures",
+)
+
+
+def _is_helper(value) -> bool:
+    """Whether a module-level value is a helper a model file may define under any name: a sympy
+    object (a symbol, an expression, a matrix), a non-empty list or tuple of them, a module, a
+    function or a class (e.g. Pin, Reduction, Solve, or sp.Function("g"))."""
+    if isinstance(value, (sp.Basic, sp.MatrixBase)) or inspect.ismodule(value) or inspect.isclass(value):
+        return True
+    if inspect.isroutine(value):
+        return True
+    if isinstance(value, (list, tuple)) and value:
+        return all(isinstance(v, (sp.Basic, sp.MatrixBase)) for v in value)
+    return False
+
+
+def _not_declarations(path: Path, mod) -> set[str]:
+    """Names the file binds by an import (all the names of a ``from M import *``), a ``for`` or
+    ``with`` target: never declarations, whatever their value."""
+    try:
+        tree = ast.parse(path.read_bytes(), filename=str(path))
+    except (SyntaxError, ValueError, OSError):
+        return set()
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            for a in node.names:
+                if a.name == "*" and isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                    src = sys.modules.get(node.module)
+                    out.update(getattr(src, "__all__", None) or (dir(src) if src is not None else ()))
+                else:
+                    out.add(a.asname or a.name.split(".")[0])
+        elif isinstance(node, (ast.For, ast.AsyncFor)):
+            out.update(n.id for n in ast.walk(node.target) if isinstance(n, ast.Name))
+        elif isinstance(node, (ast.With, ast.AsyncWith)):
+            for item in node.items:
+                if item.optional_vars is not None:
+                    out.update(n.id for n in ast.walk(item.optional_vars) if isinstance(n, ast.Name))
+    return out
+
+
+def _check_names(mod, path: Path) -> None:
+    """ModelError naming every public module-level name that regsym does not read and that is not
+    a helper (:func:`_is_helper`): a declaration regsym would silently ignore, such as
+    ``time = "discrete"`` or ``family = {...}``. A leading underscore marks a helper of any kind."""
+    skip = _not_declarations(path, mod)
+    unknown = sorted(
+        name
+        for name, value in vars(mod).items()
+        if not name.startswith("_") and name not in MODEL_NAMES and name not in skip and not _is_helper(value)
+    )
+    if unknown:
+        raise ModelError(
+            path,
+            ", ".join(unknown),
+            f"{'is not a name' if len(unknown) == 1 else 'are not names'} regsym reads from a model file "
+            f"({', '.join(MODEL_NAMES)}), and would be ignored; a helper that is not a sympy object, a module, "
+            f"a function or a class takes a leading underscore, e.g. _{unknown[0]} (docs/new-model.md)",
+        )
+
+
+def _check_exosystem(path: Path, exo_states: tuple, s: tuple) -> None:
+    """ModelError unless the exosystem is the one every solver and the closed loop assume: two
+    states and s = [k w2, -k w1], with k free of w and not zero (one tone of frequency k)."""
+    what = (
+        "regsym supports one harmonic exosystem of two states, s = [k*w2, -k*w1] with k free of w "
+        "(e.g. k = Omega); several tones, a constant bias or other exosystems are not supported yet"
+    )
+    if len(exo_states) != 2:
+        raise ModelError(path, "exo_states", f"has {len(exo_states)} states: {what}")
+    w1, w2 = exo_states
+    k = sp.diff(s[0], w2)
+
+    def zero(e) -> bool:
+        return sp.expand(e) == 0 or sp.simplify(e) == 0
+
+    if k.free_symbols & {w1, w2} or zero(k) or not zero(s[0] - k * w2) or not zero(s[1] + k * w1):
+        raise ModelError(path, "s", f"[{s[0]}, {s[1]}] is not of that form: {what}")
+
+
+def build_model(mod, path: Path) -> Model:
+    """The Model that the module ``mod`` (the model file at ``path``) describes; ModelError naming
+    the item for anything missing or inconsistent, or any public name regsym does not read."""
+    _check_names(mod, path)
+    states = _symbol_list(mod, path, "states")
+    inputs = _symbol_list(mod, path, "inputs")
+    exo_states = _symbol_list(mod, path, "exo_states")
+    exo_params = dict(_mapping(mod, path, "exo_params", getattr(mod, "exo_params", {}), "{Omega: (lo, hi)}"))
+    raw_params = _mapping(mod, path, "params", _required(mod, path, "params"), "{m: 4.9, g: 9.81}")
+    f = _expr_list(mod, path, "f")
+    h = _expr_list(mod, path, "h")
+    s = _expr_list(mod, path, "s")
+
+    if len(f) != len(states):
+        raise ModelError(path, "f", f"has {len(f)} entries but there are {len(states)} states")
+    if len(s) != len(exo_states):
+        raise ModelError(
+            path, "s", f"the exosystem field has {len(s)} entries but there are {len(exo_states)} exosystem states"
+        )
+    if not h:
+        raise ModelError(path, "h", "the regulation error has no entries")
+
+    params = {}
+    for k, v in raw_params.items():
+        if not isinstance(k, sp.Symbol):
+            raise ModelError(path, "params", f"key {k!r} is not a sympy Symbol")
+        if v is None:
+            raise ModelError(path, f"params[{k}]", "parameter has no value")
+        try:
+            params[k] = float(v)
+        except (TypeError, ValueError):
+            raise ModelError(path, f"params[{k}]", f"value {v!r} is not a number") from None
+        if not math.isfinite(params[k]):
+            raise ModelError(path, f"params[{k}]", f"value {v!r} is not finite")
+    for k, rng in exo_params.items():
+        if not isinstance(k, sp.Symbol):
+            raise ModelError(path, "exo_params", f"key {k!r} is not a sympy Symbol")
+        try:
+            lo, hi = (float(r) for r in rng)
+        except (TypeError, ValueError):
+            raise ModelError(path, f"exo_params[{k}]", "range must be a pair (lo, hi) of numbers") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ModelError(path, f"exo_params[{k}]", f"range ({lo}, {hi}) is not finite")
+        if not lo <= hi:
+            raise ModelError(path, f"exo_params[{k}]", f"empty range ({lo}, {hi})")
+        exo_params[k] = (lo, hi)
+
+    groups = {
+        "states": states,
+        "inputs": inputs,
+        "exo_states": exo_states,
+        "exo_params": tuple(exo_params),
+        "params": tuple(params),
+    }
+    seen = {}
+    for gname, syms in groups.items():
+        for x in syms:
+            if x in seen:
+                raise ModelError(path, gname, f"symbol {x} is also declared in {seen[x]}")
+            seen[x] = gname
+    declared = set(seen)
+    for x, gname in seen.items():
+        name = str(x)
+        if not name.isidentifier() or name.startswith("_") or name.startswith("Ls") or name in RESERVED:
+            raise ModelError(
+                path,
+                gname,
+                f"symbol name {name!r} is reserved or not an identifier "
+                f"(reserved: {', '.join(sorted(RESERVED))}, names starting "
+                "with '_' or 'Ls')",
+            )
+
+    for item, exprs in (("f", f), ("h", h), ("s", s)):
+        for i, e in enumerate(exprs):
+            extra = e.free_symbols - declared
+            if extra:
+                names = ", ".join(sorted(map(str, extra)))
+                raise ModelError(path, f"{item}[{i}]", f"uses undeclared symbol(s) {names}")
+    allowed_s = set(exo_states) | set(exo_params) | set(params)
+    for i, e in enumerate(s):
+        bad = e.free_symbols - allowed_s
+        if bad:
+            raise ModelError(
+                path,
+                f"s[{i}]",
+                "the exosystem field may depend only on exosystem states "
+                f"and parameters, not on {', '.join(sorted(map(str, bad)))}",
+            )
+    _check_exosystem(path, exo_states, s)
+
+    used_f = set().union(*(e.free_symbols for e in f))
+    used_h = set().union(*(e.free_symbols for e in h))
+    used_s = set().union(*(e.free_symbols for e in s))
+    for i, x in enumerate(states):
+        # a cyclic coordinate (acts on nothing, x' = g(others) != 0) is allowed: its steady
+        # state is fixed only up to a function constant on the exosystem's orbits, which
+        # every solver's solvability screen reports; a state that also never moves is a slip
+        if x not in used_f | used_h and sp.simplify(f[i]) == 0:
+            raise ModelError(path, "states", f"state {x} appears nowhere in f or h and {x}' = 0")
+    for x in inputs:
+        if x not in used_f:
+            raise ModelError(path, "inputs", f"input {x} appears nowhere in f")
+    for gname in ("exo_states", "exo_params", "params"):
+        for x in groups[gname]:
+            if x not in used_f | used_h | used_s:
+                raise ModelError(path, gname, f"{x} is declared but appears nowhere in f, h or s")
+
+    bounds = {}
+    for k, b in _mapping(mod, path, "input_bounds", getattr(mod, "input_bounds", {}), "{u1: (lo, hi)}").items():
+        if k not in inputs:
+            raise ModelError(path, "input_bounds", f"{k} is not an input")
+        try:
+            lo, hi = b
+            lo = None if lo is None else float(lo)
+            hi = None if hi is None else float(hi)
+        except (TypeError, ValueError):
+            raise ModelError(path, f"input_bounds[{k}]", "must be a pair (lo, hi), None for an open side") from None
+        if any(v is not None and not math.isfinite(v) for v in (lo, hi)):
+            raise ModelError(path, f"input_bounds[{k}]", f"({lo}, {hi}) is not finite: use None for an open side")
+        if lo is not None and hi is not None and not lo < hi:
+            raise ModelError(path, f"input_bounds[{k}]", f"empty interval ({lo}, {hi})")
+        bounds[k] = (lo, hi)
+
+    radius = getattr(mod, "exo_radius", None)
+    if radius is not None:
+        try:
+            radius = float(radius)
+        except (TypeError, ValueError):
+            raise ModelError(path, "exo_radius", "must be a number") from None
+        if not (math.isfinite(radius) and radius > 0):
+            raise ModelError(path, "exo_radius", f"must be a finite positive number, got {radius}")
+
+    reduction = getattr(mod, "reduction", None)
+    if reduction is not None:
+        _check_reduction(reduction, path, states, inputs, f, h)
+    error_names = _error_names(mod, path, len(h))
+    figures = _reference_figures(mod, path, error_names or [f"e{k + 1}" for k in range(len(h))])
+
+    return Model(
+        name=path.stem,
+        path=path,
+        description=(mod.__doc__ or "").strip(),
+        states=states,
+        inputs=inputs,
+        exo_states=exo_states,
+        exo_params=exo_params,
+        params=params,
+        f=f,
+        h=h,
+        s=s,
+        input_bounds=bounds,
+        exo_radius=radius,
+        reduction=reduction,
+        error_names=error_names,
+        reference_figures=figures,
+    )
+
+
+# what a model's optional ``reference_figures`` may hold: key -> (required, description)
+REFERENCE_FIGURE_KEYS = {
+    "error": (True, "the error (a name of error_names, default e1..ep) the figures are about"),
+    "median_mean_abs_error": (True, "the reference's median over its grid of each run's mean |error|"),
+    "label": (False, "the reference's row in the report's table"),
+    "source": (False, "how the report names the reference ('the paper')"),
+    "quantity": (False, "what the error is ('vertical error')"),
+    "unit": (False, "its unit ('m')"),
+    "showcase": (False, "(w1(0), Omega) cells of the report's time-trace figures"),
+    "maps_w1": (False, "w1(0) of the orbits in the learned-maps figure"),
+    "maps_Omega": (False, "Omega of the learned-maps and residual figures"),
+}
+RESERVED_ERROR_NAMES = ("worst",)  # the grid's column for the largest of several errors
+
+
+def _error_names(mod, path, p: int) -> tuple | None:
+    names = getattr(mod, "error_names", None)
+    if names is None:
+        return None
+    if not isinstance(names, (list, tuple)) or len(names) != p:
+        raise ModelError(path, "error_names", f"must be a list of {p} names, one per row of h")
+    for n in names:
+        if not (isinstance(n, str) and n.isidentifier()) or n in RESERVED_ERROR_NAMES:
+            raise ModelError(
+                path, "error_names", f"{n!r} is not a valid name (an identifier, not {', '.join(RESERVED_ERROR_NAMES)})"
+            )
+    if len(set(names)) != p:
+        raise ModelError(path, "error_names", "names must be distinct")
+    return tuple(names)
+
+
+def _reference_figures(mod, path, error_names) -> dict | None:
+    fig = getattr(mod, "reference_figures", None)
+    if fig is None:
+        return None
+    if not isinstance(fig, dict):
+        raise ModelError(path, "reference_figures", "must be a dict (see docs/new-model.md)")
+    for k in fig:
+        if k not in REFERENCE_FIGURE_KEYS:
+            raise ModelError(
+                path, f"reference_figures[{k!r}]", f"unknown key (have {', '.join(REFERENCE_FIGURE_KEYS)})"
+            )
+    for k, (required, _) in REFERENCE_FIGURE_KEYS.items():
+        if required and k not in fig:
+            raise ModelError(path, "reference_figures", f"lacks {k!r}")
+    if fig["error"] not in error_names:
+        raise ModelError(path, "reference_figures['error']", f"{fig['error']!r} is not one of {', '.join(error_names)}")
+
+    def number(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+    out = {}
+    for k, v in fig.items():
+        if k == "median_mean_abs_error" or k == "maps_Omega":
+            ok = number(v) and v > 0
+            v = float(v) if ok else v
+        elif k == "showcase":
+            ok = isinstance(v, (list, tuple)) and all(
+                isinstance(c, (list, tuple)) and len(c) == 2 and all(number(x) for x in c) for c in v
+            )
+            v = [[float(a), float(b)] for a, b in v] if ok else v
+        elif k == "maps_w1":
+            ok = isinstance(v, (list, tuple)) and len(v) > 0 and all(number(x) for x in v)
+            v = [float(x) for x in v] if ok else v
+        else:
+            ok = isinstance(v, str)
+        if not ok:
+            raise ModelError(path, f"reference_figures[{k!r}]", f"{v!r} is not valid: {REFERENCE_FIGURE_KEYS[k][1]}")
+        out[k] = v
+    return out
+
+
+def row_names(states, h) -> list[str]:
+    """Names of the full regulator-equation rows: ``dot_<state>`` then ``h1..hp``."""
+    return [f"dot_{x}" for x in states] + [f"h{k + 1}" for k in range(len(h))]
+
+
+def _check_reduction(red, path, states, inputs, f, h):
+    """Structural checks; whether each step really solves is checked by the derivation."""
+    if not isinstance(red, Reduction):
+        raise ModelError(path, "reduction", "must be a regsym.symbolic.model.Reduction")
+    vars_ = set(states) | set(inputs)
+    for x in red.unknowns:
+        if x not in vars_:
+            raise ModelError(path, "reduction.unknowns", f"{x} is not a state or an input")
+    rows = set(row_names(states, h))
+    for i, step in enumerate(red.steps):
+        where = f"reduction.steps[{i}]"
+        if isinstance(step, Pin):
+            if step.var not in vars_:
+                raise ModelError(path, where, f"Pin names {step.var}, which is not a state or an input")
+        elif isinstance(step, Solve):
+            for r in step.rows:
+                if r not in rows:
+                    raise ModelError(path, where, f"row {r!r} does not exist (rows are {', '.join(sorted(rows))})")
+            if len(step.rows) != len(step.unknowns):
+                raise ModelError(path, where, f"{len(step.rows)} row(s) for {len(step.unknowns)} unknown(s)")
+        else:
+            raise ModelError(path, where, f"{step!r} is neither a Pin nor a Solve")
+
+
+def sigma_name(x: sp.Symbol, model: Model) -> str:
+    """Name of the unknown function standing for state or input ``x``: pi_<x> or c_<u>."""
+    if x in model.states:
+        return f"pi_{x}"
+    name = str(x)
+    return "c_" + (name[2:] if name.startswith("u_") else name)
