@@ -193,7 +193,7 @@ def test_report_shows_the_stored_error_map(pinn, grid_dir):
 
 def test_error_map_table_marks_unknown_nodes_and_nodes_above_tol(pinn, tmp_path):
     """An in-memory map with one node without a reference and a tol between the others."""
-    from regsym import plots
+    from regsym.closed_loop import plots
     from regsym.closed_loop.report import error_map_lines, error_map_table
 
     sol = load_solution(pinn)
