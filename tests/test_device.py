@@ -100,7 +100,8 @@ def test_every_tensor_of_simulate_and_grid_is_made_on_the_chosen_device(orbit):
     with Factories() as mode:
         out = run_grid(sol.gen, sol, cfg, device=dev)
     assert out["summary"]["simulated_ok"] == 1 and out["summary"]["median"] < 1e-8
-    assert {("orbit_feedforward.py", "along"), ("fourier.py", "fourier_basis")} <= {c[:2] for c in mode.calls}, mode.calls
+    seen = {c[:2] for c in mode.calls}
+    assert {("orbit_feedforward.py", "along"), ("fourier.py", "fourier_basis")} <= seen, mode.calls
     missing = sorted({c for c in mode.calls if c[3] is None})
     assert not missing, f"factories without a device: {missing}"
 
