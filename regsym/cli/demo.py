@@ -66,12 +66,25 @@ def main() -> int:
         ["grid", str(OUT / "pinn"), "--allow-invalid", "--out", str(OUT / "grid")],
         ["report", str(OUT / "grid")],
     ]
+    from ..errors import InputError
+    from ..solution.loader import load_solution
+
     for argv in steps:
         print(f"$ regsym {' '.join(argv)}", flush=True)
         rc = cli(argv)
+        if rc == 3 and argv[0] == "train":
+            # above its tolerance over part of the domain: the Solution is saved whole, with those
+            # regions invalid (a diverged or unfinished one does not load); the short training's
+            # node count is near the verdict's share and varies with the CPU's arithmetic
+            try:
+                load_solution(OUT / "pinn")
+            except (InputError, OSError):
+                return rc
+            print("(the short training is above its tolerance in part of the domain: those regions are marked invalid;")
+            print(" the demo goes on, and its grid runs them too, with --allow-invalid)", flush=True)
+            continue
         if rc != 0:
             return rc
-    from ..solution.loader import load_solution
     from ..solution.steady import orbit_w
 
     orbit = load_solution(OUT / "orbit")

@@ -15,8 +15,8 @@ from .solution import PINNSolution
 
 def refine_kept(sol: PINNSolution, validation: Validation, progress=None) -> None:
     """The kept candidate's map refined (validated again with the refinement; within the training's
-    :func:`cached_references` its coarse nodes' collocation is not repeated). The verdict and the
-    node counts are the coarse grid's, so they do not change."""
+    :func:`regsym.solution.accuracy.cached_references` its coarse nodes' collocation is not
+    repeated). The verdict and the node counts are the coarse grid's, so they do not change."""
     if validation.enabled and validation.max_nodes > 0 and "error_map" in sol.metrics:
         t = sol.metrics["validation"]["seconds"]
         validate(sol, validation, progress)
