@@ -288,7 +288,7 @@ def measure(sol, workdir: Path, students=STUDENTS) -> dict:
     from regsym.export import export
     from regsym.export.c_kernel import header
     from regsym.export.c_library import CRegulator, build_shared_library
-    from regsym.solution.pinn.network import NetworkArrays
+    from regsym.solution.pinn.arrays import NetworkArrays
 
     torch.set_num_threads(1)
     K = lqr_gain(sol.gen).K

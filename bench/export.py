@@ -112,7 +112,7 @@ def measure(sol, workdir: Path) -> dict:
     from regsym.closed_loop.simulate import lqr_gain, solution_feedforward
     from regsym.export import export
     from regsym.export.c_library import DEFAULT_FLAGS, CRegulator, build_shared_library
-    from regsym.solution.pinn.network import NetworkArrays
+    from regsym.solution.pinn.arrays import NetworkArrays
 
     torch.set_num_threads(1)
     g = sol.gen

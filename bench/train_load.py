@@ -47,7 +47,7 @@ def train_once(model: str, code: Path | None, work: Path) -> dict:
     t = time.perf_counter()
     run = subprocess.run(
         [sys.executable, "-m", "regsym", "train", model, "--out", str(out)],
-        cwd=ROOT,
+        cwd=code or ROOT,  # python -m puts the working directory first on sys.path, before PYTHONPATH
         env=env,
         capture_output=True,
         text=True,

@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import OptionError
-from ..solution.pinn.network import NetworkArrays
+from ..solution.pinn.arrays import NetworkArrays
 from ..solution.protocol import Solution
 from .casadi_fn import exo_jet_function, reconstruct_function
 

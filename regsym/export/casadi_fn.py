@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from ..solution.pinn.network import NetworkArrays
+from ..solution.pinn.arrays import NetworkArrays
 from ..solution.protocol import Solution
 
 

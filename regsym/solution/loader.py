@@ -1,7 +1,8 @@
 """Loading a Solution folder: :func:`load_solution` for every kind regsym writes.
 
 The kinds (the baselines' and the PINN's Solution classes) import :mod:`regsym.solution.protocol` for
-the base class; this module imports the kinds, so that ``solution`` never imports a solver.
+the base class; this module imports the kind a folder names, and that kind only (``KIND_MODULES``),
+so that the protocol never imports a solver and loading a PINN imports neither torch nor CasADi.
 
 :func:`load_solution` refuses a missing, truncated, modified or mismatched folder: a file whose
 digest differs from what ``solution.json`` records (a flipped byte, an ``arrays.npz`` copied from
@@ -13,6 +14,7 @@ the record removed) is refused: without them no edit of its arrays or its error 
 
 from __future__ import annotations
 
+import importlib
 import io
 import json
 from pathlib import Path
@@ -23,17 +25,23 @@ from ..errors import InputError
 from ..symbolic.generated import load_generated
 from .protocol import ARRAYS, SOLUTION_JSON, Solution, _meta_digest, _sha256, refuse_unfinished, solution_class
 
+# the module that defines each kind regsym ships: loading a folder imports its kind's module only
+# (a PINN's does not import torch, the baselines' import CasADi and torch)
+KIND_MODULES = {
+    "taylor": "baseline.taylor",
+    "orbit": "baseline.orbit",
+    "disc": "baseline.disc",
+    "bounded": "baseline.bounded",
+    "pinn": "pinn.solution",
+}
 
-def solution_kinds() -> tuple[type[Solution], ...]:
-    """The Solution classes regsym ships, imported (which registers their kinds): the baselines'
-    and the PINN's. Imported on first use: they pull in CasADi and the network."""
-    from .baseline.bounded import BoundedOrbitSolution
-    from .baseline.disc import DiscSolution
-    from .baseline.orbit import OrbitSolution
-    from .baseline.taylor import TaylorSolution
-    from .pinn.solution import PINNSolution
 
-    return TaylorSolution, OrbitSolution, DiscSolution, BoundedOrbitSolution, PINNSolution
+def kind_class(kind: str) -> type[Solution] | None:
+    """The Solution class of ``kind``, its module imported (which registers it); None for a kind
+    regsym does not ship."""
+    if solution_class(kind) is None and kind in KIND_MODULES:
+        importlib.import_module(f"{__package__}.{KIND_MODULES[kind]}")
+    return solution_class(kind)
 
 
 def load_solution(folder: str | Path, *, allow_unfinished: bool = False) -> Solution:
@@ -51,10 +59,7 @@ def load_solution(folder: str | Path, *, allow_unfinished: bool = False) -> Solu
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise InputError(meta_path, "json", f"truncated or invalid ({exc})") from None
     _check_meta_types(meta_path, meta)
-    cls = solution_class(meta["kind"])
-    if cls is None:
-        solution_kinds()
-        cls = solution_class(meta["kind"])
+    cls = kind_class(meta["kind"])
     if cls is None:
         raise InputError(meta_path, "kind", f"unknown Solution kind {meta['kind']!r}")
     if not allow_unfinished:

@@ -28,16 +28,18 @@ import json
 import platform
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
-import torch
 
 from .. import __version__
 from ..errors import InputError, NumericalError, OptionError
 from ..fsutil import write_tree_atomically
 from ..symbolic.generated import Generated
-from .steady import feasible_inputs, orbit_w
+from .steady import feasible_inputs, is_tensor, orbit_w
+
+if TYPE_CHECKING:  # torch is imported where a computation needs it: evaluating a PINN does not
+    import torch
 
 SOLUTION_JSON = "solution.json"
 ARRAYS = "arrays.npz"
@@ -135,9 +137,18 @@ class Solution(abc.ABC):
         (on the CPU) for torch tensors, numpy arrays for anything else. Each kind computes it in
         torch (:meth:`tensor_jet`), as the network and the generated code do, so a caller in torch
         (:func:`apply_to_jet`) converts nothing."""
+        import torch
+
         with torch.no_grad():
             out = self.tensor_jet(_points(w), _points(mu))
-        return out if isinstance(w, torch.Tensor) else tuple(o.numpy() for o in out)
+        return out if is_tensor(w) else tuple(o.numpy() for o in out)
+
+    def numpy_jet(self, w: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(sigma, d1, d2) as :meth:`jet` gives them, computed in NumPy without importing torch, at
+        float64 arrays w [N, nw], mu [N, nmu]; None for a kind that has no such path (its callers
+        then take :meth:`jet`'s). A PINN has one: :func:`steady_state` of a network (``regsym
+        eval``) then starts without torch's import."""
+        return None
 
     @abc.abstractmethod
     def tensor_jet(self, w: torch.Tensor, mu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -229,7 +240,7 @@ class Solution(abc.ABC):
             "validity": self.describe_validity(),
             "versions": {
                 "regsym": __version__,
-                "torch": torch.__version__,
+                "torch": _torch_version(),
                 "numpy": np.__version__,
                 "python": platform.python_version(),
             },
@@ -296,8 +307,16 @@ def _meta_digest(meta: dict) -> str:
     return _sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode())
 
 
+def _torch_version() -> str:
+    import torch
+
+    return torch.__version__
+
+
 def _points(a) -> torch.Tensor:
     """Points [N, n] as a float64 tensor (a tensor kept as it is where it is one already)."""
+    import torch
+
     t = a if isinstance(a, torch.Tensor) else torch.as_tensor(np.asarray(a, dtype=float))
     return torch.atleast_2d(t.to(torch.float64))
 
@@ -306,6 +325,8 @@ def apply_to_jet(sol: Solution, fn, w, mu):
     """A generated function of (sigma, d1, d2, w, mu) applied to the Solution's jet at (w, mu)
     [N, nw], [N, nmu] (numpy or torch); returns torch float64 tensors, no autograd. The points
     become tensors once; the jet and ``fn`` are torch."""
+    import torch
+
     w, mu = _points(w), _points(mu)
     sig, d1, d2 = sol.jet(w, mu)
     with torch.no_grad():
@@ -316,8 +337,7 @@ def steady_state(sol: Solution, w, mu) -> dict:
     """Every state and input by name at points (w, mu), with 'valid' and 'feasible' [N]."""
     w = np.atleast_2d(np.asarray(w, dtype=float))
     mu = np.atleast_2d(np.asarray(mu, dtype=float))
-    pi, c = apply_to_jet(sol, sol.gen.reconstruct_fn(sol.formulation), w, mu)
-    pi, c = pi.numpy(), c.numpy()
+    pi, c = _reconstructed(sol, w, mu)
     meta = sol.gen.meta
     out = {n: w[:, k] for k, n in enumerate(meta["exo_states"])}
     out.update({n: mu[:, k] for k, n in enumerate(meta["exo_params"])})
@@ -326,6 +346,20 @@ def steady_state(sol: Solution, w, mu) -> dict:
     out["valid"] = sol.valid(w, mu)
     out["feasible"] = feasible_inputs(sol.gen, c) & np.all(np.isfinite(pi), axis=-1)
     return out
+
+
+def _reconstructed(sol: Solution, w: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pi, c) [N, n], [N, m] at float64 points: in NumPy where the Solution and the generated
+    code both have a NumPy path (a PINN's: no torch imported), otherwise through torch. Both
+    compute the same expressions in float64; they agree to round-off (tests/test_numpy_path.py).
+    Non-finite values come out as they are (the callers mark them infeasible), without warnings."""
+    fn = sol.gen.numpy_reconstruct_fn(sol.formulation)
+    jet = sol.numpy_jet(w, mu) if fn is not None else None
+    if fn is None or jet is None:
+        pi, c = apply_to_jet(sol, sol.gen.reconstruct_fn(sol.formulation), w, mu)
+        return pi.numpy(), c.numpy()
+    with np.errstate(all="ignore"):
+        return fn(*jet, w, mu)
 
 
 def residual(sol: Solution, w, mu) -> np.ndarray:

@@ -2,14 +2,24 @@
 
 from __future__ import annotations
 
+import sys
 import warnings
-from typing import Any, overload
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
-import torch
 
 from ..errors import NumericalError, OptionError, RangeWarning
 from ..symbolic.generated import Generated
+
+if TYPE_CHECKING:  # imported where a computation needs it (evaluating a PINN needs none of torch)
+    import torch
+
+
+def is_tensor(*values) -> bool:
+    """Whether any of ``values`` is a torch tensor (never, without importing torch, where torch has
+    not been imported: nothing can then be a tensor)."""
+    torch = sys.modules.get("torch")
+    return torch is not None and any(isinstance(v, torch.Tensor) for v in values)
 
 
 def mu_vector(gen: Generated, values=None) -> np.ndarray:
@@ -69,7 +79,9 @@ def orbit_w(radius, phase):
     every solver, check and experiment of regsym samples (its phase is ``atan2(-w2, w1)``).
     ``radius`` and ``phase`` broadcast against each other (scalars or arrays; a torch tensor
     among them gives a float64 tensor)."""
-    if isinstance(radius, torch.Tensor) or isinstance(phase, torch.Tensor):
+    if is_tensor(radius, phase):
+        import torch
+
         radius, phase = (torch.as_tensor(a, dtype=torch.float64) for a in (radius, phase))
         return torch.stack([radius * torch.cos(phase), -radius * torch.sin(phase)], dim=-1)
     radius = np.asarray(radius, dtype=float)
@@ -84,7 +96,9 @@ def orbit_phase(w: Any) -> np.ndarray: ...
 def orbit_phase(w):
     """The phase t of points w [..., 2] on the harmonic exosystem's orbits (:func:`orbit_w`'s inverse
     in t): atan2(-w2, w1), in (-pi, pi]; a torch tensor for a torch ``w``, else numpy."""
-    if isinstance(w, torch.Tensor):
+    if is_tensor(w):
+        import torch
+
         return torch.atan2(-w[..., 1], w[..., 0])
     w = np.asarray(w, dtype=float)
     return np.arctan2(-w[..., 1], w[..., 0])
@@ -159,6 +173,8 @@ def newton(fun, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 50, start
 
 
 def _lm(fun, x: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
+    import torch
+
     def evaluate(z):
         with torch.no_grad():
             r = fun(torch.as_tensor(z, dtype=torch.float64)).numpy()
@@ -204,6 +220,8 @@ def _lm(fun, x: np.ndarray, tol: float, max_iter: int) -> np.ndarray:
 
 def _trim_equations(gen: Generated, mu, formulation):
     """(form, mu tensor, residual at w = 0 with jets zero as a function of sigma, its Jacobian)."""
+    import torch
+
     form = gen.formulation(formulation)
     k = len(form["sigma"])
     mu_v = torch.tensor(mu_vector(gen, mu), dtype=torch.float64)
@@ -223,6 +241,8 @@ def trim(gen: Generated, mu=None, formulation: str | None = None, anchor: str = 
     Screened (:mod:`regsym.solution.solvability`): where the Jacobian there is singular (a continuum of
     trims), ``anchor`` "refuse" raises NotUnique naming the unknowns of its null space and
     "min-norm" returns the trim of least norm (key ``null_dim`` > 0 then)."""
+    import torch
+
     from .solvability import anchored, check_anchor
 
     check_anchor(anchor)

@@ -33,16 +33,27 @@ class Generated:
         """One hash for all generated files (what a Solution records it was made with)."""
         return hashlib.sha256(json.dumps(self.manifest["files"], sort_keys=True).encode()).hexdigest()
 
-    @cached_property
-    def torch(self):
-        """residuals_torch.py imported as a module (once per Generated)."""
-        path = self.folder / "residuals_torch.py"
-        spec = importlib.util.spec_from_file_location(f"regsym_generated_{self.name}", path)
+    def _module(self, file: str, suffix: str):
+        path = self.folder / file
+        spec = importlib.util.spec_from_file_location(f"regsym_generated_{self.name}{suffix}", path)
         if spec is None or spec.loader is None:
-            raise InputError(self.folder, "residuals_torch.py", "cannot be imported as a Python module")
+            raise InputError(self.folder, file, "cannot be imported as a Python module")
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
         return module
+
+    @cached_property
+    def torch(self):
+        """residuals_torch.py imported as a module (once per Generated)."""
+        return self._module("residuals_torch.py", "")
+
+    @cached_property
+    def numpy(self):
+        """residuals_numpy.py imported as a module (once per Generated), or None for code generated
+        before it was (whose users then evaluate through torch)."""
+        if "residuals_numpy.py" not in self.manifest.get("files", {}):
+            return None
+        return self._module("residuals_numpy.py", "_numpy")
 
     def casadi(self, function: str):
         """The generated CasADi Function ``function``, deserialized; InputError if there is none."""
@@ -73,6 +84,12 @@ class Generated:
     def reconstruct_fn(self, formulation: str | None = None):
         """The torch function that reconstructs (pi, c) from the formulation's jet."""
         return getattr(self.torch, f"{self.formulation(formulation)['name']}_reconstruct")
+
+    def numpy_reconstruct_fn(self, formulation: str | None = None):
+        """The NumPy function that reconstructs (pi, c) from the formulation's jet, or None where the
+        code has no NumPy module."""
+        module = self.numpy
+        return None if module is None else getattr(module, f"{self.formulation(formulation)['name']}_reconstruct")
 
 
 def load_generated(model: str | Path, root: Path | None = None, check_stale: bool = True) -> Generated:

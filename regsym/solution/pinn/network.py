@@ -12,87 +12,9 @@ pass when x' = dx/dt and x'' = d2x/dt2 along the exosystem flow.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
-import numpy as np
 import torch
 from torch import nn
-
-PREFIX = "net."  # a PINN Solution stores its network as arrays named PREFIX + the RegulatorNet's state_dict key
-
-
-def layer_keys(k: int) -> tuple[str, str]:
-    """The array names of layer k's weight and bias in a PINN Solution's arrays."""
-    return f"{PREFIX}layers.{k}.weight", f"{PREFIX}layers.{k}.bias"
-
-
-def layer_count(arrays) -> int:
-    """How many layers a PINN Solution's arrays hold: the weights of layers 0, 1, .. present."""
-    n = 0
-    while layer_keys(n)[0] in arrays:
-        n += 1
-    return n
-
-
-@dataclass(frozen=True)
-class NetworkArrays:
-    """A RegulatorNet's data, read from a PINN Solution's arrays (float64 numpy: exact for either
-    stored dtype): what the network and its exports (torch, CasADi, C) read the stored names
-    through. The net is ``sigma = out_offset + out_scale * (mlp(x) + skip x)`` on the scaled
-    inputs ``x = (cat(w, mu') - in_shift) / in_scale``, mu' the logarithm of the mu flagged 1 in
-    ``in_log``; ``mlp`` the ``layers`` [(W [out, in], b [out]), ...] in order, tanh after all but
-    the last. ``skip`` [n_out, n_in] and ``in_log`` [n_in] are None where the network has none."""
-
-    layers: list[tuple[np.ndarray, np.ndarray]]
-    in_shift: np.ndarray
-    in_scale: np.ndarray
-    out_offset: np.ndarray
-    out_scale: np.ndarray
-    skip: np.ndarray | None = None
-    in_log: np.ndarray | None = None
-
-    @classmethod
-    def from_arrays(cls, arrays) -> NetworkArrays:
-        """The network of a PINN Solution's ``arrays`` (KeyError naming a missing array)."""
-
-        def f64(name):
-            return np.asarray(arrays[PREFIX + name], dtype=float)
-
-        def optional(name):
-            return f64(name) if PREFIX + name in arrays else None
-
-        layers = []
-        for k in range(layer_count(arrays)):
-            weight, bias = layer_keys(k)
-            layers.append((np.asarray(arrays[weight], dtype=float), np.asarray(arrays[bias], dtype=float)))
-        return cls(
-            layers=layers,
-            in_shift=f64("in_shift"),
-            in_scale=f64("in_scale"),
-            out_offset=f64("out_offset"),
-            out_scale=f64("out_scale"),
-            skip=optional("skip.weight"),
-            in_log=optional("in_log"),
-        )
-
-    @property
-    def n_in(self) -> int:
-        """Inputs of the first layer: nw + nmu."""
-        return self.layers[0][0].shape[1]
-
-    @property
-    def n_out(self) -> int:
-        """Outputs of the last layer: the formulation's unknowns sigma."""
-        return self.layers[-1][0].shape[0]
-
-    @property
-    def hidden(self) -> list[int]:
-        """The hidden layers' widths."""
-        return [W.shape[0] for W, _ in self.layers[:-1]]
-
-    def input_log_flags(self) -> list[int]:
-        """[n_in] 0/1: which inputs enter as their logarithm (all 0 for a network without ``in_log``)."""
-        return [0] * self.n_in if self.in_log is None else [int(v) for v in self.in_log]
 
 
 class RegulatorNet(nn.Module):

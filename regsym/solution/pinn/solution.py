@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import io
 import json
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from ...errors import InputError
 from ..accuracy import check_error_map, estimate
@@ -30,10 +30,13 @@ from ..protocol import (
     register,
 )
 from ..steady import orbit_w
+from .arrays import PREFIX, NetworkArrays, layer_count, layer_keys
 from .config import to_toml
-from .network import PREFIX, NetworkArrays, RegulatorNet, layer_count, layer_keys, lie_jet
 
-DTYPES = {"float32": torch.float32, "float64": torch.float64}
+if TYPE_CHECKING:  # torch and the network are imported where they are used: eval needs neither
+    import torch
+
+    from .network import RegulatorNet
 DEFAULT_TOL = 1e-4
 ORBIT_PHASES = 64  # the orbit mean of the minimum-norm projection (trapezoidal: spectrally accurate)
 
@@ -43,6 +46,7 @@ class PINNSolution(Solution):
     required_arrays = ("radius", "mu_lo", "mu_hi")
     exportable = True
     net: RegulatorNet | None = None
+    _arrays_net: NetworkArrays | None = None  # the weights as NumPy arrays, for numpy_jet
     _tol: float | None = None
     checkpoint_state: dict | None = None  # the optimizer's state a training leaves (checkpoint.pt), if any
 
@@ -61,6 +65,10 @@ class PINNSolution(Solution):
 
     def _net_jet(self, w: torch.Tensor, mu: torch.Tensor):
         """The network's jet at float64 tensors w, mu, in the network's dtype, returned as float64."""
+        import torch
+
+        from .network import lie_jet
+
         net = self.network()
         dt = next(net.parameters()).dtype
         with torch.no_grad():
@@ -73,6 +81,8 @@ class PINNSolution(Solution):
         s, d1, d2 = self._net_jet(w, mu)
         if self.anchor != "min-norm":
             return s, d1, d2
+        import torch
+
         # the minimum-norm member: no mean along the trim's null space N on the orbit through each
         # point (a function constant on orbits, so the Lie derivatives d1, d2 are unchanged)
         N = torch.as_tensor(np.asarray(self.config["anchor"]["null"], dtype=float))  # [K, dim]
@@ -81,6 +91,35 @@ class PINNSolution(Solution):
         W = orbit_w(r[:, None], th).reshape(-1, 2)
         mean = self._net_jet(W, mu.repeat_interleave(ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(dim=1)
         return s - (mean @ N) @ N.T, d1, d2
+
+    def numpy_jet(self, w, mu):
+        """:meth:`tensor_jet` in NumPy (no torch imported): the network's jet
+        (:meth:`NetworkArrays.forward_jet`) in the network's dtype, returned as float64, with the
+        min-norm anchor's orbit mean removed alike. None where the generated code has no NumPy
+        module (derived before it had one)."""
+        module = self.gen.numpy
+        if module is None:
+            return None
+        if self._arrays_net is None:
+            self._arrays_net = NetworkArrays.from_arrays(self.arrays)
+        data = self._arrays_net
+        dtype = np.dtype(self.config["train"]["optim"]["dtype"])
+
+        def net_jet(w, mu):
+            s, ds = module.exo_jet(w, mu)
+            with np.errstate(all="ignore"):
+                out = data.forward_jet(w, mu, s, ds, dtype=dtype)
+            return tuple(o.astype(float) for o in out)
+
+        w, mu = np.atleast_2d(np.asarray(w, dtype=float)), np.atleast_2d(np.asarray(mu, dtype=float))
+        sig, d1, d2 = net_jet(w, mu)
+        if self.anchor != "min-norm":
+            return sig, d1, d2
+        N = np.asarray(self.config["anchor"]["null"], dtype=float)  # [K, dim]
+        th = 2 * np.pi * np.arange(ORBIT_PHASES) / ORBIT_PHASES
+        W = orbit_w(np.hypot(w[:, 0], w[:, 1])[:, None], th).reshape(-1, 2)
+        mean = net_jet(W, np.repeat(mu, ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(axis=1)
+        return sig - (mean @ N) @ N.T, d1, d2
 
     def region(self) -> Region:
         """The disc |w| <= radius over the trained mu range."""
@@ -276,6 +315,8 @@ class PINNSolution(Solution):
         hist = self.stats.get("history", [])
         files["history.jsonl"] = "".join(json.dumps(h) + "\n" for h in hist).encode()
         if self.checkpoint_state is not None:
+            import torch
+
             buf = io.BytesIO()
             torch.save(self.checkpoint_state, buf)
             files["checkpoint.pt"] = buf.getvalue()
@@ -284,13 +325,17 @@ class PINNSolution(Solution):
 
 def build_network_from_arrays(sol: PINNSolution, cfg: dict) -> RegulatorNet:
     """The RegulatorNet of the Solution's arrays (:class:`NetworkArrays`), in the configured dtype."""
+    import torch
+
+    from .network import RegulatorNet
+
     try:
         data = NetworkArrays.from_arrays(sol.arrays)
     except KeyError as exc:
         raise InputError(sol.gen.folder, "weights", f"lack {exc}") from None
     n_in = len(sol.gen.meta["exo_states"]) + len(sol.gen.meta["exo_params"])
     n_out = len(sol.gen.formulation(sol.formulation)["sigma"])
-    dt = DTYPES[cfg["train"]["optim"]["dtype"]]
+    dt = getattr(torch, cfg["train"]["optim"]["dtype"])  # float32 or float64 (check_layout)
     # widths from the stored weights (a random-feature network's are not network.hidden)
     net = RegulatorNet(
         n_in,

@@ -46,8 +46,10 @@ from .loss import Loss
 from .network import RegulatorNet
 from .optimizers import LossNotFinite, adam_epoch, lbfgs, levenberg_marquardt
 from .sampling import training_set
-from .solution import DTYPES, PINNSolution
+from .solution import PINNSolution
 from .validation import all_within, better, refine_kept, validate
+
+DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
 def input_log_flags(gen: Generated, mu_input: str) -> list[float]:

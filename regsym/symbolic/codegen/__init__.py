@@ -3,7 +3,8 @@
 Writes, byte-identically on regeneration and atomically (a failed run leaves the
 previous folder untouched):
 
-* ``residuals_torch.py`` -- plain batched PyTorch source (:mod:`.torch_printer`);
+* ``residuals_torch.py`` -- plain batched PyTorch source (:mod:`.array_printer`), and
+  ``residuals_numpy.py`` -- the same functions in NumPy (a trained network evaluated without torch);
 * ``casadi/<function>.casadi`` -- serialized CasADi Functions, and
   ``casadi/<model>_regsym.c`` -- their C source from CasADi's code generator;
 * ``equations.md`` -- the equations in LaTeX; ``manifest.json`` -- hashes and versions.
@@ -23,7 +24,7 @@ from ...errors import ModelError
 from ...fsutil import write_tree_atomically
 from ...paths import GENERATED_DIR, MODELS_DIR, REPO_ROOT
 from ..derive import RegulatorEquations
-from . import casadi_printer, markdown, torch_printer
+from . import array_printer, casadi_printer, markdown
 from .exprs import UnsupportedExpression, functions_for
 
 
@@ -73,7 +74,9 @@ def generate(eqs: RegulatorEquations) -> dict[str, bytes]:
     meta = _meta(eqs)
     files: dict[str, bytes] = {}
     try:
-        files["residuals_torch.py"] = torch_printer.module_source(f'"""{tag}"""', fns, meta).encode()
+        for dialect in (array_printer.TORCH, array_printer.NUMPY):
+            source = array_printer.module_source(f'"""{tag}"""', fns, meta, dialect)
+            files[f"residuals_{dialect.name}.py"] = source.encode()
         cfs = [casadi_printer.build_function(fn) for fn in fns]
     except UnsupportedExpression as exc:
         raise ModelError(m.path, "expressions", f"cannot generate code: {exc}") from None
