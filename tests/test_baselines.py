@@ -221,10 +221,10 @@ def test_orbit_refuses_non_harmonic_exosystem(tmp_path, monkeypatch):
         f = [-a * x1 + u1]; h = [x1 - w1]; s = [w2, 0 * w1]
     """)
     )
-    with pytest.raises(ModelError, match="harmonic exosystem of two states") as info:
+    with pytest.raises(ModelError, match="is not a tone") as info:
         load_model(p)
     assert info.value.item == "s" and str(p) in str(info.value)
-    monkeypatch.setattr(regsym.symbolic.model, "_check_exosystem", lambda *a: None)
+    monkeypatch.setattr(regsym.symbolic.model, "_check_exosystem", lambda *a: (((0, 1),), ()))
     write_generated(derive(load_model(p)), root=tmp_path / "gen")
     g = load_generated(p, root=tmp_path / "gen")
     with pytest.raises(InputError, match="not harmonic"):

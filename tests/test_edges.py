@@ -90,28 +90,34 @@ def orbit(tmp_path_factory):
 # --- item 2: what the model's structure does not support ---------------------------------------------
 
 
-def test_derive_refuses_a_three_state_exosystem_naming_the_file(tmp_path, capsys):
+def test_derive_refuses_a_bias_without_its_range_naming_the_file(tmp_path, capsys):
     path = write_model(tmp_path, BIASED, "edges_biased_tone")
     try:
-        refused(["derive", path], capsys, str(path), "exo_states", "has 3 states", "not supported")
+        refused(["derive", path], capsys, str(path), "exo_bias", "the bias state w3 needs its range")
     finally:  # today's code derives it into the repository's generated/
         shutil.rmtree(REPO / "generated" / "edges_biased_tone", ignore_errors=True)
 
 
-def test_code_derived_from_a_three_state_exosystem_is_refused_by_train(tmp_path, capsys, monkeypatch):
-    """Code generated before derive refused such a model (here: with the check switched off) is
-    refused where it is loaded, not an IndexError in the generated reconstruction."""
+def test_a_tone_and_a_bias_derive_and_are_refused_by_train_and_simulate(tmp_path, capsys, monkeypatch):
+    """A tone plus a bias (with its range) derives; the commands that solve one tone only refuse it
+    by name (not an IndexError in the generated reconstruction), and write nothing."""
     import regsym.symbolic.generated
     import regsym.symbolic.model
     from regsym.symbolic.codegen import write_generated
     from regsym.symbolic.derive import derive
 
-    path = write_model(tmp_path, BIASED, "biased")
-    monkeypatch.setattr(regsym.symbolic.model, "_check_exosystem", lambda *a: None)
+    path = write_model(tmp_path, BIASED + "exo_bias = {w3: (-1, 1)}\n", "biased")
     write_generated(derive(regsym.symbolic.model.load_model(path)), root=tmp_path / "gen")
     monkeypatch.setattr(regsym.symbolic.generated, "GENERATED_DIR", tmp_path / "gen")
-    refused(["train", path, "--out", tmp_path / "pinn"], capsys, "3 exosystem states", "two states")
+    refused(["train", path, "--out", tmp_path / "pinn"], capsys, "the PINN training supports one tone", "1 bias")
     assert not (tmp_path / "pinn").exists()
+    refused(
+        ["baseline", path, "--method", "orbit", "--radius", "1", "--set", "Omega=0.8", "--out", tmp_path / "o"],
+        capsys,
+        "this solver supports one tone",
+        "torus",
+    )
+    assert not (tmp_path / "o").exists()
 
 
 # --- item 6: a model file that ends the process ---------------------------------------------------------

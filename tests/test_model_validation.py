@@ -177,7 +177,7 @@ def test_every_shipped_model_loads():
         (
             "w3 = sp.Symbol('w3')\nexo_states = [w1, w2, w3]\n"
             "s = [Omega * w2, -Omega * w1, 0 * w3]\nh = [x1 - w1 - w3]",
-            "exo_states",
+            "exo_bias",
         ),
         ("s = [w2, 0 * w1]", "s"),  # a ramp
         ("s = [Omega * w2 + 1, -Omega * w1]", "s"),  # a bias in the field
@@ -187,12 +187,14 @@ def test_every_shipped_model_loads():
     ],
     ids=["tone-and-bias", "ramp", "biased-field", "ellipse", "nonlinear", "constant"],
 )
-def test_an_exosystem_other_than_one_tone_is_refused_at_load(tmp_path, edit, item):
+def test_an_exosystem_other_than_tones_and_biases_is_refused_at_load(tmp_path, edit, item):
+    """Not tones and biases, or a bias without its range: refused naming the item."""
     path = write(tmp_path, GOOD + "\n" + edit + "\n")
     with pytest.raises(ModelError) as info:
         load_model(path)
     err = info.value
-    assert str(path) in str(err) and err.item == item and "not supported yet" in err.problem, str(err)
+    why = "needs its range" if item == "exo_bias" else "s must be tones and constant biases"
+    assert str(path) in str(err) and err.item == item and why in err.problem, str(err)
 
 
 @pytest.mark.parametrize("s", ["[2 * Omega * w2, -2 * Omega * w1]", "[-Omega * w2, Omega * w1]"])

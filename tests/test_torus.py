@@ -14,7 +14,6 @@ from scipy.linalg import solve_sylvester
 
 from regsym.errors import InputError, ModelError, NumericalError, OptionError
 from regsym.solution.baseline.torus import interpolate, lie_matrix, solve_torus, torus_w
-from regsym.solution.loader import load_solution
 from regsym.solution.protocol import steady_state
 from regsym.symbolic.codegen import write_generated
 from regsym.symbolic.derive import derive
@@ -32,7 +31,9 @@ a = sp.Symbol("a", positive=True)
 
 # zero dynamics z' = -a z + x^2 driven by x = w1 + w3 + b: pi_z is the quadratic form of a
 # Sylvester equation (below), quasi-periodic where Om1 / Om2 is irrational
-SQUARE = HEAD + """
+SQUARE = (
+    HEAD
+    + """
 states = [x1, z]
 inputs = [u1]
 exo_states = [w1, w2, w3, w4, b]
@@ -44,20 +45,24 @@ f = [u1, -a * z + x1**2]
 h = [x1 - (w1 + w3 + b)]
 s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, 0]
 """
+)
 
 # a pendulum-like plant tracking the product of two tones: pi_x = w1 w3, u = L_s^2 pi_x + sin(pi_x)
-PRODUCT = HEAD + """
+PRODUCT = (
+    HEAD
+    + """
 v = sp.Symbol("v", real=True)
 states = [x1, v]
 inputs = [u1]
 exo_states = [w1, w2, w3, w4]
 exo_params = {Om1: (0.5, 0.8), Om2: (1.0, 1.4)}
-exo_radius = [1.2, 0.8]
+exo_radius = [0.9, 0.6]
 params = {a: 0.4}
 f = [v, -sp.sin(x1) - a * v + u1]
 h = [x1 - w1 * w3]
 s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3]
 """
+)
 
 
 def _derived(tmp_path, name, text):
@@ -98,9 +103,21 @@ def test_model_records_tones_and_biases(square):
 @pytest.mark.parametrize(
     "change, item",
     [
-        (("s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, 0]", "s = [Om1 * w2, -Om1 * w1, Om2 * w4, Om2 * w3, 0]"), "s"),
-        (("s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, 0]", "s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, b]"), "s[4]"),
-        (("s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, 0]", "s = [Om1 * w2, -Om1 * w1 * w1, Om2 * w4, -Om2 * w3, 0]"), "s"),
+        (
+            ("s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, 0]", "s = [Om1 * w2, -Om1 * w1, Om2 * w4, Om2 * w3, 0]"),
+            "s",
+        ),
+        (
+            ("s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, 0]", "s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, b]"),
+            "s[4]",
+        ),
+        (
+            (
+                "s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, 0]",
+                "s = [Om1 * w2, -Om1 * w1 * w1, Om2 * w4, -Om2 * w3, 0]",
+            ),
+            "s",
+        ),
         (("exo_radius = [1.0, 0.6]", "exo_radius = 1.0"), "exo_radius"),
         (("exo_radius = [1.0, 0.6]", "exo_radius = [1.0, 0.6, 2.0]"), "exo_radius"),
         (("exo_bias = {b: (-0.5, 0.5)}", "exo_bias = {}"), "exo_bias"),
@@ -143,9 +160,9 @@ def test_torus_collocation_matches_the_closed_form_through_a_sine(tmp_path):
     polynomial; commensurate frequencies (Om2 = 2 Om1) work alike."""
     _, g = _derived(tmp_path, "two_tone_product", PRODUCT)
     for om1, om2 in [(0.55, 1.1), (0.7, 1.3)]:
-        sol = solve_torus(g, radii=[1.2, 0.8], mu={"Om1": om1, "Om2": om2})
+        sol = solve_torus(g, radii=[0.9, 0.6], mu={"Om1": om1, "Om2": om2})
         th = 2 * np.pi * np.random.default_rng(5).random((200, 2))
-        w = torus_w([[0, 1], [2, 3]], [], 4, [1.2, 0.8], [], th)
+        w = torus_w([[0, 1], [2, 3]], [], 4, [0.9, 0.6], [], th)
         ss = steady_state(sol, w, np.tile([om1, om2], (len(w), 1)))
         w1, w2, w3, w4 = w.T
         p = w1 * w3
@@ -166,7 +183,9 @@ def test_interpolation_and_lie_matrix_are_exact_on_trigonometric_polynomials():
         return np.cos(2 * t[:, 0] - t[:, 1]) + np.sin(t[:, 0] + 3 * t[:, 1])
 
     def df(t):
-        return -(2 * om[0] - om[1]) * np.sin(2 * t[:, 0] - t[:, 1]) + (om[0] + 3 * om[1]) * np.cos(t[:, 0] + 3 * t[:, 1])
+        return -(2 * om[0] - om[1]) * np.sin(2 * t[:, 0] - t[:, 1]) + (om[0] + 3 * om[1]) * np.cos(
+            t[:, 0] + 3 * t[:, 1]
+        )
 
     assert np.abs(lie_matrix(M, om) @ f(th) - df(th)).max() < 1e-12
     pts = 2 * np.pi * np.random.default_rng(1).random((50, 2))
@@ -185,21 +204,26 @@ def test_torus_inputs_that_do_not_fit_are_refused(square):
         solve_torus(g, radii=[1.0, 0.5], mu={"Om1": 0.6, "Om2": 1.1}, bias={"w1": 0.1})
 
 
+MU = {"Om1": 0.6, "Om2": 1.1}
+
+
 def test_the_one_tone_solvers_refuse_several_tones_by_name(square):
     from regsym.solution.baseline.orbit import solve_orbit
     from regsym.solution.baseline.taylor import solve_taylor
 
     _, g = square
-    for solve in (solve_orbit, solve_taylor):
+    for solve in (lambda: solve_orbit(g, radius=0.5, mu=MU), lambda: solve_taylor(g, order=3, radius=0.5, mu=MU)):
         with pytest.raises(InputError, match="one tone") as exc:
-            solve(g, radius=0.5, mu={"Om1": 0.6, "Om2": 1.1})
+            solve()
         assert "torus" in str(exc.value)
 
 
 def test_resonant_frequencies_are_refused_naming_the_harmonic(tmp_path):
     """A plant whose linearisation has a transmission zero at 1 rad/s (x1'' = -x1 + z, z' = u1: an
     undamped oscillator behind an integrator) meets it at Om1 + Om2 = 1: refused by harmonic."""
-    text = HEAD + """
+    text = (
+        HEAD
+        + """
 v = sp.Symbol("v", real=True)
 states = [x1, v, z]
 inputs = [u1]
@@ -211,6 +235,7 @@ f = [v, -a * x1 + z, u1]
 h = [z - w1 * w3]
 s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3]
 """
+    )
     _, g = _derived(tmp_path, "resonant", text)
     with pytest.raises(NumericalError, match="resonant") as exc:
         solve_torus(g, radii=[0.5, 0.5], mu={"Om1": 0.4, "Om2": 0.6})

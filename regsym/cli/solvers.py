@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from pathlib import Path
 from typing import Any
@@ -28,9 +29,8 @@ def cmd_baseline(args) -> int:
     missing = [p for p in gen.meta["exo_params"] if p not in sets]
     if missing:
         raise InputError("--set", ", ".join(missing), "required for a baseline (e.g. --set Omega=0.75)")
-    if args.radius is not None and not args.radius > 0:
-        raise InputError("--radius", "radius", f"must be positive, got {args.radius}")
-    sol = m.solve(gen, sets, radius=args.radius, formulation=args.formulation, anchor=args.anchor)
+    radius = parse_radius(args.radius, several=m.name == "torus")
+    sol = m.solve(gen, sets, radius=radius, formulation=args.formulation, anchor=args.anchor)
     why = m.failure(sol)
     if why is not None:
         raise NumericalError(why)
@@ -38,6 +38,25 @@ def cmd_baseline(args) -> int:
     head = {"out": str(folder), "kind": sol.kind, "seconds": round(sol.stats["seconds"], 3)}
     print(json.dumps({**head, **m.summary(sol)}))
     return 0
+
+
+def parse_radius(text: str | None, *, several: bool):
+    """--radius: None, one positive number, or (``several``: the torus) a comma-separated list of them."""
+    if text is None:
+        return None
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) > 1 and not several:
+        raise InputError("--radius", "radius", f"{text!r}: one radius (several, one per tone, for the torus method)")
+    values = []
+    for p in parts:
+        try:
+            v = float(p)
+        except ValueError:
+            raise InputError("--radius", "radius", f"{p!r} is not a number") from None
+        if not (math.isfinite(v) and v > 0):
+            raise InputError("--radius", "radius", f"must be positive, got {p}")
+        values.append(v)
+    return values if several else values[0]
 
 
 def cmd_eval(args) -> int:
@@ -187,9 +206,13 @@ def add_solver_commands(sub) -> None:
 
     b = sub.add_parser("baseline", help="solve the regulator equations by a classical method")
     b.add_argument("model", help="a derived model's name (generated/NAME/)")
-    b.add_argument("--method", required=True, help="taylor | orbit | disc")
+    b.add_argument("--method", required=True, help="taylor | orbit | disc | torus (several tones)")
     b.add_argument("--set", action="append", metavar="NAME=VALUE", help="exosystem parameter (required)")
-    b.add_argument("--radius", type=float, default=None, help="orbit/disc radius (Taylor: validity radius)")
+    b.add_argument(
+        "--radius",
+        default=None,
+        help="orbit/disc radius (Taylor: validity radius); torus: one per tone, R1,R2",
+    )
     b.add_argument("--order", default=None, help="Taylor order (default 7)")
     b.add_argument("--formulation", default=None, help="general or reduced unknowns (default: the model's default)")
     b.add_argument("--anchor", default="refuse", help=ANCHOR_HELP)

@@ -32,6 +32,7 @@ KIND_MODULES = {
     "orbit": "baseline.orbit",
     "disc": "baseline.disc",
     "bounded": "baseline.bounded",
+    "torus": "baseline.torus",
     "pinn": "pinn.solution",
 }
 

@@ -55,6 +55,29 @@ class Generated:
             return None
         return self._module("residuals_numpy.py", "_numpy")
 
+    @property
+    def tones(self) -> list[list[int]]:
+        """The index pairs of each tone's states in exo_states (one tone, [[0, 1]], where the meta
+        records none: every model derived before several tones were)."""
+        return [list(t) for t in self.meta.get("exo_tones", [[0, 1]])]
+
+    @property
+    def biases(self) -> list[int]:
+        """The indices of the constant biases (s = 0) in exo_states."""
+        return list(self.meta.get("exo_biases", []))
+
+    def require_one_tone(self, what: str) -> None:
+        """InputError unless the exosystem is one tone of two states, which ``what`` (a solver, the
+        closed loop) supports so far."""
+        if len(self.tones) == 1 and not self.biases and len(self.meta["exo_states"]) == 2:
+            return
+        raise InputError(
+            self.folder,
+            "exosystem",
+            f"{what} supports one tone of two states so far; {self.name} has {len(self.tones)} tone(s) and "
+            f"{len(self.biases)} bias(es): the torus collocation baseline solves it, and eval evaluates it",
+        )
+
     def casadi(self, function: str):
         """The generated CasADi Function ``function``, deserialized; InputError if there is none."""
         import casadi as ca
@@ -116,14 +139,6 @@ def load_generated(model: str | Path, root: Path | None = None, check_stale: boo
                 "manifest.json",
                 f"stale: {model_path.name} changed since generation; run `regsym derive {name}`",
             )
-    exo = manifest.get("meta", {}).get("exo_states") if isinstance(manifest.get("meta"), dict) else None
-    if isinstance(exo, list) and len(exo) != 2:  # derived before derive refused it (regsym.symbolic.model)
-        raise InputError(
-            folder,
-            "exo_states",
-            f"{len(exo)} exosystem states: regsym supports one harmonic exosystem of two states "
-            "(several tones or a constant bias are not supported yet)",
-        )
     return Generated(folder=folder, manifest=manifest)
 
 

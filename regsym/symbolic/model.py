@@ -4,14 +4,15 @@ A model file under ``models/`` defines module-level names::
 
     states      = [x1, x2, ...]              # plant state symbols (n)
     inputs      = [u1, ...]                  # input symbols (m)
-    exo_states  = [w1, w2]                   # exosystem state symbols
+    exo_states  = [w1, w2]                   # exosystem state symbols: tones (pairs) and biases
     exo_params  = {Omega: (0.25, 1.5)}       # exosystem parameters and their ranges
     params      = {m: 4.9, g: 9.81}          # plant parameters and their values
     f = [...]                                # dx/dt = f(x, u, w), one entry per state
     h = [...]                                # regulation error e = h(x, w)
     s = [...]                                # dw/dt = s(w, mu), one entry per exo state
     input_bounds = {u1: (lo, hi)}            # optional; None for an open side
-    exo_radius  = 6.0                        # optional: the radius of the w-domain of interest
+    exo_radius  = 6.0                        # optional: the radius of the w-domain (a list: one per tone)
+    exo_bias    = {b: (lo, hi)}              # the range of each constant bias state (s = 0), if any
     reduction   = Reduction(...)             # optional: elimination steps (see regsym.symbolic.derive)
 
 :func:`load_model` imports the file and validates it, raising :class:`ModelError`
@@ -37,7 +38,9 @@ from ..paths import resolve_model_path
 from .model_import import import_file, run_in_child
 
 # names the generated code uses for its arguments, outputs and modules
-RESERVED = frozenset({"sig", "d1", "d2", "w", "mu", "x", "u", "r", "s", "f", "e", "pi", "c", "torch", "math", "ca"})
+RESERVED = frozenset(
+    {"sig", "d1", "d2", "w", "mu", "x", "u", "r", "s", "f", "e", "pi", "c", "torch", "np", "math", "ca"}
+)
 
 
 @dataclass(frozen=True)
@@ -87,10 +90,13 @@ class Model:
     h: tuple
     s: tuple
     input_bounds: dict  # symbol -> (lo | None, hi | None)
-    exo_radius: float | None
+    exo_radius: float | tuple | None  # one tone: a number; several: one per tone
     reduction: Reduction | None
     error_names: tuple | None = None  # optional names of the rows of h (default e1..ep)
     reference_figures: dict | None = None  # optional published figures the report compares with
+    exo_tones: tuple = ((0, 1),)  # the index pairs of each tone's states in exo_states
+    exo_biases: tuple = ()  # the indices of the constant biases (s = 0)
+    exo_bias: dict = field(default_factory=dict)  # bias symbol -> (lo, hi)
 
     @property
     def n(self) -> int:
@@ -180,6 +186,7 @@ MODEL_NAMES = (
     "s",
     "input_bounds",
     "exo_radius",
+    "exo_bias",
     "reduction",
     "error_names",
     "reference_figures",
@@ -244,23 +251,89 @@ def _check_names(mod, path: Path) -> None:
         )
 
 
-def _check_exosystem(path: Path, exo_states: tuple, s: tuple) -> None:
-    """ModelError unless the exosystem is the one every solver and the closed loop assume: two
-    states and s = [k w2, -k w1], with k free of w and not zero (one tone of frequency k)."""
-    what = (
-        "regsym supports one harmonic exosystem of two states, s = [k*w2, -k*w1] with k free of w "
-        "(e.g. k = Omega); several tones, a constant bias or other exosystems are not supported yet"
-    )
-    if len(exo_states) != 2:
-        raise ModelError(path, "exo_states", f"has {len(exo_states)} states: {what}")
-    w1, w2 = exo_states
-    k = sp.diff(s[0], w2)
+EXOSYSTEM_FORM = (
+    "s must be tones and constant biases: each tone two adjacent states with s = [k*w_b, -k*w_a] "
+    "(k free of w and not zero, e.g. k = Omega), each bias one state with s = 0, at least one tone"
+)
+
+
+def _check_exosystem(path: Path, exo_states: tuple, s: tuple) -> tuple[tuple, tuple]:
+    """(tones, biases): the index pairs of the tones' states and the indices of the biases, in the
+    order of ``exo_states``; ModelError unless the exosystem is of that form (every solver's and
+    the closed loop's): s(w) = S w with S block-diagonal, a 2 x 2 block [[0, k], [-k, 0]] per tone
+    (k free of w, not zero) and a zero per constant bias."""
 
     def zero(e) -> bool:
         return sp.expand(e) == 0 or sp.simplify(e) == 0
 
-    if k.free_symbols & {w1, w2} or zero(k) or not zero(s[0] - k * w2) or not zero(s[1] + k * w1):
-        raise ModelError(path, "s", f"[{s[0]}, {s[1]}] is not of that form: {what}")
+    tones, biases = [], []
+    i, n = 0, len(exo_states)
+    while i < n:
+        if zero(s[i]):
+            biases.append(i)
+            i += 1
+            continue
+        if i + 1 >= n:
+            raise ModelError(
+                path, f"s[{i}]", f"{s[i]} is neither a bias (0) nor the first state of a tone: {EXOSYSTEM_FORM}"
+            )
+        a, b = exo_states[i], exo_states[i + 1]
+        k = sp.diff(s[i], b)
+        if k.free_symbols & set(exo_states) or zero(k) or not zero(s[i] - k * b) or not zero(s[i + 1] + k * a):
+            raise ModelError(path, "s", f"[{s[i]}, {s[i + 1]}] (for {a}, {b}) is not a tone: {EXOSYSTEM_FORM}")
+        tones.append((i, i + 1))
+        i += 2
+    if not tones:
+        raise ModelError(path, "s", f"has no tone: {EXOSYSTEM_FORM}")
+    return tuple(tones), tuple(biases)
+
+
+def _exo_radius(mod, path: Path, n_tones: int):
+    """exo_radius: None, a finite positive number, or (several tones) a list of one per tone."""
+    radius = getattr(mod, "exo_radius", None)
+    if radius is None:
+        return None
+    several = isinstance(radius, (list, tuple))
+    if n_tones > 1 and not several:
+        raise ModelError(
+            path, "exo_radius", f"must be a list of {n_tones} radii, one per tone in the order of exo_states"
+        )
+    values = list(radius) if several else [radius]
+    if len(values) != n_tones:
+        raise ModelError(path, "exo_radius", f"has {len(values)} radii for {n_tones} tone(s): one per tone")
+    out = []
+    for v in values:
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise ModelError(path, "exo_radius", f"{v!r} is not a number") from None
+        if not (math.isfinite(v) and v > 0):
+            raise ModelError(path, "exo_radius", f"must be finite positive numbers, got {v}")
+        out.append(v)
+    return tuple(out) if several else out[0]
+
+
+def _bias_ranges(mod, path: Path, exo_states: tuple, biases: tuple) -> dict:
+    """exo_bias: {bias state: (lo, hi)}, one range per bias state (none without biases)."""
+    raw = _mapping(mod, path, "exo_bias", getattr(mod, "exo_bias", {}), "{b: (lo, hi)}")
+    names = [exo_states[b] for b in biases]
+    for k in raw:
+        if k not in names:
+            raise ModelError(
+                path, "exo_bias", f"{k} is not a bias state (s = 0) of exo_states: biases are {names or 'none'}"
+            )
+    out = {}
+    for x in names:
+        if x not in raw:
+            raise ModelError(path, "exo_bias", f"the bias state {x} needs its range, e.g. exo_bias = {{{x}: (lo, hi)}}")
+        try:
+            lo, hi = (float(v) for v in raw[x])
+        except (TypeError, ValueError):
+            raise ModelError(path, f"exo_bias[{x}]", "must be a pair (lo, hi) of numbers") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ModelError(path, f"exo_bias[{x}]", f"({lo}, {hi}) is not a finite range")
+        out[x] = (lo, hi)
+    return out
 
 
 def build_model(mod, path: Path) -> Model:
@@ -351,7 +424,7 @@ def build_model(mod, path: Path) -> Model:
                 "the exosystem field may depend only on exosystem states "
                 f"and parameters, not on {', '.join(sorted(map(str, bad)))}",
             )
-    _check_exosystem(path, exo_states, s)
+    tones, biases = _check_exosystem(path, exo_states, s)
 
     used_f = set().union(*(e.free_symbols for e in f))
     used_h = set().union(*(e.free_symbols for e in h))
@@ -386,14 +459,8 @@ def build_model(mod, path: Path) -> Model:
             raise ModelError(path, f"input_bounds[{k}]", f"empty interval ({lo}, {hi})")
         bounds[k] = (lo, hi)
 
-    radius = getattr(mod, "exo_radius", None)
-    if radius is not None:
-        try:
-            radius = float(radius)
-        except (TypeError, ValueError):
-            raise ModelError(path, "exo_radius", "must be a number") from None
-        if not (math.isfinite(radius) and radius > 0):
-            raise ModelError(path, "exo_radius", f"must be a finite positive number, got {radius}")
+    radius = _exo_radius(mod, path, len(tones))
+    bias_ranges = _bias_ranges(mod, path, exo_states, biases)
 
     reduction = getattr(mod, "reduction", None)
     if reduction is not None:
@@ -415,6 +482,9 @@ def build_model(mod, path: Path) -> Model:
         s=s,
         input_bounds=bounds,
         exo_radius=radius,
+        exo_tones=tones,
+        exo_biases=biases,
+        exo_bias=bias_ranges,
         reduction=reduction,
         error_names=error_names,
         reference_figures=figures,

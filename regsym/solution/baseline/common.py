@@ -14,8 +14,7 @@ from ..steady import ROUNDOFF, row_scale
 
 def harmonic_frequency(gen: Generated, mu: np.ndarray) -> float:
     """omega such that s(w) = [[0, omega], [-omega, 0]] w at these parameters, else InputError."""
-    if len(gen.meta["exo_states"]) != 2:
-        raise InputError(gen.folder, "exosystem", "needs two exosystem states for a harmonic exosystem")
+    gen.require_one_tone("this solver")
     m = torch.as_tensor(mu, dtype=torch.float64)
     pts = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.3, -0.7], [2.0, 1.5]], dtype=torch.float64)
     s = gen.torch.exo_field(pts, m.expand(4, -1)).numpy()
@@ -146,6 +145,19 @@ def check_baseline_arrays(sol, where) -> None:
 
 def check_mu_arrays(sol, where) -> None:
     """mu (the one exosystem parameter vector of a baseline) against config.mu and the model's exosystem."""
+    mu = check_config_mu(sol, where)
+    omega = harmonic_frequency(sol.gen, mu)
+    if not close(sol.arrays["omega"], omega):
+        raise array_error(
+            where,
+            "omega",
+            f"{float(sol.arrays['omega']):g} is not {sol.gen.name}'s exosystem "
+            f"frequency {omega:g} at mu = {mu.tolist()}: not this model's Solution",
+        )
+
+
+def check_config_mu(sol, where) -> np.ndarray:
+    """The arrays' mu, checked against config.mu (names and values) where the config records it."""
     names = sol.gen.meta["exo_params"]
     mu = sol.arrays["mu"]
     cfg_mu = sol.config.get("mu")
@@ -158,11 +170,4 @@ def check_mu_arrays(sol, where) -> None:
             v = cfg_mu[n]
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not close(v, mu[k]):
                 raise array_error(where, "mu", f"{mu.tolist()} does not match the Solution's config mu {cfg_mu}")
-    omega = harmonic_frequency(sol.gen, mu)
-    if not close(sol.arrays["omega"], omega):
-        raise array_error(
-            where,
-            "omega",
-            f"{float(sol.arrays['omega']):g} is not {sol.gen.name}'s exosystem "
-            f"frequency {omega:g} at mu = {mu.tolist()}: not this model's Solution",
-        )
+    return mu

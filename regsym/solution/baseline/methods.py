@@ -40,7 +40,7 @@ class Method(abc.ABC):
         gen: Generated,
         mu: dict,
         *,
-        radius: float | None = None,
+        radius: float | list[float] | None = None,
         formulation: str | None = None,
         anchor: str = "refuse",
     ) -> Solution:
@@ -57,7 +57,11 @@ class Method(abc.ABC):
         """Why the solved Solution is not usable, or None where it is."""
         return None
 
-    def _radius(self, radius: float | None) -> float | None:
+    def _radius(self, radius: float | list[float] | None) -> float | None:
+        """One radius (OptionError for none where the method needs one, and for several)."""
+        if isinstance(radius, (list, tuple)):
+            why = f"the {self.name} method takes one radius (one per tone: the torus method)"
+            raise OptionError("radius", str(list(radius)), why)
         if radius is None and self.needs_radius:
             raise OptionError("radius", "radius", f"required for the {self.name} method")
         return radius
@@ -85,7 +89,8 @@ class Taylor(Method):
         """The series at ``mu``, valid on the disc ``radius`` (default: the model's exo_radius)."""
         from .taylor import solve_taylor
 
-        return solve_taylor(gen, order=self.order, mu=mu, radius=radius, formulation=formulation, anchor=anchor)
+        r = self._radius(radius)
+        return solve_taylor(gen, order=self.order, mu=mu, radius=r, formulation=formulation, anchor=anchor)
 
     def summary(self, sol):
         """The order and the residual on the check circles."""
@@ -190,7 +195,43 @@ class BoundedOrbit(Method):
         return f"the bounded trajectory on r = {float(sol.arrays['radius']):g} breaks an input bound"
 
 
-METHODS: dict[str, type[Method]] = {"taylor": Taylor, "orbit": Orbit, "disc": Disc}
+@dataclass(frozen=True)
+class Torus(Method):
+    """Collocation on one invariant torus of an exosystem of several tones and biases
+    (:func:`regsym.solution.baseline.torus.solve_torus`): ``radius`` one radius per tone, ``mu``
+    the exosystem parameters and the biases' values."""
+
+    solver: str = "newton"
+    name: ClassVar[str] = "torus"
+
+    def solve(self, gen, mu, *, radius=None, formulation=None, anchor="refuse"):
+        """The torus' steady state at ``mu`` (biases among its names)."""
+        from .torus import solve_torus
+
+        if radius is None:
+            raise OptionError("radius", "radius", "required for the torus method: one per tone")
+        r = list(radius) if isinstance(radius, (list, tuple)) else [radius]
+        biases = {gen.meta["exo_states"][b] for b in gen.biases}
+        params = {k: v for k, v in mu.items() if k not in biases}
+        bias = {k: v for k, v in mu.items() if k in biases}
+        return solve_torus(
+            gen, radii=r, mu=params, bias=bias, formulation=formulation, anchor=anchor, solver=self.solver
+        )
+
+    def summary(self, sol):
+        """Harmonics per tone, nodes, residuals at and between the nodes, the smallest divisor, feasibility."""
+        m = sol.metrics
+        keys = ("harmonics", "nodes", "residual_nodes", "residual_offgrid", "small_divisor", "feasible")
+        return _with_ipopt(sol, {k: m[k] for k in keys})
+
+    def failure(self, sol):
+        """A steady state that breaks an input bound somewhere on the torus."""
+        if sol.metrics["feasible"]:
+            return None
+        return f"no feasible steady state on the torus ({sol.describe_validity()}): an input leaves its bounds"
+
+
+METHODS: dict[str, type[Method]] = {"taylor": Taylor, "orbit": Orbit, "disc": Disc, "torus": Torus}
 
 
 def method(name: str, *, order: int | None = None, solver: str = "newton", bounded: bool = False) -> Method:
@@ -215,4 +256,4 @@ def method(name: str, *, order: int | None = None, solver: str = "newton", bound
                 "solver", solver, "only for the orbit or disc method (a Taylor series solves linear systems)"
             )
         return Taylor(DEFAULT_ORDER if order is None else order)
-    return Orbit(solver) if name == "orbit" else Disc(solver)
+    return {"orbit": Orbit, "disc": Disc, "torus": Torus}[name](solver)

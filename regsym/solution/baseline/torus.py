@@ -38,7 +38,7 @@ from ...symbolic.generated import Generated
 from ..protocol import Region, Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import check_anchor
 from ..steady import mu_vector, trim
-from .common import check_baseline_arrays, check_mu_arrays, check_square, newton_solve
+from .common import check_config_mu, check_square, newton_solve
 from .orbit import MAX_CONTINUATION_STEPS, SOLVERS, diff_matrix, relative_change
 
 SINGULAR_RTOL = 1e-11  # a harmonic whose linearised operator has s_min <= this * s_max: resonant, refused
@@ -65,7 +65,9 @@ def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
     s = _field(gen, probe, mu)
     S = s[:nw].T  # S[:, j] = s(e_j): the field's matrix, if it is linear
     if not np.allclose(S @ probe[-1], s[-1], atol=1e-12 * max(1.0, float(np.abs(S).max()))):
-        raise InputError(gen.folder, "exosystem", f"at mu = {np.asarray(mu).tolist()} the exosystem field is not linear")
+        raise InputError(
+            gen.folder, "exosystem", f"at mu = {np.asarray(mu).tolist()} the exosystem field is not linear"
+        )
     expected = np.zeros_like(S)
     om = []
     for i, j in tones:
@@ -213,8 +215,20 @@ class TorusSolution(Solution):
         check_shape(self, where, "bias", (len(biases),))
         if np.any(self.arrays["radii"] <= 0):
             raise array_error(where, "radii", "must be positive")
-        check_baseline_arrays(self, where)
-        check_mu_arrays(self, where)
+        _, p, _ = layout_dims(self)
+        check_shape(self, where, "mu", (p,))
+        mu = check_config_mu(self, where)
+        radii = self.config.get("radii")
+        if not (isinstance(radii, list) and len(radii) == T and np.allclose(radii, self.radii, rtol=1e-12, atol=0)):
+            raise array_error(where, "radii", f"{self.radii.tolist()} does not match the config's radii {radii}")
+        omegas = tone_frequencies(self.gen, mu)
+        if not np.allclose(self.arrays["omegas"], omegas, rtol=1e-9, atol=0):
+            raise array_error(
+                where,
+                "omegas",
+                f"{self.arrays['omegas'].tolist()} are not {self.gen.name}'s tones' frequencies "
+                f"{omegas.tolist()} at mu = {mu.tolist()}: not this model's Solution",
+            )
 
 
 class _TorusCollocation:
@@ -228,20 +242,35 @@ class _TorusCollocation:
         self.shape = (self.K, *([M] * T))
         L = lie_matrix(M, omegas)
         w = torus_w(tones, biases, len(gen.meta["exo_states"]), radii, bias_values, grid_phases(M, T))
-        F = gen.casadi(f"{form}_residual").map(self.M)
+        self.L, self.L2 = L, L @ L
+        res = gen.casadi(f"{form}_residual")
+        W = ca.DM(w.T)
+        MU = ca.DM(np.repeat(mu[:, None], self.M, axis=1))
         X = ca.MX.sym("X", self.K * self.M)
         Xm = ca.reshape(X, self.K, self.M)  # column p: the unknowns at node p
-        d1 = ca.mtimes(Xm, ca.DM(L.T))
-        d2 = ca.mtimes(Xm, ca.DM((L @ L).T))
-        r = ca.vec(F(Xm, d1, d2, ca.DM(w.T), ca.DM(np.repeat(mu[:, None], self.M, axis=1))))
+        r = ca.vec(res.map(self.M)(Xm, ca.mtimes(Xm, ca.DM(L.T)), ca.mtimes(Xm, ca.DM(self.L2.T)), W, MU))
         self.f = ca.Function("g", [X], [r])
-        self.j = ca.Function("j", [X], [ca.jacobian(r, X)])
+        # the Jacobian by its structure: each node's rows depend on sigma there and, through L and L^2,
+        # on every node's; a node's own derivatives by CasADi's AD, mapped over the nodes
+        sig, d1, d2 = (ca.MX.sym(n, self.K) for n in ("sig", "d1", "d2"))
+        wp, mp = ca.MX.sym("w", w.shape[1]), ca.MX.sym("mu", len(mu))
+        rp = res(sig, d1, d2, wp, mp)
+        node = ca.Function("node", [sig, d1, d2, wp, mp], [ca.jacobian(rp, v) for v in (sig, d1, d2)])
+        self._node = node.map(self.M)
+        self._w, self._mu = W, MU
 
     def fun(self, x):
         return np.array(self.f(x)).ravel()
 
     def jac(self, x):
-        return np.array(self.j(x))
+        """d rows / d x [M R, M K], node-major on both sides: diag(A0) + A1 (L x I) + A2 (L^2 x I)."""
+        Xm = x.reshape((self.K, self.M), order="F")
+        A = [np.array(a) for a in self._node(Xm, Xm @ self.L.T, Xm @ self.L2.T, self._w, self._mu)]
+        R = A[0].shape[0]
+        A0, A1, A2 = (a.reshape(R, self.M, self.K).transpose(1, 0, 2) for a in A)  # [M, R, K] each
+        J = np.einsum("pik,pq->piqk", A1, self.L) + np.einsum("pik,pq->piqk", A2, self.L2)
+        J[np.arange(self.M), :, np.arange(self.M), :] += A0
+        return J.reshape(self.M * R, self.M * self.K)
 
     def solve(self, X0: np.ndarray, tol: float, solver: str):
         """(nodes [K, M, .., M], iterations, residual)."""
@@ -258,7 +287,8 @@ class _TorusCollocation:
 
 def small_divisor(gen: Generated, form: str, sig_trim: np.ndarray, mu: np.ndarray, omegas, N: int) -> dict:
     """The harmonic (k_1 .. k_T), |k_t| <= N, whose linearised operator at the trim,
-    A0 + i lam A1 - lam^2 A2 (lam = k.Om), has the smallest s_min / s_max, and that ratio."""
+    A0 + i lam A1 - lam^2 A2 (lam = k.Om), its rows scaled to unit norm, has the smallest
+    s_min / s_max, and that ratio."""
     K = len(sig_trim)
     nw = len(gen.meta["exo_states"])
     sig, d1, d2 = ca.MX.sym("s", K), ca.MX.sym("d1", K), ca.MX.sym("d2", K)
@@ -268,7 +298,9 @@ def small_divisor(gen: Generated, form: str, sig_trim: np.ndarray, mu: np.ndarra
     worst = (np.inf, None)
     for ks in itertools.product(range(-N, N + 1), repeat=len(omegas)):
         lam = float(np.dot(ks, omegas))
-        s = np.linalg.svd(A0 + 1j * lam * A1 - lam * lam * A2, compute_uv=False)
+        op = A0 + 1j * lam * A1 - lam * lam * A2
+        rows = np.linalg.norm(op, axis=1)  # each row to unit norm: at high harmonics the lam^2 rows would dominate
+        s = np.linalg.svd(op / np.where(rows > 0, rows, 1.0)[:, None], compute_uv=False)
         ratio = float(s[-1] / s[0]) if s[0] > 0 else 0.0
         if ratio < worst[0]:
             worst = (ratio, list(ks))
@@ -318,7 +350,9 @@ def solve_torus(
     bias = dict(bias or {})
     unknown = sorted(set(bias) - {names_w[b] for b in biases})
     if unknown:
-        raise OptionError("set", ", ".join(unknown), f"not a bias state of {gen.name} (biases: {[names_w[b] for b in biases]})")
+        raise OptionError(
+            "set", ", ".join(unknown), f"not a bias state of {gen.name} (biases: {[names_w[b] for b in biases]})"
+        )
     bias_values = np.array([float(bias.get(names_w[b], 0.0)) for b in biases])
     if not np.all(np.isfinite(bias_values)):
         raise OptionError("set", "bias", f"{bias_values.tolist()} is not finite")
@@ -328,9 +362,11 @@ def solve_torus(
     size = float(max(radii.max(), np.abs(bias_values).max(initial=0.0)))
     steps = max(1, math.ceil(size / radius_step))
     if steps > MAX_CONTINUATION_STEPS:
-        raise OptionError("radius", "radius", f"{radii.tolist()} is too large for the continuation in steps of {radius_step:g}")
+        raise OptionError(
+            "radius", "radius", f"{radii.tolist()} is too large for the continuation in steps of {radius_step:g}"
+        )
     if (2 * n_start + 1) ** len(tones) > MAX_NODES:
-        raise OptionError("n_start", n_start, f"{(2 * n_start + 1) ** len(tones)} nodes is more than {MAX_NODES}")
+        raise OptionError("n_start", str(n_start), f"{(2 * n_start + 1) ** len(tones)} nodes is more than {MAX_NODES}")
     names = gen.formulation(form)["sigma"]
     sig_trim = np.array([trim(gen, mu_v, form)[n] for n in names])
     divisor = small_divisor(gen, form, sig_trim, mu_v, omegas, 2 * n_max)
@@ -354,7 +390,9 @@ def solve_torus(
         try:
             X, its, res = collocate(X, M, i / steps)
         except NumericalError as exc:
-            raise NumericalError(f"{where}: the continuation from the trim failed at {i} of {steps} steps ({exc})") from None
+            raise NumericalError(
+                f"{where}: the continuation from the trim failed at {i} of {steps} steps ({exc})"
+            ) from None
         newton_its += its
     history = []
     rng = np.random.default_rng(0)

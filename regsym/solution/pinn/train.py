@@ -200,6 +200,7 @@ def train(
 def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution:
     """:func:`train`'s body."""
     t0 = time.perf_counter()
+    gen.require_one_tone("the PINN training")
     rng_state = torch.get_rng_state()  # the caller's: the mlp network of method "auto" starts from it
     dev = torch.device(device)
     form = check_square(gen, formulation)["name"]

@@ -45,13 +45,17 @@ def _meta(eqs: RegulatorEquations) -> dict:
         "exo_states": [str(x) for x in m.exo_states],
         "exo_params": [str(x) for x in m.exo_params],
         "exo_param_ranges": {str(k): list(v) for k, v in m.exo_params.items()},
-        "exo_radius": m.exo_radius,
+        "exo_radius": list(m.exo_radius) if isinstance(m.exo_radius, tuple) else m.exo_radius,
         "input_bounds": {str(k): list(v) for k, v in m.input_bounds.items()},
         "errors": len(m.h),
         "default": eqs.default.name,
         "formulations": forms,
     }
     # optional, recorded only where the model file declares them
+    if len(m.exo_tones) > 1 or m.exo_biases:  # one tone of two states: as every model before them
+        meta["exo_tones"] = [list(t) for t in m.exo_tones]
+        meta["exo_biases"] = list(m.exo_biases)
+        meta["exo_bias_ranges"] = {str(k): list(v) for k, v in m.exo_bias.items()}
     if m.error_names is not None:
         meta["error_names"] = list(m.error_names)
     if m.reference_figures is not None:
