@@ -34,7 +34,13 @@ FLOOR_S = 600.0
 
 
 def shipped_models() -> list[str]:
-    return sorted(p.stem for p in (ROOT / "models").glob("*.py") if not p.stem.startswith("_"))
+    """The shipped models the PINN trains on: one tone (the training refuses several so far)."""
+    out = []
+    for p in sorted((ROOT / "models").glob("*.py")):
+        manifest = ROOT / "generated" / p.stem / "manifest.json"
+        if not p.stem.startswith("_") and "exo_tones" not in json.loads(manifest.read_text())["meta"]:
+            out.append(p.stem)
+    return out
 
 
 def train_once(model: str, code: Path | None, work: Path) -> dict:

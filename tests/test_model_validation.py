@@ -168,7 +168,8 @@ def test_every_shipped_model_loads():
     assert {"ball_beam", "helicopter", "maglev", "pendulum"} <= set(names)
     for name in names:
         m = load_model(name)
-        assert len(m.exo_states) == 2 and m.name == name
+        assert len(m.exo_states) == 2 * len(m.exo_tones) + len(m.exo_biases) and m.name == name
+    assert len(load_model("helicopter_sea").exo_tones) == 2
 
 
 @pytest.mark.parametrize(

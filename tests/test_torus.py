@@ -268,3 +268,49 @@ def test_baseline_and_eval_commands_on_a_torus(square, tmp_path):
     assert [p["valid"] for p in points] == [True, True, False]
     assert abs(points[0]["x1"] - 1.9) < 1e-10 and abs(points[1]["u1"] - (0.6 * 1 + 1.1 * 0.6)) < 1e-10
     assert "torus" in points[2]["reason"]
+
+
+@pytest.mark.parametrize("om1, om2", [(0.6, 1.1), (0.55, 1.1)])  # incommensurate and Om2 = 2 Om1
+def test_helicopter_on_a_two_wave_deck_solves_the_model_file_equations(gen, om1, om2):
+    """The shipped helicopter_sea model on the torus (2 m swell, 1 m wave): independently of regsym's
+    derivation and code, along the exosystem's exact flow d/dt pi(w(t)) = f(pi, c, w) (4th-order
+    central differences in t, the model file's f lambdified by sympy) and h(pi, w) = 0, every state
+    and input; and as the second wave vanishes, the torus tends to orbit collocation of the
+    one-tone helicopter (another model file, another solver)."""
+    import sympy as sp
+    from references import model_module
+
+    from regsym.solution.baseline.orbit import solve_orbit
+
+    mod = model_module("helicopter_sea")
+    args = [mod.states, mod.inputs, mod.exo_states]
+    f = sp.lambdify(args, [sp.sympify(e).xreplace(mod.params) for e in mod.f])
+    h = sp.lambdify([mod.states, mod.exo_states], [sp.sympify(e).xreplace(mod.params) for e in mod.h])
+    g = gen("helicopter_sea")
+    R = np.array([2.0, 1.0])
+    sol = solve_torus(g, radii=R, mu={"Om1": om1, "Om2": om2})
+    th0 = 2 * np.pi * np.random.default_rng(2).random((40, 2))
+    dt = 1e-3
+
+    def at(t):
+        th = th0 + t * np.array([om1, om2])  # the flow: each tone's phase at its frequency
+        w = torus_w([[0, 1], [2, 3]], [], 4, R, [], th)
+        ss = steady_state(sol, w, np.tile([om1, om2], (len(w), 1)))
+        return w, np.array([ss[n] for n in g.meta["states"]]), np.array([ss[n] for n in g.meta["inputs"]])
+
+    w, x, u = at(0.0)
+    xs = [at(k * dt)[1] for k in (-2, -1, 1, 2)]
+    dxdt = (xs[0] - 8 * xs[1] + 8 * xs[2] - xs[3]) / (12 * dt)
+    rhs = np.array(f(list(x), list(u), list(w.T)), dtype=float)
+    assert np.max(np.abs(dxdt - rhs)) < 1e-8
+    assert np.max(np.abs(np.array(h(list(x), list(w.T)), dtype=float))) < 1e-12
+    # the second wave of 1e-5 m: the one-tone steady state on |w| = 2, but for a response linear in
+    # that wave (pz follows it with gain 1)
+    small = solve_torus(g, radii=[2.0, 1e-5], mu={"Om1": om1, "Om2": om2})
+    orbit = solve_orbit(gen("helicopter"), radius=2.0, mu={"Omega": om1})
+    th = 2 * np.pi * np.random.default_rng(4).random((30, 2))
+    ss_t = steady_state(small, torus_w([[0, 1], [2, 3]], [], 4, [2.0, 1e-5], [], th), np.tile([om1, om2], (30, 1)))
+    w1 = np.column_stack([2.0 * np.cos(th[:, 0]), -2.0 * np.sin(th[:, 0])])
+    ss_o = steady_state(orbit, w1, np.full((30, 1), om1))
+    for n in g.meta["states"] + g.meta["inputs"]:  # the response to the 1e-5 wave is linear in it
+        assert np.max(np.abs(ss_t[n] - ss_o[n])) < 10 * 1e-5 * max(1.0, np.abs(ss_o[n]).max()), n
