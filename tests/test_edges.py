@@ -98,7 +98,7 @@ def test_derive_refuses_a_bias_without_its_range_naming_the_file(tmp_path, capsy
         shutil.rmtree(REPO / "generated" / "edges_biased_tone", ignore_errors=True)
 
 
-def test_a_tone_and_a_bias_derive_and_are_refused_by_train_and_simulate(tmp_path, capsys, monkeypatch):
+def test_a_tone_and_a_bias_derive_and_are_refused_by_train_and_the_orbit_solver(tmp_path, capsys, monkeypatch):
     """A tone plus a bias (with its range) derives; the commands that solve one tone only refuse it
     by name (not an IndexError in the generated reconstruction), and write nothing."""
     import regsym.symbolic.generated

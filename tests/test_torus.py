@@ -314,3 +314,22 @@ def test_helicopter_on_a_two_wave_deck_solves_the_model_file_equations(gen, om1,
     ss_o = steady_state(orbit, w1, np.full((30, 1), om1))
     for n in g.meta["states"] + g.meta["inputs"]:  # the response to the 1e-5 wave is linear in it
         assert np.max(np.abs(ss_t[n] - ss_o[n])) < 10 * 1e-5 * max(1.0, np.abs(ss_o[n]).max()), n
+
+
+def test_closed_loop_on_the_two_wave_deck_stays_on_the_manifold(gen, tmp_path):
+    """`regsym simulate` of the helicopter's torus Solution from a point of its torus: the plant
+    started on pi(w(0)) under u = c(w) + K (x - pi(w)), the deck moving with both waves for 5 s:
+    the regulation error stays at round-off (a wrong steady state would make it grow at once)."""
+    import regsym.cli.main as cli
+
+    sol = solve_torus(gen("helicopter_sea"), radii=[2.0, 1.0], mu={"Om1": 0.6, "Om2": 1.1})
+    folder = sol.save(tmp_path / "torus")
+    out = tmp_path / "sim"
+    sets = ["--set", "w1=0", "--set", "w2=2", "--set", "w3=1", "--set", "Om1=0.6", "--set", "Om2=1.1"]
+    assert cli.main(["simulate", str(folder), *sets, "--T", "5", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert max(summary["mean_abs_error"].values()) < 1e-9, summary["mean_abs_error"]
+    # started off the torus (another radius of the second wave) the point is not valid: refused
+    off = [*sets[:4], "--set", "w3=0.5", *sets[6:]]
+    assert cli.main(["simulate", str(folder), *off, "--T", "5", "--out", str(tmp_path / "off")]) == 2
+    assert not (tmp_path / "off").exists()

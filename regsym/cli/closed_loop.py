@@ -43,7 +43,7 @@ def cmd_simulate(args) -> int:
 
     from ..closed_loop.orbit_feedforward import orbit_feedforward
     from ..closed_loop.paper_pd import stabilizer_controller
-    from ..closed_loop.simulate import LQR_Q, LQR_R, check_horizon, lqr_gain, simulate
+    from ..closed_loop.simulate import LQR_Q, LQR_R, check_horizon, lqr_gain, simulate, solution_feedforward
     from ..device import resolve_device
     from ..solution.feedforward import feedforward_on
     from ..solution.loader import load_solution
@@ -84,7 +84,10 @@ def cmd_simulate(args) -> int:
             raise InputError("--device", args.device, "--estimate-omega runs on the CPU only")
         return estimated.run(args, sol, L, w0, mu, write_results, progress=progress)
     every = max(1, int(round(0.05 / args.dt)))
-    ff, _ = orbit_feedforward(sol, [w0], [mu], args.T, args.dt)  # w(t) is exogenous: computed once
+    if len(sol.gen.tones) == 1 and not sol.gen.biases:
+        ff, _ = orbit_feedforward(sol, [w0], [mu], args.T, args.dt)  # w(t) is exogenous: computed once
+    else:  # several tones: the Solution itself at every RK4 stage (a torus: its interpolant)
+        ff = solution_feedforward(sol)
     ff = feedforward_on(ff, device)
     ctl = stabilizer_controller(args.stabilizer, sol.gen, ff)
     res = simulate(

@@ -253,7 +253,6 @@ def simulate(
     ``{"phase": "simulation", "step": k, "of": steps}``.
     """
     steps = check_horizon(T, dt)
-    gen.require_one_tone("the closed loop")
     feedforward = as_feedforward(feedforward)
     row_aligned = feedforward.row_aligned
     meta = gen.meta
