@@ -333,3 +333,30 @@ def test_closed_loop_on_the_two_wave_deck_stays_on_the_manifold(gen, tmp_path):
     off = [*sets[:4], "--set", "w3=0.5", *sets[6:]]
     assert cli.main(["simulate", str(folder), *off, "--T", "5", "--out", str(tmp_path / "off")]) == 2
     assert not (tmp_path / "off").exists()
+
+
+def test_torus_by_ipopt_is_newtons(square):
+    """--solver ipopt poses the same rows as an NLP: the same steady state as Newton's, to 1e-9."""
+    _, g = square
+    mu = {"Om1": 0.6, "Om2": 1.1}
+    a = solve_torus(g, radii=[1.0, 0.6], mu=mu, bias={"b": -0.2})
+    b = solve_torus(g, radii=[1.0, 0.6], mu=mu, bias={"b": -0.2}, solver="ipopt")
+    assert b.config["solver"] == "ipopt" and a.arrays["nodes"].shape == b.arrays["nodes"].shape
+    assert np.abs(a.arrays["nodes"] - b.arrays["nodes"]).max() < 1e-9
+
+
+def test_a_non_minimum_phase_plant_tracking_two_tones_matches_its_sylvester_solution(tmp_path):
+    """The zero dynamics unstable (z' = +a z + x1^2, a > 0: non-minimum phase): the steady state is
+    the one bounded solution, pi_z = w^T P w with (S^T - a/2) P + P (S - a/2) = Q (scipy), a second
+    method independent of regsym; torus collocation within 1e-10 of it, every state and the input."""
+    _, g = _derived(tmp_path, "two_tone_nmp", SQUARE.replace("f = [u1, -a * z + x1**2]", "f = [u1, a * z + x1**2]"))
+    om1, om2 = 0.7, 1.3
+    sol = solve_torus(g, radii=[1.0, 0.6], mu={"Om1": om1, "Om2": om2}, bias={"b": -0.4})
+    th = 2 * np.pi * np.random.default_rng(8).random((300, 2))
+    w = torus_w([[0, 1], [2, 3]], [4], 5, [1.0, 0.6], [-0.4], th)
+    ss = steady_state(sol, w, np.tile([om1, om2], (len(w), 1)))
+    assert np.abs(ss["z"] - sylvester_pi_z(w, om1, om2, a=-0.7)).max() < 1e-10
+    assert np.abs(ss["x1"] - (w[:, 0] + w[:, 2] + w[:, 4])).max() < 1e-10
+    assert np.abs(ss["u1"] - (om1 * w[:, 1] + om2 * w[:, 3])).max() < 1e-10
+    # and it is not the stable plant's steady state (the sign of a matters)
+    assert np.abs(ss["z"] - sylvester_pi_z(w, om1, om2, a=0.7)).max() > 0.1
