@@ -114,7 +114,7 @@ def test_a_tone_and_a_bias_derive_and_are_refused_by_train_and_the_orbit_solver(
     refused(
         ["baseline", path, "--method", "orbit", "--radius", "1", "--set", "Omega=0.8", "--out", tmp_path / "o"],
         capsys,
-        "this solver supports one tone",
+        "the orbit collocation supports one tone",
         "torus",
     )
     assert not (tmp_path / "o").exists()

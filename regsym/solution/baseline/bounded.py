@@ -209,7 +209,7 @@ def solve_bounded(
     if "general" not in gen.meta["formulations"]:
         raise InputError(gen.folder, "formulation", "the bounded problem needs the general formulation")
     mu_v = mu_vector(gen, mu)
-    omega = harmonic_frequency(gen, mu_v)
+    omega = harmonic_frequency(gen, mu_v, "the bounded orbit collocation")
     form = gen.formulation("general")
     t = trim(gen, mu_v)
     x_trim = np.array([t[n] for n in form["sigma_vars"]])

@@ -12,9 +12,10 @@ from ..solvability import SINGULAR_RTOL
 from ..steady import ROUNDOFF, row_scale
 
 
-def harmonic_frequency(gen: Generated, mu: np.ndarray) -> float:
-    """omega such that s(w) = [[0, omega], [-omega, 0]] w at these parameters, else InputError."""
-    gen.require_one_tone("this solver")
+def harmonic_frequency(gen: Generated, mu: np.ndarray, what: str = "this solver") -> float:
+    """omega such that s(w) = [[0, omega], [-omega, 0]] w at these parameters, else InputError
+    (naming ``what``, the solver that needs one tone, for an exosystem of several)."""
+    gen.require_one_tone(what)
     m = torch.as_tensor(mu, dtype=torch.float64)
     pts = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.3, -0.7], [2.0, 1.5]], dtype=torch.float64)
     s = gen.torch.exo_field(pts, m.expand(4, -1)).numpy()

@@ -134,7 +134,7 @@ def solve_disc(
     form = check_square(gen, formulation)["name"]
     mu_v = mu_vector(gen, mu)
     mu_d = dict(zip(gen.meta["exo_params"], mu_v.tolist()))
-    omega = harmonic_frequency(gen, mu_v)
+    omega = harmonic_frequency(gen, mu_v, "the disc collocation")
     cache: dict = {}
 
     def orbit(r):

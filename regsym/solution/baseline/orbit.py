@@ -230,7 +230,7 @@ def solve_orbit(
         raise OptionError("solver", solver, f"unknown solver (choose from {', '.join(SOLVERS)})")
     form = check_square(gen, formulation)["name"]
     mu_v = mu_vector(gen, mu)
-    omega = harmonic_frequency(gen, mu_v)
+    omega = harmonic_frequency(gen, mu_v, "the orbit collocation")
     ipopt_runs = []  # Ipopt's info of every collocation solve (solver "ipopt")
     rule = "min-norm" if objective == "min-norm" else check_anchor(anchor)
     names = gen.formulation(form)["sigma"]

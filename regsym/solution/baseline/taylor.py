@@ -437,7 +437,7 @@ def solve_taylor(
     name = form["name"]
     K = len(form["sigma"])
     mu_v = mu_vector(gen, mu)
-    omega = harmonic_frequency(gen, mu_v)
+    omega = harmonic_frequency(gen, mu_v, "the Taylor series")
     radius = check_radius(radius if radius is not None else (gen.meta.get("exo_radius") or 1.0))
     res_fn = gen.residual_fn(name)
     mu_t = torch.as_tensor(mu_v, dtype=torch.float64)
