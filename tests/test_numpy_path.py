@@ -170,3 +170,58 @@ def test_eval_of_a_pinn_does_not_import_torch(short_helicopter_pinn, tmp_path):
     assert json.loads(run.stderr.strip().splitlines()[-1]) == {"torch_imported": False}
     points = json.loads(run.stdout)["points"]
     assert len(points) == 3 and all("no error map" in p["reason"] for p in points)
+
+
+@pytest.mark.parametrize("dialect", ["torch", "numpy"])
+def test_printed_powers_keep_their_operands_whole(dialect):
+    """(x*y)**1.5 is not x*y**1.5, 2**(y*z) not 2**y*z, (-2)**x not -(2**x): each printed power
+    evaluated against sympy's value (both dialects; no shipped model holds such a power yet)."""
+    import sympy as sp
+
+    from regsym.symbolic.codegen.array_printer import NUMPY, TORCH, ArrayExpr
+
+    x, y, z = sp.symbols("x y z", real=True)
+    pr = ArrayExpr(TORCH if dialect == "torch" else NUMPY)
+    values = {x: 2.0, y: 3.0, z: 1.5}
+    lib = torch if dialect == "torch" else np
+    env = {
+        "torch": torch,
+        "np": np,
+        "_ref": lib.zeros(()) if dialect == "numpy" else torch.zeros((), dtype=torch.float64),
+    }
+    env.update(
+        {
+            str(k): (torch.tensor(v, dtype=torch.float64) if dialect == "torch" else np.float64(v))
+            for k, v in values.items()
+        }
+    )
+    cases = [
+        (x * y) ** sp.Rational(3, 2),
+        (x * y) ** sp.Float(0.7),
+        x ** (y * z),
+        2 ** (y * z),
+        sp.Integer(-2) ** y,
+        (x * y) ** (-sp.Rational(3, 2)),
+        sp.sqrt(x * y) / (x + y) ** 3,
+        x**y**z,
+    ]
+    for e in cases:
+        got = float(eval(pr(e), env))
+        assert abs(got - float(e.subs(values))) <= 1e-12 * abs(float(e.subs(values))), (e, pr(e))
+
+
+def test_float32_pinn_numpy_jet_follows_its_torch_jet(short_helicopter_pinn):
+    """The same network stored in float32: the NumPy jet computes in float32 as the torch network
+    does (the exosystem's jet included), agreeing to float32 round-off, far closer than the
+    float32 network to the float64 one."""
+    sol = copy.copy(short_helicopter_pinn)
+    sol.config = copy.deepcopy(sol.config)
+    sol.config["train"]["optim"]["dtype"] = "float32"
+    sol.arrays = {k: (v.astype(np.float32) if k.startswith("net.") else v) for k, v in sol.arrays.items()}
+    sol.net, sol._arrays_net = None, None
+    w, mu = _points(40, 6)
+    got, ref, f64 = sol.numpy_jet(w, mu), sol.jet(w, mu), short_helicopter_pinn.jet(w, mu)
+    for o, r, d in zip(got, ref, f64):
+        scale = max(1.0, np.abs(r).max())
+        assert np.abs(o - r).max() <= 1e-5 * scale
+        assert np.abs(o - r).max() < 0.1 * np.abs(d - r).max() or np.abs(d - r).max() < 1e-6 * scale

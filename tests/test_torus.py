@@ -360,3 +360,57 @@ def test_a_non_minimum_phase_plant_tracking_two_tones_matches_its_sylvester_solu
     assert np.abs(ss["u1"] - (om1 * w[:, 1] + om2 * w[:, 3])).max() < 1e-10
     # and it is not the stable plant's steady state (the sign of a matters)
     assert np.abs(ss["z"] - sylvester_pi_z(w, om1, om2, a=0.7)).max() > 0.1
+
+
+def test_three_tones_and_a_bias_before_them(tmp_path):
+    """A bias first, then three tones (one turning the other way, k = -Om3): the Sylvester steady
+    state of z' = -a z + x1^2 with x1 = b + w1 + w3 + w5, to 1e-10; three tones start from fewer
+    harmonics (5 phases per tone) within the dense Jacobian's limit."""
+    text = (
+        HEAD
+        + """
+w5, w6 = sp.symbols("w5 w6", real=True)
+Om3 = sp.Symbol("Om3", positive=True)
+states = [x1, z]
+inputs = [u1]
+exo_states = [b, w1, w2, w3, w4, w5, w6]
+exo_params = {Om1: (0.5, 0.8), Om2: (1.0, 1.4), Om3: (1.5, 2.0)}
+exo_radius = [1.0, 0.5, 0.3]
+exo_bias = {b: (-0.5, 0.5)}
+params = {a: 0.7}
+f = [u1, -a * z + x1**2]
+h = [x1 - (b + w1 + w3 + w5)]
+s = [0, Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, -Om3 * w6, Om3 * w5]
+"""
+    )
+    _, g = _derived(tmp_path, "three_tones", text)
+    assert g.tones == [[1, 2], [3, 4], [5, 6]] and g.biases == [0]
+    om = [0.6, 1.1, 1.7]
+    sol = solve_torus(g, radii=[1.0, 0.5, 0.3], mu=dict(zip(["Om1", "Om2", "Om3"], om)))  # b at mid-range: 0
+    assert sol.config["n_start"] == 2 and sol.arrays["nodes"].shape[1:] == (9, 9, 9)
+    assert np.allclose(sol.arrays["omegas"], [0.6, 1.1, -1.7])
+    th = 2 * np.pi * np.random.default_rng(9).random((200, 3))
+    w = torus_w([[1, 2], [3, 4], [5, 6]], [0], 7, [1.0, 0.5, 0.3], [0.0], th)
+    ss = steady_state(sol, w, np.tile(om, (len(w), 1)))
+    S = np.zeros((7, 7))
+    for (i, j), o in zip([(1, 2), (3, 4), (5, 6)], [0.6, 1.1, -1.7]):
+        S[i, j], S[j, i] = o, -o
+    c = np.array([1.0, 1, 0, 1, 0, 1, 0])
+    A = S.T + 0.35 * np.eye(7)
+    P = solve_sylvester(A, A.T, np.outer(c, c))
+    assert np.abs(ss["z"] - np.einsum("ni,ij,nj->n", w, P, w)).max() < 1e-10
+    assert np.abs(ss["x1"] - w @ c).max() < 1e-10
+
+
+def test_one_tone_radius_given_as_a_one_element_list_is_a_number(tmp_path):
+    text = (
+        SQUARE.replace("exo_radius = [1.0, 0.6]", "exo_radius = [1.0]")
+        .replace("exo_states = [w1, w2, w3, w4, b]", "exo_states = [w1, w2, b]")
+        .replace("s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, 0]", "s = [Om1 * w2, -Om1 * w1, 0]")
+    )
+    text = text.replace("exo_params = {Om1: (0.5, 0.8), Om2: (1.0, 1.4)}", "exo_params = {Om1: (0.5, 0.8)}")
+    text = text.replace("h = [x1 - (w1 + w3 + b)]", "h = [x1 - (w1 + b)]")
+    path = tmp_path / "one.py"
+    path.write_text(textwrap.dedent(text))
+    m = load_model(path)
+    assert m.exo_radius == 1.0 and m.exo_tones == ((0, 1),) and m.exo_biases == (2,)

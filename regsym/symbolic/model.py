@@ -310,7 +310,7 @@ def _exo_radius(mod, path: Path, n_tones: int):
         if not (math.isfinite(v) and v > 0):
             raise ModelError(path, "exo_radius", f"must be finite positive numbers, got {v}")
         out.append(v)
-    return tuple(out) if several else out[0]
+    return tuple(out) if n_tones > 1 else out[0]  # one tone: a number, given as one or as [one]
 
 
 def _bias_ranges(mod, path: Path, exo_states: tuple, biases: tuple) -> dict:

@@ -13,8 +13,9 @@ As on one orbit (:mod:`.orbit`): CasADi maps the generated residual over the nod
 the exact Jacobian by AD; damped Newton (or Ipopt) solves the square system; the torus is reached
 by continuation from the trim (every radius and bias scaled up together); N is doubled until the
 interpolant changes by less than ``tol`` relative to each unknown's size. The grid has M^T nodes
-and the Jacobian is dense: N is capped by ``n_max`` (two tones: 9 x 9 nodes at the start, at most
-33 x 33 by default).
+and the Jacobian is dense: N is capped by ``n_max`` and the Jacobian by ``MAX_JACOBIAN`` entries
+(two tones of three unknowns: 9 x 9 nodes at the start, at most 33 x 33 by default; three tones
+start at 5 x 5 x 5 and reach 9 x 9 x 9).
 
 Small divisors: at the trim the linearised equations decouple by harmonic (k_1, ..., k_T) into
 ``(A0 + i lam A1 - lam^2 A2) c = q`` with ``lam = sum_k k_t Om_t``; where that matrix is nearly
@@ -29,11 +30,12 @@ from __future__ import annotations
 import itertools
 import math
 import time
+import warnings
 
 import casadi as ca
 import numpy as np
 
-from ...errors import InputError, NumericalError, OptionError
+from ...errors import InputError, NumericalError, OptionError, RangeWarning
 from ...symbolic.generated import Generated
 from ..protocol import Region, Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import check_anchor
@@ -42,7 +44,7 @@ from .common import check_config_mu, check_square, newton_solve
 from .orbit import MAX_CONTINUATION_STEPS, SOLVERS, diff_matrix, relative_change
 
 SINGULAR_RTOL = 1e-11  # a harmonic whose linearised operator has s_min <= this * s_max: resonant, refused
-MAX_NODES = 4500  # a grid of more nodes than this (times the unknowns: a dense Jacobian) is refused
+MAX_JACOBIAN = 5e7  # entries of the dense Jacobian (unknowns x nodes, squared; 400 MB each copy) refused above
 
 
 def exosystem_structure(gen: Generated) -> tuple[list[list[int]], list[int]]:
@@ -208,8 +210,8 @@ class TorusSolution(Solution):
         nodes = self.arrays["nodes"]
         M = nodes.shape[1] if nodes.ndim == T + 1 else 0
         check_shape(self, where, "nodes", (K, *([M] * T)))
-        if M < 1:
-            raise array_error(where, "nodes", "has no collocation nodes")
+        if M < 1 or M % 2 == 0:
+            raise array_error(where, "nodes", f"has {M} phases per tone: an odd number (2N + 1) is collocated")
         check_shape(self, where, "radii", (T,))
         check_shape(self, where, "omegas", (T,))
         check_shape(self, where, "bias", (len(biases),))
@@ -221,6 +223,11 @@ class TorusSolution(Solution):
         radii = self.config.get("radii")
         if not (isinstance(radii, list) and len(radii) == T and np.allclose(radii, self.radii, rtol=1e-12, atol=0)):
             raise array_error(where, "radii", f"{self.radii.tolist()} does not match the config's radii {radii}")
+        names = self.gen.meta["exo_states"]
+        cfg_bias = self.config.get("bias")
+        want = {names[b]: float(v) for b, v in zip(biases, np.atleast_1d(self.arrays["bias"]))}
+        if not (isinstance(cfg_bias, dict) and cfg_bias == want):
+            raise array_error(where, "bias", f"{want} does not match the config's bias {cfg_bias}")
         omegas = tone_frequencies(self.gen, mu)
         if not np.allclose(self.arrays["omegas"], omegas, rtol=1e-9, atol=0):
             raise array_error(
@@ -285,6 +292,11 @@ class _TorusCollocation:
         return x.reshape((self.K, self.M), order="F").reshape(self.shape), its, res
 
 
+def jacobian_entries(K: int, M: int, T: int) -> float:
+    """The dense collocation Jacobian's entries for K unknowns on M phases per tone, T tones."""
+    return float(K * M**T) ** 2
+
+
 def small_divisor(gen: Generated, form: str, sig_trim: np.ndarray, mu: np.ndarray, omegas, N: int) -> dict:
     """The harmonic (k_1 .. k_T), |k_t| <= N, whose linearised operator at the trim,
     A0 + i lam A1 - lam^2 A2 (lam = k.Om), its rows scaled to unit norm, has the smallest
@@ -316,7 +328,7 @@ def solve_torus(
     formulation: str | None = None,
     tol: float = 1e-10,
     newton_tol: float = 1e-13,
-    n_start: int = 4,
+    n_start: int | None = None,
     n_max: int = 16,
     radius_step: float = 0.5,
     solver: str = "newton",
@@ -353,9 +365,19 @@ def solve_torus(
         raise OptionError(
             "set", ", ".join(unknown), f"not a bias state of {gen.name} (biases: {[names_w[b] for b in biases]})"
         )
-    bias_values = np.array([float(bias.get(names_w[b], 0.0)) for b in biases])
+    ranges = gen.meta.get("exo_bias_ranges", {})
+    bias_values = np.array([float(bias.get(names_w[b], np.mean(ranges[names_w[b]]))) for b in biases])
     if not np.all(np.isfinite(bias_values)):
         raise OptionError("set", "bias", f"{bias_values.tolist()} is not finite")
+    for b, v in zip(biases, bias_values):
+        lo, hi = ranges[names_w[b]]
+        if not lo <= v <= hi:
+            warnings.warn(
+                f"{names_w[b]} = {v:g} is outside the range [{lo:g}, {hi:g}] that {gen.name} declares for it: "
+                "computed anyway, but the model is not meant for it there",
+                RangeWarning,
+                stacklevel=2,
+            )
     form = check_square(gen, formulation)["name"]
     mu_v = mu_vector(gen, mu)
     omegas = tone_frequencies(gen, mu_v)
@@ -365,11 +387,21 @@ def solve_torus(
         raise OptionError(
             "radius", "radius", f"{radii.tolist()} is too large for the continuation in steps of {radius_step:g}"
         )
-    if (2 * n_start + 1) ** len(tones) > MAX_NODES:
-        raise OptionError("n_start", str(n_start), f"{(2 * n_start + 1) ** len(tones)} nodes is more than {MAX_NODES}")
     names = gen.formulation(form)["sigma"]
+    T = len(tones)
+    n_start = (4 if T <= 2 else 2) if n_start is None else n_start
+    if not (isinstance(n_start, int) and isinstance(n_max, int) and 1 <= n_start and 2 * n_start <= n_max):
+        raise OptionError("n_start", f"{n_start}, n_max {n_max}", "needs integers 1 <= n_start and 2 n_start <= n_max")
+    if jacobian_entries(len(names), 4 * n_start + 1, T) > MAX_JACOBIAN:
+        raise OptionError(
+            "n_start",
+            str(n_start),
+            f"{T} tones of {len(names)} unknowns: the first refinement ({4 * n_start + 1} phases per tone) needs "
+            f"a dense Jacobian of {jacobian_entries(len(names), 4 * n_start + 1, T):.2e} entries, above "
+            f"{MAX_JACOBIAN:.0e}; start from fewer harmonics, or fewer tones",
+        )
     sig_trim = np.array([trim(gen, mu_v, form)[n] for n in names])
-    divisor = small_divisor(gen, form, sig_trim, mu_v, omegas, 2 * n_max)
+    divisor = small_divisor(gen, form, sig_trim, mu_v, omegas, n_max)
     where = f"torus collocation on radii {radii.tolist()} at mu = {mu_v.tolist()}"
     if divisor["s_min_relative"] <= SINGULAR_RTOL:
         raise NumericalError(
@@ -381,7 +413,6 @@ def solve_torus(
         coll = _TorusCollocation(gen, form, M_, t * radii, t * bias_values, omegas, mu_v)
         return coll.solve(X0, newton_tol, solver)
 
-    T = len(tones)
     N = n_start
     M = 2 * N + 1
     X = np.broadcast_to(sig_trim.reshape(-1, *([1] * T)), (len(names), *([M] * T))).copy()
@@ -400,12 +431,13 @@ def solve_torus(
     while True:
         N2 = 2 * N
         M2 = 2 * N2 + 1
-        if N2 > n_max or M2**T > MAX_NODES:
+        if N2 > n_max or jacobian_entries(len(names), M2, T) > MAX_JACOBIAN:
+            limit = f"n_max = {n_max}" if N2 > n_max else f"the dense Jacobian's limit, {MAX_JACOBIAN:.0e} entries"
             raise NumericalError(
-                f"{where}: the harmonics did not converge by N = {N} per tone ({M**T} nodes; last change "
-                f"{history[-1][1] if history else 'n/a'} relative to each unknown's size, tol {tol:g}); the steady "
-                f"state may be nearly resonant (smallest divisor {divisor['s_min_relative']:.2e} at harmonic "
-                f"{divisor['harmonics']})"
+                f"{where}: the harmonics did not converge by N = {N} per tone ({M**T} nodes, {limit}; last "
+                f"change {history[-1][1]:.2e} relative to each unknown's size, tol {tol:g}); the steady state "
+                f"needs more harmonics, or is nearly resonant (smallest divisor {divisor['s_min_relative']:.2e} "
+                f"at harmonic {divisor['harmonics']})"
             )
         X0 = interpolate(X, omegas, grid_phases(M2, T))[0].T.reshape(len(names), *([M2] * T))
         X2, its, res = collocate(X0, M2, 1.0)

@@ -105,8 +105,8 @@ class PINNSolution(Solution):
         data = self._arrays_net
         dtype = np.dtype(self.config["train"]["optim"]["dtype"])
 
-        def net_jet(w, mu):
-            s, ds = module.exo_jet(w, mu)
+        def net_jet(w, mu):  # the exosystem's jet in the network's dtype too, as lie_jet has it
+            s, ds = module.exo_jet(w.astype(dtype), mu.astype(dtype))
             with np.errstate(all="ignore"):
                 out = data.forward_jet(w, mu, s, ds, dtype=dtype)
             return tuple(o.astype(float) for o in out)

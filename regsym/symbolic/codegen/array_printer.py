@@ -86,13 +86,13 @@ class ArrayExpr:
             if x == -sp.Rational(1, 2):
                 return self.dialect.rsqrt.format(x=self(b))
             if x == -1:
-                return f"(1.0/{self(b)})"
+                return f"(1.0/{self._operand(b)})"
             if x == 2:
-                bb = self(b)
+                bb = self._operand(b)
                 return f"({bb}*{bb})"
             if x.is_Integer:
-                return f"({self(b)}**{int(x)})"
-            return f"({self(b)}**{self(x)})"
+                return f"({self._operand(b)}**{int(x)})"
+            return f"({self._operand(b)}**{self._operand(x)})"
         if isinstance(e, sp.atan2):
             y, x = e.args
             return f"_atan2({self._tensor(y)}, {self._tensor(x)})"
@@ -101,9 +101,28 @@ class ArrayExpr:
                 return f"{name}({self._tensor(e.args[0])})"
         raise UnsupportedExpression(f"no {self.dialect.name} printing rule for {type(e).__name__}: {e}")
 
+    def _operand(self, e) -> str:
+        """``e`` printed as an operand of ** or /: parenthesised where its own printing is not one
+        whole term (a product printed bare, x*y; a power; a negative number, -2.0): (x*y)**1.5 is
+        not x*y**1.5, nor 2**(y*z) 2**y*z."""
+        e = sp.sympify(e)
+        s = self(e)
+        bare = isinstance(e, (sp.Mul, sp.Pow)) or (e.is_number and e.is_negative)
+        return f"({s})" if bare and not (s.startswith("(") and s.endswith(")") and _balanced(s[1:-1])) else s
+
     def _tensor(self, e) -> str:
         s = self(e)
         return self.dialect.constant.format(value=s, ref=self.ref) if sp.sympify(e).is_number else s
+
+
+def _balanced(s: str) -> bool:
+    """Whether every parenthesis of ``s`` closes within it (so that "(" + s + ")" is one group)."""
+    depth = 0
+    for ch in s:
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if depth < 0:
+            return False
+    return depth == 0
 
 
 def function_source(fn: GenFunction, dialect: Dialect) -> str:
