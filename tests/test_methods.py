@@ -11,6 +11,7 @@ from regsym.solution.baseline.disc import solve_disc
 from regsym.solution.baseline.methods import METHODS, BoundedOrbit, Disc, Orbit, Taylor, method
 from regsym.solution.baseline.orbit import solve_orbit
 from regsym.solution.baseline.taylor import solve_taylor
+from regsym.solution.baseline.torus import solve_torus
 from regsym.solution.protocol import steady_state
 from regsym.solution.steady import orbit_phase, orbit_w
 
@@ -29,6 +30,7 @@ def test_every_method_solves_through_the_table_as_its_solve_function_does(pendul
         "taylor": solve_taylor(g, order=7, mu=MU, radius=1.0),
         "orbit": solve_orbit(g, radius=1.0, mu=MU),
         "disc": solve_disc(g, radius=1.0, mu=MU),
+        "torus": solve_torus(g, radii=[1.0], mu=MU),  # one tone: the orbit's collocation
     }
     assert set(sols) == set(direct)
     for name, sol in sols.items():
@@ -41,7 +43,7 @@ def test_every_method_solves_through_the_table_as_its_solve_function_does(pendul
     w = orbit_w(1.0, np.linspace(0, 2 * np.pi, 50, endpoint=False))
     mu = np.full((len(w), 1), MU["Omega"])
     ref = reference("pendulum", w, mu)
-    for name, tol in (("orbit", 1e-9), ("disc", 1e-9), ("taylor", 1e-2)):
+    for name, tol in (("orbit", 1e-9), ("disc", 1e-9), ("torus", 1e-9), ("taylor", 1e-2)):
         ss = steady_state(sols[name], w, mu)
         assert max(np.abs(ss[n] - ref[n]).max() for n in ref) < tol, name
 
@@ -77,11 +79,11 @@ def test_each_kind_declares_its_region_and_its_reference_points_lie_in_it(pendul
     for name, sol in sols.items():
         reg = sol.region()
         assert reg.radius == 1.0 and reg.single_mu and reg.mu_lo.tolist() == [MU["Omega"]]
-        assert reg.on_orbit is (name == "orbit")
+        assert reg.on_orbit is (name in ("orbit", "torus"))
         w, mu = sol.reference_points()
         r = np.hypot(w[:, 0], w[:, 1])
         assert sol.in_domain(w, mu).all() and np.allclose(mu, MU["Omega"])
-        if name == "orbit":
+        if name in ("orbit", "torus"):
             assert np.allclose(r, 1.0)
         else:  # circles from the trim out to the disc's edge
             assert r.min() == 0.0 and np.isclose(r.max(), 1.0) and len(np.unique(np.round(r, 9))) == 13
@@ -96,7 +98,7 @@ def test_the_jet_in_torch_is_the_derivative_along_the_flow_and_numpy_gives_numpy
     om, h = MU["Omega"], 1e-3
     t = np.array([0.3, 1.7, 4.0])
     for name, sol in sols.items():
-        r = 1.0 if name == "orbit" else 0.6
+        r = 1.0 if name in ("orbit", "torus") else 0.6
         at = lambda s, r=r: torch.as_tensor(orbit_w(r, om * (t + s)))  # noqa: E731
         mu = torch.full((len(t), 1), om, dtype=torch.float64)
         sig, d1, d2 = sol.jet(at(0.0), mu)

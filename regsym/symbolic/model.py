@@ -308,7 +308,7 @@ def _exo_radius(mod, path: Path, n_tones: int):
         except (TypeError, ValueError):
             raise ModelError(path, "exo_radius", f"{v!r} is not a number") from None
         if not (math.isfinite(v) and v > 0):
-            raise ModelError(path, "exo_radius", f"must be finite positive numbers, got {v}")
+            raise ModelError(path, "exo_radius", f"must be a finite positive number, got {v}")
         out.append(v)
     return tuple(out) if n_tones > 1 else out[0]  # one tone: a number, given as one or as [one]
 

@@ -186,9 +186,11 @@ class TorusSolution(Solution):
         return f"the torus {', '.join(parts)} at mu = {self.arrays['mu'].tolist()}"
 
     def region(self) -> Region:
-        """The torus at the Solution's mu (no single radius: Region.radius is None)."""
+        """The torus at the Solution's mu: one tone without biases is the orbit of its radius;
+        several have no single radius (Region.radius None)."""
         mu = np.asarray(self.arrays["mu"], dtype=float)
-        return Region(None, True, mu, mu)
+        one = len(self.radii) == 1 and not self.gen.biases
+        return Region(float(self.radii[0]) if one else None, True, mu, mu)
 
     def numpy_jet(self, w, mu):
         """(sigma, d1, d2) [N, K] at w: the interpolant at each point's phases."""
@@ -329,7 +331,7 @@ def solve_torus(
     tol: float = 1e-10,
     newton_tol: float = 1e-13,
     n_start: int | None = None,
-    n_max: int = 16,
+    n_max: int | None = None,
     radius_step: float = 0.5,
     solver: str = "newton",
     anchor: str = "refuse",
@@ -390,6 +392,7 @@ def solve_torus(
     names = gen.formulation(form)["sigma"]
     T = len(tones)
     n_start = (4 if T <= 2 else 2) if n_start is None else n_start
+    n_max = (256 if T == 1 else 16) if n_max is None else n_max  # one tone: as the orbit collocation
     if not (isinstance(n_start, int) and isinstance(n_max, int) and 1 <= n_start and 2 * n_start <= n_max):
         raise OptionError("n_start", f"{n_start}, n_max {n_max}", "needs integers 1 <= n_start and 2 n_start <= n_max")
     if jacobian_entries(len(names), 4 * n_start + 1, T) > MAX_JACOBIAN:
