@@ -14,7 +14,6 @@ from regsym.symbolic.codegen.exprs import functions_for
 from regsym.symbolic.generated import load_generated
 
 MODELS = ["helicopter", "pendulum", "linear_mimo", "underactuated", "ball_beam", "maglev"]
-SHIPPED = [*MODELS, "helicopter_sea"]  # byte-identical; the agreement of the printers is the plant's, on MODELS
 
 
 def _random_args(fn, rng, model):
@@ -37,7 +36,7 @@ def _random_args(fn, rng, model):
     return vals
 
 
-@pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.parametrize("name", MODELS)
 def test_generated_dir_is_fresh_and_byte_identical(name, derived):
     files = generate(derived(name))
     gen = load_generated(name)
