@@ -28,7 +28,7 @@ def cmd_baseline(args) -> int:
     gen = load_generated(args.model)
     missing = [p for p in gen.meta["exo_params"] if p not in sets]
     if missing:
-        raise InputError("--set", ", ".join(missing), "required for a baseline (e.g. --set Omega=0.75)")
+        raise InputError("--set", ", ".join(missing), f"required for a baseline (e.g. --set {missing[0]}=VALUE)")
     radius = parse_radius(args.radius, several=m.name == "torus")
     sol = m.solve(gen, sets, radius=radius, formulation=args.formulation, anchor=args.anchor)
     why = m.failure(sol)

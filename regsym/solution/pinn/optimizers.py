@@ -125,7 +125,8 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
     slivers of phase where the jet was wrong by 1e-2 between the error map's nodes; docs/pinn.md).
     Per-point Jacobians by vmap(jacrev); the damped normal equations (J^T J + c I + lam diag(J^T J
     + c I)) dp = -(J^T r + c p), c = m x weight decay, are solved by Cholesky. For small networks
-    only: the normal matrix is parameters x parameters. The entry's ``loss`` is mean r^2 (as every
+    only: the normal matrix is parameters x parameters. ``losses``: mean r^2 before and after each
+    iteration (the trajectory a stopping rule would be judged by). The entry's ``loss`` is mean r^2 (as every
     phase's), ``objective`` with the weight term."""
     iterations = optim.lm_iterations
     n = len(W)
@@ -170,6 +171,7 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
 
     cost = objective(r, theta)
     before, lam, its, reason = float(r @ r) / m, 1e-3, 0, "max_iter reached"
+    losses = [before]  # the loss after every accepted step (what a stopping rule would be judged by)
     for its in range(1, iterations + 1):  # noqa: B007 (its: the count of iterations, read after the loop)
         with torch.no_grad():
             J = jac(theta, Wb, MUb).reshape(len(r), -1)
@@ -195,6 +197,7 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
             break
         rel = (cost - c_new) / cost
         theta, r, cost, lam = theta + step, r_new, c_new, max(lam / 3.0, 1e-12)
+        losses.append(float(r @ r) / m)
         if rel < 1e-12:
             reason = "relative decrease below 1e-12"
             break
@@ -211,5 +214,6 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
         "iterations": its,
         "stop": reason,
         "damping": lam,
+        "losses": losses,
         "seconds": time.perf_counter() - t0,
     }
