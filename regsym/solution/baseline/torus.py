@@ -9,8 +9,9 @@ trigonometric interpolant of degree N in each phase), the derivatives exact for 
 (the Kronecker sum of the one-tone spectral matrices, :func:`regsym.solution.baseline.orbit.diff_matrix`).
 Commensurate and incommensurate frequencies alike: nothing but the phases' grid is assumed.
 
-As on one orbit (:mod:`.orbit`): CasADi maps the generated residual over the nodes and gives
-the exact Jacobian by AD; damped Newton (or Ipopt) solves the square system; the torus is reached
+As on one orbit (:mod:`.orbit`): CasADi maps the generated residual over the nodes; the Jacobian is
+assembled by its structure (each node's derivatives by CasADi's AD, coupled through L_s and L_s^2);
+damped Newton (or Ipopt) solves the square system; the torus is reached
 by continuation from the trim (every radius and bias scaled up together); N is doubled until the
 interpolant changes by less than ``tol`` relative to each unknown's size. The grid has M^T nodes
 and the Jacobian is dense: N is capped by ``n_max`` and the Jacobian by ``MAX_JACOBIAN`` entries
@@ -47,20 +48,11 @@ SINGULAR_RTOL = 1e-11  # a harmonic whose linearised operator has s_min <= this 
 MAX_JACOBIAN = 5e7  # entries of the dense Jacobian (unknowns x nodes, squared; 400 MB each copy) refused above
 
 
-def exosystem_structure(gen: Generated) -> tuple[list[list[int]], list[int]]:
-    """(tones, biases): the index pairs of each tone's states and the indices of the bias states,
-    as the model declared them (the generated meta's ``exo_tones`` and ``exo_biases``; a model
-    derived before they were recorded has one tone of two states)."""
-    meta = gen.meta
-    tones = meta.get("exo_tones", [[0, 1]])
-    return [list(t) for t in tones], list(meta.get("exo_biases", []))
-
-
 def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
     """[T] the frequency Om_k of each tone at the parameters ``mu``, read off the generated
     exosystem field (s at the unit vectors); InputError where the field there is not that of the
     declared tones and biases (a frequency of zero, or a field that is not block-diagonal)."""
-    tones, biases = exosystem_structure(gen)
+    tones, biases = gen.tones, gen.biases
     nw = len(gen.meta["exo_states"])
     eye = np.eye(nw)
     probe = np.vstack([eye, np.random.default_rng(0).normal(size=(1, nw))])
@@ -167,7 +159,7 @@ class TorusSolution(Solution):
     def valid(self, w, mu):
         """[N] bool: on the torus (each tone's radius to 1e-9 relative), at the biases' values and
         the Solution's mu."""
-        tones, biases = exosystem_structure(self.gen)
+        tones, biases = self.gen.tones, self.gen.biases
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         ok = np.ones(len(w), dtype=bool)
         for (i, j), R in zip(tones, self.radii):
@@ -179,7 +171,7 @@ class TorusSolution(Solution):
 
     def describe_validity(self):
         """The torus and mu the Solution is valid on, in words."""
-        tones, biases = exosystem_structure(self.gen)
+        tones, biases = self.gen.tones, self.gen.biases
         names = self.gen.meta["exo_states"]
         parts = [f"|({names[i]}, {names[j]})| = {R:g}" for (i, j), R in zip(tones, self.radii)]
         parts += [f"{names[b]} = {float(v):g}" for b, v in zip(biases, np.atleast_1d(self.arrays["bias"]))]
@@ -194,7 +186,7 @@ class TorusSolution(Solution):
 
     def numpy_jet(self, w, mu):
         """(sigma, d1, d2) [N, K] at w: the interpolant at each point's phases."""
-        tones, _ = exosystem_structure(self.gen)
+        tones = self.gen.tones
         return interpolate(self.arrays["nodes"], np.atleast_1d(self.arrays["omegas"]), torus_phases(tones, w))
 
     def tensor_jet(self, w, mu):
@@ -207,7 +199,7 @@ class TorusSolution(Solution):
         """Refuse nodes that are not [K, M, .., M] (one axis per tone), radii and omegas not one per
         tone, biases not one per bias state."""
         K, _, _ = layout_dims(self)
-        tones, biases = exosystem_structure(self.gen)
+        tones, biases = self.gen.tones, self.gen.biases
         T = len(tones)
         nodes = self.arrays["nodes"]
         M = nodes.shape[1] if nodes.ndim == T + 1 else 0
@@ -245,7 +237,7 @@ class _TorusCollocation:
     interface of :class:`.orbit._Collocation` (K, M nodes, f, fun, jac) for Newton and Ipopt."""
 
     def __init__(self, gen: Generated, form: str, M: int, radii, bias_values, omegas, mu: np.ndarray):
-        tones, biases = exosystem_structure(gen)
+        tones, biases = gen.tones, gen.biases
         T = len(tones)
         self.K, self.M = len(gen.formulation(form)["sigma"]), M**T
         self.shape = (self.K, *([M] * T))
@@ -350,7 +342,7 @@ def solve_torus(
         raise OptionError("solver", solver, f"unknown solver (choose from {', '.join(SOLVERS)})")
     if check_anchor(anchor) != "refuse":
         raise OptionError("anchor", anchor, "the torus collocation solves unique steady states only (anchor refuse)")
-    tones, biases = exosystem_structure(gen)
+    tones, biases = gen.tones, gen.biases
     names_w = gen.meta["exo_states"]
     radii = np.atleast_1d(np.asarray(radii, dtype=float))
     if radii.shape != (len(tones),) or not np.all(np.isfinite(radii) & (radii > 0)):
