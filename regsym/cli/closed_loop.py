@@ -84,7 +84,7 @@ def cmd_simulate(args) -> int:
             raise InputError("--device", args.device, "--estimate-omega runs on the CPU only")
         return estimated.run(args, sol, L, w0, mu, write_results, progress=progress)
     every = max(1, int(round(0.05 / args.dt)))
-    if len(sol.gen.tones) == 1 and not sol.gen.biases:
+    if sol.gen.one_tone:
         ff, _ = orbit_feedforward(sol, [w0], [mu], args.T, args.dt)  # w(t) is exogenous: computed once
     else:  # several tones: the Solution itself at every RK4 stage (a torus: its interpolant)
         ff = solution_feedforward(sol)

@@ -66,10 +66,15 @@ class Generated:
         """The indices of the constant biases (s = 0) in exo_states."""
         return list(self.meta.get("exo_biases", []))
 
+    @property
+    def one_tone(self) -> bool:
+        """Whether the exosystem is one tone of two states (the paper's, every solver's)."""
+        return len(self.tones) == 1 and not self.biases and len(self.meta["exo_states"]) == 2
+
     def require_one_tone(self, what: str) -> None:
         """InputError unless the exosystem is one tone of two states, which ``what`` (a solver, the
         closed loop) supports so far."""
-        if len(self.tones) == 1 and not self.biases and len(self.meta["exo_states"]) == 2:
+        if self.one_tone:
             return
         raise InputError(
             self.folder,

@@ -326,14 +326,22 @@ def _bias_ranges(mod, path: Path, exo_states: tuple, biases: tuple) -> dict:
     for x in names:
         if x not in raw:
             raise ModelError(path, "exo_bias", f"the bias state {x} needs its range, e.g. exo_bias = {{{x}: (lo, hi)}}")
-        try:
-            lo, hi = (float(v) for v in raw[x])
-        except (TypeError, ValueError):
-            raise ModelError(path, f"exo_bias[{x}]", "must be a pair (lo, hi) of numbers") from None
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-            raise ModelError(path, f"exo_bias[{x}]", f"({lo}, {hi}) is not a finite range")
-        out[x] = (lo, hi)
+        out[x] = _range(path, f"exo_bias[{x}]", raw[x])
     return out
+
+
+def _range(path: Path, item: str, rng) -> tuple[float, float]:
+    """(lo, hi) of a declared range (an exosystem parameter's, a bias's): a pair of finite numbers,
+    lo <= hi; ModelError naming ``item`` otherwise."""
+    try:
+        lo, hi = (float(r) for r in rng)
+    except (TypeError, ValueError):
+        raise ModelError(path, item, "range must be a pair (lo, hi) of numbers") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ModelError(path, item, f"range ({lo}, {hi}) is not finite")
+    if not lo <= hi:
+        raise ModelError(path, item, f"empty range ({lo}, {hi})")
+    return lo, hi
 
 
 def build_model(mod, path: Path) -> Model:
@@ -373,15 +381,7 @@ def build_model(mod, path: Path) -> Model:
     for k, rng in exo_params.items():
         if not isinstance(k, sp.Symbol):
             raise ModelError(path, "exo_params", f"key {k!r} is not a sympy Symbol")
-        try:
-            lo, hi = (float(r) for r in rng)
-        except (TypeError, ValueError):
-            raise ModelError(path, f"exo_params[{k}]", "range must be a pair (lo, hi) of numbers") from None
-        if not (math.isfinite(lo) and math.isfinite(hi)):
-            raise ModelError(path, f"exo_params[{k}]", f"range ({lo}, {hi}) is not finite")
-        if not lo <= hi:
-            raise ModelError(path, f"exo_params[{k}]", f"empty range ({lo}, {hi})")
-        exo_params[k] = (lo, hi)
+        exo_params[k] = _range(path, f"exo_params[{k}]", rng)
 
     groups = {
         "states": states,

@@ -14,20 +14,49 @@ from ..steady import ROUNDOFF, row_scale
 
 def harmonic_frequency(gen: Generated, mu: np.ndarray, what: str = "this solver") -> float:
     """omega such that s(w) = [[0, omega], [-omega, 0]] w at these parameters, else InputError
-    (naming ``what``, the solver that needs one tone, for an exosystem of several)."""
+    (naming ``what``, the solver that needs one tone, for an exosystem of several):
+    :func:`tone_frequencies` of the one tone."""
     gen.require_one_tone(what)
-    m = torch.as_tensor(mu, dtype=torch.float64)
-    pts = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.3, -0.7], [2.0, 1.5]], dtype=torch.float64)
-    s = gen.torch.exo_field(pts, m.expand(4, -1)).numpy()
-    S = np.column_stack([s[0], s[1]])
-    lin = S @ pts.numpy().T
-    if not np.allclose(lin.T, s, atol=1e-12) or not np.allclose(S, -S.T, atol=1e-12) or S[0, 1] == 0:
+    return float(tone_frequencies(gen, mu)[0])
+
+
+def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
+    """[T] the frequency Om_k of each tone at the parameters ``mu``, read off the generated
+    exosystem field (s at the unit vectors); InputError where the field there is not that of the
+    declared tones and biases (a frequency of zero, or a field that is not block-diagonal)."""
+    tones, biases = gen.tones, gen.biases
+    nw = len(gen.meta["exo_states"])
+    eye = np.eye(nw)
+    probe = np.vstack([eye, np.random.default_rng(0).normal(size=(1, nw))])
+    s = _field(gen, probe, mu)
+    S = s[:nw].T  # S[:, j] = s(e_j): the field's matrix, if it is linear
+    if not np.allclose(S @ probe[-1], s[-1], atol=1e-12 * max(1.0, float(np.abs(S).max()))):
+        raise InputError(
+            gen.folder, "exosystem", f"at mu = {np.asarray(mu).tolist()} the exosystem field is not linear"
+        )
+    expected = np.zeros_like(S)
+    om = []
+    for i, j in tones:
+        om.append(float(S[i, j]))
+        expected[i, j], expected[j, i] = S[i, j], -S[i, j]
+    if not np.allclose(S, expected, atol=1e-12) or any(o == 0 or not np.isfinite(o) for o in om):
         raise InputError(
             gen.folder,
             "exosystem",
-            f"{gen.name}'s exosystem is not harmonic (s(w) = S w with S skew-symmetric): no circular orbits",
+            f"{gen.name}'s exosystem is not harmonic at mu = {np.asarray(mu).tolist()}: its field's matrix "
+            f"{S.tolist()} is not the declared tones {tones} (each [[0, Om], [-Om, 0]], Om not zero) and "
+            f"biases {biases} (zero): no circular orbits",
         )
-    return float(S[0, 1])
+    return np.array(om)
+
+
+def _field(gen: Generated, w: np.ndarray, mu) -> np.ndarray:
+    """s(w) [N, nw] at points w [N, nw] and one parameter vector mu (NumPy where the code has it)."""
+    m = np.repeat(np.asarray(mu, float)[None], len(w), 0)
+    if gen.numpy is not None:
+        return np.asarray(gen.numpy.exo_field(w, m))
+    with torch.no_grad():
+        return gen.torch.exo_field(torch.as_tensor(w), torch.as_tensor(m)).numpy()
 
 
 def check_radius(radius) -> float:

@@ -245,7 +245,8 @@ def solve_orbit(
             ipopt_runs.append(coll.info)
         return out
 
-    sig_trim = np.array([trim(gen, mu_v, form, anchor=rule)[n] for n in names])
+    at_trim = trim(gen, mu_v, form, anchor=rule)
+    sig_trim = np.array([at_trim[n] for n in names])
     N = n_start
     M = 2 * N + 1
     X = np.repeat(sig_trim[:, None], M, axis=1)

@@ -36,57 +36,16 @@ import warnings
 import casadi as ca
 import numpy as np
 
-from ...errors import InputError, NumericalError, OptionError, RangeWarning
+from ...errors import NumericalError, OptionError, RangeWarning
 from ...symbolic.generated import Generated
 from ..protocol import Region, Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import check_anchor
 from ..steady import mu_vector, trim
-from .common import check_config_mu, check_square, newton_solve
+from .common import check_config_mu, check_square, newton_solve, tone_frequencies
 from .orbit import MAX_CONTINUATION_STEPS, SOLVERS, diff_matrix, relative_change
 
 SINGULAR_RTOL = 1e-11  # a harmonic whose linearised operator has s_min <= this * s_max: resonant, refused
 MAX_JACOBIAN = 5e7  # entries of the dense Jacobian (unknowns x nodes, squared; 400 MB each copy) refused above
-
-
-def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
-    """[T] the frequency Om_k of each tone at the parameters ``mu``, read off the generated
-    exosystem field (s at the unit vectors); InputError where the field there is not that of the
-    declared tones and biases (a frequency of zero, or a field that is not block-diagonal)."""
-    tones, biases = gen.tones, gen.biases
-    nw = len(gen.meta["exo_states"])
-    eye = np.eye(nw)
-    probe = np.vstack([eye, np.random.default_rng(0).normal(size=(1, nw))])
-    s = _field(gen, probe, mu)
-    S = s[:nw].T  # S[:, j] = s(e_j): the field's matrix, if it is linear
-    if not np.allclose(S @ probe[-1], s[-1], atol=1e-12 * max(1.0, float(np.abs(S).max()))):
-        raise InputError(
-            gen.folder, "exosystem", f"at mu = {np.asarray(mu).tolist()} the exosystem field is not linear"
-        )
-    expected = np.zeros_like(S)
-    om = []
-    for i, j in tones:
-        om.append(float(S[i, j]))
-        expected[i, j], expected[j, i] = S[i, j], -S[i, j]
-    if not np.allclose(S, expected, atol=1e-12) or any(o == 0 or not np.isfinite(o) for o in om):
-        raise InputError(
-            gen.folder,
-            "exosystem",
-            f"at mu = {np.asarray(mu).tolist()} the exosystem field's matrix {S.tolist()} is not the declared "
-            f"tones {tones} (each [[0, Om], [-Om, 0]], Om not zero) and biases {biases} (zero)",
-        )
-    return np.array(om)
-
-
-def _field(gen: Generated, w: np.ndarray, mu) -> np.ndarray:
-    """s(w) [N, nw] at points w [N, nw] and one parameter vector mu (NumPy where the code has it)."""
-    m = np.repeat(np.asarray(mu, float)[None], len(w), 0)
-    if gen.numpy is not None:
-        return np.asarray(gen.numpy.exo_field(w, m))
-    import torch
-
-    with torch.no_grad():
-        m = torch.as_tensor(np.repeat(np.asarray(mu, float)[None], len(w), 0))
-        return gen.torch.exo_field(torch.as_tensor(w), m).numpy()
 
 
 def torus_w(tones, biases, nw: int, radii, bias_values, phases: np.ndarray) -> np.ndarray:
@@ -181,8 +140,7 @@ class TorusSolution(Solution):
         """The torus at the Solution's mu: one tone without biases is the orbit of its radius;
         several have no single radius (Region.radius None)."""
         mu = np.asarray(self.arrays["mu"], dtype=float)
-        one = len(self.radii) == 1 and not self.gen.biases
-        return Region(float(self.radii[0]) if one else None, True, mu, mu)
+        return Region(float(self.radii[0]) if self.gen.one_tone else None, True, mu, mu)
 
     def numpy_jet(self, w, mu):
         """(sigma, d1, d2) [N, K] at w: the interpolant at each point's phases."""
@@ -395,7 +353,8 @@ def solve_torus(
             f"a dense Jacobian of {jacobian_entries(len(names), 4 * n_start + 1, T):.2e} entries, above "
             f"{MAX_JACOBIAN:.0e}; start from fewer harmonics, or fewer tones",
         )
-    sig_trim = np.array([trim(gen, mu_v, form)[n] for n in names])
+    at_trim = trim(gen, mu_v, form)
+    sig_trim = np.array([at_trim[n] for n in names])
     divisor = small_divisor(gen, form, sig_trim, mu_v, omegas, n_max)
     where = f"torus collocation on radii {radii.tolist()} at mu = {mu_v.tolist()}"
     if divisor["s_min_relative"] <= SINGULAR_RTOL:

@@ -110,7 +110,7 @@ class NetworkArrays:
         three, tanh the chain rule to second order), for the callers that evaluate a trained
         network without importing torch."""
         dtype = np.dtype(dtype)
-        net = self if dtype == np.float64 else self.astype(dtype)
+        net = self if self.in_shift.dtype == dtype else self.astype(dtype)  # cast once: see PINNSolution
         w, mu, dw, ddw = (np.asarray(a, dtype=dtype) for a in (w, mu, dw, ddw))
         nw = w.shape[-1]
         if net.in_log is not None and np.any(net.in_log[nw:] > 0):

@@ -46,7 +46,7 @@ class PINNSolution(Solution):
     required_arrays = ("radius", "mu_lo", "mu_hi")
     exportable = True
     net: RegulatorNet | None = None
-    _arrays_net: NetworkArrays | None = None  # the weights as NumPy arrays, for numpy_jet
+    _arrays_net: NetworkArrays | None = None  # the weights as NumPy arrays in its dtype, for numpy_jet
     _tol: float | None = None
     checkpoint_state: dict | None = None  # the optimizer's state a training leaves (checkpoint.pt), if any
 
@@ -100,10 +100,10 @@ class PINNSolution(Solution):
         module = self.gen.numpy
         if module is None:
             return None
-        if self._arrays_net is None:
-            self._arrays_net = NetworkArrays.from_arrays(self.arrays)
-        data = self._arrays_net
         dtype = np.dtype(self.config["train"]["optim"]["dtype"])
+        if self._arrays_net is None:  # the weights in the network's dtype, cast once
+            self._arrays_net = NetworkArrays.from_arrays(self.arrays).astype(dtype)
+        data = self._arrays_net
 
         def net_jet(w, mu):  # the exosystem's jet in the network's dtype too, as lie_jet has it
             s, ds = module.exo_jet(w.astype(dtype), mu.astype(dtype))
