@@ -114,8 +114,9 @@ def test_circle_shrinks_inside_the_residuals_pole(gen):
     g = gen("ball_beam")
     wide, narrow = solve(g, 7, 1.0, 1.0), solve(g, 7, 1.0, 0.4)
     assert wide.metrics["cauchy_radius"] < 0.632 <= 1.0 and narrow.metrics["cauchy_radius"] == 0.4
-    for d in range(8):
-        assert np.allclose(wide.arrays[f"sig_{d}"], narrow.arrays[f"sig_{d}"], rtol=1e-8, atol=1e-12), d
+    rho = wide.metrics["cauchy_radius"]
+    for d in range(8):  # to the Cauchy integral's round-off floor, 1e-13 / rho^d (a pole inside adds O(1))
+        assert np.allclose(wide.arrays[f"sig_{d}"], narrow.arrays[f"sig_{d}"], rtol=1e-8, atol=1e-13 / rho**d), d
 
 
 def _wrong_everywhere(g, order, om, radius, monkeypatch):

@@ -208,11 +208,11 @@ MU = {"Om1": 0.6, "Om2": 1.1}
 
 
 def test_the_one_tone_solvers_refuse_several_tones_by_name(square):
+    from regsym.solution.baseline.disc import solve_disc
     from regsym.solution.baseline.orbit import solve_orbit
-    from regsym.solution.baseline.taylor import solve_taylor
 
     _, g = square
-    for solve in (lambda: solve_orbit(g, radius=0.5, mu=MU), lambda: solve_taylor(g, order=3, radius=0.5, mu=MU)):
+    for solve in (lambda: solve_orbit(g, radius=0.5, mu=MU), lambda: solve_disc(g, radius=0.5, mu=MU)):
         with pytest.raises(InputError, match="one tone") as exc:
             solve()
         assert "torus" in str(exc.value)

@@ -29,7 +29,7 @@ def cmd_baseline(args) -> int:
     missing = [p for p in gen.meta["exo_params"] if p not in sets]
     if missing:
         raise InputError("--set", ", ".join(missing), f"required for a baseline (e.g. --set {missing[0]}=VALUE)")
-    radius = parse_radius(args.radius, several=m.name == "torus")
+    radius = parse_radius(args.radius, several=m.name == "torus" or (m.name == "taylor" and not gen.one_tone))
     sol = m.solve(gen, sets, radius=radius, formulation=args.formulation, anchor=args.anchor)
     why = m.failure(sol)
     if why is not None:
@@ -41,12 +41,17 @@ def cmd_baseline(args) -> int:
 
 
 def parse_radius(text: str | None, *, several: bool):
-    """--radius: None, one positive number, or (``several``: the torus) a comma-separated list of them."""
+    """--radius: None, one positive number, or (``several``: the torus, a Taylor series of several
+    tones) a comma-separated list of them."""
     if text is None:
         return None
     parts = [p.strip() for p in str(text).split(",")]
     if len(parts) > 1 and not several:
-        raise InputError("--radius", "radius", f"{text!r}: one radius (several, one per tone, for the torus method)")
+        raise InputError(
+            "--radius",
+            "radius",
+            f"{text!r}: one radius (one per tone for the torus method, and for a Taylor series of several tones)",
+        )
     values = []
     for p in parts:
         try:

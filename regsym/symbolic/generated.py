@@ -80,7 +80,7 @@ class Generated:
             self.folder,
             "exosystem",
             f"{what} supports one tone of two states so far; {self.name} has {len(self.tones)} tone(s) and "
-            f"{len(self.biases)} bias(es): the torus collocation baseline solves it, and eval evaluates it",
+            f"{len(self.biases)} bias(es): the torus collocation and the Taylor series solve it, eval evaluates it",
         )
 
     def casadi(self, function: str):

@@ -86,11 +86,11 @@ class Taylor(Method):
         check_order(self.order)
 
     def solve(self, gen, mu, *, radius=None, formulation=None, anchor="refuse"):
-        """The series at ``mu``, valid on the disc ``radius`` (default: the model's exo_radius)."""
+        """The series at ``mu``, valid on the disc ``radius`` (several tones: one radius per tone, the
+        product of their discs and the biases' ranges; default: the model's exo_radius)."""
         from .taylor import solve_taylor
 
-        r = self._radius(radius)
-        return solve_taylor(gen, order=self.order, mu=mu, radius=r, formulation=formulation, anchor=anchor)
+        return solve_taylor(gen, order=self.order, mu=mu, radius=radius, formulation=formulation, anchor=anchor)
 
     def summary(self, sol):
         """The order and the residual on the check circles."""

@@ -21,6 +21,7 @@ eigenfrequency of the zero dynamics.
 
 from __future__ import annotations
 
+import itertools
 import time
 import warnings
 
@@ -29,53 +30,48 @@ import torch
 
 from ...errors import InputError, NumericalError, OptionError, SeriesWarning
 from ...symbolic.generated import Generated
-from ..protocol import ARRAYS, Solution, array_error, check_shape, layout_dims, register, residual
+from ..protocol import ARRAYS, Region, Solution, array_error, check_shape, layout_dims, register, residual
 from ..solvability import check_anchor, involved, not_unique
-from ..steady import mu_vector, orbit_w, trim
-from .common import DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency
+from ..steady import mu_vector, trim
+from .common import (
+    at_mu,
+    check_baseline_arrays,
+    check_config_mu,
+    check_mu_arrays,
+    check_square,
+    tone_frequencies,
+)
+from .monomials import count, evaluate, evaluate_on_rays, exo_matrix, lie_matrix, monomials
+from .series_domain import SeriesDomain, model_domain
 
 MAX_ORDER = 40  # the highest order accepted
+MAX_DEGREE_UNKNOWNS = 5000  # a degree's unknowns (K x monomials; its operator is dense and SVD'd) refused above
 DEFAULT_TOL = 1e-4  # estimated truncation error (relative to max(1, |value|)) above which points are invalid
 SINGULAR_RTOL = 1e-11  # a degree's operator with s_min <= this * s_max is singular: refused
 RESIDUAL_SAFETY = 10.0  # an error implied by the residual above this times the truncation estimate: contradicted
 RESIDUAL_FLOOR = 1e-9  # ... and above this (relative): below it the residual is round-off
 
 
-def lie_matrix(d: int, omega: float) -> np.ndarray:
-    """L_s on homogeneous degree-d polynomials in the basis w1^(d-j) w2^j, j = 0..d."""
-    L = np.zeros((d + 1, d + 1))
-    for j in range(d + 1):
-        a, b = d - j, j
-        if a > 0:
-            L[j + 1, j] += omega * a  # a w1^(a-1) w2^b * (omega w2)
-        if b > 0:
-            L[j - 1, j] -= omega * b  # b w1^a w2^(b-1) * (-omega w1)
-    return L
-
-
-def monomials(w: torch.Tensor, d: int) -> torch.Tensor:
-    """[..., d+1]: w1^(d-j) w2^j."""
-    w1, w2 = w[..., 0], w[..., 1]
-    return torch.stack([w1 ** (d - j) * w2**j for j in range(d + 1)], dim=-1)
-
-
-def evaluate(coefs: list, w: torch.Tensor) -> torch.Tensor:
-    """sum over degrees of coefs[d] [K, d+1] applied to the monomials of w: [..., K]."""
-    out = monomials(w, 0) @ torch.as_tensor(coefs[0], dtype=w.dtype).T
-    for d in range(1, len(coefs)):
-        out = out + monomials(w, d) @ torch.as_tensor(coefs[d], dtype=w.dtype).T
-    return out
-
-
 @register("taylor")
-class TaylorSolution(DiscValidity, Solution):
-    """Valid on the disc |w| <= radius at its mu where the series converges: inside ``decay_radius``
-    (where its neglected terms are smaller than its last kept ones) and where the estimated
-    truncation error (the first two neglected terms, each unknown relative to max(1, |value|)) is
-    within ``tol``. A Solution saved before these checks (no ``term_sizes``) is valid on the disc."""
+class TaylorSolution(Solution):
+    """Valid on its domain (:class:`.series_domain.SeriesDomain`: one tone, the disc |w| <= radius;
+    several tones and biases, the product of each tone's disc and each bias's range) at its mu where
+    the series converges: inside ``decay_radius`` (the scale up to which its neglected terms are
+    smaller than its last kept ones) and where the estimated truncation error (the first two
+    neglected terms, each unknown relative to max(1, |value|)) is within ``tol``. A Solution saved
+    before these checks (no ``term_sizes``) is valid on the disc.
+
+    Arrays: one tone, ``omega`` and ``radius`` numbers; several, ``omega`` and ``radius`` one per tone
+    and ``bias_lo``, ``bias_hi`` one per bias (the ranges the series is valid on)."""
 
     required_arrays = ("order", "omega", "mu", "radius")
     _tol: float | None = None
+
+    @property
+    def domain(self) -> SeriesDomain:
+        """Where the series was computed."""
+        a = self.arrays
+        return SeriesDomain.of(self.gen, a["radius"], a.get("bias_lo", ()), a.get("bias_hi", ()))
 
     def _coefs(self, which: str):
         n = int(self.arrays["order"])
@@ -83,7 +79,7 @@ class TaylorSolution(DiscValidity, Solution):
 
     def tensor_jet(self, w, mu):
         """(sigma, d1, d2) [N, K]: the series' polynomials up to its order evaluated at w."""
-        return tuple(evaluate(self._coefs(k), w) for k in ("sig", "d1", "d2"))
+        return tuple(evaluate(*(self._coefs(k) for k in ("sig", "d1", "d2")), w=w))
 
     @property
     def tol(self) -> float:
@@ -97,18 +93,25 @@ class TaylorSolution(DiscValidity, Solution):
         self._tol = float(value)
 
     def in_domain(self, w, mu):
-        """[N] bool: inside the disc the series was computed for, at its mu."""
-        return DiscValidity.valid(self, w, mu)
+        """[N] bool: inside the domain the series was computed for, at its mu."""
+        return self.domain.inside(w) & at_mu(self.arrays, np.atleast_2d(mu))
+
+    def region(self) -> Region:
+        """One tone: the disc |w| <= radius at the Solution's mu; several: no single radius."""
+        mu = np.asarray(self.arrays["mu"], dtype=float)
+        dom = self.domain
+        return Region(dom.full if dom.one_tone else None, False, mu, mu)
 
     def describe_validity(self):
-        """The disc and mu, and (with an error estimate) where the terms decay and the estimate is
+        """The domain and mu, and (with an error estimate) where the terms decay and the estimate is
         within tol."""
-        out = DiscValidity.describe_validity(self)
+        dom = self.domain
+        out = f"{dom.describe(self.gen.meta['exo_states'])} at mu = {self.arrays['mu'].tolist()}"
         if "est_order" in self.arrays:
-            rho = min(float(self.arrays["decay_radius"]), float(self.arrays["radius"]))
+            rho = min(float(self.arrays["decay_radius"]), dom.full)
             out += (
-                f", where the series' terms decay (|w| <= {rho:.4g}) and its estimated truncation error "
-                f"is within {self.tol:g}"
+                f", where the series' terms decay ({_scale_words(dom, rho)}) and its estimated truncation "
+                f"error is within {self.tol:g}"
             )
         return out
 
@@ -137,7 +140,7 @@ class TaylorSolution(DiscValidity, Solution):
         W, MU = torch.as_tensor(w), torch.as_tensor(mu)
 
         def jets(top):
-            return [evaluate([self.arrays[f"{k}_{d}"] for d in range(top + 1)], W) for k in ("sig", "d1", "d2")]
+            return evaluate(*([self.arrays[f"{k}_{d}"] for d in range(top + 1)] for k in ("sig", "d1", "d2")), w=W)
 
         def outputs(jet):
             with torch.no_grad():
@@ -158,15 +161,18 @@ class TaylorSolution(DiscValidity, Solution):
         """C with |residual| <= C |error| (max norms) to first order: |A0| + |A1| k Omega + |A2| (k Omega)^2,
         A_i the residual's Jacobian in the i-th jet at the trim and k the highest degree the
         Solution holds (by Bernstein's inequality, L_s = Omega d/dtheta multiplies a degree-k
-        polynomial's largest value on a circle by at most k Omega)."""
+        polynomial's largest value on a circle by at most k Omega; several tones, Omega the largest
+        of theirs: the degrees in each tone's phase add up to at most k)."""
         if getattr(self, "_gain", None) is None:
             A = trim_jacobians(
                 self.gen.residual_fn(self.formulation),
                 torch.as_tensor(self.arrays["sig_0"][:, 0], dtype=torch.float64),
                 torch.as_tensor(np.atleast_1d(self.arrays["mu"]), dtype=torch.float64),
+                len(self.gen.meta["exo_states"]),
             )
             norms = [float(np.max(np.abs(a).sum(axis=1), initial=0)) for a in A]
-            k = int(self.arrays.get("est_order", self.arrays["order"])) * abs(float(self.arrays["omega"]))
+            top = np.max(np.abs(np.atleast_1d(self.arrays["omega"])))
+            k = int(self.arrays.get("est_order", self.arrays["order"])) * float(top)
             self._gain = max(norms[0] + norms[1] * k + norms[2] * k * k, 1e-300)
         return self._gain
 
@@ -188,10 +194,11 @@ class TaylorSolution(DiscValidity, Solution):
                     raise InputError(
                         where, ARRAYS, f"lacks array {name!r} (order {n}): truncated or not a taylor Solution"
                     )
+        nw = len(self.gen.meta["exo_states"])
         for name in self.arrays:  # every coefficient array, also those beyond the order (an error estimate's)
             which, _, deg = name.partition("_")
             if which in ("sig", "d1", "d2") and deg.isdigit():
-                check_shape(self, where, name, (K, int(deg) + 1))
+                check_shape(self, where, name, (K, count(nw, int(deg))))
         if "valid_radius" in self.arrays:
             check_shape(self, where, "valid_radius", ())
             if not float(self.arrays["valid_radius"]) >= 0:
@@ -200,18 +207,47 @@ class TaylorSolution(DiscValidity, Solution):
             check_shape(self, where, "decay_radius", ())
             if not float(self.arrays["decay_radius"]) >= 0:
                 raise array_error(where, "decay_radius", f"must be >= 0, got {float(self.arrays['decay_radius'])}")
-        check_baseline_arrays(self, where)
-        check_mu_arrays(self, where)
+        if self.gen.one_tone:
+            check_baseline_arrays(self, where)
+            check_mu_arrays(self, where)
+        else:
+            self._check_tones_layout(where)
+
+    def _check_tones_layout(self, where) -> None:
+        """Several tones: omega and radius one per tone (radius as the config's, omega the model's
+        frequencies at mu), bias_lo and bias_hi one per bias with lo < hi."""
+        T, B = len(self.gen.tones), len(self.gen.biases)
+        _, p, _ = layout_dims(self)
+        for name, shape in (("omega", (T,)), ("radius", (T,)), ("mu", (p,)), ("bias_lo", (B,)), ("bias_hi", (B,))):
+            check_shape(self, where, name, shape)
+        radii = self.arrays["radius"]
+        if not np.all(radii > 0):
+            raise array_error(where, "radius", f"must be positive, got {radii.tolist()}")
+        cfg = self.config.get("radius")
+        if cfg is not None and not (isinstance(cfg, list) and np.allclose(cfg, radii, rtol=1e-12, atol=0)):
+            raise array_error(where, "radius", f"{radii.tolist()} does not match the Solution's config radius {cfg}")
+        if not np.all(self.arrays["bias_lo"] < self.arrays["bias_hi"]):
+            raise array_error(where, "bias_lo", "each bias's range must have lo < hi")
+        mu = check_config_mu(self, where)
+        omegas = tone_frequencies(self.gen, mu)
+        if not np.allclose(self.arrays["omega"], omegas, rtol=1e-12, atol=0):
+            raise array_error(
+                where,
+                "omega",
+                f"{self.arrays['omega'].tolist()} are not {self.gen.name}'s tones' frequencies {omegas.tolist()} "
+                f"at mu = {mu.tolist()}: not this model's Solution",
+            )
 
     def _orbit_estimates(self, w, mu, n_phase: int = 24) -> tuple[np.ndarray, np.ndarray]:
         """([N] the largest :meth:`error_estimate` on the exosystem's orbit through each point (the
-        circle |w| = const: a steady state is a whole orbit's, so the series reaches it at a point
-        only if it does on all of its orbit; inf where unknown), [N] bool: somewhere on the orbit the
-        Solution contradicts itself (:func:`_contradicted`))."""
+        circle |w| = const, or the torus of several tones, at ``n_phase`` of its points (several
+        tones: twice as many): a steady state is a whole orbit's, so the series reaches it at a
+        point only if it does on all of its orbit; inf where unknown), [N] bool: somewhere on the
+        orbit the Solution contradicts itself (:func:`_contradicted`))."""
         w, mu = np.atleast_2d(np.asarray(w, dtype=float)), np.atleast_2d(np.asarray(mu, dtype=float))
-        r = np.hypot(w[:, 0], w[:, 1])
-        th = 2 * np.pi * (np.arange(n_phase) + 0.25) / n_phase
-        W = orbit_w(r[:, None], th).reshape(-1, 2)
+        dom = self.domain
+        n_phase = n_phase if dom.one_tone else 2 * n_phase
+        W = dom.orbits(w, n_phase).reshape(-1, w.shape[1])
         trunc, implied = self._estimates(np.vstack([w, W]), np.vstack([mu, np.repeat(mu, n_phase, 0)]))
         est = np.maximum(trunc, implied)
         bad = _contradicted(trunc, implied)
@@ -229,7 +265,7 @@ class TaylorSolution(DiscValidity, Solution):
         ok = self.in_domain(w, mu)
         if "est_order" in self.arrays:
             w = np.atleast_2d(np.asarray(w, dtype=float))
-            r = np.hypot(w[:, 0], w[:, 1])
+            r = self.domain.scale(w)
             est, contradicted = self._orbit_estimates(w, mu)
             ok &= (r <= self._radius_limit() * (1 + 1e-12)) & (est <= self.tol) & ~contradicted
         return ok
@@ -246,41 +282,57 @@ class TaylorSolution(DiscValidity, Solution):
         residual that contradicts the error estimate, or the estimated error on its orbit above tol
         ('' where valid)."""
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
-        dom = self.in_domain(w, mu)
+        inside = self.in_domain(w, mu)
         est, bad = self._orbit_estimates(w, mu) if "est_order" in self.arrays else (None, None)
-        r = np.hypot(w[:, 0], w[:, 1])
+        dom = self.domain
+        r = dom.scale(w)
         out = []
         for i in range(len(w)):
-            if not dom[i]:
+            if not inside[i]:
                 out.append(f"outside the region this taylor Solution is valid for ({self.describe_validity()})")
             elif est is None or bad is None:
                 out.append("")
             elif r[i] > float(self.arrays["decay_radius"]) * (1 + 1e-12):
                 out.append(
-                    f"no steady state reached: the series' terms stop decaying beyond |w| = "
-                    f"{float(self.arrays['decay_radius']):.4g}, outside its radius of convergence (the steady "
-                    "state may not exist there)"
+                    f"no steady state reached: the series' terms stop decaying "
+                    f"{_beyond(dom, float(self.arrays['decay_radius']))}, outside its radius of convergence (the "
+                    "steady state may not exist there)"
                 )
             elif bad[i]:
                 out.append(
-                    f"no steady state reached on the orbit |w| = {r[i]:.4g}: the series' residual of the "
+                    f"no steady state reached {_on_orbit(dom, r[i])}: the series' residual of the "
                     "regulator equations there implies a larger error than its truncation estimate (the "
                     "series contradicts itself: not trusted)"
                 )
             elif not (np.isfinite(est[i]) and est[i] <= self.tol):
                 out.append(
-                    f"no steady state reached on the orbit |w| = {r[i]:.4g}: the series' estimated "
+                    f"no steady state reached {_on_orbit(dom, r[i])}: the series' estimated "
                     f"error there, {est[i]:.2e}, is above the tolerance {self.tol:g} (the steady state may "
                     "not exist there, or a higher order is needed)"
                 )
             elif r[i] > self._radius_limit() * (1 + 1e-12):
                 out.append(
-                    f"no steady state reached: beyond |w| = {self._radius_limit():.4g}, inside which every "
+                    f"no steady state reached: {_beyond(dom, self._radius_limit())}, inside which every "
                     "orbit is valid, a smaller orbit is not (the series is not trusted further out)"
                 )
             else:
                 out.append("")
         return out
+
+
+def _scale_words(dom: SeriesDomain, r: float) -> str:
+    """'|w| <= r' (one tone), or the scale r of several tones' domain, in words."""
+    return f"|w| <= {r:.4g}" if dom.one_tone else f"up to {r:.4g} times every radius and bias extent"
+
+
+def _beyond(dom: SeriesDomain, r: float) -> str:
+    """'beyond |w| = r' (one tone), or beyond the scale r of several tones' domain."""
+    return f"beyond |w| = {r:.4g}" if dom.one_tone else f"beyond {r:.4g} times every radius and bias extent"
+
+
+def _on_orbit(dom: SeriesDomain, r: float) -> str:
+    """'on the orbit |w| = r' (one tone), or on the torus through the point."""
+    return f"on the orbit |w| = {r:.4g}" if dom.one_tone else f"on the torus through this point (scale {r:.4g})"
 
 
 def _contradicted(trunc: np.ndarray, implied: np.ndarray) -> np.ndarray:
@@ -289,11 +341,11 @@ def _contradicted(trunc: np.ndarray, implied: np.ndarray) -> np.ndarray:
     return ~(implied <= RESIDUAL_SAFETY * trunc + RESIDUAL_FLOOR)
 
 
-def trim_jacobians(res_fn, sig0: torch.Tensor, mu: torch.Tensor) -> list[np.ndarray]:
+def trim_jacobians(res_fn, sig0: torch.Tensor, mu: torch.Tensor, nw: int) -> list[np.ndarray]:
     """[A0, A1, A2]: the residual's Jacobian in sigma, L_s sigma and L_s^2 sigma at the trim
-    (sigma = sig0, its Lie derivatives 0, w = 0): the operators of every degree's equations."""
+    (sigma = sig0, its Lie derivatives 0, w = 0 of nw states): the operators of every degree's equations."""
     z = torch.zeros_like(sig0)
-    w0 = torch.zeros(2, dtype=torch.float64)
+    w0 = torch.zeros(nw, dtype=torch.float64)
 
     def at_trim(i, v):
         jet = [sig0, z, z]
@@ -303,10 +355,10 @@ def trim_jacobians(res_fn, sig0: torch.Tensor, mu: torch.Tensor) -> list[np.ndar
     return [torch.func.jacrev(lambda v, i=i: at_trim(i, v))(z).numpy() for i in range(3)]
 
 
-def term_sizes(coefs: list, n_theta: int = 96) -> np.ndarray:
-    """[K, len(coefs)]: max over the unit circle of |sigma_d| for each degree d."""
-    th = np.linspace(0, 2 * np.pi, n_theta, endpoint=False)
-    U = torch.tensor(np.column_stack([np.cos(th), np.sin(th)]))
+def term_sizes(coefs: list, domain: SeriesDomain, n_points: int = 96) -> np.ndarray:
+    """[K, len(coefs)]: max over the domain's points of scale 1 (:meth:`.SeriesDomain.edge`) of
+    |sigma_d| for each degree d."""
+    U = torch.tensor(domain.edge(n_points))
     return np.stack(
         [np.max(np.abs(monomials(U, d).numpy() @ np.asarray(c).T), axis=0) for d, c in enumerate(coefs)], axis=1
     )
@@ -314,7 +366,9 @@ def term_sizes(coefs: list, n_theta: int = 96) -> np.ndarray:
 
 def decay_radius(sizes: np.ndarray, order: int, radius: float, n_r: int = 400) -> float:
     """The largest r <= radius up to which, for every unknown (``sizes`` [K, D]), the first two neglected terms
-    are no larger than the last two kept ones (both at round-off level counts as decaying): beyond it
+    are no larger than the last two kept ones (both at round-off level counts as decaying; where the
+    last two kept are both at round-off, the last two kept above it: a series whose degrees come
+    sparse, as sin(w1 w3)'s 2, 6, 10, is judged on those it has): beyond it
     the terms stop decaying, the series diverges or is useless there. ``radius`` if they decay on
     the whole disc; inf if the neglected terms are unknown."""
     if sizes.shape[1] < order + 3:
@@ -322,9 +376,13 @@ def decay_radius(sizes: np.ndarray, order: int, radius: float, n_r: int = 400) -
     rs = np.linspace(0, radius, n_r + 1)[1:]
     ok = np.ones(len(rs), dtype=bool)
     for a in sizes:
-        kept = sum(a[d] * rs**d for d in range(max(1, order - 1), order + 1))
+        floor = 1e-13 * max(1.0, float(np.max(a[: order + 1])))
+        last = list(range(max(1, order - 1), order + 1))
+        if all(a[d] <= floor for d in last):  # a series of sparse degrees (x = w1 w3: 2, 6, 10): its last live ones
+            last = [d for d in range(1, order + 1) if a[d] > floor][-2:]
+        kept = sum((a[d] * rs**d for d in last), np.zeros_like(rs))
         nxt = sum(a[d] * rs**d for d in range(order + 1, order + 3))
-        noise = 1e-13 * max(1.0, float(np.max(a[: order + 1]))) * np.maximum(1.0, rs) ** (order + 2)
+        noise = floor * np.maximum(1.0, rs) ** (order + 2)
         ok &= (nxt <= kept) | (nxt <= noise)
     bad = np.flatnonzero(~ok)
     if bad.size == 0:
@@ -332,21 +390,49 @@ def decay_radius(sizes: np.ndarray, order: int, radius: float, n_r: int = 400) -
     return float(rs[bad[0] - 1]) if bad[0] > 0 else 0.0
 
 
-def _singular(d: int, s: np.ndarray, Vt: np.ndarray, names: list, consistent: bool = False) -> NumericalError:
+def _singular(
+    d: int, s: np.ndarray, Vt: np.ndarray, names: list, A: list, omegas, consistent: bool = False
+) -> NumericalError:
     """A NumericalError naming the degree, the null space's dimension and the unknowns it involves:
     NotUnique where the degree's equations are consistent (a family: the anchor "min-norm" picks a
-    member), a plain NumericalError where they are not (no steady state: a resonance)."""
+    member), a plain NumericalError where they are not (no steady state: a resonance, and for
+    several tones the combination of their frequencies that meets it, :func:`resonant_combination`)."""
     null = s <= SINGULAR_RTOL * s[0]
     V = Vt[null].T  # [K (d+1), dim], unknown-major
     what = "the trim's Jacobian (degree 0)" if d == 0 else f"the degree-{d} operator"
     where = f"Taylor series: {what} is singular, smallest singular value {s[-1]:.2e}, {s[-1] / s[0]:.1e} of the largest"
     if consistent:
         return not_unique(where, V, names)
+    if len(omegas) == 1:
+        why = f"a frequency of the zero dynamics equal to k Omega, k <= {d}"
+    else:
+        n, lam = resonant_combination(A, omegas, d)
+        why = (
+            f"a frequency of the zero dynamics equal to the harmonic {list(n)} of the tones' frequencies "
+            f"{np.round(omegas, 12).tolist()}: n.Om = {abs(lam):.6g} rad/s"
+        )
     return NumericalError(
         f"{where}: null space of dimension {int(null.sum())} involving {', '.join(involved(V, names))}, and "
-        f"the degree-{d} equations have no solution: no steady state (a resonance: a frequency of the zero "
-        f"dynamics equal to k Omega, k <= {d})"
+        f"the degree-{d} equations have no solution: no steady state (a resonance: {why})"
     )
+
+
+def resonant_combination(A: list, omegas, d: int) -> tuple[tuple[int, ...], float]:
+    """The integer combination n (sum |n_t| <= d, n not all zero) of the tones' frequencies whose
+    lam = n.Om makes A0 + i lam A1 - lam^2 A2 nearest singular (smallest s_min / s_max), and lam:
+    on degree d the Lie derivative's eigenvalues are i n.Om, so the degree's operator is singular
+    exactly where one of these is."""
+    T = len(omegas)
+    best, best_ratio = (0,) * T, np.inf
+    for n in itertools.product(range(-d, d + 1), repeat=T):
+        if not 0 < sum(map(abs, n)) <= d or next(k for k in n if k) < 0:  # -n is n's conjugate: the same
+            continue
+        lam = float(np.dot(n, omegas))
+        s = np.linalg.svd(A[0] + 1j * lam * A[1] - lam**2 * A[2], compute_uv=False)
+        ratio = s[-1] / s[0] if s[0] > 0 else 0.0
+        if ratio < best_ratio:
+            best, best_ratio = n, ratio
+    return best, float(np.dot(best, omegas))
 
 
 CAUCHY_NFFT = 64  # points on each Cauchy circle: exact for the polynomial part up to degree 63
@@ -406,19 +492,37 @@ def check_order(order) -> None:
         )
 
 
+def check_degree_size(K: int, nw: int, d: int) -> None:
+    """OptionError (the option "order") where degree d's operator, K unknowns times the degree-d
+    monomials in nw exosystem states, is above MAX_DEGREE_UNKNOWNS (its SVD takes minutes)."""
+    n = K * count(nw, d)
+    if n > MAX_DEGREE_UNKNOWNS:
+        raise OptionError(
+            "order",
+            "order",
+            f"too high for {nw} exosystem states: degree {d} (the order plus the two degrees of the error "
+            f"estimate) has {n} unknowns ({K} x {count(nw, d)} monomials), above the limit {MAX_DEGREE_UNKNOWNS}",
+        )
+
+
 def solve_taylor(
     gen: Generated,
     *,
     order: int,
     mu: dict | None = None,
     formulation: str | None = None,
-    radius: float | None = None,
+    radius: float | list[float] | None = None,
     report_radii=None,
     tol: float | None = None,
     warn: bool = True,
     anchor: str = "refuse",
 ) -> TaylorSolution:
     """Power series of sigma about w = 0 up to ``order`` at the given exosystem parameters.
+
+    ``radius``: one tone, the disc's (default the model's exo_radius, else 1); several tones, one per
+    tone (default the model's), the biases' ranges the model's: the series is valid on that product
+    (:class:`.series_domain.SeriesDomain`), ``report_radii`` and the metrics' radii are then scales
+    of it (1: its edge).
 
     NumericalError if a degree's operator is singular (naming the degree, the null space's
     dimension and the unknowns involved). Two further degrees estimate the truncation error; where
@@ -437,69 +541,74 @@ def solve_taylor(
     name = form["name"]
     K = len(form["sigma"])
     mu_v = mu_vector(gen, mu)
-    omega = harmonic_frequency(gen, mu_v, "the Taylor series")
-    radius = check_radius(radius if radius is not None else (gen.meta.get("exo_radius") or 1.0))
+    omegas = tone_frequencies(gen, mu_v)
+    domain = model_domain(gen, radius)
+    nw, full = domain.nw, domain.full
+    S = exo_matrix(nw, gen.tones, omegas)
+    check_degree_size(K, nw, order + 2)
     res_fn = gen.residual_fn(name)
     mu_t = torch.as_tensor(mu_v, dtype=torch.float64)
     check_anchor(anchor)
     t = trim(gen, mu_v, name, anchor=anchor)
     sig0 = torch.tensor([t[n] for n in form["sigma"]], dtype=torch.float64)
-    A = trim_jacobians(res_fn, sig0, mu_t)
+    A = trim_jacobians(res_fn, sig0, mu_t, nw)
     s0 = np.linalg.svd(A[0], compute_uv=False) if K else np.zeros(0)
     if K and s0[-1] <= SINGULAR_RTOL * s0[0] and anchor != "min-norm":
         _, s0, Vt0 = np.linalg.svd(A[0])
-        raise _singular(0, s0, Vt0, form["sigma"], consistent=True)
+        raise _singular(0, s0, Vt0, form["sigma"], A, omegas, consistent=True)
     sig = [sig0.numpy()[:, None]]
     d1 = [np.zeros((K, 1))]
     d2 = [np.zeros((K, 1))]
     smin = []
     null_dims = {}
-    cauchy_rho = min(1.0, radius)  # the Cauchy circle in t (|w| = t): shrunk where the residual is singular
+    cauchy_rho = min(1.0, domain.smallest_extent())  # the Cauchy circle in t (w = t u): shrunk where needed
     extra = 2  # two degrees beyond the order: the truncation error estimate, never evaluated
     for d in range(1, order + extra + 1):
-        ndir = 2 * (d + 1)
-        ang = np.pi * np.arange(ndir) / ndir
-        U = torch.tensor(np.column_stack([np.cos(ang), np.sin(ang)]))
+        n_mon = count(nw, d)
+        ndir = 2 * n_mon
+        U = torch.tensor(domain.directions(ndir, seed=d))
         Uc = U.to(torch.complex128)
 
         def g(tt, Uc=Uc):
             w = tt[:, None] * Uc.repeat(len(tt) // len(Uc), 1)
             mus = mu_t.to(torch.complex128).expand(len(tt), -1)
-            return res_fn(evaluate(sig, w), evaluate(d1, w), evaluate(d2, w), w, mus)
+            return res_fn(*evaluate_on_rays(sig, d1, d2, directions=Uc, t=tt), w, mus)
 
         q_dir, cauchy_rho = _homogeneous_part(g, d, ndir, cauchy_rho)
-        V = monomials(U, d).numpy()  # [ndir, d+1]
-        q = np.linalg.lstsq(V, q_dir, rcond=None)[0].T  # [rows, d+1]
-        L = lie_matrix(d, omega)
-        I = np.eye(d + 1)
+        V = monomials(U, d).numpy()  # [ndir, n_mon]
+        q = np.linalg.lstsq(V, q_dir, rcond=None)[0].T  # [rows, n_mon]
+        L = lie_matrix(d, S)
+        I = np.eye(n_mon)
         op = np.kron(A[0], I) + np.kron(A[1], L) + np.kron(A[2], L @ L)
         Uo, so, Vto = np.linalg.svd(op)
         keep = so > SINGULAR_RTOL * so[0]
-        c = (-(Vto[keep].T / so[keep]) @ (Uo[:, keep].T @ q.ravel())).reshape(K, d + 1)  # least norm
+        c = (-(Vto[keep].T / so[keep]) @ (Uo[:, keep].T @ q.ravel())).reshape(K, n_mon)  # least norm
         if not keep.all():
             gap = float(np.max(np.abs(op @ c.ravel() + q.ravel())))
             consistent = gap <= 1e-9 * max(1.0, float(np.max(np.abs(q))))
             if not consistent and d > order:  # only the estimate needs this degree: it stays unknown
                 break
             if not consistent or anchor != "min-norm":
-                raise _singular(d, so, Vto, form["sigma"], consistent)
+                raise _singular(d, so, Vto, form["sigma"], A, omegas, consistent)
             null_dims[d] = int((~keep).sum())
         if d <= order:
             smin.append(float(so[-1]))
         sig.append(c)
         d1.append(c @ L.T)
         d2.append(c @ (L @ L).T)
-    sizes = term_sizes(sig)  # [K, up to order + 3]
-    rho = decay_radius(sizes, order, radius)
+    sizes = term_sizes(sig, domain)  # [K, up to order + 3]
+    rho = decay_radius(sizes, order, full)
     arrays = {
         "order": np.array(order),
-        "omega": np.array(omega),
+        "omega": np.array(omegas[0]) if domain.one_tone else omegas,
         "mu": mu_v,
-        "radius": np.array(radius),
+        "radius": np.array(full) if domain.one_tone else domain.radii,
         "term_sizes": sizes,
         "decay_radius": np.array(rho),
         "est_order": np.array(len(sig) - 1),
     }
+    if not domain.one_tone:
+        arrays["bias_lo"], arrays["bias_hi"] = domain.bias_lo, domain.bias_hi
     for d in range(len(sig)):  # degrees beyond the order only feed the error estimate
         arrays[f"sig_{d}"], arrays[f"d1_{d}"], arrays[f"d2_{d}"] = sig[d], d1[d], d2[d]
     tol = DEFAULT_TOL if tol is None else float(tol)
@@ -510,38 +619,40 @@ def solve_taylor(
         config={
             "method": "taylor",
             "order": order,
-            "radius": radius,
+            "radius": full if domain.one_tone else domain.radii.tolist(),
             "tol": tol,
             "mu": dict(zip(gen.meta["exo_params"], mu_v.tolist())),
             "anchor": anchor,
         },
     )
     if report_radii is None:
-        report_radii = [radius * f for f in (0.25, 0.5, 0.75, 1.0)]
-    valid_radius = _valid_radius(sol, radius, mu_v)
+        report_radii = [full * f for f in (0.25, 0.5, 0.75, 1.0)]
+    valid_radius = _valid_radius(sol, full, mu_v)
     sol.arrays["valid_radius"] = np.array(valid_radius)  # valid() holds every point to it (at this tol)
     sol.metrics = {
         "smallest_singular_value_by_degree": smin,
         "cauchy_radius": cauchy_rho,
         **({"null_dims": null_dims, "anchor": anchor} if null_dims else {}),
         "residual_on_circles": _truncation_table(sol, order, report_radii, mu_v),
-        "decay_radius": min(rho, radius),
+        "decay_radius": min(rho, full),
         "valid_radius": valid_radius,
-        "truncation_estimate_at_radius": _estimate_on_circle(sol, radius, mu_v),
-        "converges_on_disc": bool(rho >= radius),
-        "valid_on_disc": bool(valid_radius >= radius),
+        "truncation_estimate_at_radius": _estimate_on_circle(sol, full, mu_v),
+        "converges_on_disc": bool(rho >= full),
+        "valid_on_disc": bool(valid_radius >= full),
     }
-    if warn and valid_radius < radius:
+    if warn and valid_radius < full:
         why = (
-            f"its terms stop decaying beyond |w| = {rho:.3g}"
-            if rho < radius
+            f"its terms stop decaying {_beyond(domain, float(f'{rho:.3g}'))}"
+            if rho < full
             else f"its estimated error exceeds {tol:g}, or its residual contradicts its truncation estimate, "
-            f"beyond |w| = {valid_radius:.3g}"
+            f"{_beyond(domain, float(f'{valid_radius:.3g}'))}"
         )
+        edge = f"|w| = {full:g}" if domain.one_tone else "its edge"
+        asked = f"radius {full:g}" if domain.one_tone else f"domain ({domain.describe(gen.meta['exo_states'])})"
         warnings.warn(
             f"Taylor series of order {order} at mu = {mu_v.tolist()}: {why}, inside the requested "
-            f"radius {radius:g} (estimated error {sol.metrics['truncation_estimate_at_radius']:.2g} "
-            f"at |w| = {radius:g}); points beyond |w| = {valid_radius:.3g} are marked invalid",
+            f"{asked} (estimated error {sol.metrics['truncation_estimate_at_radius']:.2g} "
+            f"at {edge}); points {_beyond(domain, float(f'{valid_radius:.3g}'))} are marked invalid",
             SeriesWarning,
             stacklevel=2,
         )
@@ -550,20 +661,20 @@ def solve_taylor(
 
 
 def _estimate_on_circle(sol: TaylorSolution, r: float, mu_v) -> float:
-    theta = np.linspace(0, 2 * np.pi, 72, endpoint=False)
-    w = orbit_w(r, theta)
+    """The largest error estimate on the points of scale r (the circle |w| = r for one tone)."""
+    w = sol.domain.shell(r, 72)
     with np.errstate(all="ignore"):
         est = sol.error_estimate(w, np.repeat(mu_v[None], len(w), 0))
     return float(np.max(est)) if est is not None and np.all(np.isfinite(est)) else float("inf")
 
 
 def _valid_radius(sol: TaylorSolution, radius: float, mu_v, n_r: int = 200) -> float:
-    """The largest r <= radius such that every circle |w| <= r is valid (0 if only w = 0): each
-    circle's points judged as :meth:`TaylorSolution.valid` judges an orbit."""
-    theta = np.linspace(0, 2 * np.pi, 36, endpoint=False)
+    """The largest scale r <= radius such that every circle |w| <= r (several tones: the points of
+    every scale up to r) is valid (0 if only w = 0): each circle's points judged as
+    :meth:`TaylorSolution.valid` judges an orbit."""
     last = 0.0
     for r in np.linspace(0, radius, n_r + 1)[1:]:
-        w = orbit_w(r, theta)
+        w = sol.domain.shell(r, 36)
         with np.errstate(all="ignore"):  # the whole circle at once: what valid() checks at each of its points
             trunc, implied = sol._estimates(w, np.repeat(mu_v[None], len(w), 0))
             est = np.maximum(trunc, implied)
@@ -575,16 +686,16 @@ def _valid_radius(sol: TaylorSolution, radius: float, mu_v, n_r: int = 200) -> f
 
 
 def _truncation_table(sol: TaylorSolution, order: int, radii, mu_v) -> dict:
-    """max |residual| on circles of radius r for every truncation order n <= order."""
-    theta = np.linspace(0, 2 * np.pi, 73)[:-1]
+    """max |residual| on circles of radius r (several tones: the points of scale r) for every
+    truncation order n <= order."""
     table = {}
     for n in range(1, order + 1):
         part = TaylorSolution(gen=sol.gen, formulation=sol.formulation, arrays=dict(sol.arrays, order=np.array(n)))
         row = {}
         for r in radii:
-            w = orbit_w(r, theta)
+            w = sol.domain.shell(r, 72)
             with np.errstate(all="ignore"):
-                val = np.max(np.abs(residual(part, w, np.repeat(mu_v[None], len(theta), 0))))
+                val = np.max(np.abs(residual(part, w, np.repeat(mu_v[None], len(w), 0))))
             row[str(r)] = float(val) if np.isfinite(val) else None
         table[str(n)] = row
     return table

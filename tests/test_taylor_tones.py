@@ -1,0 +1,181 @@
+"""The Taylor series for exosystems of several tones and biases, against steady states computed
+independently: the Sylvester equation of a zero dynamics driven by the square of a two-tone signal
+plus a bias (polynomial: the series of degree 2 is exact), the same plant non-minimum phase, and
+torus collocation (another method) where the steady state is not polynomial."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from test_torus import PRODUCT, SQUARE, _derived, sylvester_pi_z
+
+from regsym.errors import NumericalError, OptionError
+from regsym.solution.baseline.monomials import count, exponents, lie_matrix, monomials
+from regsym.solution.baseline.taylor import solve_taylor
+from regsym.solution.baseline.torus import solve_torus, torus_w
+from regsym.solution.protocol import steady_state
+
+MU = {"Om1": 0.6, "Om2": 1.1}
+
+
+@pytest.fixture(scope="module")
+def square(tmp_path_factory):
+    return _derived(tmp_path_factory.mktemp("square"), "two_tone_square", SQUARE)
+
+
+def _in_product(n, radii, bias=None, seed=0):
+    """n points drawn in the product of the discs (and the bias range), [n, 4 or 5]."""
+    rng = np.random.default_rng(seed)
+    r = np.sqrt(rng.random((n, 2))) * radii
+    th = 2 * np.pi * rng.random((n, 2))
+    cols = [r[:, 0] * np.cos(th[:, 0]), -r[:, 0] * np.sin(th[:, 0])]
+    cols += [r[:, 1] * np.cos(th[:, 1]), -r[:, 1] * np.sin(th[:, 1])]
+    if bias is not None:
+        cols.append(rng.uniform(*bias, size=n))
+    return np.column_stack(cols)
+
+
+def test_monomial_basis_and_lie_matrix_are_exact():
+    """The basis counts C(d + nw - 1, nw - 1) monomials; the Lie matrix of w' = S w maps a
+    polynomial's coefficients to those of its derivative along the flow (checked by finite
+    differences of p(exp(S t) w) at random points, independently of the construction)."""
+    from scipy.linalg import expm
+
+    assert [count(4, d) for d in range(4)] == [1, 4, 10, 20] and len(exponents(5, 3)) == 35
+    S = np.zeros((5, 5))
+    S[0, 1], S[1, 0], S[2, 3], S[3, 2] = 0.7, -0.7, 1.3, -1.3
+    rng = np.random.default_rng(4)
+    w = rng.normal(size=(20, 5))
+    for d in (1, 3, 4):
+        import torch
+
+        c = rng.normal(size=count(5, d))
+        Lc = lie_matrix(d, S) @ c
+
+        def p(x, coef=c, d=d):
+            return monomials(torch.as_tensor(x), d).numpy() @ coef
+
+        h = 1e-4
+        fd = (p(w @ expm(S * h).T) - p(w @ expm(-S * h).T)) / (2 * h)
+        assert np.abs(monomials(torch.as_tensor(w), d).numpy() @ Lc - fd).max() < 1e-6 * (1 + np.abs(fd).max())
+
+
+def test_two_tones_and_a_bias_give_the_sylvester_steady_state(square):
+    """Degree 2 is the steady state's whole series (pi_z = w^T P w, scipy's Bartels-Stewart): the
+    series is exact to round-off on the product of discs and the bias range, every state and the
+    input, its further degrees zero, and valid there."""
+    _, g = square
+    sol = solve_taylor(g, order=3, mu=MU)
+    assert sol.arrays["radius"].tolist() == [1.0, 0.6] and sol.arrays["bias_lo"].tolist() == [-0.5]
+    w = _in_product(400, [1.0, 0.6], bias=(-0.5, 0.5))
+    mu = np.tile([0.6, 1.1], (len(w), 1))
+    ss = steady_state(sol, w, mu)
+    assert np.abs(ss["z"] - sylvester_pi_z(w, 0.6, 1.1)).max() < 1e-12
+    assert np.abs(ss["x1"] - (w[:, 0] + w[:, 2] + w[:, 4])).max() < 1e-12
+    assert np.abs(ss["u1"] - (0.6 * w[:, 1] + 1.1 * w[:, 3])).max() < 1e-12
+    assert max(np.abs(sol.arrays[f"sig_{d}"]).max() for d in (3, 4, 5)) < 1e-12
+    assert sol.valid(w, mu).all() and sol.region().radius is None
+    outside = w[:3].copy()
+    outside[0, 0], outside[1, 2], outside[2, 4] = 1.05, 0.62, 0.55  # tone 1, tone 2, the bias beyond the domain
+    assert not sol.valid(outside, mu[:3]).any()
+    assert all("outside" in r for r in sol.invalid_reason(outside, mu[:3]))
+
+
+def test_a_non_minimum_phase_plant_tracking_two_tones(tmp_path):
+    """z' = +a z + x1^2 (the zero dynamics unstable): the bounded steady state, the Sylvester solution
+    with -a (scipy), not the stable plant's."""
+    _, g = _derived(tmp_path, "two_tone_nmp", SQUARE.replace("f = [u1, -a * z + x1**2]", "f = [u1, a * z + x1**2]"))
+    sol = solve_taylor(g, order=2, mu={"Om1": 0.7, "Om2": 1.3})
+    w = _in_product(300, [1.0, 0.6], bias=(-0.5, 0.5), seed=3)
+    ss = steady_state(sol, w, np.tile([0.7, 1.3], (len(w), 1)))
+    assert np.abs(ss["z"] - sylvester_pi_z(w, 0.7, 1.3, a=-0.7)).max() < 1e-12
+    assert np.abs(ss["z"] - sylvester_pi_z(w, 0.7, 1.3, a=0.7)).max() > 0.1
+
+
+def test_a_steady_state_that_is_not_polynomial_matches_torus_collocation(tmp_path):
+    """pi_x = w1 w3, u through sin(pi_x): the series of order 9 against torus collocation on a torus
+    inside its domain, every state and the input, within twice its own error estimate; valid there
+    (the estimate within tol) and as accurate as it says."""
+    _, g = _derived(tmp_path, "two_tone_product", PRODUCT)
+    sol = solve_taylor(g, order=9, mu=MU, warn=False)
+    radii = [0.72, 0.48]
+    tor = solve_torus(g, radii=radii, mu=MU)
+    th = 2 * np.pi * np.random.default_rng(5).random((200, 2))
+    w = torus_w([[0, 1], [2, 3]], [], 4, radii, [], th)
+    mu = np.tile([0.6, 1.1], (len(w), 1))
+    a, b = steady_state(sol, w, mu), steady_state(tor, w, mu)
+    names = g.meta["states"] + g.meta["inputs"]
+    err = np.max([np.abs(a[n] - b[n]) / np.maximum(1, np.abs(b[n])) for n in names], axis=0)
+    est = sol.error_estimate(w, mu)
+    assert est is not None and np.all(err <= 2 * est + 1e-12), (err.max(), est.max())
+    assert 1e-7 < err.max() < 1e-4  # not polynomial: a truncation error, and the estimate sees it
+    assert sol.valid(w, mu).all()
+    # at order 5 the estimate is above tol there: refused, with the reason
+    low = solve_taylor(g, order=5, mu=MU, warn=False)
+    assert not low.valid(w[:5], mu[:5]).any()
+    assert all("above the tolerance" in r or "beyond" in r for r in low.invalid_reason(w[:5], mu[:5]))
+
+
+def test_a_combination_of_the_tones_on_a_transmission_zero_is_refused_by_name(tmp_path):
+    """x1'' = -x1 + z, z' = u1 (a zero at 1 rad/s) tracking w1 w3 at Om1 + Om2 = 1: degree 2 has no
+    solution, refused naming the harmonic [1, 1]."""
+    from test_torus import HEAD
+
+    text = (
+        HEAD
+        + """
+v = sp.Symbol("v", real=True)
+states = [x1, v, z]
+inputs = [u1]
+exo_states = [w1, w2, w3, w4]
+exo_params = {Om1: (0.2, 0.8), Om2: (0.2, 0.8)}
+exo_radius = [0.5, 0.5]
+params = {a: 1.0}
+f = [v, -a * x1 + z, u1]
+h = [z - w1 * w3]
+s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3]
+"""
+    )
+    _, g = _derived(tmp_path, "resonant", text)
+    with pytest.raises(NumericalError, match=r"degree-2 .*harmonic \[1, 1\]") as exc:
+        solve_taylor(g, order=3, mu={"Om1": 0.4, "Om2": 0.6})
+    assert "1 rad/s" in str(exc.value)
+    # off the zero (no n.Om = 1 with |n| <= 5, the degrees order 3 computes): solved
+    solve_taylor(g, order=3, mu={"Om1": 0.45, "Om2": 0.7}, warn=False)
+
+
+def test_radii_not_one_per_tone_are_refused(square):
+    _, g = square
+    for radius in (0.5, [1.0], [1.0, 0.0], [1.0, float("nan")]):
+        with pytest.raises(OptionError, match="radius"):
+            solve_taylor(g, order=2, mu=MU, radius=radius)
+
+
+def test_baseline_and_eval_commands_on_a_model_of_two_tones_and_a_bias(square, tmp_path):
+    """`regsym baseline MODEL --method taylor --radius R1,R2` on a model of two tones and a bias;
+    `regsym eval` loads the folder and gives the closed form, valid inside the product and not
+    beyond a radius."""
+    path, _ = square
+    env = {**os.environ, "REGSYM_GENERATED": str(path.parent / "gen")}
+    out = tmp_path / "taylor"
+    cmd = [sys.executable, "-m", "regsym", "baseline", str(path), "--method", "taylor", "--order", "2"]
+    cmd += ["--radius", "1.0,0.6", "--set", "Om1=0.6", "--set", "Om2=1.1", "--out", str(out)]
+    run = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout)["kind"] == "taylor"
+    pts = tmp_path / "pts.csv"
+    pts.write_text("w1,w2,w3,w4,b,Om1,Om2\n0.8,0,0.5,0,0.3,0.6,1.1\n0,0.5,0,0.6,-0.5,0.6,1.1\n0,0,0.7,0,0,0.6,1.1\n")
+    run = subprocess.run(
+        [sys.executable, "-m", "regsym", "eval", str(out), "--points", str(pts), "--json"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert run.returncode == 0, run.stderr
+    points = json.loads(run.stdout)["points"]
+    assert [p["valid"] for p in points] == [True, True, False]
+    assert abs(points[0]["x1"] - 1.6) < 1e-12 and abs(points[1]["u1"] - (0.6 * 0.5 + 1.1 * 0.6)) < 1e-12
+    assert "outside" in points[2]["reason"]  # eval loaded the folder: its layout checked
