@@ -179,3 +179,24 @@ def test_baseline_and_eval_commands_on_a_model_of_two_tones_and_a_bias(square, t
     assert [p["valid"] for p in points] == [True, True, False]
     assert abs(points[0]["x1"] - 1.6) < 1e-12 and abs(points[1]["u1"] - (0.6 * 0.5 + 1.1 * 0.6)) < 1e-12
     assert "outside" in points[2]["reason"]  # eval loaded the folder: its layout checked
+
+
+def test_helicopter_on_a_two_wave_deck_against_torus_collocation(gen):
+    """The shipped helicopter_sea (12 states, 4 inputs, reduced to 3 unknowns): Taylor of order 7 on
+    the product of the 2 m and 1 m discs against torus collocation on tori inside it, every state
+    and input, within twice its own estimate's largest value on the torus, and valid there at the
+    default tol."""
+    g = gen("helicopter_sea")
+    mu = {"Om1": 0.6, "Om2": 1.1}
+    sol = solve_taylor(g, order=7, mu=mu)
+    names = g.meta["states"] + g.meta["inputs"]
+    for radii in ([1.0, 0.5], [2.0, 1.0]):
+        tor = solve_torus(g, radii=radii, mu=mu)
+        w = torus_w([[0, 1], [2, 3]], [], 4, radii, [], 2 * np.pi * np.random.default_rng(1).random((100, 2)))
+        m = np.tile([0.6, 1.1], (len(w), 1))
+        a, b = steady_state(sol, w, m), steady_state(tor, w, m)
+        err = np.max([np.abs(a[n] - b[n]) / np.maximum(1, np.abs(b[n])) for n in names], axis=0)
+        est = sol.error_estimate(w, m)
+        # the estimate holds on the torus (what valid() judges a point by), not at each of its phases
+        assert est is not None and err.max() <= 2 * est.max() and err.max() < 1e-6, (radii, err.max(), est.max())
+        assert sol.valid(w, m).all()
