@@ -200,3 +200,20 @@ def test_helicopter_on_a_two_wave_deck_against_torus_collocation(gen):
         # the estimate holds on the torus (what valid() judges a point by), not at each of its phases
         assert est is not None and err.max() <= 2 * est.max() and err.max() < 1e-6, (radii, err.max(), est.max())
         assert sol.valid(w, m).all()
+
+
+def test_compare_a_series_of_several_tones_with_torus_collocation(square):
+    """`compare` places points on both Solutions' regions (the product's tori, the torus') and
+    groups them by what the flow keeps (each tone's radius, each bias): the exact series and the
+    torus agree to round-off on the torus, the only place both are defined."""
+    from regsym.solution.compare import compare, markdown
+
+    _, g = square
+    series = solve_taylor(g, order=2, mu=MU)
+    tor = solve_torus(g, radii=[1.0, 0.6], mu=MU, bias={"b": 0.25})
+    out = compare(series, tor)
+    assert out["points"] >= 256 and max(e["max"] for e in out["error"].values()) < 1e-11
+    assert [(o["radii"], o["bias"]) for o in out["by_orbit"]] == [([1.0, 0.6], [0.25])]
+    assert "radii, biases" in markdown(out)
+    w, _ = series.reference_points()
+    assert series.in_domain(w, np.tile([0.6, 1.1], (len(w), 1))).all() and len(w) == 16 * 3 * 64

@@ -21,6 +21,13 @@ def _unique_points(w: np.ndarray, mu: np.ndarray):
     return w[keep], mu[keep]
 
 
+def _orbit_invariants(sol: Solution, w: np.ndarray) -> np.ndarray:
+    """[N, T + B] what the exosystem's flow keeps constant at each point, rounded to 1e-9: each
+    tone's radius, then each bias's value (one tone: the orbit's radius)."""
+    cols = [np.hypot(w[:, i], w[:, j]) for i, j in sol.gen.tones] + [w[:, b] for b in sol.gen.biases]
+    return np.round(np.column_stack(cols), 9)
+
+
 def compare(sol: Solution, ref: Solution) -> dict:
     """Every state and input of ``sol`` against ``ref`` at points of both Solutions' regions where
     both are defined: max and median error by name, by orbit, and both Solutions' residuals."""
@@ -50,13 +57,15 @@ def compare(sol: Solution, ref: Solution) -> dict:
             n: {"max": float(err[:, k].max()), "median": float(np.median(err[:, k]))} for k, n in enumerate(names)
         },
     }
-    r = np.round(np.hypot(w[:, 0], w[:, 1]), 9)
+    inv = _orbit_invariants(sol, w)
     groups = []
-    for key in sorted({(float(ri), tuple(np.round(mi, 12))) for ri, mi in zip(r, mu)}):
-        sel = (r == key[0]) & np.all(np.round(mu, 12) == np.array(key[1]), axis=1)
+    for key in sorted({(tuple(ri), tuple(np.round(mi, 12))) for ri, mi in zip(inv, mu)}):
+        sel = np.all(inv == np.array(key[0]), axis=1) & np.all(np.round(mu, 12) == np.array(key[1]), axis=1)
+        T = len(sol.gen.tones)
+        where = {"radius": key[0][0]} if sol.gen.one_tone else {"radii": list(key[0][:T]), "bias": list(key[0][T:])}
         groups.append(
             {
-                "radius": key[0],
+                **where,
                 "mu": [float(v) for v in key[1]],
                 "max_error": {n: float(err[sel, k].max()) for k, n in enumerate(names)},
             }
@@ -145,11 +154,12 @@ def markdown(result: dict) -> str:
         lines.append(f"| {label} ({result[label]}) | {rr['max']:.3e} | {rr['median']:.3e} |")
     lines += [
         "",
-        "| radius | mu | " + " | ".join(f"max err {n}" for n in result["error"]) + " |",
+        f"| {'radius' if all('radius' in g for g in result['by_orbit']) else 'radii, biases'} | mu | "
+        + " | ".join(f"max err {n}" for n in result["error"])
+        + " |",
         "|---|---|" + "---|" * len(result["error"]),
     ]
     for g in result["by_orbit"]:
-        lines.append(
-            f"| {g['radius']:g} | {g['mu']} | " + " | ".join(f"{v:.2e}" for v in g["max_error"].values()) + " |"
-        )
+        where = f"{g['radius']:g}" if "radius" in g else ", ".join(f"{v:g}" for v in g["radii"] + g["bias"])
+        lines.append(f"| {where} | {g['mu']} | " + " | ".join(f"{v:.2e}" for v in g["max_error"].values()) + " |")
     return "\n".join(lines) + "\n"

@@ -10,6 +10,7 @@ which is what its decay test and its valid radius are stated in.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,6 +122,26 @@ class SeriesDomain:
             out[:, :, i] = r * np.cos(phase[None, :, k])
             out[:, :, j] = -r * np.sin(phase[None, :, k])
         return out
+
+    def reference_points(self, n_phase: int) -> np.ndarray:
+        """[M n_phase, nw] points spread over several tones' domain: the tori with each tone's radius
+        at 1/4, 1/2, 3/4 and 1 of its own and each bias at its range's ends and middle, n_phase
+        phase vectors drawn at random (seed 2) on each."""
+        T = len(self.tones)
+        phase = np.random.default_rng(2).uniform(0, 2 * np.pi, size=(n_phase, T))
+        fracs = itertools.product((0.25, 0.5, 0.75, 1.0), repeat=T)
+        biases = list(itertools.product(*[(lo, (lo + hi) / 2, hi) for lo, hi in zip(self.bias_lo, self.bias_hi)]))
+        out = []
+        for f in fracs:
+            for b in biases:
+                w = np.zeros((n_phase, self.nw))
+                for k, (i, j) in enumerate(self.tones):
+                    w[:, i] = f[k] * self.radii[k] * np.cos(phase[:, k])
+                    w[:, j] = -f[k] * self.radii[k] * np.sin(phase[:, k])
+                for k, v in enumerate(b):
+                    w[:, self.biases[k]] = v
+                out.append(w)
+        return np.vstack(out)
 
     def directions(self, n_dir: int, seed: int) -> np.ndarray:
         """[n_dir, nw] unit directions to fit a homogeneous polynomial on (one tone: n_dir equispaced

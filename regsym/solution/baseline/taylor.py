@@ -96,6 +96,15 @@ class TaylorSolution(Solution):
         """[N] bool: inside the domain the series was computed for, at its mu."""
         return self.domain.inside(w) & at_mu(self.arrays, np.atleast_2d(mu))
 
+    def reference_points(self, n_phase: int = 128) -> tuple[np.ndarray, np.ndarray]:
+        """One tone: the protocol's circles over the disc; several: tori spread over the product
+        (:meth:`.SeriesDomain.reference_points`, n_phase / 2 phases each), at the Solution's mu."""
+        dom = self.domain
+        if dom.one_tone:
+            return super().reference_points(n_phase)
+        w = dom.reference_points(max(1, n_phase // 2))
+        return w, np.repeat(np.atleast_1d(self.arrays["mu"])[None].astype(float), len(w), 0)
+
     def region(self) -> Region:
         """One tone: the disc |w| <= radius at the Solution's mu; several: no single radius."""
         mu = np.asarray(self.arrays["mu"], dtype=float)

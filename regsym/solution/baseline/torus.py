@@ -142,6 +142,14 @@ class TorusSolution(Solution):
         mu = np.asarray(self.arrays["mu"], dtype=float)
         return Region(float(self.radii[0]) if self.gen.one_tone else None, True, mu, mu)
 
+    def reference_points(self, n_phase: int = 128) -> tuple[np.ndarray, np.ndarray]:
+        """4 n_phase points on its torus (phase vectors drawn at random, seed 3) at its mu."""
+        T = len(self.gen.tones)
+        phases = np.random.default_rng(3).uniform(0, 2 * np.pi, size=(4 * n_phase, T))
+        nw = len(self.gen.meta["exo_states"])
+        w = torus_w(self.gen.tones, self.gen.biases, nw, self.radii, np.atleast_1d(self.arrays["bias"]), phases)
+        return w, np.repeat(np.atleast_1d(self.arrays["mu"])[None].astype(float), len(w), 0)
+
     def numpy_jet(self, w, mu):
         """(sigma, d1, d2) [N, K] at w: the interpolant at each point's phases."""
         tones = self.gen.tones
