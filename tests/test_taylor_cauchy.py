@@ -166,8 +166,10 @@ def test_a_planted_degree_defect_is_seen_by_the_residual(gen):
 
 
 def test_the_valid_radius_the_warning_states_is_what_eval_applies(gen):
-    """maglev at radius 1.2: the series stops converging near |w| = 0.92 (x_m = 0 at w1 = -1); the
-    warning names a valid radius and no point beyond it is valid."""
+    """maglev at radius 1.2: the orbit |w| = 1 passes x_m = 0 (w1 = -1), where the plant's force
+    1 / x_m^2 is singular and the series' residual there contradicts its estimate: the warning names
+    a valid radius just inside it (0.99; 0.912 before 2026-12-24, where a linear unknown's round-off
+    in its high degrees crossed the decay test's floor) and no point beyond it is valid."""
     g = gen("maglev")
     with pytest.warns(taylor.SeriesWarning, match="marked invalid") as rec:
         sol = taylor.solve_taylor(g, order=9, mu={"Omega": 1.0}, radius=1.2)
