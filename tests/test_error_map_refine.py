@@ -87,10 +87,10 @@ def test_no_refinement_without_a_budget(synthetic):
 def test_a_split_goes_along_the_axis_where_corners_disagree():
     axes = [[0.0, 1.0, 2.0], [0.0, 1.0]]
     vals = np.array([[1e-6, 1e-6], [1e-6, 1e-6], [1e-2, 1e-2]])  # the error rises along r only
-    picks = accuracy._refinements(axes, vals, TOL / 3, 100)
+    picks = accuracy.refinements(axes, vals, TOL / 3, 100)
     assert picks == [(0, 1.5)]
-    assert accuracy._refinements(axes, np.full((3, 2), 1e-2), TOL / 3, 100) == []  # nothing to gain
-    assert accuracy._refinements(axes, vals, TOL / 3, 6) == []  # a row would pass the budget
+    assert accuracy.refinements(axes, np.full((3, 2), 1e-2), TOL / 3, 100) == []  # nothing to gain
+    assert accuracy.refinements(axes, vals, TOL / 3, 6) == []  # a row would pass the budget
 
 
 def test_a_planted_sliver_in_the_jet_is_a_kink_and_its_cells_are_not_valid(gen, monkeypatch):

@@ -217,3 +217,118 @@ def test_compare_a_series_of_several_tones_with_torus_collocation(square):
     assert "radii, biases" in markdown(out)
     w, _ = series.reference_points()
     assert series.in_domain(w, np.tile([0.6, 1.1], (len(w), 1))).all() and len(w) == 16 * 3 * 64
+
+
+ONE_TONE_AND_A_BIAS = (
+    SQUARE.replace("exo_states = [w1, w2, w3, w4, b]", "exo_states = [w1, w2, b]")
+    .replace("exo_radius = [1.0, 0.6]", "exo_radius = [1.0]")
+    .replace("h = [x1 - (w1 + w3 + b)]", "h = [x1 - (w1 + b)]")
+    .replace("s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3, 0]", "s = [Om1 * w2, -Om1 * w1, 0]")
+    .replace("exo_params = {Om1: (0.5, 0.8), Om2: (1.0, 1.4)}", "exo_params = {Om1: (0.5, 0.8)}")
+)
+
+
+def _pi_z(w, S, c, a=0.7):
+    """pi_z = w^T P w for z' = -a z + (c.w)^2 on w' = S w: (S^T + a/2) P + P (S + a/2) = c c^T (scipy)."""
+    from scipy.linalg import solve_sylvester
+
+    A = S.T + 0.5 * a * np.eye(len(S))
+    return np.einsum("ni,ij,nj->n", w, solve_sylvester(A, A.T, np.outer(c, c)), w)
+
+
+@pytest.mark.parametrize("bias", [(-0.5, 0.5), (0.2, 0.7), (0.3, 0.3)])  # about 0, away from 0, fixed
+def test_one_tone_and_a_bias_whatever_its_range(tmp_path, bias):
+    """Three exosystem states (one tone, one bias): exact against the Sylvester solution for a bias
+    range about 0, one that does not reach 0, and a fixed bias (lo = hi); its arrays pass the
+    layout check a loaded folder gets."""
+    text = ONE_TONE_AND_A_BIAS.replace("exo_bias = {b: (-0.5, 0.5)}", f"exo_bias = {{b: {bias}}}")
+    _, g = _derived(tmp_path, "tone_and_bias", text)
+    sol = solve_taylor(g, order=2, mu={"Om1": 0.6})
+    sol.check_arrays("test")
+    rng = np.random.default_rng(1)
+    r, th = np.sqrt(rng.random(200)), 2 * np.pi * rng.random(200)
+    w = np.column_stack([r * np.cos(th), -r * np.sin(th), rng.uniform(*bias, size=200)])
+    S = np.zeros((3, 3))
+    S[0, 1], S[1, 0] = 0.6, -0.6
+    mu = np.full((len(w), 1), 0.6)
+    ss = steady_state(sol, w, mu)
+    assert np.abs(ss["z"] - _pi_z(w, S, np.array([1.0, 0.0, 1.0]))).max() < 1e-12
+    assert sol.valid(w, mu).all()
+
+
+def test_a_several_tone_series_with_missing_or_wrong_arrays_is_refused(square):
+    from regsym.errors import InputError
+
+    _, g = square
+    sol = solve_taylor(g, order=2, mu=MU)
+    for change in ({"bias_lo": None}, {"radius": np.array([1.0])}, {"omega": np.array([0.6, 1.2])}):
+        arrays = dict(sol.arrays)
+        for k, v in change.items():
+            if v is None:
+                del arrays[k]
+            else:
+                arrays[k] = v
+        bad = type(sol)(gen=g, formulation=sol.formulation, arrays=arrays, config=sol.config)
+        with pytest.raises(InputError):
+            bad.check_arrays("test")
+
+
+def test_torus_with_a_tone_at_rest_is_the_other_tones_steady_state(square):
+    """A radius of 0: the torus of the other tone; the Sylvester steady state there."""
+    _, g = square
+    sol = solve_torus(g, radii=[1.0, 0.0], mu=MU, bias={"b": 0.2})
+    th = 2 * np.pi * np.random.default_rng(3).random((50, 2))
+    w = torus_w([[0, 1], [2, 3]], [4], 5, [1.0, 0.0], [0.2], th)
+    ss = steady_state(sol, w, np.tile([0.6, 1.1], (len(w), 1)))
+    assert np.abs(ss["z"] - sylvester_pi_z(w, 0.6, 1.1)).max() < 1e-10
+
+
+SMALL_PINN = {
+    "network": {"hidden": [16, 16]},
+    "sampling": {"n_samples": 600},
+    "optim": {"method": "mlp", "epochs": 2, "lm_iterations": 40},
+    "validation": {"n_torus": 2},
+}
+
+
+def test_a_pinn_over_two_tones_and_a_bias_is_validated_on_tori(square, tmp_path):
+    """`train` on a model of two tones and a bias: the operator over (w1..w4, b, Om1, Om2) trained on
+    the product of discs x bias range x frequency box, its error map on a grid of tori (torus
+    collocation at each node: every tone's radius 0 and R, the bias's ends, each frequency's ends).
+    At random points of the domain its estimate bounds its error against the Sylvester steady
+    state, so no point is valid where the error is above tol, whatever the tol."""
+    import torch
+
+    from regsym.solution.pinn.config import TrainConfig
+    from regsym.solution.pinn.train import train
+
+    _, g = square
+    torch.manual_seed(0)
+    sol = train(g, TrainConfig.from_mapping(SMALL_PINN, "test"), out=tmp_path / "pinn")
+    emap = sol.metrics["error_map"]
+    assert emap["kind"] == "torus" and emap["refined"]["base_nodes"] == 32
+    assert sol.metrics["validation"]["nodes_with_reference"] == 32
+    assert sol.region().radius is None and sol.training_points() is None
+    sol.check_arrays("test")
+    rng = np.random.default_rng(9)
+    w = _in_product(400, [1.0, 0.6], bias=(-0.5, 0.5), seed=9)
+    mu = np.column_stack([rng.uniform(0.5, 0.8, 400), rng.uniform(1.0, 1.4, 400)])
+    ss = steady_state(sol, w, mu)
+    z = np.array([sylvester_pi_z(w[i : i + 1], *mu[i])[0] for i in range(len(w))])
+    err = np.max(
+        [
+            np.abs(ss["z"] - z) / np.maximum(1, np.abs(z)),
+            np.abs(ss["x1"] - (w[:, 0] + w[:, 2] + w[:, 4])),
+            np.abs(ss["u1"] - (mu[:, 0] * w[:, 1] + mu[:, 1] * w[:, 3])),
+        ],
+        axis=0,
+    )
+    est = sol.error_estimate(w, mu)
+    assert est is not None and np.all(np.isfinite(est))
+    assert np.all(err <= est), (err.max(), est.min())  # an upper bound everywhere: never valid where wrong
+    for tol in (0.5 * est.min(), 1.01 * est.max()):
+        sol.tol = tol
+        assert np.array_equal(sol.valid(w, mu), est <= tol)
+    outside = w[:1].copy()
+    outside[0, 0] = 1.2
+    assert not sol.valid(outside, mu[:1])[0] and "outside" in sol.invalid_reason(outside, mu[:1])[0]

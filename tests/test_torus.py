@@ -198,8 +198,9 @@ def test_interpolation_and_lie_matrix_are_exact_on_trigonometric_polynomials():
 
 def test_torus_inputs_that_do_not_fit_are_refused(square):
     _, g = square
-    with pytest.raises(OptionError, match="one finite positive radius per tone"):
-        solve_torus(g, radii=[1.0], mu={"Om1": 0.6, "Om2": 1.1})
+    for radii in ([1.0], [1.0, -0.5]):
+        with pytest.raises(OptionError, match="one finite radius >= 0 per tone"):
+            solve_torus(g, radii=radii, mu={"Om1": 0.6, "Om2": 1.1})
     with pytest.raises(OptionError, match="not a bias state"):
         solve_torus(g, radii=[1.0, 0.5], mu={"Om1": 0.6, "Om2": 1.1}, bias={"w1": 0.1})
 

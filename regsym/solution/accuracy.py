@@ -77,12 +77,27 @@ def reference_on_orbit(gen, form: str, radius: float, mu: np.ndarray, n_phase: i
     Raises NumericalError where no reference steady state is found, or where it is not unique
     and ``anchor`` is "refuse" (regsym.solution.solvability). Within :func:`cached_references`, computed once
     per orbit."""
+    key = (
+        "orbit",
+        gen.code_hash,
+        form,
+        float(radius),
+        tuple(np.atleast_1d(mu).astype(float).tolist()),
+        n_phase,
+        anchor,
+    )
+    return cached_reference(key, lambda: _reference_on_orbit(gen, form, radius, mu, n_phase, anchor))
+
+
+def cached_reference(key: tuple, compute):
+    """``compute()`` -> (w, mu, steady state by name), once per ``key`` within
+    :func:`cached_references` (its NumericalError kept and raised again), copies returned; outside
+    such a block computed every time."""
     if _REFERENCES is None:
-        return _reference_on_orbit(gen, form, radius, mu, n_phase, anchor)
-    key = (gen.code_hash, form, float(radius), tuple(np.atleast_1d(mu).astype(float).tolist()), n_phase, anchor)
+        return compute()
     if key not in _REFERENCES:
         try:
-            _REFERENCES[key] = _reference_on_orbit(gen, form, radius, mu, n_phase, anchor)
+            _REFERENCES[key] = compute()
         except NumericalError as exc:
             _REFERENCES[key] = exc
     got = _REFERENCES[key]
@@ -179,7 +194,7 @@ def error_map(
 ) -> dict:
     """Worst error over all names at the nodes r in {0, R/n, ..., R} x the mu grid; with
     ``refine_tol`` and ``max_nodes`` > the base grid's nodes, refined where that helps
-    (:func:`_refinements`) until no cell asks for it or the next node would pass ``max_nodes``.
+    (:func:`refinements`) until no cell asks for it or the next node would pass ``max_nodes``.
     With ``kink_limit``, each node's orbit is also checked for a kink (:func:`kink_indicator`):
     a node above the limit is listed in ``kinks`` and its error counts as infinite (:func:`estimate`)."""
     axes = [[radius * k / n_radius for k in range(n_radius + 1)]] + [a.tolist() for a in _mu_axes(mu_lo, mu_hi, n_mu)]
@@ -198,7 +213,7 @@ def error_map(
     base, rounds = len(nodes), 0
     base_axes = [list(a) for a in axes]
     while refine_tol is not None and max_nodes > len(nodes):
-        picks = _refinements(axes, _node_values(axes, nodes), refine_tol / SAFETY, max_nodes)
+        picks = refinements(axes, _node_values(axes, nodes), refine_tol / SAFETY, max_nodes)
         if not picks:
             break
         for d, x in picks:
@@ -262,7 +277,7 @@ def _node_values(axes: list[list[float]], nodes: dict) -> np.ndarray:
 MIN_SPLIT = 1 / 64  # a cell is not split below this share of its axis' span
 
 
-def _refinements(axes: list[list[float]], vals: np.ndarray, limit: float, max_nodes: int) -> list[tuple[int, float]]:
+def refinements(axes: list[list[float]], vals: np.ndarray, limit: float, max_nodes: int) -> list[tuple[int, float]]:
     """New axis values (axis, value) that make the map's estimate local where it is not.
 
     A point's estimate is SAFETY x the largest error at its cell's corners, so a cell whose worst
@@ -342,9 +357,17 @@ def estimate(emap: dict, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
     axes = [np.asarray(a, dtype=float) for a in emap["mu_axes"]]
     vals = node_errors(emap).reshape([len(radii)] + [len(a) for a in axes])
     coords = [r] + [mu[:, k] for k in range(len(axes))]
-    grids = [radii] + axes
+    return estimate_on_grid([radii] + axes, vals, coords, emap.get("kinks", []), float(emap.get("safety", SAFETY)))
+
+
+def estimate_on_grid(grids: list[np.ndarray], vals: np.ndarray, coords: list[np.ndarray], kinks, safety) -> np.ndarray:
+    """[N] ``safety`` x the largest node error (``vals``, shaped by the tensor grid ``grids``) at the
+    corners of the cell holding each point (``coords``: one array per axis); nan where a corner has
+    no reference or the point is off the grid, inf where a corner is one of ``kinks``."""
+    vals = np.array(vals, dtype=float)
+    n = len(coords[0])
     corner_idx = []
-    inside = np.ones(len(r), dtype=bool)
+    inside = np.ones(n, dtype=bool)
     for x, g in zip(coords, grids):
         tol = 1e-12 * max(1.0, float(np.abs(g).max()))
         inside &= (x >= g[0] - tol) & (x <= g[-1] + tol)
@@ -353,13 +376,13 @@ def estimate(emap: dict, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
             continue
         i = np.clip(np.searchsorted(g, x, side="right") - 1, 0, len(g) - 2)
         corner_idx.append([i, i + 1])
-    for node in emap.get("kinks", []):  # a kink on a node's orbit: its error is unknown, and large
+    for node in kinks:  # a kink on a node's orbit: its error is unknown, and large
         at = [int(np.argmin(np.abs(g - x))) for g, x in zip(grids, node)]
         vals[tuple(at)] = np.inf
-    out = np.full(len(r), -np.inf)
+    out = np.full(n, -np.inf)
     for combo in itertools.product(*corner_idx):
         v = vals[tuple(combo)]
         out = np.where(np.isnan(v) | np.isnan(out), np.nan, np.maximum(out, v))
-    out = float(emap.get("safety", SAFETY)) * out
+    out = safety * out
     out[~inside] = np.nan
     return out

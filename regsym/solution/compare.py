@@ -7,11 +7,14 @@ orbits spread over the Solution's domain, between the training circles and mu va
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from ..errors import OptionError
 from .accuracy import held_out_orbits, orbit_error, scaled_errors, steady_state_names, summarize
 from .protocol import Solution, residual, steady_state
+from .torus_map import invariants
 
 
 def _unique_points(w: np.ndarray, mu: np.ndarray):
@@ -19,13 +22,6 @@ def _unique_points(w: np.ndarray, mu: np.ndarray):
     _, first = np.unique(np.round(np.column_stack([w, mu]), 12), axis=0, return_index=True)
     keep = np.sort(first)
     return w[keep], mu[keep]
-
-
-def _orbit_invariants(sol: Solution, w: np.ndarray) -> np.ndarray:
-    """[N, T + B] what the exosystem's flow keeps constant at each point, rounded to 1e-9: each
-    tone's radius, then each bias's value (one tone: the orbit's radius)."""
-    cols = [np.hypot(w[:, i], w[:, j]) for i, j in sol.gen.tones] + [w[:, b] for b in sol.gen.biases]
-    return np.round(np.column_stack(cols), 9)
 
 
 def compare(sol: Solution, ref: Solution) -> dict:
@@ -57,7 +53,7 @@ def compare(sol: Solution, ref: Solution) -> dict:
             n: {"max": float(err[:, k].max()), "median": float(np.median(err[:, k]))} for k, n in enumerate(names)
         },
     }
-    inv = _orbit_invariants(sol, w)
+    inv = np.round(np.column_stack(invariants(sol.gen, w)), 9)  # each tone's radius, each bias
     groups = []
     for key in sorted({(tuple(ri), tuple(np.round(mi, 12))) for ri, mi in zip(inv, mu)}):
         sel = np.all(inv == np.array(key[0]), axis=1) & np.all(np.round(mu, 12) == np.array(key[1]), axis=1)
@@ -81,6 +77,8 @@ def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=N
     """Every state and input of a Solution valid over a range of mu against orbit collocation on
     held-out orbits (:func:`regsym.solution.accuracy.held_out_orbits`)."""
     reg = sol.region()
+    if not sol.gen.one_tone and not reg.single_mu and hasattr(sol, "domain"):
+        return _held_out_tori(sol, n_mu=min(n_mu, 3), progress=progress)
     if reg.single_mu or reg.on_orbit or reg.radius is None:
         raise OptionError(
             "reference",
@@ -109,6 +107,41 @@ def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=N
     }
 
 
+def _held_out_tori(sol: Solution, n_mu: int = 3, progress=None) -> dict:
+    """:func:`compare_held_out` for several tones: torus collocation on tori spread over the domain,
+    each tone at 3/4 (between the default map's nodes 0, R/2, R) and all of its radius, the biases
+    at 1/4 and 3/4 of their ranges, every mu on a grid of n_mu per parameter."""
+    from .torus_map import torus_error
+
+    dom = getattr(sol, "domain")  # noqa: B009 (the several-tone Solutions' domain; not on the protocol)
+    reg = sol.region()
+    names = steady_state_names(sol)
+    fracs = list(itertools.product((0.75, 1.0), repeat=len(dom.radii)))
+    biases = list(
+        itertools.product(*[(lo + 0.25 * (hi - lo), lo + 0.75 * (hi - lo)) for lo, hi in zip(dom.bias_lo, dom.bias_hi)])
+    )
+    mus = [np.array(m) for m in itertools.product(*[np.linspace(a, b, n_mu) for a, b in zip(reg.mu_lo, reg.mu_hi)])]
+    entries = []
+    for m in mus:
+        for f in fracs:
+            for b in biases:
+                e = torus_error(sol, np.asarray(f) * dom.radii, b, m)
+                if e["error"] is not None:
+                    est = sol.error_estimate(np.array([e["where"]["w"]]), np.atleast_2d(m))
+                    e["estimate"] = None if est is None or not np.isfinite(est[0]) else float(est[0])
+                entries.append(e)
+                if progress is not None:
+                    progress(e)
+    return {
+        "model": sol.gen.name,
+        "solution": sol.kind,
+        "reference": "torus collocation (held-out tori)",
+        "metric": "|v - ref| / max(1, |ref|)",
+        "orbits": entries,
+        "summary": summarize(entries, names),
+    }
+
+
 def markdown_held_out(result: dict) -> str:
     """The result of :func:`compare_held_out` as a markdown table, one row per orbit."""
     names = [n for n, v in result["summary"]["worst"].items()]
@@ -117,15 +150,18 @@ def markdown_held_out(result: dict) -> str:
         "",
         f"Error: {result['metric']}, max over 96 phases of each orbit.",
         "",
-        "| r | mu | worst | where | " + " | ".join(names) + " |",
+        f"| {'r' if all('radius' in e for e in result['orbits']) else 'radii, biases'} | mu | worst | where | "
+        + " | ".join(names)
+        + " |",
         "|---|---|---|---|" + "---|" * len(names),
     ]
     for e in result["orbits"]:
+        where = f"{e['radius']:g}" if "radius" in e else ", ".join(f"{v:g}" for v in e["radii"] + e["bias"])
         if e["error"] is None:
-            lines.append(f"| {e['radius']:g} | {e['mu']} | - | {e['reason'][:60]} |" + " |" * len(names))
+            lines.append(f"| {where} | {e['mu']} | - | {e['reason'][:60]} |" + " |" * len(names))
             continue
         lines.append(
-            f"| {e['radius']:g} | {e['mu']} | {e['worst']:.1e} | {e['where']['name']} | "
+            f"| {where} | {e['mu']} | {e['worst']:.1e} | {e['where']['name']} | "
             + " | ".join(f"{e['error'][n]:.1e}" for n in names)
             + " |"
         )

@@ -89,6 +89,20 @@ def orbit_w(radius, phase):
     return np.stack([radius * np.cos(phase), -radius * np.sin(phase)], axis=-1)
 
 
+def torus_w(tones, biases, nw: int, radii, bias_values, phases: np.ndarray) -> np.ndarray:
+    """w [N, nw] at phases [N, T] on an exosystem of tones and biases: tone k at
+    R_k (cos theta_k, -sin theta_k), each bias at its value (a radius or a bias value may be one
+    number per tone or bias, or one per point: [N] arrays broadcast)."""
+    phases = np.atleast_2d(phases)
+    w = np.zeros((len(phases), nw))
+    for k, (i, j) in enumerate(tones):
+        w[:, i] = radii[k] * np.cos(phases[:, k])
+        w[:, j] = -radii[k] * np.sin(phases[:, k])
+    for b, v in zip(biases, bias_values):
+        w[:, b] = v
+    return w
+
+
 @overload
 def orbit_phase(w: torch.Tensor) -> torch.Tensor: ...
 @overload

@@ -18,8 +18,8 @@ import torch
 
 @functools.cache
 def exponents(nw: int, d: int) -> np.ndarray:
-    """[n_mon, nw] the exponents of the degree-d monomials in nw variables, the first variable's
-    falling fastest (two variables: (d, 0), (d-1, 1), ..., (0, d))."""
+    """[n_mon, nw] the exponents of the degree-d monomials in nw variables, in the order of
+    itertools.combinations_with_replacement (two variables: (d, 0), (d-1, 1), ..., (0, d))."""
     out = np.zeros((count(nw, d), nw), dtype=int)
     for row, combo in enumerate(itertools.combinations_with_replacement(range(nw), d)):
         for i in combo:
@@ -69,6 +69,7 @@ def evaluate_on_rays(*coefs: list, directions: torch.Tensor, t: torch.Tensor) ->
     multiple of D; real or complex): ``sum_d t^d p_d(u)``, the degree-d parts evaluated once at the
     D directions (a homogeneous p_d grows as t^d along a ray), not at the N points."""
     reps = len(t) // len(directions)
+    assert reps * len(directions) == len(t), "t must hold a whole number of turns over the directions"
     out = []
     for c in coefs:
         on_dirs = torch.stack(evaluate_parts(c, directions))  # [D_deg, D, K]

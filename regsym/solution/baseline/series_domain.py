@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import OptionError
-from ..steady import orbit_w
+from ..steady import orbit_w, torus_w
 from .common import check_radius
 
 
@@ -53,9 +53,20 @@ class SeriesDomain:
 
     def _bias_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """[B] each bias's extent above 0 and below (its range's end on that side, or the range's
-        largest magnitude where the range does not reach that side)."""
+        largest magnitude where the range does not reach that side; 0 for a bias fixed at 0)."""
         big = np.maximum(np.abs(self.bias_lo), np.abs(self.bias_hi))
         return np.where(self.bias_hi > 0, self.bias_hi, big), np.where(self.bias_lo < 0, -self.bias_lo, big)
+
+    def extents(self) -> np.ndarray:
+        """[nw] each state's largest size on the domain: a tone's radius, a bias's largest |value|
+        (1 for a bias fixed at 0: a unit of its own, where it is never anything but 0)."""
+        out = np.ones(self.nw)
+        for (i, j), R in zip(self.tones, self.radii):
+            out[i] = out[j] = R
+        big = np.maximum(np.abs(self.bias_lo), np.abs(self.bias_hi))
+        for b, e in zip(self.biases, big):
+            out[b] = e if e > 0 else 1.0
+        return out
 
     def scale(self, w) -> np.ndarray:
         """[N] each point's scale."""
@@ -64,8 +75,10 @@ class SeriesDomain:
             return np.hypot(w[:, 0], w[:, 1])
         parts = [np.hypot(w[:, i], w[:, j]) / R for (i, j), R in zip(self.tones, self.radii)]
         up, down = self._bias_bounds()
-        for k, b in enumerate(self.biases):
-            parts.append(np.where(w[:, b] >= 0, w[:, b] / up[k], -w[:, b] / down[k]))
+        with np.errstate(divide="ignore", invalid="ignore"):  # a bias fixed at 0: scale 0 there, inf off it
+            for k, b in enumerate(self.biases):
+                part = np.where(w[:, b] >= 0, w[:, b] / up[k], -w[:, b] / down[k])
+                parts.append(np.where(w[:, b] == 0, 0.0, part))
         return np.max(np.column_stack(parts), axis=1)
 
     def inside(self, w) -> np.ndarray:
@@ -93,12 +106,8 @@ class SeriesDomain:
         frac = rng.uniform(size=(n, T))
         frac[0] = 1.0
         phase = rng.uniform(0, 2 * np.pi, size=(n, T))
-        w = np.zeros((n, self.nw))
-        for k, (i, j) in enumerate(self.tones):
-            w[:, i] = frac[:, k] * self.radii[k] * np.cos(phase[:, k])
-            w[:, j] = -frac[:, k] * self.radii[k] * np.sin(phase[:, k])
-        for k, b in enumerate(self.biases):
-            w[:, b] = rng.uniform(self.bias_lo[k], self.bias_hi[k], size=n)
+        bias = [rng.uniform(lo, hi, size=n) for lo, hi in zip(self.bias_lo, self.bias_hi)]
+        w = torus_w(self.tones, self.biases, self.nw, [f * R for f, R in zip(frac.T, self.radii)], bias, phase)
         return w / self.scale(w)[:, None]
 
     def shell(self, t: float, n: int) -> np.ndarray:
@@ -116,12 +125,10 @@ class SeriesDomain:
             th = 2 * np.pi * (np.arange(n_phase) + 0.25) / n_phase
             return orbit_w(np.hypot(w[:, 0], w[:, 1])[:, None], th)
         phase = np.random.default_rng(1).uniform(0, 2 * np.pi, size=(n_phase, len(self.tones)))
-        out = np.repeat(w[:, None, :], n_phase, axis=1)
-        for k, (i, j) in enumerate(self.tones):
-            r = np.hypot(w[:, i], w[:, j])[:, None]
-            out[:, :, i] = r * np.cos(phase[None, :, k])
-            out[:, :, j] = -r * np.sin(phase[None, :, k])
-        return out
+        radii = [np.repeat(np.hypot(w[:, i], w[:, j]), n_phase) for i, j in self.tones]
+        bias = [np.repeat(w[:, b], n_phase) for b in self.biases]
+        out = torus_w(self.tones, self.biases, self.nw, radii, bias, np.tile(phase, (len(w), 1)))
+        return out.reshape(len(w), n_phase, self.nw)
 
     def reference_points(self, n_phase: int) -> np.ndarray:
         """[M n_phase, nw] points spread over several tones' domain: the tori with each tone's radius
@@ -131,31 +138,29 @@ class SeriesDomain:
         phase = np.random.default_rng(2).uniform(0, 2 * np.pi, size=(n_phase, T))
         fracs = itertools.product((0.25, 0.5, 0.75, 1.0), repeat=T)
         biases = list(itertools.product(*[(lo, (lo + hi) / 2, hi) for lo, hi in zip(self.bias_lo, self.bias_hi)]))
-        out = []
-        for f in fracs:
-            for b in biases:
-                w = np.zeros((n_phase, self.nw))
-                for k, (i, j) in enumerate(self.tones):
-                    w[:, i] = f[k] * self.radii[k] * np.cos(phase[:, k])
-                    w[:, j] = -f[k] * self.radii[k] * np.sin(phase[:, k])
-                for k, v in enumerate(b):
-                    w[:, self.biases[k]] = v
-                out.append(w)
+        out = [
+            torus_w(self.tones, self.biases, self.nw, np.asarray(f) * self.radii, b, phase)
+            for f in fracs
+            for b in biases
+        ]
         return np.vstack(out)
 
     def directions(self, n_dir: int, seed: int) -> np.ndarray:
-        """[n_dir, nw] unit directions to fit a homogeneous polynomial on (one tone: n_dir equispaced
-        on the half circle; several: drawn at random on the sphere with ``seed``)."""
+        """[n_dir, nw] directions to fit a homogeneous polynomial on: one tone, n_dir unit vectors
+        equispaced on the half circle; several, drawn at random on the sphere with ``seed`` and
+        stretched by :meth:`extents` (so that t = 1 along them reaches the domain's size in every
+        state: the Cauchy integral's round-off, ~1e-16 / rho^d, is then that of the domain's own
+        scale)."""
         if self.one_tone:
             ang = np.pi * np.arange(n_dir) / n_dir
             return np.column_stack([np.cos(ang), np.sin(ang)])
         U = np.random.default_rng(seed).normal(size=(n_dir, self.nw))
-        return U / np.linalg.norm(U, axis=1, keepdims=True)
+        return U / np.linalg.norm(U, axis=1, keepdims=True) * self.extents()[None, :]
 
-    def smallest_extent(self) -> float:
-        """The smallest radius or bias extent (the Cauchy circle starts no larger)."""
-        up, down = self._bias_bounds()
-        return float(np.min(np.concatenate([self.radii, up, down])))
+    def cauchy_start(self) -> float:
+        """The Cauchy circle's first radius in t along :meth:`directions`: min(1, R) for one tone
+        (|w| <= 1), 1 for several (the domain's size)."""
+        return min(1.0, self.full) if self.one_tone else 1.0
 
     def describe(self, names) -> str:
         """The domain in words."""
@@ -175,7 +180,10 @@ def model_domain(gen, radius=None) -> SeriesDomain:
     names = gen.meta["exo_states"]
     if radius is None:
         radius = gen.meta.get("exo_radius") or [1.0] * T
-    values = list(radius) if isinstance(radius, (list, tuple, np.ndarray)) else [radius]
+    if isinstance(radius, np.ndarray):
+        values = radius.ravel().tolist()
+    else:
+        values = list(radius) if isinstance(radius, (list, tuple)) else [radius]
     if len(values) != T:
         pairs = ", ".join(f"({names[i]}, {names[j]})" for i, j in gen.tones)
         raise OptionError("radius", str(radius), f"needs one radius per tone: {T} ({pairs})")

@@ -227,19 +227,28 @@ class TaylorSolution(Solution):
         frequencies at mu), bias_lo and bias_hi one per bias with lo < hi."""
         T, B = len(self.gen.tones), len(self.gen.biases)
         _, p, _ = layout_dims(self)
+        for name in ("bias_lo", "bias_hi"):
+            if name not in self.arrays:
+                raise InputError(where, ARRAYS, f"lacks array {name!r} (a series of several tones): truncated")
         for name, shape in (("omega", (T,)), ("radius", (T,)), ("mu", (p,)), ("bias_lo", (B,)), ("bias_hi", (B,))):
             check_shape(self, where, name, shape)
         radii = self.arrays["radius"]
         if not np.all(radii > 0):
             raise array_error(where, "radius", f"must be positive, got {radii.tolist()}")
         cfg = self.config.get("radius")
-        if cfg is not None and not (isinstance(cfg, list) and np.allclose(cfg, radii, rtol=1e-12, atol=0)):
+        fits = (
+            isinstance(cfg, list)
+            and len(cfg) == T
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in cfg)
+            and np.allclose(cfg, radii, rtol=1e-12, atol=0)
+        )
+        if cfg is not None and not fits:
             raise array_error(where, "radius", f"{radii.tolist()} does not match the Solution's config radius {cfg}")
-        if not np.all(self.arrays["bias_lo"] < self.arrays["bias_hi"]):
-            raise array_error(where, "bias_lo", "each bias's range must have lo < hi")
+        if not np.all(self.arrays["bias_lo"] <= self.arrays["bias_hi"]):
+            raise array_error(where, "bias_lo", "each bias's range must have lo <= hi")
         mu = check_config_mu(self, where)
         omegas = tone_frequencies(self.gen, mu)
-        if not np.allclose(self.arrays["omega"], omegas, rtol=1e-12, atol=0):
+        if not np.allclose(self.arrays["omega"], omegas, rtol=1e-9, atol=0):
             raise array_error(
                 where,
                 "omega",
@@ -320,9 +329,10 @@ class TaylorSolution(Solution):
                     "not exist there, or a higher order is needed)"
                 )
             elif r[i] > self._radius_limit() * (1 + 1e-12):
+                inside = "every orbit is valid" if dom.one_tone else "the points sampled at every scale are valid"
                 out.append(
-                    f"no steady state reached: {_beyond(dom, self._radius_limit())}, inside which every "
-                    "orbit is valid, a smaller orbit is not (the series is not trusted further out)"
+                    f"no steady state reached: {_beyond(dom, self._radius_limit())}, inside which {inside}, "
+                    "a smaller one is not (the series is not trusted further out)"
                 )
             else:
                 out.append("")
@@ -331,12 +341,16 @@ class TaylorSolution(Solution):
 
 def _scale_words(dom: SeriesDomain, r: float) -> str:
     """'|w| <= r' (one tone), or the scale r of several tones' domain, in words."""
-    return f"|w| <= {r:.4g}" if dom.one_tone else f"up to {r:.4g} times every radius and bias extent"
+    if dom.one_tone:
+        return f"|w| <= {r:.4g}"
+    return f"every tone within {r:.4g} of its radius and every bias within {r:.4g} of its range's end"
 
 
 def _beyond(dom: SeriesDomain, r: float) -> str:
     """'beyond |w| = r' (one tone), or beyond the scale r of several tones' domain."""
-    return f"beyond |w| = {r:.4g}" if dom.one_tone else f"beyond {r:.4g} times every radius and bias extent"
+    if dom.one_tone:
+        return f"beyond |w| = {r:.4g}"
+    return f"beyond scale {r:.4g} (a tone beyond {r:.4g} of its radius, or a bias beyond {r:.4g} of its range's end)"
 
 
 def _on_orbit(dom: SeriesDomain, r: float) -> str:
@@ -400,7 +414,7 @@ def decay_radius(sizes: np.ndarray, order: int, radius: float, n_r: int = 400) -
 
 
 def _singular(
-    d: int, s: np.ndarray, Vt: np.ndarray, names: list, A: list, omegas, consistent: bool = False
+    d: int, s: np.ndarray, Vt: np.ndarray, names: list, A: list, omegas, biases: bool, consistent: bool = False
 ) -> NumericalError:
     """A NumericalError naming the degree, the null space's dimension and the unknowns it involves:
     NotUnique where the degree's equations are consistent (a family: the anchor "min-norm" picks a
@@ -415,7 +429,7 @@ def _singular(
     if len(omegas) == 1:
         why = f"a frequency of the zero dynamics equal to k Omega, k <= {d}"
     else:
-        n, lam = resonant_combination(A, omegas, d)
+        n, lam = resonant_combination(A, omegas, d, biases)
         why = (
             f"a frequency of the zero dynamics equal to the harmonic {list(n)} of the tones' frequencies "
             f"{np.round(omegas, 12).tolist()}: n.Om = {abs(lam):.6g} rad/s"
@@ -426,16 +440,17 @@ def _singular(
     )
 
 
-def resonant_combination(A: list, omegas, d: int) -> tuple[tuple[int, ...], float]:
-    """The integer combination n (sum |n_t| <= d, n not all zero) of the tones' frequencies whose
-    lam = n.Om makes A0 + i lam A1 - lam^2 A2 nearest singular (smallest s_min / s_max), and lam:
-    on degree d the Lie derivative's eigenvalues are i n.Om, so the degree's operator is singular
-    exactly where one of these is."""
+def resonant_combination(A: list, omegas, d: int, biases: bool) -> tuple[tuple[int, ...], float]:
+    """The integer combination n of the tones' frequencies whose lam = n.Om makes
+    A0 + i lam A1 - lam^2 A2 nearest singular (smallest s_min / s_max), and lam: on degree d the Lie
+    derivative's eigenvalues are i n.Om with sum |n_t| <= d (and = d mod 2 without ``biases``), so
+    the degree's operator is singular exactly where one of these is."""
     T = len(omegas)
     best, best_ratio = (0,) * T, np.inf
     for n in itertools.product(range(-d, d + 1), repeat=T):
-        if not 0 < sum(map(abs, n)) <= d or next(k for k in n if k) < 0:  # -n is n's conjugate: the same
-            continue
+        size = sum(map(abs, n))
+        if size > d or (not biases and (d - size) % 2) or (size and next(k for k in n if k) < 0):
+            continue  # not an eigenvalue of degree d's L_s (without biases |n| = d mod 2), or -n (the same)
         lam = float(np.dot(n, omegas))
         s = np.linalg.svd(A[0] + 1j * lam * A[1] - lam**2 * A[2], compute_uv=False)
         ratio = s[-1] / s[0] if s[0] > 0 else 0.0
@@ -506,11 +521,13 @@ def check_degree_size(K: int, nw: int, d: int) -> None:
     monomials in nw exosystem states, is above MAX_DEGREE_UNKNOWNS (its SVD takes minutes)."""
     n = K * count(nw, d)
     if n > MAX_DEGREE_UNKNOWNS:
+        top = max((o for o in range(1, d) if K * count(nw, o + 2) <= MAX_DEGREE_UNKNOWNS), default=0)
         raise OptionError(
             "order",
             "order",
             f"too high for {nw} exosystem states: degree {d} (the order plus the two degrees of the error "
-            f"estimate) has {n} unknowns ({K} x {count(nw, d)} monomials), above the limit {MAX_DEGREE_UNKNOWNS}",
+            f"estimate) has {n} unknowns ({K} x {count(nw, d)} monomials), above the limit {MAX_DEGREE_UNKNOWNS}; "
+            + (f"order {top} is the highest that fits" if top else "no order fits"),
         )
 
 
@@ -564,13 +581,13 @@ def solve_taylor(
     s0 = np.linalg.svd(A[0], compute_uv=False) if K else np.zeros(0)
     if K and s0[-1] <= SINGULAR_RTOL * s0[0] and anchor != "min-norm":
         _, s0, Vt0 = np.linalg.svd(A[0])
-        raise _singular(0, s0, Vt0, form["sigma"], A, omegas, consistent=True)
+        raise _singular(0, s0, Vt0, form["sigma"], A, omegas, bool(gen.biases), consistent=True)
     sig = [sig0.numpy()[:, None]]
     d1 = [np.zeros((K, 1))]
     d2 = [np.zeros((K, 1))]
     smin = []
     null_dims = {}
-    cauchy_rho = min(1.0, domain.smallest_extent())  # the Cauchy circle in t (w = t u): shrunk where needed
+    cauchy_rho = domain.cauchy_start()  # the Cauchy circle in t (w = t u): shrunk where needed
     extra = 2  # two degrees beyond the order: the truncation error estimate, never evaluated
     for d in range(1, order + extra + 1):
         n_mon = count(nw, d)
@@ -598,7 +615,7 @@ def solve_taylor(
             if not consistent and d > order:  # only the estimate needs this degree: it stays unknown
                 break
             if not consistent or anchor != "min-norm":
-                raise _singular(d, so, Vto, form["sigma"], A, omegas, consistent)
+                raise _singular(d, so, Vto, form["sigma"], A, omegas, bool(gen.biases), consistent)
             null_dims[d] = int((~keep).sum())
         if d <= order:
             smin.append(float(so[-1]))

@@ -40,24 +40,12 @@ from ...errors import NumericalError, OptionError, RangeWarning
 from ...symbolic.generated import Generated
 from ..protocol import Region, Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import check_anchor
-from ..steady import mu_vector, trim
+from ..steady import mu_vector, torus_w, trim
 from .common import check_config_mu, check_square, newton_solve, tone_frequencies
 from .orbit import MAX_CONTINUATION_STEPS, SOLVERS, diff_matrix, relative_change
 
 SINGULAR_RTOL = 1e-11  # a harmonic whose linearised operator has s_min <= this * s_max: resonant, refused
 MAX_JACOBIAN = 5e7  # entries of the dense Jacobian (unknowns x nodes, squared; 400 MB each copy) refused above
-
-
-def torus_w(tones, biases, nw: int, radii, bias_values, phases: np.ndarray) -> np.ndarray:
-    """w [N, nw] at phases [N, T]: tone k at R_k (cos theta_k, -sin theta_k), each bias at its value."""
-    phases = np.atleast_2d(phases)
-    w = np.zeros((len(phases), nw))
-    for k, (i, j) in enumerate(tones):
-        w[:, i] = radii[k] * np.cos(phases[:, k])
-        w[:, j] = -radii[k] * np.sin(phases[:, k])
-    for b, v in zip(biases, bias_values):
-        w[:, b] = v
-    return w
 
 
 def torus_phases(tones, w: np.ndarray) -> np.ndarray:
@@ -175,8 +163,8 @@ class TorusSolution(Solution):
         check_shape(self, where, "radii", (T,))
         check_shape(self, where, "omegas", (T,))
         check_shape(self, where, "bias", (len(biases),))
-        if np.any(self.arrays["radii"] <= 0):
-            raise array_error(where, "radii", "must be positive")
+        if np.any(self.arrays["radii"] < 0):
+            raise array_error(where, "radii", "must be >= 0")
         _, p, _ = layout_dims(self)
         check_shape(self, where, "mu", (p,))
         mu = check_config_mu(self, where)
@@ -311,11 +299,11 @@ def solve_torus(
     tones, biases = gen.tones, gen.biases
     names_w = gen.meta["exo_states"]
     radii = np.atleast_1d(np.asarray(radii, dtype=float))
-    if radii.shape != (len(tones),) or not np.all(np.isfinite(radii) & (radii > 0)):
+    if radii.shape != (len(tones),) or not np.all(np.isfinite(radii) & (radii >= 0)):
         raise OptionError(
             "radius",
             "radius",
-            f"{radii.tolist()}: needs one finite positive radius per tone ({len(tones)}: "
+            f"{radii.tolist()}: needs one finite radius >= 0 per tone (0: that tone at rest; {len(tones)}: "
             + ", ".join(f"({names_w[i]}, {names_w[j]})" for i, j in tones)
             + ")",
         )

@@ -140,6 +140,7 @@ class Validation(Section):
     enabled: bool = True
     n_radius: int = 6
     n_mu: int = 6  # nodes r in {0, R/n, ..., R} x n_mu values of each parameter
+    n_torus: int = 3  # several tones: nodes per axis of the torus map (each tone's radius, bias, parameter)
     max_nodes: int = 160  # the map refined where a cell's corners disagree, up to this many nodes (0: never)
     tol: float = 1e-4  # points whose estimated error exceeds tol are not valid
     min_share: float = 0.75  # fewer map nodes within tol than this share: the training failed
@@ -151,6 +152,11 @@ class Validation(Section):
         self._check_choices()
         self._count("n_radius", lo=1)
         self._count("n_mu", lo=1)
+        if not is_int(self.n_torus) or self.n_torus < 2:
+            bad(
+                "validation.n_torus",
+                f"must be an integer >= 2 (each axis' two ends at least), got {show(self.n_torus)}",
+            )
         self._count("max_nodes", lo=0)
         self._flag("enabled")
         self._finite("tol")
@@ -262,6 +268,21 @@ def check_against_model(sampling: Sampling, gen, where: str | Path) -> None:
     """What a section cannot check alone: mu_values must have one value per exosystem parameter
     of the model, each within the range the model declares (the network's domain is that range)."""
     names = gen.meta["exo_params"]
+    if not gen.one_tone:
+        for key, bad_value in (
+            ("kind", sampling.kind != "sobol"),
+            ("radius", sampling.radius is not None),
+            ("mu_values", sampling.mu_values is not None),
+            ("resample", sampling.resample),
+        ):
+            if bad_value:
+                raise InputError(
+                    where,
+                    f"sampling.{key}",
+                    f"{gen.name} has several tones or biases: its training points are drawn over the product of "
+                    "its tones' discs (the model's exo_radius), its biases' ranges and its parameters' box "
+                    f"(kind sobol); leave sampling.{key} at its default",
+                )
     mus = sampling.mu_values
     if mus is None:
         return

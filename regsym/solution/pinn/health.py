@@ -19,8 +19,9 @@ from ...errors import InputError, NumericalError
 DIVERGED = 1e3
 
 
-def trim_residual(gen, formulation: str, radius: float, n: int = 32) -> float | None:
-    """Mean |residual| of the trim held constant, on the circle |w| = radius at mid-range mu."""
+def trim_residual(gen, formulation: str, radius, n: int = 32) -> float | None:
+    """Mean |residual| of the trim held constant, on the circle |w| = radius at mid-range mu (several
+    tones: ``radius`` one per tone, on that torus with the biases at their ranges' upper ends)."""
     from ..steady import orbit_w, trim
 
     meta = gen.meta
@@ -32,7 +33,14 @@ def trim_residual(gen, formulation: str, radius: float, n: int = 32) -> float | 
     form = gen.formulation(formulation)
     sig = torch.tensor([t[k] for k in form["sigma"]], dtype=torch.float64).expand(n, -1)
     th = 2 * np.pi * np.arange(n) / n
-    w = torch.as_tensor(orbit_w(radius, th))
+    if gen.one_tone:
+        w = torch.as_tensor(orbit_w(float(np.asarray(radius)), th))
+    else:
+        from ..torus_map import torus_points
+
+        names = meta["exo_states"]
+        hi = [meta["exo_bias_ranges"][names[b]][1] for b in gen.biases]
+        w = torch.as_tensor(torus_points(gen, np.atleast_1d(radius), hi, mu, n)[0])
     m = torch.tensor(mu, dtype=torch.float64).expand(n, -1)
     z = torch.zeros_like(sig)
     with torch.no_grad():
@@ -48,7 +56,7 @@ def divergence(sol) -> str | None:
     if final is not None and not math.isfinite(final):
         return f"the final loss is {final}"
     mean = sol.metrics.get("train_residual_mean")
-    ref = trim_residual(sol.gen, sol.formulation, float(sol.arrays["radius"]))
+    ref = trim_residual(sol.gen, sol.formulation, sol.arrays["radius"])
     if mean is not None and ref is not None and not mean <= DIVERGED * ref:
         return (
             f"the mean |residual| on the training points is {mean:.3g}, {mean / ref:.3g} times that of the "

@@ -98,12 +98,49 @@ def random_set(
     return w[keep], mu[keep], int(len(w)), int((~keep).sum())
 
 
+def random_set_tones(gen: Generated, formulation: str, radii, n: int, seed: int, margin: float = 0.0):
+    """:func:`random_set` for an exosystem of several tones and biases: n points uniform (by area) in
+    each tone's disc |(w_i, w_j)| <= R_k, each bias uniform over its range, mu in its box (a
+    scrambled Sobol sequence, seeded), screened alike; the centre (w = 0, the biases and mu at
+    mid-range) added."""
+    from scipy.stats import qmc
+
+    tones, biases = gen.tones, gen.biases
+    names = gen.meta["exo_states"]
+    ranges = [gen.meta["exo_param_ranges"][p] for p in gen.meta["exo_params"]]
+    b_ranges = [gen.meta["exo_bias_ranges"][names[b]] for b in biases]
+    dim = 2 * len(tones) + len(biases) + len(ranges)
+    with warnings.catch_warnings():  # n need not be a power of 2 here
+        warnings.simplefilter("ignore", UserWarning)
+        u = qmc.Sobol(dim, scramble=True, seed=seed).random(n)  # pyright: ignore[reportCallIssue]
+    w = np.zeros((n + 1, len(names)))
+    for k, ((i, j), R) in enumerate(zip(tones, radii)):
+        r, a = float(R) * np.sqrt(u[:, 2 * k]), 2 * np.pi * u[:, 2 * k + 1]
+        w[1:, i], w[1:, j] = r * np.cos(a), r * np.sin(a)
+    col = 2 * len(tones)
+    for k, (b, (lo, hi)) in enumerate(zip(biases, b_ranges)):
+        w[0, b] = (lo + hi) / 2
+        w[1:, b] = lo + u[:, col + k] * (hi - lo)
+    lo = np.array([lo for lo, _ in ranges]).reshape(1, -1)
+    hi = np.array([hi for _, hi in ranges]).reshape(1, -1)
+    mu = np.vstack([(lo + hi) / 2, lo + u[:, col + len(biases) :] * (hi - lo)])
+    grid = lo + np.round((mu - lo) / np.where(hi > lo, hi - lo, 1) * 8) / 8 * (hi - lo)
+    keep = screen(gen, formulation, w, mu, trim_at=grid)
+    if margin > 0:
+        keep &= screen(gen, formulation, w * (1 + margin), mu, trim_at=grid)
+    return w[keep], mu[keep], int(len(w)), int((~keep).sum())
+
+
 def training_set(
     gen: Generated, formulation: str, sampling: Sampling, seed: int = 0, *, rng: np.random.Generator | None = None
 ):
     """(w [N,2], mu [N,p], info) for the ``sampling`` section (``seed``: the Sobol sequence's,
     optim.seed); uniform random points when rng is given."""
     sc = sampling
+    if not gen.one_tone:  # several tones: the product of the model's discs (checked: sobol, no radius)
+        radii = list(gen.meta.get("exo_radius") or [1.0] * len(gen.tones))
+        w, mu, n_gen, n_out = random_set_tones(gen, formulation, radii, int(sc.n_samples), int(seed), float(sc.margin))
+        return w, mu, {"radius": radii, "kind": "sobol", "n_generated": n_gen, "n_screened_out": n_out}
     radius = float(sc.radius or gen.meta.get("exo_radius") or 1.0)
     if sc.kind == "sobol" and rng is None:
         w, mu, n_gen, n_out = random_set(

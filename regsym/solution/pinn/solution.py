@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...errors import InputError
+from .. import torus_map
 from ..accuracy import check_error_map, estimate
 from ..protocol import (
     ARRAYS,
@@ -121,10 +122,19 @@ class PINNSolution(Solution):
         mean = net_jet(W, np.repeat(mu, ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(axis=1)
         return sig - (mean @ N) @ N.T, d1, d2
 
+    @property
+    def domain(self):
+        """Several tones: the product of the tones' discs and the biases' ranges it was trained on
+        (:class:`regsym.solution.baseline.series_domain.SeriesDomain`)."""
+        from ..baseline.series_domain import SeriesDomain
+
+        a = self.arrays
+        return SeriesDomain.of(self.gen, a["radius"], a.get("bias_lo", ()), a.get("bias_hi", ()))
+
     def region(self) -> Region:
-        """The disc |w| <= radius over the trained mu range."""
+        """The disc |w| <= radius over the trained mu range (several tones: no single radius)."""
         return Region(
-            float(self.arrays["radius"]),
+            float(self.arrays["radius"]) if self.gen.one_tone else None,
             False,
             np.ravel(np.asarray(self.arrays["mu_lo"], dtype=float)),
             np.ravel(np.asarray(self.arrays["mu_hi"], dtype=float)),
@@ -134,17 +144,21 @@ class PINNSolution(Solution):
         """The (radius, mu) pairs on the training circles (sampling.radius_step apart, at the
         sampling's mu values), which a grid marks."""
         samp = self.config.get("sampling", {})
+        if not self.gen.one_tone:
+            return None  # drawn over the product of discs, not on circles
         step = float(self.config["train"]["sampling"]["radius_step"])
         radii = [round(step * k, 6) for k in range(int(round(samp.get("radius", 0) / step)) + 1)]
         return [(r, m[0]) for r in radii for m in samp.get("mu_values", []) if m]
 
     def in_domain(self, w, mu):
         """[N] bool: inside the (w, mu) region the network was trained for."""
-        r = np.hypot(w[:, 0], w[:, 1])
+        w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
-        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & np.all(
-            (mu >= lo - 1e-12) & (mu <= hi + 1e-12), axis=1
-        )
+        in_box = np.all((mu >= lo - 1e-12) & (mu <= hi + 1e-12), axis=1)
+        if not self.gen.one_tone:
+            return self.domain.inside(w) & in_box
+        r = np.hypot(w[:, 0], w[:, 1])
+        return (r <= float(self.arrays["radius"]) * (1 + 1e-12)) & in_box
 
     @property
     def tol(self) -> float:
@@ -167,6 +181,8 @@ class PINNSolution(Solution):
         emap = self.error_map
         if emap is None:
             return None
+        if emap.get("kind") == "torus":
+            return torus_map.estimate(emap, self.gen, np.atleast_2d(w), np.atleast_2d(mu))
         return estimate(emap, np.atleast_2d(w), np.atleast_2d(mu))
 
     def valid(self, w, mu):
@@ -228,9 +244,11 @@ class PINNSolution(Solution):
             raise InputError(
                 where, ARRAYS, f"lacks the network's weights ({layer_keys(0)[0]}): truncated or not a PINN Solution"
             )
-        expected = {"radius", "mu_lo", "mu_hi"} | {
-            f"net.{k}" for k in ("in_shift", "in_scale", "out_offset", "out_scale")
-        }
+        expected = (
+            {"radius", "mu_lo", "mu_hi"}
+            | ({"bias_lo", "bias_hi"} if not self.gen.one_tone else set())
+            | {f"net.{k}" for k in ("in_shift", "in_scale", "out_offset", "out_scale")}
+        )
         fan_in = n_in
         for k in range(n_layers):
             wname, bname = layer_keys(k)
@@ -266,10 +284,23 @@ class PINNSolution(Solution):
         for k in expected:
             if k.startswith("net.") and self.arrays[k].dtype != want:
                 raise array_error(where, k, f"dtype {self.arrays[k].dtype} does not match the configured {dtype}")
-        for name, shape in (("radius", ()), ("mu_lo", (p,)), ("mu_hi", (p,))):
-            check_shape(self, where, name, shape)
-        samp = self.config.get("sampling")
-        check_radius_array(self, where, samp.get("radius") if isinstance(samp, dict) else None)
+        T, B = len(self.gen.tones), len(self.gen.biases)
+        if self.gen.one_tone:
+            for name, shape in (("radius", ()), ("mu_lo", (p,)), ("mu_hi", (p,))):
+                check_shape(self, where, name, shape)
+            samp = self.config.get("sampling")
+            check_radius_array(self, where, samp.get("radius") if isinstance(samp, dict) else None)
+        else:
+            for name, shape in (
+                ("radius", (T,)),
+                ("bias_lo", (B,)),
+                ("bias_hi", (B,)),
+                ("mu_lo", (p,)),
+                ("mu_hi", (p,)),
+            ):
+                check_shape(self, where, name, shape)
+            if not np.all(self.arrays["radius"] > 0) or not np.all(self.arrays["bias_lo"] < self.arrays["bias_hi"]):
+                raise array_error(where, "radius", "radii must be positive and each bias range lo < hi: corrupt")
         ranges = [self.gen.meta["exo_param_ranges"][n] for n in self.gen.meta["exo_params"]]
         lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
         for k, (a, b) in enumerate(ranges):  # the trained box lies in the model's declared range
@@ -288,11 +319,22 @@ class PINNSolution(Solution):
     def check_arrays(self, where) -> None:
         """The arrays' checks, then the error map's (check_error_map)."""
         super().check_arrays(where)
-        if self.error_map is not None:
-            check_error_map(self.error_map, where)
+        emap = self.error_map
+        if emap is not None:
+            if self.gen.one_tone != (emap.get("kind") != "torus"):
+                raise InputError(
+                    where, "error_map", "is not of this model's exosystem (orbits for one tone, tori for several)"
+                )
+            (torus_map.check_error_map if emap.get("kind") == "torus" else check_error_map)(emap, where)
 
     def describe_validity(self):
         """The disc and mu box the network was trained on, in words."""
+        if not self.gen.one_tone:
+            names = self.gen.meta["exo_states"]
+            return (
+                f"{self.domain.describe(names)}, mu in [{self.arrays['mu_lo'].tolist()}, "
+                f"{self.arrays['mu_hi'].tolist()}]"
+            )
         return (
             f"|w| <= {float(self.arrays['radius']):g}, mu in [{self.arrays['mu_lo'].tolist()}, "
             f"{self.arrays['mu_hi'].tolist()}]"

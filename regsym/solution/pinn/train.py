@@ -63,7 +63,21 @@ def input_log_flags(gen: Generated, mu_input: str) -> list[float]:
     # "auto" builds a linear-input network here; the features fit tries both (_features_solution)
 
 
-def _scaling(gen: Generated, form: str, radius: float, in_log: list[float]):
+def exo_input_scaling(gen: Generated, radius) -> tuple[list[float], list[float]]:
+    """(shift, scale) of each exosystem state as a network input: a tone's states 0 and its radius
+    (``radius``: one tone's number, or one per tone), a bias its range's middle and half-width."""
+    names = gen.meta["exo_states"]
+    radii = np.atleast_1d(np.asarray(radius, dtype=float))
+    shift, scale = [0.0] * len(names), [1.0] * len(names)
+    for (i, j), R in zip(gen.tones, radii):
+        scale[i] = scale[j] = float(R)
+    for b in gen.biases:
+        lo, hi = gen.meta["exo_bias_ranges"][names[b]]
+        shift[b], scale[b] = (lo + hi) / 2, max((hi - lo) / 2, 1e-12)
+    return shift, scale
+
+
+def _scaling(gen: Generated, form: str, radius, in_log: list[float]):
     """Input shift/scale from the model's ranges (in log units where ``in_log``); output offset =
     trim at mid-range, and output scale = the size of the linearised steady state on the domain
     (at least 1e-3)."""
@@ -71,8 +85,11 @@ def _scaling(gen: Generated, form: str, radius: float, in_log: list[float]):
     ranges = [meta["exo_param_ranges"][n] for n in meta["exo_params"]]
     flags = in_log[len(meta["exo_states"]) :]
     ranges = [(float(np.log(lo)), float(np.log(hi))) if f else (lo, hi) for (lo, hi), f in zip(ranges, flags)]
-    in_shift = [0.0, 0.0] + [(lo + hi) / 2 for lo, hi in ranges]
-    in_scale = [radius, radius] + [max((hi - lo) / 2, 1e-12) for lo, hi in ranges]
+    w_shift, w_scale = exo_input_scaling(gen, radius)
+    in_shift = w_shift + [(lo + hi) / 2 for lo, hi in ranges]
+    in_scale = w_scale + [max((hi - lo) / 2, 1e-12) for lo, hi in ranges]
+    nw = len(w_scale)
+    extent = np.abs(np.asarray(w_shift)) + np.asarray(w_scale)  # the largest |w_j| on the domain
     t = trim(gen, None, form, anchor="min-norm")  # a scale: any member of a family serves
     sigma = gen.formulation(form)["sigma"]
     offset = np.array([t[n] for n in sigma])
@@ -81,14 +98,15 @@ def _scaling(gen: Generated, form: str, radius: float, in_log: list[float]):
     try:
         from ..baseline.taylor import solve_taylor
 
-        lin = solve_taylor(gen, order=1, formulation=form, warn=False, anchor="min-norm").arrays["sig_1"]  # [K, 2]
-        scale = np.maximum(np.abs(lin).sum(axis=1) * radius, 1e-3)
+        lin = solve_taylor(gen, order=1, formulation=form, warn=False, anchor="min-norm").arrays["sig_1"]  # [K, nw]
+        size = np.abs(lin).sum(axis=1) * float(w_scale[0]) if gen.one_tone else np.abs(lin) @ extent
+        scale = np.maximum(size, 1e-3)
     except (InputError, NumericalError):
         pass
     skip = None
     if lin is not None:  # d sigma / d x_scaled of the linearised steady state, mu column zero
         skip = np.zeros((len(sigma), len(in_shift)))
-        skip[:, :2] = lin * radius / scale[:, None]
+        skip[:, :nw] = lin * np.asarray(w_scale)[None, :] / scale[:, None]
     return in_shift, in_scale, offset, scale, skip
 
 
@@ -97,7 +115,7 @@ def build_network(
     form: str,
     network: Network,
     dtype: torch.dtype,
-    radius: float,
+    radius: float | list[float],
     device: str | torch.device = "cpu",
 ) -> RegulatorNet:
     """The network of the ``network`` section in ``dtype``, initialised on the CPU (torch's global
@@ -142,6 +160,10 @@ def _solution(gen, form, net, cfg: TrainConfig, info, history, stats, opt_state=
     arrays["radius"] = np.array(info["radius"])
     arrays["mu_lo"] = np.array([lo for lo, _ in ranges])
     arrays["mu_hi"] = np.array([hi for _, hi in ranges])
+    if not gen.one_tone:  # several tones: the biases' ranges (the domain: discs x ranges x box)
+        names = gen.meta["exo_states"]
+        arrays["bias_lo"] = np.array([gen.meta["exo_bias_ranges"][names[b]][0] for b in gen.biases], dtype=float)
+        arrays["bias_hi"] = np.array([gen.meta["exo_bias_ranges"][names[b]][1] for b in gen.biases], dtype=float)
     extra = {"anchor": info["anchor"]} if "anchor" in info else {}
     sol = PINNSolution(
         gen=gen,
@@ -200,7 +222,13 @@ def train(
 def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution:
     """:func:`train`'s body."""
     t0 = time.perf_counter()
-    gen.require_one_tone("the PINN training")
+    if not gen.one_tone and cfg.validation.anchor != "refuse":
+        raise InputError(
+            "config",
+            "validation.anchor",
+            f"{gen.name} has several tones or biases: its PINN is validated against torus collocation, which "
+            "solves unique steady states only (anchor refuse)",
+        )
     rng_state = torch.get_rng_state()  # the caller's: the mlp network of method "auto" starts from it
     dev = torch.device(device)
     form = check_square(gen, formulation)["name"]
@@ -408,7 +436,9 @@ def _finish(sol, net, loss_fn, W, MU, validation: Validation, t0, progress, out,
     return sol
 
 
-def _random_features(gen, form, network: Network, optim: Optim, radius: float, loss_fn, W, MU, t0, progress):
+def _random_features(
+    gen, form, network: Network, optim: Optim, radius: float | list[float], loss_fn, W, MU, t0, progress
+):
     """(network, history): the random-feature network of the ``network`` section (one wide tanh
     layer drawn at random by ``optim.seed``, see features.py) with its output layer solved by
     Gauss-Newton least squares on the training points."""

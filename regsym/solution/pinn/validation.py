@@ -1,5 +1,6 @@
 """The end of a training: the network measured against orbit collocation on the error map's grid
-(:func:`validate`), the verdict, and the ranking of candidate networks by their coarse maps."""
+(:func:`validate`; several tones: torus collocation on a grid of tori, :mod:`regsym.solution.torus_map`),
+the verdict, and the ranking of candidate networks by their coarse maps."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import time
 import numpy as np
 
 from ...errors import InputError
-from ..accuracy import KINK_LIMIT, base_nodes, error_map, node_errors
+from .. import accuracy, torus_map
+from ..accuracy import KINK_LIMIT, error_map
 from .config import Validation
 from .solution import PINNSolution
 
@@ -30,26 +32,41 @@ def validate(sol: PINNSolution, validation: Validation, progress=None, refine: b
     (the verdict and the counts are the coarse grid's either way)."""
     t = time.perf_counter()
     a = sol.arrays
+    maps = accuracy if sol.gen.one_tone else torus_map
     try:
-        emap = error_map(
-            sol,
-            float(a["radius"]),
-            a["mu_lo"],
-            a["mu_hi"],
-            validation.n_radius,
-            validation.n_mu,
-            refine_tol=validation.tol if refine else None,
-            max_nodes=validation.max_nodes,
-            kink_limit=KINK_LIMIT,
-        )
+        if sol.gen.one_tone:
+            emap = error_map(
+                sol,
+                float(a["radius"]),
+                a["mu_lo"],
+                a["mu_hi"],
+                validation.n_radius,
+                validation.n_mu,
+                refine_tol=validation.tol if refine else None,
+                max_nodes=validation.max_nodes,
+                kink_limit=KINK_LIMIT,
+            )
+        else:  # several tones: nodes on tori (each tone's radius, each bias, each parameter)
+            emap = torus_map.error_map(
+                sol,
+                a["radius"],
+                a["bias_lo"],
+                a["bias_hi"],
+                a["mu_lo"],
+                a["mu_hi"],
+                validation.n_torus,
+                refine_tol=validation.tol if refine else None,
+                max_nodes=validation.max_nodes,
+                kink_limit=KINK_LIMIT,
+            )
     except InputError as exc:  # e.g. an exosystem without circular orbits: no reference
         sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
         return "not validated"
     # the verdict and the counts on the coarse grid's nodes, the same for every candidate of one
     # config (the refinement adds nodes where a network straddles tol: counting them would rank
     # networks on different nodes); the worst over every node
-    every = node_errors(emap)
-    node = every[base_nodes(emap)]
+    every = maps.node_errors(emap)
+    node = every[maps.base_nodes(emap)]
     have = np.isfinite(node)
     within = have & (node <= validation.tol)
     status = "ok" if have.any() and within.sum() >= validation.min_share * have.sum() else "above tolerance"
