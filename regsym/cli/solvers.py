@@ -58,8 +58,9 @@ def parse_radius(text: str | None, *, several: bool):
             v = float(p)
         except ValueError:
             raise InputError("--radius", "radius", f"{p!r} is not a number") from None
-        if not (math.isfinite(v) and v > 0):
-            raise InputError("--radius", "radius", f"must be positive, got {p}")
+        if not (math.isfinite(v) and (v > 0 or (several and v == 0))):
+            why = "positive (0, a tone at rest, only among several)" if several else "positive"
+            raise InputError("--radius", "radius", f"must be {why}, got {p}")
         values.append(v)
     return values if several else values[0]
 
@@ -211,12 +212,13 @@ def add_solver_commands(sub) -> None:
 
     b = sub.add_parser("baseline", help="solve the regulator equations by a classical method")
     b.add_argument("model", help="a derived model's name (generated/NAME/)")
-    b.add_argument("--method", required=True, help="taylor | orbit | disc | torus (several tones)")
+    b.add_argument("--method", required=True, help="taylor | orbit | disc | torus (several tones: torus, taylor)")
     b.add_argument("--set", action="append", metavar="NAME=VALUE", help="exosystem parameter (required)")
     b.add_argument(
         "--radius",
         default=None,
-        help="orbit/disc radius (Taylor: validity radius); torus: one per tone, R1,R2",
+        help="orbit/disc radius (Taylor: validity radius); several tones (torus, Taylor): one per tone, "
+        "R1,R2 (torus: 0 for a tone at rest)",
     )
     b.add_argument("--order", default=None, help="Taylor order (default 7)")
     b.add_argument("--formulation", default=None, help="general or reduced unknowns (default: the model's default)")

@@ -35,6 +35,10 @@ from .protocol import Solution, steady_state
 from .steady import torus_w, trim
 
 DEFAULT_PER_AXIS = 3  # nodes per axis of the coarse grid: 0, R/2, R for a tone; lo, mid, hi otherwise
+# the references' harmonics converged to this (relative; the torus solver's default is 1e-10): 1e4 below
+# the map's tol 1e-4, and reachable within the dense Jacobian's limit on the helicopter's largest torus
+# (2 m x 1 m at 0.8 and 1.3 rad/s: 2e-10 by 16 harmonics per tone, where 1e-10 left the node unknown)
+REFERENCE_TOL = 1e-8
 
 
 def invariants(gen, w: np.ndarray) -> list[np.ndarray]:
@@ -76,6 +80,7 @@ def reference_on_torus(gen, form: str, radii, bias, mu, n_phase: int, anchor: st
             bias={names[b]: v for b, v in zip(gen.biases, bias)},
             formulation=form,
             anchor=anchor,
+            tol=REFERENCE_TOL,
         )
         return w, m, steady_state(ref, w, m)
 
