@@ -141,6 +141,7 @@ class Validation(Section):
     n_radius: int = 6
     n_mu: int = 6  # nodes r in {0, R/n, ..., R} x n_mu values of each parameter
     n_torus: int = 3  # several tones: nodes per axis of the torus map (each tone's radius, bias, parameter)
+    max_torus_nodes: int = 400  # several tones: the torus map refined up to this many nodes (0: never)
     max_nodes: int = 160  # the map refined where a cell's corners disagree, up to this many nodes (0: never)
     tol: float = 1e-4  # points whose estimated error exceeds tol are not valid
     min_share: float = 0.75  # fewer map nodes within tol than this share: the training failed
@@ -158,6 +159,7 @@ class Validation(Section):
                 f"must be an integer >= 2 (each axis' two ends at least), got {show(self.n_torus)}",
             )
         self._count("max_nodes", lo=0)
+        self._count("max_torus_nodes", lo=0)
         self._flag("enabled")
         self._finite("tol")
         x = self.min_share

@@ -19,7 +19,8 @@ def refine_kept(sol: PINNSolution, validation: Validation, progress=None) -> Non
     """The kept candidate's map refined (validated again with the refinement; within the training's
     :func:`regsym.solution.accuracy.cached_references` its coarse nodes' collocation is not
     repeated). The verdict and the node counts are the coarse grid's, so they do not change."""
-    if validation.enabled and validation.max_nodes > 0 and "error_map" in sol.metrics:
+    budget = validation.max_nodes if sol.gen.one_tone else validation.max_torus_nodes
+    if validation.enabled and budget > 0 and "error_map" in sol.metrics:
         t = sol.metrics["validation"]["seconds"]
         validate(sol, validation, progress)
         sol.metrics["validation"]["seconds"] += t
@@ -56,7 +57,7 @@ def validate(sol: PINNSolution, validation: Validation, progress=None, refine: b
                 a["mu_hi"],
                 validation.n_torus,
                 refine_tol=validation.tol if refine else None,
-                max_nodes=validation.max_nodes,
+                max_nodes=validation.max_torus_nodes,
                 kink_limit=KINK_LIMIT,
             )
     except InputError as exc:  # e.g. an exosystem without circular orbits: no reference
