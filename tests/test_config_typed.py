@@ -41,6 +41,8 @@ SAVED_DEFAULTS = {
         "enabled": True,
         "n_radius": 6,
         "n_mu": 6,
+        "n_torus": 3,  # several tones' torus map (2026-12-24): new keys, the old ones as before
+        "max_torus_nodes": 400,
         "max_nodes": 160,
         "tol": 1e-4,
         "min_share": 0.75,

@@ -134,6 +134,12 @@ def orbit_error(sol: Solution, radius: float, mu, n_phase: int = 96) -> dict:
     except NumericalError as exc:
         entry.update(error=None, worst=None, reason=f"no reference: {exc}")
         return entry
+    return with_errors(entry, sol, w, m, ref)
+
+
+def with_errors(entry: dict, sol: Solution, w, m, ref: dict) -> dict:
+    """``entry`` with the Solution's errors at the points (w, m) against ``ref`` (by name): "error"
+    {name: max}, "worst" and "where" (the worst name and its point)."""
     names = steady_state_names(sol)
     err = scaled_errors(steady_state(sol, w, m), ref, names)
     worst_name = max(names, key=lambda n: float(err[n].max()))

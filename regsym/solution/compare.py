@@ -87,23 +87,30 @@ def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=N
             "Solution (compare), not on held-out orbits",
         )
     names = steady_state_names(sol)
-    entries = []
-    for r, m in held_out_orbits(reg.radius, reg.mu_lo, reg.mu_hi, n_radius, n_mu):
-        e = orbit_error(sol, r, m)
+    orbits = held_out_orbits(reg.radius, reg.mu_lo, reg.mu_hi, n_radius, n_mu)
+    entries = [(lambda r=r, m=m: orbit_error(sol, r, m), m) for r, m in orbits]
+    return _held_out(sol, entries, "orbit collocation (held-out orbits)", names, progress)
+
+
+def _held_out(sol: Solution, entries, reference: str, names: list[str], progress) -> dict:
+    """The held-out comparison: each entry (a thunk giving an orbit's or a torus' error entry, its
+    mu) computed, with the Solution's own estimate at its worst point; the summary."""
+    out = []
+    for compute, m in entries:
+        e = compute()
         if e["error"] is not None:
-            w = np.array([e["where"]["w"]])
-            est = sol.error_estimate(w, np.atleast_2d(m))
+            est = sol.error_estimate(np.array([e["where"]["w"]]), np.atleast_2d(m))
             e["estimate"] = None if est is None or not np.isfinite(est[0]) else float(est[0])
-        entries.append(e)
+        out.append(e)
         if progress is not None:
             progress(e)
     return {
         "model": sol.gen.name,
         "solution": sol.kind,
-        "reference": "orbit collocation (held-out orbits)",
+        "reference": reference,
         "metric": "|v - ref| / max(1, |ref|)",
-        "orbits": entries,
-        "summary": summarize(entries, names),
+        "orbits": out,
+        "summary": summarize(out, names),
     }
 
 
@@ -121,25 +128,13 @@ def _held_out_tori(sol: Solution, n_mu: int = 3, progress=None) -> dict:
         itertools.product(*[(lo + 0.25 * (hi - lo), lo + 0.75 * (hi - lo)) for lo, hi in zip(dom.bias_lo, dom.bias_hi)])
     )
     mus = [np.array(m) for m in itertools.product(*[np.linspace(a, b, n_mu) for a, b in zip(reg.mu_lo, reg.mu_hi)])]
-    entries = []
-    for m in mus:
-        for f in fracs:
-            for b in biases:
-                e = torus_error(sol, np.asarray(f) * dom.radii, b, m)
-                if e["error"] is not None:
-                    est = sol.error_estimate(np.array([e["where"]["w"]]), np.atleast_2d(m))
-                    e["estimate"] = None if est is None or not np.isfinite(est[0]) else float(est[0])
-                entries.append(e)
-                if progress is not None:
-                    progress(e)
-    return {
-        "model": sol.gen.name,
-        "solution": sol.kind,
-        "reference": "torus collocation (held-out tori)",
-        "metric": "|v - ref| / max(1, |ref|)",
-        "orbits": entries,
-        "summary": summarize(entries, names),
-    }
+    entries = [
+        (lambda f=f, b=b, m=m: torus_error(sol, np.asarray(f) * dom.radii, b, m), m)
+        for m in mus
+        for f in fracs
+        for b in biases
+    ]
+    return _held_out(sol, entries, "torus collocation (held-out tori)", names, progress)
 
 
 def markdown_held_out(result: dict) -> str:

@@ -27,9 +27,9 @@ from .accuracy import (
     cached_reference,
     estimate_on_grid,
     refinements,
-    scaled_errors,
     steady_state_names,
     summarize,
+    with_errors,
 )
 from .protocol import Solution, steady_state
 from .steady import torus_w, trim
@@ -97,16 +97,7 @@ def torus_error(sol: Solution, radii, bias, mu, n_phase: int = 96) -> dict:
     except NumericalError as exc:
         entry.update(error=None, worst=None, reason=f"no reference: {exc}")
         return entry
-    names = steady_state_names(sol)
-    err = scaled_errors(steady_state(sol, w, m), ref, names)
-    worst_name = max(names, key=lambda n: float(err[n].max()))
-    k = int(np.argmax(err[worst_name]))
-    entry.update(
-        error={n: float(err[n].max()) for n in names},
-        worst=float(err[worst_name].max()),
-        where={"name": worst_name, "w": w[k].tolist()},
-    )
-    return entry
+    return with_errors(entry, sol, w, m, ref)
 
 
 def kink_indicator(sol: Solution, radii, bias, mu, n: int = KINK_PHASES) -> float:
