@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from regsym.solution.accuracy import scaled_errors, steady_state_names  # noqa: E402
 from regsym.solution.baseline.taylor import solve_taylor  # noqa: E402
 from regsym.solution.loader import load_solution  # noqa: E402
+from regsym.solution.pinn.solution import PINNSolution  # noqa: E402
 from regsym.solution.protocol import steady_state  # noqa: E402
 from regsym.solution.steady import torus_w  # noqa: E402
 
@@ -41,11 +42,16 @@ def main():
     ap.add_argument("--out")
     args = ap.parse_args()
     sol = load_solution(args.pinn)
+    if not isinstance(sol, PINNSolution) or sol.gen.one_tone:
+        raise SystemExit(f"{args.pinn}: not a PINN of an exosystem of several tones")
     g = sol.gen
     dom = sol.domain
     names = steady_state_names(sol)
     lo, hi = sol.arrays["mu_lo"], sol.arrays["mu_hi"]
-    mus = lo + qmc.Sobol(len(lo), scramble=True, seed=0).random(args.mus) * (hi - lo)
+    with warnings.catch_warnings():  # not a power of 2
+        warnings.simplefilter("ignore", UserWarning)
+        sobol = qmc.Sobol(len(lo), scramble=True, seed=0)  # pyright: ignore[reportCallIssue]
+        mus = lo + sobol.random(args.mus) * (hi - lo)
     rng = np.random.default_rng(1)
     rows, t0 = [], time.perf_counter()
     errs, valid, skipped = [], [], 0
@@ -59,6 +65,7 @@ def main():
         w = torus_w(g.tones, g.biases, dom.nw, radii, bias, 2 * np.pi * rng.random((n, T)))
         mm = np.repeat(m[None], n, 0)
         est = ref.error_estimate(w, mm)
+        assert est is not None  # a series solved here carries its estimate
         ok = ref.valid(w, mm) & (est <= REFERENCE_EST)
         skipped += int((~ok).sum())
         e = scaled_errors(steady_state(sol, w[ok], mm[ok]), steady_state(ref, w[ok], mm[ok]), names)
