@@ -332,3 +332,42 @@ def test_a_pinn_over_two_tones_and_a_bias_is_validated_on_tori(square, tmp_path)
     outside = w[:1].copy()
     outside[0, 0] = 1.2
     assert not sol.valid(outside, mu[:1])[0] and "outside" in sol.invalid_reason(outside, mu[:1])[0]
+    # a map that would certify more than it measured is refused on load: an axis dropped (its
+    # points would be judged by the others'), the safety factor lowered, a kink moved off the nodes
+    import copy
+
+    from regsym.errors import InputError
+
+    for tamper in (
+        lambda m: m.update(axes=m["axes"][:-1]),
+        lambda m: m.update(safety=1e-9),
+        lambda m: m.update(kinks=[[0.3, 0.3, 0.0, 0.5, 1.0]]),
+        lambda m: m["axes"][0].__setitem__(-1, 2.0),
+    ):
+        bad = copy.deepcopy(sol.metrics["error_map"])
+        tamper(bad)
+        sol.metrics["error_map"] = bad
+        with pytest.raises(InputError, match="error_map"):
+            sol.check_arrays("test")
+        sol.metrics["error_map"] = emap
+
+
+def test_one_tone_and_a_bias_trains_on_its_product_and_a_fixed_bias_has_one_map_value(tmp_path):
+    """The training points of one tone and a bias (its radius a number in the manifest) lie in the
+    disc and the range, a share on the circle; a bias fixed at one value is one axis value of the
+    torus map, and a base grid above the limit is refused before anything is trained."""
+    from regsym.errors import InputError
+    from regsym.solution.pinn.config import Sampling, TrainConfig
+    from regsym.solution.pinn.sampling import training_set
+    from regsym.solution.pinn.train import train
+    from regsym.solution.torus_map import map_axes
+
+    _, g = _derived(tmp_path, "tone_and_bias", ONE_TONE_AND_A_BIAS)
+    w, mu, info = training_set(g, "general", Sampling(n_samples=200, margin=0.0))
+    r = np.hypot(w[:, 0], w[:, 1])
+    assert info["radius"] == [1.0] and r.max() <= 1 + 1e-12 and np.sum(np.isclose(r, 1.0)) >= 15
+    assert np.all((w[:, 2] >= -0.5) & (w[:, 2] <= 0.5)) and np.all((mu >= 0.5) & (mu <= 0.8))
+    axes, names = map_axes(g, [1.0], [0.3], [0.3], [0.5], [0.8])
+    assert names == ["|(w1, w2)|", "b", "Om1"] and axes[1] == [0.3] and axes[0] == [0.0, 0.5, 1.0]
+    with pytest.raises(InputError, match="validation.n_torus"):
+        train(g, TrainConfig.from_mapping({"validation": {"n_torus": 11}}, "test"))

@@ -352,6 +352,9 @@ def check_error_map(emap, where) -> None:
         raise InputError(where, "error_map", f"malformed ({exc})") from None
     if vals.shape != shape or np.any(vals[np.isfinite(vals)] < 0) or not np.all(np.diff(emap["radii"]) > 0):
         raise InputError(where, "error_map", f"shape {vals.shape} does not match its axes {shape}")
+    safety = emap.get("safety", SAFETY)
+    if not (isinstance(safety, (int, float)) and not isinstance(safety, bool) and safety >= SAFETY):
+        raise InputError(where, "error_map", f"safety {safety!r} is below {SAFETY:g}: not a map this code wrote")
 
 
 def estimate(emap: dict, w: np.ndarray, mu: np.ndarray) -> np.ndarray:

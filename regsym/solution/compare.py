@@ -78,7 +78,7 @@ def compare_held_out(sol: Solution, n_radius: int = 6, n_mu: int = 5, progress=N
     held-out orbits (:func:`regsym.solution.accuracy.held_out_orbits`)."""
     reg = sol.region()
     if not sol.gen.one_tone and not reg.single_mu and hasattr(sol, "domain"):
-        return _held_out_tori(sol, n_mu=min(n_mu, 3), progress=progress)
+        return _held_out_tori(sol, progress=progress)
     if reg.single_mu or reg.on_orbit or reg.radius is None:
         raise OptionError(
             "reference",
@@ -114,20 +114,23 @@ def _held_out(sol: Solution, entries, reference: str, names: list[str], progress
     }
 
 
-def _held_out_tori(sol: Solution, n_mu: int = 3, progress=None) -> dict:
+def _held_out_tori(sol: Solution, progress=None) -> dict:
     """:func:`compare_held_out` for several tones: torus collocation on tori spread over the domain,
-    each tone at 3/4 (between the default map's nodes 0, R/2, R) and all of its radius, the biases
-    at 1/4 and 3/4 of their ranges, every mu on a grid of n_mu per parameter."""
+    each tone at 3/4 and 0.95 of its radius (between the default map's nodes 0, R/2, R), the biases
+    and the parameters at 1/4 and 3/4 of their ranges (off those nodes too)."""
     from .torus_map import torus_error
 
     dom = getattr(sol, "domain")  # noqa: B009 (the several-tone Solutions' domain; not on the protocol)
     reg = sol.region()
     names = steady_state_names(sol)
-    fracs = list(itertools.product((0.75, 1.0), repeat=len(dom.radii)))
+    fracs = list(itertools.product((0.75, 0.95), repeat=len(dom.radii)))
     biases = list(
         itertools.product(*[(lo + 0.25 * (hi - lo), lo + 0.75 * (hi - lo)) for lo, hi in zip(dom.bias_lo, dom.bias_hi)])
     )
-    mus = [np.array(m) for m in itertools.product(*[np.linspace(a, b, n_mu) for a, b in zip(reg.mu_lo, reg.mu_hi)])]
+    mus = [
+        np.array(m)
+        for m in itertools.product(*[(a + 0.25 * (b - a), a + 0.75 * (b - a)) for a, b in zip(reg.mu_lo, reg.mu_hi)])
+    ]
     entries = [
         (lambda f=f, b=b, m=m: torus_error(sol, np.asarray(f) * dom.radii, b, m), m)
         for m in mus

@@ -34,6 +34,8 @@ from .accuracy import (
 from .protocol import Solution, steady_state
 from .steady import torus_w, trim
 
+KINK_LINES = 4  # the kink check's lines through each node's torus
+MAX_BASE_NODES = 1000  # the coarse torus map's nodes (per_axis ^ axes) refused above
 DEFAULT_PER_AXIS = 3  # nodes per axis of the coarse grid: 0, R/2, R for a tone; lo, mid, hi otherwise
 # the references' harmonics converged to this (relative; the torus solver's default is 1e-10): 1e4 below
 # the map's tol 1e-4, and reachable within the dense Jacobian's limit on the helicopter's largest torus
@@ -47,12 +49,21 @@ def invariants(gen, w: np.ndarray) -> list[np.ndarray]:
     return [np.hypot(w[:, i], w[:, j]) for i, j in gen.tones] + [w[:, b] for b in gen.biases]
 
 
+def phase_lattice(T: int, n_phase: int) -> np.ndarray:
+    """[m^T, T] a lattice of phase vectors, m = max(6, round((6 n_phase)^(1/T))) per tone (two
+    tones at n_phase 96: 24 x 24), offset by 0.37 of a step and by a further 1/(k + 2) of a step in
+    tone k (off every collocation grid's nodes)."""
+    m = max(6, int(round((6 * n_phase) ** (1 / T))))
+    axes = [2 * np.pi * (np.arange(m) + 0.37 + 1 / (k + 2)) / m for k in range(T)]
+    return np.array(list(itertools.product(*axes)))
+
+
 def torus_points(gen, radii, bias, mu, n_phase: int) -> tuple[np.ndarray, np.ndarray]:
-    """(w [n, nw], mu [n, p]): n_phase phase vectors (drawn at random, seed 5) on the torus; one
-    point where every radius is 0 (the torus is a point)."""
+    """(w [n, nw], mu [n, p]): the :func:`phase_lattice` on the torus; one point where every radius
+    is 0 (the torus is a point)."""
     T = len(gen.tones)
-    n = n_phase if np.any(np.asarray(radii) > 0) else 1
-    phases = np.random.default_rng(5).uniform(0, 2 * np.pi, size=(n, T))
+    phases = phase_lattice(T, n_phase) if np.any(np.asarray(radii) > 0) else np.zeros((1, T))
+    n = len(phases)
     w = torus_w(gen.tones, gen.biases, len(gen.meta["exo_states"]), radii, bias, phases)
     return w, np.repeat(np.atleast_1d(np.asarray(mu, dtype=float))[None], n, 0)
 
@@ -101,19 +112,23 @@ def torus_error(sol: Solution, radii, bias, mu, n_phase: int = 96) -> dict:
 
 
 def kink_indicator(sol: Solution, radii, bias, mu, n: int = KINK_PHASES) -> float:
-    """:func:`regsym.solution.accuracy.kink_indicator` along a line through the torus' phases
-    (theta_k = theta_k0 + s a_k, s over one turn, a_k = 1, sqrt 2, sqrt 3, ...: not closed, so the
-    second differences are taken along it without wrapping)."""
+    """:func:`regsym.solution.accuracy.kink_indicator` along KINK_LINES lines through the torus'
+    phases, n / KINK_LINES points each (line j: theta_k = 2 pi j / KINK_LINES + s a_k, s over one
+    turn, a = (1, sqrt 2, sqrt 3, ...) rotated by j: not closed, so the second differences are
+    taken along each line without wrapping); the largest over the lines."""
     T = len(sol.gen.tones)
-    s = 2 * np.pi * (np.arange(n) + 0.5) / n
+    per = n // KINK_LINES
+    s = 2 * np.pi * (np.arange(per) + 0.5) / per
     slopes = np.sqrt(np.arange(1, T + 1))
-    phases = 0.3 + s[:, None] * slopes[None, :]
+    phases = np.vstack(
+        [2 * np.pi * j / KINK_LINES + s[:, None] * np.roll(slopes, j)[None, :] for j in range(KINK_LINES)]
+    )
     w = torus_w(sol.gen.tones, sol.gen.biases, len(sol.gen.meta["exo_states"]), radii, bias, phases)
-    m = np.repeat(np.atleast_1d(np.asarray(mu, dtype=float))[None], n, 0)
-    d1 = np.asarray(sol.jet(w, m)[1], dtype=float)
+    m = np.repeat(np.atleast_1d(np.asarray(mu, dtype=float))[None], len(w), 0)
+    d1 = np.asarray(sol.jet(w, m)[1], dtype=float).reshape(KINK_LINES, per, -1)
     if not np.all(np.isfinite(d1)):
         return float("inf")
-    dd = np.abs(d1[2:] - 2 * d1[1:-1] + d1[:-2])
+    dd = np.abs(d1[:, 2:] - 2 * d1[:, 1:-1] + d1[:, :-2]).reshape(-1, d1.shape[-1])
     top, med = dd.max(axis=0), np.median(dd, axis=0)
     floor = 1e-12 * np.maximum(1.0, np.abs(d1).max(axis=0))
     ratio = np.where(top <= floor, 0.0, top / np.maximum(med, floor))
@@ -129,7 +144,7 @@ def map_axes(gen, radii, bias_lo, bias_hi, mu_lo, mu_hi, per_axis: int = DEFAULT
         axes.append(np.linspace(0.0, float(R), per_axis).tolist())
         names.append(f"|({names_w[i]}, {names_w[j]})|")
     for b, lo, hi in zip(gen.biases, bias_lo, bias_hi):
-        axes.append(np.linspace(float(lo), float(hi), per_axis).tolist())
+        axes.append(np.linspace(float(lo), float(hi), per_axis).tolist() if hi > lo else [float(lo)])
         names.append(names_w[b])
     for p, lo, hi in zip(gen.meta["exo_params"], np.atleast_1d(mu_lo), np.atleast_1d(mu_hi)):
         axes.append(np.linspace(float(lo), float(hi), per_axis).tolist() if hi > lo else [float(lo)])
@@ -220,16 +235,39 @@ def base_nodes(emap: dict) -> np.ndarray:
     return np.array([all(p) for p in itertools.product(*on)], dtype=bool)
 
 
-def check_error_map(emap, where) -> None:
-    """Refuse a torus map whose node count does not match its axes, or whose axes do not rise."""
+def check_error_map(emap, where, gen, radii, bias_lo, bias_hi, mu_lo, mu_hi) -> None:
+    """Refuse a torus map that does not cover the Solution's domain as a map of this code does: one
+    axis per tone, bias and parameter, each rising from the domain's lower end (0 for a tone) to
+    its upper end; as many node errors as nodes, none negative; the safety factor SAFETY (or
+    larger); every kink on a node."""
     try:
         axes = [np.asarray(a, dtype=float) for a in emap["axes"]]
         vals = node_errors(emap)
         n = int(np.prod([len(a) for a in axes]))
+        safety = float(emap.get("safety", SAFETY))
+        kinks = [np.asarray(k, dtype=float) for k in emap.get("kinks", [])]
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(where, "error_map", f"malformed ({exc})") from None
-    if vals.shape != (n,) or np.any(vals[np.isfinite(vals)] < 0) or not all(np.all(np.diff(a) > 0) for a in axes):
+    ends = [(0.0, float(R)) for R in np.atleast_1d(radii)]
+    ends += [(float(a), float(b)) for a, b in zip(np.atleast_1d(bias_lo), np.atleast_1d(bias_hi))]
+    ends += [(float(a), float(b)) for a, b in zip(np.atleast_1d(mu_lo), np.atleast_1d(mu_hi))]
+    if len(axes) != len(ends) or len(ends) != len(gen.tones) + len(gen.biases) + len(gen.meta["exo_params"]):
+        raise InputError(where, "error_map", f"has {len(axes)} axes; this Solution's domain has {len(ends)}")
+    for a, (lo, hi), name in zip(axes, ends, emap.get("axis_names", [""] * len(ends))):
+        tol = 1e-9 * max(1.0, abs(lo), abs(hi))
+        rises = np.all(np.diff(a) > 0) if hi > lo else len(a) == 1
+        if not (rises and abs(a[0] - lo) <= tol and abs(a[-1] - hi) <= tol):
+            raise InputError(
+                where, "error_map", f"axis {name} {a.tolist()} does not span the domain's [{lo:g}, {hi:g}]"
+            )
+    if vals.shape != (n,) or np.any(vals[np.isfinite(vals)] < 0):
         raise InputError(where, "error_map", f"{vals.shape[0]} node errors do not match its axes ({n} nodes)")
+    if not safety >= SAFETY:
+        raise InputError(where, "error_map", f"safety {safety:g} is below {SAFETY:g}: not a map this code wrote")
+    for k in kinks:
+        on = len(k) == len(axes) and all(np.min(np.abs(a - x)) <= 1e-9 * max(1.0, abs(x)) for a, x in zip(axes, k))
+        if not on:
+            raise InputError(where, "error_map", f"kink {k.tolist()} is not a node of the map")
 
 
 def estimate(emap: dict, gen, w: np.ndarray, mu: np.ndarray) -> np.ndarray:

@@ -98,11 +98,14 @@ def random_set(
     return w[keep], mu[keep], int(len(w)), int((~keep).sum())
 
 
-def random_set_tones(gen: Generated, formulation: str, radii, n: int, seed: int, margin: float = 0.0):
+def random_set_tones(
+    gen: Generated, formulation: str, radii, n: int, seed: int, margin: float = 0.0, boundary: float = 0.0
+):
     """:func:`random_set` for an exosystem of several tones and biases: n points uniform (by area) in
     each tone's disc |(w_i, w_j)| <= R_k, each bias uniform over its range, mu in its box (a
     scrambled Sobol sequence, seeded), screened alike; the centre (w = 0, the biases and mu at
-    mid-range) added."""
+    mid-range) added. A share ``boundary`` of the points has one tone (in turn) on its circle
+    |(w_i, w_j)| = R_k, the domain's boundary, where an interior sample is thinnest."""
     from scipy.stats import qmc
 
     tones, biases = gen.tones, gen.biases
@@ -114,8 +117,11 @@ def random_set_tones(gen: Generated, formulation: str, radii, n: int, seed: int,
         warnings.simplefilter("ignore", UserWarning)
         u = qmc.Sobol(dim, scramble=True, seed=seed).random(n)  # pyright: ignore[reportCallIssue]
     w = np.zeros((n + 1, len(names)))
+    edge = np.zeros((n, len(tones)), dtype=bool)  # the boundary share: the last points, a tone in turn
+    n_b = int(round(boundary * n))
+    edge[np.arange(n - n_b, n), np.arange(n_b) % len(tones)] = True
     for k, ((i, j), R) in enumerate(zip(tones, radii)):
-        r, a = float(R) * np.sqrt(u[:, 2 * k]), 2 * np.pi * u[:, 2 * k + 1]
+        r, a = float(R) * np.where(edge[:, k], 1.0, np.sqrt(u[:, 2 * k])), 2 * np.pi * u[:, 2 * k + 1]
         w[1:, i], w[1:, j] = r * np.cos(a), r * np.sin(a)
     col = 2 * len(tones)
     for k, (b, (lo, hi)) in enumerate(zip(biases, b_ranges)):
@@ -138,8 +144,10 @@ def training_set(
     optim.seed); uniform random points when rng is given."""
     sc = sampling
     if not gen.one_tone:  # several tones: the product of the model's discs (checked: sobol, no radius)
-        radii = list(gen.meta.get("exo_radius") or [1.0] * len(gen.tones))
-        w, mu, n_gen, n_out = random_set_tones(gen, formulation, radii, int(sc.n_samples), int(seed), float(sc.margin))
+        radii = np.atleast_1d(np.asarray(gen.meta.get("exo_radius") or [1.0] * len(gen.tones), dtype=float)).tolist()
+        w, mu, n_gen, n_out = random_set_tones(
+            gen, formulation, radii, int(sc.n_samples), int(seed), float(sc.margin), float(sc.boundary)
+        )
         return w, mu, {"radius": radii, "kind": "sobol", "n_generated": n_gen, "n_screened_out": n_out}
     radius = float(sc.radius or gen.meta.get("exo_radius") or 1.0)
     if sc.kind == "sobol" and rng is None:

@@ -11,6 +11,7 @@ tolerance asked for (``tol``), never where the error is known to be large or is 
 from __future__ import annotations
 
 import io
+import itertools
 import json
 from typing import TYPE_CHECKING
 
@@ -140,6 +141,17 @@ class PINNSolution(Solution):
             np.ravel(np.asarray(self.arrays["mu_hi"], dtype=float)),
         )
 
+    def reference_points(self, n_phase: int = 128) -> tuple[np.ndarray, np.ndarray]:
+        """One tone: the protocol's circles; several: tori spread over the product
+        (:meth:`.SeriesDomain.reference_points`, n_phase / 4 phases each) at 3 values of each
+        parameter (or its one value)."""
+        if self.gen.one_tone:
+            return super().reference_points(n_phase)
+        w = self.domain.reference_points(max(1, n_phase // 4))
+        lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
+        mus = np.array(list(itertools.product(*[np.linspace(a, b, 3) if b > a else [a] for a, b in zip(lo, hi)])))
+        return np.tile(w, (len(mus), 1)), np.repeat(mus, len(w), 0)
+
     def training_points(self) -> list | None:
         """The (radius, mu) pairs on the training circles (sampling.radius_step apart, at the
         sampling's mu values), which a grid marks."""
@@ -215,9 +227,9 @@ class PINNSolution(Solution):
                 )
             elif not np.isfinite(est[i]):
                 out.append(
-                    "no steady state reached: orbit collocation found no reference at a neighbouring node of "
-                    "the error map (no steady state there, one that is not unique, or no convergence), so "
-                    "the error is unknown"
+                    f"no steady state reached: {'orbit' if self.gen.one_tone else 'torus'} collocation found no "
+                    "reference at a neighbouring node of the error map (no steady state there, one that is not "
+                    "unique, or no convergence), so the error is unknown"
                 )
             elif est[i] > self.tol:
                 out.append(f"estimated error {est[i]:.2e} above the tolerance {self.tol:g}")
@@ -299,8 +311,10 @@ class PINNSolution(Solution):
                 ("mu_hi", (p,)),
             ):
                 check_shape(self, where, name, shape)
-            if not np.all(self.arrays["radius"] > 0) or not np.all(self.arrays["bias_lo"] < self.arrays["bias_hi"]):
-                raise array_error(where, "radius", "radii must be positive and each bias range lo < hi: corrupt")
+            if not np.all(self.arrays["radius"] > 0) or not np.all(self.arrays["bias_lo"] <= self.arrays["bias_hi"]):
+                raise array_error(where, "radius", "radii must be positive and each bias range lo <= hi: corrupt")
+            if self.anchor != "refuse":
+                raise InputError(where, "config.anchor", "a PINN of several tones solves unique steady states only")
         ranges = [self.gen.meta["exo_param_ranges"][n] for n in self.gen.meta["exo_params"]]
         lo, hi = self.arrays["mu_lo"], self.arrays["mu_hi"]
         for k, (a, b) in enumerate(ranges):  # the trained box lies in the model's declared range
@@ -325,7 +339,13 @@ class PINNSolution(Solution):
                 raise InputError(
                     where, "error_map", "is not of this model's exosystem (orbits for one tone, tori for several)"
                 )
-            (torus_map.check_error_map if emap.get("kind") == "torus" else check_error_map)(emap, where)
+            if emap.get("kind") == "torus":
+                a = self.arrays
+                torus_map.check_error_map(
+                    emap, where, self.gen, a["radius"], a["bias_lo"], a["bias_hi"], a["mu_lo"], a["mu_hi"]
+                )
+            else:
+                check_error_map(emap, where)
 
     def describe_validity(self):
         """The disc and mu box the network was trained on, in words."""

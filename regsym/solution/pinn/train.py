@@ -73,7 +73,7 @@ def exo_input_scaling(gen: Generated, radius) -> tuple[list[float], list[float]]
         scale[i] = scale[j] = float(R)
     for b in gen.biases:
         lo, hi = gen.meta["exo_bias_ranges"][names[b]]
-        shift[b], scale[b] = (lo + hi) / 2, max((hi - lo) / 2, 1e-12)
+        shift[b], scale[b] = (lo + hi) / 2, (hi - lo) / 2 if hi > lo else 1.0  # a fixed bias: a unit scale
     return shift, scale
 
 
@@ -229,6 +229,20 @@ def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution
             f"{gen.name} has several tones or biases: its PINN is validated against torus collocation, which "
             "solves unique steady states only (anchor refuse)",
         )
+    if not gen.one_tone and cfg.validation.enabled:
+        from ..torus_map import MAX_BASE_NODES
+
+        names = gen.meta["exo_states"]
+        fixed = sum(1 for b in gen.biases if np.ptp(gen.meta["exo_bias_ranges"][names[b]]) == 0)
+        fixed += sum(1 for p in gen.meta["exo_params"] if np.ptp(gen.meta["exo_param_ranges"][p]) == 0)
+        axes = len(gen.tones) + len(gen.biases) + len(gen.meta["exo_params"]) - fixed
+        if cfg.validation.n_torus**axes > MAX_BASE_NODES:
+            raise InputError(
+                "config",
+                "validation.n_torus",
+                f"{cfg.validation.n_torus} per axis on {gen.name}'s {axes} axes (tones, biases, parameters) is "
+                f"{cfg.validation.n_torus**axes} tori to solve, above {MAX_BASE_NODES}: take fewer per axis",
+            )
     rng_state = torch.get_rng_state()  # the caller's: the mlp network of method "auto" starts from it
     dev = torch.device(device)
     form = check_square(gen, formulation)["name"]
