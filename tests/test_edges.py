@@ -98,8 +98,9 @@ def test_derive_refuses_a_bias_without_its_range_naming_the_file(tmp_path, capsy
         shutil.rmtree(REPO / "generated" / "edges_biased_tone", ignore_errors=True)
 
 
-def test_a_tone_and_a_bias_derive_and_are_refused_by_train_and_the_orbit_solver(tmp_path, capsys, monkeypatch):
-    """A tone plus a bias (with its range) derives; the commands that solve one tone only refuse it
+def test_a_tone_and_a_bias_derive_and_are_refused_by_the_one_tone_solvers(tmp_path, capsys, monkeypatch):
+    """A tone plus a bias (with its range) derives; the commands that solve one tone of two states
+    only (orbit and disc collocation; the PINN, Taylor and torus take it since 2026-12-24) refuse it
     by name (not an IndexError in the generated reconstruction), and write nothing."""
     import regsym.symbolic.generated
     import regsym.symbolic.model
@@ -109,8 +110,13 @@ def test_a_tone_and_a_bias_derive_and_are_refused_by_train_and_the_orbit_solver(
     path = write_model(tmp_path, BIASED + "exo_bias = {w3: (-1, 1)}\n", "biased")
     write_generated(derive(regsym.symbolic.model.load_model(path)), root=tmp_path / "gen")
     monkeypatch.setattr(regsym.symbolic.generated, "GENERATED_DIR", tmp_path / "gen")
-    refused(["train", path, "--out", tmp_path / "pinn"], capsys, "the PINN training supports one tone", "1 bias")
-    assert not (tmp_path / "pinn").exists()
+    refused(
+        ["baseline", path, "--method", "disc", "--radius", "1", "--set", "Omega=0.8", "--out", tmp_path / "d"],
+        capsys,
+        "supports one tone",
+        "1 bias",
+    )
+    assert not (tmp_path / "d").exists()
     refused(
         ["baseline", path, "--method", "orbit", "--radius", "1", "--set", "Omega=0.8", "--out", tmp_path / "o"],
         capsys,
