@@ -310,6 +310,9 @@ def test_a_pinn_over_two_tones_and_a_bias_is_validated_on_tori(square, tmp_path)
     assert sol.metrics["validation"]["nodes_with_reference"] == 32
     assert sol.region().radius is None and sol.training_points() is None
     sol.check_arrays("test")
+    from regsym.solution.pinn.health import divergence
+
+    assert divergence(sol) is None  # what `regsym train` asks of every training before it exits
     rng = np.random.default_rng(9)
     w = _in_product(400, [1.0, 0.6], bias=(-0.5, 0.5), seed=9)
     mu = np.column_stack([rng.uniform(0.5, 0.8, 400), rng.uniform(1.0, 1.4, 400)])
@@ -350,6 +353,12 @@ def test_a_pinn_over_two_tones_and_a_bias_is_validated_on_tori(square, tmp_path)
         with pytest.raises(InputError, match="error_map"):
             sol.check_arrays("test")
         sol.metrics["error_map"] = emap
+    # against a series at one mu: the points of both regions where both are defined
+    from regsym.solution.compare import compare
+
+    out = compare(sol, solve_taylor(g, order=2, mu=MU))
+    assert out["points"] == 16 * 3 * 64 and all(o["mu"] == [0.6, 1.1] for o in out["by_orbit"])
+    assert out["error"]["z"]["max"] <= float(np.max(est)) * 10  # the network's error, no larger than its map says
 
 
 def test_one_tone_and_a_bias_trains_on_its_product_and_a_fixed_bias_has_one_map_value(tmp_path):

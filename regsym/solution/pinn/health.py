@@ -31,16 +31,17 @@ def trim_residual(gen, formulation: str, radius, n: int = 32) -> float | None:
     except (InputError, NumericalError):
         return None
     form = gen.formulation(formulation)
-    sig = torch.tensor([t[k] for k in form["sigma"]], dtype=torch.float64).expand(n, -1)
     th = 2 * np.pi * np.arange(n) / n
     if gen.one_tone:
         w = torch.as_tensor(orbit_w(float(np.asarray(radius)), th))
-    else:
+    else:  # the torus' phase lattice: its own number of points
         from ..torus_map import torus_points
 
         names = meta["exo_states"]
         hi = [meta["exo_bias_ranges"][names[b]][1] for b in gen.biases]
         w = torch.as_tensor(torus_points(gen, np.atleast_1d(radius), hi, mu, n)[0])
+    n = len(w)
+    sig = torch.tensor([t[k] for k in form["sigma"]], dtype=torch.float64).expand(n, -1)
     m = torch.tensor(mu, dtype=torch.float64).expand(n, -1)
     z = torch.zeros_like(sig)
     with torch.no_grad():
