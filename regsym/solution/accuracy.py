@@ -215,18 +215,8 @@ def error_map(
                 if progress is not None:
                     progress(nodes[key])
 
-    measure()
-    base, rounds = len(nodes), 0
-    base_axes = [list(a) for a in axes]
-    while refine_tol is not None and max_nodes > len(nodes):
-        picks = refinements(axes, _node_values(axes, nodes), refine_tol / SAFETY, max_nodes)
-        if not picks:
-            break
-        for d, x in picks:
-            axes[d] = sorted(set(axes[d]) | {x})
-        measure()
-        rounds += 1
-    vals = _node_values(axes, nodes).reshape(len(axes[0]), -1)
+    base, rounds, base_axes = measure_and_refine(axes, nodes, measure, refine_tol, max_nodes)
+    vals = node_values(axes, nodes).reshape(len(axes[0]), -1)
     keys = list(itertools.product(*axes))
     names_by_key = {k: (nodes[k]["where"]["name"] if nodes[k]["error"] is not None else "") for k in keys}
     worst_name = [[names_by_key[(r, *m)] for m in itertools.product(*axes[1:])] for r in axes[0]]
@@ -273,7 +263,26 @@ def kink_indicator(sol: Solution, radius: float, mu, n_phase: int = KINK_PHASES)
     return float(ratio.max(initial=0.0))
 
 
-def _node_values(axes: list[list[float]], nodes: dict) -> np.ndarray:
+def measure_and_refine(axes: list[list[float]], nodes: dict, measure, refine_tol, max_nodes: int):
+    """Measure every node of the tensor grid ``axes`` (``measure()`` fills ``nodes`` for the keys it
+    lacks), then, with ``refine_tol``, add the axis values :func:`refinements` asks for (``axes``
+    grows in place) and measure again until none is asked or ``max_nodes`` would be passed;
+    returns (the base grid's node count, the rounds, the base axes)."""
+    measure()
+    base, rounds = len(nodes), 0
+    base_axes = [list(a) for a in axes]
+    while refine_tol is not None and max_nodes > len(nodes):
+        picks = refinements(axes, node_values(axes, nodes), refine_tol / SAFETY, max_nodes)
+        if not picks:
+            break
+        for d, x in picks:
+            axes[d] = sorted(set(axes[d]) | {x})
+        measure()
+        rounds += 1
+    return base, rounds, base_axes
+
+
+def node_values(axes: list[list[float]], nodes: dict) -> np.ndarray:
     """The worst error at every node of the tensor grid ``axes`` [len(a) for a in axes], nan where
     the node has no reference."""
     vals = [np.nan if nodes[k]["error"] is None else float(nodes[k]["worst"]) for k in itertools.product(*axes)]

@@ -26,7 +26,8 @@ from .accuracy import (
     SAFETY,
     cached_reference,
     estimate_on_grid,
-    refinements,
+    measure_and_refine,
+    node_values,
     steady_state_names,
     summarize,
     with_errors,
@@ -184,19 +185,9 @@ def error_map(
                 if kink_limit is not None and (any(r) or any(b)):
                     nodes[key]["kink"] = kink_indicator(sol, r, b, m)
 
-    measure()
-    base, rounds = len(nodes), 0
-    base_axes = [list(a) for a in axes]
-    while refine_tol is not None and max_nodes > len(nodes):
-        picks = refinements(axes, _values(axes, nodes), refine_tol / SAFETY, max_nodes)
-        if not picks:
-            break
-        for d, x in picks:
-            axes[d] = sorted(set(axes[d]) | {x})
-        measure()
-        rounds += 1
+    base, rounds, base_axes = measure_and_refine(axes, nodes, measure, refine_tol, max_nodes)
     keys = list(itertools.product(*axes))
-    vals = _values(axes, nodes).ravel()
+    vals = node_values(axes, nodes).ravel()
     out = {
         "kind": "torus",
         "axes": axes,
@@ -216,11 +207,6 @@ def error_map(
         out["kink_indicator_max"] = max((nodes[k].get("kink", 0.0) for k in keys), default=0.0)
         out["kinks"] = [list(k) for k in keys if nodes[k].get("kink", 0.0) > kink_limit]
     return out
-
-
-def _values(axes, nodes) -> np.ndarray:
-    vals = [np.nan if nodes[k]["error"] is None else float(nodes[k]["worst"]) for k in itertools.product(*axes)]
-    return np.array(vals, dtype=float).reshape([len(a) for a in axes])
 
 
 def node_errors(emap: dict) -> np.ndarray:
