@@ -91,6 +91,9 @@ def test_a_split_goes_along_the_axis_where_corners_disagree():
     assert picks == [(0, 1.5)]
     assert accuracy.refinements(axes, np.full((3, 2), 1e-2), TOL / 3, 100) == []  # nothing to gain
     assert accuracy.refinements(axes, vals, TOL / 3, 6) == []  # a row would pass the budget
+    # an axis of one value (a fixed parameter or bias) between them: the same split, never along it
+    fixed = [axes[0], [0.3], axes[1]]
+    assert accuracy.refinements(fixed, vals.reshape(3, 1, 2), TOL / 3, 100) == [(0, 1.5)]
 
 
 def test_a_planted_sliver_in_the_jet_is_a_kink_and_its_cells_are_not_valid(gen, monkeypatch):

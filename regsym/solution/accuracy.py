@@ -302,17 +302,21 @@ def refinements(axes: list[list[float]], vals: np.ndarray, limit: float, max_nod
     above or unknown) is split at its midpoint along the axis where its corners disagree most
     (the largest ratio along an edge; unknown counts as infinite). Split first the cells whose best
     corner is smallest (the likeliest to be certified), while the grid stays within ``max_nodes``;
-    a split adds a whole row of the tensor grid."""
+    a split adds a whole row of the tensor grid. An axis of one value (a parameter or bias fixed
+    by its range) is a cell of one node along it, never split."""
     dims = [len(a) for a in axes]
-    logv = np.log10(np.where(np.isfinite(vals), np.maximum(vals, 1e-300), np.inf))
+    logv = np.log10(np.where(np.isfinite(vals), np.maximum(vals, 1e-300), np.inf)).reshape(dims)
     wanted = []
-    for cell in itertools.product(*[range(n - 1) for n in dims]):
+    for cell in itertools.product(*[range(max(n - 1, 1)) for n in dims]):
         block = logv[tuple(slice(i, i + 2) for i in cell)]
         lo, hi = float(block.min()), float(block.max())
         if hi <= np.log10(limit) or lo > np.log10(limit):
             continue
         spread = []
         for d in range(len(dims)):
+            if dims[d] == 1:
+                spread.append(-1.0)
+                continue
             a, b = np.take(block, 0, axis=d), np.take(block, 1, axis=d)
             with np.errstate(invalid="ignore"):
                 gap = np.where(np.isinf(a) | np.isinf(b), np.where(a == b, 0.0, np.inf), np.abs(a - b))
