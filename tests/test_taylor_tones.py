@@ -353,6 +353,16 @@ def test_a_pinn_over_two_tones_and_a_bias_is_validated_on_tori(square, tmp_path)
         with pytest.raises(InputError, match="error_map"):
             sol.check_arrays("test")
         sol.metrics["error_map"] = emap
+    # its C export: the same regulator (every state and input) at the same points
+    from regsym.export import export
+    from regsym.export.c_library import CRegulator, build_shared_library
+
+    lib_dir = export(sol, tmp_path / "c", "c")
+    build_shared_library(lib_dir, flags=("-O2",))
+    pi_c, c_c, bad = CRegulator(lib_dir).regulator(w[:50], mu[:50])
+    got = steady_state(sol, w[:50], mu[:50])
+    pi_t, c_t = (np.stack([got[k] for k in g.meta[part]], 1) for part in ("states", "inputs"))
+    assert bad == 0 and np.abs(pi_c - pi_t).max() < 1e-12 and np.abs(c_c - c_t).max() < 1e-12
     # against a series at one mu: the points of both regions where both are defined
     from regsym.solution.compare import compare
 
