@@ -122,23 +122,9 @@ def test_a_steady_state_that_is_not_polynomial_matches_torus_collocation(tmp_pat
 def test_a_combination_of_the_tones_on_a_transmission_zero_is_refused_by_name(tmp_path):
     """x1'' = -x1 + z, z' = u1 (a zero at 1 rad/s) tracking w1 w3 at Om1 + Om2 = 1: degree 2 has no
     solution, refused naming the harmonic [1, 1]."""
-    from test_torus import HEAD
+    from test_torus import RESONANT
 
-    text = (
-        HEAD
-        + """
-v = sp.Symbol("v", real=True)
-states = [x1, v, z]
-inputs = [u1]
-exo_states = [w1, w2, w3, w4]
-exo_params = {Om1: (0.2, 0.8), Om2: (0.2, 0.8)}
-exo_radius = [0.5, 0.5]
-params = {a: 1.0}
-f = [v, -a * x1 + z, u1]
-h = [z - w1 * w3]
-s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3]
-"""
-    )
+    text = RESONANT
     _, g = _derived(tmp_path, "resonant", text)
     with pytest.raises(NumericalError, match=r"degree-2 .*harmonic \[1, 1\]") as exc:
         solve_taylor(g, order=3, mu={"Om1": 0.4, "Om2": 0.6})

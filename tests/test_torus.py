@@ -65,6 +65,24 @@ s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3]
 )
 
 
+# x1'' = -x1 + z, z' = u1: a transmission zero at 1 rad/s, tracking the product w1 w3 (harmonics Om1 +- Om2)
+RESONANT = (
+    HEAD
+    + """
+v = sp.Symbol("v", real=True)
+states = [x1, v, z]
+inputs = [u1]
+exo_states = [w1, w2, w3, w4]
+exo_params = {Om1: (0.2, 0.8), Om2: (0.2, 0.8)}
+exo_radius = [0.5, 0.5]
+params = {a: 1.0}
+f = [v, -a * x1 + z, u1]
+h = [z - w1 * w3]
+s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3]
+"""
+)
+
+
 def _derived(tmp_path, name, text):
     path = tmp_path / f"{name}.py"
     path.write_text(textwrap.dedent(text))
@@ -222,21 +240,7 @@ def test_the_one_tone_solvers_refuse_several_tones_by_name(square):
 def test_resonant_frequencies_are_refused_naming_the_harmonic(tmp_path):
     """A plant whose linearisation has a transmission zero at 1 rad/s (x1'' = -x1 + z, z' = u1: an
     undamped oscillator behind an integrator) meets it at Om1 + Om2 = 1: refused by harmonic."""
-    text = (
-        HEAD
-        + """
-v = sp.Symbol("v", real=True)
-states = [x1, v, z]
-inputs = [u1]
-exo_states = [w1, w2, w3, w4]
-exo_params = {Om1: (0.2, 0.8), Om2: (0.2, 0.8)}
-exo_radius = [0.5, 0.5]
-params = {a: 1.0}
-f = [v, -a * x1 + z, u1]
-h = [z - w1 * w3]
-s = [Om1 * w2, -Om1 * w1, Om2 * w4, -Om2 * w3]
-"""
-    )
+    text = RESONANT
     _, g = _derived(tmp_path, "resonant", text)
     with pytest.raises(NumericalError, match="resonant") as exc:
         solve_torus(g, radii=[0.5, 0.5], mu={"Om1": 0.4, "Om2": 0.6})

@@ -256,7 +256,12 @@ def kink_indicator(sol: Solution, radius: float, mu, n_phase: int = KINK_PHASES)
     d1 = np.asarray(sol.jet(w, m)[1], dtype=float)
     if not np.all(np.isfinite(d1)):
         return float("inf")
-    dd = np.abs(np.roll(d1, -1, axis=0) - 2 * d1 + np.roll(d1, 1, axis=0))
+    return kink_ratio(np.abs(np.roll(d1, -1, axis=0) - 2 * d1 + np.roll(d1, 1, axis=0)), d1)
+
+
+def kink_ratio(dd: np.ndarray, d1: np.ndarray) -> float:
+    """Over every unknown (columns), the largest |second difference| ``dd`` over its median, 0
+    where the largest is at round-off (1e-12 of the jet ``d1``'s size)."""
     top, med = dd.max(axis=0), np.median(dd, axis=0)
     floor = 1e-12 * np.maximum(1.0, np.abs(d1).max(axis=0))
     ratio = np.where(top <= floor, 0.0, top / np.maximum(med, floor))

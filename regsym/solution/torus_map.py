@@ -26,6 +26,7 @@ from .accuracy import (
     SAFETY,
     cached_reference,
     estimate_on_grid,
+    kink_ratio,
     measure_and_refine,
     node_values,
     steady_state_names,
@@ -130,10 +131,7 @@ def kink_indicator(sol: Solution, radii, bias, mu, n: int = KINK_PHASES) -> floa
     if not np.all(np.isfinite(d1)):
         return float("inf")
     dd = np.abs(d1[:, 2:] - 2 * d1[:, 1:-1] + d1[:, :-2]).reshape(-1, d1.shape[-1])
-    top, med = dd.max(axis=0), np.median(dd, axis=0)
-    floor = 1e-12 * np.maximum(1.0, np.abs(d1).max(axis=0))
-    ratio = np.where(top <= floor, 0.0, top / np.maximum(med, floor))
-    return float(ratio.max(initial=0.0))
+    return kink_ratio(dd, d1.reshape(-1, d1.shape[-1]))
 
 
 def map_axes(gen, radii, bias_lo, bias_hi, mu_lo, mu_hi, per_axis: int = DEFAULT_PER_AXIS) -> tuple[list, list]:
@@ -234,10 +232,17 @@ def check_error_map(emap, where, gen, radii, bias_lo, bias_hi, mu_lo, mu_hi) -> 
         kinks = [np.asarray(k, dtype=float) for k in emap.get("kinks", [])]
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(where, "error_map", f"malformed ({exc})") from None
-    ends = [(0.0, float(R)) for R in np.atleast_1d(radii)]
-    ends += [(float(a), float(b)) for a, b in zip(np.atleast_1d(bias_lo), np.atleast_1d(bias_hi))]
-    ends += [(float(a), float(b)) for a, b in zip(np.atleast_1d(mu_lo), np.atleast_1d(mu_hi))]
-    if len(axes) != len(ends) or len(ends) != len(gen.tones) + len(gen.biases) + len(gen.meta["exo_params"]):
+    expected, _ = map_axes(
+        gen,
+        np.atleast_1d(radii),
+        np.atleast_1d(bias_lo),
+        np.atleast_1d(bias_hi),
+        np.atleast_1d(mu_lo),
+        np.atleast_1d(mu_hi),
+        2,
+    )
+    ends = [(a[0], a[-1]) for a in expected]
+    if len(axes) != len(ends):
         raise InputError(where, "error_map", f"has {len(axes)} axes; this Solution's domain has {len(ends)}")
     for a, (lo, hi), name in zip(axes, ends, emap.get("axis_names", [""] * len(ends))):
         tol = 1e-9 * max(1.0, abs(lo), abs(hi))

@@ -67,6 +67,12 @@ class Generated:
         return list(self.meta.get("exo_biases", []))
 
     @property
+    def bias_ranges(self) -> list[tuple[float, float]]:
+        """(lo, hi) of each bias, in the order of :attr:`biases` (the model's exo_bias)."""
+        names, ranges = self.meta["exo_states"], self.meta.get("exo_bias_ranges", {})
+        return [(float(ranges[names[b]][0]), float(ranges[names[b]][1])) for b in self.biases]
+
+    @property
     def one_tone(self) -> bool:
         """Whether the exosystem is one tone of two states (the paper's, every solver's)."""
         return len(self.tones) == 1 and not self.biases and len(self.meta["exo_states"]) == 2

@@ -50,6 +50,19 @@ def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
     return np.array(om)
 
 
+def check_tone_frequencies(sol, where, name: str, mu: np.ndarray) -> None:
+    """The array ``name`` (a Solution's tones' frequencies) against the model's at ``mu``
+    (:func:`tone_frequencies`, to 1e-9 relative): an InputError naming it otherwise."""
+    omegas = tone_frequencies(sol.gen, mu)
+    if not np.allclose(sol.arrays[name], omegas, rtol=1e-9, atol=0):
+        raise array_error(
+            where,
+            name,
+            f"{np.atleast_1d(sol.arrays[name]).tolist()} are not {sol.gen.name}'s tones' frequencies "
+            f"{omegas.tolist()} at mu = {np.asarray(mu).tolist()}: not this model's Solution",
+        )
+
+
 def _field(gen: Generated, w: np.ndarray, mu) -> np.ndarray:
     """s(w) [N, nw] at points w [N, nw] and one parameter vector mu (NumPy where the code has it)."""
     m = np.repeat(np.asarray(mu, float)[None], len(w), 0)

@@ -41,6 +41,12 @@ class SeriesDomain:
             np.atleast_1d(np.asarray(bias_hi, dtype=float)),
         )
 
+    @classmethod
+    def of_arrays(cls, gen, arrays: dict) -> SeriesDomain:
+        """The domain a Solution's arrays record: ``radius`` (one per tone) and ``bias_lo``,
+        ``bias_hi`` (one per bias; absent for one tone)."""
+        return cls.of(gen, arrays["radius"], arrays.get("bias_lo", ()), arrays.get("bias_hi", ()))
+
     @property
     def one_tone(self) -> bool:
         """The paper's exosystem: one tone of two states, the disc."""
@@ -188,7 +194,4 @@ def model_domain(gen, radius=None) -> SeriesDomain:
         pairs = ", ".join(f"({names[i]}, {names[j]})" for i, j in gen.tones)
         raise OptionError("radius", str(radius), f"needs one radius per tone: {T} ({pairs})")
     radii = [check_radius(v) for v in values]
-    ranges = gen.meta.get("exo_bias_ranges", {})
-    lo = [float(ranges[names[b]][0]) for b in gen.biases]
-    hi = [float(ranges[names[b]][1]) for b in gen.biases]
-    return SeriesDomain.of(gen, radii, lo, hi)
+    return SeriesDomain.of(gen, radii, *zip(*gen.bias_ranges)) if gen.biases else SeriesDomain.of(gen, radii)

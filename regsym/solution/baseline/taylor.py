@@ -39,6 +39,7 @@ from .common import (
     check_config_mu,
     check_mu_arrays,
     check_square,
+    check_tone_frequencies,
     tone_frequencies,
 )
 from .monomials import count, evaluate, evaluate_on_rays, exo_matrix, lie_matrix, monomials
@@ -70,8 +71,7 @@ class TaylorSolution(Solution):
     @property
     def domain(self) -> SeriesDomain:
         """Where the series was computed."""
-        a = self.arrays
-        return SeriesDomain.of(self.gen, a["radius"], a.get("bias_lo", ()), a.get("bias_hi", ()))
+        return SeriesDomain.of_arrays(self.gen, self.arrays)
 
     def _coefs(self, which: str):
         n = int(self.arrays["order"])
@@ -246,15 +246,7 @@ class TaylorSolution(Solution):
             raise array_error(where, "radius", f"{radii.tolist()} does not match the Solution's config radius {cfg}")
         if not np.all(self.arrays["bias_lo"] <= self.arrays["bias_hi"]):
             raise array_error(where, "bias_lo", "each bias's range must have lo <= hi")
-        mu = check_config_mu(self, where)
-        omegas = tone_frequencies(self.gen, mu)
-        if not np.allclose(self.arrays["omega"], omegas, rtol=1e-9, atol=0):
-            raise array_error(
-                where,
-                "omega",
-                f"{self.arrays['omega'].tolist()} are not {self.gen.name}'s tones' frequencies {omegas.tolist()} "
-                f"at mu = {mu.tolist()}: not this model's Solution",
-            )
+        check_tone_frequencies(self, where, "omega", check_config_mu(self, where))
 
     def _orbit_estimates(self, w, mu, n_phase: int = 24) -> tuple[np.ndarray, np.ndarray]:
         """([N] the largest :meth:`error_estimate` on the exosystem's orbit through each point (the

@@ -41,7 +41,7 @@ from ...symbolic.generated import Generated
 from ..protocol import Region, Solution, array_error, check_shape, layout_dims, register, residual, steady_state
 from ..solvability import check_anchor
 from ..steady import mu_vector, torus_w, trim
-from .common import check_config_mu, check_square, newton_solve, tone_frequencies
+from .common import check_config_mu, check_square, check_tone_frequencies, newton_solve, tone_frequencies
 from .orbit import MAX_CONTINUATION_STEPS, SOLVERS, diff_matrix, relative_change
 
 SINGULAR_RTOL = 1e-11  # a harmonic whose linearised operator has s_min <= this * s_max: resonant, refused
@@ -176,14 +176,7 @@ class TorusSolution(Solution):
         want = {names[b]: float(v) for b, v in zip(biases, np.atleast_1d(self.arrays["bias"]))}
         if not (isinstance(cfg_bias, dict) and cfg_bias == want):
             raise array_error(where, "bias", f"{want} does not match the config's bias {cfg_bias}")
-        omegas = tone_frequencies(self.gen, mu)
-        if not np.allclose(self.arrays["omegas"], omegas, rtol=1e-9, atol=0):
-            raise array_error(
-                where,
-                "omegas",
-                f"{self.arrays['omegas'].tolist()} are not {self.gen.name}'s tones' frequencies "
-                f"{omegas.tolist()} at mu = {mu.tolist()}: not this model's Solution",
-            )
+        check_tone_frequencies(self, where, "omegas", mu)
 
 
 class _TorusCollocation:
@@ -313,12 +306,11 @@ def solve_torus(
         raise OptionError(
             "set", ", ".join(unknown), f"not a bias state of {gen.name} (biases: {[names_w[b] for b in biases]})"
         )
-    ranges = gen.meta.get("exo_bias_ranges", {})
-    bias_values = np.array([float(bias.get(names_w[b], np.mean(ranges[names_w[b]]))) for b in biases])
+    ranges = gen.bias_ranges
+    bias_values = np.array([float(bias.get(names_w[b], np.mean(r))) for b, r in zip(biases, ranges)])
     if not np.all(np.isfinite(bias_values)):
         raise OptionError("set", "bias", f"{bias_values.tolist()} is not finite")
-    for b, v in zip(biases, bias_values):
-        lo, hi = ranges[names_w[b]]
+    for b, v, (lo, hi) in zip(biases, bias_values, ranges):
         if not lo <= v <= hi:
             warnings.warn(
                 f"{names_w[b]} = {v:g} is outside the range [{lo:g}, {hi:g}] that {gen.name} declares for it: "

@@ -37,8 +37,7 @@ def trim_residual(gen, formulation: str, radius, n: int = 32) -> float | None:
     else:  # the torus' phase lattice: its own number of points
         from ..torus_map import torus_points
 
-        names = meta["exo_states"]
-        hi = [meta["exo_bias_ranges"][names[b]][1] for b in gen.biases]
+        hi = [h for _, h in gen.bias_ranges]
         w = torch.as_tensor(torus_points(gen, np.atleast_1d(radius), hi, mu, n)[0])
     n = len(w)
     sig = torch.tensor([t[k] for k in form["sigma"]], dtype=torch.float64).expand(n, -1)

@@ -111,7 +111,7 @@ def random_set_tones(
     tones, biases = gen.tones, gen.biases
     names = gen.meta["exo_states"]
     ranges = [gen.meta["exo_param_ranges"][p] for p in gen.meta["exo_params"]]
-    b_ranges = [gen.meta["exo_bias_ranges"][names[b]] for b in biases]
+    b_ranges = gen.bias_ranges
     dim = 2 * len(tones) + len(biases) + len(ranges)
     with warnings.catch_warnings():  # n need not be a power of 2 here
         warnings.simplefilter("ignore", UserWarning)

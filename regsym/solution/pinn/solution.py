@@ -129,8 +129,7 @@ class PINNSolution(Solution):
         (:class:`regsym.solution.baseline.series_domain.SeriesDomain`)."""
         from ..baseline.series_domain import SeriesDomain
 
-        a = self.arrays
-        return SeriesDomain.of(self.gen, a["radius"], a.get("bias_lo", ()), a.get("bias_hi", ()))
+        return SeriesDomain.of_arrays(self.gen, self.arrays)
 
     def region(self) -> Region:
         """The disc |w| <= radius over the trained mu range (several tones: no single radius)."""

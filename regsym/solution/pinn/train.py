@@ -66,13 +66,12 @@ def input_log_flags(gen: Generated, mu_input: str) -> list[float]:
 def exo_input_scaling(gen: Generated, radius) -> tuple[list[float], list[float]]:
     """(shift, scale) of each exosystem state as a network input: a tone's states 0 and its radius
     (``radius``: one tone's number, or one per tone), a bias its range's middle and half-width."""
-    names = gen.meta["exo_states"]
+    nw = len(gen.meta["exo_states"])
     radii = np.atleast_1d(np.asarray(radius, dtype=float))
-    shift, scale = [0.0] * len(names), [1.0] * len(names)
+    shift, scale = [0.0] * nw, [1.0] * nw
     for (i, j), R in zip(gen.tones, radii):
         scale[i] = scale[j] = float(R)
-    for b in gen.biases:
-        lo, hi = gen.meta["exo_bias_ranges"][names[b]]
+    for b, (lo, hi) in zip(gen.biases, gen.bias_ranges):
         shift[b], scale[b] = (lo + hi) / 2, (hi - lo) / 2 if hi > lo else 1.0  # a fixed bias: a unit scale
     return shift, scale
 
@@ -161,9 +160,8 @@ def _solution(gen, form, net, cfg: TrainConfig, info, history, stats, opt_state=
     arrays["mu_lo"] = np.array([lo for lo, _ in ranges])
     arrays["mu_hi"] = np.array([hi for _, hi in ranges])
     if not gen.one_tone:  # several tones: the biases' ranges (the domain: discs x ranges x box)
-        names = gen.meta["exo_states"]
-        arrays["bias_lo"] = np.array([gen.meta["exo_bias_ranges"][names[b]][0] for b in gen.biases], dtype=float)
-        arrays["bias_hi"] = np.array([gen.meta["exo_bias_ranges"][names[b]][1] for b in gen.biases], dtype=float)
+        arrays["bias_lo"] = np.array([lo for lo, _ in gen.bias_ranges], dtype=float)
+        arrays["bias_hi"] = np.array([hi for _, hi in gen.bias_ranges], dtype=float)
     extra = {"anchor": info["anchor"]} if "anchor" in info else {}
     sol = PINNSolution(
         gen=gen,
@@ -232,8 +230,7 @@ def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution
     if not gen.one_tone and cfg.validation.enabled:
         from ..torus_map import MAX_BASE_NODES
 
-        names = gen.meta["exo_states"]
-        fixed = sum(1 for b in gen.biases if np.ptp(gen.meta["exo_bias_ranges"][names[b]]) == 0)
+        fixed = sum(1 for lo, hi in gen.bias_ranges if lo == hi)
         fixed += sum(1 for p in gen.meta["exo_params"] if np.ptp(gen.meta["exo_param_ranges"][p]) == 0)
         axes = len(gen.tones) + len(gen.biases) + len(gen.meta["exo_params"]) - fixed
         if cfg.validation.n_torus**axes > MAX_BASE_NODES:
