@@ -33,7 +33,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from regsym.closed_loop.grid.run import default_axes  # noqa: E402
+from regsym.closed_loop.grid.run import one_tone_axes  # noqa: E402
 from regsym.solution.accuracy import KINK_LIMIT, error_map, orbit_error  # noqa: E402
 from regsym.solution.loader import load_solution  # noqa: E402
 from regsym.solution.steady import orbit_w  # noqa: E402
@@ -62,7 +62,7 @@ def classify(sol, r: float, om: float, tol: float, n_phase: int) -> dict:
 def measure(sol, tol: float = 1e-4, n_phase: int = 32) -> dict:
     """Every cell of the model's default grid classified (see the module's docstring): the counts,
     the coverage, the refused-though-accurate and valid-though-wrong cells, every cell."""
-    axes = default_axes(sol.gen, sol)
+    axes = one_tone_axes(sol.gen, sol)
     t0 = time.perf_counter()
     cells = [
         classify(sol, float(r), float(om), tol, n_phase) for om in axes["Omega"].values() for r in axes["w1"].values()

@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from regsym.closed_loop.estimator import FrequencyEstimator  # noqa: E402
 from regsym.closed_loop.grid.cells import orbit_feasible  # noqa: E402
-from regsym.closed_loop.grid.run import default_axes, headline_error  # noqa: E402
+from regsym.closed_loop.grid.run import headline_error, one_tone_axes  # noqa: E402
 from regsym.closed_loop.simulate import LQR_Q, LQR_R, lqr_gain, solution_feedforward  # noqa: E402
 from regsym.closed_loop.simulate_estimated import omega_range, simulate_estimated  # noqa: E402
 from regsym.fsutil import write_bytes_atomically  # noqa: E402
@@ -48,9 +48,9 @@ def main() -> None:
     sol = load_solution(args.solution)
     gen = sol.gen
     lo, hi = omega_range(sol, args.solution)
-    axes = default_axes(gen, sol)
+    axes = one_tone_axes(gen, sol)
     cells = [(a, b) for b in axes["Omega"].values() for a in axes["w1"].values()]
-    feas = [c for c in cells if orbit_feasible(sol, float(c[0]), np.array([c[1]]))]
+    feas = [c for c in cells if orbit_feasible(sol, np.array([c[0], 0.0]), np.array([c[1]]))]
     n = len(feas)
     w0 = np.array([[a, 0.0] for a, _ in feas])
     om = np.array([b for _, b in feas])

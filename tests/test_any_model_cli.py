@@ -174,21 +174,21 @@ def test_simulate_a_pinn_outside_its_trained_range_is_refused(pinn, tmp_path, ca
 
 def test_grid_default_axes_come_from_the_model_within_the_solution(sols):
     from regsym.closed_loop.grid.config import GridConfig
-    from regsym.closed_loop.grid.run import default_axes
+    from regsym.closed_loop.grid.run import one_tone_axes
     from regsym.solution.loader import load_solution
     from regsym.symbolic.generated import load_generated
 
-    heli = default_axes(load_generated("helicopter"))
+    heli = one_tone_axes(load_generated("helicopter"))
     defaults = GridConfig()
     for k in ("w1", "Omega"):  # the helicopter's rule gives the paper's 24 x 11 cells
         assert np.allclose(heli[k].values(), getattr(defaults, k).values()), k
     pend = load_generated("pendulum")
-    ax = default_axes(pend)
+    ax = one_tone_axes(pend)
     assert np.isclose(ax["w1"].values()[-1], 1.5) and len(ax["w1"].values()) == 24
     assert np.allclose(ax["Omega"].values()[[0, -1]], [0.25, 1.5]) and len(ax["Omega"].values()) == 11
-    disc = default_axes(pend, load_solution(sols["disc"]))
+    disc = one_tone_axes(pend, load_solution(sols["disc"]))
     assert np.isclose(disc["w1"].values()[-1], 1.0) and np.allclose(disc["Omega"].values(), [0.75])
-    orbit = default_axes(pend, load_solution(sols["orbit"]))
+    orbit = one_tone_axes(pend, load_solution(sols["orbit"]))
     assert np.allclose(orbit["w1"].values(), [1.0]) and np.allclose(orbit["Omega"].values(), [0.75])
 
 

@@ -41,9 +41,9 @@ def cmd_simulate(args) -> int:
     summary.json and trace.csv to --out and prints the summary; NumericalError if it diverged."""
     import io
 
-    from ..closed_loop.orbit_feedforward import orbit_feedforward
+    from ..closed_loop.orbit_feedforward import StageFeedforward, orbit_feedforward
     from ..closed_loop.paper_pd import stabilizer_controller
-    from ..closed_loop.simulate import LQR_Q, LQR_R, check_horizon, lqr_gain, simulate, solution_feedforward
+    from ..closed_loop.simulate import LQR_Q, LQR_R, check_horizon, lqr_gain, simulate
     from ..device import resolve_device
     from ..solution.feedforward import feedforward_on
     from ..solution.loader import load_solution
@@ -86,8 +86,8 @@ def cmd_simulate(args) -> int:
     every = max(1, int(round(0.05 / args.dt)))
     if sol.gen.one_tone:
         ff, _ = orbit_feedforward(sol, [w0], [mu], args.T, args.dt)  # w(t) is exogenous: computed once
-    else:  # several tones: the Solution itself at every RK4 stage (a torus: its interpolant)
-        ff = solution_feedforward(sol)
+    else:  # several tones: the Solution itself at every RK4 stage, a chunk of them per call
+        ff = StageFeedforward(sol)
     ff = feedforward_on(ff, device)
     ctl = stabilizer_controller(args.stabilizer, sol.gen, ff)
     res = simulate(
@@ -135,6 +135,7 @@ def cmd_simulate(args) -> int:
 def cmd_grid(args) -> int:
     """``regsym grid DIR``: the closed-loop grid (regsym.closed_loop.grid.run.run_grid) written to --out; prints
     its summary."""
+    from ..closed_loop.grid.cells import grid_cells
     from ..closed_loop.grid.config import load_grid_config
     from ..closed_loop.grid.output import grid_axes, grid_files
     from ..closed_loop.grid.run import run_grid
@@ -156,7 +157,7 @@ def cmd_grid(args) -> int:
             "needs --reference orbit (the cells without a feasible steady state get the best bounded trajectory)",
         )
     cfg = load_grid_config(args.config, axes=grid_axes(sol, args.reference))
-    work = grid_work(len(cfg.w1.values()) * len(cfg.Omega.values()), check_horizon(cfg.sim.T, cfg.sim.dt))
+    work = grid_work(len(grid_cells(sol.gen, cfg)), check_horizon(cfg.sim.T, cfg.sim.dt))
     work.check(str(args.config or f"the default grid axes of {args.dir}"), force=args.force)
     say_work(work)
     progress = Progress("grid")

@@ -1,7 +1,9 @@
 """The closed loop's feedforward along orbits: a batch whose row b follows its own circle |w| = r_b,
 its (pi, c) computed once as Fourier series in the phase (w(t) is exogenous), from a Solution
 (:func:`solution_orbit_feedforward`, within a tolerance of it) or from orbit Solutions
-(:func:`stacked_orbit_feedforward`, their own series)."""
+(:func:`stacked_orbit_feedforward`, their own series). Several tones (a torus, no one phase):
+:class:`StageFeedforward` evaluates the Solution, or each row's own, at every RK4 stage of a
+chunk of steps in one call."""
 
 from __future__ import annotations
 
@@ -107,6 +109,51 @@ class StackedFourierFeedforward(Feedforward):
                 setattr(out, name, getattr(self, name).to(device))
         if self.direct_fn is not None:
             out.direct_fn = on_device(self.direct_fn, device)
+        return out
+
+
+class StageFeedforward(Feedforward):
+    """A row-aligned feedforward of Solutions evaluated directly at the RK4 stages of a chunk of
+    steps, in one call (:func:`regsym.closed_loop.simulate.simulate` asks ``along`` for them; w(t)
+    is exogenous): ``solutions`` is one Solution for every row, or a list of one per row (a
+    reference grid's torus Solutions). Exact, not an interpolant: what several tones use, whose
+    w(t) fills a torus rather than a circle."""
+
+    row_aligned = True
+
+    def __init__(self, solutions, device=None):
+        self.solutions = solutions if isinstance(solutions, list) else None
+        self.solution = None if isinstance(solutions, list) else solutions
+        first = self.solution if self.solution is not None else solutions[0]
+        self.rec = first.gen.reconstruct_fn(first.formulation)
+        self.device = device  # None: the CPU's tensors; else evaluated on the CPU, moved there
+
+    def along(self, W, mu):
+        """(pi [B, P, nx], c [B, P, nu]) at W [B, P, nw]: the Solution(s) at every point."""
+        import torch
+
+        W, mu = W.cpu(), mu.cpu()
+        B, P, nw = W.shape
+        mus = mu[:, None, :].expand(B, P, mu.shape[-1])
+        if self.solution is not None:
+            pi, c = apply_to_jet(self.solution, self.rec, W.reshape(B * P, nw), mus.reshape(B * P, -1))
+            pi, c = pi.reshape(B, P, -1), c.reshape(B, P, -1)
+        else:
+            assert self.solutions is not None and len(self.solutions) == B  # one Solution per row
+            rows = [apply_to_jet(s, self.rec, W[b], mus[b]) for b, s in enumerate(self.solutions)]
+            pi, c = torch.stack([p for p, _ in rows]), torch.stack([c for _, c in rows])
+        return (pi, c) if self.device is None else (pi.to(self.device), c.to(self.device))
+
+    def __call__(self, w, mu):
+        pi, c = self.along(w[:, None, :], mu)
+        return pi[:, 0], c[:, 0]
+
+    def to(self, device) -> StageFeedforward:
+        """On another device: the Solutions evaluated on the CPU and their values moved."""
+        import torch
+
+        out = copy.copy(self)
+        out.device = None if torch.device(device).type == "cpu" else torch.device(device)
         return out
 
 

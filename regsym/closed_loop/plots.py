@@ -18,20 +18,20 @@ def _plt():
 HELI_LABEL = {"column": "mean_abs_ez", "symbol": "|e_z|", "unit": " (m)", "what": "vertical error"}
 
 
-def grid_heatmap(cells, path, *, title, label=None):
+def grid_heatmap(cells, path, *, title, label=None, x="w1", y="Omega", x_label="w1(0)", y_label="Omega (rad/s)"):
     """log10 of each cell's ``label`` column (default the helicopter's mean |e_z|) as a heat map over
-    (w1, Omega), marking the cells outside the valid region and the bounded ones; saved to
-    ``path``, which is returned."""
+    the cells' keys (x, y) (default (w1, Omega)), marking the cells outside the valid region and
+    the bounded ones; saved to ``path``, which is returned."""
     label = label or HELI_LABEL
     col = label["column"]
     plt = _plt()
-    w1s = sorted({c["w1"] for c in cells})
-    oms = sorted({c["Omega"] for c in cells})
+    w1s = sorted({c[x] for c in cells})
+    oms = sorted({c[y] for c in cells})
     Z = np.full((len(oms), len(w1s)), np.nan)
     fig, ax = plt.subplots(figsize=(10, 4.8))
     for c in cells:
         if c.get(col) is not None:
-            Z[oms.index(c["Omega"]), w1s.index(c["w1"])] = np.log10(max(c[col], 1e-16))
+            Z[oms.index(c[y]), w1s.index(c[x])] = np.log10(max(c[col], 1e-16))
     dw = (w1s[1] - w1s[0]) / 2 if len(w1s) > 1 else 0.5
     do = (oms[1] - oms[0]) / 2 if len(oms) > 1 else 0.5
     ax.set_facecolor("0.75")
@@ -42,17 +42,17 @@ def grid_heatmap(cells, path, *, title, label=None):
     outside = bounded = False
     for c in cells:
         if c.get("bounded"):  # no feasible steady state: the best bounded trajectory
-            ax.plot(c["w1"], c["Omega"], "^", mfc="none", mec="white", ms=7, mew=1.2)
+            ax.plot(c[x], c[y], "^", mfc="none", mec="white", ms=7, mew=1.2)
             bounded = True
         if c.get("valid") is False:  # outside the region where the Solution is valid
-            ax.plot(c["w1"], c["Omega"], "s", mfc="none", mec="black", ms=8, mew=0.8)
+            ax.plot(c[x], c[y], "s", mfc="none", mec="black", ms=8, mew=0.8)
             outside = True
         if c["training"]:
-            ax.plot(c["w1"], c["Omega"], "o", color="white", ms=4)
+            ax.plot(c[x], c[y], "o", color="white", ms=4)
         if c["diverged"]:
-            ax.plot(c["w1"], c["Omega"], "x", color="red", ms=7, mew=2)
-    ax.set_xlabel("w1(0)")
-    ax.set_ylabel("Omega (rad/s)")
+            ax.plot(c[x], c[y], "x", color="red", ms=7, mew=2)
+    ax.set_xlabel(x_label)
+    ax.set_ylabel(y_label)
     ax.set_title(
         title
         + "  (grey: no feasible steady state, x: diverged, o: training"
@@ -91,15 +91,20 @@ def histogram(cells, path, *, label=None, T=30.0):
 
 
 def trace(tr, k, path, *, title, label=None):
-    """Row ``k`` of a trace: the reference w1 and the error over time, and the error magnified
-    100x on the window [2/3, 0.8] of the run; saved to ``path``, which is returned."""
+    """Row ``k`` of a trace: the reference w1 (several tones: each tone's first state) and the error
+    over time, and the error magnified 100x on the window [2/3, 0.8] of the run; saved to
+    ``path``, which is returned."""
     label = label or HELI_LABEL
     sym, unit = label["symbol"], label["unit"]
     sym = sym[1:-1] if sym.startswith("|") and sym.endswith("|") else sym
     plt = _plt()
     t, w1, ez = tr["t"], tr["w1"][k], tr["ez"][k]
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5.5))
-    a1.plot(t, w1, label=f"reference w1{unit}")
+    if tr.get("w_lines"):  # several tones: each tone's first state and each bias
+        for name, v in tr["w_lines"].items():
+            a1.plot(t, v[k], label=f"exosystem {name}", lw=0.9)
+    else:
+        a1.plot(t, w1, label=f"reference w1{unit}")
     a1.plot(t, ez, label=f"{label['what']} {sym}{unit}")
     lo, hi = t[-1] * 2 / 3, t[-1] * 0.8  # [20, 24] s of a 30 s run
     a1.axvspan(lo, hi, color="0.85")
@@ -123,14 +128,15 @@ def trace(tr, k, path, *, title, label=None):
 
 
 def maps(m, path):
-    """Each unknown sigma over time, one curve per w1(0), one panel per unknown; saved to
+    """Each unknown sigma over time, one curve per w1(0) (or per ``labels`` entry), one panel per unknown; saved to
     ``path``, which is returned."""
     plt = _plt()
     K = len(m["sigma"])
     fig, axes = plt.subplots(K, 1, figsize=(8, 2.4 * K), sharex=True)
+    labels = m.get("labels") or [f"w1(0) = {a:g}" for a in m["w1s"]]
     for j, ax in enumerate(np.atleast_1d(axes)):
-        for a, vals in zip(m["w1s"], m["values"]):
-            ax.plot(m["t"], vals[:, j], label=f"w1(0) = {a:g}")
+        for text, vals in zip(labels, m["values"]):
+            ax.plot(m["t"], vals[:, j], label=text)
         ax.set_ylabel(m["sigma"][j])
     np.atleast_1d(axes)[0].legend(ncol=5, fontsize=7)
     np.atleast_1d(axes)[-1].set_xlabel("t (s)")
@@ -203,7 +209,7 @@ def error_map_heatmap(table, path, *, title):
         ax.set_xticks(x)
         ax.set_xticklabels([", ".join(f"{v:g}" for v in m) for m in mus], rotation=90, fontsize=6)
         ax.set_xlabel("(" + ", ".join(table["mu_names"]) + ")" if table["mu_names"] else "mu (none)")
-    ax.set_ylabel("r = |w|")
+    ax.set_ylabel(table.get("row_name", "r = |w|"))
     tol_text = "" if tol is None else f", x: above tol = {tol:g}"
     ax.set_title(f"{title}\n(status {table['status']}{tol_text}, grey: no reference)", fontsize=9)
     fig.tight_layout()

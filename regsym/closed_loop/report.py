@@ -31,6 +31,12 @@ ERROR_MAP_CAPTION = (
 )
 
 
+TORUS_MAP_CAPTION = (
+    "Torus error map: colour = log10 of the worst error over states and inputs at each node of the two "
+    "axes shown, the worst over the map's other axes, against torus collocation; x: above tol; grey: no reference."
+)
+
+
 def load_grid(folder: Path) -> dict:
     """A grid folder's summary, cells and config (keys "summary", "cells", "config"), and its
     grid config read back (key "grid": a GridConfig, the defaults where config.json leaves a
@@ -58,20 +64,32 @@ def load_grid(folder: Path) -> dict:
 
 
 def traces(sol, cells, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=None):
-    """Closed-loop time series for the showcase cells, in the grid's loop: its horizon, RK4 step
-    and state bound (``sim``), its LQR weights and stabilizer; ``error`` names the error traced
-    (default: the grid's headline error; ``worst``: the largest |e_k| at each time)."""
+    """Closed-loop time series for the showcase cells (w1(0), Omega) of a one-tone grid, in the
+    grid's loop (:func:`traces_at`)."""
+    w0 = np.array([[a, 0.0] for a, _ in cells])
+    mu = np.array([[om] for _, om in cells])
+    return traces_at(sol, w0, mu, sim, lqr, stabilizer, error=error)
+
+
+def traces_at(sol, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=None):
+    """Closed-loop time series of the runs from w0 [n, nw] at mu [n, p], in the grid's loop: its
+    horizon, RK4 step and state bound (``sim``), its LQR weights and stabilizer; ``error`` names
+    the error traced (default: the grid's headline error; ``worst``: the largest |e_k| at each
+    time)."""
     from ..symbolic.generated import error_names
     from .grid.run import headline_error, simulate_in_grid_loop
 
-    w0 = np.array([[a, 0.0] for a, _ in cells])
-    mu = np.array([[om] for _, om in cells])
     res = simulate_in_grid_loop(sol.gen, solution_feedforward(sol), w0, mu, sim, lqr, stabilizer, record_every=1)
     error = error or headline_error(sol.gen.meta)
     names = error_names(sol.gen.meta)
     e = res.traces["e"]
     ez = np.abs(e).max(axis=2) if error not in names else e[:, :, names.index(error)]
-    return {"t": res.times, "w1": res.traces["w1"], "ez": ez, "diverged": res.diverged, "error": error}
+    out = {"t": res.times, "w1": res.traces["w1"], "ez": ez, "diverged": res.diverged, "error": error}
+    if not sol.gen.one_tone:  # each tone's first state and each bias, by name
+        names = sol.gen.meta["exo_states"]
+        idx = [i for i, _ in sol.gen.tones] + list(sol.gen.biases)
+        out["w_lines"] = {names[i]: res.traces["w"][:, :, i] for i in idx}
+    return out
 
 
 def learned_maps(sol, w1s, omega, T=30.0, n=600):
@@ -81,6 +99,19 @@ def learned_maps(sol, w1s, omega, T=30.0, n=600):
     for a in w1s:
         w = orbit_w(a, omega * t)
         out["values"].append(sol.jet(w, np.full((n, 1), omega))[0])
+    return out
+
+
+def maps_along(sol, w0, mu, labels, T=30.0, n=600):
+    """sigma along the exosystem's flow from each w0 [k, nw] at mu [k, p] (several tones: the
+    torus through w0, :func:`regsym.solution.baseline.common.exo_flow`), against time; one curve
+    per ``labels`` entry."""
+    from ..solution.baseline.common import exo_flow
+
+    t = np.linspace(0, T, n)
+    out = {"t": t, "labels": list(labels), "sigma": sol.gen.formulation(sol.formulation)["sigma"], "values": []}
+    for w, m in zip(np.atleast_2d(w0), np.atleast_2d(mu)):
+        out["values"].append(sol.jet(exo_flow(sol.gen, w, m, t), np.repeat(m[None], n, 0))[0])
     return out
 
 
@@ -124,6 +155,51 @@ def error_map_table(sol) -> dict | None:
     }
 
 
+def torus_map_table(sol) -> dict | None:
+    """A several-tone Solution's torus error map (:mod:`regsym.solution.torus_map`) as a table in
+    :func:`error_map_table`'s form: rows and columns two of its axes (the first two parameters
+    with more than one node, else the tones' radii), each entry the worst node error over every
+    other axis (``reduced_over``); None for a Solution without such a map."""
+    emap = sol.error_map
+    if emap is None or emap.get("kind") != "torus":
+        return None
+    from ..solution.torus_map import node_errors as torus_node_errors
+
+    axes = [np.asarray(a, dtype=float) for a in emap["axes"]]
+    names = list(emap["axis_names"])
+    n_inv = int(emap["tones"]) + int(emap["biases"])
+    live = [k for k in range(len(axes)) if len(axes[k]) > 1]
+    order = [k for k in live if k >= n_inv] + [k for k in live if k < n_inv]
+    order += [k for k in range(len(axes)) if k not in order]
+    r_ax, c_ax = order[0], order[1]
+    E = torus_node_errors(emap).reshape([len(a) for a in axes])
+    rest = tuple(k for k in range(len(axes)) if k not in (r_ax, c_ax))
+    with np.errstate(all="ignore"):
+        finite = np.where(np.isfinite(E), E, -np.inf)
+        R = np.max(finite, axis=rest) if rest else finite
+        R = np.where(np.isfinite(R), R, np.nan)
+    if r_ax > c_ax:
+        R = R.T
+    validation = sol.metrics.get("validation", {})
+    tol = validation.get("tol")
+    return {
+        "radii": axes[r_ax].tolist(),
+        "row_name": names[r_ax],
+        "mu_names": [names[c_ax]],
+        "mu_nodes": [[float(v)] for v in axes[c_ax]],
+        "errors": R,
+        "reduced_over": [names[k] for k in rest],
+        "worst_name": None,
+        "worst_by_name": emap.get("worst_by_name") or validation.get("worst_by_name") or {},
+        "tol": None if tol is None else float(tol),
+        "status": validation.get("status", "not recorded"),
+        "validation": validation,
+        "safety": emap.get("safety"),
+        "metric": emap.get("metric", ""),
+        "nodes": int(E.size),
+    }
+
+
 def _fmt_error(v: float, tol: float | None) -> str:
     """A node error for a table: '3.2e-06', '-' without a reference, bold above tol."""
     if not np.isfinite(v):
@@ -136,10 +212,12 @@ def error_map_lines(table: dict, validated: dict | None) -> list[str]:
     """The report's section on the error map (markdown lines)."""
     v, tol = table["validation"], table["tol"]
     tol_text = "not recorded" if tol is None else f"{tol:g}"
+    torus = "row_name" in table
     lines = [
         "## Error map of the PINN",
         "",
-        f"Validation against orbit collocation: status **{table['status']}**, tol = {tol_text}.",
+        f"Validation against {'torus' if torus else 'orbit'} collocation: status **{table['status']}**, "
+        f"tol = {tol_text}.",
     ]
     if "nodes_with_reference" in v:
         lines.append(
@@ -149,9 +227,10 @@ def error_map_lines(table: dict, validated: dict | None) -> list[str]:
     if table["metric"]:
         lines.append(f"Error: {table['metric']}.")
     if table["safety"] is not None:
+        cell = "(tones' radii, biases, mu) cell" if torus else "(r, mu) cell"
         lines.append(
             f"The error estimate at a point is {table['safety']:g} x the largest node error at the "
-            "corners of its (r, mu) cell."
+            f"corners of its {cell}."
         )
     lines.append("")
     lines += ["| name | worst error |", "|---|---|"]
@@ -161,10 +240,16 @@ def error_map_lines(table: dict, validated: dict | None) -> list[str]:
     names = table["mu_names"]
     label = lambda m: ", ".join(f"{x:g}" for x in m)  # noqa: E731
     head = names[0] if len(names) == 1 else "(" + ", ".join(names) + ")" if names else "mu (none)"
-    lines.append(f"Node errors (rows: radius r, columns: {head}; bold: above tol, -: no reference):")
+    if torus:
+        lines.append(
+            f"Node errors of the {table['nodes']} tori (rows: {table['row_name']}, columns: {head}; each the worst "
+            f"over {', '.join(table['reduced_over']) or 'no other axis'}; bold: above tol, -: no reference):"
+        )
+    else:
+        lines.append(f"Node errors (rows: radius r, columns: {head}; bold: above tol, -: no reference):")
     lines += [
         "",
-        "| r | " + " | ".join(label(m) for m in table["mu_nodes"]) + " |",
+        f"| {table.get('row_name', 'r')} | " + " | ".join(label(m) for m in table["mu_nodes"]) + " |",
         "|---|" + "---|" * len(table["mu_nodes"]),
     ]
     for r, row in zip(table["radii"], table["errors"]):
@@ -240,6 +325,44 @@ def _showcase(grid: dict, hl: dict) -> list:
     return out
 
 
+def _median_and_worst(grid: dict, hl: dict) -> list[dict]:
+    """The simulated cells with the median and the largest error (a several-tone grid's showcase)."""
+    ok = sorted((c for c in grid["cells"] if c.get(hl["column"]) is not None), key=lambda c: c[hl["column"]])
+    picks = [ok[len(ok) // 2], ok[-1]] if ok else []
+    return [c for k, c in enumerate(picks) if c not in picks[:k]]
+
+
+def heatmap_cells(cells: list[dict], x: str, y: str, column: str) -> list[dict]:
+    """The cells of a heat map over (x, y): one per (x, y) value, its ``column`` the largest over
+    the cells that share them (a grid of more than two axes), diverged or not valid where any is."""
+    out: dict[tuple, dict] = {}
+    for c in cells:
+        key = (c[x], c[y])
+        d = out.setdefault(
+            key, {"x": c[x], "y": c[y], column: None, "diverged": False, "training": False, "valid": True}
+        )
+        if c.get(column) is not None:
+            d[column] = c[column] if d[column] is None else max(d[column], c[column])
+        d["diverged"] |= bool(c.get("diverged"))
+        d["valid"] = d["valid"] and c.get("valid") is not False
+        d["bounded"] = d.get("bounded", False) or bool(c.get("bounded"))
+    return list(out.values())
+
+
+def _heatmap_axes(grid: dict) -> tuple[str, str, list[str]]:
+    """(x, y, the other varying axes) of a grid's heat map: its first two varying axes (padded by
+    its other columns where fewer vary); a one-tone grid's (w1, Omega)."""
+    s = grid["summary"]
+    varying = list(s.get("axes") or ["w1", "Omega"])
+    columns = list(s.get("columns") or ["w1", "Omega"])
+    picked = (varying + [c for c in columns if c not in varying])[:2]
+    return picked[0], picked[1], [a for a in varying if a not in picked]
+
+
+def _cell_text(cell: dict, names: list[str]) -> str:
+    return ", ".join(f"{n} = {cell[n]:g}" for n in names)
+
+
 def _figure_omega(sol, grid: dict, hl: dict) -> float:
     """Omega of the learned-maps and residual figures: the reference figures', else the
     Solution's own mu, else the grid's Omega nearest the middle of its axis."""
@@ -269,72 +392,22 @@ def _maps_w1(sol, grid: dict, hl: dict) -> list:
 
 def _draw(grid, sol, ref, out: Path) -> str:
     """Draw the figures into ``out``; the text of report.md."""
-    from . import plots
-
     hl = headline(grid, sol.gen.meta)
     fig = hl["figures"]
     cfg: GridConfig = grid["grid"]
     T = cfg.sim.T
     label = {"column": hl["column"], "symbol": hl["symbol"], "unit": hl["unit"], "what": hl["what"]}
-    files = {}
-    files["grid"] = plots.grid_heatmap(
-        grid["cells"], out / "grid.png", title=f"{sol.kind}: mean {hl['symbol']} over {T:g} s", label=label
-    )
-    if ref is not None and ref["summary"].get("bounded"):  # a reference grid made with --bounded
-        files["grid_reference"] = plots.grid_heatmap(
-            ref["cells"],
-            out / "grid_reference.png",
-            label=label,
-            title=f"orbit collocation, --bounded: mean {hl['symbol']}",
-        )
-    if any(c.get(hl["column"]) is not None for c in grid["cells"]):
-        files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, T=T)
-    showcase = _showcase(grid, hl)
-    if showcase:
-        tr = traces(sol, showcase, cfg.sim, cfg.lqr, cfg.stabilizer, error=hl["name"])
-        for k, (a, om) in enumerate(showcase):
-            files[f"trace_{a}_{om}"] = plots.trace(
-                tr, k, out / f"trace_w1_{a}_Omega_{om}.png", title=f"(w1(0), Omega) = ({a}, {om})", label=label
-            )
-    if showcase and cfg.estimator.enabled:  # Omega unknown
-        from ..symbolic.generated import error_names
-        from .grid.estimated import traces as estimator_traces
-
-        names = error_names(sol.gen.meta)
-        et = estimator_traces(
-            sol,
-            showcase,
-            cfg.sim,
-            cfg.lqr,
-            cfg.stabilizer,
-            cfg.estimator,
-            error=names.index(hl["name"]) if hl["name"] in names else None,
-        )
-        for k, (a, om) in enumerate(showcase):
-            files[f"estimate_{a}_{om}"] = plots.estimator_trace(
-                et,
-                k,
-                out / f"estimate_w1_{a}_Omega_{om}.png",
-                title=f"Omega unknown: (w1(0), Omega) = ({a}, {om})",
-                label=label,
-            )
-    omega = _figure_omega(sol, grid, hl)
-    maps = learned_maps(sol, _maps_w1(sol, grid, hl), omega)
-    files["maps"] = plots.maps(maps, out / "learned_maps.png")
-    radius = sol.region().radius or max(c["w1"] for c in grid["cells"])
-    files["landscape"] = plots.landscape(loss_landscape(sol, omega, radius), out / "loss_landscape.png")
-    table = error_map_table(sol)
-    if table is not None:
-        files["error_map"] = plots.error_map_heatmap(
-            table, out / "error_map.png", title=f"{sol.gen.name} PINN: error map vs orbit collocation"
-        )
+    if not sol.gen.one_tone:
+        files, table, text = _draw_tones(grid, sol, out, hl, label)
+    else:
+        files, table, text = _draw_one_tone(grid, sol, ref, out, hl, label)
     s = grid["summary"]
     stab = s.get("stabilizer", "lqr")
     stab_text = f"LQR stabilizer (q = {s['lqr']['q']}, r = {s['lqr']['r']})" if stab == "lqr" else f"stabilizer {stab}"
     lines = [
         f"# regsym report: {sol.gen.name}, {sol.kind} Solution",
         "",
-        f"Grid: {s['cells']} cells (w1(0) x Omega), {s['feasible']} with a feasible steady state; "
+        f"Grid: {s['cells']} cells ({text['cells']}), {s['feasible']} with a feasible steady state; "
         f"T = {T} s, dt = {cfg.sim.dt} s, {stab_text}.",
         "",
         f"| | median of mean abs {hl['what']}{hl['unit']} | mean{hl['unit']} | max{hl['unit']} | diverged | "
@@ -389,7 +462,8 @@ def _draw(grid, sol, ref, out: Path) -> str:
         lines += report_lines(s["estimator"], hl["unit"])
     if table is not None:
         lines += error_map_lines(table, s.get("validated_region"))
-        lines += [f"![error_map]({Path(files.pop('error_map')).name})", "", f"*{ERROR_MAP_CAPTION}*", ""]
+        caption = ERROR_MAP_CAPTION if "row_name" not in table else TORUS_MAP_CAPTION
+        lines += [f"![error_map]({Path(files.pop('error_map')).name})", "", f"*{caption}*", ""]
     sym = hl["symbol"]
     captions = {
         "grid": f"Grid of experiments: colour = log10 mean {sym} over {T:g} s; white dots: training configurations; "
@@ -401,9 +475,8 @@ def _draw(grid, sol, ref, out: Path) -> str:
             else "."
         ),
         "histogram": f"Histogram of the cells' mean {sym} with mean (red) and median (black) lines.",
-        "maps": f"Learned maps along orbits starting at w1(0) = {', '.join(f'{a:g}' for a in maps['w1s'])}, "
-        f"Omega = {omega:g}.",
-        "landscape": f"Residual norm of the Solution over (w1, w2) at Omega = {omega:g}.",
+        "maps": text["maps"],
+        "landscape": text.get("landscape", ""),
     }
     captions.update(
         {
@@ -417,3 +490,132 @@ def _draw(grid, sol, ref, out: Path) -> str:
         cap = captions.get(key, f"Reference w1 and the {hl['what']} {sym}; bottom: the error x100 over a window.")
         lines += [f"![{key}]({Path(path).name})", "", f"*{cap}*", ""]
     return "\n".join(lines)
+
+
+def _draw_one_tone(grid, sol, ref, out: Path, hl: dict, label: dict):
+    """The figures of a one-tone grid (files by key), its error map's table, the captions' words."""
+    from . import plots
+
+    cfg: GridConfig = grid["grid"]
+    T = cfg.sim.T
+    files = {}
+    files["grid"] = plots.grid_heatmap(
+        grid["cells"], out / "grid.png", title=f"{sol.kind}: mean {hl['symbol']} over {T:g} s", label=label
+    )
+    if ref is not None and ref["summary"].get("bounded"):  # a reference grid made with --bounded
+        files["grid_reference"] = plots.grid_heatmap(
+            ref["cells"],
+            out / "grid_reference.png",
+            label=label,
+            title=f"orbit collocation, --bounded: mean {hl['symbol']}",
+        )
+    if any(c.get(hl["column"]) is not None for c in grid["cells"]):
+        files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, T=T)
+    showcase = _showcase(grid, hl)
+    if showcase:
+        tr = traces(sol, showcase, cfg.sim, cfg.lqr, cfg.stabilizer, error=hl["name"])
+        for k, (a, om) in enumerate(showcase):
+            files[f"trace_{a}_{om}"] = plots.trace(
+                tr, k, out / f"trace_w1_{a}_Omega_{om}.png", title=f"(w1(0), Omega) = ({a}, {om})", label=label
+            )
+    if showcase and cfg.estimator.enabled:  # Omega unknown
+        from ..symbolic.generated import error_names
+        from .grid.estimated import traces as estimator_traces
+
+        names = error_names(sol.gen.meta)
+        et = estimator_traces(
+            sol,
+            showcase,
+            cfg.sim,
+            cfg.lqr,
+            cfg.stabilizer,
+            cfg.estimator,
+            error=names.index(hl["name"]) if hl["name"] in names else None,
+        )
+        for k, (a, om) in enumerate(showcase):
+            files[f"estimate_{a}_{om}"] = plots.estimator_trace(
+                et,
+                k,
+                out / f"estimate_w1_{a}_Omega_{om}.png",
+                title=f"Omega unknown: (w1(0), Omega) = ({a}, {om})",
+                label=label,
+            )
+    omega = _figure_omega(sol, grid, hl)
+    maps = learned_maps(sol, _maps_w1(sol, grid, hl), omega)
+    files["maps"] = plots.maps(maps, out / "learned_maps.png")
+    radius = sol.region().radius or max(c["w1"] for c in grid["cells"])
+    files["landscape"] = plots.landscape(loss_landscape(sol, omega, radius), out / "loss_landscape.png")
+    table = error_map_table(sol)
+    if table is not None:
+        files["error_map"] = plots.error_map_heatmap(
+            table, out / "error_map.png", title=f"{sol.gen.name} PINN: error map vs orbit collocation"
+        )
+    text = {
+        "cells": "w1(0) x Omega",
+        "maps": f"Learned maps along orbits starting at w1(0) = {', '.join(f'{a:g}' for a in maps['w1s'])}, "
+        f"Omega = {omega:g}.",
+        "landscape": f"Residual norm of the Solution over (w1, w2) at Omega = {omega:g}.",
+    }
+    return files, table, text
+
+
+def _draw_tones(grid, sol, out: Path, hl: dict, label: dict):
+    """The figures of a grid of a several-tone model: the heat map over its first two varying axes
+    (the worst over any further one), the histogram, the traces and the learned maps along the runs
+    of its median and worst cells, the torus error map's table (no loss landscape: no one (w1, w2)
+    plane holds a torus)."""
+    from . import plots
+
+    cfg: GridConfig = grid["grid"]
+    T = cfg.sim.T
+    meta = sol.gen.meta
+    x, y, others = _heatmap_axes(grid)
+    col = hl["column"]
+    title = f"{sol.kind}: mean {hl['symbol']} over {T:g} s" + (f" (worst over {', '.join(others)})" if others else "")
+    files = {
+        "grid": plots.grid_heatmap(
+            heatmap_cells(grid["cells"], x, y, col),
+            out / "grid.png",
+            title=title,
+            label=label,
+            x="x",
+            y="y",
+            x_label=x,
+            y_label=y,
+        )
+    }
+    if any(c.get(col) is not None for c in grid["cells"]):
+        files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, T=T)
+    varying = list(grid["summary"].get("axes") or [])
+    show = _median_and_worst(grid, hl)
+    labels = []
+    if show:
+        w0 = np.array([[c[n] for n in meta["exo_states"]] for c in show])
+        mu = np.array([[c[n] for n in meta["exo_params"]] for c in show])
+        tr = traces_at(sol, w0, mu, cfg.sim, cfg.lqr, cfg.stabilizer, error=hl["name"])
+        for k, c in enumerate(show):
+            name = "_".join(f"{n}_{c[n]:g}" for n in varying) or str(k)
+            labels.append(_cell_text(c, varying or meta["exo_params"]))
+            files[f"trace_{name}"] = plots.trace(
+                tr,
+                k,
+                out / f"trace_{name}.png",
+                title=f"({_cell_text(c, meta['exo_states'] + meta['exo_params'])})",
+                label=label,
+            )
+        files["maps"] = plots.maps(maps_along(sol, w0, mu, labels, T=T), out / "learned_maps.png")
+    table = torus_map_table(sol)
+    if table is not None:
+        files["error_map"] = plots.error_map_heatmap(
+            table, out / "error_map.png", title=f"{sol.gen.name} PINN: torus error map vs torus collocation"
+        )
+    text = {
+        "cells": " x ".join(varying or ["one cell"])
+        + (
+            f"; {_cell_text(grid['cells'][0], [n for n in grid['summary']['columns'] if n not in varying])}"
+            if grid["cells"]
+            else ""
+        ),
+        "maps": f"Learned maps along the runs of the median and worst cells ({'; '.join(labels)}).",
+    }
+    return files, table, text

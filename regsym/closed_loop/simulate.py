@@ -293,7 +293,7 @@ def simulate(
     e = h(x, w, mu).abs()
     sum_e += 0.5 * e
     max_e = torch.maximum(max_e, e)
-    rec_t, rec = [], {"e": [], "w1": [], "u": []}
+    rec_t, rec = [], {"e": [], "w1": [], "w": [], "u": []}
     for k in range(1, steps + 1):
         idx = alive.nonzero().squeeze(-1)
         if len(idx) == 0:
@@ -335,6 +335,7 @@ def simulate(
             ee = h(x, w, mu)
             rec["e"].append(ee.cpu().numpy().copy())
             rec["w1"].append(w[:, 0].cpu().numpy().copy())
+            rec["w"].append(w.cpu().numpy().copy())
             rec["u"].append(control(x, w, mu).cpu().numpy().copy())
         if progress is not None and (k % PROGRESS_STEPS == 0 or k == steps):
             progress({"phase": "simulation", "step": k, "of": steps})
@@ -346,6 +347,7 @@ def simulate(
     )
     if record_every:
         res.times = np.array(rec_t)
-        empty = {"e": (Bn, 0, p), "w1": (Bn, 0), "u": (Bn, 0, len(meta["inputs"]))}  # diverged before a sample
+        # diverged before a sample: empty traces
+        empty = {"e": (Bn, 0, p), "w1": (Bn, 0), "w": (Bn, 0, w.shape[1]), "u": (Bn, 0, len(meta["inputs"]))}
         res.traces = {k: np.stack(v, axis=1) if v else np.zeros(empty[k]) for k, v in rec.items()}
     return res

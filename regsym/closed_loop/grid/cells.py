@@ -1,26 +1,107 @@
-"""A grid's cells before they are simulated: the points of a cell's orbit, whether its steady state
-is feasible there, the Solution's error estimate and validity on it, and what to do with the cells
-where the Solution is not valid (refuse, warn, skip)."""
+"""A grid's cells before they are simulated: the cells of a grid config (:func:`grid_cells`), the
+points of a cell's orbit or torus, whether its steady state is feasible there, the Solution's
+error estimate and validity on it, and what to do with the cells where the Solution is not valid
+(refuse, warn, skip)."""
 
 from __future__ import annotations
 
+import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from ...errors import InputError
 from ...solution.protocol import Solution, steady_state
 from ...solution.steady import orbit_w
+from ...symbolic.generated import Generated
+
+
+@dataclass
+class Cells:
+    """A grid's cells: cell i starts at w0[i] (its orbit, or torus, is the one through it) at
+    mu[i]; ``names`` are the columns each cell's row records, ``values`` [n, len(names)] their
+    values (one tone: w1(0) and Omega; several tones: every exosystem state and parameter)."""
+
+    names: list[str]
+    values: np.ndarray
+    w0: np.ndarray
+    mu: np.ndarray
+    varying: list[str]  # the names of the axes with more than one value, in the table's order
+
+    def __len__(self) -> int:
+        return len(self.w0)
+
+    def label(self, i: int) -> str:
+        """The cell in a message: "cell (w1(0), Omega) = (2, 0.5)", or every value by name."""
+        vals = self.values[i]
+        if self.names == ["w1", "Omega"] and self.w0.shape[1] == 2:
+            return f"cell (w1(0), Omega) = ({vals[0]:g}, {vals[1]:g})"
+        return "cell (" + ", ".join(f"{n} = {v:g}" for n, v in zip(self.names, vals)) + ")"
+
+
+def grid_cells(gen: Generated, cfg) -> Cells:
+    """The cells of the grid config ``cfg`` for the model ``gen``: one tone, w1(0) x Omega from its
+    [w1] and [Omega] sections (w2(0) = 0); several tones or biases, every combination of its
+    [axes] table's values (the first entry varying fastest), an exosystem state it leaves out
+    starting at 0 (InputError for a parameter it leaves out, or a name that is neither)."""
+    meta = gen.meta
+    states, params = list(meta["exo_states"]), list(meta["exo_params"])
+    if not cfg.several_tones:
+        gen.require_one_tone("a grid of [w1] and [Omega] axes")
+        cells = [(a, b) for b in cfg.Omega.values() for a in cfg.w1.values()]
+        vals = np.array(cells, dtype=float).reshape(-1, 2)
+        w0 = np.column_stack([vals[:, 0], np.zeros(len(vals))])
+        varying = [n for n, ax in (("w1", cfg.w1), ("Omega", cfg.Omega)) if len(ax.values()) > 1]
+        return Cells(["w1", "Omega"], vals, w0, vals[:, 1:], varying)
+    if gen.one_tone:
+        raise InputError(
+            gen.folder, "axes", "a one-tone model's grid has the [w1] and [Omega] sections, not an [axes] table"
+        )
+    table = cfg.axes.values()
+    for name in table:
+        if name not in states + params:
+            raise InputError("grid config", f"axes.{name}", f"not an exosystem state or parameter of {gen.name}")
+    missing = [p for p in params if p not in table]
+    if missing:
+        raise InputError("grid config", f"axes.{missing[0]}", "every exosystem parameter needs an axis or a value")
+    names = list(table)
+    combos = [c[::-1] for c in itertools.product(*[table[n] for n in reversed(names)])]
+    given = {n: np.array([c[k] for c in combos], dtype=float) for k, n in enumerate(names)}
+    n = len(combos)
+    w0 = np.column_stack([given.get(s, np.zeros(n)) for s in states])
+    mu = np.column_stack([given[p] for p in params])
+    return Cells(states + params, np.column_stack([w0, mu]), w0, mu, [n for n in names if len(table[n]) > 1])
+
+
+def run_points(gen: Generated, w0, mu, n: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """(w [N, nw], mu [N, p]): points of the run from ``w0`` at ``mu``: n on its circle (one
+    tone), or the torus lattice through w0 (several tones and biases:
+    :func:`regsym.solution.torus_map.torus_points`, about 6 n phase vectors)."""
+    mu = np.atleast_1d(np.asarray(mu, dtype=float))
+    w0 = np.asarray(w0, dtype=float)
+    if gen.one_tone:
+        return cell_points(math.hypot(*w0), mu, n)
+    from ...solution.torus_map import invariants, torus_points
+
+    inv = [float(v[0]) for v in invariants(gen, w0[None])]
+    T = len(gen.tones)
+    return torus_points(gen, inv[:T], inv[T:], mu, n)
 
 
 def run_validity_problem(sol: Solution, w0, mu) -> str | None:
-    """Why ``sol`` is not valid for a run from ``w0`` at ``mu``, or None where it is: a harmonic
-    exosystem's run follows the circle |w| = |w0| (:func:`validity_problem`), any other is judged
-    at w0 itself."""
-    if len(w0) == 2:
+    """Why ``sol`` is not valid for a run from ``w0`` at ``mu``, or None where it is: one tone's run
+    follows the circle |w| = |w0| (:func:`validity_problem`), several tones' the torus through w0
+    (its first invalid point, :func:`run_points`)."""
+    if sol.gen.one_tone:
         return validity_problem(sol, math.hypot(*w0), np.array(mu))
-    w, m = np.array([w0], dtype=float), np.array([mu], dtype=float)
-    return None if bool(sol.valid(w, m)[0]) else (sol.invalid_reason(w, m)[0] or "not valid there")
+    w, m = run_points(sol.gen, w0, mu)
+    with np.errstate(all="ignore"):
+        ok = np.asarray(sol.valid(w, m), dtype=bool)
+    if ok.all():
+        return None
+    i = int(np.argmin(ok))
+    return sol.invalid_reason(w[i : i + 1], m[i : i + 1])[0] or f"not valid there ({sol.describe_validity()})"
 
 
 def validity_problem(sol: Solution, radius: float, mu, n: int = 64) -> str | None:
@@ -64,20 +145,21 @@ def cell_points(radius: float, mu: np.ndarray, n: int = 64) -> tuple[np.ndarray,
     return w, np.repeat(np.atleast_2d(np.asarray(mu, dtype=float)), n, 0)
 
 
-def orbit_feasible(sol: Solution, radius: float, mu: np.ndarray, n: int = 64) -> bool:
-    """Whether the steady state is feasible (inputs within bounds) at n points of the orbit
-    |w| = radius at mu."""
-    w, m = cell_points(radius, mu, n)
+def orbit_feasible(sol: Solution, w0, mu, n: int = 64) -> bool:
+    """Whether the steady state is feasible (inputs within bounds) at the points of the run from
+    w0 at mu (:func:`run_points`)."""
+    w, m = run_points(sol.gen, w0, mu, n)
     with np.errstate(all="ignore"):
         ss = steady_state(sol, w, m)
     return bool(np.all(ss["feasible"]))
 
 
-def cell_error_estimate(sol: Solution, radius: float, mu: np.ndarray, n: int = 64) -> dict:
-    """{"error_estimate": max of the Solution's estimate over the cell's orbit (None where the
-    Solution has none, or it is unknown at some point), "valid": the Solution is valid on all of
-    it, "estimated": whether the Solution carries an estimate at all}."""
-    w, m = cell_points(radius, mu, n)
+def cell_error_estimate(sol: Solution, w0, mu, n: int = 64) -> dict:
+    """{"error_estimate": max of the Solution's estimate over the points of the run from w0 at mu
+    (:func:`run_points`; None where the Solution has none, or it is unknown at some point),
+    "valid": the Solution is valid on all of them, "estimated": whether the Solution carries an
+    estimate at all}."""
+    w, m = run_points(sol.gen, w0, mu, n)
     with np.errstate(all="ignore"):
         est = sol.error_estimate(w, m)
         valid = bool(np.all(sol.valid(w, m)))
@@ -108,7 +190,7 @@ def validated_region_summary(cells: list[dict], tol: float | None) -> dict:
 INVALID = ("ignore", "refuse", "warn", "skip")
 
 
-def check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str) -> dict[int, str]:
+def check_cells_valid(sol, cells: Cells, feasible, estimates, invalid: str, where: str) -> dict[int, str]:
     """Refuse (InputError), warn (RangeWarning) about, or skip (a RangeWarning; the returned {cell
     index: why}, not to be simulated) the feasible cells where ``sol`` is not valid."""
     import warnings
@@ -118,9 +200,11 @@ def check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str)
     bad = [i for i in range(len(cells)) if feasible[i] and estimates[i] is not None and not estimates[i]["valid"]]
     if not bad:
         return {}
-    a, om = cells[bad[0]]
-    why = validity_problem(sol, float(a), np.array([om])) or "not valid there"
-    cell = f"cell (w1(0), Omega) = ({a:g}, {om:g})"
+
+    def why_not(i):
+        return run_validity_problem(sol, cells.w0[i], cells.mu[i]) or "not valid there"
+
+    why, cell = why_not(bad[0]), cells.label(bad[0])
     count = f"{len(bad)} of the {int(np.sum(feasible))} cells to simulate are outside the Solution's validity"
     if invalid == "skip":
         warnings.warn(
@@ -128,7 +212,7 @@ def check_cells_valid(sol, cells, feasible, estimates, invalid: str, where: str)
             RangeWarning,
             stacklevel=3,
         )
-        return {i: validity_problem(sol, float(cells[i][0]), np.array([cells[i][1]])) or "not valid there" for i in bad}
+        return {i: why_not(i) for i in bad}
     if invalid == "refuse":
         raise InputError(
             where,

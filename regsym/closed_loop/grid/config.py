@@ -1,15 +1,18 @@
 """The grid's configuration: typed sections with their defaults, TOML files, validation.
 
-A grid config is a frozen :class:`GridConfig` of six sections: the axes :class:`W1Axis` and
-:class:`OmegaAxis` (an :class:`Axis` each), :class:`Sim`, :class:`Lqr`, :class:`Stabilizer` and
-:class:`Estimator`. Each section checks the types, ranges and finiteness of its values when it is
-built (InputError naming where and "section.key"; :mod:`regsym.config_checks`), and each function
-of the grid receives the section it reads. The fields' defaults are the one place the defaults are
-written; the axes' are the helicopter's (the paper's 264 cells), which ``regsym grid`` replaces by
-the model's and the Solution's (:func:`regsym.closed_loop.grid.run.default_axes`).
+A grid config is a frozen :class:`GridConfig` of seven sections: the axes :class:`W1Axis` and
+:class:`OmegaAxis` (an :class:`Axis` each) of a one-tone model, the :class:`ExoAxes` of a model
+with several tones or biases (one axis or one fixed value per exosystem state and parameter),
+:class:`Sim`, :class:`Lqr`, :class:`Stabilizer` and :class:`Estimator`. Each section checks the
+types, ranges and finiteness of its values when it is built (InputError naming where and
+"section.key"; :mod:`regsym.config_checks`), and each function of the grid receives the section
+it reads. The fields' defaults are the one place the defaults are written; the axes' are the
+helicopter's (the paper's 264 cells), which ``regsym grid`` replaces by the model's and the
+Solution's (:func:`regsym.closed_loop.grid.run.default_axes`).
 
 What a grid folder saves (config.json's ``grid``) is :meth:`GridConfig.as_dict`: plain JSON with
-lists where the sections hold tuples, the values as the file gave them (an integer stays one);
+lists where the sections hold tuples, the values as the file gave them (an integer stays one; an
+empty ``axes`` left out, so a one-tone grid's config is what it was before that section existed);
 :meth:`GridConfig.from_mapping` reads it back."""
 
 from __future__ import annotations
@@ -80,6 +83,55 @@ class OmegaAxis(Axis):
     start: float = 0.25
     stop: float = 1.5
     step: float = 0.125
+
+
+@dataclass(frozen=True)
+class ExoAxes(Section):
+    """The ``[axes]`` table of a model with several tones or biases: for each exosystem state (its
+    initial value) and parameter, an axis ``{start, stop, step}`` (as :class:`Axis`) or one fixed
+    number. A cell is one combination of the axes' values (the first axis varies fastest); the
+    run starts at that w(0) and follows its torus. Empty for a one-tone model (its [w1] and
+    [Omega] sections are its axes)."""
+
+    _name = "axes"
+
+    items: tuple = ()  # ((name, value or (start, stop, step)), ...) in the table's order
+
+    def __post_init__(self):
+        for name, v in self.items:
+            if isinstance(v, tuple):
+                try:
+                    Axis(*v)
+                except InputError as exc:
+                    bad(f"axes.{name}.{exc.item.split('.')[-1]}", exc.problem)
+            elif not is_finite(v):
+                bad(f"axes.{name}", f"must be a finite number or a table {{start, stop, step}}, got {show(v)}")
+
+    @classmethod
+    def from_mapping(cls, values: Mapping, where: str | Path = "config") -> ExoAxes:
+        """The axes of a table {name: number or {start, stop, step}}; InputError naming ``where``
+        and "axes.name" for anything else."""
+        items = []
+        for name, v in values.items():
+            if isinstance(v, Mapping):
+                keys = ("start", "stop", "step")
+                if set(v) != set(keys):
+                    got = ", ".join(v) or "none"
+                    raise InputError(where, f"axes.{name}", f"an axis needs exactly start, stop and step, got {got}")
+                v = tuple(v[k] for k in keys)
+            items.append((str(name), v))
+        try:
+            return cls(tuple(items))
+        except InputError as exc:
+            raise InputError(where, exc.item, exc.problem) from None
+
+    def as_dict(self) -> dict:
+        """{name: number or {start, stop, step}}, in the table's order."""
+        return {name: dict(zip(("start", "stop", "step"), v)) if isinstance(v, tuple) else v for name, v in self.items}
+
+    def values(self) -> dict[str, np.ndarray]:
+        """{name: the values it takes}: an axis' (:meth:`Axis.values`), or the one fixed value."""
+        return {name: Axis(*v).values() if isinstance(v, tuple) else np.array([float(v)]) for name, v in self.items}
 
 
 @dataclass(frozen=True)
@@ -187,24 +239,59 @@ class GridConfig(Sections):
 
     w1: Axis = field(default_factory=W1Axis)
     Omega: Axis = field(default_factory=OmegaAxis)
+    axes: ExoAxes = field(default_factory=ExoAxes)
     sim: Sim = field(default_factory=Sim)
     lqr: Lqr = field(default_factory=Lqr)
     stabilizer: Stabilizer = field(default_factory=Stabilizer)
     estimator: Estimator = field(default_factory=Estimator)
 
+    def as_dict(self) -> dict:
+        """:meth:`Sections.as_dict`, without the ``axes`` section where it is empty (one tone)."""
+        out = super().as_dict()
+        if not self.axes.items:
+            del out["axes"]
+        return out
 
-def load_grid_config(path: str | Path | None, *, axes: Mapping[str, Axis] | None = None) -> GridConfig:
-    """The grid config: the defaults, with ``axes`` ({"w1": ..., "Omega": ...}, e.g. from
-    :func:`regsym.closed_loop.grid.run.default_axes`) replacing the default axes (the helicopter's), overridden by
-    the TOML file ``path``'s sections (each key it names; an ``[estimator]`` section turns the
+    @property
+    def several_tones(self) -> bool:
+        """Whether the cells come from the ``[axes]`` table (a model with several tones or biases)."""
+        return bool(self.axes.items)
+
+
+def load_grid_config(path: str | Path | None, *, axes: Mapping[str, Axis] | ExoAxes | None = None) -> GridConfig:
+    """The grid config: the defaults, with ``axes`` (e.g. from
+    :func:`regsym.closed_loop.grid.run.default_axes`: {"w1": ..., "Omega": ...} for one tone, an
+    :class:`ExoAxes` for several) replacing the default axes (the helicopter's), overridden by the
+    TOML file ``path``'s sections (each key it names; an ``[estimator]`` section turns the
     estimator on unless it says ``enabled = false``); checked (InputError naming the file, or
-    "defaults", and the key)."""
+    "defaults", and the key). With an ExoAxes, the one-tone [w1] and [Omega] sections are refused
+    and the file's [axes] may name only the exosystem states and parameters the defaults name."""
     values = GridConfig().as_dict()
-    if axes is not None:
+    if isinstance(axes, ExoAxes):
+        values["axes"] = axes.as_dict()
+    elif axes is not None:
         values.update({name: axis.as_dict() for name, axis in axes.items()})
     if path is None:
         return GridConfig.from_mapping(values, "defaults")
     raw = read_toml(path, "grid config")
+    if isinstance(axes, ExoAxes):
+        for name in ("w1", "Omega"):
+            if name in raw:
+                raise InputError(
+                    path,
+                    name,
+                    "a section of a one-tone model's grid: this model's axes are the [axes] table "
+                    f"(one entry per exosystem state and parameter: {', '.join(axes.as_dict())})",
+                )
+        if "axes" in raw and isinstance(raw["axes"], dict):
+            values["axes"] = {**values["axes"], **raw.pop("axes")}  # an entry replaces the default's whole
+            unknown = [k for k in values["axes"] if k not in axes.as_dict()]
+            if unknown:
+                raise InputError(
+                    path,
+                    f"axes.{unknown[0]}",
+                    f"not an exosystem state or parameter of the model (have {', '.join(axes.as_dict())})",
+                )
     values = merge(values, raw, str(path))
     if isinstance(raw.get("estimator"), dict) and "enabled" not in raw["estimator"]:
         values["estimator"]["enabled"] = True

@@ -8,20 +8,20 @@ import json
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from .config import Axis, GridConfig
+    from .config import Axis, ExoAxes, GridConfig
 
 
-def reference_axes(sol) -> dict[str, Axis]:
+def reference_axes(sol) -> dict[str, Axis] | ExoAxes:
     """Default axes of a reference grid (``reference="orbit"``): the model's domain (the Solution's radius where
-    the model declares no exo_radius)."""
-    from .run import default_axes
+    the model declares no exo_radius; several tones: the model's, which declares one per tone)."""
+    from .run import default_axes, one_tone_axes
 
-    if sol.gen.meta.get("exo_radius"):
+    if sol.gen.meta.get("exo_radius") or not sol.gen.one_tone:
         return default_axes(sol.gen)
-    return {"w1": default_axes(sol.gen, sol)["w1"], "Omega": default_axes(sol.gen, None)["Omega"]}
+    return {"w1": one_tone_axes(sol.gen, sol)["w1"], "Omega": one_tone_axes(sol.gen, None)["Omega"]}
 
 
-def grid_axes(sol, reference) -> dict[str, Axis]:
+def grid_axes(sol, reference) -> dict[str, Axis] | ExoAxes:
     """Default axes of a grid of ``sol``: the model's domain, within the Solution's region unless the
     grid is of the exact reference (``reference`` "orbit", which does not use the Solution's steady
     state: :func:`reference_axes`)."""

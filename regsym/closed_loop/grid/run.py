@@ -1,4 +1,5 @@
-"""The paper's grid experiment: w1(0) x Omega cells, each a 30 s closed-loop run.
+"""The paper's grid experiment: w1(0) x Omega cells, each a 30 s closed-loop run; for a model of
+several tones or biases, cells over any of its exosystem states and parameters (the [axes] table).
 
 Numerics only: returns the cells and a summary; the CLI writes them. The default axes come
 from the model (its ``exo_radius`` and ``exo_params`` range, :func:`default_axes`), within the
@@ -8,8 +9,9 @@ where the Solution is not valid is an InputError (:func:`.cells.validity_problem
 ``invalid="skip"`` (the CLI's default) such cells are not simulated, and say why.
 
 A cell (w1(0), Omega) follows the exosystem orbit that starts at (w1(0), 0): the circle
-|w| = w1(0) at mu = Omega. Where the Solution carries an error estimate (a PINN's error map, a
-Taylor series' truncation estimate), each cell records the largest estimate on that circle
+|w| = w1(0) at mu = Omega; a cell of several tones the torus through its w(0). Where the
+Solution carries an error estimate (a PINN's error map, a Taylor series' truncation estimate),
+each cell records the largest estimate on that circle (or torus)
 (``error_estimate``; empty where unknown) and whether the Solution is valid on all of it
 (``valid``); the summary counts the cells outside the validated region.
 """
@@ -23,27 +25,117 @@ import numpy as np
 
 from ...errors import InputError, NumericalError, OptionError
 from ...solution.baseline.orbit import solve_orbit
+from ...solution.baseline.torus import solve_torus
 from ...solution.feedforward import feedforward_on
 from ...solution.protocol import Solution
 from ...symbolic.generated import Generated, error_names
-from ..orbit_feedforward import orbit_feedforward, stacked_orbit_feedforward
+from ..orbit_feedforward import StageFeedforward, orbit_feedforward, stacked_orbit_feedforward
 from ..paper_pd import stabilizer_controller
 from ..simulate import lqr_gain, simulate, solution_feedforward
-from .cells import INVALID, cell_error_estimate, check_cells_valid, orbit_feasible, validated_region_summary
-from .config import Axis, GridConfig, Lqr, OmegaAxis, Sim, Stabilizer, W1Axis
+from .cells import (
+    INVALID,
+    cell_error_estimate,
+    check_cells_valid,
+    grid_cells,
+    orbit_feasible,
+    validated_region_summary,
+)
+from .config import Axis, ExoAxes, GridConfig, Lqr, OmegaAxis, Sim, Stabilizer, W1Axis
 
 if TYPE_CHECKING:
     import torch
 
 W1_CELLS, OMEGA_CELLS = 24, 11  # default axis lengths (the helicopter's 264 cells)
+AMPLITUDE_CELLS = 12  # several tones with one parameter: the first tone's amplitude axis
 
 
-def default_axes(gen: Generated, sol: Solution | None = None) -> dict[str, Axis]:
+def _axis(lo: float, hi: float, n: int):
+    """An [axes] entry: n values from lo to hi, or the one value lo where hi == lo."""
+    return float(lo) if hi <= lo else (float(lo), float(hi), (float(hi) - float(lo)) / (n - 1))
+
+
+def several_tone_region(gen: Generated, sol: Solution | None):
+    """(radii [T], bias ranges [(lo, hi)] [B], mu_lo [p], mu_hi [p], on_torus) where a grid of a
+    several-tone model may run: the model's ``exo_radius`` per tone, its biases' and parameters'
+    ranges, within the Solution's region (a series' or a PINN's domain and mu; a torus Solution's
+    one torus, on_torus True)."""
+    meta = gen.meta
+    T = len(gen.tones)
+    declared = meta.get("exo_radius")
+    radii = np.full(T, np.inf) if declared is None else np.atleast_1d(np.asarray(declared, dtype=float))
+    if len(radii) == 1 and T > 1:
+        radii = np.full(T, radii[0])
+    bias = [tuple(r) for r in gen.bias_ranges]
+    params = meta["exo_params"]
+    lo = np.array([float(meta["exo_param_ranges"][p][0]) for p in params])
+    hi = np.array([float(meta["exo_param_ranges"][p][1]) for p in params])
+    on_torus = False
+    if sol is not None:
+        reg = sol.region()
+        if reg.single_mu:
+            lo = hi = np.asarray(reg.mu_lo, dtype=float)
+        else:
+            lo, hi = np.maximum(lo, reg.mu_lo), np.minimum(hi, reg.mu_hi)
+        dom = getattr(sol, "domain", None)
+        if dom is not None:  # a series' or a PINN's product of discs and bias ranges
+            radii = np.minimum(radii, dom.radii)
+            bias = [(max(a, float(c)), min(b, float(d))) for (a, b), c, d in zip(bias, dom.bias_lo, dom.bias_hi)]
+        elif sol.kind == "torus":  # its one torus
+            radii = np.asarray(sol.radii, dtype=float)  # pyright: ignore[reportAttributeAccessIssue]
+            bias = [(float(v), float(v)) for v in np.atleast_1d(sol.arrays["bias"])]
+            on_torus = True
+    if np.any(hi < lo) or any(b < a for a, b in bias):
+        raise InputError(
+            gen.folder,
+            "exo_params",
+            f"the {sol.kind if sol else ''} Solution's parameter or bias ranges lie outside those {gen.name} "
+            "declares: no default grid axes; give the grid config's [axes]",
+        )
+    if not np.all(np.isfinite(radii)):
+        raise InputError(gen.folder, "exo_radius", "the model declares none: give the grid config's [axes]")
+    return radii, bias, lo, hi, on_torus
+
+
+def several_tone_axes(gen: Generated, sol: Solution | None = None) -> ExoAxes:
+    """The default [axes] of a model with several tones or biases: each tone starts at half its
+    radius (its first state at R_k / 2, the second at 0: the middle of its disc, where a trained
+    operator is validated on both sides), each bias at the middle of its range; the first two
+    exosystem parameters are the axes (OMEGA_CELLS values each over their range; with one
+    parameter, the first tone's amplitude R/12 .. R is the other), any further one at the middle
+    of its range; all within the Solution's region (:func:`several_tone_region`)."""
+    meta = gen.meta
+    radii, bias, lo, hi, on_torus = several_tone_region(gen, sol)
+    states, params = meta["exo_states"], meta["exo_params"]
+    items: dict = {}
+    for (i, j), R in zip(gen.tones, radii):
+        items[states[i]], items[states[j]] = float(R) / 2, 0.0
+    for b, (a, z) in zip(gen.biases, bias):
+        items[states[b]] = (a + z) / 2
+    for k, p in enumerate(params):
+        items[p] = _axis(lo[k], hi[k], OMEGA_CELLS) if k < 2 else float((lo[k] + hi[k]) / 2)
+    if len(params) < 2 and gen.tones and not on_torus:
+        R = float(radii[0])
+        items[states[gen.tones[0][0]]] = _axis(R / AMPLITUDE_CELLS, R, AMPLITUDE_CELLS)
+    return ExoAxes.from_mapping(
+        {n: dict(zip(("start", "stop", "step"), v)) if isinstance(v, tuple) else v for n, v in items.items()},
+        f"the default grid axes of {gen.name}",
+    )
+
+
+def default_axes(gen: Generated, sol: Solution | None = None) -> dict[str, Axis] | ExoAxes:
     """The grid's default axes for a model, {"w1": W1Axis, "Omega": OmegaAxis}: w1(0) = R/24 .. R
     (24 values) with R the model's ``exo_radius``, and Omega over the range its ``exo_params``
     declare (11 values); both within the region of ``sol`` where one is given (its radius, its
     single mu or its mu range; an orbit Solution gives its one circle). For the helicopter these
-    are the paper's 264 cells (GridConfig's default axes)."""
+    are the paper's 264 cells (GridConfig's default axes). A model with several tones or biases:
+    :func:`several_tone_axes`."""
+    if not gen.one_tone:
+        return several_tone_axes(gen, sol)
+    return one_tone_axes(gen, sol)
+
+
+def one_tone_axes(gen: Generated, sol: Solution | None = None) -> dict[str, Axis]:
+    """:func:`default_axes` of a one-tone model: {"w1": W1Axis, "Omega": OmegaAxis}."""
     meta = gen.meta
     if list(meta["exo_params"]) != ["Omega"]:
         raise InputError(
@@ -93,6 +185,19 @@ def headline_error(meta: dict) -> str:
         return fig["error"]
     names = error_names(meta)
     return names[0] if len(names) == 1 else "worst"
+
+
+def _reference_solution(gen: Generated, w0, mu) -> Solution:
+    """The exact reference of the run from w0 at mu: orbit collocation on its circle (one tone),
+    torus collocation on its torus (several tones and biases)."""
+    params = dict(zip(gen.meta["exo_params"], (float(v) for v in mu)))
+    if gen.one_tone:
+        return solve_orbit(gen, radius=float(np.hypot(*w0)), mu=params)
+    from ...solution.torus_map import invariants
+
+    inv = [float(v[0]) for v in invariants(gen, np.asarray(w0, dtype=float)[None])]
+    T, names = len(gen.tones), gen.meta["exo_states"]
+    return solve_torus(gen, radii=inv[:T], mu=params, bias={names[b]: v for b, v in zip(gen.biases, inv[T:])})
 
 
 def simulate_in_grid_loop(gen: Generated, ff, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, **options):
@@ -151,23 +256,25 @@ def run_grid(
     feedforward's start and end and the simulation's steps ({"phase", unit: done, "of"})."""
     import torch
 
-    gen.require_one_tone("the grid")
     device = torch.device(device)
     if cfg.estimator.enabled and device.type != "cpu":
         raise OptionError("device", str(device), "the grid's [estimator] section runs on the CPU only")
+    if cfg.estimator.enabled:
+        gen.require_one_tone("the grid's [estimator] (Omega estimated online)")
     t0 = time.perf_counter()
-    w1s, oms = cfg.w1.values(), cfg.Omega.values()
-    cells = [(a, b) for b in oms for a in w1s]
+    cells = grid_cells(gen, cfg)
+    one_tone = gen.one_tone
     feasible = np.zeros(len(cells), dtype=bool)
     groups = []
     estimates: list[dict | None] = [None] * len(cells)
-    for i, (a, om) in enumerate(cells):
+    for i in range(len(cells)):
+        w0, mu_i = cells.w0[i], cells.mu[i]
         if reference is None:  # the Solution's own estimate; an orbit reference has none
             assert sol is not None  # only an orbit reference runs without a Solution
-            estimates[i] = cell_error_estimate(sol, float(a), np.array([om]))
+            estimates[i] = cell_error_estimate(sol, w0, mu_i)
         if reference == "orbit":
             try:
-                orb = solve_orbit(gen, radius=float(a), mu={"Omega": float(om)})
+                orb = _reference_solution(gen, w0, mu_i)
                 feasible[i] = bool(orb.metrics["feasible"])
                 if feasible[i]:
                     groups.append((np.array([i]), orb))
@@ -175,7 +282,7 @@ def run_grid(
                 feasible[i] = False
         else:
             assert sol is not None
-            feasible[i] = orbit_feasible(sol, float(a), np.array([om]))
+            feasible[i] = orbit_feasible(sol, w0, mu_i)
         if progress is not None:
             progress({"phase": "feasibility", "cell": i + 1, "of": len(cells)})
     t_feas = time.perf_counter() - t0
@@ -188,17 +295,21 @@ def run_grid(
     simulated[list(skipped)] = False
     idx = np.nonzero(simulated)[0]
     L = lqr_gain(gen, q=cfg.lqr.q, r=cfg.lqr.r)
-    w0 = np.array([[cells[i][0], 0.0] for i in idx])
-    mu = np.array([[cells[i][1]] for i in idx])
+    w0, mu = cells.w0[idx], cells.mu[idx]
     t_ff = time.perf_counter()
     if progress is not None:
         progress({"phase": "feedforward", "cell": 0, "of": len(idx)})
-    ff_info = {"kind": "orbit"}
+    ff_info: dict = {"kind": "orbit"}
     est_on = cfg.estimator.enabled
     if est_on and reference is None:
         feedforward = "per-stage"  # the estimate leaves the cells' orbits: the Solution at every stage
-    if reference == "orbit":
-        ff = stacked_orbit_feedforward(gen, [orb for _, orb in groups])  # row k <-> feasible cell k
+    if reference == "orbit":  # row k <-> feasible cell k
+        refs = [orb for _, orb in groups]
+        ff = stacked_orbit_feedforward(gen, refs) if one_tone else StageFeedforward(refs)
+        ff_info = {"kind": "orbit" if one_tone else "torus"}
+    elif not one_tone:  # several tones: no one phase to expand in; the Solution at every stage
+        assert sol is not None
+        ff, ff_info = StageFeedforward(sol), {"kind": "stages"}
     elif feedforward == "fourier":
         assert sol is not None
         ff, ff_info = orbit_feedforward(
@@ -263,17 +374,17 @@ def run_grid(
     k_of = {int(i): k for k, i in enumerate(idx)}
     train = {(round(a, 6), round(b, 6)) for a, b in (training_points or [])}
     others = [n for n in names if n != head]
-    for i, (a, om) in enumerate(cells):
+    for i in range(len(cells)):
+        at = dict(zip(cells.names, (float(v) for v in cells.values[i])))
         row = {
-            "w1": float(a),
-            "Omega": float(om),
+            **at,
             "feasible": bool(feasible[i]),
             "diverged": False,
             col: None,
             f"max_abs_{head}": None,
             "t_end": None,
             "reason": "",
-            "training": (round(float(a), 6), round(float(om), 6)) in train,
+            "training": one_tone and (round(at["w1"], 6), round(at["Omega"], 6)) in train,
         }
         if est_on:
             row.update(dict.fromkeys(COLUMNS))
@@ -332,6 +443,8 @@ def run_grid(
         "error": head,
         "column": col,
         "error_names": names,
+        "axes": cells.varying,
+        "columns": cells.names,
     }
     if est_on:
         summary["estimator"] = est_summary

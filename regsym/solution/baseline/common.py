@@ -50,6 +50,21 @@ def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
     return np.array(om)
 
 
+def exo_flow(gen: Generated, w0, mu, t) -> np.ndarray:
+    """w(t) [len(t), nw] of the exosystem from w0 at mu: each tone turning at its frequency
+    (:func:`tone_frequencies`; w = R (cos theta, -sin theta), theta = theta0 + Om t), each bias
+    constant; exact, the flow of s(w) = S(mu) w."""
+    from ..steady import torus_w
+
+    w0 = np.asarray(w0, dtype=float)
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    om = tone_frequencies(gen, np.asarray(mu, dtype=float))
+    radii = [float(np.hypot(w0[i], w0[j])) for i, j in gen.tones]
+    theta0 = np.array([np.arctan2(-w0[j], w0[i]) for i, j in gen.tones])
+    phases = theta0[None] + t[:, None] * om[None]
+    return torus_w(gen.tones, gen.biases, len(w0), radii, [w0[b] for b in gen.biases], phases)
+
+
 def check_tone_frequencies(sol, where, name: str, mu: np.ndarray) -> None:
     """The array ``name`` (a Solution's tones' frequencies) against the model's at ``mu``
     (:func:`tone_frequencies`, to 1e-9 relative): an InputError naming it otherwise."""
