@@ -425,7 +425,7 @@ def _draw(grid, sol, ref, out: Path) -> str:
 
     row(sol.kind, s)
     if ref is not None:
-        row("orbit collocation (exact reference)", ref["summary"])
+        row(f"{'orbit' if sol.gen.one_tone else 'torus'} collocation (exact reference)", ref["summary"])
     if fig is not None:
         ref_median = float(fig["median_mean_abs_error"])
         source = fig.get("source", "the reference")
