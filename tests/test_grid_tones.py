@@ -120,8 +120,28 @@ def test_default_axes_of_a_several_tone_model_are_its_frequencies(square):
     v = ax.values()
     assert v["w1"].tolist() == [0.5] and v["w3"].tolist() == [0.3] and v["b"].tolist() == [0.0]
     assert np.allclose(v["Om1"][[0, -1]], [0.5, 0.8]) and len(v["Om1"]) == 11 and len(v["Om2"]) == 11
-    series = default_axes(g, solve_taylor(g, order=2, mu=MU))  # at one mu: its frequencies
-    assert isinstance(series, ExoAxes) and series.values()["Om1"].tolist() == [0.6]
+    series = default_axes(g, solve_taylor(g, order=2, mu=MU))  # at one mu: its frequencies, both amplitudes
+    assert isinstance(series, ExoAxes)
+    sv = series.values()
+    assert sv["Om1"].tolist() == [0.6] and sv["Om2"].tolist() == [1.1]
+    assert np.allclose(sv["w1"][[0, -1]], [1 / 12, 1.0]) and np.allclose(sv["w3"][[0, -1]], [0.05, 0.6])
+    assert len(grid_cells(g, GridConfig(axes=series))) == 144
+    # a torus Solution's default grid is its own torus, where it is valid
+    from regsym.solution.baseline.torus import solve_torus
+
+    torus = solve_torus(g, radii=[0.8, 0.4], mu=MU, bias={"b": 0.2})
+    tv = default_axes(g, torus).values()
+    assert [tv[n].tolist() for n in ("w1", "w2", "w3", "w4", "b", "Om1", "Om2")] == [
+        [0.8],
+        [0.0],
+        [0.4],
+        [0.0],
+        [0.2],
+        [0.6],
+        [1.1],
+    ]
+    out = run_grid(g, torus, GridConfig(axes=default_axes(g, torus), sim=Sim(T=1.0)), invalid="refuse", where="t")
+    assert out["cells"][0]["valid"] is True and out["summary"]["median"] < 1e-9
 
 
 def test_grid_and_report_commands_on_a_several_tone_model(square, tmp_path):
@@ -155,6 +175,10 @@ def test_grid_and_report_commands_on_a_several_tone_model(square, tmp_path):
     assert "Grid: 4 cells (w1 x w3; w2 = 0, w4 = 0, b = 0, Om1 = 0.6, Om2 = 1.1)" in text
     figs = sorted(p.name for p in (tmp_path / "grid" / "report").glob("*.png"))
     assert "grid.png" in figs and "learned_maps.png" in figs and any(f.startswith("trace_w1_") for f in figs)
+    # the file's [axes] order is the cells' (its first entry varies fastest), whatever the defaults' order
+    cfg.write_text("[axes]\nOm2 = {start = 1.0, stop = 1.2, step = 0.2}\nw3 = {start = 0.2, stop = 0.4, step = 0.2}\n")
+    cells = grid_cells(g, load_grid_config(cfg, axes=series_axes))
+    assert cells.varying[:2] == ["Om2", "w3"] and cells.mu[1, 1] == 1.2 and cells.w0[1, 2] == 0.2
     # the refusals: a one-tone section on this model, a name that is not the model's, a bad axis
     for body, needle in (
         ("[w1]\nstart = 0.5\n", "w1: a section of a one-tone model's grid"),
@@ -166,6 +190,9 @@ def test_grid_and_report_commands_on_a_several_tone_model(square, tmp_path):
         run = regsym("grid", sol_dir, "--config", cfg, "--out", tmp_path / "bad")
         assert run.returncode == 2 and needle in run.stderr, run.stderr
         assert not (tmp_path / "bad").exists()
+    run = regsym("grid", sol_dir, "--reference", "orbit", "--bounded", "--out", tmp_path / "bad")
+    assert run.returncode == 2 and "--bounded (the best bounded trajectory" in run.stderr, run.stderr
+    assert "supports one tone" in run.stderr and not (tmp_path / "bad").exists()
 
 
 def test_a_one_tone_grid_config_has_no_axes_table(tmp_path):

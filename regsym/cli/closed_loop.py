@@ -156,6 +156,8 @@ def cmd_grid(args) -> int:
             "--reference",
             "needs --reference orbit (the cells without a feasible steady state get the best bounded trajectory)",
         )
+    if args.bounded:
+        sol.gen.require_one_tone("--bounded (the best bounded trajectory of a cell's orbit)")
     cfg = load_grid_config(args.config, axes=grid_axes(sol, args.reference))
     work = grid_work(len(grid_cells(sol.gen, cfg)), check_horizon(cfg.sim.T, cfg.sim.dt))
     work.check(str(args.config or f"the default grid axes of {args.dir}"), force=args.force)

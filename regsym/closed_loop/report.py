@@ -137,8 +137,6 @@ def error_map_table(sol) -> dict | None:
     emap = sol.error_map
     if emap is None:
         return None
-    validation = sol.metrics.get("validation", {})
-    tol = validation.get("tol")
     mu_nodes = [list(p) for p in itertools.product(*emap["mu_axes"])]
     return {
         "radii": [float(r) for r in emap["radii"]],
@@ -146,6 +144,16 @@ def error_map_table(sol) -> dict | None:
         "mu_nodes": mu_nodes,
         "errors": node_errors(emap),
         "worst_name": emap.get("worst_name"),
+        **_map_validation(sol, emap),
+    }
+
+
+def _map_validation(sol, emap: dict) -> dict:
+    """What an error map's table says of its validation: the worst error by name, tol, status,
+    the validation record, the safety factor and the metric."""
+    validation = sol.metrics.get("validation", {})
+    tol = validation.get("tol")
+    return {
         "worst_by_name": emap.get("worst_by_name") or validation.get("worst_by_name") or {},
         "tol": None if tol is None else float(tol),
         "status": validation.get("status", "not recorded"),
@@ -180,8 +188,6 @@ def torus_map_table(sol) -> dict | None:
         R = np.where(np.isfinite(R), R, np.nan)
     if r_ax > c_ax:
         R = R.T
-    validation = sol.metrics.get("validation", {})
-    tol = validation.get("tol")
     return {
         "radii": axes[r_ax].tolist(),
         "row_name": names[r_ax],
@@ -190,12 +196,7 @@ def torus_map_table(sol) -> dict | None:
         "errors": R,
         "reduced_over": [names[k] for k in rest],
         "worst_name": None,
-        "worst_by_name": emap.get("worst_by_name") or validation.get("worst_by_name") or {},
-        "tol": None if tol is None else float(tol),
-        "status": validation.get("status", "not recorded"),
-        "validation": validation,
-        "safety": emap.get("safety"),
-        "metric": emap.get("metric", ""),
+        **_map_validation(sol, emap),
         "nodes": int(E.size),
     }
 

@@ -284,7 +284,8 @@ def load_grid_config(path: str | Path | None, *, axes: Mapping[str, Axis] | ExoA
                     f"(one entry per exosystem state and parameter: {', '.join(axes.as_dict())})",
                 )
         if "axes" in raw and isinstance(raw["axes"], dict):
-            values["axes"] = {**values["axes"], **raw.pop("axes")}  # an entry replaces the default's whole
+            user = raw.pop("axes")  # the file's entries first, in its order (the first varies fastest)
+            values["axes"] = {**user, **{k: v for k, v in values["axes"].items() if k not in user}}
             unknown = [k for k in values["axes"] if k not in axes.as_dict()]
             if unknown:
                 raise InputError(

@@ -100,22 +100,24 @@ def several_tone_axes(gen: Generated, sol: Solution | None = None) -> ExoAxes:
     """The default [axes] of a model with several tones or biases: each tone starts at half its
     radius (its first state at R_k / 2, the second at 0: the middle of its disc, where a trained
     operator is validated on both sides), each bias at the middle of its range; the first two
-    exosystem parameters are the axes (OMEGA_CELLS values each over their range; with one
-    parameter, the first tone's amplitude R/12 .. R is the other), any further one at the middle
-    of its range; all within the Solution's region (:func:`several_tone_region`)."""
+    exosystem parameters that vary are the axes (OMEGA_CELLS values each over their range; where
+    fewer than two vary, the first tones' amplitudes R/12 .. R fill the axes), any further one at
+    the middle of its range; all within the Solution's region (:func:`several_tone_region`; a
+    torus Solution's cells lie on its own torus)."""
     meta = gen.meta
     radii, bias, lo, hi, on_torus = several_tone_region(gen, sol)
     states, params = meta["exo_states"], meta["exo_params"]
     items: dict = {}
-    for (i, j), R in zip(gen.tones, radii):
-        items[states[i]], items[states[j]] = float(R) / 2, 0.0
+    for (i, j), R in zip(gen.tones, radii):  # a torus Solution's own torus; else the middle of each disc
+        items[states[i]], items[states[j]] = float(R) if on_torus else float(R) / 2, 0.0
     for b, (a, z) in zip(gen.biases, bias):
         items[states[b]] = (a + z) / 2
+    free = [k for k in range(len(params)) if hi[k] > lo[k]][:2]
     for k, p in enumerate(params):
-        items[p] = _axis(lo[k], hi[k], OMEGA_CELLS) if k < 2 else float((lo[k] + hi[k]) / 2)
-    if len(params) < 2 and gen.tones and not on_torus:
-        R = float(radii[0])
-        items[states[gen.tones[0][0]]] = _axis(R / AMPLITUDE_CELLS, R, AMPLITUDE_CELLS)
+        items[p] = _axis(lo[k], hi[k], OMEGA_CELLS) if k in free else float((lo[k] + hi[k]) / 2)
+    if not on_torus:  # fewer than two parameters vary: the first tones' amplitudes fill the axes
+        for (i, _), R in list(zip(gen.tones, radii))[: 2 - len(free)]:
+            items[states[i]] = _axis(float(R) / AMPLITUDE_CELLS, float(R), AMPLITUDE_CELLS)
     return ExoAxes.from_mapping(
         {n: dict(zip(("start", "stop", "step"), v)) if isinstance(v, tuple) else v for n, v in items.items()},
         f"the default grid axes of {gen.name}",
@@ -443,9 +445,9 @@ def run_grid(
         "error": head,
         "column": col,
         "error_names": names,
-        "axes": cells.varying,
-        "columns": cells.names,
     }
+    if not one_tone:  # which columns a cell records, and which of them vary
+        summary.update(axes=cells.varying, columns=cells.names)
     if est_on:
         summary["estimator"] = est_summary
     if any(e is not None and e["estimated"] for e in estimates):
