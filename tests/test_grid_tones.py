@@ -130,17 +130,12 @@ def test_default_axes_of_a_several_tone_model_are_its_frequencies(square):
     from regsym.solution.baseline.torus import solve_torus
 
     torus = solve_torus(g, radii=[0.8, 0.4], mu=MU, bias={"b": 0.2})
-    tv = default_axes(g, torus).values()
-    assert [tv[n].tolist() for n in ("w1", "w2", "w3", "w4", "b", "Om1", "Om2")] == [
-        [0.8],
-        [0.0],
-        [0.4],
-        [0.0],
-        [0.2],
-        [0.6],
-        [1.1],
-    ]
-    out = run_grid(g, torus, GridConfig(axes=default_axes(g, torus), sim=Sim(T=1.0)), invalid="refuse", where="t")
+    own = default_axes(g, torus)
+    assert isinstance(own, ExoAxes)
+    tv = own.values()
+    got = [tv[n].tolist() for n in ("w1", "w2", "w3", "w4", "b", "Om1", "Om2")]
+    assert got == [[0.8], [0.0], [0.4], [0.0], [0.2], [0.6], [1.1]]
+    out = run_grid(g, torus, GridConfig(axes=own, sim=Sim(T=1.0)), invalid="refuse", where="t")
     assert out["cells"][0]["valid"] is True and out["summary"]["median"] < 1e-9
 
 

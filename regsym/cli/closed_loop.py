@@ -69,9 +69,9 @@ def cmd_simulate(args) -> int:
     work = simulate_work(check_horizon(args.T, args.dt))
     work.check(f"--T {args.T:g} --dt {args.dt:g}", force=args.force)
     if estimated.wanted(args):  # Omega unknown: refuse a Solution for one Omega before anything else
-        from ..closed_loop.simulate_estimated import omega_range
+        from ..closed_loop.simulate_estimated import estimator_for
 
-        omega_range(sol, args.dir)
+        estimator_for(sol, args.dir)
     _check_point_valid(sol, args, meta, w0, mu)
     args.lqr_q = LQR_Q if args.lqr_q is None else args.lqr_q
     args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r

@@ -91,6 +91,23 @@ class FrequencyEstimator:
         """(w1_hat, w2_hat) [B, 2]."""
         return eta[:, 4:6]
 
+    # what the closed loop asks of an estimator (the several-tone one's too, regsym.closed_loop.tone_estimator)
+    @staticmethod
+    def measure(w: torch.Tensor) -> torch.Tensor:
+        """The measured signal y = w1 [B]."""
+        return w[:, 0]
+
+    def initial_guess(self, y0, omega0) -> torch.Tensor:
+        """eta(0) from y(0) [B] and the guess omega0 [B, 1]: w_hat(0) = (y(0), 0)."""
+        y0 = torch.as_tensor(y0, dtype=torch.float64).reshape(-1)
+        om0 = torch.as_tensor(omega0, dtype=torch.float64).reshape(-1)
+        return self.initial_state(torch.stack([y0, torch.zeros_like(y0)], 1), om0)
+
+    def omegas(self, eta: torch.Tensor, clamp: bool = True) -> torch.Tensor:
+        """Omega_hat as [B, 1] (one tone; always within the projection interval, ``clamp`` or not:
+        the controller clamps it to the Solution's range)."""
+        return self.omega(eta)[:, None]
+
     def rhs(self, eta: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """eta' [B, 6] given the measurement y [B]."""
         g = self.g

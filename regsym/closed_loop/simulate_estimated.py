@@ -9,6 +9,11 @@ starts on the manifold the controller believes in, ``x(0) = pi(w_hat(0), Omega_c
 ``w_hat(0) = (y(0), 0)``. Rows marked ``known`` run the same loop with (w, Omega) given to the
 controller: the comparison, measured the same way and in the same batch.
 
+A model of several tones (and at most one bias) runs the same loop with
+:class:`regsym.closed_loop.tone_estimator.ToneEstimator` (:func:`estimator_for`): every tone's
+frequency estimated from ``y = c . w`` (each tone's first state plus the bias), each clamped to its
+parameter's range; a tone's frequency must be one exosystem parameter (:func:`tone_parameters`).
+
 Divergence is detected as in :mod:`regsym.closed_loop.simulate` (non-finite state, beyond the state bound, an
 input outside its bounds): the plant's row is frozen; its exosystem and estimator go on, so
 the estimate's convergence is recorded for every row.
@@ -28,8 +33,81 @@ from ..solution.feedforward import as_feedforward
 from ..solution.steady import feasible_inputs
 from .estimator import FrequencyEstimator
 from .simulate import PROGRESS_STEPS, check_horizon
+from .tone_estimator import ToneEstimator
 
 CONVERGED_TOL = 1e-3  # |Omega_hat - Omega| below this from some time to the end: converged
+
+
+def tone_parameters(gen, lo, hi) -> list[int]:
+    """The index of the exosystem parameter that is each tone's frequency (Om_k = mu[p_k] at two
+    points of the box [lo, hi]); InputError naming the tone whose frequency is none of them."""
+    from ..solution.baseline.common import tone_frequencies
+
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    pts = [lo + (hi - lo) * f for f in (0.3, 0.7)]
+    oms = [tone_frequencies(gen, m) for m in pts]
+    names, states = gen.meta["exo_params"], gen.meta["exo_states"]
+    out = []
+    for k, (i, j) in enumerate(gen.tones):
+        hits = [p for p in range(len(lo)) if all(np.isclose(o[k], m[p], rtol=1e-12, atol=0) for o, m in zip(oms, pts))]
+        if not hits:
+            raise InputError(
+                gen.folder,
+                f"tone ({states[i]}, {states[j]})",
+                f"its frequency is none of the exosystem parameters ({', '.join(names)}): the estimator "
+                "estimates each tone's frequency as one parameter",
+            )
+        out.append(hits[0])
+    return out
+
+
+def tone_ranges(sol, where) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """(lo [T], hi [T], the parameter of each tone) of a several-tone Solution whose every tone's
+    frequency may be estimated: each tone's parameter's range in the Solution's region; InputError
+    naming ``where`` for a Solution at one value of one of them (a baseline), a tone whose
+    frequency is no parameter, more than one bias, or tones whose ranges overlap."""
+    from .tone_estimator import tone_order
+
+    gen = sol.gen
+    reg = sol.region()
+    lo, hi = np.asarray(reg.mu_lo, dtype=float), np.asarray(reg.mu_hi, dtype=float)
+    idx = tone_parameters(gen, lo, hi) if np.all(hi > lo) else []
+    names = gen.meta["exo_params"]
+    for p in idx or range(len(names)):
+        if not hi[p] > lo[p]:
+            raise InputError(
+                where,
+                f"{sol.kind} Solution",
+                f"valid at {names[p]} = {lo[p]:g} only: with the tones' frequencies estimated online the "
+                "controller needs a Solution over a range of each (a PINN trained over them)",
+            )
+    if len(gen.biases) > 1:
+        raise InputError(
+            where, "exosystem", "the estimator takes at most one bias (one measured signal sees their sum)"
+        )
+    tone_order(lo[idx], hi[idx], [names[p] for p in idx])
+    return lo[idx], hi[idx], idx
+
+
+def estimator_for(sol, where, gains=None):
+    """The estimator of the Solution's exosystem: one tone, :class:`FrequencyEstimator` (with
+    :class:`EstimatorGains` ``gains``), its range :func:`omega_range`; several tones,
+    :class:`regsym.closed_loop.tone_estimator.ToneEstimator` (``gains`` a ToneGains) measuring
+    each tone's first state plus the bias, its ranges :func:`tone_ranges`. Returns (estimator,
+    (lo, hi), the index of each tone's parameter)."""
+    gen = sol.gen
+    if gen.one_tone:
+        return FrequencyEstimator(gains), omega_range(sol, where), [0]
+    lo, hi, idx = tone_ranges(sol, where)
+    nw = len(gen.meta["exo_states"])
+    c = np.zeros(nw)
+    for i, _ in gen.tones:
+        c[i] = 1.0
+    for b in gen.biases:
+        c[b] = 1.0
+    names = [gen.meta["exo_params"][p] for p in idx]
+    est = ToneEstimator(gen.tones, gen.biases[0] if gen.biases else None, nw, c, lo, hi, gains, names=names)
+    return est, (lo, hi), idx
 
 
 def omega_range(sol, where) -> tuple[float, float]:
@@ -89,7 +167,7 @@ def simulate_estimated(
     mu,
     *,
     omega_range: tuple,
-    estimator: FrequencyEstimator | None = None,
+    estimator: FrequencyEstimator | ToneEstimator | None = None,
     omega0: ArrayLike = 1.0,
     noise: ArrayLike = 0.0,
     known: ArrayLike = False,
@@ -110,6 +188,7 @@ def simulate_estimated(
     :func:`regsym.closed_loop.simulate.simulate`."""
     steps = check_horizon(T, dt)
     estimator = estimator or FrequencyEstimator()
+    several = not gen.one_tone
     if as_feedforward(feedforward).row_aligned:
         raise InputError(
             "feedforward",
@@ -122,22 +201,28 @@ def simulate_estimated(
     mu = torch.tensor(np.array(np.atleast_2d(mu), dtype=float))
     Bn = len(w)
     Kt = torch.as_tensor(K, dtype=torch.float64)
-    lo, hi = (float(v) for v in omega_range)
+    lo = torch.as_tensor(np.atleast_1d(np.asarray(omega_range[0], dtype=float)))
+    hi = torch.as_tensor(np.atleast_1d(np.asarray(omega_range[1], dtype=float)))
+    idx = tone_parameters(gen, lo.numpy(), hi.numpy()) if several else [0]
     sigma = np.broadcast_to(np.asarray(noise, dtype=float), (Bn,)).copy()
     if not np.all(np.isfinite(sigma) & (sigma >= 0)):
         raise OptionError("noise", str(noise), "must be a finite number >= 0 (metres)")
     known = torch.as_tensor(np.broadcast_to(np.asarray(known, dtype=bool), (Bn,)).copy())
     rng = np.random.default_rng(seed)
     draw = (lambda: torch.as_tensor(sigma * rng.standard_normal(Bn))) if sigma.any() else (lambda: torch.zeros(Bn))
-    om0 = torch.as_tensor(np.broadcast_to(np.asarray(omega0, dtype=float), (Bn,)).copy())
-    y0 = w[:, 0] + draw()
-    eta = estimator.initial_state(torch.stack([y0, torch.zeros(Bn, dtype=torch.float64)], 1), om0)
+    nT = len(idx)
+    om0 = torch.as_tensor(np.broadcast_to(np.asarray(omega0, dtype=float).reshape(-1, nT), (Bn, nT)).copy())
+    y0 = estimator.measure(w) + draw()
+    eta = estimator.initial_guess(y0, om0)
+    om_truth = mu[:, idx]  # [B, T]: each tone's true frequency
 
-    def omega_hat(eta):  # [B]; the true Omega on the known rows
-        return torch.where(known, mu[:, 0], estimator.omega(eta))
+    def omega_hat(eta):  # [B, T], not clamped to the Solution's range; the truth on the known rows
+        return torch.where(known.unsqueeze(1), om_truth, estimator.omegas(eta, clamp=False))
 
-    def belief(eta, w):  # what the controller uses: (w_hat, Omega_c), or (w, Omega) on the known rows
-        return (torch.where(known.unsqueeze(1), w, estimator.w_hat(eta)), omega_hat(eta).clamp(lo, hi).unsqueeze(1))
+    def belief(eta, w):  # what the controller uses: (w_hat, mu with each Omega_c), or (w, mu) on the known rows
+        m = mu.clone()
+        m[:, idx] = torch.maximum(torch.minimum(omega_hat(eta), hi), lo)
+        return torch.where(known.unsqueeze(1), w, estimator.w_hat(eta)), m
 
     def control(x, eta, w):
         wh, mh = belief(eta, w)
@@ -148,7 +233,7 @@ def simulate_estimated(
 
     def rhs(x, w, eta, n):
         u = control(x, eta, w)
-        return f(x, u, w, mu), s(w, mu), estimator.rhs(eta, w[:, 0] + n), u
+        return f(x, u, w, mu), s(w, mu), estimator.rhs(eta, estimator.measure(w) + n), u
 
     x = feedforward(*belief(eta, w))[0].clone()
     alive = torch.ones(Bn, dtype=torch.bool)
@@ -163,8 +248,9 @@ def simulate_estimated(
     if k_last == 0:
         sum_last += 0.5 * e
     max_e = e.clone()
-    om_true = mu[:, 0].numpy()
-    last_bad = np.where(np.abs(omega_hat(eta).numpy() - om_true) >= tol, 0, -1)
+    om_true = om_truth.numpy()
+    last_bad = np.where(np.abs(omega_hat(eta).numpy() - om_true).max(1) >= tol, 0, -1)
+    lo_n, hi_n = lo.numpy(), hi.numpy()
     clamped = np.zeros(Bn)
     rec_t, rec = [], {"e": [], "w1": [], "u": [], "omega_hat": [], "w_hat": []}
     for k in range(1, steps + 1):
@@ -176,7 +262,7 @@ def simulate_estimated(
         xn = x + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
         w = w + dt / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
         om_c = omega_hat(eta).numpy()
-        clamped += dt * ((om_c < lo) | (om_c > hi))
+        clamped += dt * ((om_c < lo_n) | (om_c > hi_n)).any(1)
         eta = eta + dt / 6 * (k1e + 2 * k2e + 2 * k3e + k4e)
         bad_state = ~torch.isfinite(xn).all(-1) | (xn.abs() > state_bound).any(-1)
         bad_input = torch.as_tensor(~feasible_inputs(gen, u1.numpy()))
@@ -192,14 +278,14 @@ def simulate_estimated(
         if k >= k_last:
             sum_last[alive] += (0.5 if k in (k_last, steps) else 1.0) * e[alive]
         max_e[alive] = torch.maximum(max_e[alive], e[alive])
-        err = np.abs(omega_hat(eta).numpy() - om_true)
+        err = np.abs(omega_hat(eta).numpy() - om_true).max(1)
         last_bad[err >= tol] = k
         if record_every and k % record_every == 0:
             rec_t.append(k * dt)
             rec["e"].append(h(x, w, mu).numpy().copy())
             rec["w1"].append(w[:, 0].numpy().copy())
             rec["u"].append(control(x, eta, w).numpy().copy())
-            rec["omega_hat"].append(omega_hat(eta).numpy().copy())
+            rec["omega_hat"].append(omega_hat(eta).numpy().copy() if several else omega_hat(eta).numpy()[:, 0].copy())
             rec["w_hat"].append(belief(eta, w)[0].numpy().copy())
         if progress is not None and (k % PROGRESS_STEPS == 0 or k == steps):
             progress({"phase": "simulation", "step": k, "of": steps})
@@ -216,7 +302,7 @@ def simulate_estimated(
         mean_abs_error=mean,
         max_abs_error=max_e.numpy(),
         mean_abs_error_last=mean_last,
-        omega_final=omega_hat(eta).numpy().copy(),
+        omega_final=omega_hat(eta).numpy().copy() if several else omega_hat(eta).numpy()[:, 0].copy(),
         t_converged=t_conv,
         time_clamped=clamped,
     )
