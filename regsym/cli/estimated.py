@@ -31,7 +31,7 @@ def add_flags(sm) -> None:
         type=weights,
         default=None,
         help="with --estimate-omega: the initial guess of Omega (default: the middle of the Solution's range); "
-        "several tones: one per tone, comma-separated",
+        "several tones: one per tone, comma-separated, in the order of the tones in exo_states",
     )
     sm.add_argument(
         "--noise",

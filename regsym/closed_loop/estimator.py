@@ -65,6 +65,8 @@ class EstimatorGains:
 class FrequencyEstimator:
     """The estimator above, batched over rows: ``eta`` is [B, 6], the measurement ``y`` [B]."""
 
+    params = (0,)  # the index of Omega among the exosystem parameters (the only one)
+
     def __init__(self, gains: EstimatorGains | None = None):
         self.g = gains or EstimatorGains()
         self.g.check()

@@ -71,9 +71,9 @@ def tone_ranges(sol, where) -> tuple[np.ndarray, np.ndarray, list[int]]:
     gen = sol.gen
     reg = sol.region()
     lo, hi = np.asarray(reg.mu_lo, dtype=float), np.asarray(reg.mu_hi, dtype=float)
-    idx = tone_parameters(gen, lo, hi) if np.all(hi > lo) else []
+    idx = tone_parameters(gen, lo, hi)
     names = gen.meta["exo_params"]
-    for p in idx or range(len(names)):
+    for p in idx:
         if not hi[p] > lo[p]:
             raise InputError(
                 where,
@@ -106,7 +106,8 @@ def estimator_for(sol, where, gains=None):
     for b in gen.biases:
         c[b] = 1.0
     names = [gen.meta["exo_params"][p] for p in idx]
-    est = ToneEstimator(gen.tones, gen.biases[0] if gen.biases else None, nw, c, lo, hi, gains, names=names)
+    bias = gen.biases[0] if gen.biases else None
+    est = ToneEstimator(gen.tones, bias, nw, c, lo, hi, gains, names=names, params=idx)
     return est, (lo, hi), idx
 
 
@@ -152,7 +153,7 @@ class EstimatedResult:
     mean_abs_error: np.ndarray  # [B, p] mean |e_k| over [0, T] (nan: diverged)
     max_abs_error: np.ndarray  # [B, p]
     mean_abs_error_last: np.ndarray  # [B, p] mean |e_k| over the last third [2T/3, T] (nan: diverged)
-    omega_final: np.ndarray  # [B] Omega_hat(T) (the true Omega when known)
+    omega_final: np.ndarray  # [B] Omega_hat(T) (the true Omega when known); several tones [B, T]
     t_converged: np.ndarray  # [B] first time after which |Omega_hat - Omega| < tol to the end; nan: never
     time_clamped: np.ndarray  # [B] seconds with Omega_hat outside the Solution's range (clamped)
     times: np.ndarray | None = None
@@ -187,8 +188,10 @@ def simulate_estimated(
     and is called with the estimate (w_hat, Omega_c). ``progress`` as for
     :func:`regsym.closed_loop.simulate.simulate`."""
     steps = check_horizon(T, dt)
-    estimator = estimator or FrequencyEstimator()
     several = not gen.one_tone
+    if estimator is None and several:
+        raise InputError("estimator", "none", "several tones need their ToneEstimator (estimator_for)")
+    estimator = estimator or FrequencyEstimator()
     if as_feedforward(feedforward).row_aligned:
         raise InputError(
             "feedforward",
@@ -203,7 +206,7 @@ def simulate_estimated(
     Kt = torch.as_tensor(K, dtype=torch.float64)
     lo = torch.as_tensor(np.atleast_1d(np.asarray(omega_range[0], dtype=float)))
     hi = torch.as_tensor(np.atleast_1d(np.asarray(omega_range[1], dtype=float)))
-    idx = tone_parameters(gen, lo.numpy(), hi.numpy()) if several else [0]
+    idx = list(estimator.params)  # each tone's frequency's column of mu
     sigma = np.broadcast_to(np.asarray(noise, dtype=float), (Bn,)).copy()
     if not np.all(np.isfinite(sigma) & (sigma >= 0)):
         raise OptionError("noise", str(noise), "must be a finite number >= 0 (metres)")

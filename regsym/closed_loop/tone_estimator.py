@@ -69,9 +69,10 @@ def tone_order(lo, hi, names) -> np.ndarray:
 class ToneEstimator:
     """The estimator above, batched over rows. ``tones``: the index pairs of each tone's states;
     ``bias``: the index of the bias state or None; ``nw``: the exosystem's states; ``c`` [nw]:
-    the measured combination; ``lo``, ``hi`` [T]: each tone's frequency range (the projection)."""
+    the measured combination; ``lo``, ``hi`` [T]: each tone's frequency range (the projection);
+    ``params``: the index of each tone's frequency among the exosystem parameters (default 0 .. T-1)."""
 
-    def __init__(self, tones, bias, nw: int, c, lo, hi, gains: ToneGains | None = None, names=None):
+    def __init__(self, tones, bias, nw: int, c, lo, hi, gains: ToneGains | None = None, names=None, params=None):
         self.g = gains or ToneGains()
         for key in ("filter_bandwidth", "gain", "observer_bandwidth", "rho"):
             v = getattr(self.g, key)
@@ -80,6 +81,7 @@ class ToneEstimator:
         self.tones = [tuple(t) for t in tones]
         self.bias = bias
         self.T = len(self.tones)
+        self.params = list(range(self.T)) if params is None else [int(p) for p in params]
         self.nw = nw
         self.n = 2 * self.T + (bias is not None)
         if self.n != nw:
@@ -89,7 +91,9 @@ class ToneEstimator:
         self.hi = torch.as_tensor(np.asarray(hi, dtype=float))
         self.order = torch.as_tensor(tone_order(lo, hi, names or [f"tone {k + 1}" for k in range(self.T)]))
         lam, n = self.g.filter_bandwidth, self.n
-        self.f_coef = torch.tensor([math.comb(n + 1, i) * lam ** (n + 1 - i) for i in range(n + 1)])  # (s+lam)^(n+1)
+        self.f_coef = torch.tensor(  # (s + lam)^(n+1)'s coefficients of s^0 .. s^n
+            [math.comb(n + 1, i) * lam ** (n + 1 - i) for i in range(n + 1)], dtype=torch.float64
+        )
         lam_o = self.g.observer_bandwidth
         self.q_coef = [math.comb(n, i) * lam_o ** (n - i) for i in range(n + 1)]  # (s + lam_obs)^n, s^i
 
