@@ -33,7 +33,7 @@ from ..solution.feedforward import as_feedforward
 from ..solution.steady import feasible_inputs
 from .estimator import FrequencyEstimator
 from .simulate import PROGRESS_STEPS, check_horizon
-from .tone_estimator import ToneEstimator
+from .tone_estimator import ToneEstimator, tone_order
 
 CONVERGED_TOL = 1e-3  # |Omega_hat - Omega| below this from some time to the end: converged
 
@@ -66,8 +66,6 @@ def tone_ranges(sol, where) -> tuple[np.ndarray, np.ndarray, list[int]]:
     frequency may be estimated: each tone's parameter's range in the Solution's region; InputError
     naming ``where`` for a Solution at one value of one of them (a baseline), a tone whose
     frequency is no parameter, more than one bias, or tones whose ranges overlap."""
-    from .tone_estimator import tone_order
-
     gen = sol.gen
     reg = sol.region()
     lo, hi = np.asarray(reg.mu_lo, dtype=float), np.asarray(reg.mu_hi, dtype=float)
