@@ -56,7 +56,7 @@ def cmd_simulate(args) -> int:
     device = resolve_device(args.device)
     sol = load_solution(args.dir)
     meta = sol.gen.meta
-    sets = parse_sets(args.set)
+    sets = {**sol.gen.family, **parse_sets(args.set)}  # a family parameter left out: the nominal member
     w0 = [sets.pop(n, 0.0) for n in meta["exo_states"]]
     missing = [n for n in meta["exo_params"] if n not in sets]
     if missing:
@@ -64,6 +64,12 @@ def cmd_simulate(args) -> int:
     mu = [sets.pop(n) for n in meta["exo_params"]]
     if sets:
         raise InputError("--set", ", ".join(sets), "not an exosystem state or parameter")
+    plant = parse_sets(args.plant_set, "--plant-set")
+    other = [n for n in plant if n not in sol.gen.family]
+    if other:
+        have = ", ".join(sol.gen.family) or "none"
+        raise InputError("--plant-set", ", ".join(other), f"not a family parameter of {sol.gen.name} (it has {have})")
+    plant_mu = [plant.get(n, v) for n, v in zip(meta["exo_params"], mu)]
     if not (args.T > 0 and args.dt > 0):
         raise InputError("--T/--dt", f"{args.T}/{args.dt}", "must be positive")
     work = simulate_work(check_horizon(args.T, args.dt))
@@ -100,6 +106,7 @@ def cmd_simulate(args) -> int:
         dt=args.dt,
         record_every=every,
         controller=ctl,
+        plant_mu=[plant_mu] if plant else None,
         device=device,
         progress=progress,
     )
@@ -119,6 +126,13 @@ def cmd_simulate(args) -> int:
         "stabilizer": args.stabilizer,
         "lqr": {"q": args.lqr_q, "r": args.lqr_r},
     }
+    if plant:  # the plant is another member than the regulator assumes: its error is the mismatch's
+        summary["plant_mu"] = plant_mu
+        summary["mismatch"] = {n: plant[n] - v for n, v in zip(meta["exo_params"], mu) if n in plant}
+        summary["note"] = (
+            "the plant runs at another member of the family than the regulator assumes: the error does "
+            "not vanish; it is the mismatch's, not the regulator's"
+        )
     buf = io.StringIO()
     buf.write("t,w1," + ",".join(e_names) + "," + ",".join(meta["inputs"]) + "\n")
     assert res.times is not None  # recorded: record_every > 0
@@ -207,7 +221,19 @@ def add_closed_loop_commands(sub) -> None:
 
     sm = sub.add_parser("simulate", help="one closed-loop run of the full plant")
     sm.add_argument("dir", help="the Solution folder whose steady state the controller tracks")
-    sm.add_argument("--set", action="append", metavar="NAME=VALUE", help="w1=..., Omega=...")
+    sm.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="w1=..., Omega=...; a family parameter (default: its nominal value) sets the member of both the "
+        "regulator and the plant",
+    )
+    sm.add_argument(
+        "--plant-set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="a family parameter of the plant alone (a member other than the regulator assumes: a mismatch)",
+    )
     sm.add_argument("--T", type=float, default=30.0, help="the horizon in seconds (default 30)")
     sm.add_argument("--dt", type=float, default=0.01, help="the RK4 step in seconds (default 0.01)")
     sm.add_argument(

@@ -70,19 +70,19 @@ def cli_message(exc: InputError | NumericalError) -> str:
     return text + (f" (on the command line: {' '.join(flags)})" if flags else "")
 
 
-def parse_sets(items) -> dict:
-    """{NAME: value} of ``--set NAME=VALUE`` items (finite numbers)."""
+def parse_sets(items, flag: str = "--set") -> dict:
+    """{NAME: value} of ``--set NAME=VALUE`` items (finite numbers); errors name ``flag``."""
     out = {}
     for item in items or []:
         name, sep, value = item.partition("=")
         if not sep or not name:
-            raise InputError("--set", item, "expected NAME=VALUE")
+            raise InputError(flag, item, "expected NAME=VALUE")
         try:
             v = float(value)
         except ValueError:
-            raise InputError("--set", name, f"value {value!r} is not a number") from None
+            raise InputError(flag, name, f"value {value!r} is not a number") from None
         if not math.isfinite(v):
-            raise InputError("--set", name, f"value {value!r} is not finite")
+            raise InputError(flag, name, f"value {value!r} is not finite")
         out[name.strip()] = v
     return out
 

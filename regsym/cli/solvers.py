@@ -26,7 +26,7 @@ def cmd_baseline(args) -> int:
     )
     sets = parse_sets(args.set)
     gen = load_generated(args.model)
-    missing = [p for p in gen.meta["exo_params"] if p not in sets]
+    missing = [p for p in gen.meta["exo_params"] if p not in sets and p not in gen.family]  # a member: nominal
     if missing:
         raise InputError("--set", ", ".join(missing), f"required for a baseline (e.g. --set {missing[0]}=VALUE)")
     radius = parse_radius(args.radius, several=m.name == "torus" or (m.name == "taylor" and not gen.one_tone))

@@ -398,7 +398,7 @@ def _draw(grid, sol, ref, out: Path) -> str:
     cfg: GridConfig = grid["grid"]
     T = cfg.sim.T
     label = {"column": hl["column"], "symbol": hl["symbol"], "unit": hl["unit"], "what": hl["what"]}
-    if not sol.gen.one_tone:
+    if grid["summary"].get("axes") is not None:  # an [axes] grid: several tones, or a family
         files, table, text = _draw_tones(grid, sol, out, hl, label)
     else:
         files, table, text = _draw_one_tone(grid, sol, ref, out, hl, label)
@@ -561,10 +561,10 @@ def _draw_one_tone(grid, sol, ref, out: Path, hl: dict, label: dict):
 
 
 def _draw_tones(grid, sol, out: Path, hl: dict, label: dict):
-    """The figures of a grid of a several-tone model: the heat map over its first two varying axes
-    (the worst over any further one), the histogram, the traces and the learned maps along the runs
-    of its median and worst cells, the torus error map's table (no loss landscape: no one (w1, w2)
-    plane holds a torus)."""
+    """The figures of an [axes] grid (a model of several tones, or of a family): the heat map over
+    its first two varying axes (the worst over any further one), the histogram, the traces and the
+    learned maps along the runs of its median and worst cells, the error map's table (a torus map's
+    reduced to two axes; no loss landscape: no one (w1, w2) plane holds a torus)."""
     from . import plots
 
     cfg: GridConfig = grid["grid"]
@@ -605,11 +605,10 @@ def _draw_tones(grid, sol, out: Path, hl: dict, label: dict):
                 label=label,
             )
         files["maps"] = plots.maps(maps_along(sol, w0, mu, labels, T=T), out / "learned_maps.png")
-    table = torus_map_table(sol)
+    table = torus_map_table(sol) if not sol.gen.one_tone else error_map_table(sol)
     if table is not None:
-        files["error_map"] = plots.error_map_heatmap(
-            table, out / "error_map.png", title=f"{sol.gen.name} PINN: torus error map vs torus collocation"
-        )
+        what = "torus error map vs torus collocation" if "row_name" in table else "error map vs orbit collocation"
+        files["error_map"] = plots.error_map_heatmap(table, out / "error_map.png", title=f"{sol.gen.name} PINN: {what}")
     text = {
         "cells": " x ".join(varying or ["one cell"])
         + (

@@ -231,6 +231,7 @@ def simulate(
     record_every: int = 0,
     controller=None,
     plant: str = "c",
+    plant_mu=None,
     device: str | torch.device = "cpu",
     progress=None,
 ) -> SimResult:
@@ -244,6 +245,9 @@ def simulate(
     for every RK4 stage of them (w(t) does not depend on the state: :func:`exo_stages`), and the
     steps then integrate only the plant. ``plant``: "c" evaluates the plant's field through the
     generated C (:func:`c_plant`; the torch code where it cannot be built), "torch" the torch code.
+
+    ``plant_mu`` [B, nmu], when given, is the parameter vector the plant and its error run at (a
+    family's other member than the regulator assumes, which sees ``mu``: a mismatch), default mu.
 
     ``device``: where every tensor of the loop lives (``feedforward`` and ``controller`` must give
     tensors there: :func:`regsym.solution.feedforward.feedforward_on`); the C plant is the CPU's, so on another
@@ -259,6 +263,7 @@ def simulate(
     dev = torch.device(device)
     w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float), device=dev)  # a copy: integrated in place
     mu = torch.tensor(np.array(np.atleast_2d(mu), dtype=float), device=dev)
+    mp = mu if plant_mu is None else torch.tensor(np.array(np.atleast_2d(plant_mu), dtype=float), device=dev)
     Bn = len(w)
     Kt = torch.as_tensor(K, dtype=torch.float64, device=dev)
     f, s, h = gen.torch.dynamics, gen.torch.exo_field, gen.torch.output
@@ -280,9 +285,9 @@ def simulate(
         pi, c = (table["pi"][:, j], table["c"][:, j]) if j is not None else feedforward(w, mu)
         return c + (x - pi) @ Kt.T
 
-    def rhs(x, w, mu, j=None):
+    def rhs(x, w, mu, m_plant, j=None):
         u = control(x, w, mu, j)
-        return f(x, u, w, mu), s(w, mu) if j is None else table["s"][:, j], u
+        return f(x, u, w, m_plant), s(w, mu) if j is None else table["s"][:, j], u
 
     alive = torch.ones(Bn, dtype=torch.bool, device=dev)
     t_end = np.full(Bn, T)
@@ -290,7 +295,7 @@ def simulate(
     p = int(meta["errors"])
     sum_e = torch.zeros(Bn, p, dtype=torch.float64, device=dev)
     max_e = torch.zeros(Bn, p, dtype=torch.float64, device=dev)
-    e = h(x, w, mu).abs()
+    e = h(x, w, mp).abs()
     sum_e += 0.5 * e
     max_e = torch.maximum(max_e, e)
     rec_t, rec = [], {"e": [], "w1": [], "w": [], "u": []}
@@ -300,7 +305,7 @@ def simulate(
             break
         if row_aligned:  # the feedforward knows its rows by position: step them all, keep the live ones
             idx = torch.arange(Bn, device=dev)
-        xa, wa, ma = x[idx], w[idx], mu[idx]
+        xa, wa, ma, pa = x[idx], w[idx], mu[idx], mp[idx]
         j = None
         if ahead:
             j = 4 * ((k - 1) % CHUNK)
@@ -308,10 +313,10 @@ def simulate(
                 assert feedforward.along is not None  # ahead
                 W, table["s"], _ = exo_stages(gen, wa, ma, dt, min(CHUNK, steps - k + 1))
                 table["pi"], table["c"] = feedforward.along(W, ma)
-        k1x, k1w, u1 = rhs(xa, wa, ma, j)
-        k2x, k2w, _ = rhs(xa + 0.5 * dt * k1x, wa + 0.5 * dt * k1w, ma, None if j is None else j + 1)
-        k3x, k3w, _ = rhs(xa + 0.5 * dt * k2x, wa + 0.5 * dt * k2w, ma, None if j is None else j + 2)
-        k4x, k4w, _ = rhs(xa + dt * k3x, wa + dt * k3w, ma, None if j is None else j + 3)
+        k1x, k1w, u1 = rhs(xa, wa, ma, pa, j)
+        k2x, k2w, _ = rhs(xa + 0.5 * dt * k1x, wa + 0.5 * dt * k1w, ma, pa, None if j is None else j + 1)
+        k3x, k3w, _ = rhs(xa + 0.5 * dt * k2x, wa + 0.5 * dt * k2w, ma, pa, None if j is None else j + 2)
+        k4x, k4w, _ = rhs(xa + dt * k3x, wa + dt * k3w, ma, pa, None if j is None else j + 3)
         xn = xa + dt / 6 * (k1x + 2 * k2x + 2 * k3x + k4x)
         wn = wa + dt / 6 * (k1w + 2 * k2w + 2 * k3w + k4w)
         # divergence: non-finite, out of bound, or an input outside its bounds
@@ -326,13 +331,13 @@ def simulate(
         good = idx[keep]
         x[good], w[good] = xn[keep], wn[keep]
         alive[idx[bad]] = False
-        e = h(x[good], w[good], mu[good]).abs()
+        e = h(x[good], w[good], mp[good]).abs()
         weight = 0.5 if k == steps else 1.0  # trapezoidal mean over [0, T]
         sum_e[good] += weight * e
         max_e[good] = torch.maximum(max_e[good], e)
         if record_every and k % record_every == 0:
             rec_t.append(k * dt)
-            ee = h(x, w, mu)
+            ee = h(x, w, mp)
             rec["e"].append(ee.cpu().numpy().copy())
             rec["w1"].append(w[:, 0].cpu().numpy().copy())
             rec["w"].append(w.cpu().numpy().copy())

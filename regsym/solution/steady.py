@@ -23,8 +23,9 @@ def is_tensor(*values) -> bool:
 
 
 def mu_vector(gen: Generated, values=None) -> np.ndarray:
-    """Exosystem parameters in declared order, from {name: value} (defaults at mid-range, unknown
-    names refused) or from a vector already in that order (returned as it is)."""
+    """Exosystem parameters in declared order, from {name: value} (defaults at mid-range, a family
+    parameter's at its nominal value; unknown names refused) or from a vector already in that order
+    (returned as it is)."""
     meta = gen.meta
     if values is not None and not isinstance(values, dict):
         vec = np.asarray(values, dtype=float).ravel()
@@ -44,7 +45,7 @@ def mu_vector(gen: Generated, values=None) -> np.ndarray:
             if not lo <= v <= hi:
                 warn_out_of_range(gen, name, v)
         else:
-            v = (lo + hi) / 2
+            v = gen.family.get(name, (lo + hi) / 2)
         out.append(v)
     if values:
         raise OptionError(

@@ -73,6 +73,12 @@ class Generated:
         return [(float(ranges[names[b]][0]), float(ranges[names[b]][1])) for b in self.biases]
 
     @property
+    def family(self) -> dict[str, float]:
+        """{name: nominal value} of the model's family parameters (columns of mu after the
+        exosystem's parameters; empty for a model without a family)."""
+        return {str(k): float(v) for k, v in self.meta.get("family", {}).items()}
+
+    @property
     def one_tone(self) -> bool:
         """Whether the exosystem is one tone of two states (the paper's, every solver's)."""
         return len(self.tones) == 1 and not self.biases and len(self.meta["exo_states"]) == 2

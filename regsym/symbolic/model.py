@@ -13,6 +13,7 @@ A model file under ``models/`` defines module-level names::
     input_bounds = {u1: (lo, hi)}            # optional; None for an open side
     exo_radius  = 6.0                        # optional: the radius of the w-domain (a list: one per tone)
     exo_bias    = {b: (lo, hi)}              # the range of each constant bias state (s = 0), if any
+    family      = {m: (4.0, 6.0)}            # optional: plant parameters the regulator must serve over a range
     reduction   = Reduction(...)             # optional: elimination steps (see regsym.symbolic.derive)
 
 :func:`load_model` imports the file and validates it, raising :class:`ModelError`
@@ -97,6 +98,9 @@ class Model:
     exo_tones: tuple = ((0, 1),)  # the index pairs of each tone's states in exo_states
     exo_biases: tuple = ()  # the indices of the constant biases (s = 0)
     exo_bias: dict = field(default_factory=dict)  # bias symbol -> (lo, hi)
+    # family parameter symbol -> its nominal value (params' value); each is also an entry of
+    # exo_params (its range), after the exosystem's own: a column of mu in the generated code
+    family: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -187,6 +191,7 @@ MODEL_NAMES = (
     "input_bounds",
     "exo_radius",
     "exo_bias",
+    "family",
     "reduction",
     "error_names",
     "reference_figures",
@@ -286,6 +291,24 @@ def _check_exosystem(path: Path, exo_states: tuple, s: tuple) -> tuple[tuple, tu
     if not tones:
         raise ModelError(path, "s", f"has no tone: {EXOSYSTEM_FORM}")
     return tuple(tones), tuple(biases)
+
+
+def _family(mod, path: Path, params: dict) -> dict:
+    """{symbol: (lo, hi)} of the model's optional ``family``: plant parameters (declared in params,
+    whose value is the nominal member) with the range the regulator must serve; ModelError naming
+    ``family[name]`` for a symbol that is not a parameter, a bad range, or a nominal outside it."""
+    out = {}
+    for k, rng in _mapping(mod, path, "family", getattr(mod, "family", {}), "{m: (4.0, 6.0)}").items():
+        item = f"family[{k}]"
+        if k not in params:
+            raise ModelError(path, item, f"{k} is not a plant parameter: declare it in params with its nominal value")
+        lo, hi = _range(path, item, rng)
+        if not lo < hi:
+            raise ModelError(path, item, f"range ({lo}, {hi}) is one value: a fixed parameter belongs in params only")
+        if not lo <= params[k] <= hi:
+            raise ModelError(path, item, f"the nominal value {params[k]:g} (params) is outside the range ({lo}, {hi})")
+        out[k] = (lo, hi)
+    return out
 
 
 def _exo_radius(mod, path: Path, n_tones: int):
@@ -459,6 +482,11 @@ def build_model(mod, path: Path) -> Model:
             raise ModelError(path, f"input_bounds[{k}]", f"empty interval ({lo}, {hi})")
         bounds[k] = (lo, hi)
 
+    family = _family(mod, path, params)
+    for k, rng in family.items():  # a member's parameter: an input of the generated code, a column of mu
+        exo_params[k] = rng
+    nominal = {k: params.pop(k) for k in family}
+
     radius = _exo_radius(mod, path, len(tones))
     bias_ranges = _bias_ranges(mod, path, exo_states, biases)
 
@@ -488,6 +516,7 @@ def build_model(mod, path: Path) -> Model:
         reduction=reduction,
         error_names=error_names,
         reference_figures=figures,
+        family=nominal,
     )
 
 

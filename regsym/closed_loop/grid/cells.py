@@ -42,8 +42,8 @@ class Cells:
 
 def grid_cells(gen: Generated, cfg) -> Cells:
     """The cells of the grid config ``cfg`` for the model ``gen``: one tone, w1(0) x Omega from its
-    [w1] and [Omega] sections (w2(0) = 0); several tones or biases, every combination of its
-    [axes] table's values (the first entry varying fastest), an exosystem state it leaves out
+    [w1] and [Omega] sections (w2(0) = 0); several tones or biases, or a family, every combination
+    of its [axes] table's values (the first entry varying fastest), an exosystem state it leaves out
     starting at 0 (InputError for a parameter it leaves out, or a name that is neither)."""
     meta = gen.meta
     states, params = list(meta["exo_states"]), list(meta["exo_params"])
@@ -54,7 +54,7 @@ def grid_cells(gen: Generated, cfg) -> Cells:
         w0 = np.column_stack([vals[:, 0], np.zeros(len(vals))])
         varying = [n for n, ax in (("w1", cfg.w1), ("Omega", cfg.Omega)) if len(ax.values()) > 1]
         return Cells(["w1", "Omega"], vals, w0, vals[:, 1:], varying)
-    if gen.one_tone:
+    if gen.one_tone and not gen.family:
         raise InputError(
             gen.folder, "axes", "a one-tone model's grid has the [w1] and [Omega] sections, not an [axes] table"
         )

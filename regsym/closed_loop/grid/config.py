@@ -87,11 +87,12 @@ class OmegaAxis(Axis):
 
 @dataclass(frozen=True)
 class ExoAxes(Section):
-    """The ``[axes]`` table of a model with several tones or biases: for each exosystem state (its
-    initial value) and parameter, an axis ``{start, stop, step}`` (as :class:`Axis`) or one fixed
-    number. A cell is one combination of the axes' values (the first axis varies fastest); the
-    run starts at that w(0) and follows its torus. Empty for a one-tone model (its [w1] and
-    [Omega] sections are its axes)."""
+    """The ``[axes]`` table of a model with several tones or biases, or a family: for each
+    exosystem state (its initial value) and parameter (a family's too), an axis
+    ``{start, stop, step}`` (as :class:`Axis`) or one fixed number. A cell is one combination of
+    the axes' values (the first axis varies fastest); the run starts at that w(0) and follows its
+    orbit or torus. Empty for a one-tone model without a family (its [w1] and [Omega] sections
+    are its axes)."""
 
     _name = "axes"
 

@@ -47,6 +47,7 @@ if TYPE_CHECKING:
 
 W1_CELLS, OMEGA_CELLS = 24, 11  # default axis lengths (the helicopter's 264 cells)
 AMPLITUDE_CELLS = 12  # several tones with one parameter: the first tone's amplitude axis
+FAMILY_CELLS = 3  # each family parameter's default axis: its range's ends and middle
 
 
 def _axis(lo: float, hi: float, n: int):
@@ -84,6 +85,9 @@ def several_tone_region(gen: Generated, sol: Solution | None):
             radii = np.asarray(sol.radii, dtype=float)  # pyright: ignore[reportAttributeAccessIssue]
             bias = [(float(v), float(v)) for v in np.atleast_1d(sol.arrays["bias"])]
             on_torus = True
+        elif reg.radius is not None:  # one tone (a model with a family): its disc, or its orbit
+            radii = np.minimum(radii, reg.radius)
+            on_torus = reg.on_orbit
     if np.any(hi < lo) or any(b < a for a, b in bias):
         raise InputError(
             gen.folder,
@@ -102,8 +106,9 @@ def several_tone_axes(gen: Generated, sol: Solution | None = None) -> ExoAxes:
     operator is validated on both sides), each bias at the middle of its range; the first two
     exosystem parameters that vary are the axes (OMEGA_CELLS values each over their range; where
     fewer than two vary, the first tones' amplitudes R/12 .. R fill the axes), any further one at
-    the middle of its range; all within the Solution's region (:func:`several_tone_region`; a
-    torus Solution's cells lie on its own torus)."""
+    the middle of its range; each family parameter an axis of FAMILY_CELLS values over its range;
+    all within the Solution's region (:func:`several_tone_region`; a torus or orbit Solution's
+    cells lie on its own torus). A one-tone model with a family has these axes too."""
     meta = gen.meta
     radii, bias, lo, hi, on_torus = several_tone_region(gen, sol)
     states, params = meta["exo_states"], meta["exo_params"]
@@ -112,9 +117,12 @@ def several_tone_axes(gen: Generated, sol: Solution | None = None) -> ExoAxes:
         items[states[i]], items[states[j]] = float(R) if on_torus else float(R) / 2, 0.0
     for b, (a, z) in zip(gen.biases, bias):
         items[states[b]] = (a + z) / 2
-    free = [k for k in range(len(params)) if hi[k] > lo[k]][:2]
+    free = [k for k, p in enumerate(params) if hi[k] > lo[k] and p not in gen.family][:2]
     for k, p in enumerate(params):
-        items[p] = _axis(lo[k], hi[k], OMEGA_CELLS) if k in free else float((lo[k] + hi[k]) / 2)
+        if p in gen.family:  # a family parameter: its range's ends and middle
+            items[p] = _axis(lo[k], hi[k], FAMILY_CELLS)
+        else:
+            items[p] = _axis(lo[k], hi[k], OMEGA_CELLS) if k in free else float((lo[k] + hi[k]) / 2)
     if not on_torus:  # fewer than two parameters vary: the first tones' amplitudes fill the axes
         for (i, _), R in list(zip(gen.tones, radii))[: 2 - len(free)]:
             items[states[i]] = _axis(float(R) / AMPLITUDE_CELLS, float(R), AMPLITUDE_CELLS)
@@ -131,7 +139,7 @@ def default_axes(gen: Generated, sol: Solution | None = None) -> dict[str, Axis]
     single mu or its mu range; an orbit Solution gives its one circle). For the helicopter these
     are the paper's 264 cells (GridConfig's default axes). A model with several tones or biases:
     :func:`several_tone_axes`."""
-    if not gen.one_tone:
+    if not gen.one_tone or gen.family:
         return several_tone_axes(gen, sol)
     return one_tone_axes(gen, sol)
 
@@ -315,7 +323,7 @@ def run_grid(
     elif feedforward == "fourier":
         assert sol is not None
         ff, ff_info = orbit_feedforward(
-            sol, w0.reshape(-1, 2), mu.reshape(-1, 1), cfg.sim.T, cfg.sim.dt
+            sol, w0.reshape(-1, 2), mu.reshape(len(w0), -1), cfg.sim.T, cfg.sim.dt
         )  # row k <-> feasible cell k
     elif feedforward == "per-stage":
         assert sol is not None
@@ -446,7 +454,7 @@ def run_grid(
         "column": col,
         "error_names": names,
     }
-    if not one_tone:  # which columns a cell records, and which of them vary
+    if cfg.several_tones:  # an [axes] grid: which columns a cell records, and which of them vary
         summary.update(axes=cells.varying, columns=cells.names)
     if est_on:
         summary["estimator"] = est_summary

@@ -1,0 +1,174 @@
+"""A family of plants: a plant parameter with a range (the model's ``family``) becomes a column of
+mu, so every solver solves at any member and the PINN learns over the family. Checked against a
+closed-form steady state whose dependence on the parameter is rational, not polynomial:
+
+    x1' = a u1 + sin(x1),  z' = -a z + x1,  e = x1 - w1,  w' = Omega (w2, -w1)
+
+    pi_x1 = w1,  c = (Omega w2 - sin w1) / a,  pi_z = (a w1 - Omega w2) / (a^2 + Omega^2).
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from test_torus import _derived
+
+from regsym.errors import ModelError
+from regsym.solution.baseline.orbit import solve_orbit
+from regsym.solution.baseline.taylor import solve_taylor
+from regsym.solution.protocol import steady_state
+
+FAMILY = """
+import sympy as sp
+x1, z = sp.symbols("x1 z", real=True)
+u1 = sp.Symbol("u1", real=True)
+w1, w2 = sp.symbols("w1 w2", real=True)
+Omega = sp.Symbol("Omega", positive=True)
+a = sp.Symbol("a", positive=True)
+states = [x1, z]
+inputs = [u1]
+exo_states = [w1, w2]
+exo_params = {Omega: (0.5, 1.5)}
+exo_radius = 1.0
+params = {a: 1.0}
+family = {a: (0.5, 2.0)}
+f = [a * u1 + sp.sin(x1), -a * z + x1]
+h = [x1 - w1]
+s = [Omega * w2, -Omega * w1]
+"""
+
+
+def closed_form(w, om, a):
+    """(x1, z, u1) of the steady state at points w [N, 2], frequency om and member a."""
+    w1, w2 = w[:, 0], w[:, 1]
+    return w1, (a * w1 - om * w2) / (a**2 + om**2), (om * w2 - np.sin(w1)) / a
+
+
+@pytest.fixture(scope="module")
+def family(tmp_path_factory):
+    return _derived(tmp_path_factory.mktemp("family"), "family", FAMILY)
+
+
+def test_a_family_parameter_is_a_column_of_mu_with_its_nominal_value(family):
+    _, g = family
+    assert g.meta["exo_params"] == ["Omega", "a"] and g.meta["exo_param_ranges"]["a"] == [0.5, 2.0]
+    assert g.family == {"a": 1.0}
+    from regsym.solution.steady import mu_vector, trim
+
+    assert mu_vector(g, {"Omega": 0.7}).tolist() == [0.7, 1.0]  # left out: the nominal member
+    t = trim(g, {"Omega": 0.7, "a": 1.6})
+    assert t["a"] == 1.6 and abs(t["u1"]) < 1e-14 and abs(t["z"]) < 1e-14
+
+
+@pytest.mark.parametrize("a", [0.6, 1.0, 1.8])
+def test_baselines_at_three_members_are_the_closed_form(family, a):
+    _, g = family
+    rng = np.random.default_rng(1)
+    th = rng.uniform(0, 2 * np.pi, 64)
+    w = 0.8 * np.column_stack([np.cos(th), -np.sin(th)])
+    mu = np.tile([0.9, a], (64, 1))
+    x1, z, u1 = closed_form(w, 0.9, a)
+    orbit = solve_orbit(g, radius=0.8, mu={"Omega": 0.9, "a": a})
+    assert orbit.config["mu"] == {"Omega": 0.9, "a": a}  # the Solution records its member
+    ss = steady_state(orbit, w, mu)
+    for got, want in ((ss["x1"], x1), (ss["z"], z), (ss["u1"], u1)):
+        assert np.abs(got - want).max() < 1e-10
+    series = solve_taylor(g, order=13, radius=0.8, mu={"Omega": 0.9, "a": a})  # sin: not polynomial
+    st = steady_state(series, w * 0.5, mu)
+    x1, z, u1 = closed_form(w * 0.5, 0.9, a)
+    assert np.abs(st["u1"] - u1).max() < 1e-10 and np.abs(st["z"] - z).max() < 1e-12
+    assert not steady_state(series, w * 0.5, mu * [1, 1.01])["valid"].any()  # another member: not valid
+
+
+def test_a_family_range_must_hold_a_plant_parameter_and_its_nominal_value(tmp_path):
+    for k, (bad, needle) in enumerate(
+        (
+            ("family = {a: (1.5, 2.0)}", "the nominal value 1 (params) is outside the range (1.5, 2.0)"),
+            ("family = {Omega: (0.5, 2.0)}", "Omega is not a plant parameter"),
+            ("family = {a: (1.0, 1.0)}", "is one value"),
+        )
+    ):
+        with pytest.raises(ModelError, match=r"family\[.*" + needle.replace("(", r"\(").replace(")", r"\)")):
+            (tmp_path / str(k)).mkdir()
+            _derived(tmp_path / str(k), "bad", FAMILY.replace("family = {a: (0.5, 2.0)}", bad))
+
+
+def test_simulate_at_a_member_stays_on_the_manifold_and_a_mismatch_is_reported(family, tmp_path):
+    """`regsym simulate` of an orbit Solution at a = 1.6 with `--set a=1.6`: the run stays on the
+    manifold; `--plant-set a=1.2` runs the plant at another member: an error the summary reports
+    as the mismatch's; a name that is not a family parameter is refused."""
+    path, g = family
+    env = {**os.environ, "REGSYM_GENERATED": str(path.parent / "gen")}
+
+    def regsym(*args):
+        cmd = [sys.executable, "-m", "regsym", *map(str, args)]
+        return subprocess.run(cmd, capture_output=True, text=True, env=env)
+
+    run = regsym(
+        "baseline",
+        path,
+        "--method",
+        "orbit",
+        "--radius",
+        "0.8",
+        "--set",
+        "Omega=0.9",
+        "--set",
+        "a=1.6",
+        "--out",
+        tmp_path / "orbit",
+    )
+    assert run.returncode == 0, run.stderr
+    sim = ["simulate", tmp_path / "orbit", "--set", "w1=0.8", "--set", "Omega=0.9", "--set", "a=1.6", "--T", "20"]
+    run = regsym(*sim, "--json", "--out", tmp_path / "on")
+    assert run.returncode == 0, run.stderr
+    on = json.loads(run.stdout)
+    assert on["mu"] == [0.9, 1.6] and on["mean_abs_error"]["e1"] < 1e-6 and "mismatch" not in on
+    run = regsym(*sim, "--plant-set", "a=1.2", "--json", "--out", tmp_path / "off")
+    assert run.returncode == 0, run.stderr
+    off = json.loads(run.stdout)
+    assert off["plant_mu"] == [0.9, 1.2] and off["mismatch"] == {"a": pytest.approx(-0.4)}
+    assert off["mean_abs_error"]["e1"] > 100 * on["mean_abs_error"]["e1"]
+    run = regsym(*sim, "--plant-set", "Omega=1.0", "--out", tmp_path / "bad")
+    assert run.returncode == 2 and "--plant-set: Omega: not a family parameter of family" in run.stderr
+    assert not (tmp_path / "bad").exists()
+    # the nominal member where --set leaves the parameter out: the orbit at a = 1.6 is not valid there
+    run = regsym("simulate", tmp_path / "orbit", "--set", "w1=0.8", "--set", "Omega=0.9", "--out", tmp_path / "nom")
+    assert run.returncode == 2 and "a = 1 is not the Solution's a = 1.6" in run.stderr, run.stderr
+
+
+def test_a_grid_over_the_family_and_its_report(family, tmp_path):
+    """`regsym grid` of a series at one member: by default its amplitudes (12 cells) at its member,
+    all valid and on the manifold; a config's [axes] over the family parameter leaves the other
+    members out (not valid: the series is at a = 1), and the report draws it."""
+    path, g = family
+    env = {**os.environ, "REGSYM_GENERATED": str(path.parent / "gen")}
+
+    def regsym(*args):
+        cmd = [sys.executable, "-m", "regsym", *map(str, args)]
+        return subprocess.run(cmd, capture_output=True, text=True, env=env)
+
+    solve_taylor(g, order=13, radius=0.8, mu={"Omega": 0.9}).save(tmp_path / "series")
+    cfg = tmp_path / "g.toml"
+    cfg.write_text("[sim]\nT = 5.0\n")
+    run = regsym("grid", tmp_path / "series", "--config", cfg, "--out", tmp_path / "grid")
+    assert run.returncode == 0, run.stderr
+    s = json.loads(run.stdout.strip().splitlines()[-1])
+    assert s["cells"] == 12 and s["axes"] == ["w1"] and s["simulated_ok"] == 12 and s["median"] < 1e-9
+    cells = json.loads((tmp_path / "grid" / "cells.json").read_text())
+    assert {c["a"] for c in cells} == {1.0} and {c["Omega"] for c in cells} == {0.9}
+    cfg.write_text("[axes]\na = {start = 0.6, stop = 1.4, step = 0.4}\nw1 = 0.5\n[sim]\nT = 5.0\n")
+    run = regsym("grid", tmp_path / "series", "--config", cfg, "--out", tmp_path / "grid2")
+    assert run.returncode == 0, run.stderr
+    s = json.loads(run.stdout.strip().splitlines()[-1])
+    assert s["cells"] == 3 and s["axes"] == ["a"] and s["not_simulated_invalid"] == 2
+    cells = json.loads((tmp_path / "grid2" / "cells.json").read_text())
+    assert [c["valid"] for c in cells] == [False, True, False] and "a = 0.6" in cells[0]["reason"]
+    run = regsym("report", tmp_path / "grid2")
+    assert run.returncode == 0, run.stderr
+    assert (
+        "Grid: 3 cells (a; w1 = 0.5, w2 = 0, Omega = 0.9)" in (tmp_path / "grid2" / "report" / "report.md").read_text()
+    )
