@@ -172,3 +172,24 @@ def test_a_grid_over_the_family_and_its_report(family, tmp_path):
     assert (
         "Grid: 3 cells (a; w1 = 0.5, w2 = 0, Omega = 0.9)" in (tmp_path / "grid2" / "report" / "report.md").read_text()
     )
+
+
+def test_the_helicopter_family_at_its_nominal_mass_is_the_helicopter():
+    """models/helicopter_family.py (the mass 4 to 6 kg, the inertias scaled with it) at m = 4.9 kg
+    is models/helicopter.py: orbit collocation of both on the same orbit agrees to 1e-11 in every
+    state and input; at the range's ends the hover thrust is m g over the rotor's tilt, as a
+    heavier body needs."""
+    from regsym.solution.steady import trim
+    from regsym.symbolic.generated import load_generated
+
+    hf, h = load_generated("helicopter_family"), load_generated("helicopter")
+    assert hf.family == {"m": 4.9} and hf.meta["exo_params"] == ["Omega", "m"]
+    th = np.linspace(0, 2 * np.pi, 40, endpoint=False) + 0.1
+    w = 2.25 * np.column_stack([np.cos(th), -np.sin(th)])
+    a = steady_state(solve_orbit(hf, radius=2.25, mu={"Omega": 0.75, "m": 4.9}), w, np.tile([0.75, 4.9], (40, 1)))
+    b = steady_state(solve_orbit(h, radius=2.25, mu={"Omega": 0.75}), w, np.tile([0.75], (40, 1)))
+    assert max(np.abs(a[k] - b[k]).max() for k in h.meta["states"] + h.meta["inputs"]) < 1e-11
+    nominal = trim(h, {"Omega": 0.75})
+    for m in (4.0, 6.0):
+        t = trim(hf, {"Omega": 0.75, "m": m})
+        assert abs(t["u_TM"] / m - nominal["u_TM"] / 4.9) < 1e-3 * nominal["u_TM"] / 4.9
