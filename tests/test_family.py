@@ -1,6 +1,7 @@
 """A family of plants: a plant parameter with a range (the model's ``family``) becomes a column of
-mu, so every solver solves at any member and the PINN learns over the family. Checked against a
-closed-form steady state whose dependence on the parameter is rational, not polynomial:
+mu, so every solver solves at any member and the PINN learns over the family. Checked against the
+closed-form steady state of models/family_toy.py, whose dependence on the parameter is rational,
+not polynomial:
 
     x1' = a u1 + sin(x1),  z' = -a z + x1,  e = x1 - w1,  w' = Omega (w2, -w1)
 
@@ -17,28 +18,12 @@ import pytest
 from test_torus import _derived
 
 from regsym.errors import ModelError
+from regsym.paths import MODELS_DIR
 from regsym.solution.baseline.orbit import solve_orbit
 from regsym.solution.baseline.taylor import solve_taylor
 from regsym.solution.protocol import steady_state
 
-FAMILY = """
-import sympy as sp
-x1, z = sp.symbols("x1 z", real=True)
-u1 = sp.Symbol("u1", real=True)
-w1, w2 = sp.symbols("w1 w2", real=True)
-Omega = sp.Symbol("Omega", positive=True)
-a = sp.Symbol("a", positive=True)
-states = [x1, z]
-inputs = [u1]
-exo_states = [w1, w2]
-exo_params = {Omega: (0.5, 1.5)}
-exo_radius = 1.0
-params = {a: 1.0}
-family = {a: (0.5, 2.0)}
-f = [a * u1 + sp.sin(x1), -a * z + x1]
-h = [x1 - w1]
-s = [Omega * w2, -Omega * w1]
-"""
+FAMILY = (MODELS_DIR / "family_toy.py").read_text()  # the shipped model (its variants below)
 
 
 def closed_form(w, om, a):
@@ -48,8 +33,10 @@ def closed_form(w, om, a):
 
 
 @pytest.fixture(scope="module")
-def family(tmp_path_factory):
-    return _derived(tmp_path_factory.mktemp("family"), "family", FAMILY)
+def family():
+    from regsym.symbolic.generated import load_generated
+
+    return MODELS_DIR / "family_toy.py", load_generated("family_toy")
 
 
 def test_a_family_parameter_is_a_column_of_mu_with_its_nominal_value(family):
@@ -101,7 +88,7 @@ def test_simulate_at_a_member_stays_on_the_manifold_and_a_mismatch_is_reported(f
     manifold; `--plant-set a=1.2` runs the plant at another member: an error the summary reports
     as the mismatch's; a name that is not a family parameter is refused."""
     path, g = family
-    env = {**os.environ, "REGSYM_GENERATED": str(path.parent / "gen")}
+    env = dict(os.environ)
 
     def regsym(*args):
         cmd = [sys.executable, "-m", "regsym", *map(str, args)]
@@ -133,7 +120,7 @@ def test_simulate_at_a_member_stays_on_the_manifold_and_a_mismatch_is_reported(f
     assert off["plant_mu"] == [0.9, 1.2] and off["mismatch"] == {"a": pytest.approx(-0.4)}
     assert off["mean_abs_error"]["e1"] > 100 * on["mean_abs_error"]["e1"]
     run = regsym(*sim, "--plant-set", "Omega=1.0", "--out", tmp_path / "bad")
-    assert run.returncode == 2 and "--plant-set: Omega: not a family parameter of family" in run.stderr
+    assert run.returncode == 2 and "--plant-set: Omega: not a family parameter of family_toy" in run.stderr
     assert not (tmp_path / "bad").exists()
     # the nominal member where --set leaves the parameter out: the orbit at a = 1.6 is not valid there
     run = regsym("simulate", tmp_path / "orbit", "--set", "w1=0.8", "--set", "Omega=0.9", "--out", tmp_path / "nom")
@@ -145,7 +132,7 @@ def test_a_grid_over_the_family_and_its_report(family, tmp_path):
     all valid and on the manifold; a config's [axes] over the family parameter leaves the other
     members out (not valid: the series is at a = 1), and the report draws it."""
     path, g = family
-    env = {**os.environ, "REGSYM_GENERATED": str(path.parent / "gen")}
+    env = dict(os.environ)
 
     def regsym(*args):
         cmd = [sys.executable, "-m", "regsym", *map(str, args)]
