@@ -121,7 +121,7 @@ def test_expression_without_printing_rule_is_a_model_error(tmp_path):
     "edit, names",
     [
         ('time = "discrete"', "time"),
-        ("family = {Omega: [0.5, 1.0]}", "family"),
+        ("families = {Omega: [0.5, 1.0]}", "families"),
         ("input_weights = {u1: 1.0}\nL = 0.5", "L, input_weights"),
         ("outputs = [x1, 2.0]", "outputs"),
         ("sampling_time = sp.Symbol('T_s')\nsampling_time = 0.01", "sampling_time"),
