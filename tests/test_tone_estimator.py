@@ -24,9 +24,14 @@ def square(tmp_path_factory):
 
 
 def _run(est, w_of_t, omega0, T=60.0, dt=0.01):
-    """The estimator alone by RK4 on the measured signal of the exact flow w_of_t; (Om_hat, w_hat - w) at T."""
-    eta = est.initial_guess(est.measure(torch.as_tensor(w_of_t(0.0))), torch.as_tensor(omega0))
-    y = lambda t: est.measure(torch.as_tensor(w_of_t(t)))  # noqa: E731
+    """The estimator alone by RK4 on the measured signal of the exact flow w_of_t, one row per
+    guess omega0 [B, T]; (Om_hat [B, T], max |w_hat - w| [B]) at T."""
+    B = len(omega0)
+
+    def y(t):
+        return est.measure(torch.as_tensor(np.repeat(w_of_t(t), B, 0)))
+
+    eta = est.initial_guess(y(0.0), torch.as_tensor(omega0))
     for k in range(int(round(T / dt))):
         t = k * dt
         k1 = est.rhs(eta, y(t))
@@ -34,13 +39,13 @@ def _run(est, w_of_t, omega0, T=60.0, dt=0.01):
         k3 = est.rhs(eta + 0.5 * dt * k2, y(t + 0.5 * dt))
         k4 = est.rhs(eta + dt * k3, y(t + dt))
         eta = eta + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return est.omegas(eta).numpy(), (est.w_hat(eta) - torch.as_tensor(w_of_t(T))).abs().max().item()
+    return est.omegas(eta).numpy(), (est.w_hat(eta) - torch.as_tensor(w_of_t(T))).abs().max(1).values.numpy()
 
 
 def test_two_tones_and_a_bias_are_estimated_from_their_sum(square):
-    """From guesses at opposite corners of the frequency box, the estimate of both frequencies and
-    of the whole exosystem state (both tones' phases and amplitudes, the bias) converges to the
-    truth of w(t) (the exact flow) from y = w1 + w3 + b alone."""
+    """From guesses at opposite corners of the frequency box (one row each), the estimate of both
+    frequencies and of the whole exosystem state (both tones' phases and amplitudes, the bias)
+    converges to the truth of w(t) (the exact flow) from y = w1 + w3 + b alone."""
     _, g = square
     w0, mu = np.array([0.9, 0.2, 0.5, -0.3, 0.25]), np.array([0.63, 1.17])
     est = ToneEstimator(g.tones, 4, 5, [1, 0, 1, 0, 1], LO, HI)
@@ -48,10 +53,9 @@ def test_two_tones_and_a_bias_are_estimated_from_their_sum(square):
     def w_of_t(t):
         return exo_flow(g, w0, mu, [t])
 
-    for guess in ([[0.5, 1.4]], [[0.8, 1.0]]):
-        om, w_err = _run(est, w_of_t, guess)
-        assert np.abs(om[0] - mu).max() < 1e-6, (guess, om)
-        assert w_err < 1e-5, (guess, w_err)
+    om, w_err = _run(est, w_of_t, [[0.5, 1.4], [0.8, 1.0]])
+    assert np.abs(om - mu).max() < 1e-6, om
+    assert np.all(w_err < 1e-5), w_err
     # a correct guess of the frequencies with a wrong state still starts off and comes back
     om, w_err = _run(est, w_of_t, [mu.tolist()], T=5.0)
     assert np.abs(om[0] - mu).max() > 1e-4
@@ -71,7 +75,7 @@ def test_the_closed_loop_regulates_on_the_estimated_frequencies(square):
     """Certainty equivalence with the exact steady state at the estimated frequencies: every row's
     estimate converges, and over the last third of the run its tracking error is that of the same
     loop given the true frequencies and state (1e-16) within 1e-6: after 100 s the estimate is within
-    1e-11 and what is left is its last transient (3.5e-7 and 6e-9 over [67, 100] s)."""
+    1e-11 and what is left is its last transient (3.5e-7 and 5e-9 over [67, 100] s; RK4 at 0.02 s)."""
     _, g = square
     assert tone_parameters(g, LO, HI) == [0, 1]
     w0 = np.array([[0.9, 0.0, 0.5, 0.0, 0.2], [0.4, 0.3, 0.5, 0.1, -0.3]])
@@ -90,7 +94,7 @@ def test_the_closed_loop_regulates_on_the_estimated_frequencies(square):
         omega0=[0.65, 1.2],
         known=known,
         T=100.0,
-        dt=0.01,
+        dt=0.02,
     )
     assert not res.diverged.any()
     assert res.omega_final.shape == (4, 2) and np.abs(res.omega_final - MU).max() < 1e-9
