@@ -70,6 +70,10 @@ def cmd_simulate(args) -> int:
         have = ", ".join(sol.gen.family) or "none"
         raise InputError("--plant-set", ", ".join(other), f"not a family parameter of {sol.gen.name} (it has {have})")
     plant_mu = [plant.get(n, v) for n, v in zip(meta["exo_params"], mu)]
+    if plant:
+        from ..solution.steady import mu_vector
+
+        mu_vector(sol.gen, dict(zip(meta["exo_params"], plant_mu)))  # a member outside the range: a warning
     if not (args.T > 0 and args.dt > 0):
         raise InputError("--T/--dt", f"{args.T}/{args.dt}", "must be positive")
     work = simulate_work(check_horizon(args.T, args.dt))
@@ -82,12 +86,15 @@ def cmd_simulate(args) -> int:
     args.lqr_q = LQR_Q if args.lqr_q is None else args.lqr_q
     args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r
     estimated.check_weights(args.lqr_q, meta["states"], "--lqr-q")
-    L = lqr_gain(sol.gen, q=args.lqr_q, r=args.lqr_r)
+    member = {n: v for n, v in zip(meta["exo_params"], mu) if n in sol.gen.family}  # the regulator's member
+    L = lqr_gain(sol.gen, member or None, q=args.lqr_q, r=args.lqr_r)
     say_work(work)
     progress = Progress("simulate")
     if estimated.wanted(args):  # Omega unknown, estimated online
         if device.type != "cpu":
             raise InputError("--device", args.device, "--estimate-omega runs on the CPU only")
+        if plant:
+            raise InputError("--plant-set", ", ".join(plant), "not with --estimate-omega (one member for both)")
         return estimated.run(args, sol, L, w0, mu, write_results, progress=progress)
     every = max(1, int(round(0.05 / args.dt)))
     if sol.gen.one_tone:
@@ -172,6 +179,8 @@ def cmd_grid(args) -> int:
         )
     if args.bounded:
         sol.gen.require_one_tone("--bounded (the best bounded trajectory of a cell's orbit)")
+        if sol.gen.family:
+            raise InputError("--bounded", args.dir, "not for a model with a family (its trajectory takes Omega only)")
     cfg = load_grid_config(args.config, axes=grid_axes(sol, args.reference))
     work = grid_work(len(grid_cells(sol.gen, cfg)), check_horizon(cfg.sim.T, cfg.sim.dt))
     work.check(str(args.config or f"the default grid axes of {args.dir}"), force=args.force)

@@ -115,6 +115,12 @@ def omega_range(sol, where) -> tuple[float, float]:
     a Solution for one Omega only (an orbit, disc or Taylor baseline) cannot follow an estimate of
     Omega."""
     names = list(sol.gen.meta["exo_params"])
+    if sol.gen.family:
+        raise InputError(
+            where,
+            "family",
+            f"estimating Omega on a family of plants ({', '.join(sol.gen.family)}) is not supported yet",
+        )
     if names != ["Omega"]:
         raise InputError(
             where,

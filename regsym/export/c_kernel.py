@@ -441,7 +441,7 @@ EXAMPLE = r"""/* Example: the steady state and one control evaluation.
 int main(void) {
   double w[REGSYM_NW] = {0}, mu[REGSYM_NMU] = {0}, pi[REGSYM_NX], c[REGSYM_NU], x[REGSYM_NX], u[REGSYM_NU];
   w[0] = 1.0;
-  mu[0] = 0.5;
+%(mu_lines)s
   if (regsym_regulator(w, mu, pi, c)) { fprintf(stderr, "non-finite regulator output\n"); return 1; }
   printf("pi =");
   for (int i = 0; i < REGSYM_NX; ++i) printf(" %.6g", pi[i]);
@@ -455,6 +455,20 @@ int main(void) {
   return 0;
 }
 """
+
+def example(sol: Solution) -> str:
+    """example.c: one evaluation at w = (1, 0, ..) and mu inside the Solution's region (its middle; a
+    family parameter at its nominal value where the region holds it)."""
+    reg = sol.region()
+    names = sol.gen.meta["exo_params"]
+    vals = []
+    for k, n in enumerate(names):
+        lo, hi = float(reg.mu_lo[k]), float(reg.mu_hi[k])
+        nominal = sol.gen.family.get(n)
+        vals.append(nominal if nominal is not None and lo <= nominal <= hi else (lo + hi) / 2)
+    lines = "\n".join(f"  mu[{k}] = {v!r};  /* {n} */" for k, (n, v) in enumerate(zip(names, vals)))
+    return EXAMPLE.replace("%(mu_lines)s", lines)
+
 
 MAKEFILE = """CC ?= cc
 CFLAGS ?= -O3 -march=native
@@ -471,6 +485,6 @@ def c_files(sol: Solution, K: np.ndarray, precision: str = "float64") -> dict[st
     return {
         "regsym_export.h": header(sol).encode(),
         "regsym_export.c": source(sol, K, precision).encode(),
-        "example.c": EXAMPLE.encode(),
+        "example.c": example(sol).encode(),
         "Makefile": MAKEFILE.encode(),
     }

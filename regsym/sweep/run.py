@@ -195,7 +195,7 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
             raise InputError(
                 path, f"{where}: set.{unknown[0]}", f"not an exosystem parameter of {gen.name} (have {', '.join(exo)})"
             )
-        missing = [k for k in exo if k not in sets]
+        missing = [k for k in exo if k not in sets and k not in gen.family]  # a family's: its nominal
         if missing:
             raise InputError(
                 path, f"{where}: set", f"lacks {', '.join(missing)} (e.g. set = {{ {missing[0]} = 0.75 }})"

@@ -16,7 +16,7 @@ def reference_axes(sol) -> dict[str, Axis] | ExoAxes:
     the model declares no exo_radius; several tones: the model's, which declares one per tone)."""
     from .run import default_axes, one_tone_axes
 
-    if sol.gen.meta.get("exo_radius") or not sol.gen.one_tone:
+    if sol.gen.meta.get("exo_radius") or not sol.gen.one_tone or sol.gen.family:
         return default_axes(sol.gen)
     return {"w1": one_tone_axes(sol.gen, sol)["w1"], "Omega": one_tone_axes(sol.gen, None)["Omega"]}
 

@@ -323,7 +323,7 @@ def run_grid(
     elif feedforward == "fourier":
         assert sol is not None
         ff, ff_info = orbit_feedforward(
-            sol, w0.reshape(-1, 2), mu.reshape(len(w0), -1), cfg.sim.T, cfg.sim.dt
+            sol, w0.reshape(-1, 2), mu, cfg.sim.T, cfg.sim.dt
         )  # row k <-> feasible cell k
     elif feedforward == "per-stage":
         assert sol is not None
@@ -394,7 +394,7 @@ def run_grid(
             f"max_abs_{head}": None,
             "t_end": None,
             "reason": "",
-            "training": one_tone and (round(at["w1"], 6), round(at["Omega"], 6)) in train,
+            "training": one_tone and (round(at.get("w1", 0.0), 6), round(at.get("Omega", 0.0), 6)) in train,
         }
         if est_on:
             row.update(dict.fromkeys(COLUMNS))
