@@ -456,6 +456,7 @@ int main(void) {
 }
 """
 
+
 def example(sol: Solution) -> str:
     """example.c: one evaluation at w = (1, 0, ..) and mu inside the Solution's region (its middle; a
     family parameter at its nominal value where the region holds it)."""

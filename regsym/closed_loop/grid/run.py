@@ -322,9 +322,7 @@ def run_grid(
         ff, ff_info = StageFeedforward(sol), {"kind": "stages"}
     elif feedforward == "fourier":
         assert sol is not None
-        ff, ff_info = orbit_feedforward(
-            sol, w0.reshape(-1, 2), mu, cfg.sim.T, cfg.sim.dt
-        )  # row k <-> feasible cell k
+        ff, ff_info = orbit_feedforward(sol, w0.reshape(-1, 2), mu, cfg.sim.T, cfg.sim.dt)  # row k <-> feasible cell k
     elif feedforward == "per-stage":
         assert sol is not None
         ff, ff_info = solution_feedforward(sol), {"kind": "per-stage"}
