@@ -317,17 +317,16 @@ def _showcase(grid: dict, hl: dict) -> list:
     fig = hl["figures"]
     if fig and fig.get("showcase"):
         return [tuple(c) for c in fig["showcase"]]
-    ok = sorted((c for c in grid["cells"] if c.get(hl["column"]) is not None), key=lambda c: c[hl["column"]])
-    picks = [ok[len(ok) // 2], ok[-1]] if ok else []
     out = []
-    for c in picks:
+    for c in _median_and_worst(grid, hl):
         if (c["w1"], c["Omega"]) not in out:
             out.append((c["w1"], c["Omega"]))
     return out
 
 
 def _median_and_worst(grid: dict, hl: dict) -> list[dict]:
-    """The simulated cells with the median and the largest error (a several-tone grid's showcase)."""
+    """The simulated cells with the median and the largest error (the showcase where no reference
+    figures name one)."""
     ok = sorted((c for c in grid["cells"] if c.get(hl["column"]) is not None), key=lambda c: c[hl["column"]])
     picks = [ok[len(ok) // 2], ok[-1]] if ok else []
     return [c for k, c in enumerate(picks) if c not in picks[:k]]
@@ -399,7 +398,7 @@ def _draw(grid, sol, ref, out: Path) -> str:
     T = cfg.sim.T
     label = {"column": hl["column"], "symbol": hl["symbol"], "unit": hl["unit"], "what": hl["what"]}
     if grid["summary"].get("axes") is not None:  # an [axes] grid: several tones, or a family
-        files, table, text = _draw_tones(grid, sol, out, hl, label)
+        files, table, text = _draw_axes_table(grid, sol, out, hl, label)
     else:
         files, table, text = _draw_one_tone(grid, sol, ref, out, hl, label)
     s = grid["summary"]
@@ -560,7 +559,7 @@ def _draw_one_tone(grid, sol, ref, out: Path, hl: dict, label: dict):
     return files, table, text
 
 
-def _draw_tones(grid, sol, out: Path, hl: dict, label: dict):
+def _draw_axes_table(grid, sol, out: Path, hl: dict, label: dict):
     """The figures of an [axes] grid (a model of several tones, or of a family): the heat map over
     its first two varying axes (the worst over any further one), the histogram, the traces and the
     learned maps along the runs of its median and worst cells, the error map's table (a torus map's

@@ -47,7 +47,7 @@ def grid_cells(gen: Generated, cfg) -> Cells:
     starting at 0 (InputError for a parameter it leaves out, or a name that is neither)."""
     meta = gen.meta
     states, params = list(meta["exo_states"]), list(meta["exo_params"])
-    if not cfg.several_tones:
+    if not cfg.axes_table:
         gen.require_one_tone("a grid of [w1] and [Omega] axes")
         cells = [(a, b) for b in cfg.Omega.values() for a in cfg.w1.values()]
         vals = np.array(cells, dtype=float).reshape(-1, 2)

@@ -254,8 +254,8 @@ class GridConfig(Sections):
         return out
 
     @property
-    def several_tones(self) -> bool:
-        """Whether the cells come from the ``[axes]`` table (a model with several tones or biases)."""
+    def axes_table(self) -> bool:
+        """Whether the cells come from the ``[axes]`` table (several tones or biases, or a family)."""
         return bool(self.axes.items)
 
 

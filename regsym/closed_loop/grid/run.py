@@ -55,7 +55,7 @@ def _axis(lo: float, hi: float, n: int):
     return float(lo) if hi <= lo else (float(lo), float(hi), (float(hi) - float(lo)) / (n - 1))
 
 
-def several_tone_region(gen: Generated, sol: Solution | None):
+def axes_table_region(gen: Generated, sol: Solution | None):
     """(radii [T], bias ranges [(lo, hi)] [B], mu_lo [p], mu_hi [p], on_torus) where a grid of a
     several-tone model may run: the model's ``exo_radius`` per tone, its biases' and parameters'
     ranges, within the Solution's region (a series' or a PINN's domain and mu; a torus Solution's
@@ -100,17 +100,17 @@ def several_tone_region(gen: Generated, sol: Solution | None):
     return radii, bias, lo, hi, on_torus
 
 
-def several_tone_axes(gen: Generated, sol: Solution | None = None) -> ExoAxes:
+def axes_table_defaults(gen: Generated, sol: Solution | None = None) -> ExoAxes:
     """The default [axes] of a model with several tones or biases: each tone starts at half its
     radius (its first state at R_k / 2, the second at 0: the middle of its disc, where a trained
     operator is validated on both sides), each bias at the middle of its range; the first two
     exosystem parameters that vary are the axes (OMEGA_CELLS values each over their range; where
     fewer than two vary, the first tones' amplitudes R/12 .. R fill the axes), any further one at
     the middle of its range; each family parameter an axis of FAMILY_CELLS values over its range;
-    all within the Solution's region (:func:`several_tone_region`; a torus or orbit Solution's
+    all within the Solution's region (:func:`axes_table_region`; a torus or orbit Solution's
     cells lie on its own torus). A one-tone model with a family has these axes too."""
     meta = gen.meta
-    radii, bias, lo, hi, on_torus = several_tone_region(gen, sol)
+    radii, bias, lo, hi, on_torus = axes_table_region(gen, sol)
     states, params = meta["exo_states"], meta["exo_params"]
     items: dict = {}
     for (i, j), R in zip(gen.tones, radii):  # a torus Solution's own torus; else the middle of each disc
@@ -138,9 +138,9 @@ def default_axes(gen: Generated, sol: Solution | None = None) -> dict[str, Axis]
     declare (11 values); both within the region of ``sol`` where one is given (its radius, its
     single mu or its mu range; an orbit Solution gives its one circle). For the helicopter these
     are the paper's 264 cells (GridConfig's default axes). A model with several tones or biases:
-    :func:`several_tone_axes`."""
+    :func:`axes_table_defaults`."""
     if not gen.one_tone or gen.family:
-        return several_tone_axes(gen, sol)
+        return axes_table_defaults(gen, sol)
     return one_tone_axes(gen, sol)
 
 
@@ -452,7 +452,7 @@ def run_grid(
         "column": col,
         "error_names": names,
     }
-    if cfg.several_tones:  # an [axes] grid: which columns a cell records, and which of them vary
+    if cfg.axes_table:  # an [axes] grid: which columns a cell records, and which of them vary
         summary.update(axes=cells.varying, columns=cells.names)
     if est_on:
         summary["estimator"] = est_summary
