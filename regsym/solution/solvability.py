@@ -12,6 +12,11 @@ by ``anchor``:
   unknowns (node values on an orbit, series coefficients, the trim's unknowns). Its first-order
   condition is that the solution be orthogonal to the null space of the Jacobian there, which
   :func:`project_out` imposes (with Newton's minimum-norm steps, which never move along it).
+
+A plant with more inputs than outputs has fewer general rows than unknowns: its steady state is
+a family whatever the point. There "min-norm" is posed as what it is, least weighted mean square
+subject to the rows, whose first-order conditions are the square ``min_norm`` formulation
+(:mod:`regsym.symbolic.derive`): :func:`square_formulation` hands every solver that one.
 """
 
 from __future__ import annotations
@@ -35,6 +40,55 @@ def check_anchor(anchor: str) -> str:
     if anchor not in ANCHORS:
         raise OptionError("anchor", anchor, f"unknown anchor (choose from {', '.join(ANCHORS)})")
     return anchor
+
+
+def square_formulation(gen, formulation: str | None, anchor: str = "refuse") -> dict:
+    """The formulation (None: the model's default) a solver of square equations solves, as
+    :meth:`regsym.symbolic.generated.Generated.formulation` gives it: the requested one where it has
+    as many rows as unknowns; for a plant with more inputs than outputs (fewer rows), with ``anchor``
+    "min-norm", its ``min_norm`` formulation (the least-norm member's equations); otherwise
+    InputError naming the formulation and what is wrong, with the remedy anchor "min-norm" where it
+    applies."""
+    from ..errors import InputError
+
+    form = gen.formulation(formulation)
+    rows, unknowns = len(form["rows"]), len(form["sigma"])
+    if rows == unknowns:
+        return form
+    where, item = gen.folder, f"formulation {form['name']}"
+    if rows > unknowns:
+        raise InputError(where, item, f"{rows} rows for {unknowns} unknowns: not square")
+    if "min_norm" not in gen.meta["formulations"]:
+        raise InputError(
+            where,
+            item,
+            f"{rows} rows for {unknowns} unknowns: not square, and the code has no least-norm (min_norm) "
+            f"formulation: derive {gen.name} again",
+        )
+    if check_anchor(anchor) == "min-norm":
+        return gen.formulation("min_norm")
+    n_in, n_out = len(gen.meta["inputs"]), int(gen.meta["errors"])
+    raise InputError(
+        where,
+        item,
+        f"{rows} rows for {unknowns} unknowns: {gen.name} has {n_in} inputs for {n_out} output(s), so its steady "
+        f'state is a family ({n_in - n_out} free input direction(s) at every point); the anchor "min-norm" takes '
+        "the member of least mean square of every state and input on each orbit, weighted by the model's "
+        "input_weights (docs/new-model.md)",
+        remedy={"anchor": "min-norm"},
+    )
+
+
+def norm_weights(gen, form: dict) -> np.ndarray:
+    """[K] the weight of each unknown of ``form`` in the least-norm member's norm: the model's
+    input_weights for its inputs, 1 for every other state and input, 0 for a multiplier of the
+    min_norm formulation (not a part of the steady state)."""
+    weights = gen.meta.get("input_weights", {})
+    plant = set(gen.meta["states"]) | set(gen.meta["inputs"])
+    return np.array(
+        [float(weights.get(v, 1.0)) if v in plant else 0.0 for v in form["sigma_vars"]],
+        dtype=float,
+    )
 
 
 def null_space(J: np.ndarray, rtol: float = SINGULAR_RTOL, info: dict | None = None) -> np.ndarray:

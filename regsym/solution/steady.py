@@ -255,12 +255,19 @@ def trim(gen: Generated, mu=None, formulation: str | None = None, anchor: str = 
 
     Screened (:mod:`regsym.solution.solvability`): where the Jacobian there is singular (a continuum of
     trims), ``anchor`` "refuse" raises NotUnique naming the unknowns of its null space and
-    "min-norm" returns the trim of least norm (key ``null_dim`` > 0 then)."""
+    "min-norm" returns the trim of least norm (key ``null_dim`` > 0 then). A plant with more inputs
+    than outputs (fewer rows than unknowns) is anchored by its min_norm rows: "min-norm" solves those
+    (the result then also holds each multiplier, by name), "refuse" raises NotUnique."""
     import torch
 
     from .solvability import anchored, check_anchor
 
     check_anchor(anchor)
+    form = gen.formulation(formulation)
+    if anchor == "min-norm" and len(form["rows"]) < len(form["sigma"]):  # more inputs than outputs
+        from .solvability import square_formulation
+
+        formulation = square_formulation(gen, formulation, anchor)["name"]  # the least-norm member's rows
     form, mu_v, fun, jac = _trim_equations(gen, mu, formulation)
     k = len(form["sigma"])
     sig = newton(fun, np.zeros(k))

@@ -13,6 +13,16 @@ stands for -- and in ``w``, ``mu`` and the plant parameters.
   Lie derivatives of eliminated quantities computed by the chain rule along
   ``s``; what remains are the residual rows, and the eliminated quantities give
   the reconstruction of the full steady state from the jet of sigma.
+* The **min_norm** formulation, for a plant with more inputs than outputs (whose steady state is
+  a family: n + p rows for n + m unknowns): the member of least weighted mean square of every
+  state and input on each orbit of the exosystem, min (1/2) mean(sum_z W_z z^2) subject to the
+  general rows F = 0 (W_z the model's ``input_weights``, 1 for every state and unnamed input).
+  Its first-order conditions are local in w: with one multiplier function nu_k per row, and
+  since L_s is skew on an orbit (mean(a L_s b) = -mean(b L_s a): the flow of tones preserves the
+  orbit's measure), the stationarity rows ``opt_z: W_z z - sum_k nu_k dF_k/dz + L_s nu_{dot_z}``
+  (the last term for states only). Rows F and opt together are square (2n + m + p unknowns:
+  the states, the inputs and the multipliers), so every solver of square equations solves them
+  as it solves the general rows.
 """
 
 from __future__ import annotations
@@ -57,6 +67,7 @@ class RegulatorEquations:
     general: Formulation
     reduced: Formulation | None
     steps_log: tuple  # per elimination step: (description, {var: expr})
+    min_norm: Formulation | None = None  # more inputs than outputs: the least-norm member's equations
 
     @property
     def default(self) -> Formulation:
@@ -64,8 +75,8 @@ class RegulatorEquations:
         return self.reduced if self.reduced is not None else self.general
 
     def formulations(self):
-        """The formulations derived: general, then reduced where there is one."""
-        return [f for f in (self.general, self.reduced) if f is not None]
+        """The formulations derived: general, then reduced and min_norm where there are."""
+        return [f for f in (self.general, self.reduced, self.min_norm) if f is not None]
 
 
 def jet_symbol(x: sp.Symbol, order: int) -> sp.Symbol:
@@ -116,7 +127,51 @@ def derive(model: Model) -> RegulatorEquations:
     if model.reduction is not None:
         reduced, log = _reduce(model, full, names)
     return RegulatorEquations(
-        model=model, full_rows=full, full_row_names=tuple(names), general=general, reduced=reduced, steps_log=log
+        model=model,
+        full_rows=full,
+        full_row_names=tuple(names),
+        general=general,
+        reduced=reduced,
+        steps_log=log,
+        min_norm=_min_norm(model, general) if model.m > model.p else None,
+    )
+
+
+def multiplier_symbol(row: str) -> sp.Symbol:
+    """The multiplier function of a general row in the min_norm formulation: nu_<row>."""
+    return sp.Symbol(f"nu_{row}", real=True)
+
+
+def _min_norm(model: Model, general: Formulation) -> Formulation:
+    """The least-norm member's equations (the module docstring): the general rows and one
+    stationarity row per state and input, with a multiplier per general row."""
+    nus = tuple(multiplier_symbol(r) for r in general.row_names)
+    taken = {str(z) for z in (*model.states, *model.inputs, *model.exo_states, *model.exo_params, *model.params)}
+    clash = sorted(taken & {str(n) for n in nus})
+    if clash:
+        raise ModelError(
+            model.path, ", ".join(clash), "is the name of a multiplier of the least-norm equations: rename it"
+        )
+    weights = {z: model.input_weights.get(z, 1.0) for z in general.sigma}
+    weights = {z: sp.Integer(1) if v == 1.0 else sp.Float(v, 17) for z, v in weights.items()}
+    stationarity = []
+    for z in general.sigma:
+        row = weights[z] * z - sum((nu * sp.diff(F, z) for nu, F in zip(nus, general.rows)), sp.Integer(0))
+        if z in model.states:
+            row += jet_symbol(multiplier_symbol(f"dot_{z}"), 1)  # + L_s nu_{dot_z}: F_{dot_z} holds L_s z
+        stationarity.append(row)
+    sigma = general.sigma + nus
+    return Formulation(
+        name="min_norm",
+        sigma=sigma,
+        sigma_names=general.sigma_names + tuple(str(n) for n in nus),
+        d1=tuple(jet_symbol(x, 1) for x in sigma),
+        d2=tuple(jet_symbol(x, 2) for x in sigma),
+        rows=general.rows + tuple(stationarity),
+        row_names=general.row_names + tuple(f"opt_{z}" for z in general.sigma),
+        pi=general.pi,
+        c=general.c,
+        jet_order=1,
     )
 
 

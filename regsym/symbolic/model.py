@@ -14,6 +14,7 @@ A model file under ``models/`` defines module-level names::
     exo_radius  = 6.0                        # optional: the radius of the w-domain (a list: one per tone)
     exo_bias    = {b: (lo, hi)}              # the range of each constant bias state (s = 0), if any
     family      = {m: (4.0, 6.0)}            # optional: plant parameters the regulator must serve over a range
+    input_weights = {u1: 1.0, u2: 4.0}       # optional, more inputs than outputs: the least-norm member's weights
     reduction   = Reduction(...)             # optional: elimination steps (see regsym.symbolic.derive)
 
 :func:`load_model` imports the file and validates it, raising :class:`ModelError`
@@ -101,6 +102,9 @@ class Model:
     # family parameter symbol -> its nominal value (params' value); each is also an entry of
     # exo_params (its range), after the exosystem's own: a column of mu in the generated code
     family: dict = field(default_factory=dict)
+    # input symbol -> its weight in the least-norm member's norm (inputs not named weigh 1; only a
+    # plant with more inputs than outputs, whose steady state is a family, declares it)
+    input_weights: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -192,6 +196,7 @@ MODEL_NAMES = (
     "exo_radius",
     "exo_bias",
     "family",
+    "input_weights",
     "reduction",
     "error_names",
     "reference_figures",
@@ -291,6 +296,32 @@ def _check_exosystem(path: Path, exo_states: tuple, s: tuple) -> tuple[tuple, tu
     if not tones:
         raise ModelError(path, "s", f"has no tone: {EXOSYSTEM_FORM}")
     return tuple(tones), tuple(biases)
+
+
+def _input_weights(mod, path: Path, inputs: list, p: int) -> dict:
+    """{input: weight} of the model's optional ``input_weights`` (the least-norm member's norm
+    weighs each input's square by it; every state and unnamed input weighs 1); ModelError naming
+    ``input_weights[name]`` for a name that is not an input or a weight that is not a finite positive
+    number, and naming ``input_weights`` on a plant whose steady state is no family of free inputs
+    (as many inputs as outputs)."""
+    raw = _mapping(mod, path, "input_weights", getattr(mod, "input_weights", {}), "{u1: 1.0, u2: 4.0}")
+    if raw and len(inputs) <= p:
+        raise ModelError(
+            path,
+            "input_weights",
+            f"weigh the least-norm member of a plant with more inputs than outputs; this one has {len(inputs)} "
+            f"input(s) for {p} output(s), so its inputs are not free",
+        )
+    out = {}
+    for k, v in raw.items():
+        item = f"input_weights[{k}]"
+        if k not in inputs:
+            raise ModelError(path, item, f"{k} is not an input ({', '.join(map(str, inputs))})")
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+        if not ok:
+            raise ModelError(path, item, f"{v!r} is not a finite positive number")
+        out[k] = float(v)
+    return out
 
 
 def _family(mod, path: Path, params: dict) -> dict:
@@ -482,6 +513,15 @@ def build_model(mod, path: Path) -> Model:
             raise ModelError(path, f"input_bounds[{k}]", f"empty interval ({lo}, {hi})")
         bounds[k] = (lo, hi)
 
+    if len(h) > len(inputs):
+        raise ModelError(
+            path,
+            "h",
+            f"{len(h)} outputs for {len(inputs)} input(s): more outputs than inputs, so the regulator equations "
+            f"have more rows ({len(states) + len(h)}) than unknowns ({len(states) + len(inputs)}) and generically "
+            "no steady state exists; regulate at most as many outputs as there are inputs",
+        )
+    weights = _input_weights(mod, path, inputs, len(h))
     family = _family(mod, path, params)
     for k, rng in family.items():  # a member's parameter: an input of the generated code, a column of mu
         exo_params[k] = rng
@@ -517,6 +557,7 @@ def build_model(mod, path: Path) -> Model:
         error_names=error_names,
         reference_figures=figures,
         family=nominal,
+        input_weights=weights,
     )
 
 

@@ -98,17 +98,13 @@ def check_radius(radius) -> float:
     return r
 
 
-def check_square(gen: Generated, formulation: str | None) -> dict:
-    """The formulation (None: the model's default) as a dict; InputError unless it has as many
-    rows as unknowns."""
-    form = gen.formulation(formulation)
-    if len(form["rows"]) != len(form["sigma"]):
-        raise InputError(
-            gen.folder,
-            f"formulation {form['name']}",
-            f"{len(form['rows'])} rows for {len(form['sigma'])} unknowns: not square",
-        )
-    return form
+def check_square(gen: Generated, formulation: str | None, anchor: str = "refuse") -> dict:
+    """The formulation (None: the model's default) as a dict, square: for a plant with more
+    inputs than outputs and ``anchor`` "min-norm", its min_norm formulation; InputError otherwise
+    (:func:`regsym.solution.solvability.square_formulation`)."""
+    from ..solvability import square_formulation
+
+    return square_formulation(gen, formulation, anchor)
 
 
 def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 60, min_norm: bool = False):

@@ -131,7 +131,7 @@ def solve_disc(
             f"{radius:g} is too large: its outermost orbit needs more than "
             f"{MAX_CONTINUATION_STEPS} continuation steps of {ORBIT_STEP:g}",
         )
-    form = check_square(gen, formulation)["name"]
+    form = check_square(gen, formulation, anchor)["name"]
     mu_v = mu_vector(gen, mu)
     mu_d = dict(zip(gen.meta["exo_params"], mu_v.tolist()))
     omega = harmonic_frequency(gen, mu_v, "the disc collocation")

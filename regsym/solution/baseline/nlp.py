@@ -6,7 +6,8 @@ collocation system of an orbit. Ipopt is for what Newton cannot pose:
 * ``solve_collocation`` -- the same collocation rows as equality constraints, with either no
   objective (``objective="none"``: a feasibility problem, the same point as Newton's) or
   ``objective="min-norm"``: the mean square of the unknowns over the orbit, (1/M) sum_j |X_j|^2
-  (the M-node trapezoidal rule, exact for the interpolant's square). Where the rows determine
+  (the M-node trapezoidal rule, exact for the interpolant's square; each input's square weighted
+  by the model's ``input_weights`` where it declares them). Where the rows determine
   the unknowns the objective changes nothing; where they leave a family (a steady state that
   is not unique) it picks the family's member of least mean square, whose first-order
   condition is that the solution be orthogonal to the rows' null space (for a constant that
@@ -93,7 +94,8 @@ def at_roundoff(r: np.ndarray, J: np.ndarray, x: np.ndarray, factor: float = 100
 
 
 def solve_collocation(coll, x0: np.ndarray, tol: float, objective: str = "none") -> tuple[np.ndarray, dict]:
-    """The square collocation rows ``coll.f(X) = 0`` of an orbit (:class:`..orbit._Collocation`)
+    """The collocation rows ``coll.f(X) = 0`` of an orbit (:class:`..orbit._Collocation`; square, or
+    with the min-norm objective fewer than the unknowns: a plant with more inputs than outputs)
     solved by Ipopt from x0 (flat, column-major [K, M]); returns (x, info) with Ipopt's status."""
     if objective not in OBJECTIVES:
         raise ValueError(f"objective {objective!r} not in {OBJECTIVES}")
@@ -103,7 +105,13 @@ def solve_collocation(coll, x0: np.ndarray, tol: float, objective: str = "none")
     if dropped:  # a family: the rows are dependent (no unique multipliers); keep an independent set
         keep = np.setdiff1d(np.arange(g.shape[0]), dropped)
         g = g[keep.tolist()]
-    f = ca.sumsqr(X) / coll.M if objective == "min-norm" else ca.MX(0)
+    weights = np.tile(np.asarray(coll.weights, dtype=float), coll.M)  # X is column-major [K, M]
+    if objective != "min-norm":
+        f = ca.MX(0)
+    elif np.all(weights == 1.0):
+        f = ca.sumsqr(X) / coll.M
+    else:  # the model's input_weights (a plant with more inputs than outputs)
+        f = ca.dot(ca.DM(weights), X * X) / coll.M
     # the constraint tolerance is Newton's; the optimality tolerance a little looser (1e-12; with
     # the min-norm objective 1e-10: its gradient is exact only to the round-off of J^T lambda)
     opts = {

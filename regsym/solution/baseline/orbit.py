@@ -31,7 +31,7 @@ from ...errors import NumericalError, OptionError
 from ...symbolic.generated import Generated
 from ..fourier import fourier_coefficients, fourier_derivative, fourier_series, real_fourier_coefficients
 from ..protocol import Region, Solution, array_error, check_shape, layout_dims, register, residual, steady_state
-from ..solvability import NotUnique, anchored, check_anchor, not_unique, null_space
+from ..solvability import NotUnique, anchored, check_anchor, norm_weights, not_unique, null_space
 from ..steady import mu_vector, orbit_phase, orbit_w, trim
 from .common import (
     at_mu,
@@ -129,6 +129,8 @@ class _Collocation:
         W = ca.DM(orbit_w(R, theta).T)
         MU = ca.DM(np.repeat(mu[:, None], M, axis=1))
         r = ca.vec(F(Xm, d1, d2, W, MU))
+        self.rows = int(r.shape[0])
+        self.weights = norm_weights(gen, gen.formulation(form))  # [K] of the least-norm objective
         self.f = ca.Function("g", [X], [r])
         self.j = ca.Function("j", [X], [ca.jacobian(r, X)])
 
@@ -157,6 +159,11 @@ class _Collocation:
         Jacobian (on X0's if Newton fails there): NotUnique or the ``anchor``'s member. The screen's
         findings are left in ``self.screen``."""
         mn = anchor == "min-norm"
+        if solver == "ipopt" and objective == "min-norm" and self.rows < self.K * self.M:
+            # fewer rows than unknowns (more inputs than outputs): the objective picks the member
+            X, its, res = self.solve(X0, tol, solver, objective)
+            self.screen = {"null_dim": self.K * self.M - self.rows, "anchor": "min-norm", "objective": "min-norm"}
+            return X, its, res
         try:
             X, its, res = self.solve(X0, tol, solver, objective, mn)
         except NumericalError:
@@ -228,11 +235,15 @@ def solve_orbit(
         )
     if solver not in SOLVERS:
         raise OptionError("solver", solver, f"unknown solver (choose from {', '.join(SOLVERS)})")
-    form = check_square(gen, formulation)["name"]
+    rule = "min-norm" if objective == "min-norm" else check_anchor(anchor)
+    form = check_square(gen, formulation, rule)["name"]
+    if solver == "ipopt" and form == "min_norm" and formulation != "min_norm":
+        # more inputs than outputs, by Ipopt: least mean square subject to the rows themselves (the
+        # NLP the min_norm rows are the first-order conditions of: a second method for them)
+        form, objective = gen.formulation(formulation)["name"], "min-norm"
     mu_v = mu_vector(gen, mu)
     omega = harmonic_frequency(gen, mu_v, "the orbit collocation")
     ipopt_runs = []  # Ipopt's info of every collocation solve (solver "ipopt")
-    rule = "min-norm" if objective == "min-norm" else check_anchor(anchor)
     names = gen.formulation(form)["sigma"]
     screens = []
 

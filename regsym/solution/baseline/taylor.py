@@ -555,7 +555,7 @@ def solve_taylor(
     component along any degree's null space (metrics ``null_dims``)."""
     t0 = time.perf_counter()
     check_order(order)
-    form = check_square(gen, formulation)
+    form = check_square(gen, formulation, anchor)
     name = form["name"]
     K = len(form["sigma"])
     mu_v = mu_vector(gen, mu)

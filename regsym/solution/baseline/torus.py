@@ -280,15 +280,21 @@ def solve_torus(
     given), at the exosystem parameters ``mu``.
 
     ``solver`` "newton" (damped Newton on the square system) or "ipopt" (the rows as an NLP's
-    equality constraints). Only the anchor "refuse" (a unique steady state) is taken here.
+    equality constraints). The anchor "refuse" (a unique steady state), or "min-norm" for a plant with
+    more inputs than outputs (its least-norm member: the min_norm formulation, square and regular).
     InputError for an exosystem that is not tones and biases or radii that do not fit it;
     NumericalError where Newton, the continuation or the harmonics' refinement does not converge,
     and for a resonant harmonic (metrics ``small_divisor``)."""
     t0 = time.perf_counter()
     if solver not in SOLVERS:
         raise OptionError("solver", solver, f"unknown solver (choose from {', '.join(SOLVERS)})")
-    if check_anchor(anchor) != "refuse":
-        raise OptionError("anchor", anchor, "the torus collocation solves unique steady states only (anchor refuse)")
+    if check_anchor(anchor) != "refuse" and check_square(gen, formulation, anchor)["name"] != "min_norm":
+        raise OptionError(
+            "anchor",
+            anchor,
+            "the torus collocation solves unique steady states only (anchor refuse), and the least-norm member "
+            "of a plant with more inputs than outputs (whose min_norm equations are regular)",
+        )
     tones, biases = gen.tones, gen.biases
     names_w = gen.meta["exo_states"]
     radii = np.atleast_1d(np.asarray(radii, dtype=float))
@@ -318,7 +324,7 @@ def solve_torus(
                 RangeWarning,
                 stacklevel=2,
             )
-    form = check_square(gen, formulation)["name"]
+    form = check_square(gen, formulation, anchor)["name"]
     mu_v = mu_vector(gen, mu)
     omegas = tone_frequencies(gen, mu_v)
     size = float(max(radii.max(), np.abs(bias_values).max(initial=0.0)))
@@ -404,7 +410,7 @@ def solve_torus(
             "n_max": n_max,
             "radius_step": radius_step,
             "solver": solver,
-            "anchor": "refuse",
+            "anchor": anchor,
         },
     )
     off = 2 * np.pi * rng.random((512, T))

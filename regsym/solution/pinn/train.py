@@ -220,7 +220,8 @@ def train(
 def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution:
     """:func:`train`'s body."""
     t0 = time.perf_counter()
-    if not gen.one_tone and cfg.validation.anchor != "refuse":
+    square = check_square(gen, formulation, cfg.validation.anchor)  # a non-square plant's min_norm rows, anchored
+    if not gen.one_tone and cfg.validation.anchor != "refuse" and square["name"] != "min_norm":
         raise InputError(
             "config",
             "validation.anchor",
@@ -242,7 +243,7 @@ def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution
             )
     rng_state = torch.get_rng_state()  # the caller's: the mlp network of method "auto" starts from it
     dev = torch.device(device)
-    form = check_square(gen, formulation)["name"]
+    form = square["name"]
     check_against_model(cfg.sampling, gen, "config")
     o = cfg.optim
     dt = DTYPES[o.dtype]

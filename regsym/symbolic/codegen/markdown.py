@@ -38,6 +38,12 @@ def _latex_names(eqs: RegulatorEquations) -> dict:
         names[jet_symbol(x, 2)] = f"\\mathcal{{L}}_s^2 {core}"
     for x in list(m.exo_states) + list(m.exo_params) + list(m.params):
         names[x] = tex(str(x))
+    if eqs.min_norm is not None:  # the multipliers nu_<row>
+        for x, row in zip(eqs.min_norm.sigma[len(eqs.general.sigma) :], eqs.general.row_names):
+            label = row.replace("_", "\\_")
+            core = f"\\nu_{{\\mathrm{{{label}}}}}"
+            names[x] = core
+            names[jet_symbol(x, 1)] = f"\\mathcal{{L}}_s {core}"
     return names
 
 
@@ -120,6 +126,22 @@ def equations_markdown(eqs: RegulatorEquations, header: str) -> str:
             "",
         ]
     )
+    if eqs.min_norm is not None:
+        weights = ", ".join(f"$W_{{{names[u]}}} = {v:g}$" for u, v in m.input_weights.items())
+        out += [
+            "## Least-norm member (min_norm formulation)",
+            "",
+            f"The plant has {m.m} inputs for {m.p} output(s): the general rows leave a family of steady states. "
+            "The member of least weighted mean square on each orbit, "
+            "$\\min \\tfrac12 \\overline{\\sum_z W_z z^2}$ subject to the general rows, satisfies the general "
+            "rows and the stationarity rows $W_z z - \\sum_k \\nu_k \\partial r_k / \\partial z + "
+            "\\mathcal{L}_s \\nu_{\\dot z} = 0$ (the last term for states), with a multiplier function $\\nu_k$ per "
+            "general row; "
+            + (f"the model's `input_weights` {weights}, every other weight 1" if weights else "every weight $W_z = 1$")
+            + ". Generated as `min_norm_residual`.",
+            "",
+        ]
+        out += _formulation(eqs.min_norm, names, "c")
     out.append("## Symbols")
     out.append("")
     out.append("| symbol | name in code | meaning |")
@@ -143,6 +165,8 @@ def equations_markdown(eqs: RegulatorEquations, header: str) -> str:
             meaning = "second Lie derivative along s of the unknown"
         elif str(x).startswith("Ls_"):
             meaning = "Lie derivative along s of the unknown"
+        elif str(x).startswith("nu_"):
+            meaning = "multiplier of a general row (least-norm member)"
         else:
             meaning = "steady-state value (unknown function of w, mu)"
         out.append(f"| ${names[x]}$ | `{x}` | {meaning} |")
