@@ -228,3 +228,46 @@ def test_cli_refuses_then_solves_with_the_anchor(tmp_path):
     assert p.returncode == 0, p.stderr
     meta = json.loads((out / "solution.json").read_text())
     assert meta["formulation"] == "min_norm" and meta["config"]["anchor"] == "min-norm"
+    # the closed loop on the least-norm manifold: the regulator applies the two inputs it gives
+    sim = [sys.executable, "-m", "regsym", "simulate", str(out), "--set", "w1=1", "--set", "Omega=1", "--T", "20"]
+    p = subprocess.run([*sim, "--json", "--out", str(tmp_path / "sim")], capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["mean_abs_error"]["e1"] < 1e-8  # 1.1e-9 (the pendulum's orbit Solution: the same)
+
+
+def test_the_pinn_learns_the_least_norm_member_and_states_its_error(dual):
+    """A short random-features training (17 s here): the network learns the weighted least-norm
+    member, not another one (the unweighted member's u_t is about 1.7 away at |w| = 1.5), and
+    its error map bounds its error wherever it calls a point valid."""
+    from seeded import seeded_train
+
+    from regsym.solution.pinn.config import load_config
+
+    cfg = load_config(
+        None,
+        **{
+            "optim.method": "features",
+            "network.features": 300,
+            "sampling.n_samples": 1500,
+            "validation.n_radius": 4,
+            "validation.n_mu": 4,
+            "validation.max_nodes": 0,
+            "validation.tol": 1e-2,
+            "validation.anchor": "min-norm",
+        },
+    )
+    sol = seeded_train(dual, cfg)
+    assert sol.formulation == "min_norm" and sol.anchor == "refuse"  # the min_norm rows are regular
+    rng = np.random.default_rng(3)
+    n = 1000
+    r, a = 1.5 * np.sqrt(rng.uniform(size=n)), rng.uniform(0, 2 * np.pi, n)
+    w = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    om = rng.uniform(0.25, 1.5, n)
+    ss = steady_state(sol, w, om[:, None])
+    ref = dual_closed_form(w, om)  # om [n]: the formulas broadcast
+    true = np.max([np.abs(ss[k] - v) / np.maximum(1.0, np.abs(v)) for k, v in ref.items()], axis=0)
+    assert np.median(true) < 5e-3 and true.max() < 5e-2
+    valid = sol.valid(w, om[:, None])
+    assert valid.mean() > 0.1 and np.all(true[valid] <= sol.tol)  # 21 % here
+    est = sol.error_estimate(w, om[:, None])
+    assert np.all(est[valid] >= true[valid])

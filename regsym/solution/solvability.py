@@ -79,6 +79,14 @@ def square_formulation(gen, formulation: str | None, anchor: str = "refuse") -> 
     )
 
 
+def reference_anchor(gen) -> str:
+    """The anchor of an exact reference for the model: "min-norm" for a plant with more inputs
+    than outputs (whose only reference is its least-norm member, the one every Solution of it
+    takes), "refuse" otherwise."""
+    form = gen.formulation(None)
+    return "min-norm" if len(form["rows"]) < len(form["sigma"]) and "min_norm" in gen.meta["formulations"] else "refuse"
+
+
 def norm_weights(gen, form: dict) -> np.ndarray:
     """[K] the weight of each unknown of ``form`` in the least-norm member's norm: the model's
     input_weights for its inputs, 1 for every other state and input, 0 for a multiplier of the

@@ -28,6 +28,7 @@ from ...solution.baseline.orbit import solve_orbit
 from ...solution.baseline.torus import solve_torus
 from ...solution.feedforward import feedforward_on
 from ...solution.protocol import Solution
+from ...solution.solvability import reference_anchor
 from ...symbolic.generated import Generated, error_names
 from ..orbit_feedforward import StageFeedforward, orbit_feedforward, stacked_orbit_feedforward
 from ..paper_pd import stabilizer_controller
@@ -201,13 +202,15 @@ def _reference_solution(gen: Generated, w0, mu) -> Solution:
     """The exact reference of the run from w0 at mu: orbit collocation on its circle (one tone),
     torus collocation on its torus (several tones and biases)."""
     params = dict(zip(gen.meta["exo_params"], (float(v) for v in mu)))
+    anchor = reference_anchor(gen)  # more inputs than outputs: the least-norm member
     if gen.one_tone:
-        return solve_orbit(gen, radius=float(np.hypot(*w0)), mu=params)
+        return solve_orbit(gen, radius=float(np.hypot(*w0)), mu=params, anchor=anchor)
     from ...solution.torus_map import invariants
 
     inv = [float(v[0]) for v in invariants(gen, np.asarray(w0, dtype=float)[None])]
     T, names = len(gen.tones), gen.meta["exo_states"]
-    return solve_torus(gen, radii=inv[:T], mu=params, bias={names[b]: v for b, v in zip(gen.biases, inv[T:])})
+    bias = {names[b]: v for b, v in zip(gen.biases, inv[T:])}
+    return solve_torus(gen, radii=inv[:T], mu=params, bias=bias, anchor=anchor)
 
 
 def simulate_in_grid_loop(gen: Generated, ff, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, **options):
