@@ -245,7 +245,10 @@ def _trim_equations(gen: Generated, mu, formulation):
         raise NumericalError("w = 0 is not an equilibrium of the exosystem: no trim")
     zeros = torch.zeros(k, dtype=torch.float64)
     res = gen.residual_fn(form["name"])
-    fun = lambda z: res(z, zeros, zeros, w0, mu_v)  # noqa: E731
+    if gen.discrete:  # w = 0 is a fixed point of w+ = s(w): one step ahead the trim is the trim
+        fun = lambda z: res(z, z, zeros, w0, mu_v)  # noqa: E731
+    else:
+        fun = lambda z: res(z, zeros, zeros, w0, mu_v)  # noqa: E731
     jac = lambda z: torch.func.jacrev(fun)(torch.as_tensor(z, dtype=torch.float64)).numpy().reshape(-1, k)  # noqa: E731
     return form, mu_v, fun, jac
 

@@ -23,6 +23,12 @@ stands for -- and in ``w``, ``mu`` and the plant parameters.
   (the last term for states only). Rows F and opt together are square (2n + m + p unknowns:
   the states, the inputs and the multipliers), so every solver of square equations solves them
   as it solves the general rows.
+
+In **discrete time** (a model's ``time = "discrete"``: x+ = f(x, u, w), w+ = s(w, mu)) the
+regulator equations are pi(s(w)) = f(pi(w), c(w), w), 0 = h(pi(w), w): the general rows
+``next_x: Nx_x - f_x(pi, c, w)`` and ``h_k``, where ``Nx_x`` stands for sigma_x(s(w)), the
+unknown one step ahead. It takes the place of ``Ls_x`` in the generated code's arguments (d1),
+so every solver hands its own "one step ahead" where a continuous-time one hands L_s.
 """
 
 from __future__ import annotations
@@ -88,6 +94,11 @@ def jet_symbol(x: sp.Symbol, order: int) -> sp.Symbol:
     return sp.Symbol(f"{prefix}_{x}", real=True)
 
 
+def next_symbol(x: sp.Symbol) -> sp.Symbol:
+    """The symbol of the unknown ``x`` one step ahead, sigma_x(s(w)), in discrete time: Nx_x."""
+    return sp.Symbol(f"Nx_{x}", real=True)
+
+
 def lie(expr, sigma, s_map: dict, max_order: int = 2):
     """L_s of an expression in the jet of ``sigma`` and in w (chain rule along s)."""
     expr = sp.sympify(expr)
@@ -108,14 +119,18 @@ def lie(expr, sigma, s_map: dict, max_order: int = 2):
 
 def derive(model: Model) -> RegulatorEquations:
     """The general formulation and, where the model declares one, the reduced one."""
+    discrete = model.time == "discrete"
     names = row_names(model.states, model.h)
-    full = tuple([jet_symbol(x, 1) - fx for x, fx in zip(model.states, model.f)] + list(model.h))
+    if discrete:
+        names = [f"next_{x}" for x in model.states] + names[model.n :]
+    ahead = next_symbol if discrete else (lambda x: jet_symbol(x, 1))
+    full = tuple([ahead(x) - fx for x, fx in zip(model.states, model.f)] + list(model.h))
     sigma = tuple(model.states) + tuple(model.inputs)
     general = Formulation(
         name="general",
         sigma=sigma,
         sigma_names=tuple(sigma_name(x, model) for x in sigma),
-        d1=tuple(jet_symbol(x, 1) for x in sigma),
+        d1=tuple(ahead(x) for x in sigma),
         d2=tuple(jet_symbol(x, 2) for x in sigma),
         rows=full,
         row_names=tuple(names),

@@ -79,6 +79,22 @@ class Generated:
         return {str(k): float(v) for k, v in self.meta.get("family", {}).items()}
 
     @property
+    def discrete(self) -> bool:
+        """Whether the model is in discrete time (x+ = f, w+ = s; a formulation's d1 is the unknown
+        one step ahead, sigma(s(w)))."""
+        return self.meta.get("time") == "discrete"
+
+    def require_continuous(self, what: str) -> None:
+        """InputError for a discrete-time model, which ``what`` supports in continuous time only so far."""
+        if self.discrete:
+            raise InputError(
+                self.folder,
+                "time",
+                f"{what} supports continuous time so far; {self.name} is in discrete time (the orbit and disc "
+                "collocation, the Taylor series, eval and simulate solve it)",
+            )
+
+    @property
     def one_tone(self) -> bool:
         """Whether the exosystem is one tone of two states (the paper's, every solver's)."""
         return len(self.tones) == 1 and not self.biases and len(self.meta["exo_states"]) == 2

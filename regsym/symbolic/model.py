@@ -15,6 +15,7 @@ A model file under ``models/`` defines module-level names::
     exo_bias    = {b: (lo, hi)}              # the range of each constant bias state (s = 0), if any
     family      = {m: (4.0, 6.0)}            # optional: plant parameters the regulator must serve over a range
     input_weights = {u1: 1.0, u2: 4.0}       # optional, more inputs than outputs: the least-norm member's weights
+    time        = "discrete"                 # optional: f gives x+ = f(x, u, w) and s gives w+ = s(w, mu)
     reduction   = Reduction(...)             # optional: elimination steps (see regsym.symbolic.derive)
 
 :func:`load_model` imports the file and validates it, raising :class:`ModelError`
@@ -105,6 +106,8 @@ class Model:
     # input symbol -> its weight in the least-norm member's norm (inputs not named weigh 1; only a
     # plant with more inputs than outputs, whose steady state is a family, declares it)
     input_weights: dict = field(default_factory=dict)
+    # "continuous" (x' = f, w' = s) or "discrete" (x+ = f(x, u, w), w+ = s(w, mu): one step per sample)
+    time: str = "continuous"
 
     @property
     def n(self) -> int:
@@ -197,6 +200,7 @@ MODEL_NAMES = (
     "exo_bias",
     "family",
     "input_weights",
+    "time",
     "reduction",
     "error_names",
     "reference_figures",
@@ -296,6 +300,44 @@ def _check_exosystem(path: Path, exo_states: tuple, s: tuple) -> tuple[tuple, tu
     if not tones:
         raise ModelError(path, "s", f"has no tone: {EXOSYSTEM_FORM}")
     return tuple(tones), tuple(biases)
+
+
+TIMES = ("continuous", "discrete")
+SAMPLED_FORM = (
+    "in discrete time s gives w+ = s(w, mu), one tone of two states rotated by an angle Om per step: "
+    "s = [cos(Om)*w1 + sin(Om)*w2, -sin(Om)*w1 + cos(Om)*w2] (Om free of w, sin(Om) not zero)"
+)
+
+
+def _time(mod, path: Path) -> str:
+    """The model's optional ``time``: "continuous" (the default) or "discrete"."""
+    value = getattr(mod, "time", "continuous")
+    if value not in TIMES:
+        raise ModelError(path, "time", f"{value!r} is not one of {', '.join(map(repr, TIMES))}")
+    return value
+
+
+def _check_sampled(path: Path, exo_states: tuple, s: tuple) -> tuple[tuple, tuple]:
+    """(tones, biases) = (((0, 1),), ()) for a discrete-time exosystem that is one tone rotated by
+    a fixed angle per step (SAMPLED_FORM); ModelError naming ``s`` otherwise."""
+    if len(exo_states) != 2:
+        raise ModelError(path, "exo_states", f"has {len(exo_states)} states: {SAMPLED_FORM} (one tone so far)")
+    a, b = exo_states
+    cos_, sin_ = sp.diff(s[0], a), sp.diff(s[0], b)
+
+    def zero(e) -> bool:
+        return sp.expand(e) == 0 or sp.simplify(e) == 0
+
+    rotation = (
+        not ((cos_.free_symbols | sin_.free_symbols) & set(exo_states))
+        and zero(s[0] - cos_ * a - sin_ * b)
+        and zero(s[1] + sin_ * a - cos_ * b)
+        and zero(cos_**2 + sin_**2 - 1)
+        and not zero(sin_)
+    )
+    if not rotation:
+        raise ModelError(path, "s", f"[{s[0]}, {s[1]}] is not a rotation of ({a}, {b}): {SAMPLED_FORM}")
+    return ((0, 1),), ()
 
 
 def _input_weights(mod, path: Path, inputs: list, p: int) -> dict:
@@ -453,13 +495,13 @@ def build_model(mod, path: Path) -> Model:
     declared = set(seen)
     for x, gname in seen.items():
         name = str(x)
-        if not name.isidentifier() or name.startswith("_") or name.startswith("Ls") or name in RESERVED:
+        if not name.isidentifier() or name.startswith(("_", "Ls", "Nx_")) or name in RESERVED:
             raise ModelError(
                 path,
                 gname,
                 f"symbol name {name!r} is reserved or not an identifier "
                 f"(reserved: {', '.join(sorted(RESERVED))}, names starting "
-                "with '_' or 'Ls')",
+                "with '_', 'Ls' or 'Nx_')",
             )
 
     for item, exprs in (("f", f), ("h", h), ("s", s)):
@@ -478,7 +520,10 @@ def build_model(mod, path: Path) -> Model:
                 "the exosystem field may depend only on exosystem states "
                 f"and parameters, not on {', '.join(sorted(map(str, bad)))}",
             )
-    tones, biases = _check_exosystem(path, exo_states, s)
+    time = _time(mod, path)
+    tones, biases = (
+        _check_exosystem(path, exo_states, s) if time == "continuous" else _check_sampled(path, exo_states, s)
+    )
 
     used_f = set().union(*(e.free_symbols for e in f))
     used_h = set().union(*(e.free_symbols for e in h))
@@ -487,7 +532,9 @@ def build_model(mod, path: Path) -> Model:
         # a cyclic coordinate (acts on nothing, x' = g(others) != 0) is allowed: its steady
         # state is fixed only up to a function constant on the exosystem's orbits, which
         # every solver's solvability screen reports; a state that also never moves is a slip
-        if x not in used_f | used_h and sp.simplify(f[i]) == 0:
+        others = used_h.union(*(e.free_symbols for j, e in enumerate(f) if j != i))
+        still = f[i] if time == "continuous" else f[i] - x  # x' = 0, or x+ = x
+        if x not in others | (f[i].free_symbols if time == "continuous" else set()) and sp.simplify(still) == 0:
             raise ModelError(path, "states", f"state {x} appears nowhere in f or h and {x}' = 0")
     for x in inputs:
         if x not in used_f:
@@ -513,6 +560,13 @@ def build_model(mod, path: Path) -> Model:
             raise ModelError(path, f"input_bounds[{k}]", f"empty interval ({lo}, {hi})")
         bounds[k] = (lo, hi)
 
+    if time == "discrete" and len(h) != len(inputs):
+        raise ModelError(
+            path,
+            "time",
+            f"a discrete-time plant with {len(inputs)} input(s) for {len(h)} output(s): discrete time supports as "
+            "many inputs as outputs so far",
+        )
     if len(h) > len(inputs):
         raise ModelError(
             path,
@@ -531,6 +585,10 @@ def build_model(mod, path: Path) -> Model:
     bias_ranges = _bias_ranges(mod, path, exo_states, biases)
 
     reduction = getattr(mod, "reduction", None)
+    if reduction is not None and time == "discrete":
+        raise ModelError(
+            path, "reduction", "a reduction's Lie derivatives are those of continuous time: not for time = 'discrete'"
+        )
     if reduction is not None:
         _check_reduction(reduction, path, states, inputs, f, h)
     error_names = _error_names(mod, path, len(h))
@@ -558,6 +616,7 @@ def build_model(mod, path: Path) -> Model:
         reference_figures=figures,
         family=nominal,
         input_weights=weights,
+        time=time,
     )
 
 

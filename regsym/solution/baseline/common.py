@@ -22,7 +22,7 @@ def harmonic_frequency(gen: Generated, mu: np.ndarray, what: str = "this solver"
 
 def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
     """[T] the frequency Om_k of each tone at the parameters ``mu``, read off the generated
-    exosystem field (s at the unit vectors); InputError where the field there is not that of the
+    exosystem field (s at the unit vectors; in discrete time the angle the tone turns by per step); InputError where the field there is not that of the
     declared tones and biases (a frequency of zero, or a field that is not block-diagonal)."""
     tones, biases = gen.tones, gen.biases
     nw = len(gen.meta["exo_states"])
@@ -34,6 +34,17 @@ def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
         raise InputError(
             gen.folder, "exosystem", f"at mu = {np.asarray(mu).tolist()} the exosystem field is not linear"
         )
+    if gen.discrete:  # w+ = S w, one tone rotated by an angle per step: that angle
+        (i, j), angle = tones[0], float(np.arctan2(S[0, 1], S[0, 0]))
+        R = np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
+        if S.shape != (2, 2) or not np.allclose(S, R, atol=1e-12) or np.sin(angle) == 0:
+            raise InputError(
+                gen.folder,
+                "exosystem",
+                f"{gen.name}'s sampled exosystem at mu = {np.asarray(mu).tolist()} is not a rotation by an angle "
+                f"that is not a multiple of pi: its matrix is {S.tolist()}",
+            )
+        return np.array([angle])
     expected = np.zeros_like(S)
     om = []
     for i, j in tones:

@@ -111,3 +111,28 @@ def lie_matrix(d: int, S) -> np.ndarray:
                 f[j] += 1
                 L[index[tuple(f)], col] += S[i, j] * e[i]
     return L
+
+
+def composition_matrix(d: int, R) -> np.ndarray:
+    """q -> q(R w) on homogeneous degree-d polynomials in the basis of :func:`exponents`, for
+    ``w+ = R w`` (discrete time: the unknown one step ahead): column k holds the coefficients of
+    the k-th monomial at R w, ``prod_i (sum_j R_ij w_j)^(e_i)``, expanded exactly."""
+    R = np.asarray(R, dtype=float)
+    nw = R.shape[0]
+    E = exponents(nw, d)
+    index = {tuple(e): k for k, e in enumerate(E.tolist())}
+    P = np.zeros((len(E), len(E)))
+    for col, e in enumerate(E.tolist()):
+        poly = {(0,) * nw: 1.0}  # exponent -> coefficient
+        for i, power in enumerate(e):
+            for _ in range(power):  # times (R w)_i = sum_j R_ij w_j
+                nxt: dict = {}
+                for f, c in poly.items():
+                    for j in np.flatnonzero(R[i]):
+                        g = list(f)
+                        g[j] += 1
+                        nxt[tuple(g)] = nxt.get(tuple(g), 0.0) + c * R[i, j]
+                poly = nxt
+        for f, c in poly.items():
+            P[index[f], col] += c
+    return P

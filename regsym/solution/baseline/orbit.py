@@ -54,6 +54,13 @@ def diff_matrix(M: int) -> np.ndarray:
     return np.real(np.fft.ifft(1j * k[:, None] * np.fft.fft(np.eye(M), axis=0), axis=0))
 
 
+def shift_matrix(M: int, angle: float) -> np.ndarray:
+    """The spectral interpolant on M (odd) equispaced nodes of [0, 2 pi) evaluated at each node's
+    phase plus ``angle``: the node values one step ahead of a tone sampled at that angle per step."""
+    k = np.fft.fftfreq(M, d=1.0 / M)
+    return np.real(np.fft.ifft(np.exp(1j * k * angle)[:, None] * np.fft.fft(np.eye(M), axis=0), axis=0))
+
+
 def interpolate_tensor(X: np.ndarray, theta: torch.Tensor, order: int = 2) -> list[torch.Tensor]:
     """Values and first ``order`` theta-derivatives of the interpolant of the nodes X [..., K, M]
     at phases theta [P] (a float64 tensor): a list of ``order + 1`` tensors [..., P, K]. The series
@@ -99,6 +106,10 @@ class OrbitSolution(Solution):
         """(sigma, d1, d2) [N, K] at w: the Fourier interpolation of the nodes at the points' phase;
         d1, d2 the phase derivatives times Omega, Omega^2."""
         om = float(self.arrays["omega"])
+        if self.gen.discrete:  # d1 is the steady state one step ahead: the phase turned by om
+            phase = orbit_phase(w)
+            s, ahead = (interpolate_tensor(self.arrays["nodes"], phase + a, order=0)[0] for a in (0.0, om))
+            return s, ahead, torch.zeros_like(s)
         s, ds, dds = interpolate_tensor(self.arrays["nodes"], orbit_phase(w))
         return s, om * ds, om * om * dds
 
@@ -120,12 +131,16 @@ class _Collocation:
         self.M, self.K = M, len(gen.formulation(form)["sigma"])
         theta = 2 * np.pi * np.arange(M) / M
         self.theta = theta
-        D = diff_matrix(M)
         F = gen.casadi(f"{form}_residual").map(M)
         X = ca.MX.sym("X", self.K * M)
         Xm = ca.reshape(X, self.K, M)
-        d1 = omega * ca.mtimes(Xm, ca.DM(D.T))
-        d2 = omega * omega * ca.mtimes(Xm, ca.DM((D @ D).T))
+        if gen.discrete:  # one step ahead: the interpolant at each node's phase plus the step's angle
+            d1 = ca.mtimes(Xm, ca.DM(shift_matrix(M, omega).T))
+            d2 = ca.MX.zeros(self.K, M)
+        else:
+            D = diff_matrix(M)
+            d1 = omega * ca.mtimes(Xm, ca.DM(D.T))
+            d2 = omega * omega * ca.mtimes(Xm, ca.DM((D @ D).T))
         W = ca.DM(orbit_w(R, theta).T)
         MU = ca.DM(np.repeat(mu[:, None], M, axis=1))
         r = ca.vec(F(Xm, d1, d2, W, MU))

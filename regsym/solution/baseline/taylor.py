@@ -42,7 +42,7 @@ from .common import (
     check_tone_frequencies,
     tone_frequencies,
 )
-from .monomials import count, evaluate, evaluate_on_rays, exo_matrix, lie_matrix, monomials
+from .monomials import composition_matrix, count, evaluate, evaluate_on_rays, exo_matrix, lie_matrix, monomials
 from .series_domain import SeriesDomain, model_domain
 
 MAX_ORDER = 40  # the highest order accepted
@@ -178,8 +178,12 @@ class TaylorSolution(Solution):
                 torch.as_tensor(self.arrays["sig_0"][:, 0], dtype=torch.float64),
                 torch.as_tensor(np.atleast_1d(self.arrays["mu"]), dtype=torch.float64),
                 len(self.gen.meta["exo_states"]),
+                self.gen.discrete,
             )
             norms = [float(np.max(np.abs(a).sum(axis=1), initial=0)) for a in A]
+            if self.gen.discrete:  # q(R w) has q's largest value on a circle: the step adds no factor
+                self._gain = max(norms[0] + norms[1] + norms[2], 1e-300)
+                return self._gain
             top = np.max(np.abs(np.atleast_1d(self.arrays["omega"])))
             k = int(self.arrays.get("est_order", self.arrays["order"])) * float(top)
             self._gain = max(norms[0] + norms[1] * k + norms[2] * k * k, 1e-300)
@@ -356,14 +360,15 @@ def _contradicted(trunc: np.ndarray, implied: np.ndarray) -> np.ndarray:
     return ~(implied <= RESIDUAL_SAFETY * trunc + RESIDUAL_FLOOR)
 
 
-def trim_jacobians(res_fn, sig0: torch.Tensor, mu: torch.Tensor, nw: int) -> list[np.ndarray]:
+def trim_jacobians(res_fn, sig0: torch.Tensor, mu: torch.Tensor, nw: int, discrete: bool = False) -> list[np.ndarray]:
     """[A0, A1, A2]: the residual's Jacobian in sigma, L_s sigma and L_s^2 sigma at the trim
-    (sigma = sig0, its Lie derivatives 0, w = 0 of nw states): the operators of every degree's equations."""
+    (sigma = sig0, its Lie derivatives 0, w = 0 of nw states): the operators of every degree's equations.
+    ``discrete``: d1 is sigma one step ahead, sig0 too at the trim (w = 0 is fixed)."""
     z = torch.zeros_like(sig0)
     w0 = torch.zeros(nw, dtype=torch.float64)
 
     def at_trim(i, v):
-        jet = [sig0, z, z]
+        jet = [sig0, sig0 if discrete else z, z]
         jet[i] = jet[i] + v
         return res_fn(*jet, w0, mu)
 
@@ -569,13 +574,13 @@ def solve_taylor(
     check_anchor(anchor)
     t = trim(gen, mu_v, name, anchor=anchor)
     sig0 = torch.tensor([t[n] for n in form["sigma"]], dtype=torch.float64)
-    A = trim_jacobians(res_fn, sig0, mu_t, nw)
+    A = trim_jacobians(res_fn, sig0, mu_t, nw, gen.discrete)
     s0 = np.linalg.svd(A[0], compute_uv=False) if K else np.zeros(0)
     if K and s0[-1] <= SINGULAR_RTOL * s0[0] and anchor != "min-norm":
         _, s0, Vt0 = np.linalg.svd(A[0])
         raise _singular(0, s0, Vt0, form["sigma"], A, omegas, bool(gen.biases), consistent=True)
     sig = [sig0.numpy()[:, None]]
-    d1 = [np.zeros((K, 1))]
+    d1 = [sig0.numpy()[:, None].copy() if gen.discrete else np.zeros((K, 1))]  # discrete: one step ahead
     d2 = [np.zeros((K, 1))]
     smin = []
     null_dims = {}
@@ -595,7 +600,8 @@ def solve_taylor(
         q_dir, cauchy_rho = _homogeneous_part(g, d, ndir, cauchy_rho)
         V = monomials(U, d).numpy()  # [ndir, n_mon]
         q = np.linalg.lstsq(V, q_dir, rcond=None)[0].T  # [rows, n_mon]
-        L = lie_matrix(d, S)
+        # L_s on degree d, or in discrete time q -> q(S w) (S the step's rotation, its "frequency" the angle)
+        L = composition_matrix(d, step_matrix(omegas[0])) if gen.discrete else lie_matrix(d, S)
         I = np.eye(n_mon)
         op = np.kron(A[0], I) + np.kron(A[1], L) + np.kron(A[2], L @ L)
         Uo, so, Vto = np.linalg.svd(op)
@@ -717,3 +723,9 @@ def _truncation_table(sol: TaylorSolution, order: int, radii, mu_v) -> dict:
             row[str(r)] = float(val) if np.isfinite(val) else None
         table[str(n)] = row
     return table
+
+
+def step_matrix(angle: float) -> np.ndarray:
+    """R [2, 2] of one tone sampled at ``angle`` per step, w+ = R w (the orbit's phase advances by it)."""
+    c, s_ = np.cos(angle), np.sin(angle)
+    return np.array([[c, s_], [-s_, c]])

@@ -58,6 +58,8 @@ def _meta(eqs: RegulatorEquations) -> dict:
         meta["exo_bias_ranges"] = {str(k): list(v) for k, v in m.exo_bias.items()}
     if m.family:  # plant parameters as columns of mu (after the exosystem's), with their nominal values
         meta["family"] = {str(k): float(v) for k, v in m.family.items()}
+    if m.time == "discrete":  # x+ = f, w+ = s; a formulation's d1 is the unknown one step ahead
+        meta["time"] = "discrete"
     if m.input_weights:  # the least-norm member's weights (a plant with more inputs than outputs)
         meta["input_weights"] = {str(k): float(v) for k, v in m.input_weights.items()}
     if m.error_names is not None:

@@ -6,7 +6,7 @@ import re
 
 import sympy as sp
 
-from ..derive import Formulation, RegulatorEquations, jet_symbol
+from ..derive import Formulation, RegulatorEquations, jet_symbol, next_symbol
 from ..model import sigma_name
 
 _BIG = 400  # expressions above this many operations are shown through common subexpressions
@@ -36,6 +36,7 @@ def _latex_names(eqs: RegulatorEquations) -> dict:
         names[x] = core
         names[jet_symbol(x, 1)] = f"\\mathcal{{L}}_s {core}"
         names[jet_symbol(x, 2)] = f"\\mathcal{{L}}_s^2 {core}"
+        names[next_symbol(x)] = f"{core}^{{+}}"
     for x in list(m.exo_states) + list(m.exo_params) + list(m.params):
         names[x] = tex(str(x))
     if eqs.min_norm is not None:  # the multipliers nu_<row>
@@ -93,11 +94,19 @@ def equations_markdown(eqs: RegulatorEquations, header: str) -> str:
         "$\\mathcal{L}_s$ is the Lie derivative along the exosystem field $s$. "
         "Every residual below is derived by sympy from the model file."
     )
+    if m.time == "discrete":
+        out.append("")
+        out.append(
+            "**Discrete time**: the plant is $x^+ = f(x, u, w)$ and the exosystem $w^+ = s(w, \\mu)$; "
+            "$\\pi_x^{+}$ stands for $\\pi_x(s(w))$, the steady state one step ahead (the rows "
+            "$\\pi(s(w)) = f(\\pi(w), c(w), w)$, $0 = h(\\pi(w), w)$)."
+        )
     out.append("")
     out.append("## Exosystem")
     out.append("")
     for wi, si in zip(m.exo_states, m.s):
-        out.append(f"$$ \\dot {names[wi]} = {_tex(si, names)} $$")
+        lhs = f"{names[wi]}^+" if m.time == "discrete" else f"\\dot {names[wi]}"
+        out.append(f"$$ {lhs} = {_tex(si, names)} $$")
     out.append("")
     red = eqs.reduced
     if red is not None:
@@ -165,6 +174,8 @@ def equations_markdown(eqs: RegulatorEquations, header: str) -> str:
             meaning = "second Lie derivative along s of the unknown"
         elif str(x).startswith("Ls_"):
             meaning = "Lie derivative along s of the unknown"
+        elif str(x).startswith("Nx_"):
+            meaning = "the unknown one step ahead, at s(w)"
         elif str(x).startswith("nu_"):
             meaning = "multiplier of a general row (least-norm member)"
         else:
