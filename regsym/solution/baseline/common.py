@@ -22,7 +22,8 @@ def harmonic_frequency(gen: Generated, mu: np.ndarray, what: str = "this solver"
 
 def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
     """[T] the frequency Om_k of each tone at the parameters ``mu``, read off the generated
-    exosystem field (s at the unit vectors; in discrete time the angle the tone turns by per step); InputError where the field there is not that of the
+    exosystem field (s at the unit vectors; in discrete time the angle the tone turns by per step);
+    InputError where the field there is not that of the
     declared tones and biases (a frequency of zero, or a field that is not block-diagonal)."""
     tones, biases = gen.tones, gen.biases
     nw = len(gen.meta["exo_states"])
