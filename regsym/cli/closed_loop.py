@@ -74,6 +74,10 @@ def cmd_simulate(args) -> int:
         from ..solution.steady import mu_vector
 
         mu_vector(sol.gen, dict(zip(meta["exo_params"], plant_mu)))  # a member outside the range: a warning
+    if sol.gen.discrete:
+        return _simulate_sampled(args, sol, w0, mu, plant)
+    if args.steps is not None:
+        raise InputError("--steps", str(args.steps), f"{sol.gen.name} is in continuous time: its horizon is --T")
     if not (args.T > 0 and args.dt > 0):
         raise InputError("--T/--dt", f"{args.T}/{args.dt}", "must be positive")
     work = simulate_work(check_horizon(args.T, args.dt))
@@ -153,6 +157,75 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+DISCRETE_STEPS = 600  # a discrete-time run's default number of samples
+
+
+def _simulate_sampled(args, sol, w0, mu, plant) -> int:
+    """``regsym simulate`` of a discrete-time model: --steps samples of x+ = f under the regulator's
+    law with the discrete-time LQR gain (regsym.closed_loop.discrete); the same files as a run by RK4."""
+    import io
+
+    from ..closed_loop.discrete import simulate_discrete
+    from ..closed_loop.simulate import LQR_Q, LQR_R, lqr_gain
+    from ..symbolic.generated import error_names
+    from . import estimated
+
+    meta = sol.gen.meta
+    refused = {
+        "--T/--dt": args.T != 30.0 or args.dt != 0.01,
+        "--estimate-omega": estimated.wanted(args),
+        "--plant-set": bool(plant),
+        "--stabilizer": args.stabilizer != "lqr",
+        "--device": args.device != "cpu",
+    }
+    for flag, given in refused.items():
+        if given:
+            raise InputError(
+                flag, "discrete time", f"{sol.gen.name} runs one step per sample (--steps, the LQR stabilizer, the CPU)"
+            )
+    steps = DISCRETE_STEPS if args.steps is None else args.steps
+    if not (isinstance(steps, int) and 0 < steps <= 10**6):
+        raise InputError("--steps", str(steps), "must be a whole number of samples from 1 to 1000000")
+    _check_point_valid(sol, args, meta, w0, mu)
+    args.lqr_q = LQR_Q if args.lqr_q is None else args.lqr_q
+    args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r
+    estimated.check_weights(args.lqr_q, meta["states"], "--lqr-q")
+    member = {n: v for n, v in zip(meta["exo_params"], mu) if n in sol.gen.family}
+    L = lqr_gain(sol.gen, member or None, q=args.lqr_q, r=args.lqr_r)
+    res = simulate_discrete(sol, L.K, w0, mu, steps=steps)
+    e_names = error_names(meta)
+    summary = {
+        "model": sol.gen.name,
+        "solution": sol.kind,
+        "time": "discrete",
+        "w0": w0,
+        "mu": mu,
+        "steps": steps,
+        "diverged": bool(res.diverged[0]),
+        "steps_done": int(res.t_end[0]),
+        "reason": res.reason[0],
+        "mean_abs_error": {n: (None if res.diverged[0] else float(v)) for n, v in zip(e_names, res.mean_abs_error[0])},
+        "max_abs_error": {n: float(v) for n, v in zip(e_names, res.max_abs_error[0])},
+        "stabilizer": "lqr",
+        "lqr": {
+            "q": args.lqr_q,
+            "r": args.lqr_r,
+            "closed_loop_eigenvalue_largest_modulus": float(max(abs(L.closed_loop_eigenvalues))),
+        },
+    }
+    buf = io.StringIO()
+    buf.write("k,w1," + ",".join(e_names) + "," + ",".join(meta["inputs"]) + "\n")
+    assert res.times is not None
+    for j, k in enumerate(res.times):
+        row = [k, res.traces["w1"][0, j], *res.traces["e"][0, j], *res.traces["u"][0, j]]
+        buf.write(",".join(f"{v:.17g}" for v in row) + "\n")
+    write_results(Path(args.out), {"summary.json": json.dumps(summary, indent=2) + "\n", "trace.csv": buf.getvalue()})
+    print(json.dumps(summary) if args.json else f"wrote {args.out}: mean |e| = {summary['mean_abs_error']}")
+    if res.diverged[0]:
+        raise NumericalError(f"the closed loop diverged at step {int(res.t_end[0])}: {res.reason[0]}")
+    return 0
+
+
 def cmd_grid(args) -> int:
     """``regsym grid DIR``: the closed-loop grid (regsym.closed_loop.grid.run.run_grid) written to --out; prints
     its summary."""
@@ -169,6 +242,7 @@ def cmd_grid(args) -> int:
     one_thread()
     device = resolve_device(args.device)
     sol = load_solution(args.dir)
+    sol.gen.require_continuous("the grid")
     if args.reference not in (None, "orbit"):
         raise InputError("--reference", args.reference, "only 'orbit' is supported")
     if args.bounded and args.reference != "orbit":
@@ -245,6 +319,13 @@ def add_closed_loop_commands(sub) -> None:
     )
     sm.add_argument("--T", type=float, default=30.0, help="the horizon in seconds (default 30)")
     sm.add_argument("--dt", type=float, default=0.01, help="the RK4 step in seconds (default 0.01)")
+    sm.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help=f"a discrete-time model (time = 'discrete'): the number of samples to run (default {DISCRETE_STEPS}); "
+        "its --T and --dt do not apply",
+    )
     sm.add_argument(
         "--lqr-q",
         type=weights,

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from scipy.linalg import solve_continuous_are
+from scipy.linalg import solve_continuous_are, solve_discrete_are
 
 from ..errors import NumericalError, OptionError
 from ..solution.feedforward import FunctionFeedforward, as_feedforward
@@ -46,7 +46,8 @@ LQR_Q, LQR_R = 1.0, 10.0  # defaults; for the helicopter they keep |lambda| dt ~
 def lqr_gain(
     gen: Generated, mu: dict | None = None, *, q: float | Sequence[float] = LQR_Q, r: float | Sequence[float] = LQR_R
 ) -> LQR:
-    """LQR on the linearisation of the plant at the trim (w = 0), from the generated dynamics."""
+    """LQR on the linearisation of the plant at the trim (w = 0), from the generated dynamics; in
+    discrete time (x+ = f) the discrete-time LQR (closed-loop eigenvalues inside the unit circle)."""
     for name, v in (("q", q), ("r", r)):
         arr = np.asarray(v, dtype=float)
         if not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
@@ -64,14 +65,15 @@ def lqr_gain(
     Q = np.diag(np.broadcast_to(np.asarray(q, dtype=float), (n,)))
     R = np.diag(np.broadcast_to(np.asarray(r, dtype=float), (m,)))
     try:
-        P = solve_continuous_are(A, B, Q, R)
+        P = solve_discrete_are(A, B, Q, R) if gen.discrete else solve_continuous_are(A, B, Q, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise NumericalError(
             f"LQR: no stabilizing gain for {gen.name}'s linearisation at the trim ({exc}): a mode "
             "that the inputs cannot move (e.g. a state that acts on nothing) is not stabilizable; "
             "leave it out of the model or pin it"
         ) from None
-    K = -np.linalg.solve(R, B.T @ P)
+    # u = c + K (x - pi): continuous -R^-1 B^T P; discrete (x+ = A x + B u) -(R + B^T P B)^-1 B^T P A
+    K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A) if gen.discrete else -np.linalg.solve(R, B.T @ P)
     return LQR(K=K, A=A, B=B, closed_loop_eigenvalues=np.linalg.eigvals(A + B @ K))
 
 

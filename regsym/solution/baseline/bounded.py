@@ -205,6 +205,7 @@ def solve_bounded(
     (kept); the change of the achievable error between the two is ``resolution_change``.
     NumericalError where Ipopt does not succeed (its status named)."""
     t0 = time.perf_counter()
+    gen.require_continuous("the bounded orbit collocation")
     radius = check_radius(radius)
     if "general" not in gen.meta["formulations"]:
         raise InputError(gen.folder, "formulation", "the bounded problem needs the general formulation")

@@ -62,15 +62,22 @@ class DiscSolution(DiscValidity, Solution):
     def tensor_jet(self, w, mu):
         """(sigma, d1, d2) [N, K] at w, mu: each ring's Fourier interpolation in the phase, the rings
         interpolated in the radius; d1, d2 the derivatives along the flow (phase derivatives times
-        Omega, Omega^2)."""
+        Omega, Omega^2); in discrete time d1 the interpolation one step ahead (the phase plus the
+        step's angle) and d2 zero."""
         r = torch.hypot(w[:, 0], w[:, 1])
         om = float(self.arrays["omega"])
         C = radial_interpolation_matrix(self.arrays["radii"], r)  # [P, n_r]
-        vals = interpolate_tensor(self.arrays["nodes"], orbit_phase(w))  # value, d/dtheta, d2/dtheta2: [n_r, P, K]
+        if self.gen.discrete:  # d1: one step ahead, the same ring at the phase turned by om
+            phase = orbit_phase(w)
+            now, ahead = (interpolate_tensor(self.arrays["nodes"], phase + a, order=0)[0] for a in (0.0, om))
+            vals, factors = [now, ahead, torch.zeros_like(now)], [1.0, 1.0, 0.0]
+        else:
+            vals = interpolate_tensor(self.arrays["nodes"], orbit_phase(w))  # value, d/dtheta, d2/dtheta2: [n_r, P, K]
+            factors = [om**k for k in range(3)]
         out = [torch.zeros(len(r), vals[0].shape[-1], dtype=torch.float64) for _ in range(3)]
         for i in range(C.shape[1]):
             for k in range(3):
-                out[k] += C[:, i : i + 1] * vals[k][i] * om**k
+                out[k] += C[:, i : i + 1] * vals[k][i] * factors[k]
         return tuple(out)
 
     def check_layout(self, where) -> None:

@@ -286,6 +286,7 @@ def solve_torus(
     NumericalError where Newton, the continuation or the harmonics' refinement does not converge,
     and for a resonant harmonic (metrics ``small_divisor``)."""
     t0 = time.perf_counter()
+    gen.require_continuous("the torus collocation")
     if solver not in SOLVERS:
         raise OptionError("solver", solver, f"unknown solver (choose from {', '.join(SOLVERS)})")
     if check_anchor(anchor) != "refuse" and check_square(gen, formulation, anchor)["name"] != "min_norm":

@@ -20,7 +20,7 @@ import torch
 
 from ...errors import NumericalError
 from .config import Optim
-from .network import RegulatorNet
+from .network import RegulatorNet, lie_jet
 
 
 def default_width(n_out: int) -> int:
@@ -86,7 +86,14 @@ def svd_lstsq(J, b, keep, norms, rcond: float):
 
 
 def _feature_jet(net: RegulatorNet, loss_fn, w, mu):
-    """(phi, L_s phi, L_s^2 phi) of the hidden units plus a constant unit (the output bias)."""
+    """(phi, L_s phi, L_s^2 phi) of the hidden units plus a constant unit (the output bias); in
+    discrete time (phi(w), phi(s(w)), 0), the constant unit one step ahead still 1."""
+    if loss_fn.step is not None:
+        zeros = torch.zeros_like(w)
+        phi = net.hidden_jet(w, mu, zeros, zeros)[0]
+        ahead = net.hidden_jet(loss_fn.step(w, mu), mu, zeros, zeros)[0]
+        one = torch.ones_like(phi[:, :1])
+        return torch.cat([phi, one], dim=1), torch.cat([ahead, one], dim=1), torch.cat([0 * phi, 0 * one], dim=1)
     phi, phi1, phi2 = net.hidden_jet(w, mu, *loss_fn.exo_jet(w, mu))
     one = torch.ones_like(phi[:, :1])
     return (torch.cat([phi, one], dim=1), torch.cat([phi1, 0 * one], dim=1), torch.cat([phi2, 0 * one], dim=1))
@@ -142,7 +149,7 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, optim: Optim, t0: float)
         the linearisation predicts at theta + d."""
         with torch.no_grad():
             put(theta)
-            sig, d1, d2 = net.forward_jet(W, MU, *loss_fn.exo_jet(W, MU))
+            sig, d1, d2 = lie_jet(net, W, MU, loss_fn.exo_jet, "jet", loss_fn.step)
         A = d_jet(sig, d1, d2, W, MU)  # 3 x [N, rows, n_out]
         with torch.no_grad():
             terms = [torch.einsum("pik,k,pj->pikj", a, net.out_scale, f) for a, f in zip(A, phi)]

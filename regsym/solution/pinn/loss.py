@@ -20,6 +20,7 @@ class Loss:
     ):
         self.res = gen.residual_fn(form)
         self.exo_jet = gen.torch.exo_jet
+        self.step = gen.torch.exo_field if gen.discrete else None  # discrete time: w+ = s(w, mu)
         self.kind = loss.kind
         self.lam = float(loss.lambda_bc)
         self.lie = lie
@@ -42,7 +43,7 @@ class Loss:
 
     def rows(self, net, w, mu):
         """(residual rows, sigma) of the network at w, mu: its jet through the generated residual."""
-        sig, d1, d2 = lie_jet(net, w, mu, self.exo_jet, self.lie)
+        sig, d1, d2 = lie_jet(net, w, mu, self.exo_jet, self.lie, self.step)
         return self.res(sig, d1, d2, w, mu), sig
 
     def rows_from_jet(self, sig, d1, d2, w, mu):

@@ -115,14 +115,19 @@ class RegulatorNet(nn.Module):
         return x, x1, x2
 
 
-def lie_jet(net: RegulatorNet, w, mu, exo_jet, method: str = "jet"):
+def lie_jet(net: RegulatorNet, w, mu, exo_jet, method: str = "jet", step=None):
     """sigma, L_s sigma, L_s^2 sigma at (w, mu); ``exo_jet(w, mu) -> (s, (D s) s)`` is the
-    generated exosystem jet (w' and w'' along the flow).
+    generated exosystem jet (w' and w'' along the flow). In discrete time ``step(w, mu)`` is the
+    exosystem's map w+ = s(w, mu) and the jet is (sigma(w), sigma(s(w)), 0): the unknown one step
+    ahead where continuous time has its Lie derivative.
 
     method "jet": one forward pass carrying (w, s(w), Ds s) -- the default, fastest;
     method "jvp": nested torch.func.jvp along t of sigma(w(t)) with w(t) the quadratic
     curve w + t s + t^2/2 Ds s (a checked alternative: the two agree to round-off).
     """
+    if step is not None:
+        sig = net(w, mu)
+        return sig, net(step(w, mu), mu), torch.zeros_like(sig)
     s, ds = exo_jet(w, mu)
     if method == "jet":
         return net.forward_jet(w, mu, s, ds)

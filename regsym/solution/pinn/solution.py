@@ -74,7 +74,8 @@ class PINNSolution(Solution):
         net = self.network()
         dt = next(net.parameters()).dtype
         with torch.no_grad():
-            out = lie_jet(net, w.to(dt), mu.to(dt), self.gen.torch.exo_jet)
+            step = self.gen.torch.exo_field if self.gen.discrete else None  # discrete: sigma one step ahead
+            out = lie_jet(net, w.to(dt), mu.to(dt), self.gen.torch.exo_jet, step=step)
         return tuple(o.to(torch.float64) for o in out)
 
     def tensor_jet(self, w, mu):
@@ -108,6 +109,12 @@ class PINNSolution(Solution):
         data = self._arrays_net
 
         def net_jet(w, mu):  # the exosystem's jet in the network's dtype too, as lie_jet has it
+            if self.gen.discrete:  # (sigma(w), sigma(s(w)), 0): one step ahead
+                z = np.zeros_like(w, dtype=dtype)
+                ahead = np.asarray(module.exo_field(w.astype(dtype), mu.astype(dtype)))
+                with np.errstate(all="ignore"):
+                    now, nxt = (data.forward_jet(p, mu, z, z, dtype=dtype)[0] for p in (w, ahead))
+                return now.astype(float), nxt.astype(float), np.zeros_like(now, dtype=float)
             s, ds = module.exo_jet(w.astype(dtype), mu.astype(dtype))
             with np.errstate(all="ignore"):
                 out = data.forward_jet(w, mu, s, ds, dtype=dtype)

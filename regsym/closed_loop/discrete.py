@@ -1,0 +1,82 @@
+"""The closed loop in discrete time: x+ = f(x, u, w), w+ = s(w, mu), one step per sample.
+
+For a model with ``time = "discrete"`` the controller is the regulator's law at every sample,
+``u_k = c(w_k) + K (x_k - pi(w_k))``, with K the discrete-time LQR gain at the trim
+(:func:`regsym.closed_loop.simulate.lqr_gain`). The exosystem's samples do not depend on the
+plant, so (pi, c) is evaluated once at all of them; the plant is then stepped by its own map.
+A run that goes non-finite, leaves the state bound or needs an input outside its bounds stops
+there and is marked diverged with the step and the reason. Numerics only: no files, no CLI.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..errors import InputError
+from ..solution.protocol import Solution, steady_state
+from ..symbolic.generated import Generated
+from .simulate import SimResult
+
+
+def exo_samples(gen: Generated, w0, mu, steps: int) -> np.ndarray:
+    """w_k [steps + 1, nw] from w_0 by the model's own map w+ = s(w, mu)."""
+    W = np.zeros((steps + 1, len(gen.meta["exo_states"])))
+    W[0] = np.asarray(w0, dtype=float)
+    m = torch.as_tensor(np.asarray(mu, dtype=float)[None])
+    with torch.no_grad():
+        for k in range(steps):
+            W[k + 1] = gen.torch.exo_field(torch.as_tensor(W[k : k + 1]), m).numpy()[0]
+    return W
+
+
+def simulate_discrete(
+    sol: Solution, K: np.ndarray, w0, mu, *, steps: int, x_offset=None, state_bound: float = 1e3
+) -> SimResult:
+    """One run of ``steps`` samples from x_0 = pi(w_0) + offset (a SimResult of one row: t_end is
+    the number of steps taken, times the step indices, traces w1, e and u at every step)."""
+    gen = sol.gen
+    if not gen.discrete:
+        raise InputError(gen.folder, "time", f"{gen.name} is in continuous time: simulate it by RK4")
+    meta = gen.meta
+    mu = np.asarray(mu, dtype=float)
+    W = exo_samples(gen, w0, mu, steps)
+    MU = np.repeat(mu[None], steps + 1, 0)
+    ss = steady_state(sol, W, MU)
+    Pi = np.column_stack([ss[n] for n in meta["states"]])
+    C = np.column_stack([ss[n] for n in meta["inputs"]])
+    lo = np.array(
+        [-np.inf if (b := meta["input_bounds"].get(n)) is None or b[0] is None else b[0] for n in meta["inputs"]]
+    )
+    hi = np.array(
+        [np.inf if (b := meta["input_bounds"].get(n)) is None or b[1] is None else b[1] for n in meta["inputs"]]
+    )
+    x = Pi[0] + (0.0 if x_offset is None else np.asarray(x_offset, dtype=float))
+    E, U = [], []
+    reason, k = "", 0
+    m_t = torch.as_tensor(mu)
+    with torch.no_grad():
+        for k in range(steps + 1):
+            u = C[k] + K @ (x - Pi[k])
+            e = gen.torch.output(torch.as_tensor(x), torch.as_tensor(W[k]), m_t).numpy()
+            if not (np.all(np.isfinite(x)) and np.max(np.abs(x)) <= state_bound):
+                reason = f"state non-finite or beyond {state_bound:g}"
+            elif np.any(u < lo) or np.any(u > hi):
+                reason = "input outside its bounds"
+            if reason:
+                break
+            E.append(e)
+            U.append(u)
+            if k < steps:
+                x = gen.torch.dynamics(torch.as_tensor(x), torch.as_tensor(u), torch.as_tensor(W[k]), m_t).numpy()
+    E_arr = np.abs(np.array(E)) if E else np.full((1, int(meta["errors"])), np.nan)
+    n_ok = len(E)
+    return SimResult(
+        t_end=np.array([float(n_ok - 1 if reason else steps)]),
+        diverged=np.array([bool(reason)]),
+        reason=[reason],
+        mean_abs_error=np.mean(E_arr, axis=0)[None],
+        max_abs_error=np.max(E_arr, axis=0)[None],
+        times=np.arange(n_ok, dtype=float),
+        traces={"w1": W[:n_ok, 0][None], "e": np.array(E)[None], "u": np.array(U)[None]},
+    )

@@ -1,0 +1,184 @@
+"""Discrete time (a model's ``time = "discrete"``): x+ = f(x, u, w), w+ = s(w, mu), the regulator
+equations pi(s(w)) = f(pi(w), c(w), w), 0 = h(pi(w), w), through the trim, orbit and disc
+collocation, the Taylor series, the PINN and a closed loop stepped sample by sample.
+
+Referees, none of them regsym code:
+
+* models/pendulum_sampled.py (the pendulum's explicit Euler step, the tone sampled exactly): the
+  steady state in closed form (the model's docstring);
+* a plant whose stable zero dynamics is driven by x1^2, z+ = a z + x1^2: pi_z = w^T P w with P
+  from the Stein equation R^T P R - a P = E11 (R the step's rotation), solved here by NumPy on the
+  Kronecker form.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from test_torus import _derived
+
+from regsym.closed_loop.discrete import simulate_discrete
+from regsym.closed_loop.simulate import lqr_gain
+from regsym.errors import InputError, ModelError
+from regsym.paths import MODELS_DIR
+from regsym.solution.baseline.disc import solve_disc
+from regsym.solution.baseline.orbit import solve_orbit
+from regsym.solution.baseline.taylor import solve_taylor
+from regsym.solution.protocol import residual, steady_state
+from regsym.solution.steady import orbit_w, trim
+from regsym.symbolic.model import load_model
+
+G, L, M, B, H = 9.81, 0.5, 1.2, 0.3, 0.05
+SAMPLED = (MODELS_DIR / "pendulum_sampled.py").read_text()
+
+
+def rotation(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, s], [-s, c]])
+
+
+def sampled_closed_form(w, om):
+    """The sampled pendulum's steady state by name at points w [N, 2] (om a number or [N])."""
+    a = np.asarray(om, dtype=float) * H
+    c, s = np.cos(a), np.sin(a)
+
+    def ahead(v):
+        return np.column_stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]])
+
+    def p_omega(v):
+        return (ahead(v)[:, 0] - v[:, 0]) / H
+
+    u = M * L**2 * ((p_omega(ahead(w)) - p_omega(w)) / H + (G / L) * np.sin(w[:, 0])) + B * p_omega(w)
+    return {"theta": w[:, 0], "omega": p_omega(w), "u_tau": u}
+
+
+def worst(sol, w, om, ref) -> float:
+    ss = steady_state(sol, w, np.full((len(w), 1), om))
+    return max(float(np.max(np.abs(ss[k] - v) / np.maximum(1.0, np.abs(v)))) for k, v in ref.items())
+
+
+@pytest.fixture(scope="module")
+def sampled():
+    from regsym.symbolic.generated import load_generated
+
+    return load_generated("pendulum_sampled")
+
+
+def test_the_sampled_pendulum_through_every_solver_is_its_closed_form(sampled):
+    assert sampled.discrete and sampled.meta["formulations"]["general"]["rows"][0] == "next_theta"
+    om, r = 1.1, 1.2
+    w = orbit_w(r, 2 * np.pi * np.arange(37) / 37 + 0.2)
+    orbit = solve_orbit(sampled, radius=r, mu={"Omega": om})
+    assert worst(orbit, w, om, sampled_closed_form(w, om)) < 1e-10
+    rng = np.random.default_rng(0)
+    wd = rng.uniform(-0.8, 0.8, (200, 2))
+    series = solve_taylor(sampled, order=15, radius=1.2, mu={"Omega": om}, warn=False)
+    assert worst(series, wd, om, sampled_closed_form(wd, om)) < 1e-10
+    disc = solve_disc(sampled, radius=1.0, mu={"Omega": om})
+    assert worst(disc, wd, om, sampled_closed_form(wd, om)) < 1e-10
+    # the Solutions' own residual of pi(s(w)) = f(pi, c, w): the step ahead is the rotated point
+    mus = np.full((len(wd), 1), om)
+    assert float(np.max(np.abs(residual(disc, wd, mus)))) < 1e-9
+    assert float(np.max(np.abs(residual(series, wd, mus)))) < 1e-9
+    t = trim(sampled, {"Omega": om})
+    assert max(abs(t[k]) for k in ("theta", "omega", "u_tau")) < 1e-14
+
+
+STEIN = '''
+"""x1+ = 0.5 x1 + u, z+ = a z + x1^2 (stable zero dynamics driven by x1^2), e = x1 - w1."""
+import sympy as sp
+x1, z, u1 = sp.symbols("x1 z u1", real=True)
+w1, w2 = sp.symbols("w1 w2", real=True)
+Om = sp.Symbol("Om", positive=True)
+a = sp.Symbol("a", positive=True)
+time = "discrete"
+states = [x1, z]
+inputs = [u1]
+exo_states = [w1, w2]
+exo_params = {Om: (0.2, 0.9)}
+params = {a: 0.6}
+f = [0.5 * x1 + u1, a * z + x1**2]
+h = [x1 - w1]
+s = [sp.cos(Om) * w1 + sp.sin(Om) * w2, -sp.sin(Om) * w1 + sp.cos(Om) * w2]
+'''
+
+
+def test_a_quadratic_steady_state_from_the_stein_equation(tmp_path):
+    _, g = _derived(tmp_path, "stein_plant", STEIN)
+    om, r = 0.7, 1.3
+    R = rotation(om)
+    E11 = np.array([[1.0, 0.0], [0.0, 0.0]])
+    P = np.linalg.solve(np.kron(R.T, R.T) - 0.6 * np.eye(4), E11.ravel(order="F")).reshape(2, 2, order="F")
+    assert np.allclose(R.T @ P @ R - 0.6 * P, E11)
+    w = orbit_w(r, 2 * np.pi * np.arange(29) / 29 + 0.3)
+    ref = {"x1": w[:, 0], "z": np.einsum("ni,ij,nj->n", w, P, w), "u1": (w @ R.T)[:, 0] - 0.5 * w[:, 0]}
+    assert np.ptp(ref["z"]) > 0.1  # the quadratic form is not constant on the orbit
+    assert worst(solve_orbit(g, radius=r, mu={"Om": om}), w, om, ref) < 1e-10
+    assert worst(solve_taylor(g, order=4, radius=r, mu={"Om": om}, warn=False), w, om, ref) < 1e-10
+
+
+def test_the_closed_loop_stays_on_the_manifold_and_returns_to_it(sampled):
+    om = 1.0
+    sol = solve_taylor(sampled, order=15, radius=1.2, mu={"Omega": om}, warn=False)
+    lqr = lqr_gain(sampled)
+    assert np.max(np.abs(lqr.closed_loop_eigenvalues)) < 1  # the discrete-time LQR: inside the unit circle
+    on = simulate_discrete(sol, lqr.K, [1.0, 0.0], [om], steps=600)
+    assert not on.diverged[0] and on.mean_abs_error[0, 0] < 1e-12
+    off = simulate_discrete(sol, lqr.K, [1.0, 0.0], [om], steps=600, x_offset=[0.1, 0.0])
+    e = np.abs(off.traces["e"][0, :, 0])
+    assert e[0] > 0.05 and e[-50:].max() < 1e-6  # regulated back onto the steady state
+    # w+ = s(w): the samples turn by Omega h per step
+    assert np.allclose(off.traces["w1"][0, :3], np.cos(np.arange(3) * om * H))
+
+
+def test_discrete_time_models_that_are_not_supported_are_refused_by_name(tmp_path, sampled):
+    cases = {
+        "not_rotation": (
+            SAMPLED.replace("sp.cos(Omega * h_s) * w1 + sp.sin", "1.1 * sp.cos(Omega * h_s) * w1 + sp.sin"),
+            "s",
+        ),
+        "bad_time": (SAMPLED.replace('time = "discrete"', 'time = "sampled"'), "time"),
+        "two_inputs": (
+            SAMPLED.replace("inputs = [u]", "u2 = sp.Symbol('u2', real=True)\ninputs = [u, u2]").replace(
+                "+ u / (M * l**2))", "+ (u + u2) / (M * l**2))"
+            ),
+            "time",
+        ),
+    }
+    for name, (text, item) in cases.items():
+        path = tmp_path / f"{name}.py"
+        path.write_text(text)
+        with pytest.raises(ModelError) as exc:
+            load_model(path)
+        assert exc.value.item == item, (name, exc.value)
+    from regsym.solution.baseline.torus import solve_torus
+
+    with pytest.raises(InputError, match="continuous time so far"):
+        solve_torus(sampled, radii=[1.0], mu={"Omega": 1.0})
+
+
+def test_cli_simulate_steps_a_discrete_model(tmp_path):
+    env = dict(os.environ)
+
+    def regsym(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "regsym", *map(str, args)], capture_output=True, text=True, env=env
+        )
+
+    out = tmp_path / "orbit"
+    p = regsym("baseline", "pendulum_sampled", "--method", "orbit", "--radius", "1", "--set", "Omega=1", "--out", out)
+    assert p.returncode == 0, p.stderr
+    sim = ["simulate", out, "--set", "w1=1", "--set", "Omega=1"]
+    p = regsym(*sim, "--steps", "200", "--json", "--out", tmp_path / "sim")
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    assert s["time"] == "discrete" and s["steps"] == 200 and s["mean_abs_error"]["e1"] < 1e-12
+    lines = (tmp_path / "sim" / "trace.csv").read_text().splitlines()
+    assert lines[0] == "k,w1,e1,u_tau" and len(lines) == 202
+    p = regsym(*sim, "--T", "10", "--out", tmp_path / "bad")
+    assert p.returncode == 2 and "--steps" in p.stderr and not (tmp_path / "bad").exists()
+    p = regsym("grid", out, "--out", tmp_path / "grid")
+    assert p.returncode == 2 and "continuous time so far" in p.stderr
