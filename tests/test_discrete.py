@@ -18,6 +18,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 from test_torus import _derived
 
 from regsym.closed_loop.discrete import simulate_discrete
@@ -182,3 +183,41 @@ def test_cli_simulate_steps_a_discrete_model(tmp_path):
     assert p.returncode == 2 and "--steps" in p.stderr and not (tmp_path / "bad").exists()
     p = regsym("grid", out, "--out", tmp_path / "grid")
     assert p.returncode == 2 and "continuous time so far" in p.stderr
+
+
+def test_the_pinn_learns_the_sampled_steady_state_and_states_its_error(sampled):
+    """A short random-features training (5 s here): the network at s(w) where continuous time has
+    its Lie derivative; against the closed form at random points, and honest where it is valid."""
+    from seeded import seeded_train
+
+    from regsym.solution.pinn.config import load_config
+
+    cfg = load_config(
+        None,
+        **{
+            "optim.method": "features",
+            "network.features": 300,
+            "sampling.n_samples": 1500,
+            "validation.n_radius": 4,
+            "validation.n_mu": 4,
+            "validation.max_nodes": 0,
+            "validation.tol": 1e-2,
+        },
+    )
+    sol = seeded_train(sampled, cfg)
+    rng = np.random.default_rng(3)
+    n = 1000
+    r, a = 1.5 * np.sqrt(rng.uniform(size=n)), rng.uniform(0, 2 * np.pi, n)
+    w = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    om = rng.uniform(0.25, 1.5, n)
+    ss = steady_state(sol, w, om[:, None])
+    ref = sampled_closed_form(w, om)
+    true = np.max([np.abs(ss[k] - v) / np.maximum(1.0, np.abs(v)) for k, v in ref.items()], axis=0)
+    assert np.median(true) < 1e-3 and true.max() < 1e-2
+    valid = sol.valid(w, om[:, None])
+    assert valid.mean() > 0.5 and np.all(true[valid] <= sol.tol)
+    assert np.all(sol.error_estimate(w, om[:, None])[valid] >= true[valid])
+    # the continuous-time jet would be another function: the network's d1 is sigma one step ahead
+    _, d1, _ = sol.tensor_jet(torch.as_tensor(w[:5]), torch.as_tensor(om[:5, None]))
+    ahead = np.column_stack([np.cos(om[:5] * H) * w[:5, 0] + np.sin(om[:5] * H) * w[:5, 1]])
+    assert np.allclose(d1.numpy()[:, 0], ahead[:, 0], atol=1e-2)

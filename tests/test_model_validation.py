@@ -120,9 +120,9 @@ def test_expression_without_printing_rule_is_a_model_error(tmp_path):
 @pytest.mark.parametrize(
     "edit, names",
     [
-        ('time = "discrete"', "time"),
+        ('tme = "discrete"', "tme"),
         ("families = {Omega: [0.5, 1.0]}", "families"),
-        ("input_weights = {u1: 1.0}\nL = 0.5", "L, input_weights"),
+        ("input_weight = {u1: 1.0}\nL = 0.5", "L, input_weight"),
         ("outputs = [x1, 2.0]", "outputs"),
         ("sampling_time = sp.Symbol('T_s')\nsampling_time = 0.01", "sampling_time"),
     ],

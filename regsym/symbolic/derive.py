@@ -13,8 +13,9 @@ stands for -- and in ``w``, ``mu`` and the plant parameters.
   Lie derivatives of eliminated quantities computed by the chain rule along
   ``s``; what remains are the residual rows, and the eliminated quantities give
   the reconstruction of the full steady state from the jet of sigma.
-* The **min_norm** formulation, for a plant with more inputs than outputs (whose steady state is
-  a family: n + p rows for n + m unknowns): the member of least weighted mean square of every
+* The **min_norm** formulation, for a plant with more inputs than outputs whose steady state is
+  a family (n + p rows for n + m unknowns, and no reduction that pins the free part): the
+  member of least weighted mean square of every
   state and input on each orbit of the exosystem, min (1/2) mean(sum_z W_z z^2) subject to the
   general rows F = 0 (W_z the model's ``input_weights``, 1 for every state and unnamed input).
   Its first-order conditions are local in w: with one multiplier function nu_k per row, and
@@ -148,8 +149,17 @@ def derive(model: Model) -> RegulatorEquations:
         general=general,
         reduced=reduced,
         steps_log=log,
-        min_norm=_min_norm(model, general) if model.m > model.p else None,
+        min_norm=_min_norm(model, general) if _free_inputs(model, reduced) else None,
     )
+
+
+def _free_inputs(model: Model, reduced: Formulation | None) -> bool:
+    """Whether the default formulation leaves a family of free inputs (more inputs than outputs, not
+    pinned by a reduction: the helicopter's reduction pins its yaw, so its square reduced rows are
+    what every solver solves and no min_norm formulation is derived)."""
+    if model.m <= model.p:
+        return False
+    return reduced is None or len(reduced.rows) < len(reduced.sigma)
 
 
 def multiplier_symbol(row: str) -> sp.Symbol:

@@ -340,7 +340,7 @@ def _check_sampled(path: Path, exo_states: tuple, s: tuple) -> tuple[tuple, tupl
     return ((0, 1),), ()
 
 
-def _input_weights(mod, path: Path, inputs: list, p: int) -> dict:
+def _input_weights(mod, path: Path, inputs: tuple, p: int) -> dict:
     """{input: weight} of the model's optional ``input_weights`` (the least-norm member's norm
     weighs each input's square by it; every state and unnamed input weighs 1); ModelError naming
     ``input_weights[name]`` for a name that is not an input or a weight that is not a finite positive
