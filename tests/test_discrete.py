@@ -75,10 +75,12 @@ def test_the_sampled_pendulum_through_every_solver_is_its_closed_form(sampled):
     orbit = solve_orbit(sampled, radius=r, mu={"Omega": om})
     assert worst(orbit, w, om, sampled_closed_form(w, om)) < 1e-10
     rng = np.random.default_rng(0)
-    wd = rng.uniform(-0.8, 0.8, (200, 2))
+    r_, a_ = 0.95 * np.sqrt(rng.uniform(size=200)), rng.uniform(0, 2 * np.pi, 200)
+    wd = np.column_stack([r_ * np.cos(a_), r_ * np.sin(a_)])  # inside the disc of radius 1
     series = solve_taylor(sampled, order=15, radius=1.2, mu={"Omega": om}, warn=False)
     assert worst(series, wd, om, sampled_closed_form(wd, om)) < 1e-10
     disc = solve_disc(sampled, radius=1.0, mu={"Omega": om})
+    assert disc.valid(wd, np.full((len(wd), 1), om)).all()
     assert worst(disc, wd, om, sampled_closed_form(wd, om)) < 1e-10
     # the Solutions' own residual of pi(s(w)) = f(pi, c, w): the step ahead is the rotated point
     mus = np.full((len(wd), 1), om)
@@ -159,6 +161,25 @@ def test_discrete_time_models_that_are_not_supported_are_refused_by_name(tmp_pat
 
     with pytest.raises(InputError, match="continuous time so far"):
         solve_torus(sampled, radii=[1.0], mu={"Omega": 1.0})
+    # every RK4 closed loop (simulate, the grid, a sweep's grid jobs through run_grid) refuses it too
+    from regsym.closed_loop.grid.config import GridConfig
+    from regsym.closed_loop.grid.run import run_grid
+    from regsym.closed_loop.simulate import simulate
+
+    with pytest.raises(InputError, match="continuous time so far"):
+        simulate(sampled, lambda w, mu: (w, w[:, :1]), np.zeros((1, 2)), [[1.0, 0.0]], [[1.0]], T=0.1)
+    with pytest.raises(InputError, match="continuous time so far"):
+        run_grid(sampled, None, GridConfig(), reference="orbit")
+    # a file that imports the time module is a continuous-time model
+    path = tmp_path / "with_import.py"
+    path.write_text(
+        "import time\n"
+        + SAMPLED.replace('time = "discrete"\n', "").replace(
+            SAMPLED[SAMPLED.index("s = [sp.cos") :].splitlines()[0],
+            "s = [Omega * w2, -Omega * w1]",
+        )
+    )
+    assert load_model(path).time == "continuous"
 
 
 def test_cli_simulate_steps_a_discrete_model(tmp_path):

@@ -70,10 +70,12 @@ def test_dual_drive_every_solver_gives_the_closed_form_least_norm_member(dual):
     assert newton.formulation == "min_norm" and ipopt.formulation == "general"  # two methods
     assert worst(newton, w, om, ref) < 1e-10 and worst(ipopt, w, om, ref) < 1e-10
     rng = np.random.default_rng(0)
-    wd = rng.uniform(-0.8, 0.8, (200, 2))
+    r_, a_ = 0.95 * np.sqrt(rng.uniform(size=200)), rng.uniform(0, 2 * np.pi, 200)
+    wd = np.column_stack([r_ * np.cos(a_), r_ * np.sin(a_)])  # inside the disc of radius 1
     series = solve_taylor(dual, order=15, radius=1.2, mu={"Omega": om}, anchor="min-norm", warn=False)
     assert series.formulation == "min_norm" and worst(series, wd, om, dual_closed_form(wd, om)) < 1e-10
     disc = solve_disc(dual, radius=1.0, mu={"Omega": om}, anchor="min-norm")
+    assert disc.valid(wd, np.full((len(wd), 1), om)).all()
     assert worst(disc, wd, om, dual_closed_form(wd, om)) < 1e-10
     t = trim(dual, {"Omega": om}, anchor="min-norm")  # w = 0: every value zero, multipliers too
     assert max(abs(t[k]) for k in ("theta", "omega", "u_m", "u_t", "nu_h1")) < 1e-12

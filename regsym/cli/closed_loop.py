@@ -184,8 +184,11 @@ def _simulate_sampled(args, sol, w0, mu, plant) -> int:
                 flag, "discrete time", f"{sol.gen.name} runs one step per sample (--steps, the LQR stabilizer, the CPU)"
             )
     steps = DISCRETE_STEPS if args.steps is None else args.steps
-    if not (isinstance(steps, int) and 0 < steps <= 10**6):
-        raise InputError("--steps", str(steps), "must be a whole number of samples from 1 to 1000000")
+    if not (isinstance(steps, int) and steps > 0):
+        raise InputError("--steps", str(steps), "must be a whole number of samples, at least 1")
+    from ..work import simulate_work
+
+    simulate_work(steps).check(f"--steps {steps}", force=args.force)
     _check_point_valid(sol, args, meta, w0, mu)
     args.lqr_q = LQR_Q if args.lqr_q is None else args.lqr_q
     args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r

@@ -18,6 +18,8 @@ from ..solution.protocol import Solution, steady_state
 from ..symbolic.generated import Generated
 from .simulate import SimResult
 
+CHUNK = 2048  # samples per evaluation of the Solution (as eval's chunks)
+
 
 def exo_samples(gen: Generated, w0, mu, steps: int) -> np.ndarray:
     """w_k [steps + 1, nw] from w_0 by the model's own map w+ = s(w, mu)."""
@@ -41,10 +43,12 @@ def simulate_discrete(
     meta = gen.meta
     mu = np.asarray(mu, dtype=float)
     W = exo_samples(gen, w0, mu, steps)
-    MU = np.repeat(mu[None], steps + 1, 0)
-    ss = steady_state(sol, W, MU)
-    Pi = np.column_stack([ss[n] for n in meta["states"]])
-    C = np.column_stack([ss[n] for n in meta["inputs"]])
+    Pi = np.zeros((steps + 1, len(meta["states"])))
+    C = np.zeros((steps + 1, len(meta["inputs"])))
+    for a in range(0, steps + 1, CHUNK):  # (pi, c) at every sample, a chunk at a time
+        ss = steady_state(sol, W[a : a + CHUNK], np.repeat(mu[None], len(W[a : a + CHUNK]), 0))
+        Pi[a : a + CHUNK] = np.column_stack([ss[n] for n in meta["states"]])
+        C[a : a + CHUNK] = np.column_stack([ss[n] for n in meta["inputs"]])
     lo = np.array(
         [-np.inf if (b := meta["input_bounds"].get(n)) is None or b[0] is None else b[0] for n in meta["inputs"]]
     )

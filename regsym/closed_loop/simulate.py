@@ -258,6 +258,7 @@ def simulate(
     ``progress``, when given, is called every PROGRESS_STEPS steps and at the last with
     ``{"phase": "simulation", "step": k, "of": steps}``.
     """
+    gen.require_continuous("the RK4 closed loop (regsym.closed_loop.discrete steps a discrete-time one)")
     steps = check_horizon(T, dt)
     feedforward = as_feedforward(feedforward)
     row_aligned = feedforward.row_aligned

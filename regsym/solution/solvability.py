@@ -59,6 +59,14 @@ def square_formulation(gen, formulation: str | None, anchor: str = "refuse") -> 
     if rows > unknowns:
         raise InputError(where, item, f"{rows} rows for {unknowns} unknowns: not square")
     if "min_norm" not in gen.meta["formulations"]:
+        default = gen.formulation(None)
+        if len(default["rows"]) == len(default["sigma"]):  # a reduction pins the free part (the helicopter's yaw)
+            raise InputError(
+                where,
+                item,
+                f"{rows} rows for {unknowns} unknowns: not square; {gen.name}'s {default['name']} formulation "
+                "(the default) pins the free part and is square: solve that one",
+            )
         raise InputError(
             where,
             item,

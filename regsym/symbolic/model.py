@@ -247,8 +247,8 @@ def _not_declarations(path: Path, mod) -> set[str]:
 
 def _check_names(mod, path: Path) -> None:
     """ModelError naming every public module-level name that regsym does not read and that is not
-    a helper (:func:`_is_helper`): a declaration regsym would silently ignore, such as
-    ``time = "discrete"`` or ``family = {...}``. A leading underscore marks a helper of any kind."""
+    a helper (:func:`_is_helper`): a declaration regsym would silently ignore, such as a misspelt
+    ``tme = "discrete"`` or ``familly = {...}``. A leading underscore marks a helper of any kind."""
     skip = _not_declarations(path, mod)
     unknown = sorted(
         name
@@ -310,8 +310,9 @@ SAMPLED_FORM = (
 
 
 def _time(mod, path: Path) -> str:
-    """The model's optional ``time``: "continuous" (the default) or "discrete"."""
-    value = getattr(mod, "time", "continuous")
+    """The model's optional ``time``: "continuous" (the default) or "discrete"; a name ``time``
+    bound by an import (``import time``) is no declaration."""
+    value = "continuous" if "time" in _not_declarations(path, mod) else getattr(mod, "time", "continuous")
     if value not in TIMES:
         raise ModelError(path, "time", f"{value!r} is not one of {', '.join(map(repr, TIMES))}")
     return value

@@ -269,6 +269,7 @@ def run_grid(
     feedforward's start and end and the simulation's steps ({"phase", unit: done, "of"})."""
     import torch
 
+    gen.require_continuous("the grid")
     device = torch.device(device)
     if cfg.estimator.enabled and device.type != "cpu":
         raise OptionError("device", str(device), "the grid's [estimator] section runs on the CPU only")

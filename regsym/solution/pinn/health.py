@@ -43,8 +43,8 @@ def trim_residual(gen, formulation: str, radius, n: int = 32) -> float | None:
     sig = torch.tensor([t[k] for k in form["sigma"]], dtype=torch.float64).expand(n, -1)
     m = torch.tensor(mu, dtype=torch.float64).expand(n, -1)
     z = torch.zeros_like(sig)
-    with torch.no_grad():
-        r = gen.residual_fn(form["name"])(sig, z, z, w, m)
+    with torch.no_grad():  # held constant: no Lie derivative; in discrete time, the same one step ahead
+        r = gen.residual_fn(form["name"])(sig, sig if gen.discrete else z, z, w, m)
     v = float(r.abs().mean())
     return v if math.isfinite(v) and v > 0 else None
 

@@ -93,7 +93,8 @@ class PINNSolution(Solution):
         th = torch.as_tensor(2 * np.pi * np.arange(ORBIT_PHASES) / ORBIT_PHASES)
         W = orbit_w(r[:, None], th).reshape(-1, 2)
         mean = self._net_jet(W, mu.repeat_interleave(ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(dim=1)
-        return s - (mean @ N) @ N.T, d1, d2
+        shift = (mean @ N) @ N.T  # discrete time: d1 = sigma(s(w)) lies on the same orbit, shifted alike
+        return s - shift, (d1 - shift if self.gen.discrete else d1), d2
 
     def numpy_jet(self, w, mu):
         """:meth:`tensor_jet` in NumPy (no torch imported): the network's jet
@@ -128,7 +129,8 @@ class PINNSolution(Solution):
         th = 2 * np.pi * np.arange(ORBIT_PHASES) / ORBIT_PHASES
         W = orbit_w(np.hypot(w[:, 0], w[:, 1])[:, None], th).reshape(-1, 2)
         mean = net_jet(W, np.repeat(mu, ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(axis=1)
-        return sig - (mean @ N) @ N.T, d1, d2
+        shift = (mean @ N) @ N.T
+        return sig - shift, (d1 - shift if self.gen.discrete else d1), d2
 
     @property
     def domain(self):
