@@ -273,3 +273,41 @@ def test_the_pinn_learns_the_least_norm_member_and_states_its_error(dual):
     assert valid.mean() > 0.1 and np.all(true[valid] <= sol.tol)  # 21 % here
     est = sol.error_estimate(w, om[:, None])
     assert np.all(est[valid] >= true[valid])
+
+
+ARCSINE = '''
+"""x1' = u1, q' = x1 / cos(q) (so sin(q)' = x1), e = x1 - w1: pi_q = asin(C(|w|^2) - w2 / Omega)."""
+import sympy as sp
+x1, q, u1 = sp.symbols("x1 q u1", real=True)
+w1, w2 = sp.symbols("w1 w2", real=True)
+Omega = sp.Symbol("Omega", positive=True)
+states = [x1, q]
+inputs = [u1]
+exo_states = [w1, w2]
+exo_params = {Omega: (1.0, 2.0)}
+params = {}
+f = [u1, x1 / sp.cos(q)]
+h = [x1 - w1]
+s = [Omega * w2, -Omega * w1]
+'''
+
+
+def test_a_square_family_whose_free_constant_enters_nonlinearly(tmp_path):
+    """sin(pi_q) = C - w2 / Omega for any C constant on each orbit: the family's null direction
+    1 / cos(q) turns with C, so projecting out one null space and re-solving does not settle. Its
+    least mean square member is C = 0 (the mean of asin(C - a sin t)^2 is even in C), pi_q = -asin(w2 /
+    Omega): Newton on the rows and N(x)^T x = 0 (the null space taken afresh at every iterate) and
+    Ipopt's least-norm NLP both find it, at |w2| / Omega up to 0.87."""
+    _, g = _derived(tmp_path, "arcsine_cyclic", ARCSINE)
+    om, r = 1.5, 1.3
+    w = _circle(r)
+    ref = {"x1": w[:, 0], "q": -np.arcsin(w[:, 1] / om), "u1": om * w[:, 1]}
+    for solver in ("newton", "ipopt"):
+        sol = solve_orbit(g, radius=r, mu={"Omega": om}, anchor="min-norm", solver=solver)
+        assert sol.metrics["null_dim"] == 1 and sol.metrics["null_unknowns"] == ["pi_q"]
+        assert worst(sol, w, om, ref) < 1e-10, solver
+    from regsym.solution.solvability import NotUnique
+
+    with pytest.raises(NotUnique) as exc:  # the default: a refusal naming the remedy
+        solve_orbit(g, radius=r, mu={"Omega": om})
+    assert exc.value.remedy == {"anchor": "min-norm"} and "pi_q" in str(exc.value)

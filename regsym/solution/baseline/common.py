@@ -119,12 +119,16 @@ def check_square(gen: Generated, formulation: str | None, anchor: str = "refuse"
     return square_formulation(gen, formulation, anchor)
 
 
-def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 60, min_norm: bool = False):
+def newton_solve(
+    fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int = 60, min_norm: bool = False, null_dim: int = 0
+):
     """Damped Newton for a square system; returns (x, iterations, residual max-norm).
 
     ``min_norm``: minimum-norm least-squares steps (SVD, singular values below
     ``solvability.SINGULAR_RTOL`` dropped), which never move along the Jacobian's null space: the
     steps of the anchor "min-norm" rule (:mod:`regsym.solution.solvability`) where the system is singular.
+    With ``null_dim`` > 0 (the family's dimension, known from a solve before) the steps are those of
+    :func:`newton_on_family` instead, which follow a null space that turns with the solution.
 
     Converged when max |r| < ``tol``, or when every row is at its round-off level relative to the
     size of its terms (``ROUNDOFF *`` :func:`regsym.solution.steady.row_scale`, a componentwise backward
@@ -137,6 +141,8 @@ def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int 
     step (only ``min_norm`` takes one) would be several times more; the backtracking line search on
     max |r| keeps it from diverging where continuation's start is less close. ``steady.newton``
     solves the trim (a few unknowns, from zero)."""
+    if min_norm and null_dim > 0:
+        return newton_on_family(fun, jac, x0, null_dim, tol=tol, max_iter=max_iter)
     x = np.array(x0, dtype=float)
     r = fun(x)
     norm = np.max(np.abs(r)) if r.size else 0.0
@@ -170,6 +176,58 @@ def newton_solve(fun, jac, x0: np.ndarray, *, tol: float = 1e-13, max_iter: int 
     if norm < tol * 100 or (scale is not None and np.all(np.abs(r) <= 100 * ROUNDOFF * scale)):
         return x, max_iter, norm
     raise NumericalError(f"Newton did not converge in {max_iter} iterations (residual {norm:.3g})")
+
+
+def newton_on_family(fun, jac, x0: np.ndarray, null_dim: int, *, tol: float = 1e-13, max_iter: int = 60):
+    """The least-norm member of a family of solutions of dimension ``null_dim``: Gauss-Newton on
+    F(x) = 0 together with N(x)^T x = 0, N(x) the Jacobian's null space at the iterate (the
+    first-order condition of least |x| on the family, the family's tangent being N). Each step is
+    the least-squares solution of [J; N^T] dx = -[F; N^T x]: since J N = 0 it splits into the
+    truncated-SVD step on the rows (the ``null_dim`` smallest singular values dropped, whatever
+    their size off the family) plus the move -N N^T x along the family. N is taken afresh at
+    every iterate, so the steps follow a null space that turns with the solution (a free constant
+    that enters nonlinearly), where projecting and re-solving (:func:`..solvability.anchored`)
+    would not settle. Returns (x, iterations, residual max-norm); NumericalError where the line
+    search on max(|F|, |N^T x|) fails."""
+    x = np.array(x0, dtype=float)
+
+    def split(x):
+        J = jac(x)
+        U, s, Vt = np.linalg.svd(J)
+        k = len(s) - null_dim
+        keep = np.arange(len(s)) < k
+        keep &= s > SINGULAR_RTOL * max(float(s[0]), np.finfo(float).tiny)
+        return J, U[:, keep], s[keep], Vt[keep], Vt[len(s) - null_dim :].T
+
+    r = fun(x)
+    for it in range(1, max_iter + 1):
+        if not np.all(np.isfinite(r)):
+            raise NumericalError("Newton reached a point where the residual is not finite")
+        J, Uk, sk, Vk, N = split(x)
+        comp = N.T @ x
+        norm = float(np.max(np.abs(r), initial=0.0))
+        settled = np.max(np.abs(comp), initial=0.0) <= 1e-12 * max(1.0, float(np.max(np.abs(x))))
+        if settled and (norm < tol or np.all(np.abs(r) <= ROUNDOFF * row_scale(J, x))):
+            return x, it - 1, norm
+        dx = -(Vk.T / sk) @ (Uk.T @ r) - N @ comp
+        merit = max(norm, float(np.max(np.abs(comp), initial=0.0)))
+        step = 1.0
+        while step > 1e-4:
+            xn = x + step * dx
+            rn = fun(xn)
+            mn = max(float(np.max(np.abs(rn), initial=0.0)), float(np.max(np.abs(N.T @ xn), initial=0.0)))
+            if np.isfinite(mn) and (mn < (1 - 1e-4 * step) * merit or mn < tol):
+                break
+            step /= 2
+        else:
+            if merit < 1e3 * tol or np.all(np.abs(r) <= 1e3 * ROUNDOFF * row_scale(J, x)):  # round-off
+                return x, it - 1, norm
+            raise NumericalError(f"Newton on the family's least-norm member: line search failed (residual {merit:.3g})")
+        x, r = xn, rn
+    norm = float(np.max(np.abs(r), initial=0.0))
+    if norm < 100 * tol:
+        return x, max_iter, norm
+    raise NumericalError(f"Newton on the family's least-norm member did not converge (residual {norm:.3g})")
 
 
 def at_mu(arrays: dict, mu: np.ndarray) -> np.ndarray:

@@ -105,7 +105,8 @@ def solve_collocation(coll, x0: np.ndarray, tol: float, objective: str = "none")
     if dropped:  # a family: the rows are dependent (no unique multipliers); keep an independent set
         keep = np.setdiff1d(np.arange(g.shape[0]), dropped)
         g = g[keep.tolist()]
-    weights = np.tile(np.asarray(coll.weights, dtype=float), coll.M)  # X is column-major [K, M]
+    unit = getattr(coll, "weights", None)  # the least-norm weights of each unknown (orbit collocation's)
+    weights = np.tile(np.ones(coll.K) if unit is None else np.asarray(unit, dtype=float), coll.M)  # [K, M] column-major
     if objective != "min-norm":
         f = ca.MX(0)
     elif np.all(weights == 1.0):

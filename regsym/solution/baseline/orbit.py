@@ -31,7 +31,7 @@ from ...errors import NumericalError, OptionError
 from ...symbolic.generated import Generated
 from ..fourier import fourier_coefficients, fourier_derivative, fourier_series, real_fourier_coefficients
 from ..protocol import Region, Solution, array_error, check_shape, layout_dims, register, residual, steady_state
-from ..solvability import NotUnique, anchored, check_anchor, norm_weights, not_unique, null_space
+from ..solvability import NotUnique, anchored, check_anchor, involved, norm_weights, not_unique, null_space
 from ..steady import mu_vector, orbit_phase, orbit_w, trim
 from .common import (
     at_mu,
@@ -156,20 +156,29 @@ class _Collocation:
         return np.array(self.j(x))
 
     def solve(
-        self, X0: np.ndarray, tol: float, solver: str = "newton", objective: str = "none", min_norm: bool = False
+        self,
+        X0: np.ndarray,
+        tol: float,
+        solver: str = "newton",
+        objective: str = "none",
+        min_norm: bool = False,
+        null_dim: int = 0,
     ):
         """(X, iterations, residual); ``solver`` "ipopt" poses the rows as an NLP (:mod:`.nlp`)
-        and leaves Ipopt's status in ``self.info``; ``min_norm``: Newton's minimum-norm steps."""
+        and leaves Ipopt's status in ``self.info``; ``min_norm``: Newton's minimum-norm steps
+        (with ``null_dim`` > 0, the family's dimension: steps that follow its turning null space)."""
         if solver == "ipopt":
             from .nlp import solve_collocation
 
             x, self.info = solve_collocation(self, X0.ravel(order="F"), tol, objective)
             its, res = self.info["iterations"], self.info["residual"]
         else:
-            x, its, res = newton_solve(self.fun, self.jac, X0.ravel(order="F"), tol=tol, min_norm=min_norm)
+            x, its, res = newton_solve(
+                self.fun, self.jac, X0.ravel(order="F"), tol=tol, min_norm=min_norm, null_dim=null_dim
+            )
         return x.reshape((self.K, self.M), order="F"), its, res
 
-    def screened_solve(self, X0, tol, solver, objective, anchor, names, where):
+    def screened_solve(self, X0, tol, solver, objective, anchor, names, where, null_dim: int = 0):
         """:meth:`solve`, then the solvability screen (:mod:`regsym.solution.solvability`) on the solution's
         Jacobian (on X0's if Newton fails there): NotUnique or the ``anchor``'s member. The screen's
         findings are left in ``self.screen``."""
@@ -179,8 +188,23 @@ class _Collocation:
             X, its, res = self.solve(X0, tol, solver, objective)
             self.screen = {"null_dim": self.K * self.M - self.rows, "anchor": "min-norm", "objective": "min-norm"}
             return X, its, res
+        if solver == "ipopt" and objective == "min-norm":
+            # the NLP is the least norm subject to the rows: Ipopt's KKT point is the member, to its
+            # optimality tolerance; projecting and re-solving would not settle where the null space turns
+            X, its, res = self.solve(X0, tol, solver, objective)
+            x = X.ravel(order="F")
+            N = null_space(self.jac(x))
+            comp = float(np.max(np.abs(N.T @ x), initial=0.0))
+            if comp > 1e-8 * max(1.0, float(np.max(np.abs(x)))):
+                raise NumericalError(
+                    f"Ipopt's least-norm member is not orthogonal to the family ({where}): component {comp:.2e}"
+                )
+            self.screen = {"null_dim": int(N.shape[1]), "anchor": "min-norm", "objective": "min-norm"}
+            if N.shape[1]:
+                self.screen.update({"null_unknowns": involved(N, names, "node-major"), "null_component": comp})
+            return X, its, res
         try:
-            X, its, res = self.solve(X0, tol, solver, objective, mn)
+            X, its, res = self.solve(X0, tol, solver, objective, mn, null_dim if mn else 0)
         except NumericalError:
             J0 = self.jac(X0.ravel(order="F"))  # non-finite where the start leaves the model's domain
             N = null_space(J0) if np.all(np.isfinite(J0)) else np.zeros((J0.shape[1], 0))
@@ -251,6 +275,8 @@ def solve_orbit(
     if solver not in SOLVERS:
         raise OptionError("solver", solver, f"unknown solver (choose from {', '.join(SOLVERS)})")
     rule = "min-norm" if objective == "min-norm" else check_anchor(anchor)
+    if solver == "ipopt" and rule == "min-norm":  # Ipopt poses the least norm itself: the NLP's objective
+        objective = "min-norm"
     form = check_square(gen, formulation, rule)["name"]
     if solver == "ipopt" and form == "min_norm" and formulation != "min_norm":
         # more inputs than outputs, by Ipopt: least mean square subject to the rows themselves (the
@@ -265,7 +291,9 @@ def solve_orbit(
     def collocate(X0, M_, r_):
         coll = _Collocation(gen, form, M_, r_, omega, mu_v)
         where = f"orbit collocation on r = {r_:g} at mu = {mu_v.tolist()}, {M_} nodes"
-        out = coll.screened_solve(X0, newton_tol, solver, objective, rule, names, where)
+        # a family's dimension, from the last solve (the trim's first): Newton then follows it
+        family = screens[-1].get("null_dim", 0) if screens else int(at_trim.get("null_dim", 0))
+        out = coll.screened_solve(X0, newton_tol, solver, objective, rule, names, where, family)
         screens.append(coll.screen)
         if solver == "ipopt":
             ipopt_runs.append(coll.info)
@@ -281,12 +309,23 @@ def solve_orbit(
     last_r = 0.0
     for i in range(1, steps + 1):
         r_i = radius * i / steps
-        try:
-            X, its, res = collocate(X, M, r_i)
-        except NotUnique:
-            raise
-        except NumericalError as exc:
-            raise NumericalError(_continuation_failure(gen, form, X, last_r, r_i, omega, mu_v, exc)) from None
+        while True:
+            try:
+                X, its, res = collocate(X, M, r_i)
+                break
+            except NotUnique:
+                raise
+            except NumericalError as exc:
+                # a family: its collocation rows are consistent only to the discretisation's accuracy
+                # (the solvability condition holds for the functions, not for M nodes), so a coarse
+                # grid can leave a residual floor; refine the grid and take the same step again
+                family = screens[-1].get("null_dim", 0) if screens else int(at_trim.get("null_dim", 0))
+                if family and rule == "min-norm" and 2 * N <= n_max:
+                    N *= 2
+                    M = 2 * N + 1
+                    X = _resample(X, M)
+                    continue
+                raise NumericalError(_continuation_failure(gen, form, X, last_r, r_i, omega, mu_v, exc)) from None
         newton_its += its
         last_r = r_i
     history = []
