@@ -45,6 +45,7 @@ from .common import (
 
 MAX_CONTINUATION_STEPS = 1000  # radius / radius_step: the orbit's radius is reached in at most this many steps
 NOISE_TOL_FACTOR = 1000  # a noise-limited orbit is accepted if its best relative change is below this x tol
+FAMILY_REFINEMENTS = 2  # a family's continuation step retried on a grid twice, then four times as fine
 SOLVERS = ("newton", "ipopt")  # of the square collocation system (regsym.solution.baseline.nlp for Ipopt)
 
 
@@ -307,6 +308,7 @@ def solve_orbit(
     steps = max(1, math.ceil(radius / radius_step))
     newton_its = 0
     last_r = 0.0
+    refined = 0  # the grid's refinements for a family's residual floor (at most FAMILY_REFINEMENTS)
     for i in range(1, steps + 1):
         r_i = radius * i / steps
         while True:
@@ -318,9 +320,11 @@ def solve_orbit(
             except NumericalError as exc:
                 # a family: its collocation rows are consistent only to the discretisation's accuracy
                 # (the solvability condition holds for the functions, not for M nodes), so a coarse
-                # grid can leave a residual floor; refine the grid and take the same step again
+                # grid can leave a residual floor; refine the grid and take the same step again (twice at
+                # most: where a steady state ends, e.g. an existence limit, refining does not help)
                 family = screens[-1].get("null_dim", 0) if screens else int(at_trim.get("null_dim", 0))
-                if family and rule == "min-norm" and 2 * N <= n_max:
+                if family and rule == "min-norm" and 2 * N <= n_max and refined < FAMILY_REFINEMENTS:
+                    refined += 1
                     N *= 2
                     M = 2 * N + 1
                     X = _resample(X, M)
