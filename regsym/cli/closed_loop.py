@@ -39,7 +39,6 @@ def _check_point_valid(sol, args, meta, w0, mu) -> None:
 def cmd_simulate(args) -> int:
     """``regsym simulate DIR``: one closed-loop run from the point that --set gives; writes
     summary.json and trace.csv to --out and prints the summary; NumericalError if it diverged."""
-    import io
 
     from ..closed_loop.orbit_feedforward import StageFeedforward, orbit_feedforward
     from ..closed_loop.paper_pd import stabilizer_controller
@@ -144,17 +143,25 @@ def cmd_simulate(args) -> int:
             "the plant runs at another member of the family than the regulator assumes: the error does "
             "not vanish; it is the mismatch's, not the regulator's"
         )
+    _write_run(args, summary, res, "t", e_names, meta["inputs"])
+    if res.diverged[0]:
+        raise NumericalError(f"the closed loop diverged at t = {res.t_end[0]:.2f} s: {res.reason[0]}")
+    return 0
+
+
+def _write_run(args, summary: dict, res, clock: str, e_names, inputs) -> None:
+    """summary.json and trace.csv (a row per recorded sample: ``clock`` (t or k), w1, each error,
+    each input) to --out, atomically; the summary printed."""
+    import io
+
     buf = io.StringIO()
-    buf.write("t,w1," + ",".join(e_names) + "," + ",".join(meta["inputs"]) + "\n")
-    assert res.times is not None  # recorded: record_every > 0
+    buf.write(f"{clock},w1," + ",".join(e_names) + "," + ",".join(inputs) + "\n")
+    assert res.times is not None  # recorded
     for j, t in enumerate(res.times):
         row = [t, res.traces["w1"][0, j], *res.traces["e"][0, j], *res.traces["u"][0, j]]
         buf.write(",".join(f"{v:.17g}" for v in row) + "\n")
     write_results(Path(args.out), {"summary.json": json.dumps(summary, indent=2) + "\n", "trace.csv": buf.getvalue()})
     print(json.dumps(summary) if args.json else f"wrote {args.out}: mean |e| = {summary['mean_abs_error']}")
-    if res.diverged[0]:
-        raise NumericalError(f"the closed loop diverged at t = {res.t_end[0]:.2f} s: {res.reason[0]}")
-    return 0
 
 
 DISCRETE_STEPS = 600  # a discrete-time run's default number of samples
@@ -163,7 +170,6 @@ DISCRETE_STEPS = 600  # a discrete-time run's default number of samples
 def _simulate_sampled(args, sol, w0, mu, plant) -> int:
     """``regsym simulate`` of a discrete-time model: --steps samples of x+ = f under the regulator's
     law with the discrete-time LQR gain (regsym.closed_loop.discrete); the same files as a run by RK4."""
-    import io
 
     from ..closed_loop.discrete import simulate_discrete
     from ..closed_loop.simulate import LQR_Q, LQR_R, lqr_gain
@@ -216,14 +222,7 @@ def _simulate_sampled(args, sol, w0, mu, plant) -> int:
             "closed_loop_eigenvalue_largest_modulus": float(max(abs(L.closed_loop_eigenvalues))),
         },
     }
-    buf = io.StringIO()
-    buf.write("k,w1," + ",".join(e_names) + "," + ",".join(meta["inputs"]) + "\n")
-    assert res.times is not None
-    for j, k in enumerate(res.times):
-        row = [k, res.traces["w1"][0, j], *res.traces["e"][0, j], *res.traces["u"][0, j]]
-        buf.write(",".join(f"{v:.17g}" for v in row) + "\n")
-    write_results(Path(args.out), {"summary.json": json.dumps(summary, indent=2) + "\n", "trace.csv": buf.getvalue()})
-    print(json.dumps(summary) if args.json else f"wrote {args.out}: mean |e| = {summary['mean_abs_error']}")
+    _write_run(args, summary, res, "k", e_names, meta["inputs"])
     if res.diverged[0]:
         raise NumericalError(f"the closed loop diverged at step {int(res.t_end[0])}: {res.reason[0]}")
     return 0
