@@ -180,6 +180,10 @@ def test_discrete_time_models_that_are_not_supported_are_refused_by_name(tmp_pat
         )
     )
     assert load_model(path).time == "continuous"
+    # ... and one that imports it inside a helper still declares its own time
+    path = tmp_path / "helper_import.py"
+    path.write_text(SAMPLED + "\n\ndef _stamp():\n    import time\n\n    return time.time()\n")
+    assert load_model(path).time == "discrete"
 
 
 def test_cli_simulate_steps_a_discrete_model(tmp_path):

@@ -306,8 +306,26 @@ def test_a_square_family_whose_free_constant_enters_nonlinearly(tmp_path):
         sol = solve_orbit(g, radius=r, mu={"Omega": om}, anchor="min-norm", solver=solver)
         assert sol.metrics["null_dim"] == 1 and sol.metrics["null_unknowns"] == ["pi_q"]
         assert worst(sol, w, om, ref) < 1e-10, solver
+    from regsym.errors import NumericalError
     from regsym.solution.solvability import NotUnique
 
+    with pytest.raises(NumericalError, match="no steady state found"):  # |w2| / Omega reaches 1.07: none
+        solve_orbit(g, radius=1.6, mu={"Omega": om}, anchor="min-norm", solver="ipopt")
     with pytest.raises(NotUnique) as exc:  # the default: a refusal naming the remedy
         solve_orbit(g, radius=r, mu={"Omega": om})
     assert exc.value.remedy == {"anchor": "min-norm"} and "pi_q" in str(exc.value)
+
+
+def test_a_singular_trim_whose_orbits_are_regular(tmp_path):
+    """x2' = w1^2 (x2 + 1) / 100: any x2 is a trim (w = 0), but on an orbit x2 = -1 is the only
+    steady state. The anchor that the trim's refusal names must solve the orbit as it is."""
+    text = LINEAR.replace("NONLINEAR", "0").replace(
+        "f = [x2 + u1, -x2 + 0.5 * x1 + u2 + 0]", "f = [u1, w1**2 * (x2 + 1) / 100]"
+    )
+    text = text.replace("inputs = [u1, u2]", "inputs = [u1]").replace("input_weights = {u1: 2.0}\n", "")
+    text = text.replace('u1, u2 = sp.symbols("u1 u2", real=True)', 'u1 = sp.Symbol("u1", real=True)')
+    _, g = _derived(tmp_path, "singular_trim", text)
+    om, r = 1.0, 0.5
+    w = _circle(r)
+    sol = solve_orbit(g, radius=r, mu={"Omega": om}, anchor="min-norm")
+    assert worst(sol, w, om, {"x1": w[:, 0], "x2": -np.ones(len(w)), "u1": om * w[:, 1]}) < 1e-10

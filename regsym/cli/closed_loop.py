@@ -171,6 +171,8 @@ def _simulate_sampled(args, sol, w0, mu, plant) -> int:
     """``regsym simulate`` of a discrete-time model: --steps samples of x+ = f under the regulator's
     law with the discrete-time LQR gain (regsym.closed_loop.discrete); the same files as a run by RK4."""
 
+    import numpy as np
+
     from ..closed_loop.discrete import simulate_discrete
     from ..closed_loop.simulate import LQR_Q, LQR_R, lqr_gain
     from ..symbolic.generated import error_names
@@ -214,7 +216,7 @@ def _simulate_sampled(args, sol, w0, mu, plant) -> int:
         "steps_done": int(res.t_end[0]),
         "reason": res.reason[0],
         "mean_abs_error": {n: (None if res.diverged[0] else float(v)) for n, v in zip(e_names, res.mean_abs_error[0])},
-        "max_abs_error": {n: float(v) for n, v in zip(e_names, res.max_abs_error[0])},
+        "max_abs_error": {n: (float(v) if np.isfinite(v) else None) for n, v in zip(e_names, res.max_abs_error[0])},
         "stabilizer": "lqr",
         "lqr": {
             "q": args.lqr_q,

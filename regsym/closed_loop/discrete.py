@@ -76,7 +76,7 @@ def simulate_discrete(
     E_arr = np.abs(np.array(E)) if E else np.full((1, int(meta["errors"])), np.nan)
     n_ok = len(E)
     return SimResult(
-        t_end=np.array([float(n_ok - 1 if reason else steps)]),
+        t_end=np.array([float(n_ok if reason else steps)]),  # the step it stopped at, or every step
         diverged=np.array([bool(reason)]),
         reason=[reason],
         mean_abs_error=np.mean(E_arr, axis=0)[None],

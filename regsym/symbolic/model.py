@@ -310,9 +310,11 @@ SAMPLED_FORM = (
 
 
 def _time(mod, path: Path) -> str:
-    """The model's optional ``time``: "continuous" (the default) or "discrete"; a name ``time``
-    bound by an import (``import time``) is no declaration."""
-    value = "continuous" if "time" in _not_declarations(path, mod) else getattr(mod, "time", "continuous")
+    """The model's optional ``time``: "continuous" (the default) or "discrete"; a module bound to the
+    name (``import time``) is no declaration."""
+    value = getattr(mod, "time", "continuous")
+    if inspect.ismodule(value):
+        return "continuous"
     if value not in TIMES:
         raise ModelError(path, "time", f"{value!r} is not one of {', '.join(map(repr, TIMES))}")
     return value

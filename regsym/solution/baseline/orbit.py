@@ -174,10 +174,24 @@ class _Collocation:
             x, self.info = solve_collocation(self, X0.ravel(order="F"), tol, objective)
             its, res = self.info["iterations"], self.info["residual"]
         else:
-            x, its, res = newton_solve(
-                self.fun, self.jac, X0.ravel(order="F"), tol=tol, min_norm=min_norm, null_dim=null_dim
-            )
+            try:
+                x, its, res = newton_solve(
+                    self.fun, self.jac, X0.ravel(order="F"), tol=tol, min_norm=min_norm, null_dim=null_dim
+                )
+            except NumericalError:
+                if not null_dim:
+                    raise
+                # the family's dimension came from another solve (the trim's): this orbit may be regular
+                x, its, res = newton_solve(self.fun, self.jac, X0.ravel(order="F"), tol=tol, min_norm=min_norm)
         return x.reshape((self.K, self.M), order="F"), its, res
+
+    def _check_every_row(self, x, res: float, tol: float, where: str) -> None:
+        """NumericalError unless every collocation row (those the NLP dropped as dependent too) is
+        below ``tol`` or at its round-off level: Ipopt only enforces the rows it kept."""
+        from .nlp import at_roundoff
+
+        if not (res < tol or at_roundoff(self.fun(x), self.jac(x), x)):
+            raise NumericalError(f"Ipopt's least-norm point does not solve every row ({where}): residual {res:.3g}")
 
     def screened_solve(self, X0, tol, solver, objective, anchor, names, where, null_dim: int = 0):
         """:meth:`solve`, then the solvability screen (:mod:`regsym.solution.solvability`) on the solution's
@@ -187,6 +201,7 @@ class _Collocation:
         if solver == "ipopt" and objective == "min-norm" and self.rows < self.K * self.M:
             # fewer rows than unknowns (more inputs than outputs): the objective picks the member
             X, its, res = self.solve(X0, tol, solver, objective)
+            self._check_every_row(X.ravel(order="F"), res, tol, where)
             self.screen = {"null_dim": self.K * self.M - self.rows, "anchor": "min-norm", "objective": "min-norm"}
             return X, its, res
         if solver == "ipopt" and objective == "min-norm":
@@ -194,6 +209,7 @@ class _Collocation:
             # optimality tolerance; projecting and re-solving would not settle where the null space turns
             X, its, res = self.solve(X0, tol, solver, objective)
             x = X.ravel(order="F")
+            self._check_every_row(x, res, tol, where)
             N = null_space(self.jac(x))
             comp = float(np.max(np.abs(N.T @ x), initial=0.0))
             if comp > 1e-8 * max(1.0, float(np.max(np.abs(x)))):
