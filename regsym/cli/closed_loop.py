@@ -42,7 +42,7 @@ def cmd_simulate(args) -> int:
 
     from ..closed_loop.orbit_feedforward import StageFeedforward, orbit_feedforward
     from ..closed_loop.paper_pd import stabilizer_controller
-    from ..closed_loop.simulate import LQR_Q, LQR_R, check_horizon, lqr_gain, simulate
+    from ..closed_loop.simulate import check_horizon, simulate
     from ..device import resolve_device
     from ..solution.feedforward import feedforward_on
     from ..solution.loader import load_solution
@@ -86,11 +86,7 @@ def cmd_simulate(args) -> int:
 
         estimator_for(sol, args.dir)
     _check_point_valid(sol, args, meta, w0, mu)
-    args.lqr_q = LQR_Q if args.lqr_q is None else args.lqr_q
-    args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r
-    estimated.check_weights(args.lqr_q, meta["states"], "--lqr-q")
-    member = {n: v for n, v in zip(meta["exo_params"], mu) if n in sol.gen.family}  # the regulator's member
-    L = lqr_gain(sol.gen, member or None, q=args.lqr_q, r=args.lqr_r)
+    L = _lqr(args, sol, mu)
     say_work(work)
     progress = Progress("simulate")
     if estimated.wanted(args):  # Omega unknown, estimated online
@@ -149,6 +145,20 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _lqr(args, sol, mu):
+    """The run's LQR gain (continuous or discrete time, lqr_gain decides) at the regulator's family
+    member, with --lqr-q/--lqr-r or their defaults (set on ``args``, which the summary records)."""
+    from ..closed_loop.simulate import LQR_Q, LQR_R, lqr_gain
+    from . import estimated
+
+    meta = sol.gen.meta
+    args.lqr_q = LQR_Q if args.lqr_q is None else args.lqr_q
+    args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r
+    estimated.check_weights(args.lqr_q, meta["states"], "--lqr-q")
+    member = {n: v for n, v in zip(meta["exo_params"], mu) if n in sol.gen.family}  # the regulator's member
+    return lqr_gain(sol.gen, member or None, q=args.lqr_q, r=args.lqr_r)
+
+
 def _write_run(args, summary: dict, res, clock: str, e_names, inputs) -> None:
     """summary.json and trace.csv (a row per recorded sample: ``clock`` (t or k), w1, each error,
     each input) to --out, atomically; the summary printed."""
@@ -174,7 +184,6 @@ def _simulate_sampled(args, sol, w0, mu, plant) -> int:
     import numpy as np
 
     from ..closed_loop.discrete import simulate_discrete
-    from ..closed_loop.simulate import LQR_Q, LQR_R, lqr_gain
     from ..symbolic.generated import error_names
     from . import estimated
 
@@ -198,11 +207,7 @@ def _simulate_sampled(args, sol, w0, mu, plant) -> int:
 
     simulate_work(steps).check(f"--steps {steps}", force=args.force)
     _check_point_valid(sol, args, meta, w0, mu)
-    args.lqr_q = LQR_Q if args.lqr_q is None else args.lqr_q
-    args.lqr_r = LQR_R if args.lqr_r is None else args.lqr_r
-    estimated.check_weights(args.lqr_q, meta["states"], "--lqr-q")
-    member = {n: v for n, v in zip(meta["exo_params"], mu) if n in sol.gen.family}
-    L = lqr_gain(sol.gen, member or None, q=args.lqr_q, r=args.lqr_r)
+    L = _lqr(args, sol, mu)
     res = simulate_discrete(sol, L.K, w0, mu, steps=steps)
     e_names = error_names(meta)
     summary = {

@@ -14,22 +14,12 @@ import numpy as np
 import torch
 
 from ..errors import InputError
+from ..solution.baseline.common import exo_flow
 from ..solution.protocol import Solution, steady_state
-from ..symbolic.generated import Generated
+from ..solution.steady import feasible_inputs
 from .simulate import SimResult
 
 CHUNK = 2048  # samples per evaluation of the Solution (as eval's chunks)
-
-
-def exo_samples(gen: Generated, w0, mu, steps: int) -> np.ndarray:
-    """w_k [steps + 1, nw] from w_0 by the model's own map w+ = s(w, mu)."""
-    W = np.zeros((steps + 1, len(gen.meta["exo_states"])))
-    W[0] = np.asarray(w0, dtype=float)
-    m = torch.as_tensor(np.asarray(mu, dtype=float)[None])
-    with torch.no_grad():
-        for k in range(steps):
-            W[k + 1] = gen.torch.exo_field(torch.as_tensor(W[k : k + 1]), m).numpy()[0]
-    return W
 
 
 def simulate_discrete(
@@ -42,22 +32,16 @@ def simulate_discrete(
         raise InputError(gen.folder, "time", f"{gen.name} is in continuous time: simulate it by RK4")
     meta = gen.meta
     mu = np.asarray(mu, dtype=float)
-    W = exo_samples(gen, w0, mu, steps)
+    W = exo_flow(gen, w0, mu, np.arange(steps + 1))  # w_k = R^k w_0: the tone turned by k steps' angle
     Pi = np.zeros((steps + 1, len(meta["states"])))
     C = np.zeros((steps + 1, len(meta["inputs"])))
     for a in range(0, steps + 1, CHUNK):  # (pi, c) at every sample, a chunk at a time
         ss = steady_state(sol, W[a : a + CHUNK], np.repeat(mu[None], len(W[a : a + CHUNK]), 0))
         Pi[a : a + CHUNK] = np.column_stack([ss[n] for n in meta["states"]])
         C[a : a + CHUNK] = np.column_stack([ss[n] for n in meta["inputs"]])
-    lo = np.array(
-        [-np.inf if (b := meta["input_bounds"].get(n)) is None or b[0] is None else b[0] for n in meta["inputs"]]
-    )
-    hi = np.array(
-        [np.inf if (b := meta["input_bounds"].get(n)) is None or b[1] is None else b[1] for n in meta["inputs"]]
-    )
     x = Pi[0] + (0.0 if x_offset is None else np.asarray(x_offset, dtype=float))
     E, U = [], []
-    reason, k = "", 0
+    reason = ""
     m_t = torch.as_tensor(mu)
     with torch.no_grad():
         for k in range(steps + 1):
@@ -65,7 +49,7 @@ def simulate_discrete(
             e = gen.torch.output(torch.as_tensor(x), torch.as_tensor(W[k]), m_t).numpy()
             if not (np.all(np.isfinite(x)) and np.max(np.abs(x)) <= state_bound):
                 reason = f"state non-finite or beyond {state_bound:g}"
-            elif np.any(u < lo) or np.any(u > hi):
+            elif not feasible_inputs(gen, u):
                 reason = "input outside its bounds"
             if reason:
                 break

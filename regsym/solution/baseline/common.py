@@ -36,9 +36,8 @@ def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
             gen.folder, "exosystem", f"at mu = {np.asarray(mu).tolist()} the exosystem field is not linear"
         )
     if gen.discrete:  # w+ = S w, one tone rotated by an angle per step: that angle
-        (i, j), angle = tones[0], float(np.arctan2(S[0, 1], S[0, 0]))
-        R = np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
-        if S.shape != (2, 2) or not np.allclose(S, R, atol=1e-12) or np.sin(angle) == 0:
+        angle = float(np.arctan2(S[0, 1], S[0, 0]))
+        if S.shape != (2, 2) or not np.allclose(S, step_matrix(angle), atol=1e-12) or np.sin(angle) == 0:
             raise InputError(
                 gen.folder,
                 "exosystem",
@@ -62,10 +61,17 @@ def tone_frequencies(gen: Generated, mu: np.ndarray) -> np.ndarray:
     return np.array(om)
 
 
+def step_matrix(angle: float) -> np.ndarray:
+    """R [2, 2] of one tone sampled at ``angle`` per step, w+ = R w (the orbit's phase advances by it)."""
+    c, s_ = np.cos(angle), np.sin(angle)
+    return np.array([[c, s_], [-s_, c]])
+
+
 def exo_flow(gen: Generated, w0, mu, t) -> np.ndarray:
     """w(t) [len(t), nw] of the exosystem from w0 at mu: each tone turning at its frequency
     (:func:`tone_frequencies`; w = R (cos theta, -sin theta), theta = theta0 + Om t), each bias
-    constant; exact, the flow of s(w) = S(mu) w."""
+    constant; exact, the flow of s(w) = S(mu) w. In discrete time t counts steps (Om is the angle
+    per step): w at step k of w+ = s(w)."""
     from ..steady import torus_w
 
     w0 = np.asarray(w0, dtype=float)

@@ -23,7 +23,7 @@ from ...symbolic.generated import Generated
 from ..protocol import Solution, array_error, check_shape, close, layout_dims, register, residual, steady_state
 from ..steady import mu_vector, orbit_phase, orbit_w, trim
 from .common import DiscValidity, check_baseline_arrays, check_mu_arrays, check_radius, check_square, harmonic_frequency
-from .orbit import MAX_CONTINUATION_STEPS, OrbitSolution, interpolate, interpolate_tensor, solve_orbit
+from .orbit import MAX_CONTINUATION_STEPS, OrbitSolution, interpolate, interpolate_tensor, solve_orbit, step_jet
 
 ORBIT_STEP = 0.5  # solve_orbit's default radius_step, which the disc's orbits use
 
@@ -68,9 +68,7 @@ class DiscSolution(DiscValidity, Solution):
         om = float(self.arrays["omega"])
         C = radial_interpolation_matrix(self.arrays["radii"], r)  # [P, n_r]
         if self.gen.discrete:  # d1: one step ahead, the same ring at the phase turned by om
-            phase = orbit_phase(w)
-            now, ahead = (interpolate_tensor(self.arrays["nodes"], phase + a, order=0)[0] for a in (0.0, om))
-            vals, factors = [now, ahead, torch.zeros_like(now)], [1.0, 1.0, 0.0]
+            vals, factors = step_jet(self.arrays["nodes"], orbit_phase(w), om), [1.0, 1.0, 0.0]
         else:
             vals = interpolate_tensor(self.arrays["nodes"], orbit_phase(w))  # value, d/dtheta, d2/dtheta2: [n_r, P, K]
             factors = [om**k for k in range(3)]

@@ -74,6 +74,13 @@ def interpolate_tensor(X: np.ndarray, theta: torch.Tensor, order: int = 2) -> li
     return [torch.movedim(V[..., d, :], 0, -2) for d in range(order + 1)]
 
 
+def step_jet(X: np.ndarray, theta: torch.Tensor, angle: float) -> tuple[torch.Tensor, ...]:
+    """Discrete time's jet of the interpolant of the nodes X [..., K, M] at phases theta: its value,
+    its value one step ahead (the phase plus the step's ``angle``) and zero, each [..., P, K]."""
+    now, ahead = (interpolate_tensor(X, theta + a, order=0)[0] for a in (0.0, angle))
+    return now, ahead, torch.zeros_like(now)
+
+
 def interpolate(X: np.ndarray, theta: np.ndarray, order: int = 2) -> list[np.ndarray]:
     """:func:`interpolate_tensor` at numpy phases, as numpy arrays."""
     return [v.numpy() for v in interpolate_tensor(X, torch.as_tensor(np.asarray(theta, dtype=float)), order)]
@@ -108,9 +115,7 @@ class OrbitSolution(Solution):
         d1, d2 the phase derivatives times Omega, Omega^2."""
         om = float(self.arrays["omega"])
         if self.gen.discrete:  # d1 is the steady state one step ahead: the phase turned by om
-            phase = orbit_phase(w)
-            s, ahead = (interpolate_tensor(self.arrays["nodes"], phase + a, order=0)[0] for a in (0.0, om))
-            return s, ahead, torch.zeros_like(s)
+            return step_jet(self.arrays["nodes"], orbit_phase(w), om)
         s, ds, dds = interpolate_tensor(self.arrays["nodes"], orbit_phase(w))
         return s, om * ds, om * om * dds
 
@@ -198,25 +203,23 @@ class _Collocation:
         Jacobian (on X0's if Newton fails there): NotUnique or the ``anchor``'s member. The screen's
         findings are left in ``self.screen``."""
         mn = anchor == "min-norm"
-        if solver == "ipopt" and objective == "min-norm" and self.rows < self.K * self.M:
-            # fewer rows than unknowns (more inputs than outputs): the objective picks the member
-            X, its, res = self.solve(X0, tol, solver, objective)
-            self._check_every_row(X.ravel(order="F"), res, tol, where)
-            self.screen = {"null_dim": self.K * self.M - self.rows, "anchor": "min-norm", "objective": "min-norm"}
-            return X, its, res
         if solver == "ipopt" and objective == "min-norm":
             # the NLP is the least norm subject to the rows: Ipopt's KKT point is the member, to its
             # optimality tolerance; projecting and re-solving would not settle where the null space turns
             X, its, res = self.solve(X0, tol, solver, objective)
             x = X.ravel(order="F")
             self._check_every_row(x, res, tol, where)
+            self.screen: dict = {"anchor": "min-norm", "objective": "min-norm"}
+            if self.rows < self.K * self.M:  # more inputs than outputs: the objective picks the member
+                self.screen["null_dim"] = self.K * self.M - self.rows
+                return X, its, res
             N = null_space(self.jac(x))
             comp = float(np.max(np.abs(N.T @ x), initial=0.0))
             if comp > 1e-8 * max(1.0, float(np.max(np.abs(x)))):
                 raise NumericalError(
                     f"Ipopt's least-norm member is not orthogonal to the family ({where}): component {comp:.2e}"
                 )
-            self.screen = {"null_dim": int(N.shape[1]), "anchor": "min-norm", "objective": "min-norm"}
+            self.screen["null_dim"] = int(N.shape[1])
             if N.shape[1]:
                 self.screen.update({"null_unknowns": involved(N, names, "node-major"), "null_component": comp})
             return X, its, res
@@ -305,12 +308,15 @@ def solve_orbit(
     names = gen.formulation(form)["sigma"]
     screens = []
 
+    def family_dim() -> int:
+        """A family's dimension, from the last solve (the trim's first): 0 for a unique steady state."""
+        return int(screens[-1].get("null_dim", 0) if screens else at_trim.get("null_dim", 0))
+
     def collocate(X0, M_, r_):
         coll = _Collocation(gen, form, M_, r_, omega, mu_v)
         where = f"orbit collocation on r = {r_:g} at mu = {mu_v.tolist()}, {M_} nodes"
-        # a family's dimension, from the last solve (the trim's first): Newton then follows it
-        family = screens[-1].get("null_dim", 0) if screens else int(at_trim.get("null_dim", 0))
-        out = coll.screened_solve(X0, newton_tol, solver, objective, rule, names, where, family)
+        # Newton follows a family of that dimension
+        out = coll.screened_solve(X0, newton_tol, solver, objective, rule, names, where, family_dim())
         screens.append(coll.screen)
         if solver == "ipopt":
             ipopt_runs.append(coll.info)
@@ -338,8 +344,7 @@ def solve_orbit(
                 # (the solvability condition holds for the functions, not for M nodes), so a coarse
                 # grid can leave a residual floor; refine the grid and take the same step again (twice at
                 # most: where a steady state ends, e.g. an existence limit, refining does not help)
-                family = screens[-1].get("null_dim", 0) if screens else int(at_trim.get("null_dim", 0))
-                if family and rule == "min-norm" and 2 * N <= n_max and refined < FAMILY_REFINEMENTS:
+                if family_dim() and rule == "min-norm" and 2 * N <= n_max and refined < FAMILY_REFINEMENTS:
                     refined += 1
                     N *= 2
                     M = 2 * N + 1

@@ -40,6 +40,7 @@ from .common import (
     check_mu_arrays,
     check_square,
     check_tone_frequencies,
+    step_matrix,
     tone_frequencies,
 )
 from .monomials import composition_matrix, count, evaluate, evaluate_on_rays, exo_matrix, lie_matrix, monomials
@@ -723,9 +724,3 @@ def _truncation_table(sol: TaylorSolution, order: int, radii, mu_v) -> dict:
             row[str(r)] = float(val) if np.isfinite(val) else None
         table[str(n)] = row
     return table
-
-
-def step_matrix(angle: float) -> np.ndarray:
-    """R [2, 2] of one tone sampled at ``angle`` per step, w+ = R w (the orbit's phase advances by it)."""
-    c, s_ = np.cos(angle), np.sin(angle)
-    return np.array([[c, s_], [-s_, c]])
