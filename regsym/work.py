@@ -45,10 +45,11 @@ class Work:
             )
 
 
-def grid_work(cells: int, steps: int) -> Work:
-    """A grid of ``cells`` closed-loop runs of ``steps`` RK4 steps each."""
+def grid_work(cells: int, steps: int, unit: str = "RK4 steps") -> Work:
+    """A grid of ``cells`` closed-loop runs of ``steps`` RK4 steps (or, ``unit`` "samples", steps
+    of a discrete-time plant's map: cheaper, counted the same) each."""
     total = cells * steps
-    text = f"{cells} cells x {steps} RK4 steps = {total:.3g} cell-steps"
+    text = f"{cells} cells x {steps} {unit} = {total:.3g} cell-steps"
     over = None
     if cells > GRID_MAX_CELLS:
         over = f"more than {GRID_MAX_CELLS} cells"

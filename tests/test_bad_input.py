@@ -459,6 +459,29 @@ def test_ctrl_c_in_a_command_is_exit_130_without_traceback(tmp_path, capsys, mon
     refused(["trim", "pendulum"], capsys, code=130, needle="regsym: interrupted", watch=[tmp_path])
 
 
+def test_ctrl_c_while_a_class_is_created_is_exit_130_too(tmp_path, capsys, monkeypatch):
+    """Ctrl-C inside a class body (torch's, at import): Python wraps the KeyboardInterrupt in a
+    RuntimeError ("Error calling __set_name__ ..."); still one line and 130. Another
+    RuntimeError stays an error."""
+
+    def wrapped(args):
+        class Slow:
+            def __set_name__(self, owner, name):
+                raise KeyboardInterrupt
+
+        type("Owner", (), {"attr": Slow()})
+
+    monkeypatch.setattr(cli, "cmd_trim", wrapped)
+    refused(["trim", "pendulum"], capsys, code=130, needle="regsym: interrupted", watch=[tmp_path])
+
+    def other(args):
+        raise RuntimeError("not an interrupt")
+
+    monkeypatch.setattr(cli, "cmd_trim", other)
+    with pytest.raises(RuntimeError, match="not an interrupt"):
+        cli.main(["trim", "pendulum"])
+
+
 @pytest.mark.parametrize("delay", [1.0, 3.0], ids=["start-up", "solving"])
 def test_sigint_during_a_run(delay, tmp_path):
     """A real Ctrl-C (SIGINT) while importing or solving: exit 130, one line, no traceback, no output."""

@@ -15,6 +15,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -161,15 +162,11 @@ def test_discrete_time_models_that_are_not_supported_are_refused_by_name(tmp_pat
 
     with pytest.raises(InputError, match="continuous time so far"):
         solve_torus(sampled, radii=[1.0], mu={"Omega": 1.0})
-    # every RK4 closed loop (simulate, the grid, a sweep's grid jobs through run_grid) refuses it too
-    from regsym.closed_loop.grid.config import GridConfig
-    from regsym.closed_loop.grid.run import run_grid
+    # the RK4 closed loop refuses it (the grid steps its map instead: below)
     from regsym.closed_loop.simulate import simulate
 
     with pytest.raises(InputError, match="continuous time so far"):
         simulate(sampled, lambda w, mu: (w, w[:, :1]), np.zeros((1, 2)), [[1.0, 0.0]], [[1.0]], T=0.1)
-    with pytest.raises(InputError, match="continuous time so far"):
-        run_grid(sampled, None, GridConfig(), reference="orbit")
     # a file that imports the time module is a continuous-time model
     path = tmp_path / "with_import.py"
     path.write_text(
@@ -206,8 +203,73 @@ def test_cli_simulate_steps_a_discrete_model(tmp_path):
     assert lines[0] == "k,w1,e1,u_tau" and len(lines) == 202
     p = regsym(*sim, "--T", "10", "--out", tmp_path / "bad")
     assert p.returncode == 2 and "--steps" in p.stderr and not (tmp_path / "bad").exists()
+    # the grid steps the map: its config says how many samples, the report draws them
     p = regsym("grid", out, "--out", tmp_path / "grid")
-    assert p.returncode == 2 and "continuous time so far" in p.stderr
+    assert p.returncode == 0, p.stderr
+    cfg = json.loads((tmp_path / "grid" / "config.json").read_text())["grid"]
+    assert cfg["sim"]["steps"] == 600
+    summary = json.loads((tmp_path / "grid" / "summary.json").read_text())
+    assert summary["time"] == "discrete" and summary["simulated_ok"] == 1 and summary["median"] < 1e-12
+    p = regsym("report", tmp_path / "grid")
+    assert p.returncode == 0, p.stderr
+    assert "600 samples per run" in (tmp_path / "grid" / "report" / "report.md").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[sim]\nT = 10.0\n")
+    p = regsym("grid", out, "--config", bad, "--out", tmp_path / "bad_grid")
+    assert p.returncode == 2 and "bad.toml" in p.stderr and "sim.T" in p.stderr
+    assert not (tmp_path / "bad_grid").exists()
+
+
+def test_the_grid_steps_each_cell_by_the_plants_map(sampled):
+    """run_grid of a discrete-time model against a loop written here from the model's formulas
+    (the Euler step, the rotation, the law u = c + K (x - pi)): every cell's mean and max |e|; a
+    cell past its state bound stops at the step it left it; the exact reference per cell stays on
+    the manifold; what a discrete grid cannot take is refused by name."""
+    from regsym.closed_loop.grid.config import Estimator, GridConfig, OmegaAxis, Sim, Stabilizer, W1Axis
+    from regsym.closed_loop.grid.run import run_grid
+    from regsym.errors import OptionError
+    from regsym.symbolic.generated import load_generated
+
+    om, steps = 1.0, 300
+    sol = solve_taylor(sampled, order=3, radius=1.5, mu={"Omega": om}, warn=False)  # a few 1e-4 off
+    K = lqr_gain(sampled).K
+    cfg = GridConfig(w1=W1Axis(0.5, 1.5, 0.5), Omega=OmegaAxis(om, om, 1.0), sim=Sim(steps=steps))
+    cells = run_grid(sampled, sol, cfg)["cells"]
+    R = rotation(om * H)
+    for cell in cells:
+        w = np.array([cell["w1"], 0.0])
+        ss = steady_state(sol, w[None], [[om]])
+        x = np.array([ss["theta"][0], ss["omega"][0]])
+        e = []
+        for _ in range(steps + 1):
+            ss = steady_state(sol, w[None], [[om]])
+            u = ss["u_tau"][0] + K[0] @ (x - np.array([ss["theta"][0], ss["omega"][0]]))
+            e.append(abs(x[0] - w[0]))
+            th, dth = x
+            x = np.array([th + H * dth, dth + H * (-(G / L) * np.sin(th) - B / (M * L**2) * dth + u / (M * L**2))])
+            w = R @ w
+        assert np.isclose(cell["mean_abs_e1"], np.mean(e), rtol=1e-9, atol=0), cell
+        assert np.isclose(cell["max_abs_e1"], np.max(e), rtol=1e-9, atol=0), cell
+        assert cell["t_end"] == steps and not cell["diverged"]
+    assert max(c["mean_abs_e1"] for c in cells) > 1e-6  # a Solution that is off: the loop sees it
+    # a state bound between the cells' amplitudes: the large one stops at its first sample
+    bounded = replace(cfg, sim=Sim(steps=steps, state_bound=1.2))
+    by_w1 = {c["w1"]: c for c in run_grid(sampled, sol, bounded)["cells"]}
+    assert by_w1[1.5]["diverged"] and by_w1[1.5]["t_end"] == 0 and "beyond 1.2" in by_w1[1.5]["reason"]
+    assert by_w1[1.5]["mean_abs_e1"] is None and not by_w1[0.5]["diverged"]
+    # each cell's own orbit collocation: on the manifold to round-off
+    ref = replace(cfg, Omega=OmegaAxis(0.5, 1.5, 0.5))
+    out = run_grid(sampled, None, ref, reference="orbit")
+    assert out["summary"]["simulated_ok"] == 9 and out["summary"]["max"] < 1e-12
+    for refused, err in (
+        (replace(cfg, sim=Sim(T=10.0)), "sim.T"),
+        (replace(cfg, stabilizer=Stabilizer(kind="paper")), "stabilizer"),
+        (replace(cfg, estimator=Estimator(enabled=True)), "continuous time so far"),
+    ):
+        with pytest.raises((InputError, OptionError), match=err):
+            run_grid(sampled, sol, refused)
+    with pytest.raises(InputError, match="sim.steps"):  # samples are a discrete-time model's
+        run_grid(load_generated("pendulum"), None, GridConfig(sim=Sim(steps=10)), reference="orbit")
 
 
 def test_the_pinn_learns_the_sampled_steady_state_and_states_its_error(sampled):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..closed_loop import DISCRETE_STEPS
 from ..errors import InputError, NumericalError
 from .common import DEVICE_HELP, one_thread, parse_sets, write_results
 
@@ -174,9 +175,6 @@ def _write_run(args, summary: dict, res, clock: str, e_names, inputs) -> None:
     print(json.dumps(summary) if args.json else f"wrote {args.out}: mean |e| = {summary['mean_abs_error']}")
 
 
-DISCRETE_STEPS = 600  # a discrete-time run's default number of samples
-
-
 def _simulate_sampled(args, sol, w0, mu, plant) -> int:
     """``regsym simulate`` of a discrete-time model: --steps samples of x+ = f under the regulator's
     law with the discrete-time LQR gain (regsym.closed_loop.discrete); the same files as a run by RK4."""
@@ -251,7 +249,6 @@ def cmd_grid(args) -> int:
     one_thread()
     device = resolve_device(args.device)
     sol = load_solution(args.dir)
-    sol.gen.require_continuous("the grid")
     if args.reference not in (None, "orbit"):
         raise InputError("--reference", args.reference, "only 'orbit' is supported")
     if args.bounded and args.reference != "orbit":
@@ -261,11 +258,18 @@ def cmd_grid(args) -> int:
             "needs --reference orbit (the cells without a feasible steady state get the best bounded trajectory)",
         )
     if args.bounded:
+        sol.gen.require_continuous("--bounded (the best bounded trajectory of a cell's orbit)")
         sol.gen.require_one_tone("--bounded (the best bounded trajectory of a cell's orbit)")
         if sol.gen.family:
             raise InputError("--bounded", args.dir, "not for a model with a family (its trajectory takes Omega only)")
     cfg = load_grid_config(args.config, axes=grid_axes(sol, args.reference))
-    work = grid_work(len(grid_cells(sol.gen, cfg)), check_horizon(cfg.sim.T, cfg.sim.dt))
+    steps = cfg.sim.check_time(sol.gen.discrete, sol.gen.name, args.config or "defaults")  # discrete time: samples
+    if steps is not None:  # saved as run, so that config.json says how many samples
+        from dataclasses import replace
+
+        cfg = replace(cfg, sim=replace(cfg.sim, steps=steps))
+    n_cells = len(grid_cells(sol.gen, cfg))
+    work = grid_work(n_cells, steps, "samples") if steps else grid_work(n_cells, check_horizon(cfg.sim.T, cfg.sim.dt))
     work.check(str(args.config or f"the default grid axes of {args.dir}"), force=args.force)
     say_work(work)
     progress = Progress("grid")

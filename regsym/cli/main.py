@@ -175,6 +175,24 @@ def main(argv=None) -> int:
         what = f" {exc}" if isinstance(exc, Interrupted) and str(exc) else ""
         print(f"\nregsym: interrupted{what} (output folders are written whole or not at all)", file=sys.stderr)
         return 130
+    except RuntimeError as exc:  # Ctrl-C inside a class body being imported (torch's): Python wraps it
+        if not _caused_by_interrupt(exc):
+            raise
+        print("\nregsym: interrupted (output folders are written whole or not at all)", file=sys.stderr)
+        return 130
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt lies in ``exc``'s chain of causes (e.g. Python's "Error calling
+    __set_name__" RuntimeError, raised when Ctrl-C arrives while a class is being created)."""
+    seen = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 if __name__ == "__main__":

@@ -66,7 +66,13 @@ def grid_heatmap(cells, path, *, title, label=None, x="w1", y="Omega", x_label="
     return path
 
 
-def histogram(cells, path, *, label=None, T=30.0):
+def _clock(series: dict) -> tuple[str, str]:
+    """(the time axis' label, the unit after a time span) of a series: seconds, or the samples
+    of a discrete-time run (``series["samples"]``)."""
+    return ("k (samples)", "") if series.get("samples") else ("t (s)", " s")
+
+
+def histogram(cells, path, *, label=None, T=30.0, horizon: str | None = None):
     """A histogram of the cells' ``label`` column on log bins, with its mean and median; saved to
     ``path``, which is returned."""
     label = label or HELI_LABEL
@@ -80,7 +86,7 @@ def histogram(cells, path, *, label=None, T=30.0):
     ax.axvline(vals.mean(), color="red", ls="--", label=f"mean {vals.mean():.2e}{unit}")
     ax.axvline(np.median(vals), color="black", ls="--", label=f"median {np.median(vals):.2e}{unit}")
     ax.set_xscale("log")
-    ax.set_xlabel(f"mean {label['symbol']} over {T:g} s{label['unit']}")
+    ax.set_xlabel(f"mean {label['symbol']} over {horizon or f'{T:g} s'}{label['unit']}")
     ax.set_ylabel("cells")
     ax.legend()
     ax.set_title(f"{label['what'][:1].upper()}{label['what'][1:]} over {len(vals)} grid experiments")
@@ -108,17 +114,18 @@ def trace(tr, k, path, *, title, label=None):
     a1.plot(t, ez, label=f"{label['what']} {sym}{unit}")
     lo, hi = t[-1] * 2 / 3, t[-1] * 0.8  # [20, 24] s of a 30 s run
     a1.axvspan(lo, hi, color="0.85")
-    a1.set_xlabel("t (s)")
+    clock, t_unit = _clock(tr)
+    a1.set_xlabel(clock)
     a1.legend(loc="upper right")
     a1.set_title(title)
     sel = (t >= lo) & (t <= hi)
     if not sel.any():  # a run of a few steps: all of it
         sel = np.ones(len(t), dtype=bool)
     a2.plot(t[sel], 100 * ez[sel], color="tab:orange")
-    a2.set_xlabel("t (s)")
+    a2.set_xlabel(clock)
     a2.set_ylabel(f"100 x {sym}{unit}")
     a2.set_title(
-        f"error magnified 100x on [{lo:g}, {hi:g}] s (max |{sym}| there {np.abs(ez[sel]).max():.2e}"
+        f"error magnified 100x on [{lo:g}, {hi:g}]{t_unit} (max |{sym}| there {np.abs(ez[sel]).max():.2e}"
         f"{unit.strip(' ()') and ' ' + unit.strip(' ()')})"
     )
     fig.tight_layout()
@@ -139,7 +146,7 @@ def maps(m, path):
             ax.plot(m["t"], vals[:, j], label=text)
         ax.set_ylabel(m["sigma"][j])
     np.atleast_1d(axes)[0].legend(ncol=5, fontsize=7)
-    np.atleast_1d(axes)[-1].set_xlabel("t (s)")
+    np.atleast_1d(axes)[-1].set_xlabel(_clock(m)[0])
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

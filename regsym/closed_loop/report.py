@@ -79,12 +79,22 @@ def traces_at(sol, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=
     from ..symbolic.generated import error_names
     from .grid.run import headline_error, simulate_in_grid_loop
 
-    res = simulate_in_grid_loop(sol.gen, solution_feedforward(sol), w0, mu, sim, lqr, stabilizer, record_every=1)
+    if sol.gen.discrete:  # the grid's loop in discrete time: its samples, the discrete-time LQR
+        from .discrete import simulate_discrete
+        from .simulate import lqr_gain
+
+        K = lqr_gain(sol.gen, q=lqr.q, r=lqr.r).K
+        steps = sim.check_time(True, sol.gen.name)
+        assert steps is not None  # discrete time
+        res = simulate_discrete(sol, K, w0, mu, steps=steps, state_bound=sim.state_bound)
+    else:
+        res = simulate_in_grid_loop(sol.gen, solution_feedforward(sol), w0, mu, sim, lqr, stabilizer, record_every=1)
     error = error or headline_error(sol.gen.meta)
     names = error_names(sol.gen.meta)
     e = res.traces["e"]
     ez = np.abs(e).max(axis=2) if error not in names else e[:, :, names.index(error)]
     out = {"t": res.times, "w1": res.traces["w1"], "ez": ez, "diverged": res.diverged, "error": error}
+    out["samples"] = sol.gen.discrete
     if not sol.gen.one_tone:  # each tone's first state and each bias, by name
         names = sol.gen.meta["exo_states"]
         idx = [i for i, _ in sol.gen.tones] + list(sol.gen.biases)
@@ -93,11 +103,16 @@ def traces_at(sol, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=
 
 
 def learned_maps(sol, w1s, omega, T=30.0, n=600):
-    """sigma along the orbits that start at (w1, 0), against time."""
-    t = np.linspace(0, T, n)
+    """sigma along the orbits that start at (w1, 0), against time (in discrete time: at the n
+    samples from there)."""
+    from ..solution.baseline.common import exo_flow
+
+    disc = sol.gen.discrete
+    t = np.arange(n, dtype=float) if disc else np.linspace(0, T, n)
     out = {"t": t, "w1s": list(w1s), "sigma": sol.gen.formulation(sol.formulation)["sigma"], "values": []}
+    out["samples"] = disc
     for a in w1s:
-        w = orbit_w(a, omega * t)
+        w = exo_flow(sol.gen, [a, 0.0], [omega], t) if disc else orbit_w(a, omega * t)
         out["values"].append(sol.jet(w, np.full((n, 1), omega))[0])
     return out
 
@@ -108,8 +123,9 @@ def maps_along(sol, w0, mu, labels, T=30.0, n=600):
     per ``labels`` entry."""
     from ..solution.baseline.common import exo_flow
 
-    t = np.linspace(0, T, n)
+    t = np.arange(n, dtype=float) if sol.gen.discrete else np.linspace(0, T, n)  # discrete time: n samples
     out = {"t": t, "labels": list(labels), "sigma": sol.gen.formulation(sol.formulation)["sigma"], "values": []}
+    out["samples"] = sol.gen.discrete
     for w, m in zip(np.atleast_2d(w0), np.atleast_2d(mu)):
         out["values"].append(sol.jet(exo_flow(sol.gen, w, m, t), np.repeat(m[None], n, 0))[0])
     return out
@@ -390,12 +406,25 @@ def _maps_w1(sol, grid: dict, hl: dict) -> list:
     return [w1s[int(round(k))] for k in np.linspace(0, len(w1s) - 1, 5)]
 
 
+def _horizon(cfg: GridConfig, gen) -> str:
+    """A run's length in words: its horizon in seconds, or its samples in discrete time."""
+    steps = cfg.sim.check_time(gen.discrete, gen.name)
+    return f"{steps} samples" if steps is not None else f"{cfg.sim.T:g} s"
+
+
+def _run_text(cfg: GridConfig, gen) -> str:
+    """How each cell ran: the horizon and the RK4 step, or the samples of a discrete-time plant."""
+    if gen.discrete:
+        return f"{_horizon(cfg, gen)} per run of the plant's map (discrete time)"
+    return f"T = {cfg.sim.T} s, dt = {cfg.sim.dt} s"
+
+
 def _draw(grid, sol, ref, out: Path) -> str:
     """Draw the figures into ``out``; the text of report.md."""
     hl = headline(grid, sol.gen.meta)
     fig = hl["figures"]
     cfg: GridConfig = grid["grid"]
-    T = cfg.sim.T
+    over = _horizon(cfg, sol.gen)
     label = {"column": hl["column"], "symbol": hl["symbol"], "unit": hl["unit"], "what": hl["what"]}
     if grid["summary"].get("axes") is not None:  # an [axes] grid: several tones, or a family
         files, table, text = _draw_axes_table(grid, sol, out, hl, label)
@@ -408,7 +437,7 @@ def _draw(grid, sol, ref, out: Path) -> str:
         f"# regsym report: {sol.gen.name}, {sol.kind} Solution",
         "",
         f"Grid: {s['cells']} cells ({text['cells']}), {s['feasible']} with a feasible steady state; "
-        f"T = {T} s, dt = {cfg.sim.dt} s, {stab_text}.",
+        f"{_run_text(cfg, sol.gen)}, {stab_text}.",
         "",
         f"| | median of mean abs {hl['what']}{hl['unit']} | mean{hl['unit']} | max{hl['unit']} | diverged | "
         "infeasible |",
@@ -466,7 +495,7 @@ def _draw(grid, sol, ref, out: Path) -> str:
         lines += [f"![error_map]({Path(files.pop('error_map')).name})", "", f"*{caption}*", ""]
     sym = hl["symbol"]
     captions = {
-        "grid": f"Grid of experiments: colour = log10 mean {sym} over {T:g} s; white dots: training configurations; "
+        "grid": f"Grid of experiments: colour = log10 mean {sym} over {over}; white dots: training configurations; "
         "x: diverged; grey: no feasible steady state"
         + (
             "; black squares: cells where the Solution is not valid (outside its region, or its "
@@ -497,10 +526,10 @@ def _draw_one_tone(grid, sol, ref, out: Path, hl: dict, label: dict):
     from . import plots
 
     cfg: GridConfig = grid["grid"]
-    T = cfg.sim.T
+    over = _horizon(cfg, sol.gen)
     files = {}
     files["grid"] = plots.grid_heatmap(
-        grid["cells"], out / "grid.png", title=f"{sol.kind}: mean {hl['symbol']} over {T:g} s", label=label
+        grid["cells"], out / "grid.png", title=f"{sol.kind}: mean {hl['symbol']} over {over}", label=label
     )
     if ref is not None and ref["summary"].get("bounded"):  # a reference grid made with --bounded
         files["grid_reference"] = plots.grid_heatmap(
@@ -510,7 +539,7 @@ def _draw_one_tone(grid, sol, ref, out: Path, hl: dict, label: dict):
             title=f"orbit collocation, --bounded: mean {hl['symbol']}",
         )
     if any(c.get(hl["column"]) is not None for c in grid["cells"]):
-        files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, T=T)
+        files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, horizon=over)
     showcase = _showcase(grid, hl)
     if showcase:
         tr = traces(sol, showcase, cfg.sim, cfg.lqr, cfg.stabilizer, error=hl["name"])
@@ -568,10 +597,11 @@ def _draw_axes_table(grid, sol, out: Path, hl: dict, label: dict):
 
     cfg: GridConfig = grid["grid"]
     T = cfg.sim.T
+    over = _horizon(cfg, sol.gen)
     meta = sol.gen.meta
     x, y, others = _heatmap_axes(grid)
     col = hl["column"]
-    title = f"{sol.kind}: mean {hl['symbol']} over {T:g} s" + (f" (worst over {', '.join(others)})" if others else "")
+    title = f"{sol.kind}: mean {hl['symbol']} over {over}" + (f" (worst over {', '.join(others)})" if others else "")
     files = {
         "grid": plots.grid_heatmap(
             heatmap_cells(grid["cells"], x, y, col),
@@ -585,7 +615,7 @@ def _draw_axes_table(grid, sol, out: Path, hl: dict, label: dict):
         )
     }
     if any(c.get(col) is not None for c in grid["cells"]):
-        files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, T=T)
+        files["histogram"] = plots.histogram(grid["cells"], out / "histogram.png", label=label, horizon=over)
     varying = list(grid["summary"].get("axes") or [])
     show = _median_and_worst(grid, hl)
     labels = []

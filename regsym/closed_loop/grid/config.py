@@ -26,6 +26,7 @@ import numpy as np
 from ...config_checks import Section, Sections, bad, is_finite, is_int, show
 from ...errors import InputError
 from ...tomlconfig import merge, read_toml
+from .. import DISCRETE_STEPS
 from ..estimator import EstimatorGains
 from ..paper_pd import STABILIZERS
 from ..simulate import LQR_Q, LQR_R, MAX_STEPS
@@ -138,13 +139,16 @@ class ExoAxes(Section):
 @dataclass(frozen=True)
 class Sim(Section):
     """Each cell's closed-loop run: horizon T and RK4 step dt (1 to MAX_STEPS steps), and the
-    state bound beyond which a run counts as diverged."""
+    state bound beyond which a run counts as diverged. A model in discrete time runs ``steps``
+    samples instead (default :data:`regsym.closed_loop.DISCRETE_STEPS`; T and dt do not apply):
+    :meth:`check_time` says which of them a model takes."""
 
     _name = "sim"
 
     T: float = 30.0
     dt: float = 0.01
     state_bound: float = 1e3
+    steps: int | None = None
 
     def __post_init__(self):
         for key in ("T", "dt", "state_bound"):
@@ -154,6 +158,30 @@ class Sim(Section):
         steps = round(self.T / self.dt)
         if not 1 <= steps <= MAX_STEPS:
             bad("sim.dt", f"T / dt gives {self.T / self.dt:.3g} steps; between 1 and {MAX_STEPS:.0e} are allowed")
+        if self.steps is not None and not (is_int(self.steps) and 1 <= self.steps <= MAX_STEPS):
+            bad("sim.steps", f"must be a whole number of samples from 1 to {MAX_STEPS:.0e}, got {show(self.steps)}")
+
+    def as_dict(self) -> dict:
+        """:meth:`Section.as_dict`, without ``steps`` where it is not given (a continuous-time grid's
+        config is what it was before the key existed)."""
+        out = super().as_dict()
+        if self.steps is None:
+            del out["steps"]
+        return out
+
+    def check_time(self, discrete: bool, name: str, where: str | Path = "grid config") -> int | None:
+        """The samples of a discrete-time model's runs (None for continuous time); InputError naming
+        ``where`` where the section sets what the model's time does not take (``name``: the model)."""
+        if discrete:
+            for key, default in (("T", 30.0), ("dt", 0.01)):
+                if getattr(self, key) != default:
+                    raise InputError(
+                        where, f"sim.{key}", f"{name} is in discrete time: its runs are sim.steps samples, not T and dt"
+                    )
+            return DISCRETE_STEPS if self.steps is None else int(self.steps)
+        if self.steps is not None:
+            raise InputError(where, "sim.steps", f"{name} is in continuous time: its runs are T and dt (RK4)")
+        return None
 
 
 @dataclass(frozen=True)

@@ -233,6 +233,18 @@ def simulate_in_grid_loop(gen: Generated, ff, w0, mu, sim: Sim, lqr: Lqr, stabil
     )
 
 
+def _lqr_figures(L, dt: float, discrete: bool) -> dict:
+    """What the summary records of the closed loop's eigenvalues: in continuous time the slowest
+    real part and the fastest |eigenvalue| times the RK4 step; in discrete time the largest modulus."""
+    ev = L.closed_loop_eigenvalues
+    if discrete:
+        return {"closed_loop_eigenvalue_largest_modulus": float(np.abs(ev).max())}
+    return {
+        "slowest_closed_loop_eigenvalue_real": float(np.real(ev).max()),
+        "max_abs_eigenvalue_times_dt": float(np.abs(ev).max() * dt),
+    }
+
+
 def run_grid(
     gen: Generated,
     sol: Solution | None,
@@ -269,8 +281,17 @@ def run_grid(
     feedforward's start and end and the simulation's steps ({"phase", unit: done, "of"})."""
     import torch
 
-    gen.require_continuous("the grid")
     device = torch.device(device)
+    steps_d = cfg.sim.check_time(gen.discrete, gen.name)  # a discrete-time model's samples per run; None: RK4
+    if steps_d is not None:
+        if cfg.estimator.enabled:
+            gen.require_continuous("the grid's [estimator] (Omega estimated online)")
+        if cfg.stabilizer.kind != "lqr":
+            raise OptionError(
+                "stabilizer", cfg.stabilizer.kind, f"{gen.name} is in discrete time: its grid runs the LQR"
+            )
+        if device.type != "cpu":
+            raise OptionError("device", str(device), f"{gen.name} is in discrete time: its grid runs on the CPU")
     if cfg.estimator.enabled and device.type != "cpu":
         raise OptionError("device", str(device), "the grid's [estimator] section runs on the CPU only")
     if cfg.estimator.enabled:
@@ -313,73 +334,95 @@ def run_grid(
     t_ff = time.perf_counter()
     if progress is not None:
         progress({"phase": "feedforward", "cell": 0, "of": len(idx)})
-    ff_info: dict = {"kind": "orbit"}
-    est_on = cfg.estimator.enabled
-    if est_on and reference is None:
-        feedforward = "per-stage"  # the estimate leaves the cells' orbits: the Solution at every stage
-    if reference == "orbit":  # row k <-> feasible cell k
-        refs = [orb for _, orb in groups]
-        ff = stacked_orbit_feedforward(gen, refs) if one_tone else StageFeedforward(refs)
-        ff_info = {"kind": "orbit" if one_tone else "torus"}
-    elif not one_tone:  # several tones: no one phase to expand in; the Solution at every stage
-        assert sol is not None
-        ff, ff_info = StageFeedforward(sol), {"kind": "stages"}
-    elif feedforward == "fourier":
-        assert sol is not None
-        ff, ff_info = orbit_feedforward(sol, w0.reshape(-1, 2), mu, cfg.sim.T, cfg.sim.dt)  # row k <-> feasible cell k
-    elif feedforward == "per-stage":
-        assert sol is not None
-        ff, ff_info = solution_feedforward(sol), {"kind": "per-stage"}
-    else:
-        raise InputError("feedforward", feedforward, "choose fourier or per-stage")
-    ff = feedforward_on(ff, device)
-    ctl = stabilizer_controller(cfg.stabilizer.kind, gen, ff)
-    if progress is not None:
-        progress({"phase": "feedforward", "cell": len(idx), "of": len(idx)})
-    t1 = time.perf_counter()
     names = error_names(gen.meta)
     head = headline_error(gen.meta)
-    if est_on:  # Omega unknown: the estimator's closed loop (regsym.closed_loop.grid.estimated)
-        from .estimated import COLUMNS, simulate_cells
+    est_on = cfg.estimator.enabled
+    if steps_d is not None:  # discrete time: each run steps the plant's own map, per sample
+        from ..discrete import simulate_discrete
 
-        res, est_rows, est_summary = (
-            simulate_cells(
-                gen,
-                sol,
-                cfg.sim,
-                cfg.estimator,
-                L.K,
-                w0,
-                mu,
-                ff,
-                ctl,
-                reference=reference,
-                where=where,
-                headline=names.index(head) if head in names else None,
-                progress=progress,
-            )
-            if len(idx)
-            else (None, [], {})
-        )
-    else:
+        ff_info = {"kind": "samples"}
+        t1 = time.perf_counter()
+        tracked = [orb for _, orb in groups] if reference == "orbit" else sol  # each cell's own orbit, or the Solution
+        assert tracked is not None  # only an orbit reference runs without a Solution
         res = (
-            simulate(
-                gen,
-                ff,
+            simulate_discrete(
+                tracked,
                 L.K,
                 w0,
                 mu,
-                T=cfg.sim.T,
-                dt=cfg.sim.dt,
+                steps=steps_d,
                 state_bound=cfg.sim.state_bound,
-                controller=ctl,
-                plant="torch" if feedforward == "per-stage" else "c",
-                device=device,
                 progress=progress,
             )
             if len(idx)
             else None
         )
+    else:
+        ff_info: dict = {"kind": "orbit"}
+        if est_on and reference is None:
+            feedforward = "per-stage"  # the estimate leaves the cells' orbits: the Solution at every stage
+        if reference == "orbit":  # row k <-> feasible cell k
+            refs = [orb for _, orb in groups]
+            ff = stacked_orbit_feedforward(gen, refs) if one_tone else StageFeedforward(refs)
+            ff_info = {"kind": "orbit" if one_tone else "torus"}
+        elif not one_tone:  # several tones: no one phase to expand in; the Solution at every stage
+            assert sol is not None
+            ff, ff_info = StageFeedforward(sol), {"kind": "stages"}
+        elif feedforward == "fourier":
+            assert sol is not None
+            # row k <-> feasible cell k
+            ff, ff_info = orbit_feedforward(sol, w0.reshape(-1, 2), mu, cfg.sim.T, cfg.sim.dt)
+        elif feedforward == "per-stage":
+            assert sol is not None
+            ff, ff_info = solution_feedforward(sol), {"kind": "per-stage"}
+        else:
+            raise InputError("feedforward", feedforward, "choose fourier or per-stage")
+        ff = feedforward_on(ff, device)
+        ctl = stabilizer_controller(cfg.stabilizer.kind, gen, ff)
+        if progress is not None:
+            progress({"phase": "feedforward", "cell": len(idx), "of": len(idx)})
+        t1 = time.perf_counter()
+        if est_on:  # Omega unknown: the estimator's closed loop (regsym.closed_loop.grid.estimated)
+            from .estimated import COLUMNS, simulate_cells
+
+            res, est_rows, est_summary = (
+                simulate_cells(
+                    gen,
+                    sol,
+                    cfg.sim,
+                    cfg.estimator,
+                    L.K,
+                    w0,
+                    mu,
+                    ff,
+                    ctl,
+                    reference=reference,
+                    where=where,
+                    headline=names.index(head) if head in names else None,
+                    progress=progress,
+                )
+                if len(idx)
+                else (None, [], {})
+            )
+        else:
+            res = (
+                simulate(
+                    gen,
+                    ff,
+                    L.K,
+                    w0,
+                    mu,
+                    T=cfg.sim.T,
+                    dt=cfg.sim.dt,
+                    state_bound=cfg.sim.state_bound,
+                    controller=ctl,
+                    plant="torch" if feedforward == "per-stage" else "c",
+                    device=device,
+                    progress=progress,
+                )
+                if len(idx)
+                else None
+            )
     t_sim = time.perf_counter() - t1
     col = f"mean_abs_{head}"
     out_cells = []
@@ -439,11 +482,7 @@ def run_grid(
         "share_infeasible": 1 - n_feas / len(cells),
         "not_simulated_invalid": len(skipped),
         "stabilizer": cfg.stabilizer.kind,
-        "lqr": {
-            **cfg.lqr.as_dict(),
-            "slowest_closed_loop_eigenvalue_real": float(np.real(L.closed_loop_eigenvalues).max()),
-            "max_abs_eigenvalue_times_dt": float(np.abs(L.closed_loop_eigenvalues).max() * cfg.sim.dt),
-        },
+        "lqr": {**cfg.lqr.as_dict(), **_lqr_figures(L, cfg.sim.dt, steps_d is not None)},
         "seconds": {
             "feasibility": t_feas,
             "feedforward": t1 - t_ff,
@@ -456,6 +495,8 @@ def run_grid(
         "column": col,
         "error_names": names,
     }
+    if steps_d is not None:
+        summary.update(time="discrete", steps=steps_d)
     if cfg.axes_table:  # an [axes] grid: which columns a cell records, and which of them vary
         summary.update(axes=cells.varying, columns=cells.names)
     if est_on:
