@@ -93,9 +93,16 @@ class Taylor(Method):
         return solve_taylor(gen, order=self.order, mu=mu, radius=radius, formulation=formulation, anchor=anchor)
 
     def summary(self, sol):
-        """The order and the residual on the check circles."""
+        """The order, the residual on the check circles, the plant's regime and the resonance
+        screen's nearest pair over the degrees (the full screen per degree is in the metrics)."""
         order = sol.config["order"]
-        return {"order": order, "residual_on_circles": sol.metrics["residual_on_circles"][str(order)]}
+        out = {"order": order, "residual_on_circles": sol.metrics["residual_on_circles"][str(order)]}
+        out["regime"] = sol.metrics.get("regime")
+        near = [ln for ln in sol.metrics.get("degrees", []) if ln["nearest_resonance"] is not None]
+        if near:
+            ln = min(near, key=lambda ln: ln["nearest_resonance"]["distance"])
+            out["nearest_resonance"] = {"degree": ln["degree"], **ln["nearest_resonance"]}
+        return out
 
 
 @dataclass(frozen=True)

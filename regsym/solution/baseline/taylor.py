@@ -44,6 +44,7 @@ from .common import (
     tone_frequencies,
 )
 from .monomials import composition_matrix, count, evaluate, evaluate_on_rays, exo_matrix, lie_matrix, monomials
+from .resonance import degree_screen, pencil_zeros, plant_regime, show_complex
 from .series_domain import SeriesDomain, model_domain
 
 MAX_ORDER = 40  # the highest order accepted
@@ -412,7 +413,16 @@ def decay_radius(sizes: np.ndarray, order: int, radius: float, n_r: int = 400) -
 
 
 def _singular(
-    d: int, s: np.ndarray, Vt: np.ndarray, names: list, A: list, omegas, biases: bool, consistent: bool = False
+    d: int,
+    s: np.ndarray,
+    Vt: np.ndarray,
+    names: list,
+    A: list,
+    omegas,
+    biases: bool,
+    consistent: bool = False,
+    discrete: bool = False,
+    screen: dict | None = None,
 ) -> NumericalError:
     """A NumericalError naming the degree, the null space's dimension and the unknowns it involves:
     NotUnique where the degree's equations are consistent (a family: the anchor "min-norm" picks a
@@ -424,7 +434,9 @@ def _singular(
     where = f"Taylor series: {what} is singular, smallest singular value {s[-1]:.2e}, {s[-1] / s[0]:.1e} of the largest"
     if consistent:
         return not_unique(where, V, names)
-    if len(omegas) == 1:
+    if discrete:  # one tone, its angle per step Om: L's eigenvalues on degree d are exp(i k Om)
+        why = f"a pole of the zero dynamics at exp(i k Om), k <= {d}, Om = {float(omegas[0]):.6g} rad per step"
+    elif len(omegas) == 1:
         why = f"a frequency of the zero dynamics equal to k Omega, k <= {d}"
     else:
         n, lam = resonant_combination(A, omegas, d, biases)
@@ -432,6 +444,10 @@ def _singular(
             f"a frequency of the zero dynamics equal to the harmonic {list(n)} of the tones' frequencies "
             f"{np.round(omegas, 12).tolist()}: n.Om = {abs(lam):.6g} rad/s"
         )
+    near = (screen or {}).get("nearest_resonance")
+    if near is not None:
+        lam, z = show_complex(near["eigenvalue"]), show_complex(near["zero"])
+        why += f"; the nearest pair: the operator's eigenvalue {lam} and the linearised rows' zero {z}"
     return NumericalError(
         f"{where}: null space of dimension {int(null.sum())} involving {', '.join(involved(V, names))}, and "
         f"the degree-{d} equations have no solution: no steady state (a resonance: {why})"
@@ -580,6 +596,8 @@ def solve_taylor(
     if K and s0[-1] <= SINGULAR_RTOL * s0[0] and anchor != "min-norm":
         _, s0, Vt0 = np.linalg.svd(A[0])
         raise _singular(0, s0, Vt0, form["sigma"], A, omegas, bool(gen.biases), consistent=True)
+    zeros = pencil_zeros(A) if K else np.zeros(0, dtype=complex)  # the resonance screen's zeros
+    screen = []  # per degree: regime, smallest singular value, nearest (eigenvalue of L, zero)
     sig = [sig0.numpy()[:, None]]
     d1 = [sig0.numpy()[:, None].copy() if gen.discrete else np.zeros((K, 1))]  # discrete: one step ahead
     d2 = [np.zeros((K, 1))]
@@ -614,10 +632,12 @@ def solve_taylor(
             if not consistent and d > order:  # only the estimate needs this degree: it stays unknown
                 break
             if not consistent or anchor != "min-norm":
-                raise _singular(d, so, Vto, form["sigma"], A, omegas, bool(gen.biases), consistent)
+                line = degree_screen(d, so, zeros, L, int((~keep).sum()), consistent)
+                raise _singular(d, so, Vto, form["sigma"], A, omegas, bool(gen.biases), consistent, gen.discrete, line)
             null_dims[d] = int((~keep).sum())
         if d <= order:
             smin.append(float(so[-1]))
+            screen.append(degree_screen(d, so, zeros, L, int((~keep).sum()), True))
         sig.append(c)
         d1.append(c @ L.T)
         d2.append(c @ (L @ L).T)
@@ -656,6 +676,8 @@ def solve_taylor(
     sol.arrays["valid_radius"] = np.array(valid_radius)  # valid() holds every point to it (at this tol)
     sol.metrics = {
         "smallest_singular_value_by_degree": smin,
+        "regime": plant_regime(gen.meta),
+        "degrees": screen,
         "cauchy_radius": cauchy_rho,
         **({"null_dims": null_dims, "anchor": anchor} if null_dims else {}),
         "residual_on_circles": _truncation_table(sol, order, report_radii, mu_v),
