@@ -19,9 +19,14 @@ least-norm split of g:
 
     c_m = g / (W_m D),    c_t = r_t g / (W_t D),    D = 1 / W_m + r_t^2 / W_t.
 
+The reduction pins the states the output fixes (theta from the error row, omega from the
+kinematic row), so one row is left for the two inputs: its least-norm equations (the min_norm
+formulation) are then the row and the pointwise split, with one multiplier, and no L_s terms.
 The tests check every solver against these formulas.
 """
 import sympy as sp
+
+from regsym.model import Reduction, Solve
 
 theta, omega = sp.symbols("theta omega", real=True)
 u_m, u_t = sp.symbols("u_m u_t", real=True)
@@ -40,3 +45,9 @@ input_weights = {u_m: 1.0, u_t: 4.0}
 f = [omega, -(g / l) * sp.sin(theta) - b / (M * l**2) * omega + (u_m + r_t * u_t) / (M * l**2)]
 h = [theta - w1]
 s = [Omega * w2, -Omega * w1]
+
+reduction = Reduction(
+    unknowns=[u_m, u_t],
+    steps=[Solve(["h1"], [theta]),          # zero error
+           Solve(["dot_theta"], [omega])],  # kinematics; the force row is left for the two inputs
+)

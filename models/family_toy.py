@@ -4,7 +4,7 @@
 
     pi_x1 = w1,  c = (Omega w2 - sin w1) / a,  pi_z = (a w1 - Omega w2) / (a^2 + Omega^2)
 
-tests/test_family.py checks every solver against it; bench/family_pinn.py measures a PINN over
+tests/test_family.py checks every solver against it; bench/pinn_closed_form.py measures a PINN over
 the family against it at random points of (w, Omega, a).
 """
 import sympy as sp

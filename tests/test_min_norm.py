@@ -67,8 +67,11 @@ def test_dual_drive_every_solver_gives_the_closed_form_least_norm_member(dual):
     ref = dual_closed_form(w, om)
     newton = solve_orbit(dual, radius=r, mu={"Omega": om}, anchor="min-norm")
     ipopt = solve_orbit(dual, radius=r, mu={"Omega": om}, anchor="min-norm", solver="ipopt")
-    assert newton.formulation == "min_norm" and ipopt.formulation == "general"  # two methods
+    assert newton.formulation == "min_norm" and ipopt.formulation == "reduced"  # two methods
     assert worst(newton, w, om, ref) < 1e-10 and worst(ipopt, w, om, ref) < 1e-10
+    # Ipopt's least norm subject to the general rows (every state in the norm): the same member
+    general = solve_orbit(dual, radius=r, mu={"Omega": om}, solver="ipopt", formulation="general", anchor="min-norm")
+    assert general.formulation == "general" and worst(general, w, om, ref) < 1e-10
     rng = np.random.default_rng(0)
     r_, a_ = 0.95 * np.sqrt(rng.uniform(size=200)), rng.uniform(0, 2 * np.pi, 200)
     wd = np.column_stack([r_ * np.cos(a_), r_ * np.sin(a_)])  # inside the disc of radius 1
@@ -77,8 +80,23 @@ def test_dual_drive_every_solver_gives_the_closed_form_least_norm_member(dual):
     disc = solve_disc(dual, radius=1.0, mu={"Omega": om}, anchor="min-norm")
     assert disc.valid(wd, np.full((len(wd), 1), om)).all()
     assert worst(disc, wd, om, dual_closed_form(wd, om)) < 1e-10
-    t = trim(dual, {"Omega": om}, anchor="min-norm")  # w = 0: every value zero, multipliers too
-    assert max(abs(t[k]) for k in ("theta", "omega", "u_m", "u_t", "nu_h1")) < 1e-12
+    t = trim(dual, {"Omega": om}, anchor="min-norm")  # w = 0: every value zero, the multiplier too
+    assert max(abs(t[k]) for k in ("theta", "omega", "u_m", "u_t", "nu_F1")) < 1e-12
+
+
+def test_the_least_norm_equations_on_the_reduced_rows_are_the_general_ones_member(tmp_path, dual):
+    """dual_drive's reduction eliminates theta and omega, functions of w alone: its min_norm rows
+    are the one force row and the pointwise split (one multiplier, no L_s); without the reduction
+    they are the general rows' (a multiplier per row, L_s nu terms). Both give the closed form."""
+    mn = dual.meta["formulations"]["min_norm"]
+    assert mn["sigma"] == ["c_m", "c_t", "nu_F1"] and mn["jet_order"] == 0
+    _, plain = _derived(tmp_path, "dual_general", DUAL[: DUAL.index("reduction = Reduction(")])
+    assert plain.meta["formulations"]["min_norm"]["sigma"][:4] == ["pi_theta", "pi_omega", "c_m", "c_t"]
+    om, r = 0.9, 1.1
+    w = _circle(r)
+    ref = dual_closed_form(w, om)
+    for g in (dual, plain):
+        assert worst(solve_orbit(g, radius=r, mu={"Omega": om}, anchor="min-norm"), w, om, ref) < 1e-10
 
 
 def test_the_weights_pick_the_member(tmp_path, dual):
@@ -168,7 +186,7 @@ def test_the_default_refuses_naming_the_anchor_and_what_it_means(dual):
     with pytest.raises(InputError) as exc:
         solve_orbit(dual, radius=1.0, mu={"Omega": 1.0})
     text = str(exc.value)
-    assert "3 rows for 4 unknowns" in text and "2 inputs for 1 output" in text and '"min-norm"' in text
+    assert "1 rows for 2 unknowns" in text and "2 inputs for 1 output" in text and '"min-norm"' in text
     assert exc.value.remedy == {"anchor": "min-norm"}
     for solve in (
         lambda: solve_taylor(dual, order=3, mu={"Omega": 1.0}),

@@ -266,7 +266,7 @@ def trim(gen: Generated, mu=None, formulation: str | None = None, anchor: str = 
     from .solvability import anchored, check_anchor
 
     check_anchor(anchor)
-    form = gen.formulation(formulation)
+    asked = form = gen.formulation(formulation)
     if anchor == "min-norm" and len(form["rows"]) < len(form["sigma"]):  # more inputs than outputs
         from .solvability import square_formulation
 
@@ -290,6 +290,8 @@ def trim(gen: Generated, mu=None, formulation: str | None = None, anchor: str = 
     out.update({n: float(v) for n, v in zip(gen.meta["states"], pi)})
     out.update({n: float(v) for n, v in zip(gen.meta["inputs"], c)})
     out.update({n: float(v) for n, v in zip(form["sigma"], sig)})
+    if asked["name"] == "general" and form["name"] != "general":  # min_norm on a reduction: the general unknowns too
+        out.update({n: float(v) for n, v in zip(asked["sigma"], [*pi, *c])})
     out["feasible"] = bool(feasible_inputs(gen, c.numpy()))
     if screen["null_dim"]:
         out["null_dim"] = screen["null_dim"]

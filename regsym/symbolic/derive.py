@@ -75,6 +75,7 @@ class RegulatorEquations:
     reduced: Formulation | None
     steps_log: tuple  # per elimination step: (description, {var: expr})
     min_norm: Formulation | None = None  # more inputs than outputs: the least-norm member's equations
+    min_norm_base: Formulation | None = None  # the formulation they are built on (general or reduced)
 
     @property
     def default(self) -> Formulation:
@@ -142,6 +143,7 @@ def derive(model: Model) -> RegulatorEquations:
     reduced, log = (None, ())
     if model.reduction is not None:
         reduced, log = _reduce(model, full, names)
+    base = _min_norm_base(model, general, reduced) if _free_inputs(model, reduced) else None
     return RegulatorEquations(
         model=model,
         full_rows=full,
@@ -149,8 +151,26 @@ def derive(model: Model) -> RegulatorEquations:
         general=general,
         reduced=reduced,
         steps_log=log,
-        min_norm=_min_norm(model, general) if _free_inputs(model, reduced) else None,
+        min_norm=_min_norm(model, base) if base is not None else None,
+        min_norm_base=base,
     )
+
+
+def _min_norm_base(model: Model, general: Formulation, reduced: Formulation | None) -> Formulation:
+    """The formulation the least-norm equations are built on: the reduced one where it leaves the
+    free inputs and every state and input it eliminates is a function of w and mu alone (those add
+    a constant to the norm, so the least-norm member is the same, and its equations are fewer: no
+    multiplier for an eliminated row), and its rows hold at most L_s of the unknowns (the
+    stationarity rows take L_s of the rows' derivatives); the general one otherwise."""
+    if reduced is None or len(reduced.rows) >= len(reduced.sigma):
+        return general
+    jets = {jet_symbol(x, k) for x in reduced.sigma for k in range(3)}
+    pinned = [e for x, e in zip((*model.states, *model.inputs), (*reduced.pi, *reduced.c)) if x not in reduced.sigma]
+    if any(sp.sympify(e).free_symbols & jets for e in pinned):
+        return general
+    if any(jet_symbol(x, 2) in sp.sympify(r).free_symbols for r in reduced.rows for x in reduced.sigma):
+        return general
+    return reduced
 
 
 def _free_inputs(model: Model, reduced: Formulation | None) -> bool:
@@ -167,36 +187,42 @@ def multiplier_symbol(row: str) -> sp.Symbol:
     return sp.Symbol(f"nu_{row}", real=True)
 
 
-def _min_norm(model: Model, general: Formulation) -> Formulation:
-    """The least-norm member's equations (the module docstring): the general rows and one
-    stationarity row per state and input, with a multiplier per general row."""
-    nus = tuple(multiplier_symbol(r) for r in general.row_names)
+def _min_norm(model: Model, base: Formulation) -> Formulation:
+    """The least-norm member's equations (the module docstring) on ``base`` (the general
+    formulation, or a reduced one whose eliminated states and inputs are functions of w alone,
+    :func:`_min_norm_base`): its rows and one stationarity row per unknown z, with a multiplier
+    nu_k per row: W_z z - sum_k nu_k dF_k/dz + L_s(sum_k nu_k dF_k/dLs_z) (mean(a L_s b) =
+    -mean(b L_s a) on an orbit; on the general rows the last term is L_s nu_{dot_z})."""
+    nus = tuple(multiplier_symbol(r) for r in base.row_names)
     taken = {str(z) for z in (*model.states, *model.inputs, *model.exo_states, *model.exo_params, *model.params)}
     clash = sorted(taken & {str(n) for n in nus})
     if clash:
         raise ModelError(
             model.path, ", ".join(clash), "is the name of a multiplier of the least-norm equations: rename it"
         )
-    weights = {z: model.input_weights.get(z, 1.0) for z in general.sigma}
+    weights = {z: model.input_weights.get(z, 1.0) for z in base.sigma}
     weights = {z: sp.Integer(1) if v == 1.0 else sp.Float(v, 17) for z, v in weights.items()}
+    sigma = base.sigma + nus
+    s_map = dict(zip(model.exo_states, model.s))
     stationarity = []
-    for z in general.sigma:
-        row = weights[z] * z - sum((nu * sp.diff(F, z) for nu, F in zip(nus, general.rows)), sp.Integer(0))
-        if z in model.states:
-            row += jet_symbol(multiplier_symbol(f"dot_{z}"), 1)  # + L_s nu_{dot_z}: F_{dot_z} holds L_s z
+    for z in base.sigma:
+        row = weights[z] * z - sum((nu * sp.diff(F, z) for nu, F in zip(nus, base.rows)), sp.Integer(0))
+        along = sum((nu * sp.diff(F, jet_symbol(z, 1)) for nu, F in zip(nus, base.rows)), sp.Integer(0))
+        row += lie(along, sigma, s_map)  # on the general rows: L_s nu_{dot_z} for a state z
         stationarity.append(row)
-    sigma = general.sigma + nus
+    rows = base.rows + tuple(stationarity)
+    free = set().union(*(sp.sympify(r).free_symbols for r in rows))
     return Formulation(
         name="min_norm",
         sigma=sigma,
-        sigma_names=general.sigma_names + tuple(str(n) for n in nus),
+        sigma_names=base.sigma_names + tuple(str(n) for n in nus),
         d1=tuple(jet_symbol(x, 1) for x in sigma),
         d2=tuple(jet_symbol(x, 2) for x in sigma),
-        rows=general.rows + tuple(stationarity),
-        row_names=general.row_names + tuple(f"opt_{z}" for z in general.sigma),
-        pi=general.pi,
-        c=general.c,
-        jet_order=1,
+        rows=rows,
+        row_names=base.row_names + tuple(f"opt_{z}" for z in base.sigma),
+        pi=base.pi,
+        c=base.c,
+        jet_order=max((k for x in sigma for k in range(3) if jet_symbol(x, k) in free), default=0),
     )
 
 

@@ -39,8 +39,9 @@ def _latex_names(eqs: RegulatorEquations) -> dict:
         names[next_symbol(x)] = f"{core}^{{+}}"
     for x in list(m.exo_states) + list(m.exo_params) + list(m.params):
         names[x] = tex(str(x))
-    if eqs.min_norm is not None:  # the multipliers nu_<row>
-        for x, row in zip(eqs.min_norm.sigma[len(eqs.general.sigma) :], eqs.general.row_names):
+    if eqs.min_norm is not None and eqs.min_norm_base is not None:  # the multipliers nu_<row>
+        base = eqs.min_norm_base
+        for x, row in zip(eqs.min_norm.sigma[len(base.sigma) :], base.row_names):
             label = row.replace("_", "\\_")
             core = f"\\nu_{{\\mathrm{{{label}}}}}"
             names[x] = core
@@ -137,6 +138,10 @@ def equations_markdown(eqs: RegulatorEquations, header: str) -> str:
     )
     if eqs.min_norm is not None:
         weights = ", ".join(f"$W_{{{names[u]}}} = {v:g}$" for u, v in m.input_weights.items())
+        weights = (
+            f"the model's `input_weights` {weights}, every other weight 1" if weights else "every weight $W_z = 1$"
+        )
+        on_reduced = eqs.min_norm_base is not None and eqs.min_norm_base.name == "reduced"
         out += [
             "## Least-norm member (min_norm formulation)",
             "",
@@ -145,11 +150,20 @@ def equations_markdown(eqs: RegulatorEquations, header: str) -> str:
             "$\\min \\tfrac12 \\overline{\\sum_z W_z z^2}$ subject to the general rows, satisfies the general "
             "rows and the stationarity rows $W_z z - \\sum_k \\nu_k \\partial r_k / \\partial z + "
             "\\mathcal{L}_s \\nu_{\\dot z} = 0$ (the last term for states), with a multiplier function $\\nu_k$ per "
-            "general row; "
-            + (f"the model's `input_weights` {weights}, every other weight 1" if weights else "every weight $W_z = 1$")
-            + ". Generated as `min_norm_residual`.",
+            f"general row; {weights}. Generated as `min_norm_residual`.",
             "",
         ]
+        if on_reduced:  # the reduction's eliminated states and inputs are functions of w alone
+            out[-2] = (
+                f"The plant has {m.m} inputs for {m.p} output(s): the reduced rows leave a family of steady states. "
+                "The reduction eliminates states and inputs that are functions of $w$ alone, so they add a "
+                "constant to the norm: the member of least weighted mean square on each orbit, "
+                "$\\min \\tfrac12 \\overline{\\sum_z W_z z^2}$ subject to the reduced rows $F_k$ over their "
+                "unknowns $z$, is the general rows' least-norm member. It satisfies the reduced rows and the "
+                "stationarity rows $W_z z - \\sum_k \\nu_k \\partial F_k / \\partial z + \\mathcal{L}_s "
+                "(\\sum_k \\nu_k \\partial F_k / \\partial \\mathcal{L}_s z) = 0$, with a multiplier function "
+                f"$\\nu_k$ per reduced row; {weights}. Generated as `min_norm_residual`."
+            )
         out += _formulation(eqs.min_norm, names, "c")
     out.append("## Symbols")
     out.append("")
