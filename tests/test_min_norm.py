@@ -166,6 +166,41 @@ def test_a_free_input_that_moves_a_state_is_the_least_weighted_frobenius_norm(tm
     assert np.max(np.abs(Gam)) > 1e-3 and abs(Pi[1, 0]) + abs(Pi[1, 1]) > 1e-3
 
 
+def test_least_norm_equations_on_a_reduction_whose_rows_hold_l_s(tmp_path):
+    """The linear plant with a reduction that pins x1 = w1 (a function of w alone): its min_norm
+    rows are built on the two reduced rows, which hold L_s of x2, so the stationarity rows take
+    L_s of the multipliers; the same least weighted Frobenius norm, by Newton and Ipopt."""
+    text = LINEAR.replace("NONLINEAR", "0").replace(
+        "import sympy as sp\n", "import sympy as sp\nfrom regsym.model import Reduction, Solve\n"
+    )
+    _, red = _derived(
+        tmp_path,
+        "two_input_reduced",
+        text + "reduction = Reduction(unknowns=[x2, u1, u2], steps=[Solve(['h1'], [x1])])\n",
+    )
+    mn = red.meta["formulations"]["min_norm"]
+    assert mn["sigma"] == ["pi_x2", "c_u1", "c_u2", "nu_F1", "nu_F2"] and mn["jet_order"] == 1
+    om, r = 0.9, 1.3
+    Pi, Gam = _linear_least_norm(om)
+    w = _circle(r)
+    x, u = w @ Pi.T, w @ Gam.T
+    ref = {"x1": x[:, 0], "x2": x[:, 1], "u1": u[:, 0], "u2": u[:, 1]}
+    for solver in ("newton", "ipopt"):
+        assert worst(solve_orbit(red, radius=r, mu={"Omega": om}, anchor="min-norm", solver=solver), w, om, ref) < 1e-10
+    series = solve_taylor(red, order=3, radius=r, mu={"Omega": om}, anchor="min-norm", warn=False)
+    assert worst(series, w, om, ref) < 1e-10
+    # a reduction that eliminates u1 = L_s x1 - x2 (a function of the unknown x2): its rows' norm
+    # would leave u1 out, so the least-norm equations (and Ipopt's NLP) stay on the general rows
+    steps = "[Solve(['h1'], [x1]), Solve(['dot_x1'], [u1])]"
+    _, dep = _derived(
+        tmp_path, "two_input_dependent", text + f"reduction = Reduction(unknowns=[x2, u2], steps={steps})\n"
+    )
+    assert dep.meta["formulations"]["min_norm"]["base"] == "general"
+    for solver in ("newton", "ipopt"):
+        sol = solve_orbit(dep, radius=r, mu={"Omega": om}, anchor="min-norm", solver=solver)
+        assert worst(sol, w, om, ref) < 1e-10, solver
+
+
 def test_a_nonlinear_free_direction_newton_ipopt_and_the_series_agree(tmp_path):
     _, nl = _derived(tmp_path, "two_input_nonlinear", LINEAR.replace("NONLINEAR", "0.3 * sp.sin(x1) * x2"))
     om, r = 1.2, 0.8

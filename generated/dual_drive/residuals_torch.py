@@ -23,7 +23,7 @@ def _zeros(*args):
     return torch.zeros(shape, dtype=args[0].dtype, device=args[0].device)
 
 
-META = {'model': 'dual_drive', 'states': ['theta', 'omega'], 'inputs': ['u_m', 'u_t'], 'exo_states': ['w1', 'w2'], 'exo_params': ['Omega'], 'exo_param_ranges': {'Omega': [0.25, 1.5]}, 'exo_radius': 1.5, 'input_bounds': {}, 'errors': 1, 'default': 'reduced', 'formulations': {'general': {'sigma': ['pi_theta', 'pi_omega', 'c_m', 'c_t'], 'sigma_vars': ['theta', 'omega', 'u_m', 'u_t'], 'rows': ['dot_theta', 'dot_omega', 'h1'], 'jet_order': 1}, 'reduced': {'sigma': ['c_m', 'c_t'], 'sigma_vars': ['u_m', 'u_t'], 'rows': ['F1'], 'jet_order': 0}, 'min_norm': {'sigma': ['c_m', 'c_t', 'nu_F1'], 'sigma_vars': ['u_m', 'u_t', 'nu_F1'], 'rows': ['F1', 'opt_u_m', 'opt_u_t'], 'jet_order': 0}}, 'input_weights': {'u_m': 1.0, 'u_t': 4.0}}
+META = {'model': 'dual_drive', 'states': ['theta', 'omega'], 'inputs': ['u_m', 'u_t'], 'exo_states': ['w1', 'w2'], 'exo_params': ['Omega'], 'exo_param_ranges': {'Omega': [0.25, 1.5]}, 'exo_radius': 1.5, 'input_bounds': {}, 'errors': 1, 'default': 'reduced', 'formulations': {'general': {'sigma': ['pi_theta', 'pi_omega', 'c_m', 'c_t'], 'sigma_vars': ['theta', 'omega', 'u_m', 'u_t'], 'rows': ['dot_theta', 'dot_omega', 'h1'], 'jet_order': 1}, 'reduced': {'sigma': ['c_m', 'c_t'], 'sigma_vars': ['u_m', 'u_t'], 'rows': ['F1'], 'jet_order': 0}, 'min_norm': {'sigma': ['c_m', 'c_t', 'nu_F1'], 'sigma_vars': ['u_m', 'u_t', 'nu_F1'], 'rows': ['F1', 'opt_u_m', 'opt_u_t'], 'jet_order': 0, 'base': 'reduced'}}, 'input_weights': {'u_m': 1.0, 'u_t': 4.0}}
 
 
 def exo_field(w, mu):

@@ -300,8 +300,12 @@ def solve_orbit(
     form = check_square(gen, formulation, rule)["name"]
     if solver == "ipopt" and form == "min_norm" and formulation != "min_norm":
         # more inputs than outputs, by Ipopt: least mean square subject to the rows themselves (the
-        # NLP the min_norm rows are the first-order conditions of: a second method for them)
-        form, objective = gen.formulation(formulation)["name"], "min-norm"
+        # NLP the min_norm rows are the first-order conditions of: a second method for them); the
+        # default's rows where the min_norm rows are built on them, else the general ones (a
+        # reduction whose eliminated quantities depend on its unknowns leaves them out of its norm)
+        asked = gen.formulation(formulation)["name"]
+        base = gen.meta["formulations"]["min_norm"].get("base", "general")
+        form, objective = (asked if asked in (base, "general") else "general"), "min-norm"
     mu_v = mu_vector(gen, mu)
     omega = harmonic_frequency(gen, mu_v, "the orbit collocation")
     ipopt_runs = []  # Ipopt's info of every collocation solve (solver "ipopt")

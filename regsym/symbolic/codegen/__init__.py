@@ -38,6 +38,8 @@ def _meta(eqs: RegulatorEquations) -> dict:
             "rows": list(f.row_names),
             "jet_order": f.jet_order,
         }
+    if eqs.min_norm is not None and eqs.min_norm_base is not None:  # the rows its least norm is subject to
+        forms["min_norm"]["base"] = eqs.min_norm_base.name
     meta = {
         "model": m.name,
         "states": [str(x) for x in m.states],
