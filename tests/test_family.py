@@ -180,3 +180,53 @@ def test_the_helicopter_family_at_its_nominal_mass_is_the_helicopter():
     for m in (4.0, 6.0):
         t = trim(hf, {"Omega": 0.75, "m": m})
         assert abs(t["u_TM"] / m - nominal["u_TM"] / 4.9) < 1e-3 * nominal["u_TM"] / 4.9
+
+
+def test_a_grid_with_a_mismatch_runs_the_plant_at_the_other_member(family, tmp_path):
+    """[mismatch] a = offsets: each cell's regulator (here each cell's exact orbit collocation at
+    a) drives the plant at a + offset. Against the closed loop written here from the model's
+    formulas and the closed form (x1' = a' (c + K (x - pi)) + sin x1, z' = -a' z + x1), integrated
+    by SciPy: every cell's mean |e|; on the manifold at offset 0, off it elsewhere. The report's
+    robustness map holds one row per offset; a [mismatch] name that is not a family parameter,
+    is refused."""
+    from scipy.integrate import solve_ivp
+
+    from regsym.closed_loop.grid.config import load_grid_config
+    from regsym.closed_loop.grid.run import default_axes, run_grid
+    from regsym.closed_loop.report import robustness_table
+    from regsym.closed_loop.simulate import lqr_gain
+    from regsym.errors import InputError
+
+    _, g = family
+    toml = tmp_path / "mis.toml"
+    axes = "[axes]\nw1 = 0.8\nOmega = 1.1\na = 1.2\n"
+    toml.write_text(axes + "[mismatch]\na = {start = -0.3, stop = 0.3, step = 0.3}\n[sim]\nT = 6.0\n")
+    cfg = load_grid_config(toml, axes=default_axes(g), family=list(g.family))
+    out = run_grid(g, None, cfg, reference="orbit")
+    cells = out["cells"]
+    assert [c["mismatch_a"] for c in cells] == [-0.3, 0.0, 0.3] and out["summary"]["mismatch"] == ["mismatch_a"]
+    K = lqr_gain(g, q=cfg.lqr.q, r=cfg.lqr.r).K[0]
+    a, om = 1.2, 1.1
+    t = np.linspace(0.0, 6.0, 601)
+    for cell in cells:
+        ap = a + cell["mismatch_a"]
+
+        def rhs(_, y, ap=ap):
+            x1, z, w1, w2 = y
+            px, pz, c = closed_form(np.array([[w1, w2]]), om, a)
+            u = c[0] + K @ np.array([x1 - px[0], z - pz[0]])
+            return [ap * u + np.sin(x1), -ap * z + x1, om * w2, -om * w1]
+
+        px, pz, _ = closed_form(np.array([[0.8, 0.0]]), om, a)
+        y = solve_ivp(rhs, (0, 6.0), [px[0], pz[0], 0.8, 0.0], t_eval=t, rtol=1e-11, atol=1e-13).y
+        e = np.abs(y[0] - y[2])
+        mean = float(np.sum((e[1:] + e[:-1]) / 2) / (len(t) - 1))  # the trapezoidal mean over [0, T]
+        if cell["mismatch_a"] == 0.0:
+            assert cell["mean_abs_e1"] < 1e-10 and mean < 1e-9
+        else:
+            assert mean > 1e-3 and abs(cell["mean_abs_e1"] - mean) < 1e-6 * mean, (cell, mean)
+    rob = robustness_table(out)
+    assert rob is not None and rob["offsets"] == [-0.3, 0.0, 0.3] and rob["cells"] == [1, 1, 1]
+    toml.write_text("[mismatch]\nOmega = 0.1\n")
+    with pytest.raises(InputError, match="mismatch.Omega"):
+        load_grid_config(toml, axes=default_axes(g), family=list(g.family))

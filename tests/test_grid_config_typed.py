@@ -103,7 +103,7 @@ def test_an_unknown_key_is_refused_naming_the_section_and_key(cls):
 
 
 def test_an_unknown_section_is_refused():
-    have = r"\(have w1, Omega, axes, sim, lqr"
+    have = r"\(have w1, Omega, axes, mismatch, sim, lqr"
     with pytest.raises(InputError, match=r"g.toml: simulation: unknown config section " + have):
         GridConfig.from_mapping({"simulation": {"T": 1.0}}, "g.toml")
     with pytest.raises(InputError, match="sim: unknown config section"):

@@ -262,7 +262,7 @@ def cmd_grid(args) -> int:
         sol.gen.require_one_tone("--bounded (the best bounded trajectory of a cell's orbit)")
         if sol.gen.family:
             raise InputError("--bounded", args.dir, "not for a model with a family (its trajectory takes Omega only)")
-    cfg = load_grid_config(args.config, axes=grid_axes(sol, args.reference))
+    cfg = load_grid_config(args.config, axes=grid_axes(sol, args.reference), family=list(sol.gen.family))
     steps = cfg.sim.check_time(sol.gen.discrete, sol.gen.name, args.config or "defaults")  # discrete time: samples
     if steps is not None:  # saved as run, so that config.json says how many samples
         from dataclasses import replace

@@ -251,3 +251,24 @@ def estimator_trace(tr, k, path, *, title, label=None):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def robustness(table: dict, path, *, title: str, unit: str = ""):
+    """The robustness map: per error, the median (line) and the range (band) over the cells of
+    its mean |e| against the plant's member minus the regulator's (``table``:
+    :func:`regsym.closed_loop.report.robustness_table`); saved to ``path``, which is returned."""
+    plt = _plt()
+    x = np.asarray(table["offsets"], dtype=float)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, v in table["errors"].items():
+        med, lo, hi = (np.maximum(np.asarray(v[k], dtype=float), 1e-16) for k in ("median", "min", "max"))
+        (line,) = ax.semilogy(x, med, marker="o", label=f"mean |{name}|")
+        ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15)
+    ax.set_xlabel(f"{table['offset']} (the plant's member minus the regulator's)")
+    ax.set_ylabel(f"mean |e| over the run{unit}")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

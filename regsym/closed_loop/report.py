@@ -406,6 +406,50 @@ def _maps_w1(sol, grid: dict, hl: dict) -> list:
     return [w1s[int(round(k))] for k in np.linspace(0, len(w1s) - 1, 5)]
 
 
+def robustness_table(grid: dict) -> dict | None:
+    """The robustness map of a grid with a [mismatch]: for each value of its first offset column,
+    the cells run there and, per error, the median, smallest and largest mean |e| over them (the
+    cells that did not run, or diverged, left out; their count in ``lost``). None without one."""
+    cols = grid["summary"].get("mismatch")
+    if not cols:
+        return None
+    col = cols[0]
+    names = grid["summary"].get("error_names") or []
+    offsets = sorted({c[col] for c in grid["cells"]})
+    out = {"offset": col, "offsets": offsets, "cells": [], "lost": [], "errors": {n: {} for n in names}}
+    for n in names:
+        out["errors"][n] = {"median": [], "min": [], "max": []}
+    for o in offsets:
+        at = [c for c in grid["cells"] if c[col] == o]
+        ran = [c for c in at if not c["diverged"] and c.get(f"mean_abs_{names[0]}") is not None] if names else []
+        out["cells"].append(len(ran))
+        out["lost"].append(len(at) - len(ran))
+        for n in names:
+            v = [c[f"mean_abs_{n}"] for c in ran]
+            for key, f in (("median", np.median), ("min", np.min), ("max", np.max)):
+                out["errors"][n][key].append(float(f(v)) if v else float("nan"))
+    return out
+
+
+def robustness_lines(table: dict, unit: str) -> list[str]:
+    """The robustness map as a Markdown table: per offset, the cells and each error's median (max)."""
+    names = list(table["errors"])
+    lines = [
+        f"Robustness map: the plant at another member than the regulator assumes ({table['offset']} = "
+        "the plant's member minus the regulator's); each cell's error is then the mismatch's, not the "
+        "regulator's.",
+        "",
+        f"| {table['offset']} | cells (lost) | "
+        + " | ".join(f"median (max) of mean abs {n}{unit}" for n in names)
+        + " |",
+        "|---|---|" + "---|" * len(names),
+    ]
+    for k, o in enumerate(table["offsets"]):
+        vals = [f"{table['errors'][n]['median'][k]:.2e} ({table['errors'][n]['max'][k]:.2e})" for n in names]
+        lines.append(f"| {o:g} | {table['cells'][k]} ({table['lost'][k]}) | " + " | ".join(vals) + " |")
+    return [*lines, ""]
+
+
 def _horizon(cfg: GridConfig, gen) -> str:
     """A run's length in words: its horizon in seconds, or its samples in discrete time."""
     steps = cfg.sim.check_time(gen.discrete, gen.name)
@@ -485,6 +529,17 @@ def _draw(grid, sol, ref, out: Path) -> str:
                 "times smaller: the limit that the simulation itself imposes."
             )
     lines.append("")
+    rob = robustness_table(grid)
+    if rob is not None:
+        from . import plots
+
+        lines += robustness_lines(rob, hl["unit"])
+        files["robustness"] = plots.robustness(
+            rob,
+            out / "robustness.png",
+            title=f"{sol.kind}: the closed loop against the plant's member",
+            unit=hl["unit"],
+        )
     if s.get("estimator"):
         from .grid.estimated import report_lines
 
@@ -506,6 +561,8 @@ def _draw(grid, sol, ref, out: Path) -> str:
         "histogram": f"Histogram of the cells' mean {sym} with mean (red) and median (black) lines.",
         "maps": text["maps"],
         "landscape": text.get("landscape", ""),
+        "robustness": "Robustness map: the median (line) and range (band) over the cells of each error's mean |e|, "
+        "against the plant's member minus the regulator's.",
     }
     captions.update(
         {

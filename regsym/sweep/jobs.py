@@ -109,7 +109,7 @@ def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
     sol = load_solution(solution)
     reference = job.get("reference")
     device = resolve_device(job.get("device", "cpu"))  # the worker's own GPU, if any
-    cfg = load_grid_config(job.get("config"), axes=grid_axes(sol, reference))
+    cfg = load_grid_config(job.get("config"), axes=grid_axes(sol, reference), family=list(sol.gen.family))
     result = run_grid(
         sol.gen,
         sol,

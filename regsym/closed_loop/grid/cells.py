@@ -28,6 +28,7 @@ class Cells:
     w0: np.ndarray
     mu: np.ndarray
     varying: list[str]  # the names of the axes with more than one value, in the table's order
+    plant_mu: np.ndarray | None = None  # [n, p] the plant's member where a [mismatch] sets another
 
     def __len__(self) -> int:
         return len(self.w0)
@@ -41,6 +42,37 @@ class Cells:
 
 
 def grid_cells(gen: Generated, cfg) -> Cells:
+    """:func:`exo_cells` of the config, each run once per combination of its [mismatch] offsets
+    (the offsets varying slowest): the columns ``mismatch_<p>`` (the plant's member minus the
+    regulator's) and ``plant_mu``; InputError for a [mismatch] name that is not a family parameter."""
+    cells = exo_cells(gen, cfg)
+    table = cfg.mismatch.values()
+    if not table:
+        return cells
+    params = list(gen.meta["exo_params"])
+    for name in table:
+        if name not in gen.family:
+            have = ", ".join(gen.family) or "none"
+            raise InputError("grid config", f"mismatch.{name}", f"not a family parameter of {gen.name} (it has {have})")
+    names = list(table)
+    combos = list(itertools.product(*[table[n] for n in reversed(names)]))  # the first name varies fastest
+    n = len(cells)
+    off = np.array([c[::-1] for c in combos], dtype=float).reshape(len(combos), len(names))
+    values = np.vstack([np.column_stack([cells.values, np.repeat(o[None], n, 0)]) for o in off])
+    plant = np.vstack([cells.mu] * len(off))
+    for k, name in enumerate(names):
+        plant[:, params.index(name)] += np.repeat(off[:, k], n)
+    return Cells(
+        cells.names + [f"mismatch_{nm}" for nm in names],
+        values,
+        np.vstack([cells.w0] * len(off)),
+        np.vstack([cells.mu] * len(off)),
+        cells.varying + [f"mismatch_{nm}" for nm in names if len(table[nm]) > 1],
+        plant,
+    )
+
+
+def exo_cells(gen: Generated, cfg) -> Cells:
     """The cells of the grid config ``cfg`` for the model ``gen``: one tone, w1(0) x Omega from its
     [w1] and [Omega] sections (w2(0) = 0); several tones or biases, or a family, every combination
     of its [axes] table's values (the first entry varying fastest), an exosystem state it leaves out

@@ -1,8 +1,9 @@
 """The grid's configuration: typed sections with their defaults, TOML files, validation.
 
-A grid config is a frozen :class:`GridConfig` of seven sections: the axes :class:`W1Axis` and
+A grid config is a frozen :class:`GridConfig` of eight sections: the axes :class:`W1Axis` and
 :class:`OmegaAxis` (an :class:`Axis` each) of a one-tone model, the :class:`ExoAxes` of a model
 with several tones or biases (one axis or one fixed value per exosystem state and parameter),
+the :class:`Mismatch` of a family's plant (its member's offsets from the regulator's),
 :class:`Sim`, :class:`Lqr`, :class:`Stabilizer` and :class:`Estimator`. Each section checks the
 types, ranges and finiteness of its values when it is built (InputError naming where and
 "section.key"; :mod:`regsym.config_checks`), and each function of the grid receives the section
@@ -12,14 +13,16 @@ Solution's (:func:`regsym.closed_loop.grid.run.default_axes`).
 
 What a grid folder saves (config.json's ``grid``) is :meth:`GridConfig.as_dict`: plain JSON with
 lists where the sections hold tuples, the values as the file gave them (an integer stays one; an
-empty ``axes`` left out, so a one-tone grid's config is what it was before that section existed);
+empty ``axes`` or ``mismatch`` left out, so a one-tone grid's config is what it was before those
+sections existed);
 :meth:`GridConfig.from_mapping` reads it back."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Self
 
 import numpy as np
 
@@ -105,12 +108,12 @@ class ExoAxes(Section):
                 try:
                     Axis(*v)
                 except InputError as exc:
-                    bad(f"axes.{name}.{exc.item.split('.')[-1]}", exc.problem)
+                    bad(f"{self._name}.{name}.{exc.item.split('.')[-1]}", exc.problem)
             elif not is_finite(v):
-                bad(f"axes.{name}", f"must be a finite number or a table {{start, stop, step}}, got {show(v)}")
+                bad(f"{self._name}.{name}", f"must be a finite number or a table {{start, stop, step}}, got {show(v)}")
 
     @classmethod
-    def from_mapping(cls, values: Mapping, where: str | Path = "config") -> ExoAxes:
+    def from_mapping(cls, values: Mapping, where: str | Path = "config") -> Self:
         """The axes of a table {name: number or {start, stop, step}}; InputError naming ``where``
         and "axes.name" for anything else."""
         items = []
@@ -119,7 +122,9 @@ class ExoAxes(Section):
                 keys = ("start", "stop", "step")
                 if set(v) != set(keys):
                     got = ", ".join(v) or "none"
-                    raise InputError(where, f"axes.{name}", f"an axis needs exactly start, stop and step, got {got}")
+                    raise InputError(
+                        where, f"{cls._name}.{name}", f"an axis needs exactly start, stop and step, got {got}"
+                    )
                 v = tuple(v[k] for k in keys)
             items.append((str(name), v))
         try:
@@ -134,6 +139,17 @@ class ExoAxes(Section):
     def values(self) -> dict[str, np.ndarray]:
         """{name: the values it takes}: an axis' (:meth:`Axis.values`), or the one fixed value."""
         return {name: Axis(*v).values() if isinstance(v, tuple) else np.array([float(v)]) for name, v in self.items}
+
+
+@dataclass(frozen=True)
+class Mismatch(ExoAxes):
+    """The ``[mismatch]`` table of a model with a family: for each family parameter, the plant's
+    member minus the regulator's, one offset or an axis of them ``{start, stop, step}``. Every
+    cell of the grid runs once per combination (the offsets vary slowest): the regulator at the
+    cell's member, the plant and its error at the member plus the offset (the robustness map).
+    Empty: the plant is the regulator's member."""
+
+    _name = "mismatch"
 
 
 @dataclass(frozen=True)
@@ -262,23 +278,26 @@ class Estimator(Section):
 
 @dataclass(frozen=True)
 class GridConfig(Sections):
-    """A grid config: its six sections, each checked when built (the fields' defaults are the
+    """A grid config: its sections, each checked when built (the fields' defaults are the
     default config). ``as_dict()`` is what a grid folder's config.json saves; :meth:`from_mapping`
     reads it back (or a TOML file's tables)."""
 
     w1: Axis = field(default_factory=W1Axis)
     Omega: Axis = field(default_factory=OmegaAxis)
     axes: ExoAxes = field(default_factory=ExoAxes)
+    mismatch: Mismatch = field(default_factory=Mismatch)
     sim: Sim = field(default_factory=Sim)
     lqr: Lqr = field(default_factory=Lqr)
     stabilizer: Stabilizer = field(default_factory=Stabilizer)
     estimator: Estimator = field(default_factory=Estimator)
 
     def as_dict(self) -> dict:
-        """:meth:`Sections.as_dict`, without the ``axes`` section where it is empty (one tone)."""
+        """:meth:`Sections.as_dict`, without the ``axes`` and ``mismatch`` sections where they are
+        empty (one tone; no mismatch)."""
         out = super().as_dict()
-        if not self.axes.items:
-            del out["axes"]
+        for name in ("axes", "mismatch"):
+            if not getattr(self, name).items:
+                del out[name]
         return out
 
     @property
@@ -287,14 +306,17 @@ class GridConfig(Sections):
         return bool(self.axes.items)
 
 
-def load_grid_config(path: str | Path | None, *, axes: Mapping[str, Axis] | ExoAxes | None = None) -> GridConfig:
+def load_grid_config(
+    path: str | Path | None, *, axes: Mapping[str, Axis] | ExoAxes | None = None, family: Sequence[str] | None = None
+) -> GridConfig:
     """The grid config: the defaults, with ``axes`` (e.g. from
     :func:`regsym.closed_loop.grid.run.default_axes`: {"w1": ..., "Omega": ...} for one tone, an
     :class:`ExoAxes` for several) replacing the default axes (the helicopter's), overridden by the
     TOML file ``path``'s sections (each key it names; an ``[estimator]`` section turns the
     estimator on unless it says ``enabled = false``); checked (InputError naming the file, or
     "defaults", and the key). With an ExoAxes, the one-tone [w1] and [Omega] sections are refused
-    and the file's [axes] may name only the exosystem states and parameters the defaults name."""
+    and the file's [axes] may name only the exosystem states and parameters the defaults name; its
+    [mismatch] only the ``family`` parameters (None: not checked here; the grid's cells check them)."""
     values = GridConfig().as_dict()
     if isinstance(axes, ExoAxes):
         values["axes"] = axes.as_dict()
@@ -322,6 +344,12 @@ def load_grid_config(path: str | Path | None, *, axes: Mapping[str, Axis] | ExoA
                     f"axes.{unknown[0]}",
                     f"not an exosystem state or parameter of the model (have {', '.join(axes.as_dict())})",
                 )
+    if "mismatch" in raw and isinstance(raw["mismatch"], dict):
+        values["mismatch"] = raw.pop("mismatch")
+        other = [k for k in values["mismatch"] if family is not None and k not in family]
+        if other:
+            have = ", ".join(family) or "none"
+            raise InputError(path, f"mismatch.{other[0]}", f"not a family parameter of the model (it has {have})")
     values = merge(values, raw, str(path))
     if isinstance(raw.get("estimator"), dict) and "enabled" not in raw["estimator"]:
         values["estimator"]["enabled"] = True

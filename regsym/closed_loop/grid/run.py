@@ -298,6 +298,9 @@ def run_grid(
         gen.require_one_tone("the grid's [estimator] (Omega estimated online)")
     t0 = time.perf_counter()
     cells = grid_cells(gen, cfg)
+    if cells.plant_mu is not None and (steps_d is not None or cfg.estimator.enabled):
+        what = "a discrete-time grid" if steps_d is not None else "the grid's [estimator]"
+        raise OptionError("mismatch", ", ".join(n for n, _ in cfg.mismatch.items), f"not with {what}")
     one_tone = gen.one_tone
     feasible = np.zeros(len(cells), dtype=bool)
     groups = []
@@ -417,6 +420,7 @@ def run_grid(
                     state_bound=cfg.sim.state_bound,
                     controller=ctl,
                     plant="torch" if feedforward == "per-stage" else "c",
+                    plant_mu=None if cells.plant_mu is None else cells.plant_mu[idx],
                     device=device,
                     progress=progress,
                 )
@@ -499,6 +503,8 @@ def run_grid(
         summary.update(time="discrete", steps=steps_d)
     if cfg.axes_table:  # an [axes] grid: which columns a cell records, and which of them vary
         summary.update(axes=cells.varying, columns=cells.names)
+    if cells.plant_mu is not None:  # the plant at another member: each cell's error is the mismatch's too
+        summary["mismatch"] = [f"mismatch_{n}" for n, _ in cfg.mismatch.items]
     if est_on:
         summary["estimator"] = est_summary
     if any(e is not None and e["estimated"] for e in estimates):
