@@ -348,7 +348,7 @@ def load_grid_config(
         values["mismatch"] = raw.pop("mismatch")
         other = [k for k in values["mismatch"] if family is not None and k not in family]
         if other:
-            have = ", ".join(family) or "none"
+            have = ", ".join(family or ()) or "none"
             raise InputError(path, f"mismatch.{other[0]}", f"not a family parameter of the model (it has {have})")
     values = merge(values, raw, str(path))
     if isinstance(raw.get("estimator"), dict) and "enabled" not in raw["estimator"]:
