@@ -464,12 +464,8 @@ def test_ctrl_c_while_a_class_is_created_is_exit_130_too(tmp_path, capsys, monke
     RuntimeError ("Error calling __set_name__ ..."); still one line and 130. Another
     RuntimeError stays an error."""
 
-    def wrapped(args):
-        class Slow:
-            def __set_name__(self, owner, name):
-                raise KeyboardInterrupt
-
-        type("Owner", (), {"attr": Slow()})
+    def wrapped(args):  # what Python 3.11 raises for a KeyboardInterrupt inside __set_name__
+        raise RuntimeError("Error calling __set_name__ on 'Slow' instance 'attr' in 'Owner'") from KeyboardInterrupt()
 
     monkeypatch.setattr(cli, "cmd_trim", wrapped)
     refused(["trim", "pendulum"], capsys, code=130, needle="regsym: interrupted", watch=[tmp_path])
@@ -479,6 +475,16 @@ def test_ctrl_c_while_a_class_is_created_is_exit_130_too(tmp_path, capsys, monke
 
     monkeypatch.setattr(cli, "cmd_trim", other)
     with pytest.raises(RuntimeError, match="not an interrupt"):
+        cli.main(["trim", "pendulum"])
+
+    def after_a_caught_interrupt(args):  # an earlier Ctrl-C handled, its context suppressed: an error
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise RuntimeError("a real failure") from None
+
+    monkeypatch.setattr(cli, "cmd_trim", after_a_caught_interrupt)
+    with pytest.raises(RuntimeError, match="a real failure"):
         cli.main(["trim", "pendulum"])
 
 

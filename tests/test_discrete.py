@@ -308,3 +308,49 @@ def test_the_pinn_learns_the_sampled_steady_state_and_states_its_error(sampled):
     _, d1, _ = sol.tensor_jet(torch.as_tensor(w[:5]), torch.as_tensor(om[:5, None]))
     ahead = np.column_stack([np.cos(om[:5] * H) * w[:5, 0] + np.sin(om[:5] * H) * w[:5, 1]])
     assert np.allclose(d1.numpy()[:, 0], ahead[:, 0], atol=1e-2)
+
+
+def test_a_batch_of_runs_stops_each_at_its_own_step_and_a_non_finite_error_is_divergence(sampled, monkeypatch):
+    """Two runs at once, one of which leaves its state bound mid-run (omega = Omega w2 grows to
+    1.35 > 1.2 while theta stays at 0.9): each run's stop step, mean and max |e| against a loop
+    written here from the model's formulas; then an error that turns NaN at one sample stops
+    that run there ("error non-finite"), never a finite mean."""
+    om, steps, bound = 1.5, 120, 1.2
+    sol = solve_taylor(sampled, order=6, radius=1.0, mu={"Omega": om}, warn=False)
+    K = lqr_gain(sampled).K
+    w0 = np.array([[0.9, 0.0], [0.5, 0.0]])
+    res = simulate_discrete(sol, K, w0, [[om], [om]], steps=steps, state_bound=bound)
+    R = rotation(om * H)
+    for b in range(2):
+        w = w0[b].copy()
+        ss = steady_state(sol, w[None], [[om]])
+        x = np.array([ss["theta"][0], ss["omega"][0]])
+        e, stop = [], steps
+        for k in range(steps + 1):
+            if np.max(np.abs(x)) > bound:
+                stop = k
+                break
+            ss = steady_state(sol, w[None], [[om]])
+            u = ss["u_tau"][0] + K[0] @ (x - np.array([ss["theta"][0], ss["omega"][0]]))
+            e.append(abs(x[0] - w[0]))
+            th, dth = x
+            x = np.array([th + H * dth, dth + H * (-(G / L) * np.sin(th) - B / (M * L**2) * dth + u / (M * L**2))])
+            w = R @ w
+        assert res.t_end[b] == stop and res.diverged[b] == (stop < steps)
+        assert np.isclose(res.max_abs_error[b, 0], max(e), rtol=1e-9, atol=0)
+        if stop == steps:
+            assert np.isclose(res.mean_abs_error[b, 0], np.mean(e), rtol=1e-9, atol=0)
+    assert 0 < res.t_end[0] < steps and res.t_end[1] == steps  # the first stops mid-run, the second runs on
+    assert np.isnan(res.traces["e"][0, int(res.t_end[0]) :]).all() and np.isfinite(res.traces["e"][1]).all()
+    # an output that is NaN at one sample (a finite state): that run stops there
+    output, calls = sampled.torch.output, {"n": 0}
+
+    def flaky(x, w, m):
+        calls["n"] += 1
+        e = output(x, w, m)
+        return e * np.nan if calls["n"] == 6 else e
+
+    monkeypatch.setattr(sampled.torch, "output", flaky)
+    res = simulate_discrete(sol, K, [0.5, 0.0], [om], steps=20)
+    assert res.diverged[0] and res.t_end[0] == 5 and res.reason[0] == "error non-finite"
+    assert np.isnan(res.mean_abs_error[0, 0])

@@ -237,7 +237,7 @@ def cmd_grid(args) -> int:
     """``regsym grid DIR``: the closed-loop grid (regsym.closed_loop.grid.run.run_grid) written to --out; prints
     its summary."""
     from ..closed_loop.grid.cells import grid_cells
-    from ..closed_loop.grid.config import load_grid_config
+    from ..closed_loop.grid.config import load_grid_config, resolve_time
     from ..closed_loop.grid.output import grid_axes, grid_files
     from ..closed_loop.grid.run import run_grid
     from ..closed_loop.simulate import check_horizon
@@ -263,11 +263,8 @@ def cmd_grid(args) -> int:
         if sol.gen.family:
             raise InputError("--bounded", args.dir, "not for a model with a family (its trajectory takes Omega only)")
     cfg = load_grid_config(args.config, axes=grid_axes(sol, args.reference), family=list(sol.gen.family))
-    steps = cfg.sim.check_time(sol.gen.discrete, sol.gen.name, args.config or "defaults")  # discrete time: samples
-    if steps is not None:  # saved as run, so that config.json says how many samples
-        from dataclasses import replace
-
-        cfg = replace(cfg, sim=replace(cfg.sim, steps=steps))
+    cfg = resolve_time(cfg, sol.gen, args.config or "defaults")  # discrete time: its samples, saved as run
+    steps = cfg.sim.steps
     n_cells = len(grid_cells(sol.gen, cfg))
     work = grid_work(n_cells, steps, "samples") if steps else grid_work(n_cells, check_horizon(cfg.sim.T, cfg.sim.dt))
     work.check(str(args.config or f"the default grid axes of {args.dir}"), force=args.force)

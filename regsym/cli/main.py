@@ -191,7 +191,7 @@ def _caused_by_interrupt(exc: BaseException) -> bool:
         if isinstance(e, KeyboardInterrupt):
             return True
         seen.add(id(e))
-        e = e.__cause__ or e.__context__
+        e = e.__cause__ if e.__cause__ is not None or e.__suppress_context__ else e.__context__
     return False
 
 

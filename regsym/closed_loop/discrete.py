@@ -22,17 +22,17 @@ from ..solution.protocol import Solution, steady_state
 from ..solution.steady import feasible_inputs
 from .simulate import SimResult
 
-CHUNK = 2048  # samples per evaluation of the Solution (as eval's chunks)
+CHUNK = 2048  # points per evaluation of the Solution (as eval's chunks)
+BLOCK = 65536  # samples of all runs together held at once (the feedforward of a block of steps)
 
 
-def _feedforward(sol: Solution, W: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(pi [K, n], c [K, m]) of ``sol`` at the samples W [K, nw], all at mu [p], a chunk at a time."""
+def _feedforward(sol: Solution, W: np.ndarray, MU: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pi [N, n], c [N, m]) of ``sol`` at the points W [N, nw], MU [N, p], a chunk at a time."""
     meta = sol.gen.meta
     Pi = np.zeros((len(W), len(meta["states"])))
     C = np.zeros((len(W), len(meta["inputs"])))
     for a in range(0, len(W), CHUNK):
-        Wa = W[a : a + CHUNK]
-        ss = steady_state(sol, Wa, np.repeat(mu[None], len(Wa), 0))
+        ss = steady_state(sol, W[a : a + CHUNK], MU[a : a + CHUNK])
         Pi[a : a + CHUNK] = np.column_stack([ss[n] for n in meta["states"]])
         C[a : a + CHUNK] = np.column_stack([ss[n] for n in meta["inputs"]])
     return Pi, C
@@ -47,6 +47,7 @@ def simulate_discrete(
     steps: int,
     x_offset=None,
     state_bound: float = 1e3,
+    record: bool = True,
     progress=None,
 ) -> SimResult:
     """Runs of ``steps`` samples from x_0 = pi(w_0) + offset, one per row of ``w0`` [B, nw] and
@@ -54,10 +55,12 @@ def simulate_discrete(
     per run (a grid's reference: each cell's own orbit).
 
     A SimResult of B rows: t_end the number of steps taken (``steps``, or the step a run stopped
-    at), the mean and max |e_k| over the samples it took (mean NaN where it diverged), times the
-    step indices 0 .. steps (up to the last step any run reached) and traces w1 [B, k], e and u
-    [B, k, .] at each (NaN after a run stopped). ``progress({"phase", "step", "of"})`` is told
-    every 100 steps and at the last."""
+    at: its state non-finite or beyond ``state_bound``, an input outside its bounds, or its error
+    non-finite), the mean and max |e_k| over the samples it took (mean NaN where it stopped).
+    With ``record``: times the step indices 0 .. steps (up to the last step any run reached) and
+    traces w1 [B, k], w, e and u [B, k, .] at each (NaN after a run stopped); without, no traces
+    (memory stays a block of samples, :data:`BLOCK`, whatever the number of runs and steps).
+    ``progress({"phase", "step", "of"})`` is told every 100 steps and at the last."""
     sols = [sol] if isinstance(sol, Solution) else list(sol)
     gen = sols[0].gen
     if not gen.discrete:
@@ -68,54 +71,69 @@ def simulate_discrete(
     B = len(w0)
     if len(sols) not in (1, B):
         raise ValueError(f"{len(sols)} Solutions for {B} runs: give one, or one per run")
-    k_idx = np.arange(steps + 1)
-    W = np.stack([exo_flow(gen, w0[b], mu[b], k_idx) for b in range(B)])  # w_k = R^k w_0, [B, steps + 1, nw]
-    ff = [_feedforward(sols[b if len(sols) > 1 else 0], W[b], mu[b]) for b in range(B)]
-    Pi = np.stack([p for p, _ in ff])
-    C = np.stack([c for _, c in ff])
-    x = Pi[:, 0] + (0.0 if x_offset is None else np.asarray(x_offset, dtype=float))
-    p = int(meta["errors"])
-    E = np.full((B, steps + 1, p), np.nan)
-    U = np.full((B, steps + 1, len(meta["inputs"])), np.nan)
+    p, nw = int(meta["errors"]), w0.shape[1]
+    sum_e, max_e = np.zeros((B, p)), np.full((B, p), np.nan)
+    n_taken = np.zeros(B, dtype=int)
     alive = np.ones(B, dtype=bool)
     t_end = np.full(B, float(steps))
     reason = [""] * B
+    rec: dict = {"w": [], "e": [], "u": []}
     m_t = torch.as_tensor(mu)
+    x = None
+    block = max(1, BLOCK // B)
     with torch.no_grad():
-        for k in range(steps + 1):
-            u = C[:, k] + (x - Pi[:, k]) @ K.T
-            bad_state = ~(np.all(np.isfinite(x), axis=1) & (np.max(np.abs(x), axis=1) <= state_bound))
-            bad = alive & (bad_state | ~feasible_inputs(gen, u))
-            for b in np.nonzero(bad)[0]:
-                t_end[b] = float(k)
-                reason[b] = (
-                    f"state non-finite or beyond {state_bound:g}" if bad_state[b] else "input outside its bounds"
-                )
-            alive &= ~bad
+        for a in range(0, steps + 1, block):
+            ks = np.arange(a, min(a + block, steps + 1))
+            W = np.stack([exo_flow(gen, w0[b], mu[b], ks) for b in range(B)])  # w_k = R^k w_0, [B, L, nw]
+            if len(sols) == 1:  # one Solution: every run's samples in one evaluation
+                Pi, C = _feedforward(sols[0], W.reshape(-1, nw), np.repeat(mu, len(ks), 0))
+                Pi, C = Pi.reshape(B, len(ks), -1), C.reshape(B, len(ks), -1)
+            else:
+                ff = [_feedforward(sols[b], W[b], np.repeat(mu[b : b + 1], len(ks), 0)) for b in range(B)]
+                Pi, C = np.stack([f[0] for f in ff]), np.stack([f[1] for f in ff])
+            if x is None:
+                x = Pi[:, 0] + (0.0 if x_offset is None else np.asarray(x_offset, dtype=float))
+            for j, k in enumerate(ks):
+                u = C[:, j] + (x - Pi[:, j]) @ K.T
+                e = gen.torch.output(torch.as_tensor(x), torch.as_tensor(W[:, j]), m_t).numpy()
+                bad_state = ~(np.all(np.isfinite(x), axis=1) & (np.max(np.abs(x), axis=1) <= state_bound))
+                bad_input = ~feasible_inputs(gen, u)
+                bad_error = ~np.all(np.isfinite(e), axis=1)
+                bad = alive & (bad_state | bad_input | bad_error)
+                for b in np.nonzero(bad)[0]:
+                    t_end[b] = float(k)
+                    reason[b] = (
+                        f"state non-finite or beyond {state_bound:g}"
+                        if bad_state[b]
+                        else ("input outside its bounds" if bad_input[b] else "error non-finite")
+                    )
+                alive &= ~bad
+                if record:
+                    rec["w"].append(W[:, j])
+                    rec["e"].append(np.where(alive[:, None], e, np.nan))
+                    rec["u"].append(np.where(alive[:, None], u, np.nan))
+                if not alive.any():
+                    break
+                ae = np.abs(e[alive])
+                sum_e[alive] += ae
+                max_e[alive] = np.fmax(max_e[alive], ae)
+                n_taken[alive] += 1
+                x = np.where(alive[:, None], x, Pi[:, j])  # a stopped run: held on the steady state (never read)
+                u = np.where(alive[:, None], u, C[:, j])
+                if k < steps:
+                    x = gen.torch.dynamics(
+                        torch.as_tensor(x), torch.as_tensor(u), torch.as_tensor(W[:, j]), m_t
+                    ).numpy()
+                if progress is not None and (k % 100 == 0 or k == steps):
+                    progress({"phase": "simulation", "step": k, "of": steps})
             if not alive.any():
                 break
-            x = np.where(alive[:, None], x, Pi[:, k])  # a stopped run: held on the steady state (never read)
-            u = np.where(alive[:, None], u, C[:, k])
-            e = gen.torch.output(torch.as_tensor(x), torch.as_tensor(W[:, k]), m_t).numpy()
-            E[alive, k], U[alive, k] = e[alive], u[alive]
-            if k < steps:
-                x = gen.torch.dynamics(torch.as_tensor(x), torch.as_tensor(u), torch.as_tensor(W[:, k]), m_t).numpy()
-            if progress is not None and (k % 100 == 0 or k == steps):
-                progress({"phase": "simulation", "step": k, "of": steps})
-    absE = np.abs(E)
-    taken = ~np.isnan(absE[:, :, 0])  # the samples each run took
-    n_taken = np.maximum(taken.sum(axis=1), 1)[:, None]
-    mean = np.where(taken[:, :, None], absE, 0.0).sum(axis=1) / n_taken
+    mean = sum_e / np.maximum(n_taken, 1)[:, None]
     mean[~alive] = np.nan
-    worst = np.where(taken[:, :, None], absE, -np.inf).max(axis=1)
-    worst[~taken.any(axis=1)] = np.nan
-    n_rec = int(np.max(np.where(alive, steps + 1, t_end)))
-    return SimResult(
-        t_end=t_end,
-        diverged=~alive,
-        reason=reason,
-        mean_abs_error=mean,
-        max_abs_error=worst,
-        times=k_idx[:n_rec].astype(float),
-        traces={"w1": W[:, :n_rec, 0], "w": W[:, :n_rec], "e": E[:, :n_rec], "u": U[:, :n_rec]},
-    )
+    res = SimResult(t_end=t_end, diverged=~alive, reason=reason, mean_abs_error=mean, max_abs_error=max_e)
+    if record:
+        n_rec = int(np.max(np.where(alive, steps + 1, t_end)))
+        res.times = np.arange(n_rec, dtype=float)
+        stack = {k: np.stack(v, axis=1)[:, :n_rec] for k, v in rec.items()}
+        res.traces = {"w1": stack["w"][:, :, 0], **stack}
+    return res

@@ -99,7 +99,7 @@ def _train(job: dict, folder: Path, threads: int) -> tuple[dict, str]:
 
 
 def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
-    from ..closed_loop.grid.config import load_grid_config
+    from ..closed_loop.grid.config import load_grid_config, resolve_time
     from ..closed_loop.grid.output import grid_axes, grid_files
     from ..closed_loop.grid.run import run_grid
     from ..device import resolve_device
@@ -109,7 +109,9 @@ def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
     sol = load_solution(solution)
     reference = job.get("reference")
     device = resolve_device(job.get("device", "cpu"))  # the worker's own GPU, if any
+    where = job.get("config") or "defaults"
     cfg = load_grid_config(job.get("config"), axes=grid_axes(sol, reference), family=list(sol.gen.family))
+    cfg = resolve_time(cfg, sol.gen, where)  # discrete time: its samples, saved as run
     result = run_grid(
         sol.gen,
         sol,

@@ -20,7 +20,7 @@ sections existed);
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Self
 
@@ -189,8 +189,8 @@ class Sim(Section):
         """The samples of a discrete-time model's runs (None for continuous time); InputError naming
         ``where`` where the section sets what the model's time does not take (``name``: the model)."""
         if discrete:
-            for key, default in (("T", 30.0), ("dt", 0.01)):
-                if getattr(self, key) != default:
+            for key in ("T", "dt"):
+                if getattr(self, key) != getattr(Sim, key):  # the field's default
                     raise InputError(
                         where, f"sim.{key}", f"{name} is in discrete time: its runs are sim.steps samples, not T and dt"
                     )
@@ -198,6 +198,14 @@ class Sim(Section):
         if self.steps is not None:
             raise InputError(where, "sim.steps", f"{name} is in continuous time: its runs are T and dt (RK4)")
         return None
+
+
+def resolve_time(cfg: GridConfig, gen, where: str | Path = "grid config") -> GridConfig:
+    """``cfg`` as a grid of ``gen`` runs it: for a discrete-time model its [sim] steps filled in (so
+    that a saved config says how many samples); InputError naming ``where`` where [sim] sets what
+    the model's time does not take (:meth:`Sim.check_time`)."""
+    steps = cfg.sim.check_time(gen.discrete, gen.name, where)
+    return cfg if steps is None else replace(cfg, sim=replace(cfg.sim, steps=steps))
 
 
 @dataclass(frozen=True)

@@ -343,7 +343,12 @@ def run_grid(
     if steps_d is not None:  # discrete time: each run steps the plant's own map, per sample
         from ..discrete import simulate_discrete
 
-        ff_info = {"kind": "samples"}
+        ff_info = {
+            "kind": "samples",
+            "note": "the Solution is evaluated inside the simulation, a block of samples at a time",
+        }
+        if progress is not None:
+            progress({"phase": "feedforward", "cell": len(idx), "of": len(idx)})
         t1 = time.perf_counter()
         tracked = [orb for _, orb in groups] if reference == "orbit" else sol  # each cell's own orbit, or the Solution
         assert tracked is not None  # only an orbit reference runs without a Solution
@@ -355,6 +360,7 @@ def run_grid(
                 mu,
                 steps=steps_d,
                 state_bound=cfg.sim.state_bound,
+                record=False,
                 progress=progress,
             )
             if len(idx)
