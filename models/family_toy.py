@@ -4,10 +4,14 @@
 
     pi_x1 = w1,  c = (Omega w2 - sin w1) / a,  pi_z = (a w1 - Omega w2) / (a^2 + Omega^2)
 
-tests/test_family.py checks every solver against it; bench/pinn_closed_form.py measures a PINN over
-the family against it at random points of (w, Omega, a).
+The reduction eliminates what the output fixes: x1 from the error row and u1 from x1's row (both
+functions of w and a alone), leaving pi_z and its one linear row. tests/test_family.py checks
+every solver against the closed form; bench/pinn_closed_form.py measures a PINN over the family
+against it at random points of (w, Omega, a).
 """
 import sympy as sp
+
+from regsym.model import Reduction, Solve
 
 x1, z = sp.symbols("x1 z", real=True)
 u1 = sp.Symbol("u1", real=True)
@@ -24,3 +28,9 @@ family = {a: (0.5, 2.0)}
 f = [a * u1 + sp.sin(x1), -a * z + x1]
 h = [x1 - w1]
 s = [Omega * w2, -Omega * w1]
+
+reduction = Reduction(
+    unknowns=[z],
+    steps=[Solve(["h1"], [x1]),       # zero error
+           Solve(["dot_x1"], [u1])],  # the input from x1's row
+)
