@@ -49,7 +49,7 @@ def cmd_simulate(args) -> int:
     from ..solution.loader import load_solution
     from ..symbolic.generated import error_names
     from ..work import simulate_work
-    from . import estimated
+    from . import estimated, member
     from .progress import Progress, say_work
 
     one_thread()
@@ -90,6 +90,13 @@ def cmd_simulate(args) -> int:
     L = _lqr(args, sol, mu)
     say_work(work)
     progress = Progress("simulate")
+    if member.wanted(args):  # the plant's member unknown, estimated online
+        refused = {"--estimate-omega": estimated.wanted(args), "--device": device.type != "cpu"}
+        refused["--stabilizer"] = args.stabilizer != "lqr"
+        for flag, given in refused.items():
+            if given:
+                raise InputError(flag, "--estimate-member", "not with an estimated member (the LQR, on the CPU)")
+        return member.run(args, sol, L, w0, mu, plant_mu, _write_run, progress=progress)
     if estimated.wanted(args):  # Omega unknown, estimated online
         if device.type != "cpu":
             raise InputError("--device", args.device, "--estimate-omega runs on the CPU only")
@@ -160,16 +167,24 @@ def _lqr(args, sol, mu):
     return lqr_gain(sol.gen, member or None, q=args.lqr_q, r=args.lqr_r)
 
 
-def _write_run(args, summary: dict, res, clock: str, e_names, inputs) -> None:
+def _write_run(args, summary: dict, res, clock: str, e_names, inputs, extra: dict | None = None) -> None:
     """summary.json and trace.csv (a row per recorded sample: ``clock`` (t or k), w1, each error,
-    each input) to --out, atomically; the summary printed."""
+    each input, then each ``extra`` column {name: [samples]}) to --out, atomically; the summary
+    printed."""
     import io
 
+    extra = extra or {}
     buf = io.StringIO()
-    buf.write(f"{clock},w1," + ",".join(e_names) + "," + ",".join(inputs) + "\n")
+    buf.write(f"{clock},w1," + ",".join([*e_names, *inputs, *extra]) + "\n")
     assert res.times is not None  # recorded
     for j, t in enumerate(res.times):
-        row = [t, res.traces["w1"][0, j], *res.traces["e"][0, j], *res.traces["u"][0, j]]
+        row = [
+            t,
+            res.traces["w1"][0, j],
+            *res.traces["e"][0, j],
+            *res.traces["u"][0, j],
+            *(v[j] for v in extra.values()),
+        ]
         buf.write(",".join(f"{v:.17g}" for v in row) + "\n")
     write_results(Path(args.out), {"summary.json": json.dumps(summary, indent=2) + "\n", "trace.csv": buf.getvalue()})
     print(json.dumps(summary) if args.json else f"wrote {args.out}: mean |e| = {summary['mean_abs_error']}")
@@ -189,6 +204,7 @@ def _simulate_sampled(args, sol, w0, mu, plant) -> int:
     refused = {
         "--T/--dt": args.T != 30.0 or args.dt != 0.01,
         "--estimate-omega": estimated.wanted(args),
+        "--estimate-member": bool(getattr(args, "estimate_member", False)),
         "--plant-set": bool(plant),
         "--stabilizer": args.stabilizer != "lqr",
         "--device": args.device != "cpu",
@@ -304,6 +320,7 @@ def add_closed_loop_commands(sub) -> None:
     """Add the report, simulate and grid subcommands to ``sub``."""
     from .common import FORCE_HELP
     from .estimated import add_flags, weights
+    from .member import add_flags as add_member_flags
 
     force_help = f"{FORCE_HELP}; and run past the work limits of docs/budgets.md"
 
@@ -364,6 +381,7 @@ def add_closed_loop_commands(sub) -> None:
     sm.add_argument("--out", required=True, help="the folder to write (trajectory, summary, config)")
     sm.add_argument("--force", action="store_true", help=force_help)
     add_flags(sm)
+    add_member_flags(sm)
     sm.set_defaults(func=cmd_simulate)
 
     gr = sub.add_parser("grid", help="the paper's grid of closed-loop runs over w1(0) x Omega")
