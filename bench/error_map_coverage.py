@@ -1,7 +1,8 @@
 """Coverage of a Solution's certificate over a grid's cells: where it says valid, is it right, and
 where it is right, does it say valid?
 
-Usage: python bench/error_map_coverage.py SOLUTION_DIR [--tol 1e-4] [--phases 32] [--remap N] [--out FILE.json]
+Usage: python bench/error_map_coverage.py SOLUTION_DIR [--tol 1e-4] [--phases 32] [--remap N]
+       [--member NAME=V1,V2,...] [--every K] [--out FILE.json]
 
 --remap N measures a PINN's error map again before classifying, refined up to N nodes (0: the
 coarse grid alone, as regsym made it before refinement), with the validation's own settings:
@@ -20,6 +21,11 @@ orbit of radius w1(0). Orbit collocation solves it (the reference); the Solution
 
 ``coverage`` = valid_accurate / (valid_accurate + refused_accurate): the share of the accurate
 cells the Solution certifies. The JSON lists every cell too.
+
+A model with a family (its parameters columns of mu after Omega): the cells are the one-tone
+grid's (w1(0) = R/24 .. R, Omega over its range, 11 values) at each member ``--member m=4.2,5.0``
+gives (default: the nominal one); ``--every K`` keeps every K-th value of each axis (a coarser
+grid: K^2 fewer orbit solves).
 """
 
 import argparse
@@ -41,14 +47,15 @@ from regsym.solution.steady import orbit_w  # noqa: E402
 KINDS = ("valid_accurate", "valid_wrong", "refused_wrong", "refused_accurate", "no_steady_state")
 
 
-def classify(sol, r: float, om: float, tol: float, n_phase: int) -> dict:
-    """One cell's entry: its error against orbit collocation, the Solution's estimate and verdict."""
-    e = orbit_error(sol, r, np.array([om]), n_phase)
+def classify(sol, r: float, om: float, tol: float, n_phase: int, member=()) -> dict:
+    """One cell's entry: its error against orbit collocation, the Solution's estimate and verdict
+    (``member``: the family parameters' values, after Omega in mu)."""
+    mu = np.array([[om, *member]])
+    e = orbit_error(sol, r, mu[0], n_phase)
     w = orbit_w(r, np.array([0.0]))
-    mu = np.array([[om]])
     valid = bool(sol.valid(w, mu)[0])
     est = sol.error_estimate(w, mu)
-    cell = {"w1": r, "Omega": om, "valid": valid, "error": e["worst"]}
+    cell = {"w1": r, "Omega": om, **dict(zip(sol.gen.family, member)), "valid": valid, "error": e["worst"]}
     cell["estimate"] = None if est is None or not np.isfinite(est[0]) else float(est[0])
     if e["error"] is None:
         cell["kind"] = "no_steady_state"
@@ -59,19 +66,42 @@ def classify(sol, r: float, om: float, tol: float, n_phase: int) -> dict:
     return cell
 
 
-def measure(sol, tol: float = 1e-4, n_phase: int = 32) -> dict:
+def family_axes(gen, sol) -> tuple[np.ndarray, np.ndarray]:
+    """(w1 values, Omega values) of a family model's cells: R/24 .. R and 11 values of Omega's
+    range, within the Solution's region."""
+    reg = sol.region()
+    R = min(float(gen.meta["exo_radius"]), reg.radius or np.inf)
+    lo, hi = (
+        max(gen.meta["exo_param_ranges"]["Omega"][0], reg.mu_lo[0]),
+        min(gen.meta["exo_param_ranges"]["Omega"][1], reg.mu_hi[0]),
+    )
+    return R * np.arange(1, 25) / 24, np.linspace(lo, hi, 11)
+
+
+def measure(sol, tol: float = 1e-4, n_phase: int = 32, members=None, every: int = 1) -> dict:
     """Every cell of the model's default grid classified (see the module's docstring): the counts,
     the coverage, the refused-though-accurate and valid-though-wrong cells, every cell."""
-    axes = one_tone_axes(sol.gen, sol)
+    if sol.gen.family:
+        w1s, oms = family_axes(sol.gen, sol)
+        members = members or [tuple(sol.gen.family.values())]
+    else:
+        axes = one_tone_axes(sol.gen, sol)
+        w1s, oms, members = axes["w1"].values(), axes["Omega"].values(), [()]
     t0 = time.perf_counter()
     cells = [
-        classify(sol, float(r), float(om), tol, n_phase) for om in axes["Omega"].values() for r in axes["w1"].values()
+        classify(sol, float(r), float(om), tol, n_phase, m)
+        for m in members
+        for om in oms[::every]
+        for r in w1s[::every]
     ]
     counts = {k: sum(c["kind"] == k for c in cells) for k in KINDS}
     accurate = counts["valid_accurate"] + counts["refused_accurate"]
 
     def listed(kind):
-        return [(c["w1"], c["Omega"], c["error"], c["estimate"]) for c in cells if c["kind"] == kind]
+        fam = list(sol.gen.family)
+        return [
+            (c["w1"], c["Omega"], *(c[n] for n in fam), c["error"], c["estimate"]) for c in cells if c["kind"] == kind
+        ]
 
     emap = sol.metrics.get("error_map") or {}
     return {
@@ -97,9 +127,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--phases", type=int, default=32, help="points per orbit (default 32)")
     ap.add_argument("--remap", type=int, help="measure the error map again, refined up to this many nodes")
     ap.add_argument("--safety", type=float, help="with --remap: the map's safety factor (default regsym's)")
+    ap.add_argument("--member", help="a family's members: NAME=V1,V2,... (one family parameter)")
+    ap.add_argument("--every", type=int, default=1, help="keep every K-th value of each axis (default 1)")
     ap.add_argument("--out", help="write the JSON here (default: print it)")
     args = ap.parse_args(argv)
     sol = load_solution(args.solution)
+    members = None
+    if args.member:
+        name, _, vals = args.member.partition("=")
+        if list(sol.gen.family) != [name]:
+            sys.exit(f"--member: {name} is not the family parameter of {sol.gen.name} ({', '.join(sol.gen.family)})")
+        members = [(float(v),) for v in vals.split(",")]
     remap_seconds = None
     if args.remap is not None:
         v, a = sol.config["train"]["validation"], sol.arrays
@@ -118,7 +156,7 @@ def main(argv=None) -> dict:
         remap_seconds = time.perf_counter() - t
         if args.safety is not None:
             sol.metrics["error_map"]["safety"] = args.safety
-    result = {"solution": str(args.solution), **measure(sol, args.tol, args.phases)}
+    result = {"solution": str(args.solution), **measure(sol, args.tol, args.phases, members, args.every)}
     result.update(remap=args.remap, remap_seconds=remap_seconds)
     text = json.dumps(result, indent=1) + "\n"
     if args.out:
