@@ -31,7 +31,7 @@ import torch
 
 from ..errors import InputError
 from ..solution.feedforward import as_feedforward
-from ..solution.steady import feasible_inputs
+from .run_stats import RunStats
 from .simulate import PROGRESS_STEPS, check_horizon
 
 CONVERGED_TOL = 1e-3  # |theta_hat - theta| relative to max(1, |theta|) below this to the end: converged
@@ -123,7 +123,7 @@ def simulate_member_estimated(
     others = [k for k in range(mu.shape[1]) if k not in idx]
     if not torch.equal(mu[:, others], mp[:, others]):
         raise InputError("plant_mu", "exosystem parameters", "the plant and the regulator see the same exosystem")
-    Bn, q = len(w), len(idx)
+    q = len(idx)
     Kt = torch.as_tensor(K, dtype=torch.float64)
     lo, hi = torch.as_tensor(lo_n), torch.as_tensor(hi_n)
     lam, gamma, rho = gains.observer_bandwidth, gains.gain, gains.rho
@@ -154,13 +154,7 @@ def simulate_member_estimated(
     xh, th = x.clone(), mu[:, idx].clone()
     truth = mp[:, idx].numpy()
     scale = np.maximum(1.0, np.abs(truth))
-    alive = torch.ones(Bn, dtype=torch.bool)
-    t_end = np.full(Bn, float(T))
-    reason = [""] * Bn
-    k_last = int(math.ceil(2 * steps / 3))
-    e = h(x, w, mp).abs()
-    sum_e, max_e = 0.5 * e.clone(), e.clone()
-    sum_last = torch.zeros_like(e)
+    stats = RunStats(h(x, w, mp).abs(), steps, dt, T, state_bound)
     last_bad = np.where((np.abs(th.numpy() - truth) / scale).max(1) >= tol, 0, -1)
     rec_t, rec = [], {"e": [], "w1": [], "u": [], "member_hat": []}
     for k in range(1, steps + 1):
@@ -173,20 +167,9 @@ def simulate_member_estimated(
             for v, a, b, c, d in zip((x, w, xh, th), k1[:4], k2[:4], k3[:4], k4[:4])
         )
         th = torch.maximum(torch.minimum(th, hi), lo)  # projected onto the family's range
-        bad_state = ~torch.isfinite(xn).all(-1) | (xn.abs() > state_bound).any(-1)
-        bad_input = torch.as_tensor(~feasible_inputs(gen, k1[4].numpy()))
-        bad = (bad_state | bad_input) & alive
-        for j, by_state in zip(bad.nonzero().squeeze(-1).tolist(), bad_state[bad].tolist()):
-            t_end[j] = (k - 1) * dt
-            reason[j] = f"state non-finite or beyond {state_bound:g}" if by_state else "input outside its bounds"
-        alive &= ~bad
-        x = torch.where(alive.unsqueeze(1), xn, x)
-        e = h(x, w, mp).abs()
-        weight = 0.5 if k == steps else 1.0  # trapezoidal means
-        sum_e[alive] += weight * e[alive]
-        if k >= k_last:
-            sum_last[alive] += (0.5 if k in (k_last, steps) else 1.0) * e[alive]
-        max_e[alive] = torch.maximum(max_e[alive], e[alive])
+        stats.stop(gen, xn, k1[4], k)
+        x = torch.where(stats.alive.unsqueeze(1), xn, x)
+        stats.add(h(x, w, mp).abs(), k)
         last_bad[(np.abs(th.numpy() - truth) / scale).max(1) >= tol] = k
         if record_every and k % record_every == 0:
             rec_t.append(k * dt)
@@ -196,17 +179,13 @@ def simulate_member_estimated(
             rec["member_hat"].append(th.numpy().copy())
         if progress is not None and (k % PROGRESS_STEPS == 0 or k == steps):
             progress({"phase": "simulation", "step": k, "of": steps})
-    diverged = ~alive.numpy()
-    mean = (sum_e / steps).numpy()
-    mean_last = (sum_last / max(steps - k_last, 1)).numpy()
-    mean[diverged] = np.nan
-    mean_last[diverged] = np.nan
+    mean, mean_last, max_e = stats.means()
     res = MemberResult(
-        t_end=t_end,
-        diverged=diverged,
-        reason=reason,
+        t_end=stats.t_end,
+        diverged=~stats.alive.numpy(),
+        reason=stats.reason,
         mean_abs_error=mean,
-        max_abs_error=max_e.numpy(),
+        max_abs_error=max_e,
         mean_abs_error_last=mean_last,
         member_final=th.numpy().copy(),
         t_converged=np.where(last_bad >= steps, np.nan, (last_bad + 1) * dt),

@@ -21,7 +21,6 @@ the estimate's convergence is recorded for every row.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,8 +29,8 @@ from numpy.typing import ArrayLike
 
 from ..errors import InputError, OptionError
 from ..solution.feedforward import as_feedforward
-from ..solution.steady import feasible_inputs
 from .estimator import FrequencyEstimator
+from .run_stats import RunStats
 from .simulate import PROGRESS_STEPS, check_horizon
 from .tone_estimator import ToneEstimator, tone_order
 
@@ -202,7 +201,6 @@ def simulate_estimated(
             "row-aligned",
             "one Solution per row has one Omega per row: it cannot follow an estimate of Omega",
         )
-    meta = gen.meta
     f, s, h = gen.torch.dynamics, gen.torch.exo_field, gen.torch.output
     w = torch.tensor(np.array(np.atleast_2d(w0), dtype=float))
     mu = torch.tensor(np.array(np.atleast_2d(mu), dtype=float))
@@ -243,18 +241,7 @@ def simulate_estimated(
         return f(x, u, w, mu), s(w, mu), estimator.rhs(eta, estimator.measure(w) + n), u
 
     x = feedforward(*belief(eta, w))[0].clone()
-    alive = torch.ones(Bn, dtype=torch.bool)
-    t_end = np.full(Bn, float(T))
-    reason = [""] * Bn
-    p = int(meta["errors"])
-    k_last = int(math.ceil(2 * steps / 3))
-    sum_e = torch.zeros(Bn, p, dtype=torch.float64)
-    sum_last = torch.zeros(Bn, p, dtype=torch.float64)
-    e = h(x, w, mu).abs()
-    sum_e += 0.5 * e
-    if k_last == 0:
-        sum_last += 0.5 * e
-    max_e = e.clone()
+    stats = RunStats(h(x, w, mu).abs(), steps, dt, T, state_bound)
     om_true = om_truth.numpy()
     last_bad = np.where(np.abs(omega_hat(eta).numpy() - om_true).max(1) >= tol, 0, -1)
     lo_n, hi_n = lo.numpy(), hi.numpy()
@@ -271,20 +258,9 @@ def simulate_estimated(
         om_c = omega_hat(eta).numpy()
         clamped += dt * ((om_c < lo_n) | (om_c > hi_n)).any(1)
         eta = eta + dt / 6 * (k1e + 2 * k2e + 2 * k3e + k4e)
-        bad_state = ~torch.isfinite(xn).all(-1) | (xn.abs() > state_bound).any(-1)
-        bad_input = torch.as_tensor(~feasible_inputs(gen, u1.numpy()))
-        bad = (bad_state | bad_input) & alive
-        for j, by_state in zip(bad.nonzero().squeeze(-1).tolist(), bad_state[bad].tolist()):
-            t_end[j] = (k - 1) * dt
-            reason[j] = f"state non-finite or beyond {state_bound:g}" if by_state else "input outside its bounds"
-        alive &= ~bad
-        x = torch.where(alive.unsqueeze(1), xn, x)
-        e = h(x, w, mu).abs()
-        weight = 0.5 if k == steps else 1.0
-        sum_e[alive] += weight * e[alive]
-        if k >= k_last:
-            sum_last[alive] += (0.5 if k in (k_last, steps) else 1.0) * e[alive]
-        max_e[alive] = torch.maximum(max_e[alive], e[alive])
+        stats.stop(gen, xn, u1, k)
+        x = torch.where(stats.alive.unsqueeze(1), xn, x)
+        stats.add(h(x, w, mu).abs(), k)
         err = np.abs(omega_hat(eta).numpy() - om_true).max(1)
         last_bad[err >= tol] = k
         if record_every and k % record_every == 0:
@@ -296,18 +272,14 @@ def simulate_estimated(
             rec["w_hat"].append(belief(eta, w)[0].numpy().copy())
         if progress is not None and (k % PROGRESS_STEPS == 0 or k == steps):
             progress({"phase": "simulation", "step": k, "of": steps})
-    diverged = ~alive.numpy()
-    mean = (sum_e / steps).numpy()
-    mean_last = (sum_last / max(steps - k_last, 1)).numpy() if steps > k_last else e.numpy().copy()
-    mean[diverged] = np.nan
-    mean_last[diverged] = np.nan
+    mean, mean_last, max_e = stats.means()
     t_conv = np.where(last_bad >= steps, np.nan, (last_bad + 1) * dt)
     res = EstimatedResult(
-        t_end=t_end,
-        diverged=diverged,
-        reason=reason,
+        t_end=stats.t_end,
+        diverged=~stats.alive.numpy(),
+        reason=stats.reason,
         mean_abs_error=mean,
-        max_abs_error=max_e.numpy(),
+        max_abs_error=max_e,
         mean_abs_error_last=mean_last,
         omega_final=omega_hat(eta).numpy().copy() if several else omega_hat(eta).numpy()[:, 0].copy(),
         t_converged=t_conv,

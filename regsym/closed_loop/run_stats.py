@@ -1,0 +1,67 @@
+"""What a batched RK4 closed loop with an online estimate records of each run: where it stopped and
+why, and its mean |e| over the whole horizon and over the last third (trapezoidal), and its max.
+
+Shared by the loops with Omega estimated (:mod:`regsym.closed_loop.simulate_estimated`) and with
+the member estimated (:mod:`regsym.closed_loop.member_estimator`). Numerics only.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from ..solution.steady import feasible_inputs
+
+
+class RunStats:
+    """Per-run bookkeeping over ``steps`` RK4 steps of ``dt`` (horizon T): :meth:`stop` marks the runs whose
+    next state or input is bad, :meth:`add` takes the errors |e| after each step; :meth:`means`
+    gives (mean, mean over the last third, max), NaN means where a run stopped."""
+
+    def __init__(self, e0: torch.Tensor, steps: int, dt: float, T: float, state_bound: float):
+        B = len(e0)
+        self.steps, self.dt, self.state_bound = steps, dt, state_bound
+        self.alive = torch.ones(B, dtype=torch.bool)
+        self.t_end = np.full(B, float(T))
+        self.reason = [""] * B
+        self.k_last = int(math.ceil(2 * steps / 3))
+        self.sum_e = 0.5 * e0.clone()
+        self.sum_last = 0.5 * e0.clone() if self.k_last == 0 else torch.zeros_like(e0)
+        self.max_e = e0.clone()
+        self.last_e = e0
+
+    def stop(self, gen, xn: torch.Tensor, u: torch.Tensor, k: int) -> None:
+        """Mark the live runs whose state after step k is non-finite or beyond the bound, or whose
+        input at its start is outside the model's bounds: stopped at (k - 1) dt, with the reason."""
+        bad_state = ~torch.isfinite(xn).all(-1) | (xn.abs() > self.state_bound).any(-1)
+        bad_input = torch.as_tensor(~feasible_inputs(gen, u.numpy()))
+        bad = (bad_state | bad_input) & self.alive
+        for j, by_state in zip(bad.nonzero().squeeze(-1).tolist(), bad_state[bad].tolist()):
+            self.t_end[j] = (k - 1) * self.dt
+            self.reason[j] = (
+                f"state non-finite or beyond {self.state_bound:g}" if by_state else "input outside its bounds"
+            )
+        self.alive &= ~bad
+
+    def add(self, e: torch.Tensor, k: int) -> None:
+        """The live runs' |e| after step k into the trapezoidal sums and the max."""
+        a = self.alive
+        self.sum_e[a] += (0.5 if k == self.steps else 1.0) * e[a]
+        if k >= self.k_last:
+            self.sum_last[a] += (0.5 if k in (self.k_last, self.steps) else 1.0) * e[a]
+        self.max_e[a] = torch.maximum(self.max_e[a], e[a])
+        self.last_e = e
+
+    def means(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mean |e| over [0, T], over [2T/3, T], max |e|), [B, p]; the means NaN where a run stopped."""
+        diverged = ~self.alive.numpy()
+        mean = (self.sum_e / self.steps).numpy()
+        if self.steps > self.k_last:
+            mean_last = (self.sum_last / (self.steps - self.k_last)).numpy()
+        else:
+            mean_last = self.last_e.numpy().copy()
+        mean[diverged] = np.nan
+        mean_last[diverged] = np.nan
+        return mean, mean_last, self.max_e.numpy()
