@@ -31,7 +31,7 @@ import torch
 
 from ..errors import InputError
 from ..solution.feedforward import as_feedforward
-from .run_stats import RunStats
+from .run_stats import AdaptiveResult, RunStats
 from .simulate import PROGRESS_STEPS, check_horizon
 
 CONVERGED_TOL = 1e-3  # |theta_hat - theta| relative to max(1, |theta|) below this to the end: converged
@@ -55,13 +55,7 @@ class MemberGains:
 
 
 @dataclass
-class MemberResult:
-    t_end: np.ndarray  # [B] time the plant reached (T unless diverged)
-    diverged: np.ndarray  # [B] bool
-    reason: list  # [B]
-    mean_abs_error: np.ndarray  # [B, p] mean |e_k| over [0, T] (nan: diverged)
-    max_abs_error: np.ndarray  # [B, p]
-    mean_abs_error_last: np.ndarray  # [B, p] over the last third [2T/3, T] (nan: diverged)
+class MemberResult(AdaptiveResult):
     member_final: np.ndarray  # [B, q] theta_hat(T)
     t_converged: np.ndarray  # [B] first time after which theta_hat is within tol to the end; nan: never
     times: np.ndarray | None = None
@@ -179,14 +173,8 @@ def simulate_member_estimated(
             rec["member_hat"].append(th.numpy().copy())
         if progress is not None and (k % PROGRESS_STEPS == 0 or k == steps):
             progress({"phase": "simulation", "step": k, "of": steps})
-    mean, mean_last, max_e = stats.means()
     res = MemberResult(
-        t_end=stats.t_end,
-        diverged=~stats.alive.numpy(),
-        reason=stats.reason,
-        mean_abs_error=mean,
-        max_abs_error=max_e,
-        mean_abs_error_last=mean_last,
+        **stats.fields(),
         member_final=th.numpy().copy(),
         t_converged=np.where(last_bad >= steps, np.nan, (last_bad + 1) * dt),
     )

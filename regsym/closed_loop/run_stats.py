@@ -8,11 +8,25 @@ the member estimated (:mod:`regsym.closed_loop.member_estimator`). Numerics only
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from ..solution.steady import feasible_inputs
+
+
+@dataclass
+class AdaptiveResult:
+    """What a run with an online estimate reports of the closed loop (the estimate's own fields in
+    the subclasses)."""
+
+    t_end: np.ndarray  # [B] time the plant reached (T unless diverged)
+    diverged: np.ndarray  # [B] bool
+    reason: list  # [B]
+    mean_abs_error: np.ndarray  # [B, p] mean |e_k| over [0, T] (nan: diverged)
+    max_abs_error: np.ndarray  # [B, p]
+    mean_abs_error_last: np.ndarray  # [B, p] mean |e_k| over the last third [2T/3, T] (nan: diverged)
 
 
 class RunStats:
@@ -65,3 +79,15 @@ class RunStats:
         mean[diverged] = np.nan
         mean_last[diverged] = np.nan
         return mean, mean_last, self.max_e.numpy()
+
+    def fields(self) -> dict:
+        """The fields of an :class:`AdaptiveResult` (t_end, diverged, reason, the means and max)."""
+        mean, mean_last, max_e = self.means()
+        return {
+            "t_end": self.t_end,
+            "diverged": ~self.alive.numpy(),
+            "reason": self.reason,
+            "mean_abs_error": mean,
+            "max_abs_error": max_e,
+            "mean_abs_error_last": mean_last,
+        }

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike
 from ..errors import InputError, OptionError
 from ..solution.feedforward import as_feedforward
 from .estimator import FrequencyEstimator
-from .run_stats import RunStats
+from .run_stats import AdaptiveResult, RunStats
 from .simulate import PROGRESS_STEPS, check_horizon
 from .tone_estimator import ToneEstimator, tone_order
 
@@ -149,13 +149,7 @@ def omega_range(sol, where) -> tuple[float, float]:
 
 
 @dataclass
-class EstimatedResult:
-    t_end: np.ndarray  # [B] time the plant reached (T unless diverged)
-    diverged: np.ndarray  # [B] bool
-    reason: list  # [B]
-    mean_abs_error: np.ndarray  # [B, p] mean |e_k| over [0, T] (nan: diverged)
-    max_abs_error: np.ndarray  # [B, p]
-    mean_abs_error_last: np.ndarray  # [B, p] mean |e_k| over the last third [2T/3, T] (nan: diverged)
+class EstimatedResult(AdaptiveResult):
     omega_final: np.ndarray  # [B] Omega_hat(T) (the true Omega when known); several tones [B, T]
     t_converged: np.ndarray  # [B] first time after which |Omega_hat - Omega| < tol to the end; nan: never
     time_clamped: np.ndarray  # [B] seconds with Omega_hat outside the Solution's range (clamped)
@@ -272,15 +266,9 @@ def simulate_estimated(
             rec["w_hat"].append(belief(eta, w)[0].numpy().copy())
         if progress is not None and (k % PROGRESS_STEPS == 0 or k == steps):
             progress({"phase": "simulation", "step": k, "of": steps})
-    mean, mean_last, max_e = stats.means()
     t_conv = np.where(last_bad >= steps, np.nan, (last_bad + 1) * dt)
     res = EstimatedResult(
-        t_end=stats.t_end,
-        diverged=~stats.alive.numpy(),
-        reason=stats.reason,
-        mean_abs_error=mean,
-        max_abs_error=max_e,
-        mean_abs_error_last=mean_last,
+        **stats.fields(),
         omega_final=omega_hat(eta).numpy().copy() if several else omega_hat(eta).numpy()[:, 0].copy(),
         t_converged=t_conv,
         time_clamped=clamped,
