@@ -193,7 +193,7 @@ def test_a_grid_with_a_mismatch_runs_the_plant_at_the_other_member(family, tmp_p
 
     from regsym.closed_loop.grid.config import load_grid_config
     from regsym.closed_loop.grid.run import default_axes, run_grid
-    from regsym.closed_loop.report import robustness_table
+    from regsym.closed_loop.report import plant_members, robustness_table, traces_at
     from regsym.closed_loop.simulate import lqr_gain
     from regsym.errors import InputError
 
@@ -208,6 +208,7 @@ def test_a_grid_with_a_mismatch_runs_the_plant_at_the_other_member(family, tmp_p
     K = lqr_gain(g, q=cfg.lqr.q, r=cfg.lqr.r).K[0]
     a, om = 1.2, 1.1
     t = np.linspace(0.0, 6.0, 601)
+    means = []
     for cell in cells:
         ap = a + cell["mismatch_a"]
 
@@ -221,12 +222,30 @@ def test_a_grid_with_a_mismatch_runs_the_plant_at_the_other_member(family, tmp_p
         y = solve_ivp(rhs, (0, 6.0), [px[0], pz[0], 0.8, 0.0], t_eval=t, rtol=1e-11, atol=1e-13).y
         e = np.abs(y[0] - y[2])
         mean = float(np.sum((e[1:] + e[:-1]) / 2) / (len(t) - 1))  # the trapezoidal mean over [0, T]
+        means.append(mean)
         if cell["mismatch_a"] == 0.0:
             assert cell["mean_abs_e1"] < 1e-10 and mean < 1e-9
         else:
             assert mean > 1e-3 and abs(cell["mean_abs_e1"] - mean) < 1e-6 * mean, (cell, mean)
     rob = robustness_table(out)
     assert rob is not None and rob["offsets"] == [-0.3, 0.0, 0.3] and rob["cells"] == [1, 1, 1]
+    # the report's traces run the loop each cell ran: the plant at the cell's member plus its offset
+    mu = np.array([[c["Omega"], c["a"]] for c in cells])
+    plant = plant_members(cells, ["Omega", "a"], mu)
+    assert plant is not None and np.allclose(plant[:, 1], [0.9, 1.2, 1.5]) and np.all(plant[:, 0] == 1.1)
+    assert plant_members([{"Omega": 1.1, "a": 1.2}], ["Omega", "a"], mu[:1]) is None  # no [mismatch]
+    orbit = solve_orbit(g, radius=0.8, mu={"Omega": om, "a": a})
+    tr = traces_at(orbit, np.tile([0.8, 0.0], (3, 1)), mu, cfg.sim, cfg.lqr, cfg.stabilizer, plant_mu=plant)
+    ez = np.abs(np.column_stack([np.zeros(3), tr["ez"]]))  # e1 from t = dt; at t = 0 on the manifold (e1 = 0)
+    for k, mean in enumerate(means):
+        traced = float(np.sum((ez[k, 1:] + ez[k, :-1]) / 2) / (ez.shape[1] - 1))
+        assert abs(traced - mean) < 1e-6 * max(mean, 1e-3), (k, traced, mean)
     toml.write_text("[mismatch]\nOmega = 0.1\n")
     with pytest.raises(InputError, match="mismatch.Omega"):
         load_grid_config(toml, axes=default_axes(g), family=list(g.family))
+    from regsym.closed_loop.grid.config import resolve_time
+
+    toml.write_text("[mismatch]\na = 0.1\n[estimator]\nomega0 = 1.0\n")  # Omega estimated: no mismatch with it
+    cfg = load_grid_config(toml, axes=default_axes(g), family=list(g.family))
+    with pytest.raises(InputError, match="mis.toml: mismatch.a: .*estimator"):
+        resolve_time(cfg, g, toml)

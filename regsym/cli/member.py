@@ -90,7 +90,7 @@ def run(args, sol, L, w0: list, mu: list, plant_mu: list, write, progress=None) 
             "names": fam,
             "initial": [mu[i] for i in idx],
             "true": [plant_mu[i] for i in idx],
-            "final": res.member_final[0].tolist(),
+            "final": None if bad else res.member_final[0].tolist(),
             "tol": CONVERGED_TOL,
             "t_converged": None if np.isnan(res.t_converged[0]) else float(res.t_converged[0]),
             "range": [lo.tolist(), hi.tolist()],

@@ -56,8 +56,8 @@ class MemberGains:
 
 @dataclass
 class MemberResult(AdaptiveResult):
-    member_final: np.ndarray  # [B, q] theta_hat(T)
-    t_converged: np.ndarray  # [B] first time after which theta_hat is within tol to the end; nan: never
+    member_final: np.ndarray  # [B, q] theta_hat(T) (nan: the run stopped)
+    t_converged: np.ndarray  # [B] first time after which theta_hat is within tol to the end; nan: never or stopped
     times: np.ndarray | None = None
     traces: dict = field(default_factory=dict)
 
@@ -101,6 +101,7 @@ def simulate_member_estimated(
     gains = gains or MemberGains()
     gains.check()
     steps = check_horizon(T, dt)
+    record_every = min(record_every, steps)  # a run shorter than the interval records its last step
     feedforward = as_feedforward(feedforward)
     if feedforward.row_aligned:
         raise InputError(
@@ -156,13 +157,14 @@ def simulate_member_estimated(
         k2 = rhs(x + 0.5 * dt * k1[0], w + 0.5 * dt * k1[1], xh + 0.5 * dt * k1[2], th + 0.5 * dt * k1[3])
         k3 = rhs(x + 0.5 * dt * k2[0], w + 0.5 * dt * k2[1], xh + 0.5 * dt * k2[2], th + 0.5 * dt * k2[3])
         k4 = rhs(x + dt * k3[0], w + dt * k3[1], xh + dt * k3[2], th + dt * k3[3])
-        xn, w, xh, th = (
+        xn, w, xhn, thn = (
             v + dt / 6 * (a + 2 * b + 2 * c + d)
             for v, a, b, c, d in zip((x, w, xh, th), k1[:4], k2[:4], k3[:4], k4[:4])
         )
-        th = torch.maximum(torch.minimum(th, hi), lo)  # projected onto the family's range
+        thn = torch.maximum(torch.minimum(thn, hi), lo)  # projected onto the family's range
         stats.stop(gen, xn, k1[4], k)
-        x = torch.where(stats.alive.unsqueeze(1), xn, x)
+        live = stats.alive.unsqueeze(1)  # a stopped run's plant, predictor and estimate stay where it stopped
+        x, xh, th = torch.where(live, xn, x), torch.where(live, xhn, xh), torch.where(live, thn, th)
         stats.add(h(x, w, mp).abs(), k)
         last_bad[(np.abs(th.numpy() - truth) / scale).max(1) >= tol] = k
         if record_every and k % record_every == 0:
@@ -173,10 +175,13 @@ def simulate_member_estimated(
             rec["member_hat"].append(th.numpy().copy())
         if progress is not None and (k % PROGRESS_STEPS == 0 or k == steps):
             progress({"phase": "simulation", "step": k, "of": steps})
+    stopped = ~stats.alive.numpy()
+    final = th.numpy().copy()
+    final[stopped] = np.nan  # a stopped run has no final estimate
     res = MemberResult(
         **stats.fields(),
-        member_final=th.numpy().copy(),
-        t_converged=np.where(last_bad >= steps, np.nan, (last_bad + 1) * dt),
+        member_final=final,
+        t_converged=np.where((last_bad >= steps) | stopped, np.nan, (last_bad + 1) * dt),
     )
     if record_every:
         res.times = np.array(rec_t)

@@ -71,11 +71,24 @@ def traces(sol, cells, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=None
     return traces_at(sol, w0, mu, sim, lqr, stabilizer, error=error)
 
 
-def traces_at(sol, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=None):
+def plant_members(cells: list[dict], params: list[str], mu: np.ndarray) -> np.ndarray | None:
+    """The plant's member [n, p] of grid cells that carry ``mismatch_<p>`` columns (the regulator's
+    ``mu`` plus each offset), or None where none does (the plant is the regulator's member)."""
+    cols = [(k, f"mismatch_{p}") for k, p in enumerate(params) if any(f"mismatch_{p}" in c for c in cells)]
+    if not cols:
+        return None
+    out = np.array(mu, dtype=float, copy=True)
+    for k, col in cols:
+        out[:, k] += [float(c.get(col) or 0.0) for c in cells]
+    return out
+
+
+def traces_at(sol, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=None, plant_mu=None):
     """Closed-loop time series of the runs from w0 [n, nw] at mu [n, p], in the grid's loop: its
     horizon, RK4 step and state bound (``sim``), its LQR weights and stabilizer; ``error`` names
     the error traced (default: the grid's headline error; ``worst``: the largest |e_k| at each
-    time)."""
+    time); ``plant_mu`` [n, p]: the plant's member where a grid's [mismatch] ran it at another
+    than the regulator's (None: the same)."""
     from ..symbolic.generated import error_names
     from .grid.run import headline_error, simulate_in_grid_loop
 
@@ -88,7 +101,9 @@ def traces_at(sol, w0, mu, sim: Sim, lqr: Lqr, stabilizer: Stabilizer, *, error=
         assert steps is not None  # discrete time
         res = simulate_discrete(sol, K, w0, mu, steps=steps, state_bound=sim.state_bound)
     else:
-        res = simulate_in_grid_loop(sol.gen, solution_feedforward(sol), w0, mu, sim, lqr, stabilizer, record_every=1)
+        res = simulate_in_grid_loop(
+            sol.gen, solution_feedforward(sol), w0, mu, sim, lqr, stabilizer, record_every=1, plant_mu=plant_mu
+        )
     error = error or headline_error(sol.gen.meta)
     names = error_names(sol.gen.meta)
     e = res.traces["e"]
@@ -679,7 +694,8 @@ def _draw_axes_table(grid, sol, out: Path, hl: dict, label: dict):
     if show:
         w0 = np.array([[c[n] for n in meta["exo_states"]] for c in show])
         mu = np.array([[c[n] for n in meta["exo_params"]] for c in show])
-        tr = traces_at(sol, w0, mu, cfg.sim, cfg.lqr, cfg.stabilizer, error=hl["name"])
+        plant_mu = plant_members(show, meta["exo_params"], mu)
+        tr = traces_at(sol, w0, mu, cfg.sim, cfg.lqr, cfg.stabilizer, error=hl["name"], plant_mu=plant_mu)
         for k, c in enumerate(show):
             name = "_".join(f"{n}_{c[n]:g}" for n in varying) or str(k)
             labels.append(_cell_text(c, varying or meta["exo_params"]))

@@ -60,7 +60,13 @@ class RunStats:
         self.alive &= ~bad
 
     def add(self, e: torch.Tensor, k: int) -> None:
-        """The live runs' |e| after step k into the trapezoidal sums and the max."""
+        """The live runs' |e| after step k into the trapezoidal sums and the max; a run whose error is
+        not finite stops there (at (k - 1) dt: its last good state), its sums left out."""
+        bad = ~torch.isfinite(e).all(-1) & self.alive
+        for j in bad.nonzero().squeeze(-1).tolist():
+            self.t_end[j] = (k - 1) * self.dt
+            self.reason[j] = "error non-finite"
+        self.alive &= ~bad
         a = self.alive
         self.sum_e[a] += (0.5 if k == self.steps else 1.0) * e[a]
         if k >= self.k_last:

@@ -185,6 +185,7 @@ def simulate_estimated(
     and is called with the estimate (w_hat, Omega_c). ``progress`` as for
     :func:`regsym.closed_loop.simulate.simulate`."""
     steps = check_horizon(T, dt)
+    record_every = min(record_every, steps)  # a run shorter than the interval records its last step
     several = not gen.one_tone
     if estimator is None and several:
         raise InputError("estimator", "none", "several tones need their ToneEstimator (estimator_for)")

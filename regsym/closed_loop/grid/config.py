@@ -203,8 +203,15 @@ class Sim(Section):
 def resolve_time(cfg: GridConfig, gen, where: str | Path = "grid config") -> GridConfig:
     """``cfg`` as a grid of ``gen`` runs it: for a discrete-time model its [sim] steps filled in (so
     that a saved config says how many samples); InputError naming ``where`` where [sim] sets what
-    the model's time does not take (:meth:`Sim.check_time`)."""
+    the model's time does not take (:meth:`Sim.check_time`), or a [mismatch] with what does not run
+    one (a discrete-time model, an [estimator])."""
     steps = cfg.sim.check_time(gen.discrete, gen.name, where)
+    names = ", ".join(n for n, _ in cfg.mismatch.items)
+    if names and (gen.discrete or cfg.estimator.enabled):
+        what = f"{gen.name} is in discrete time" if gen.discrete else "the [estimator] section estimates Omega"
+        raise InputError(
+            where, f"mismatch.{names}", f"{what}: its grid runs the plant at the regulator's member (no [mismatch])"
+        )
     return cfg if steps is None else replace(cfg, sim=replace(cfg.sim, steps=steps))
 
 
