@@ -143,10 +143,12 @@ def _one_line(text: str) -> str:
 def main(argv=None) -> int:
     """Run the ``regsym`` command on ``argv`` (default: sys.argv); the exit status: 0 ok, 2 bad
     input or a file error, 3 a numerical failure, 130 interrupted."""
+    from ..allocator import keep_freed_memory
     from ..errors import Interrupted
     from ..fsutil import check_output_folder, forcing
     from ..locks import output_lock
 
+    keep_freed_memory()  # torch's large arrays reused, not page-faulted in anew (regsym/allocator.py)
     try:
         parser = build_parser()
         args = parser.parse_args(argv)

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ...allocator import keep_freed_memory
 from ...errors import InputError, NumericalError
 from ...symbolic.generated import Generated
 from ..accuracy import cached_references
@@ -212,7 +213,10 @@ def train(
     against orbit collocation's minimum-norm member, which also checks that projection.
 
     The orbit references of the validation are computed once per training (the candidates share
-    their nodes: :func:`regsym.solution.accuracy.cached_references`)."""
+    their nodes: :func:`regsym.solution.accuracy.cached_references`). The process's allocator is set
+    to keep freed memory for reuse first (:func:`regsym.allocator.keep_freed_memory`: the
+    Levenberg-Marquardt iterations' Jacobians are not page-faulted in anew)."""
+    keep_freed_memory()
     with cached_references():
         return _train(gen, cfg, formulation, out, resume, progress, device)
 
