@@ -240,6 +240,17 @@ def test_a_grid_with_a_mismatch_runs_the_plant_at_the_other_member(family, tmp_p
     for k, mean in enumerate(means):
         traced = float(np.sum((ez[k, 1:] + ez[k, :-1]) / 2) / (ez.shape[1] - 1))
         assert abs(traced - mean) < 1e-6 * max(mean, 1e-3), (k, traced, mean)
+    # through the CLI: the report's headline row says it pools the offsets; the robustness map drawn
+    orbit.save(tmp_path / "orbit")
+    cli = [sys.executable, "-m", "regsym"]
+    run = subprocess.run(
+        cli + ["grid", tmp_path / "orbit", "--config", toml, "--out", tmp_path / "g"], capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    run = subprocess.run(cli + ["report", tmp_path / "g"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    md = (tmp_path / "g" / "report" / "report.md").read_text()
+    assert "| orbit, every mismatch pooled |" in md and (tmp_path / "g" / "report" / "robustness.png").is_file()
     toml.write_text("[mismatch]\nOmega = 0.1\n")
     with pytest.raises(InputError, match="mismatch.Omega"):
         load_grid_config(toml, axes=default_axes(g), family=list(g.family))

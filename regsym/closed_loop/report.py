@@ -511,7 +511,8 @@ def _draw(grid, sol, ref, out: Path) -> str:
             f"{pct(sm['share_diverged'])} | {pct(sm['share_infeasible'])} |"
         )
 
-    row(sol.kind, s)
+    # a [mismatch] grid's figures pool every offset: the robustness map below gives each offset's own
+    row(f"{sol.kind}, every mismatch pooled" if s.get("mismatch") else sol.kind, s)
     if ref is not None:
         row(f"{'orbit' if sol.gen.one_tone else 'torus'} collocation (exact reference)", ref["summary"])
     if fig is not None:
