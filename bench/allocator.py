@@ -30,6 +30,7 @@ from bench.threads import spin  # noqa: E402 (after the path)
 CHILD = r"""
 import json, resource, sys, time
 from dataclasses import replace
+import regsym  # before torch: its OpenMP threads then sleep while they wait (regsym/__init__.py)
 import torch
 model, iterations, threads, keep = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
 if keep:
