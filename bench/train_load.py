@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
@@ -43,16 +45,17 @@ def shipped_models() -> list[str]:
     return out
 
 
-def train_once(model: str, code: Path | None, work: Path) -> dict:
-    """One default training of ``model`` by this checkout's code, or by the package in ``code``;
-    wall seconds, and what the Solution says of itself."""
+def train_once(model: str, code: Path | None, work: Path, extra: list[str] | None = None) -> dict:
+    """One default training of ``model`` by this checkout's code, or by the package in ``code``
+    (``extra``: further arguments of `regsym train`, e.g. an anchor); wall seconds, and what the
+    Solution says of itself."""
     out = work / f"{model}-{'baseline' if code else 'current'}"
     env = dict(os.environ)
     if code is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(code), env.get("PYTHONPATH", "")])
     t = time.perf_counter()
     run = subprocess.run(
-        [sys.executable, "-m", "regsym", "train", model, "--out", str(out)],
+        [sys.executable, "-m", "regsym", "train", model, "--out", str(out), *(extra or [])],
         cwd=code or ROOT,  # python -m puts the working directory first on sys.path, before PYTHONPATH
         env=env,
         capture_output=True,
@@ -67,8 +70,10 @@ def train_once(model: str, code: Path | None, work: Path) -> dict:
         phases = {}
         for h in d["stats"].get("history", []):
             phases[h["phase"]] = h["seconds"]  # the phase's end, in seconds from the start
+        node_errors = [e for row in d["metrics"].get("error_map", {}).get("worst", []) for e in row if e is not None]
         entry.update(
             method=d["metrics"].get("method"),
+            median_node_error=float(np.median(node_errors)) if node_errors else None,
             nodes_within_tol=v.get("nodes_within_tol"),
             nodes_with_reference=v.get("nodes_with_reference"),
             worst=v.get("worst"),
@@ -85,15 +90,27 @@ def main():
     ap.add_argument("--models", default="helicopter", help="comma-separated model names, or all (default helicopter)")
     ap.add_argument("--busy", type=int, default=2, help="busy processes beside the training (default 2)")
     ap.add_argument("--baseline", help="a git revision whose code is timed too, in the same run")
+    ap.add_argument("--train-args", default="", help='further arguments of every training, e.g. "--anchor min-norm"')
     ap.add_argument("--out", help="write the JSON here")
     args = ap.parse_args()
+    extra = args.train_args.split()
     models = shipped_models() if args.models == "all" else args.models.split(",")
-    result: dict = {"busy": args.busy, "cpus": os.cpu_count(), "baseline": args.baseline, "models": {}}
+    result: dict = {
+        "busy": args.busy,
+        "cpus": os.cpu_count(),
+        "baseline": args.baseline,
+        "train_args": extra,
+        "models": {},
+    }
     if args.baseline:
         rev = subprocess.run(["git", "rev-parse", args.baseline], cwd=ROOT, capture_output=True, text=True, check=True)
         result["baseline_commit"] = rev.stdout.strip()
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True)
     result["commit"] = head.stdout.strip()
+    dirty = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True
+    )
+    result["uncommitted_changes"] = bool(dirty.stdout.strip())  # "current" is the working tree, not the commit
     stop = mp.Event()
     busy = [mp.Process(target=spin, args=(stop,)) for _ in range(args.busy)]
     with tempfile.TemporaryDirectory() as d:
@@ -106,9 +123,9 @@ def main():
             p.start()
         try:
             for m in models:
-                entry: dict = {"current": train_once(m, None, work)}
+                entry: dict = {"current": train_once(m, None, work, extra)}
                 if code is not None:
-                    entry["baseline"] = train_once(m, code, work)
+                    entry["baseline"] = train_once(m, code, work, extra)
                     entry["baseline_over_current"] = entry["baseline"]["seconds"] / entry["current"]["seconds"]
                 entry["floor_s"] = FLOORS_S.get(m, FLOOR_S)
                 now = entry["current"]

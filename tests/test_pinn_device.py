@@ -8,8 +8,8 @@ Levenberg-Marquardt, the features' Gauss-Newton fit) runs on it, under a torch f
 answers the few questions that need a value (a loss as a float, a finite check) with made-up numbers
 and records every tensor that an operation of the training's code (regsym/solution/pinn/, the generated
 residuals) leaves on the CPU; only the seeded draws, made on the CPU on purpose and then moved, and
-the Solution's CPU copies may be there. The features' least squares off the CPU (through the SVD:
-CUDA's lstsq has no rank-revealing driver) is checked against gelsd on the CPU.
+the Solution's CPU copies may be there. The features' least squares (one damped QR on every device)
+is checked against the damped solution written by numpy's SVD.
 """
 
 from __future__ import annotations
@@ -196,10 +196,15 @@ def test_every_tensor_of_a_training_is_on_its_device(gen, tmp_path, options):
     assert np.all(np.isfinite(s))
 
 
-def test_features_least_squares_off_the_cpu_is_gelsd_through_the_svd():
-    """svd_lstsq (what a GPU runs) and the CPU's gelsd: the same truncated solution on columns that
-    are dependent (rank 5 of 9) and one that does not act (norm 1e-20, left out: x = 0 there)."""
-    from regsym.solution.pinn.features import scaled_lstsq, svd_lstsq
+def test_features_least_squares_is_the_damped_solution_of_the_scaled_columns():
+    """scaled_lstsq (the features' Gauss-Newton solve, on every device) against the Tikhonov solution
+    written by numpy's SVD, x = D V diag(s / (s^2 + delta^2)) U^T b on the scaled columns kept,
+    delta = rcond sqrt(columns kept): where the damping acts (rcond 1e-3) on columns that are
+    dependent (rank 5 of 8 acting) and one that does not act (norm 1e-20, left out: x = 0 there);
+    and at the default damping on random tanh features (full rank, condition about 1e9, as the
+    features' Jacobians: rank 3996 to 4002 of 4002 at 1e-13, docs/pinn.md): numpy's least-squares
+    solution's fitted values, and a solution no longer than it."""
+    from regsym.solution.pinn.features import scaled_lstsq
 
     g = torch.Generator().manual_seed(3)
     A = torch.randn(40, 5, generator=g, dtype=torch.float64)
@@ -213,12 +218,27 @@ def test_features_least_squares_off_the_cpu_is_gelsd_through_the_svd():
         dim=1,
     )
     b = torch.randn(40, generator=g, dtype=torch.float64)
-    x = scaled_lstsq(J, b)
-    norms = torch.linalg.norm(J, dim=0)
-    y = svd_lstsq(J, b, norms > 1e-12 * norms.max(), norms, 1e-13)
-    assert x[7] == 0 and y[7] == 0
-    assert torch.allclose(x, y, rtol=1e-9, atol=1e-12), (x, y)
-    assert torch.linalg.norm(J @ x - b) <= torch.linalg.norm(J @ torch.linalg.pinv(J) @ b - b) * (1 + 1e-12)
+    Jn, bn = J.numpy(), b.numpy()
+    norms = np.linalg.norm(Jn, axis=0)
+    kept = norms > 1e-12 * norms.max()
+    assert kept.sum() == 8
+    U, s, Vt = np.linalg.svd(Jn[:, kept] / norms[kept], full_matrices=False)
+    delta = 1e-3 * np.sqrt(kept.sum())
+    want = np.zeros(9)
+    want[kept] = Vt.T @ (s / (s**2 + delta**2) * (U.T @ bn)) / norms[kept]
+    x = scaled_lstsq(J, b, rcond=1e-3).numpy()
+    assert x[7] == 0 and np.allclose(x, want, rtol=1e-10, atol=1e-12), (x, want)
+
+    t = torch.rand(300, 1, generator=g, dtype=torch.float64) * 2 - 1
+    F = torch.tanh(t * torch.randn(1, 10, generator=g, dtype=torch.float64) + torch.rand(10, generator=g) * 2 - 1)
+    Fn, bn = F.numpy(), torch.sin(3 * t[:, 0]).numpy()
+    cond = np.linalg.cond(Fn / np.linalg.norm(Fn, axis=0))
+    assert 1e7 < cond < 1e12, cond
+    ls = np.linalg.lstsq(Fn, bn, rcond=None)[0]
+    x = scaled_lstsq(F, torch.as_tensor(bn)).numpy()
+    assert np.linalg.norm(Fn @ (x - ls)) <= 1e-10 * np.linalg.norm(bn), np.linalg.norm(Fn @ (x - ls))
+    scaled = np.linalg.norm(Fn, axis=0)
+    assert np.linalg.norm(x * scaled) <= np.linalg.norm(ls * scaled) * (1 + 1e-9)
 
 
 def _run(args, capsys):

@@ -55,34 +55,27 @@ LINEAR_RTOL = 1e-10
 
 
 def scaled_lstsq(J, b, rcond: float = 1e-13, drop: float = 1e-12):
-    """x minimising |J x - b| ([m, n], [m] -> [n]) with J's columns scaled to unit norm, the
-    columns of norm at most ``drop`` times the largest left out (x = 0 there), and the scaled
-    matrix's singular values at or below ``rcond`` times the largest dropped.
+    """x minimising |J_s y - b|^2 + delta^2 |y|^2, x = D y ([m, n], [m] -> [n]): J_s is J with its
+    columns scaled to unit norm (D the scaling), the columns of norm at most ``drop`` times the
+    largest left out (x = 0 there), and delta = ``rcond`` |J_s|_F (the Frobenius norm, sqrt of the
+    columns kept, at least J_s's largest singular value).
 
-    On the CPU: LAPACK gelsd on the columns kept. On another device torch.linalg.lstsq has no
-    rank-revealing driver (CUDA's is gels, a QR that assumes full rank, wrong for the features'
-    nearly dependent columns): :func:`svd_lstsq` instead, the same truncation."""
+    A Tikhonov-damped least squares, by one Householder QR of [[J_s, b], [delta I, 0]] (its R
+    only: R's last column holds Q^T b), and a triangular solve, on any device. Singular values s of
+    J_s well above delta are solved as by the SVD; those below it are damped (filter s^2 / (s^2 +
+    delta^2)), where the truncated SVD dropped them at rcond times the largest. No rank is decided:
+    gelsy's pivoted QR decided the features' rank differently from run to run with 2 threads
+    (docs/pinn.md), and the SVD that replaced it (gelsd) costs 2 to 4 times the QR: one helicopter
+    features fit (3 to 4 solves of 8742 x 4002) took 72-92 s by gelsd, 22 s by the QR."""
     norms = torch.linalg.norm(J, dim=0)
-    keep = norms > drop * norms.max()
-    if J.device.type != "cpu":
-        return svd_lstsq(J, b, keep, norms, rcond)
-    x = torch.zeros_like(norms)
-    x[keep] = (
-        torch.linalg.lstsq(J[:, keep] / norms[keep], b.reshape(-1, 1), rcond=rcond, driver="gelsd").solution[:, 0]
-        / norms[keep]
-    )
-    return x
-
-
-def svd_lstsq(J, b, keep, norms, rcond: float):
-    """:func:`scaled_lstsq` through torch.linalg.svd on J's device: x = D V diag(1/s) U^T b over the
-    singular values kept, D the columns' scaling, with the columns left out zeroed rather than
-    removed (a zero column only adds a zero singular value, which is dropped: the same solution,
-    with fixed shapes and no copy to the host)."""
-    scale = torch.where(keep, 1 / norms, torch.zeros_like(norms))
-    U, S, Vh = torch.linalg.svd(J * scale, full_matrices=False)
-    inv = torch.where(S > rcond * S[:1], 1 / S, torch.zeros_like(S))
-    return (Vh.mH @ (inv * (U.mH @ b.reshape(-1)))) * scale
+    # the columns left out are zeroed, not removed (fixed shapes, no copy to the host): a zero column
+    # under the damping solves to 0
+    scale = torch.where(norms > drop * norms.max(), 1 / norms, torch.zeros_like(norms))
+    n = len(norms)
+    damping = torch.eye(n, dtype=J.dtype, device=J.device) * (rcond * (scale > 0).sum().sqrt())
+    top = torch.cat([J * scale, b.reshape(-1, 1)], dim=1)
+    R = torch.linalg.qr(torch.cat([top, torch.cat([damping, damping[:, :1] * 0], dim=1)]), mode="r").R
+    return torch.linalg.solve_triangular(R[:n, :n], R[:n, n:], upper=True)[:, 0] * scale
 
 
 def _feature_jet(net: RegulatorNet, loss_fn, w, mu):
@@ -103,19 +96,19 @@ def fit_output_layer(net: RegulatorNet, loss_fn, W, MU, optim: Optim, t0: float)
     """Gauss-Newton (at most ``optim.feature_iterations`` steps) on the output layer of a
     one-hidden-layer ``net``, in place; returns the history entry (a training phase's signature,
     see train.py). Each step solves
-    min |J d + r| by a least squares through the SVD (:func:`scaled_lstsq`: LAPACK gelsd on the
-    CPU, torch.linalg.svd on another device; columns scaled to unit norm, singular values below
-    1e-13 of the largest dropped). The features' columns are nearly
-    dependent, and the pivoted QR of gelsy decided their rank differently from run to run with
-    2 threads: on poly_cascade its steps then did not lower even the linearised residual (the fit
-    stalled at loss 5e-5 or 2e-9 in different runs; the SVD: 4e-14 every time), and on the
-    pendulum it took 4 to 9 steps to the loss the SVD reaches in 2. A step that raises the loss
+    min |J d + r| by a damped least squares (:func:`scaled_lstsq`: columns scaled to unit norm,
+    singular values below 1e-13 of the scaled matrix's Frobenius norm damped). The features'
+    columns are nearly dependent, and the pivoted QR of gelsy decided their rank differently from
+    run to run with 2 threads: on poly_cascade its steps then did not lower even the linearised
+    residual (the fit stalled at loss 5e-5 or 2e-9 in different runs; the SVD: 4e-14 every time),
+    and on the pendulum it took 4 to 9 steps to the loss the SVD reaches in 2; the damped QR
+    decides no rank and takes the SVD's steps. A step that raises the loss
     is kept once if the next full step from it ends below the start (a watchdog: the first
     linearisation about the trim may overshoot and still lead straight to the solution);
     otherwise, and afterwards, each step is backtracked until the loss decreases. The fit stops
     when full steps no longer gain 4x far below the start (converged) or a step gains less than
     20 % (stalled: on the helicopter the features' capacity ends near loss 1e-5, and each further
-    SVD step costs seconds for nothing), or after a full step whose residual is the one its
+    least-squares solve costs seconds for nothing), or after a full step whose residual is the one its
     linearisation predicted (to LINEAR_RTOL of the residual before it: rows affine in the output
     layer, as a linear plant's are, so that step was the least-squares minimum; linear_mimo's fit
     took 2 solves for 1). The entry records the loss of every step and why it stopped."""
