@@ -210,6 +210,33 @@ def test_printed_powers_keep_their_operands_whole(dialect):
         assert abs(got - float(e.subs(values))) <= 1e-12 * abs(float(e.subs(values))), (e, pr(e))
 
 
+def test_min_norm_orbit_means_are_taken_per_orbit_in_blocks(short_helicopter_pinn):
+    """The min-norm projection's orbit mean, each distinct orbit once and in blocks of ORBIT_BLOCK
+    orbits: many points on few orbits (a kink check's phases) and more orbits than a block give each
+    point the jet it has when evaluated alone, on both paths; and the result has no mean along the
+    null direction on an orbit (the projection's definition)."""
+    from regsym.solution.pinn.solution import ORBIT_BLOCK
+
+    sol = copy.copy(short_helicopter_pinn)
+    sol.config = copy.deepcopy(sol.config)
+    null = np.array([[0.6], [0.0], [0.8]])
+    sol.config["anchor"] = {"rule": "min-norm", "null": null.tolist(), "unknowns": ["mixed"]}
+    w, mu = _points(ORBIT_BLOCK + 40, 7)
+    th = 2 * np.pi * (np.arange(64) + 0.5) / 64
+    shared = np.column_stack([3.0 * np.cos(th), 3.0 * np.sin(th)])  # one orbit, 64 phases
+    w = np.vstack([w, shared, shared])
+    mu = np.vstack([mu, np.full((64, 1), 0.8), np.full((64, 1), 1.1)])
+    together = (sol.numpy_jet(w, mu)[0], sol.jet(w, mu)[0])
+    picks = [0, 5, ORBIT_BLOCK + 3, len(w) - 70, len(w) - 1]
+    for k in picks:
+        alone = (sol.numpy_jet(w[k : k + 1], mu[k : k + 1])[0], sol.jet(w[k : k + 1], mu[k : k + 1])[0])
+        for t, a in zip(together, alone):
+            assert np.abs(t[k] - a[0]).max() <= 1e-12 * max(1.0, np.abs(a).max()), k
+    for rows in (slice(-128, -64), slice(-64, None)):
+        for t in together:
+            assert abs(float(np.mean(t[rows] @ null))) < 1e-12 * max(1.0, np.abs(t[rows]).max())
+
+
 def test_float32_pinn_numpy_jet_follows_its_torch_jet(short_helicopter_pinn):
     """The same network stored in float32: the NumPy jet computes in float32 as the torch network
     does (the exosystem's jet included), agreeing to float32 round-off, far closer than the

@@ -41,6 +41,7 @@ if TYPE_CHECKING:  # torch and the network are imported where they are used: eva
     from .network import RegulatorNet
 DEFAULT_TOL = 1e-4
 ORBIT_PHASES = 64  # the orbit mean of the minimum-norm projection (trapezoidal: spectrally accurate)
+ORBIT_BLOCK = 128  # orbits whose means are taken at once (ORBIT_PHASES points each)
 
 
 @register("pinn")
@@ -89,11 +90,20 @@ class PINNSolution(Solution):
         # the minimum-norm member: no mean along the trim's null space N on the orbit through each
         # point (a function constant on orbits, so the Lie derivatives d1, d2 are unchanged)
         N = torch.as_tensor(np.asarray(self.config["anchor"]["null"], dtype=float))  # [K, dim]
-        r = torch.hypot(w[:, 0], w[:, 1])
+        # each distinct orbit once (a kink check's 8192 phases share one), in blocks of orbits: the
+        # network at ORBIT_PHASES points per orbit would otherwise take gigabytes
+        orbits, which = torch.unique(
+            torch.cat([torch.hypot(w[:, 0], w[:, 1])[:, None], mu], dim=1), dim=0, return_inverse=True
+        )
         th = torch.as_tensor(2 * np.pi * np.arange(ORBIT_PHASES) / ORBIT_PHASES)
-        W = orbit_w(r[:, None], th).reshape(-1, 2)
-        mean = self._net_jet(W, mu.repeat_interleave(ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(dim=1)
-        shift = (mean @ N) @ N.T  # discrete time: d1 = sigma(s(w)) lies on the same orbit, shifted alike
+        means = []
+        for block in torch.split(orbits, ORBIT_BLOCK):
+            W = orbit_w(block[:, :1], th).reshape(-1, 2)
+            s_orbit = self._net_jet(W, block[:, 1:].repeat_interleave(ORBIT_PHASES, 0))[0]
+            means.append(s_orbit.reshape(len(block), ORBIT_PHASES, -1).mean(dim=1))
+        shift = (
+            (torch.cat(means)[which]) @ N
+        ) @ N.T  # discrete time: d1 = sigma(s(w)) lies on the same orbit, shifted alike
         return s - shift, (d1 - shift if self.gen.discrete else d1), d2
 
     def numpy_jet(self, w, mu):
@@ -127,9 +137,13 @@ class PINNSolution(Solution):
             return sig, d1, d2
         N = np.asarray(self.config["anchor"]["null"], dtype=float)  # [K, dim]
         th = 2 * np.pi * np.arange(ORBIT_PHASES) / ORBIT_PHASES
-        W = orbit_w(np.hypot(w[:, 0], w[:, 1])[:, None], th).reshape(-1, 2)
-        mean = net_jet(W, np.repeat(mu, ORBIT_PHASES, 0))[0].reshape(len(w), ORBIT_PHASES, -1).mean(axis=1)
-        shift = (mean @ N) @ N.T
+        orbits, which = np.unique(np.column_stack([np.hypot(w[:, 0], w[:, 1]), mu]), axis=0, return_inverse=True)
+        means = []
+        for start in range(0, len(orbits), ORBIT_BLOCK):  # each distinct orbit once, in blocks (tensor_jet)
+            block = orbits[start : start + ORBIT_BLOCK]
+            s_orbit = net_jet(orbit_w(block[:, :1], th).reshape(-1, 2), np.repeat(block[:, 1:], ORBIT_PHASES, 0))[0]
+            means.append(s_orbit.reshape(len(block), ORBIT_PHASES, -1).mean(axis=1))
+        shift = (np.concatenate(means)[which.reshape(-1)] @ N) @ N.T
         return sig - shift, (d1 - shift if self.gen.discrete else d1), d2
 
     @property
