@@ -239,6 +239,9 @@ def test_features_least_squares_is_the_damped_solution_of_the_scaled_columns():
     assert np.linalg.norm(Fn @ (x - ls)) <= 1e-10 * np.linalg.norm(bn), np.linalg.norm(Fn @ (x - ls))
     scaled = np.linalg.norm(Fn, axis=0)
     assert np.linalg.norm(x * scaled) <= np.linalg.norm(ls * scaled) * (1 + 1e-9)
+    # no column acts: zero, not 0 / 0
+    none = scaled_lstsq(torch.zeros(5, 3, dtype=torch.float64), torch.ones(5, dtype=torch.float64))
+    assert torch.equal(none, torch.zeros(3, dtype=torch.float64))
 
 
 def _run(args, capsys):

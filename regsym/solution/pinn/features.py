@@ -72,7 +72,8 @@ def scaled_lstsq(J, b, rcond: float = 1e-13, drop: float = 1e-12):
     # under the damping solves to 0
     scale = torch.where(norms > drop * norms.max(), 1 / norms, torch.zeros_like(norms))
     n = len(norms)
-    damping = torch.eye(n, dtype=J.dtype, device=J.device) * (rcond * (scale > 0).sum().sqrt())
+    # at least rcond: where no column acts (J = 0) every column solves to 0, not 0 / 0
+    damping = torch.eye(n, dtype=J.dtype, device=J.device) * (rcond * (scale > 0).sum().clamp_min(1).sqrt())
     top = torch.cat([J * scale, b.reshape(-1, 1)], dim=1)
     R = torch.linalg.qr(torch.cat([top, torch.cat([damping, damping[:, :1] * 0], dim=1)]), mode="r").R
     return torch.linalg.solve_triangular(R[:n, :n], R[:n, n:], upper=True)[:, 0] * scale
