@@ -124,6 +124,48 @@ def test_a_quadratic_steady_state_from_the_stein_equation(tmp_path):
     assert worst(solve_taylor(g, order=4, radius=r, mu={"Om": om}, warn=False), w, om, ref) < 1e-10
 
 
+def test_the_pinn_learns_the_stein_quadratic_form_and_states_its_error(tmp_path):
+    """A short random-features training of the Stein plant (3 s here; 300 features, 1500 points) against its quadratic form,
+    P solved per Om from R^T P R - a P = E11, at random points of its disc and Om range: every
+    state and input, and honest where it calls a point valid."""
+    from seeded import seeded_train
+
+    from regsym.solution.pinn.config import load_config
+
+    _, g = _derived(tmp_path, "stein_plant", STEIN)
+    cfg = load_config(
+        None,
+        **{
+            "optim.method": "features",
+            "network.features": 300,
+            "sampling.n_samples": 1500,
+            "validation.n_radius": 4,
+            "validation.n_mu": 4,
+            "validation.max_nodes": 0,
+            "validation.tol": 1e-2,
+        },
+    )
+    sol = seeded_train(g, cfg)
+    rng = np.random.default_rng(5)
+    n = 400
+    radius = sol.region().radius
+    r, th = radius * np.sqrt(rng.uniform(size=n)), rng.uniform(0, 2 * np.pi, n)
+    w = np.column_stack([r * np.cos(th), r * np.sin(th)])
+    om = rng.uniform(0.2, 0.9, n)
+    E11 = np.array([[1.0, 0.0], [0.0, 0.0]]).ravel(order="F")
+    z, u = np.empty(n), np.empty(n)
+    for k in range(n):
+        R = rotation(om[k])
+        P = np.linalg.solve(np.kron(R.T, R.T) - 0.6 * np.eye(4), E11).reshape(2, 2, order="F")
+        z[k], u[k] = w[k] @ P @ w[k], (R @ w[k])[0] - 0.5 * w[k, 0]
+    ss = steady_state(sol, w, om[:, None])
+    ref = {"x1": w[:, 0], "z": z, "u1": u}
+    true = np.max([np.abs(ss[k] - v) / np.maximum(1.0, np.abs(v)) for k, v in ref.items()], axis=0)
+    assert np.median(true) < 5e-4 and true.max() < 5e-3, (np.median(true), true.max())  # 1.2e-4, 8e-4 here
+    valid = sol.valid(w, om[:, None])
+    assert valid.mean() > 0.5 and np.all(true[valid] <= sol.tol)
+
+
 def test_the_closed_loop_stays_on_the_manifold_and_returns_to_it(sampled):
     om = 1.0
     sol = solve_taylor(sampled, order=15, radius=1.2, mu={"Omega": om}, warn=False)
