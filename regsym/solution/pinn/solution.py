@@ -101,9 +101,8 @@ class PINNSolution(Solution):
             W = orbit_w(block[:, :1], th).reshape(-1, 2)
             s_orbit = self._net_jet(W, block[:, 1:].repeat_interleave(ORBIT_PHASES, 0))[0]
             means.append(s_orbit.reshape(len(block), ORBIT_PHASES, -1).mean(dim=1))
-        shift = (
-            (torch.cat(means)[which]) @ N
-        ) @ N.T  # discrete time: d1 = sigma(s(w)) lies on the same orbit, shifted alike
+        # discrete time: d1 = sigma(s(w)) lies on the same orbit, shifted alike
+        shift = (torch.cat(means)[which] @ N) @ N.T
         return s - shift, (d1 - shift if self.gen.discrete else d1), d2
 
     def numpy_jet(self, w, mu):
