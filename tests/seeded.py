@@ -3,8 +3,25 @@
 
 from __future__ import annotations
 
-from regsym.solution.pinn.config import TrainConfig, torch_settings
+from regsym.solution.pinn.config import TrainConfig, load_config, torch_settings
 from regsym.solution.pinn.train import train
+
+# a short random-features training with a coarse error map (4 x 4 nodes, unrefined) and tol 1e-2:
+# seconds per plant, for tests that check what is learned against a closed form
+SHORT_FEATURES = {
+    "optim.method": "features",
+    "network.features": 300,
+    "sampling.n_samples": 1500,
+    "validation.n_radius": 4,
+    "validation.n_mu": 4,
+    "validation.max_nodes": 0,
+    "validation.tol": 1e-2,
+}
+
+
+def short_features_config(**overrides) -> TrainConfig:
+    """:data:`SHORT_FEATURES` as a TrainConfig, with ``overrides`` (dotted keys) on top."""
+    return load_config(None, **{**SHORT_FEATURES, **overrides})
 
 
 def seeded_train(gen, cfg: TrainConfig, **options):

@@ -129,23 +129,10 @@ def test_the_pinn_learns_the_stein_quadratic_form_and_states_its_error(tmp_path)
     against its quadratic form, P solved per Om from R^T P R - a P = E11, at random points of its
     disc and Om range: every state and input, and honest where it calls a point valid. (Its default
     training: 29 s, 2000 points median 2.5e-7, max 9.7e-6, all within 1e-4 and valid.)"""
-    from seeded import seeded_train
-
-    from regsym.solution.pinn.config import load_config
+    from seeded import seeded_train, short_features_config
 
     _, g = _derived(tmp_path, "stein_plant", STEIN)
-    cfg = load_config(
-        None,
-        **{
-            "optim.method": "features",
-            "network.features": 300,
-            "sampling.n_samples": 1500,
-            "validation.n_radius": 4,
-            "validation.n_mu": 4,
-            "validation.max_nodes": 0,
-            "validation.tol": 1e-2,
-        },
-    )
+    cfg = short_features_config()
     sol = seeded_train(g, cfg)
     rng = np.random.default_rng(5)
     n = 400
@@ -318,22 +305,9 @@ def test_the_grid_steps_each_cell_by_the_plants_map(sampled):
 def test_the_pinn_learns_the_sampled_steady_state_and_states_its_error(sampled):
     """A short random-features training (5 s here): the network at s(w) where continuous time has
     its Lie derivative; against the closed form at random points, and honest where it is valid."""
-    from seeded import seeded_train
+    from seeded import seeded_train, short_features_config
 
-    from regsym.solution.pinn.config import load_config
-
-    cfg = load_config(
-        None,
-        **{
-            "optim.method": "features",
-            "network.features": 300,
-            "sampling.n_samples": 1500,
-            "validation.n_radius": 4,
-            "validation.n_mu": 4,
-            "validation.max_nodes": 0,
-            "validation.tol": 1e-2,
-        },
-    )
+    cfg = short_features_config()
     sol = seeded_train(sampled, cfg)
     rng = np.random.default_rng(3)
     n = 1000

@@ -294,23 +294,9 @@ def test_the_pinn_learns_the_least_norm_member_and_states_its_error(dual):
     """A short random-features training (17 s here): the network learns the weighted least-norm
     member, not another one (the unweighted member's u_t is about 1.7 away at |w| = 1.5), and
     its error map bounds its error wherever it calls a point valid."""
-    from seeded import seeded_train
+    from seeded import seeded_train, short_features_config
 
-    from regsym.solution.pinn.config import load_config
-
-    cfg = load_config(
-        None,
-        **{
-            "optim.method": "features",
-            "network.features": 300,
-            "sampling.n_samples": 1500,
-            "validation.n_radius": 4,
-            "validation.n_mu": 4,
-            "validation.max_nodes": 0,
-            "validation.tol": 1e-2,
-            "validation.anchor": "min-norm",
-        },
-    )
+    cfg = short_features_config(**{"validation.anchor": "min-norm"})
     sol = seeded_train(dual, cfg)
     assert sol.formulation == "min_norm" and sol.anchor == "refuse"  # the min_norm rows are regular
     rng = np.random.default_rng(3)

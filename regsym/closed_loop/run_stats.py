@@ -31,8 +31,8 @@ class AdaptiveResult:
 
 class RunStats:
     """Per-run bookkeeping over ``steps`` RK4 steps of ``dt`` (horizon T): :meth:`stop` marks the runs whose
-    next state or input is bad, :meth:`add` takes the errors |e| after each step; :meth:`means`
-    gives (mean, mean over the last third, max), NaN means where a run stopped."""
+    next state or input is bad, :meth:`add` takes the errors |e| after each step; :meth:`fields`
+    gives what an :class:`AdaptiveResult` reports of them."""
 
     def __init__(self, e0: torch.Tensor, steps: int, dt: float, T: float, state_bound: float):
         B = len(e0)
@@ -74,8 +74,9 @@ class RunStats:
         self.max_e[a] = torch.maximum(self.max_e[a], e[a])
         self.last_e = e
 
-    def means(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(mean |e| over [0, T], over [2T/3, T], max |e|), [B, p]; the means NaN where a run stopped."""
+    def fields(self) -> dict:
+        """The fields of an :class:`AdaptiveResult`: t_end, diverged, reason, the mean |e| over
+        [0, T] and over [2T/3, T] (NaN where a run stopped) and the max |e|, [B, p]."""
         diverged = ~self.alive.numpy()
         mean = (self.sum_e / self.steps).numpy()
         if self.steps > self.k_last:
@@ -84,16 +85,11 @@ class RunStats:
             mean_last = self.last_e.numpy().copy()
         mean[diverged] = np.nan
         mean_last[diverged] = np.nan
-        return mean, mean_last, self.max_e.numpy()
-
-    def fields(self) -> dict:
-        """The fields of an :class:`AdaptiveResult` (t_end, diverged, reason, the means and max)."""
-        mean, mean_last, max_e = self.means()
         return {
             "t_end": self.t_end,
-            "diverged": ~self.alive.numpy(),
+            "diverged": diverged,
             "reason": self.reason,
             "mean_abs_error": mean,
-            "max_abs_error": max_e,
+            "max_abs_error": self.max_e.numpy(),
             "mean_abs_error_last": mean_last,
         }
