@@ -92,3 +92,40 @@ def test_only_the_kept_candidate_is_refined_and_each_orbit_is_solved_once(gen, m
     assert len(calls) == sum(1 for r in sol.metrics["error_map"]["radii"] if r > 0) * len(
         sol.metrics["error_map"]["mu_axes"][0]
     )
+
+
+@pytest.mark.parametrize("model", ["pendulum", "pendulum_sampled"])
+def test_the_collocation_template_gives_the_system_built_for_one_orbit(model):
+    """An orbit's collocation rows and Jacobian from the template built once per (model, M) are those
+    of the system built with the orbit's radius, mu and derivative matrices as constants (how each
+    orbit was built before the template), at a random point of the nodes, on two orbits in turn."""
+    import casadi as ca
+
+    from regsym.solution.steady import orbit_w
+    from regsym.symbolic.generated import load_generated
+
+    gen = load_generated(model)
+    form = gen.meta["default"]
+    M, K = 17, len(gen.formulation(form)["sigma"])
+    rng = np.random.default_rng(3)
+    before = len(orbit._TEMPLATES)
+    for R, om in [(0.7, 0.9), (1.3, 1.4)]:
+        mu = np.array([om])
+        coll = orbit._Collocation(gen, form, M, R, om, mu)
+        theta = 2 * np.pi * np.arange(M) / M
+        X = ca.MX.sym("X", K * M)
+        Xm = ca.reshape(X, K, M)
+        if gen.discrete:
+            d1, d2 = ca.mtimes(Xm, ca.DM(orbit.shift_matrix(M, om).T)), ca.MX.zeros(K, M)
+        else:
+            D = orbit.diff_matrix(M)
+            d1, d2 = om * ca.mtimes(Xm, ca.DM(D.T)), om * om * ca.mtimes(Xm, ca.DM((D @ D).T))
+        W, MU = ca.DM(orbit_w(R, theta).T), ca.DM(np.repeat(mu[:, None], M, axis=1))
+        r = ca.vec(gen.casadi(f"{form}_residual").map(M)(Xm, d1, d2, W, MU))
+        x = rng.normal(size=K * M)
+        rows = np.array(ca.Function("g", [X], [r])(x)).ravel()
+        jac = np.array(ca.Function("j", [X], [ca.jacobian(r, X)])(x))
+        assert np.allclose(coll.fun(x), rows, rtol=1e-13, atol=1e-13)
+        assert np.allclose(np.array(coll.f(x)).ravel(), rows, rtol=1e-13, atol=1e-13)
+        assert np.allclose(coll.jac(x), jac, rtol=1e-12, atol=1e-12)
+    assert len(orbit._TEMPLATES) <= before + 1  # the second orbit reused the first one's template

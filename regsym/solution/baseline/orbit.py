@@ -130,36 +130,60 @@ class OrbitSolution(Solution):
         check_mu_arrays(self, where)
 
 
+_TEMPLATES: dict = {}  # (generated code, formulation, M) -> (rows, Jacobian): CasADi Functions of the orbit's data
+_TEMPLATE_LIMIT = 32  # kept at most (a training's validation meets a few M per formulation)
+
+
+def collocation_template(gen: Generated, form: str, M: int):
+    """(rows, Jacobian): CasADi Functions of (X, W, MU, A1, A2) on M nodes, the residual mapped over
+    the nodes with the phase derivatives d1 = Xm A1, d2 = Xm A2 (Xm the K x M node values): built,
+    and the Jacobian derived by AD, once per (generated code, formulation, M) and reused for every
+    orbit, radius and mu (the continuation in the radius and a validation's orbits meet the same M
+    many times; deriving the Jacobian was most of an orbit's time)."""
+    key = (str(gen.folder), gen.code_hash, form, M)
+    if key not in _TEMPLATES:
+        K = len(gen.formulation(form)["sigma"])
+        F = gen.casadi(f"{form}_residual")
+        nw, nmu = F.size1_in(3), F.size1_in(4)
+        X = ca.MX.sym("X", K * M)
+        W, MU = ca.MX.sym("W", nw, M), ca.MX.sym("MU", nmu, M)
+        A1, A2 = ca.MX.sym("A1", M, M), ca.MX.sym("A2", M, M)
+        Xm = ca.reshape(X, K, M)
+        r = ca.vec(F.map(M)(Xm, ca.mtimes(Xm, A1), ca.mtimes(Xm, A2), W, MU))
+        args = [X, W, MU, A1, A2]
+        if len(_TEMPLATES) >= _TEMPLATE_LIMIT:
+            _TEMPLATES.pop(next(iter(_TEMPLATES)))
+        _TEMPLATES[key] = (ca.Function("g", args, [r]), ca.Function("j", args, [ca.jacobian(r, X)]))
+    return _TEMPLATES[key]
+
+
 class _Collocation:
-    """The collocation system on one orbit, built once per (M, R) with CasADi."""
+    """The collocation system on one orbit: :func:`collocation_template`'s Functions at the orbit's
+    nodes, radius, mu and frequency."""
 
     def __init__(self, gen: Generated, form: str, M: int, R: float, omega: float, mu: np.ndarray):
         self.M, self.K = M, len(gen.formulation(form)["sigma"])
         theta = 2 * np.pi * np.arange(M) / M
         self.theta = theta
-        F = gen.casadi(f"{form}_residual").map(M)
-        X = ca.MX.sym("X", self.K * M)
-        Xm = ca.reshape(X, self.K, M)
         if gen.discrete:  # one step ahead: the interpolant at each node's phase plus the step's angle
-            d1 = ca.mtimes(Xm, ca.DM(shift_matrix(M, omega).T))
-            d2 = ca.MX.zeros(self.K, M)
+            A1, A2 = shift_matrix(M, omega).T, np.zeros((M, M))
         else:
             D = diff_matrix(M)
-            d1 = omega * ca.mtimes(Xm, ca.DM(D.T))
-            d2 = omega * omega * ca.mtimes(Xm, ca.DM((D @ D).T))
-        W = ca.DM(orbit_w(R, theta).T)
-        MU = ca.DM(np.repeat(mu[:, None], M, axis=1))
-        r = ca.vec(F(Xm, d1, d2, W, MU))
+            A1, A2 = omega * D.T, omega * omega * (D @ D).T
+        G, JG = collocation_template(gen, form, M)
+        self._data = [ca.DM(orbit_w(R, theta).T), ca.DM(np.repeat(mu[:, None], M, axis=1)), ca.DM(A1), ca.DM(A2)]
+        X = ca.MX.sym("X", self.K * M)
+        r = G(X, *self._data)
         self.rows = int(r.shape[0])
         self.weights = norm_weights(gen, gen.formulation(form))  # [K] of the least-norm objective
-        self.f = ca.Function("g", [X], [r])
-        self.j = ca.Function("j", [X], [ca.jacobian(r, X)])
+        self.f = ca.Function("g", [X], [r])  # the rows as a Function of the nodes (Ipopt's constraints)
+        self._rows, self._jac = G, JG
 
     def fun(self, x):
-        return np.array(self.f(x)).ravel()
+        return np.array(self._rows(x, *self._data)).ravel()
 
     def jac(self, x):
-        return np.array(self.j(x))
+        return np.array(self._jac(x, *self._data))
 
     def solve(
         self,
