@@ -42,7 +42,7 @@ from ..protocol import Region, Solution, array_error, check_shape, layout_dims, 
 from ..solvability import check_anchor
 from ..steady import mu_vector, torus_w, trim
 from .common import check_config_mu, check_square, check_tone_frequencies, newton_solve, tone_frequencies
-from .orbit import MAX_CONTINUATION_STEPS, SOLVERS, diff_matrix, relative_change
+from .orbit import MAX_CONTINUATION_STEPS, SOLVERS, diff_matrix, node_jacobians, relative_change, structured_jacobian
 
 SINGULAR_RTOL = 1e-11  # a harmonic whose linearised operator has s_min <= this * s_max: resonant, refused
 MAX_JACOBIAN = 5e7  # entries of the dense Jacobian (unknowns x nodes, squared; 400 MB each copy) refused above
@@ -198,27 +198,15 @@ class _TorusCollocation:
         Xm = ca.reshape(X, self.K, self.M)  # column p: the unknowns at node p
         r = ca.vec(res.map(self.M)(Xm, ca.mtimes(Xm, ca.DM(L.T)), ca.mtimes(Xm, ca.DM(self.L2.T)), W, MU))
         self.f = ca.Function("g", [X], [r])
-        # the Jacobian by its structure: each node's rows depend on sigma there and, through L and L^2,
-        # on every node's; a node's own derivatives by CasADi's AD, mapped over the nodes
-        sig, d1, d2 = (ca.MX.sym(n, self.K) for n in ("sig", "d1", "d2"))
-        wp, mp = ca.MX.sym("w", w.shape[1]), ca.MX.sym("mu", len(mu))
-        rp = res(sig, d1, d2, wp, mp)
-        node = ca.Function("node", [sig, d1, d2, wp, mp], [ca.jacobian(rp, v) for v in (sig, d1, d2)])
-        self._node = node.map(self.M)
+        self._node = node_jacobians(gen, form).map(self.M)  # the Jacobian by its structure
         self._w, self._mu = W, MU
 
     def fun(self, x):
         return np.array(self.f(x)).ravel()
 
     def jac(self, x):
-        """d rows / d x [M R, M K], node-major on both sides: diag(A0) + A1 (L x I) + A2 (L^2 x I)."""
-        Xm = x.reshape((self.K, self.M), order="F")
-        A = [np.array(a) for a in self._node(Xm, Xm @ self.L.T, Xm @ self.L2.T, self._w, self._mu)]
-        R = A[0].shape[0]
-        A0, A1, A2 = (a.reshape(R, self.M, self.K).transpose(1, 0, 2) for a in A)  # [M, R, K] each
-        J = np.einsum("pik,pq->piqk", A1, self.L) + np.einsum("pik,pq->piqk", A2, self.L2)
-        J[np.arange(self.M), :, np.arange(self.M), :] += A0
-        return J.reshape(self.M * R, self.M * self.K)
+        """d rows / d x [M R, M K], node-major on both sides (:func:`.orbit.structured_jacobian`)."""
+        return structured_jacobian(self._node, x.reshape((self.K, self.M), order="F"), self.L, self.L2, self._w, self._mu)
 
     def solve(self, X0: np.ndarray, tol: float, solver: str):
         """(nodes [K, M, .., M], iterations, residual)."""
