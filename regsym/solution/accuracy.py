@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import InputError, NumericalError
 from .protocol import Solution, steady_state
-from .steady import orbit_w, trim
+from .steady import cached_trims, orbit_w, trim
 
 SAFETY = 2.0  # estimate = SAFETY * max error at the enclosing cell's corners (docs/pinn.md: why 2)
 KINK_LIMIT = 1e4  # a jet whose kink indicator exceeds this on a node's orbit: the node's error is unknown
@@ -60,14 +60,16 @@ def cached_references() -> Iterator[None]:
     """Within the block, :func:`reference_on_orbit` computes each orbit's reference once (keyed by the
     generated code's hash, the formulation, the orbit, the phases and the anchor; a failure is kept
     and raised again): a training validates several candidate networks on the same nodes, and the
-    collocation, not the network, is what the validation spends its time on. Outside such a block
-    nothing is kept (a later call sees any change to the solver)."""
+    collocation, not the network, is what the validation spends its time on; the trims the
+    collocations start from are solved once per mu too (:func:`regsym.solution.steady.cached_trims`).
+    Outside such a block nothing is kept (a later call sees any change to the solver)."""
     global _REFERENCES
     outer = _REFERENCES
     if outer is None:
         _REFERENCES = {}
     try:
-        yield
+        with cached_trims():
+            yield
     finally:
         _REFERENCES = outer
 

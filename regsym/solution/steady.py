@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
@@ -253,7 +255,36 @@ def _trim_equations(gen: Generated, mu, formulation):
     return form, mu_v, fun, jac
 
 
+_TRIMS: dict | None = None  # within cached_trims(): (code, formulation, mu, anchor) -> the trim
+
+
+@contextmanager
+def cached_trims() -> Iterator[None]:
+    """Within the block, :func:`trim` solves each (generated code, formulation, mu, anchor) once and
+    returns copies (a validation's orbit collocations start from the trim at their mu, and a map
+    has a few mu values for many radii); a failure is not kept. Outside such a block nothing is kept."""
+    global _TRIMS
+    outer = _TRIMS
+    if outer is None:
+        _TRIMS = {}
+    try:
+        yield
+    finally:
+        _TRIMS = outer
+
+
 def trim(gen: Generated, mu=None, formulation: str | None = None, anchor: str = "refuse") -> dict:
+    """The steady state at w = 0 (jets vanish there since s(0) = 0), by name, with feasibility;
+    within :func:`cached_trims` solved once per (model, formulation, mu, anchor)."""
+    if _TRIMS is None:
+        return _trim(gen, mu, formulation, anchor)
+    key = (str(gen.folder), gen.code_hash, formulation, tuple(mu_vector(gen, mu).tolist()), anchor)
+    if key not in _TRIMS:
+        _TRIMS[key] = _trim(gen, mu, formulation, anchor)
+    return dict(_TRIMS[key])
+
+
+def _trim(gen: Generated, mu=None, formulation: str | None = None, anchor: str = "refuse") -> dict:
     """The steady state at w = 0 (jets vanish there since s(0) = 0), by name, with feasibility.
 
     Screened (:mod:`regsym.solution.solvability`): where the Jacobian there is singular (a continuum of

@@ -181,7 +181,8 @@ class Optim(Section):
     lr_final: float = 1e-6
     lbfgs_iterations: int = 0
     lbfgs_batch: int = 3000
-    lm_iterations: int = 300  # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
+    lm_iterations: int = 200  # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
+    lm_extra_steps: int = 2  # steps per LM iteration after its first, with its Jacobian and factor (modified LM)
     lm_rows: int = 9000  # LM on at most this many residual rows (points x rows of the model)
     lm_weight_decay: float = 1e-12  # LM minimises mean r^2 + this x |parameters|^2: without it LM drove
     # the helicopter's hidden weights to 8e4 (near-step units: slivers where wx was off by 1e-2; docs/pinn.md)
@@ -196,7 +197,7 @@ class Optim(Section):
 
     def __post_init__(self):
         self._check_choices()
-        nonneg = ("seed", "lbfgs_iterations", "lm_iterations")
+        nonneg = ("seed", "lbfgs_iterations", "lm_iterations", "lm_extra_steps")
         for key in (
             "epochs",
             "batch_size",
@@ -205,6 +206,7 @@ class Optim(Section):
             "lbfgs_iterations",
             "lbfgs_batch",
             "lm_iterations",
+            "lm_extra_steps",
             "feature_iterations",
             "lm_rows",
         ):

@@ -171,6 +171,7 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
 
     cost = objective(r, theta)
     before, lam, its, reason = float(r @ r) / m, 1e-3, 0, "max_iter reached"
+    extra = 0  # steps taken with an iteration's Jacobian after its first (optim.lm_extra_steps)
     losses = [before]  # the loss after every accepted step (what a stopping rule would be judged by)
     for its in range(1, iterations + 1):  # noqa: B007 (its: the count of iterations, read after the loop)
         with torch.no_grad():
@@ -196,8 +197,21 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
             reason = "no decrease at any damping"
             break
         rel = (cost - c_new) / cost
-        theta, r, cost, lam = theta + step, r_new, c_new, max(lam / 3.0, 1e-12)
+        theta, r, cost = theta + step, r_new, c_new
         losses.append(float(r @ r) / m)
+        for _ in range(optim.lm_extra_steps):  # the same J and factor, the new residual (modified LM)
+            with torch.no_grad():
+                g = J.T @ r + (c_wd * theta if c_wd else 0.0)
+                step = -torch.cholesky_solve(g[:, None], L)[:, 0]
+                r_new = residual(theta + step)
+                c_new = objective(r_new, theta + step)
+            if not (np.isfinite(c_new) and c_new < cost):
+                break
+            rel = (cost - c_new) / cost
+            theta, r, cost = theta + step, r_new, c_new
+            losses.append(float(r @ r) / m)
+            extra += 1
+        lam = max(lam / 3.0, 1e-12)
         if rel < 1e-12:
             reason = "relative decrease below 1e-12"
             break
@@ -212,6 +226,7 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
         "points": m,
         "loss_before": before,
         "iterations": its,
+        "extra_steps": extra,
         "stop": reason,
         "damping": lam,
         "losses": losses,
