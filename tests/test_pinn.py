@@ -479,3 +479,41 @@ def test_lm_weight_decay_bounds_the_weights_and_is_reported_apart_from_the_loss(
         assert entries[wd]["objective"] == pytest.approx(entries[wd]["loss"] + wd * norms[wd], rel=1e-9)
     assert norms[1e-3] < 0.9 * norms[0.0]
     assert entries[0.0]["objective"] == entries[0.0]["loss"]
+
+
+def test_lm_extra_steps_reuse_the_jacobian_and_only_lower_the_objective(gen):
+    """optim.lm_extra_steps: after each accepted step LM takes more with the same Jacobian and
+    factor on the new residual, each kept only where the objective falls. From one state, 30
+    iterations with 2 such steps take some (the count is reported), never raise the objective, and
+    end below 30 plain iterations (the extra steps are descent steps, not a relabelling)."""
+    from dataclasses import replace
+
+    from regsym.solution.baseline.common import check_square
+    from regsym.solution.pinn.loss import Loss
+    from regsym.solution.pinn.optimizers import adam_epoch, levenberg_marquardt
+    from regsym.solution.pinn.sampling import training_set
+    from regsym.solution.pinn.train import build_network
+
+    g = gen("pendulum")
+    cfg = load_config(None, **{"network.hidden": [12, 12], "sampling.n_samples": 400, "optim.lm_weight_decay": 0.0})
+    form = check_square(g, None, "refuse")["name"]
+    w, mu, info = training_set(g, form, cfg.sampling, 0)
+    loss = Loss(g, form, cfg.loss, cfg.optim.lie, "cpu")
+    W, MU = torch.as_tensor(w), torch.as_tensor(mu)
+    with torch_settings(cfg.optim):
+        net = build_network(g, form, cfg.network, torch.float64, info["radius"], torch.device("cpu"))
+        adam = torch.optim.Adam(net.parameters(), lr=cfg.optim.lr_init)
+        for e in range(3):
+            adam_epoch(net, loss, W, MU, cfg.optim, 0.0, adam=adam, epoch=e)
+        start = {k: v.clone() for k, v in net.state_dict().items()}
+        runs = {}
+        for extra in (0, 2):
+            net.load_state_dict(start)
+            runs[extra] = levenberg_marquardt(net, loss, W, MU, replace(cfg.optim, lm_iterations=30, lm_extra_steps=extra), 0.0)
+    plain, modified = runs[0], runs[2]
+    assert plain["extra_steps"] == 0 and 0 < modified["extra_steps"] <= 2 * modified["iterations"]
+    assert len(modified["losses"]) == modified["iterations"] + modified["extra_steps"] + 1
+    for run in runs.values():
+        L = np.array(run["losses"])
+        assert np.all(np.diff(L) < 0), L  # without the weight term the objective is the loss
+    assert modified["loss"] < plain["loss"], (modified["loss"], plain["loss"])

@@ -6,8 +6,8 @@ finiteness of its values when it is built (InputError naming where and "section.
 training function receives the section it reads. The defaults -- the fields' defaults, the one
 place they are written -- are the accurate setting measured in docs/pinn.md: 3000 quasi-random
 points over the whole (w, mu) domain; method "auto" (random features, kept where the validation
-finds them within tol, else a [32, 32] network by 10 Adam epochs and 300 Levenberg-Marquardt
-iterations); then the error map. The paper's setting is ``configs/paper.toml``.
+finds them within tol, else a [32, 32] network by 10 Adam epochs and 200 Levenberg-Marquardt
+iterations of up to 3 steps each); then the error map. The paper's setting is ``configs/paper.toml``.
 
 What a Solution saves (``config["train"]``, ``config.toml``) is :meth:`TrainConfig.as_dict`, plain
 JSON with lists where the sections hold tuples. Seeds and thread counts are the caller's
