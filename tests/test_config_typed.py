@@ -55,8 +55,8 @@ SAVED_DEFAULTS = {
         "lr_final": 1e-6,
         "lbfgs_iterations": 0,
         "lbfgs_batch": 3000,
-        "lm_iterations": 200,  # 300 of one step each until 2026-12-24, then 200 of up to 3
-        "lm_extra_steps": 2,
+        "lm_iterations": 250,  # 300 of one step each until 2026-12-24, then 250 of up to 2
+        "lm_extra_steps": 1,
         "lm_rows": 9000,
         "lm_weight_decay": 1e-12,
         "dtype": "float64",

@@ -6,8 +6,8 @@ finiteness of its values when it is built (InputError naming where and "section.
 training function receives the section it reads. The defaults -- the fields' defaults, the one
 place they are written -- are the accurate setting measured in docs/pinn.md: 3000 quasi-random
 points over the whole (w, mu) domain; method "auto" (random features, kept where the validation
-finds them within tol, else a [32, 32] network by 10 Adam epochs and 200 Levenberg-Marquardt
-iterations of up to 3 steps each); then the error map. The paper's setting is ``configs/paper.toml``.
+finds them within tol, else a [32, 32] network by 10 Adam epochs and 250 Levenberg-Marquardt
+iterations of up to 2 steps each); then the error map. The paper's setting is ``configs/paper.toml``.
 
 What a Solution saves (``config["train"]``, ``config.toml``) is :meth:`TrainConfig.as_dict`, plain
 JSON with lists where the sections hold tuples. Seeds and thread counts are the caller's
@@ -181,8 +181,8 @@ class Optim(Section):
     lr_final: float = 1e-6
     lbfgs_iterations: int = 0
     lbfgs_batch: int = 3000
-    lm_iterations: int = 200  # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
-    lm_extra_steps: int = 2  # steps per LM iteration after its first, with its Jacobian and factor (modified LM)
+    lm_iterations: int = 250  # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
+    lm_extra_steps: int = 1  # steps per LM iteration after its first, with its Jacobian and factor (modified LM)
     lm_rows: int = 9000  # LM on at most this many residual rows (points x rows of the model)
     lm_weight_decay: float = 1e-12  # LM minimises mean r^2 + this x |parameters|^2: without it LM drove
     # the helicopter's hidden weights to 8e4 (near-step units: slivers where wx was off by 1e-2; docs/pinn.md)

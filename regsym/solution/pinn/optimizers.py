@@ -127,8 +127,8 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
     + c I)) dp = -(J^T r + c p), c = m x weight decay, are solved by Cholesky. After an accepted
     step, up to ``optim.lm_extra_steps`` more are taken with the same J and Cholesky factor on the
     new residual (the modified LM of Fan's, each kept only where the objective falls; a J^T r and
-    two triangular solves instead of a new J and J^T J): on the helicopter, 200 iterations with 2
-    such steps reach a loss of 2.8e-8 in 97 s where 300 plain ones reached 3.9e-8 in 120 s. For small
+    two triangular solves instead of a new J and J^T J): on the helicopter, 200 iterations with 1
+    such step reach a loss of 3.8e-8 in 86 s where 300 plain ones reached 3.9e-8 in 120 s (docs/pinn.md). For small
     networks only: the normal matrix is parameters x parameters. ``losses``: mean r^2 before and after each
     accepted step (the trajectory a stopping rule would be judged by). The entry's ``loss`` is mean r^2 (as every
     phase's), ``objective`` with the weight term."""
