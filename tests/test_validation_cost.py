@@ -129,3 +129,29 @@ def test_the_collocation_template_gives_the_system_built_for_one_orbit(model):
         assert np.allclose(np.array(coll.f(x)).ravel(), rows, rtol=1e-13, atol=1e-13)
         assert np.allclose(coll.jac(x), jac, rtol=1e-12, atol=1e-12)
     assert len(orbit._TEMPLATES) <= before + 1  # the second orbit reused the first one's template
+
+
+def test_the_validation_runs_torch_on_one_thread_and_restores_the_count(monkeypatch):
+    """validate() measures the map with one torch thread (beside busy processes a second one only
+    waits for a core), and gives the caller its thread count back, also when the map fails."""
+    from types import SimpleNamespace
+
+    import regsym.solution.pinn.validation as validation
+    from regsym.errors import InputError
+    from regsym.solution.pinn.config import TrainConfig
+
+    seen = []
+
+    def planted(sol, cfg, refine):
+        seen.append(torch.get_num_threads())
+        raise InputError("planted", "exosystem", "no circular orbits")
+
+    monkeypatch.setattr(validation, "_error_map", planted)
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        sol = SimpleNamespace(gen=SimpleNamespace(one_tone=True), metrics={})
+        assert validation.validate(sol, TrainConfig().validation) == "not validated"
+        assert seen == [1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

@@ -5,6 +5,8 @@ the verdict, and the ranking of candidate networks by their coarse maps."""
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -13,6 +15,23 @@ from .. import accuracy, torus_map
 from ..accuracy import KINK_LIMIT, error_map
 from .config import Validation
 from .solution import PINNSolution
+
+
+@contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """torch on one thread within the block, the caller's count restored after. The validation is
+    many small evaluations (orbit collocation's trims, the network on 96 or 8192 phases of an
+    orbit): on a quiet machine one thread validates the default helicopter network as fast as two
+    (12.0-12.8 s against 12.0-12.1 s), beside two busy processes twice as fast (47-83 s against
+    124-146 s), where a second thread waits for a core at every small operation."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
 
 
 def refine_kept(sol: PINNSolution, validation: Validation, progress=None) -> None:
@@ -32,34 +51,10 @@ def validate(sol: PINNSolution, validation: Validation, progress=None, refine: b
     ``validation``); returns the status. With ``refine`` false the map stays on the coarse grid
     (the verdict and the counts are the coarse grid's either way)."""
     t = time.perf_counter()
-    a = sol.arrays
     maps = accuracy if sol.gen.one_tone else torus_map
     try:
-        if sol.gen.one_tone:
-            emap = error_map(
-                sol,
-                float(a["radius"]),
-                a["mu_lo"],
-                a["mu_hi"],
-                validation.n_radius,
-                validation.n_mu,
-                refine_tol=validation.tol if refine else None,
-                max_nodes=validation.max_nodes,
-                kink_limit=KINK_LIMIT,
-            )
-        else:  # several tones: nodes on tori (each tone's radius, each bias, each parameter)
-            emap = torus_map.error_map(
-                sol,
-                a["radius"],
-                a["bias_lo"],
-                a["bias_hi"],
-                a["mu_lo"],
-                a["mu_hi"],
-                validation.n_torus,
-                refine_tol=validation.tol if refine else None,
-                max_nodes=validation.max_torus_nodes,
-                kink_limit=KINK_LIMIT,
-            )
+        with one_torch_thread():
+            emap = _error_map(sol, validation, refine)
     except InputError as exc:  # e.g. an exosystem without circular orbits: no reference
         sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
         return "not validated"
@@ -90,6 +85,35 @@ def validate(sol: PINNSolution, validation: Validation, progress=None, refine: b
             {"phase": "validation", **{k: v for k, v in sol.metrics["validation"].items() if k != "worst_by_name"}}
         )
     return status
+
+
+def _error_map(sol: PINNSolution, validation: Validation, refine: bool) -> dict:
+    """The error map of ``validation``'s grid: (r, mu) nodes for one tone, tori for several."""
+    a = sol.arrays
+    if sol.gen.one_tone:
+        return error_map(
+            sol,
+            float(a["radius"]),
+            a["mu_lo"],
+            a["mu_hi"],
+            validation.n_radius,
+            validation.n_mu,
+            refine_tol=validation.tol if refine else None,
+            max_nodes=validation.max_nodes,
+            kink_limit=KINK_LIMIT,
+        )
+    return torus_map.error_map(  # several tones: nodes on tori (each tone's radius, each bias, each parameter)
+        sol,
+        a["radius"],
+        a["bias_lo"],
+        a["bias_hi"],
+        a["mu_lo"],
+        a["mu_hi"],
+        validation.n_torus,
+        refine_tol=validation.tol if refine else None,
+        max_nodes=validation.max_torus_nodes,
+        kink_limit=KINK_LIMIT,
+    )
 
 
 def all_within(sol: PINNSolution) -> bool:
