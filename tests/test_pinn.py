@@ -509,7 +509,9 @@ def test_lm_extra_steps_reuse_the_jacobian_and_only_lower_the_objective(gen):
         runs = {}
         for extra in (0, 2):
             net.load_state_dict(start)
-            runs[extra] = levenberg_marquardt(net, loss, W, MU, replace(cfg.optim, lm_iterations=30, lm_extra_steps=extra), 0.0)
+            runs[extra] = levenberg_marquardt(
+                net, loss, W, MU, replace(cfg.optim, lm_iterations=30, lm_extra_steps=extra), 0.0
+            )
     plain, modified = runs[0], runs[2]
     assert plain["extra_steps"] == 0 and 0 < modified["extra_steps"] <= 2 * modified["iterations"]
     assert len(modified["losses"]) == modified["iterations"] + modified["extra_steps"] + 1

@@ -135,6 +135,7 @@ def test_the_validation_runs_torch_on_one_thread_and_restores_the_count(monkeypa
     """validate() measures the map with one torch thread (beside busy processes a second one only
     waits for a core), and gives the caller its thread count back, also when the map fails."""
     from types import SimpleNamespace
+    from typing import Any, cast
 
     import regsym.solution.pinn.validation as validation
     from regsym.errors import InputError
@@ -150,7 +151,7 @@ def test_the_validation_runs_torch_on_one_thread_and_restores_the_count(monkeypa
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        sol = SimpleNamespace(gen=SimpleNamespace(one_tone=True), metrics={})
+        sol = cast(Any, SimpleNamespace(gen=SimpleNamespace(one_tone=True), metrics={}))
         assert validation.validate(sol, TrainConfig().validation) == "not validated"
         assert seen == [1] and torch.get_num_threads() == 2
     finally:

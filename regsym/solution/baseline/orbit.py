@@ -207,7 +207,9 @@ class _Collocation:
         return np.array(self._rows(x, *self._data)).ravel()
 
     def jac(self, x):
-        return structured_jacobian(self._node, x.reshape((self.K, self.M), order="F"), self._L1, self._L2, self._w, self._mu)
+        return structured_jacobian(
+            self._node, x.reshape((self.K, self.M), order="F"), self._L1, self._L2, self._w, self._mu
+        )
 
     def solve(
         self,

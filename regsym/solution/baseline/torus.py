@@ -206,7 +206,9 @@ class _TorusCollocation:
 
     def jac(self, x):
         """d rows / d x [M R, M K], node-major on both sides (:func:`.orbit.structured_jacobian`)."""
-        return structured_jacobian(self._node, x.reshape((self.K, self.M), order="F"), self.L, self.L2, self._w, self._mu)
+        return structured_jacobian(
+            self._node, x.reshape((self.K, self.M), order="F"), self.L, self.L2, self._w, self._mu
+        )
 
     def solve(self, X0: np.ndarray, tol: float, solver: str):
         """(nodes [K, M, .., M], iterations, residual)."""
