@@ -130,18 +130,31 @@ class OrbitSolution(Solution):
         check_mu_arrays(self, where)
 
 
-_TEMPLATES: dict = {}  # (generated code, formulation, M) -> (rows, node Jacobians): CasADi Functions
+_TEMPLATES: dict = {}  # (generated code, formulation, M) -> (rows, node Jacobians): collocation_template
+_NODE_JACOBIANS: dict = {}  # (generated code, formulation) -> node_jacobians
 _TEMPLATE_LIMIT = 32  # kept at most (a training's validation meets a few M per formulation)
 
 
 def node_jacobians(gen: Generated, form: str):
     """The generated residual's Jacobians at one node with respect to sigma, d1 and d2 (each R x K),
-    a CasADi Function of (sigma, d1, d2, w, mu) derived by AD."""
-    F = gen.casadi(f"{form}_residual")
-    sig, d1, d2 = (ca.MX.sym(n, F.size1_in(i)) for i, n in enumerate(("sig", "d1", "d2")))
-    wp, mp = ca.MX.sym("w", F.size1_in(3)), ca.MX.sym("mu", F.size1_in(4))
-    rp = F(sig, d1, d2, wp, mp)
-    return ca.Function("node", [sig, d1, d2, wp, mp], [ca.jacobian(rp, v) for v in (sig, d1, d2)])
+    a CasADi Function of (sigma, d1, d2, w, mu) derived by AD once per (generated code, formulation)
+    (the orbit's templates and every torus of a continuation map it over their nodes)."""
+    key = (str(gen.folder), gen.code_hash, form)
+    if key not in _NODE_JACOBIANS:
+        F = gen.casadi(f"{form}_residual")
+        sig, d1, d2 = (ca.MX.sym(n, F.size1_in(i)) for i, n in enumerate(("sig", "d1", "d2")))
+        wp, mp = ca.MX.sym("w", F.size1_in(3)), ca.MX.sym("mu", F.size1_in(4))
+        rp = F(sig, d1, d2, wp, mp)
+        nodes = ca.Function("node", [sig, d1, d2, wp, mp], [ca.jacobian(rp, v) for v in (sig, d1, d2)])
+        _remember(_NODE_JACOBIANS, key, nodes)
+    return _NODE_JACOBIANS[key]
+
+
+def _remember(cache: dict, key: tuple, value) -> None:
+    """Keep ``value`` in ``cache`` under ``key``, its oldest entry dropped past _TEMPLATE_LIMIT."""
+    if len(cache) >= _TEMPLATE_LIMIT:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
 
 
 def structured_jacobian(node_map, Xm: np.ndarray, L1: np.ndarray, L2: np.ndarray, W, MU) -> np.ndarray:
@@ -173,9 +186,8 @@ def collocation_template(gen: Generated, form: str, M: int):
         A1, A2 = ca.MX.sym("A1", M, M), ca.MX.sym("A2", M, M)
         Xm = ca.reshape(X, K, M)
         r = ca.vec(F.map(M)(Xm, ca.mtimes(Xm, A1), ca.mtimes(Xm, A2), W, MU))
-        if len(_TEMPLATES) >= _TEMPLATE_LIMIT:
-            _TEMPLATES.pop(next(iter(_TEMPLATES)))
-        _TEMPLATES[key] = (ca.Function("g", [X, W, MU, A1, A2], [r]), node_jacobians(gen, form).map(M))
+        node = node_jacobians(gen, form).map(M)
+        _remember(_TEMPLATES, key, (ca.Function("g", [X, W, MU, A1, A2], [r]), node))
     return _TEMPLATES[key]
 
 

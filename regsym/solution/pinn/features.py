@@ -75,7 +75,8 @@ def scaled_lstsq(J, b, rcond: float = 1e-13, drop: float = 1e-12):
     # at least rcond: where no column acts (J = 0) every column solves to 0, not 0 / 0
     damping = torch.eye(n, dtype=J.dtype, device=J.device) * (rcond * (scale > 0).sum().clamp_min(1).sqrt())
     top = torch.cat([J * scale, b.reshape(-1, 1)], dim=1)
-    R = torch.linalg.qr(torch.cat([top, torch.cat([damping, damping[:, :1] * 0], dim=1)]), mode="r").R
+    bottom = torch.cat([damping, torch.zeros((n, 1), dtype=J.dtype, device=J.device)], dim=1)
+    R = torch.linalg.qr(torch.cat([top, bottom]), mode="r").R
     return torch.linalg.solve_triangular(R[:n, :n], R[:n, n:], upper=True)[:, 0] * scale
 
 

@@ -173,6 +173,9 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
     def objective(r, theta):
         return (float(r @ r) + c_wd * float(theta @ theta)) / m
 
+    def gradient(J, r, theta):  # half the gradient of the sum of squares with the weight term
+        return J.T @ r + c_wd * theta if c_wd else J.T @ r
+
     cost = objective(r, theta)
     before, lam, its, reason = float(r @ r) / m, 1e-3, 0, "max_iter reached"
     extra = 0  # steps taken with an iteration's Jacobian after its first (optim.lm_extra_steps)
@@ -181,10 +184,9 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
         with torch.no_grad():
             J = jac(theta, Wb, MUb).reshape(len(r), -1)
             A = gram(J)
-            g = J.T @ r
+            g = gradient(J, r, theta)
             if c_wd:
                 A = A + c_wd * torch.eye(len(theta), dtype=A.dtype, device=A.device)
-                g = g + c_wd * theta
             d = torch.diagonal(A).clamp_min(1e-12)
             while True:
                 L, info = torch.linalg.cholesky_ex(A + lam * torch.diag(d))
@@ -205,8 +207,7 @@ def levenberg_marquardt(net, loss_fn, W, MU, optim: Optim, t0: float) -> dict:
         losses.append(float(r @ r) / m)
         for _ in range(optim.lm_extra_steps):  # the same J and factor, the new residual (modified LM)
             with torch.no_grad():
-                g = J.T @ r + (c_wd * theta if c_wd else 0.0)
-                step = -torch.cholesky_solve(g[:, None], L)[:, 0]
+                step = -torch.cholesky_solve(gradient(J, r, theta)[:, None], L)[:, 0]
                 r_new = residual(theta + step)
                 c_new = objective(r_new, theta + step)
             if not (np.isfinite(c_new) and c_new < cost):
