@@ -35,6 +35,7 @@ SAVED_DEFAULTS = {
         "resample": False,
         "margin": 0.3,
         "boundary": 0.1,
+        "extend": 0.05,
     },
     "loss": {"kind": "squared", "row_scaling": "none", "lambda_bc": 0.1, "row_weights": None},
     "validation": {
@@ -116,6 +117,7 @@ def test_sections_are_frozen_and_replace_checks_again():
         # ranges
         (Network, {"features": 0}, "network.features: must be an integer between 1 and 20000, got 0"),
         (Sampling, {"boundary": 0.6}, "sampling.boundary: must be a number in [0, 0.5], got 0.6"),
+        (Sampling, {"extend": -0.1}, "sampling.extend: must be a number in [0, 0.5], got -0.1"),
         (Optim, {"lbfgs_batch": 0}, "optim.lbfgs_batch: must be a positive integer, got 0"),
         (Validation, {"n_mu": 0}, "validation.n_mu: must be a positive integer, got 0"),
         (Validation, {"anchor": "any"}, "validation.anchor: 'any' is not one of"),

@@ -2,12 +2,15 @@
 network with a steep singular band at large r and high mu, and a strip without a reference) in
 place of orbit collocation, so the map's rule is tested alone, in milliseconds."""
 
+import itertools
 from typing import Any
 
 import numpy as np
 import pytest
 
 import regsym.solution.accuracy as accuracy
+from regsym.errors import InputError
+from regsym.solution import map_cells
 
 TOL = 1e-4
 NO_SOLUTION: Any = None  # orbit_error is replaced: the map never reads the Solution
@@ -72,11 +75,71 @@ def test_refinement_certifies_accurate_cells_the_coarse_map_refused(synthetic):
     assert f_ok > c_ok and f_lost < c_lost / 3, (c_ok, c_lost, f_ok, f_lost)
     assert fine["refined"]["base_nodes"] == 42 and 42 < fine["refined"]["nodes"] <= 160
     assert int(accuracy.base_nodes(fine).sum()) == 42 and accuracy.base_nodes(coarse).all()
-    assert len(set(synthetic)) == len(synthetic)  # every node measured once
-    # the map keeps its format: a tensor grid whose axes grew, the node values where they were
-    assert len(fine["worst"]) == len(fine["radii"]) and len(fine["worst"][0]) == len(fine["mu_axes"][0])
-    assert set(coarse["radii"]) <= set(fine["radii"]) and set(coarse["mu_axes"][0]) <= set(fine["mu_axes"][0])
+    assert len(set(synthetic)) == len(synthetic) == len(fine["nodes"])  # every node measured once
+    # the coarse grid stays a tensor (the same nodes for every network); the cells tile the domain
+    assert (fine["radii"], fine["mu_axes"], fine["worst"]) == (coarse["radii"], coarse["mu_axes"], coarse["worst"])
+    assert len(fine["leaves"]) > len(coarse["leaves"]) == 30
     accuracy.check_error_map(fine, "test")
+    # the same budget spent on rows of a tensor grid (the torus map's rule) certifies fewer cells
+    axes = [list(coarse["radii"]), list(coarse["mu_axes"][0])]
+    nodes = {}
+
+    def measure():
+        for key in itertools.product(*axes):
+            if key not in nodes:
+                nodes[key] = accuracy.orbit_error(NO_SOLUTION, key[0], np.array(key[1:]))
+
+    accuracy.measure_and_refine(axes, nodes, measure, TOL, 160)
+    vals = accuracy.node_values(axes, nodes).reshape(len(axes[0]), -1)
+    tensor = {"radii": axes[0], "mu_axes": axes[1:], "worst": vals.tolist()}
+    t_ok, t_wrong, t_lost = counts(tensor)
+    assert t_wrong == 0 and f_ok > t_ok and f_lost < t_lost, (t_ok, t_lost, f_ok, f_lost)
+
+
+def test_a_cut_measures_the_nodes_of_the_cut_only():
+    values: dict[tuple[float, float], float | None] = {(r, m): 1e-6 for r in (0.0, 1.0, 2.0) for m in (0.0, 1.0)}
+    values[(2.0, 1.0)] = None  # no reference: the cell [1, 2] x [0, 1] straddles
+    measured = []
+
+    def measure(keys):
+        measured.append(list(keys))
+        for k in keys:
+            values[k] = 1e-6
+
+    leaves = map_cells.coarse_leaves([[0.0, 1.0, 2.0], [0.0, 1.0]])
+    out, rounds = map_cells.refine(leaves, values, measure, TOL / 2, 9, [2.0, 1.0])
+    # the centre of the certified cell [0, 1] x [0, 1] first, then one cut of the other: along the
+    # axis where its corners disagree (both do: r first), two nodes; the budget (9) stops there
+    assert measured == [[(0.5, 0.5)], [(1.5, 0.0), (1.5, 1.0)]] and rounds == 1
+    assert sorted(out) == [((0.0, 1.0), (0.0, 1.0)), ((1.0, 1.5), (0.0, 1.0)), ((1.5, 2.0), (0.0, 1.0))]
+
+
+def test_a_leaf_counts_every_node_in_it_and_a_face_point_takes_the_better_leaf():
+    leaves = [((0.0, 1.0), (0.0, 1.0)), ((1.0, 1.5), (0.0, 1.0)), ((1.5, 2.0), (0.0, 1.0))]
+    values = {k: 1e-6 for leaf in leaves for k in map_cells.corners(leaf)}
+    values[(0.5, 0.5)] = 3e-6  # a centre probe above the corners
+    values[(1.5, 1.0)] = 4e-5  # a node on the faces of the two right leaves only
+    got = map_cells.leaf_values(leaves, values, set())
+    assert got.tolist() == [3e-6, 4e-5, 4e-5]
+    pts = np.array([[0.2, 0.2], [1.0, 0.5], [1.2, 0.5], [3.0, 0.5]])
+    est = map_cells.estimate(leaves, values, set(), pts, 2.0)
+    assert est[:3].tolist() == [6e-6, 6e-6, 8e-5] and np.isnan(est[3])  # off the map: no estimate
+    assert np.isposinf(map_cells.estimate(leaves, values, {(0.5, 0.5)}, pts[:1], 2.0)[0])  # a kink
+
+
+def test_a_map_whose_cells_do_not_tile_the_grid_is_refused(synthetic):
+    emap = accuracy.error_map(NO_SOLUTION, R, [LO], [HI], 6, 6, refine_tol=TOL, max_nodes=80)
+    accuracy.check_error_map(emap, "solution.json")
+    gap = {**emap, "leaves": emap["leaves"][1:]}
+    with pytest.raises(InputError, match="the leaves cover"):
+        accuracy.check_error_map(gap, "solution.json")
+    lost = {**emap, "nodes": emap["nodes"][:-1]}
+    with pytest.raises(InputError, match="corners without a node"):
+        accuracy.check_error_map(lost, "solution.json")
+    # a map saved before the cells (a tensor grid alone) still gives its estimates
+    old = {k: v for k, v in emap.items() if k not in ("leaves", "nodes")}
+    accuracy.check_error_map(old, "solution.json")
+    assert np.isfinite(accuracy.estimate(old, np.array([[0.3, 0.0]]), np.array([[0.3]]))).all()
 
 
 def test_no_refinement_without_a_budget(synthetic):

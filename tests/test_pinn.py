@@ -519,3 +519,26 @@ def test_lm_extra_steps_reuse_the_jacobian_and_only_lower_the_objective(gen):
         L = np.array(run["losses"])
         assert np.all(np.diff(L) < 0), L  # without the weight term the objective is the loss
     assert modified["loss"] < plain["loss"], (modified["loss"], plain["loss"])
+
+
+def test_the_sample_reaches_past_the_domains_edges_by_extend(gen):
+    """sampling.extend widens the Sobol sample's disc and parameter box (the pendulum: R and the
+    Omega range); 0 keeps it inside the domain, and a positive lower end stays positive."""
+    from regsym.solution.baseline.common import check_square
+    from regsym.solution.pinn.sampling import extended, training_set
+
+    g = gen("pendulum")
+    form = check_square(g, None)["name"]
+    (lo, hi), R = g.meta["exo_param_ranges"]["Omega"], float(g.meta["exo_radius"])
+    spread = {}
+    for e in (0.0, 0.1):
+        cfg = load_config(None, **{"sampling.n_samples": 400, "sampling.extend": e})
+        w, mu, info = training_set(g, form, cfg.sampling, cfg.optim.seed)
+        spread[e] = (float(np.hypot(w[:, 0], w[:, 1]).max()), float(mu.min()), float(mu.max()))
+        assert info["radius"] == R  # the domain (the network's validity) stays the model's
+    assert spread[0.0][0] <= R * (1 + 1e-12) and lo <= spread[0.0][1] and spread[0.0][2] <= hi
+    assert spread[0.1][0] > R and spread[0.1][1] < lo and spread[0.1][2] > hi
+    assert spread[0.1][0] <= 1.1 * R * (1 + 1e-12) and spread[0.1][2] <= hi + 0.1 * (hi - lo) + 1e-12
+    assert extended((0.25, 1.5), 0.05) == pytest.approx((0.1875, 1.5625))
+    assert extended((0.1, 10.0), 0.5) == (0.05, 14.95)  # halved at most: a frequency stays positive
+    assert extended((-1.0, 1.0), 0.1) == pytest.approx((-1.2, 1.2))

@@ -368,10 +368,16 @@ def test_one_tone_and_a_bias_trains_on_its_product_and_a_fixed_bias_has_one_map_
     from regsym.solution.torus_map import map_axes
 
     _, g = _derived(tmp_path, "tone_and_bias", ONE_TONE_AND_A_BIAS)
-    w, mu, info = training_set(g, "general", Sampling(n_samples=200, margin=0.0))
+    w, mu, info = training_set(g, "general", Sampling(n_samples=200, margin=0.0, extend=0.0))
     r = np.hypot(w[:, 0], w[:, 1])
     assert info["radius"] == [1.0] and r.max() <= 1 + 1e-12 and np.sum(np.isclose(r, 1.0)) >= 15
     assert np.all((w[:, 2] >= -0.5) & (w[:, 2] <= 0.5)) and np.all((mu >= 0.5) & (mu <= 0.8))
+    # the default sample reaches 5 % past every edge: the disc, the bias range, the mu range
+    w, mu, info = training_set(g, "general", Sampling(n_samples=200, margin=0.0))
+    r = np.hypot(w[:, 0], w[:, 1])
+    assert info["radius"] == [1.0] and np.sum(np.isclose(r, 1.05)) >= 15 and r.max() <= 1.05 + 1e-12
+    assert np.abs(w[:, 2]).max() > 0.5 and np.all(np.abs(w[:, 2]) <= 0.55 + 1e-12)
+    assert mu.min() < 0.5 and mu.max() > 0.8 and np.all((mu >= 0.485 - 1e-12) & (mu <= 0.815 + 1e-12))
     axes, names = map_axes(g, [1.0], [0.3], [0.3], [0.5], [0.8])
     assert names == ["|(w1, w2)|", "b", "Om1"] and axes[1] == [0.3] and axes[0] == [0.0, 0.5, 1.0]
     with pytest.raises(InputError, match="validation.n_torus"):

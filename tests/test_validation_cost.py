@@ -75,6 +75,7 @@ def test_only_the_kept_candidate_is_refined_and_each_orbit_is_solved_once(gen, m
             "network.mu_input": "linear",
             "optim.feature_iterations": 1,
             "sampling.n_samples": 200,
+            "sampling.extend": 0.0,  # the network the tol below was chosen for
             "optim.epochs": 2,
             "optim.lm_iterations": 20,
             "validation.tol": 0.15,  # the kept network (worst node 0.06 to 0.2) straddles tol / 2: refined
@@ -88,10 +89,8 @@ def test_only_the_kept_candidate_is_refined_and_each_orbit_is_solved_once(gen, m
     refined = sol.metrics["error_map"]["refined"]
     assert refined["nodes"] > refined["base_nodes"]  # the kept map was refined
     assert len(calls) == len(set(calls))  # every orbit solved once, the candidates' shared nodes too
-    # the coarse nodes with r > 0 were solved before the refinement, once for both candidates
-    assert len(calls) == sum(1 for r in sol.metrics["error_map"]["radii"] if r > 0) * len(
-        sol.metrics["error_map"]["mu_axes"][0]
-    )
+    # every node with r > 0 solved once: the coarse ones before the refinement, for both candidates
+    assert len(calls) == sum(1 for node in sol.metrics["error_map"]["nodes"] if node[0] > 0)
 
 
 @pytest.mark.parametrize("model", ["pendulum", "pendulum_sampled"])

@@ -21,6 +21,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from ..errors import InputError, NumericalError
+from . import map_cells
 from .protocol import Solution, steady_state
 from .steady import cached_trims, orbit_w, trim
 
@@ -201,42 +202,63 @@ def error_map(
     kink_limit: float | None = None,
 ) -> dict:
     """Worst error over all names at the nodes r in {0, R/n, ..., R} x the mu grid; with
-    ``refine_tol`` and ``max_nodes`` > the base grid's nodes, refined where that helps
-    (:func:`refinements`) until no cell asks for it or the next node would pass ``max_nodes``.
-    With ``kink_limit``, each node's orbit is also checked for a kink (:func:`kink_indicator`):
-    a node above the limit is listed in ``kinks`` and its error counts as infinite (:func:`estimate`)."""
+    ``refine_tol`` and ``max_nodes`` > the base grid's nodes, the grid's cells are cut where that
+    makes the estimate local (:func:`regsym.solution.map_cells.refine`) until no cell asks for it
+    or the next cut would pass ``max_nodes``. With ``kink_limit``, each node's orbit is also
+    checked for a kink (:func:`kink_indicator`): a node above the limit is listed in ``kinks`` and
+    its error counts as infinite (:func:`estimate`).
+
+    The map holds the coarse grid as a tensor (``radii``, ``mu_axes``, ``worst``: the same nodes
+    for every network of one config), every measured node (``nodes``: [r, mu..., worst]) and the
+    cells the estimate uses (``leaves``: [[lo, hi] per axis])."""
     axes = [[radius * k / n_radius for k in range(n_radius + 1)]] + [a.tolist() for a in _mu_axes(mu_lo, mu_hi, n_mu)]
     nodes: dict[tuple, dict] = {}  # node coordinates -> its orbit_error entry
+    values: dict[tuple, float | None] = {}  # node coordinates -> its worst error (None: no reference)
 
-    def measure():
-        for key in itertools.product(*axes):
+    def measure(keys):
+        for key in keys:
             if key not in nodes:
                 nodes[key] = orbit_error(sol, key[0], np.array(key[1:]), n_phase)
                 if kink_limit is not None and key[0] > 0:
                     nodes[key]["kink"] = kink_indicator(sol, key[0], np.array(key[1:]))
+                values[key] = None if nodes[key]["error"] is None else float(nodes[key]["worst"])
                 if progress is not None:
                     progress(nodes[key])
 
-    base, rounds, base_axes = measure_and_refine(axes, nodes, measure, refine_tol, max_nodes)
-    vals = node_values(axes, nodes).reshape(len(axes[0]), -1)
-    keys = list(itertools.product(*axes))
-    names_by_key = {k: (nodes[k]["where"]["name"] if nodes[k]["error"] is not None else "") for k in keys}
+    base_keys = list(itertools.product(*axes))
+    measure(base_keys)
+    leaves, rounds = map_cells.coarse_leaves(axes), 0
+    if refine_tol is not None and max_nodes > len(nodes):
+        spans = [a[-1] - a[0] for a in axes]
+        leaves, rounds = map_cells.refine(leaves, values, measure, refine_tol / SAFETY, max_nodes, spans)
+    vals = np.array([np.nan if values[k] is None else values[k] for k in base_keys], dtype=float)
+    vals = vals.reshape(len(axes[0]), -1)
+    names_by_key = {k: (nodes[k]["where"]["name"] if nodes[k]["error"] is not None else "") for k in base_keys}
     worst_name = [[names_by_key[(r, *m)] for m in itertools.product(*axes[1:])] for r in axes[0]]
     names = steady_state_names(sol)
+    every = list(nodes)
     return {
         "radii": axes[0],
         "mu_axes": axes[1:],
         "worst": [[None if not np.isfinite(v) else float(v) for v in row] for row in vals],
         "worst_name": worst_name,
+        "nodes": [[*k, values[k]] for k in every],
+        "leaves": [[list(p) for p in leaf] for leaf in leaves],
         "safety": SAFETY,
         "n_phase": n_phase,
-        "worst_by_name": summarize([nodes[k] for k in keys], names)["worst"],
-        "refined": {"base_nodes": base, "nodes": len(keys), "rounds": rounds, "base_axes": base_axes},
+        "worst_by_name": summarize([nodes[k] for k in every], names)["worst"],
+        "refined": {
+            "base_nodes": len(base_keys),
+            "nodes": len(every),
+            "rounds": rounds,
+            "leaves": len(leaves),
+            "base_axes": [list(a) for a in axes],
+        },
         **(
             {
                 "kink_limit": kink_limit,
-                "kink_indicator_max": max((nodes[k].get("kink", 0.0) for k in keys), default=0.0),
-                "kinks": [list(k) for k in keys if nodes[k].get("kink", 0.0) > kink_limit],
+                "kink_indicator_max": max((nodes[k].get("kink", 0.0) for k in every), default=0.0),
+                "kinks": [list(k) for k in every if nodes[k].get("kink", 0.0) > kink_limit],
             }
             if kink_limit is not None
             else {}
@@ -296,42 +318,30 @@ def node_values(axes: list[list[float]], nodes: dict) -> np.ndarray:
     return np.array(vals, dtype=float).reshape([len(a) for a in axes])
 
 
-MIN_SPLIT = 1 / 64  # a cell is not split below this share of its axis' span
-
-
 def refinements(axes: list[list[float]], vals: np.ndarray, limit: float, max_nodes: int) -> list[tuple[int, float]]:
-    """New axis values (axis, value) that make the map's estimate local where it is not.
+    """New axis values (axis, value) that make a tensor map's estimate local where it is not (the
+    torus map's; the one-tone map cuts cells alone, :mod:`regsym.solution.map_cells`).
 
     A point's estimate is SAFETY x the largest error at its cell's corners, so a cell whose worst
     corner is above ``limit`` (tol / SAFETY) refuses every point in it, even where its other
-    corners say the network is accurate: a steep rise towards a singular band, or a node without
-    a reference beside nodes with one. Such a cell (at least one corner within ``limit``, one
+    corners say the network is accurate. Such a cell (at least one corner within ``limit``, one
     above or unknown) is split at its midpoint along the axis where its corners disagree most
-    (the largest ratio along an edge; unknown counts as infinite). Split first the cells whose best
-    corner is smallest (the likeliest to be certified), while the grid stays within ``max_nodes``;
-    a split adds a whole row of the tensor grid. An axis of one value (a parameter or bias fixed
-    by its range) is a cell of one node along it, never split."""
+    (:func:`regsym.solution.map_cells.split_axis`). Split first the cells whose best corner is
+    smallest (the likeliest to be certified), while the grid stays within ``max_nodes``; a split
+    adds a whole row of the tensor grid. An axis of one value (a parameter or bias fixed by its
+    range) is a cell of one node along it, never split."""
     dims = [len(a) for a in axes]
     logv = np.log10(np.where(np.isfinite(vals), np.maximum(vals, 1e-300), np.inf)).reshape(dims)
+    spans = [a[-1] - a[0] for a in axes]
     wanted = []
     for cell in itertools.product(*[range(max(n - 1, 1)) for n in dims]):
         block = logv[tuple(slice(i, i + 2) for i in cell)]
         lo, hi = float(block.min()), float(block.max())
         if hi <= np.log10(limit) or lo > np.log10(limit):
             continue
-        spread = []
-        for d in range(len(dims)):
-            if dims[d] == 1:
-                spread.append(-1.0)
-                continue
-            a, b = np.take(block, 0, axis=d), np.take(block, 1, axis=d)
-            with np.errstate(invalid="ignore"):
-                gap = np.where(np.isinf(a) | np.isinf(b), np.where(a == b, 0.0, np.inf), np.abs(a - b))
-            span = axes[d][-1] - axes[d][0]
-            small = axes[d][cell[d] + 1] - axes[d][cell[d]] <= MIN_SPLIT * span
-            spread.append(-1.0 if small else float(gap.max()))
-        d = int(np.argmax(spread))
-        if spread[d] < 0:
+        widths = [axes[d][cell[d] + 1] - axes[d][cell[d]] if dims[d] > 1 else 0.0 for d in range(len(dims))]
+        d = map_cells.split_axis(block, widths, spans)
+        if d is None:
             continue
         wanted.append((lo, d, 0.5 * (axes[d][cell[d]] + axes[d][cell[d] + 1])))
     picks: list[tuple[int, float]] = []
@@ -359,8 +369,24 @@ def base_nodes(emap: dict) -> np.ndarray:
 
 
 def node_errors(emap: dict) -> np.ndarray:
-    """The map's node errors [radii, mu nodes] as floats, nan where a node has no reference."""
+    """The map's node errors [radii, mu nodes] as floats, nan where a node has no reference (the
+    coarse grid's, in a map with cells)."""
     return np.array([[np.nan if v is None else float(v) for v in row] for row in emap["worst"]], dtype=float)
+
+
+def all_node_errors(emap: dict) -> np.ndarray:
+    """[n] every measured node's error (the cells' nodes too), nan where a node has no reference."""
+    if "nodes" not in emap:
+        return node_errors(emap).ravel()
+    return np.array([np.nan if n[-1] is None else float(n[-1]) for n in emap["nodes"]], dtype=float)
+
+
+def map_cells_of(emap: dict) -> tuple[list, dict, set]:
+    """(leaves, {node: error or None}, kink nodes) of a map with cells, as :mod:`map_cells` takes them."""
+    leaves = [tuple((float(lo), float(hi)) for lo, hi in leaf) for leaf in emap["leaves"]]
+    values = {tuple(float(v) for v in n[:-1]): (None if n[-1] is None else float(n[-1])) for n in emap["nodes"]}
+    kinks = {tuple(float(v) for v in k) for k in emap.get("kinks", [])}
+    return leaves, values, kinks
 
 
 def check_error_map(emap, where) -> None:
@@ -375,13 +401,29 @@ def check_error_map(emap, where) -> None:
     safety = emap.get("safety", SAFETY)
     if not (isinstance(safety, (int, float)) and not isinstance(safety, bool) and safety >= SAFETY):
         raise InputError(where, "error_map", f"safety {safety!r} is below {SAFETY:g}: not a map this code wrote")
+    if "leaves" in emap:
+        d = 1 + len(emap["mu_axes"])
+        try:
+            if any(len(n) != d + 1 or (n[-1] is not None and not n[-1] >= 0) for n in emap["nodes"]):
+                raise ValueError("a node is not [r, mu..., error >= 0 or null]")
+            leaves, values, _ = map_cells_of(emap)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(where, "error_map", f"malformed cells ({exc})") from None
+        wrong = map_cells.check(leaves, values, [emap["radii"], *emap["mu_axes"]])
+        if wrong:
+            raise InputError(where, "error_map", wrong)
 
 
 def estimate(emap: dict, w: np.ndarray, mu: np.ndarray) -> np.ndarray:
     """[N] error estimate at points (w, mu): SAFETY x the largest node error at the corners of the
-    enclosing (r, mu) cell; nan where a corner has no reference or the point is off the map, inf
-    where a corner's orbit has a kink (the map's ``kinks``)."""
+    enclosing (r, mu) cell (the map's ``leaves``, or its tensor grid in a map saved without them);
+    nan where a corner has no reference or the point is off the map, inf where a corner's orbit has
+    a kink (the map's ``kinks``)."""
     r = np.hypot(w[:, 0], w[:, 1])
+    if "leaves" in emap:
+        leaves, values, kinks = map_cells_of(emap)
+        coords = np.column_stack([r, np.asarray(mu, dtype=float).reshape(len(r), len(emap["mu_axes"]))])
+        return map_cells.estimate(leaves, values, kinks, coords, float(emap.get("safety", SAFETY)))
     radii = np.asarray(emap["radii"], dtype=float)
     axes = [np.asarray(a, dtype=float) for a in emap["mu_axes"]]
     vals = node_errors(emap).reshape([len(radii)] + [len(a) for a in axes])

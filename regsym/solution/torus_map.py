@@ -212,6 +212,11 @@ def node_errors(emap: dict) -> np.ndarray:
     return np.array([np.nan if v is None else float(v) for v in emap["worst"]], dtype=float)
 
 
+def all_node_errors(emap: dict) -> np.ndarray:
+    """[n] every node's error, nan where a node has no reference."""
+    return node_errors(emap)
+
+
 def base_nodes(emap: dict) -> np.ndarray:
     """Flat bool: the nodes of the coarse grid the map was refined from."""
     base = emap.get("refined", {}).get("base_axes", emap["axes"])

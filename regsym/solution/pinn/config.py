@@ -78,6 +78,8 @@ class Sampling(Section):
     resample: bool = False  # True: fresh uniform (w, mu) samples every epoch
     margin: float = 0.3  # sobol: keep (w, mu) only if (1 + margin) w is feasible at the trim too
     boundary: float = 0.1  # sobol: this share of the points on the domain's boundary (|w| = R, mu faces)
+    extend: float = 0.05  # sobol: sample discs, bias and mu ranges this share of their size larger
+    # than the domain (its edges then lie inside the sample; 0: the domain itself)
 
     def __post_init__(self):
         self._freeze("mu_values")
@@ -88,6 +90,9 @@ class Sampling(Section):
         self._finite("radius_step")
         self._finite("radius", optional=True)
         self._finite("margin", strict=False)
+        e = self.extend
+        if not (is_number(e) and 0 <= e <= 0.5):
+            bad("sampling.extend", f"must be a number in [0, 0.5], got {show(e)}")
         b = self.boundary
         if not (is_number(b) and 0 <= b <= 0.5):
             bad("sampling.boundary", f"must be a number in [0, 0.5], got {show(b)}")

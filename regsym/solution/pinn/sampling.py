@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 import torch
 
+from ...errors import NumericalError
 from ...symbolic.generated import Generated
 from ..steady import feasible_inputs, trim
 from .config import Sampling
@@ -47,9 +48,16 @@ def screen(
     form = gen.formulation(formulation)
     rec = gen.reconstruct_fn(formulation)
     trim_at = mu if trim_at is None else trim_at
+    ranges = np.array([gen.meta["exo_param_ranges"][p] for p in gen.meta["exo_params"]], dtype=float).reshape(-1, 2)
     for m in np.unique(trim_at, axis=0):
         rows = np.all(trim_at == m, axis=1)
-        t = trim(gen, m, formulation, anchor="min-norm")  # a feasibility screen: any member of a family serves
+        try:
+            t = trim(gen, m, formulation, anchor="min-norm")  # a feasibility screen: any member of a family serves
+        except NumericalError:
+            if np.all((m >= ranges[:, 0]) & (m <= ranges[:, 1])):
+                raise
+            keep[rows] = False  # past the model's ranges (sampling.extend) without a trim: not sampled
+            continue
         sig = torch.tensor([t[n] for n in form["sigma"]], dtype=torch.float64).expand(int(rows.sum()), -1)
         z = torch.zeros_like(sig)
         with torch.no_grad():
@@ -59,15 +67,27 @@ def screen(
 
 
 def random_set(
-    gen: Generated, formulation: str, radius: float, n: int, seed: int, margin: float = 0.0, boundary: float = 0.0
+    gen: Generated,
+    formulation: str,
+    radius: float,
+    n: int,
+    seed: int,
+    margin: float = 0.0,
+    boundary: float = 0.0,
+    extend: float = 0.0,
 ):
     """n points uniform in the disc |w| <= radius (by area) and in the box of mu, from a scrambled
     Sobol sequence (even coverage, seeded), screened like the polar grid; the centre w = 0 is added.
     A share ``boundary`` of the n points lies on the domain's boundary instead: half on the circle
-    |w| = radius, half on the faces of the mu box (where an interior sample is thinnest)."""
+    |w| = radius, half on the faces of the mu box (where an interior sample is thinnest). With
+    ``extend`` > 0 the disc and the box are that share of their size larger (:func:`extended`): the
+    domain's edges lie inside the sample, where a network fits better than at the sample's edge
+    (the default helicopter network off the singular band: median 1.0e-5 -> 6.6e-6, worst 1.1e-4 ->
+    5.0e-5 with 0.05; docs/pinn.md)."""
     from scipy.stats import qmc
 
-    ranges = [gen.meta["exo_param_ranges"][p] for p in gen.meta["exo_params"]]
+    ranges = [extended(gen.meta["exo_param_ranges"][p], extend) for p in gen.meta["exo_params"]]
+    radius = radius * (1 + extend)
     n_b = int(round(boundary * n)) if ranges else 0
     with warnings.catch_warnings():  # n need not be a power of 2 here
         warnings.simplefilter("ignore", UserWarning)
@@ -98,20 +118,37 @@ def random_set(
     return w[keep], mu[keep], int(len(w)), int((~keep).sum())
 
 
+def extended(bounds, extend: float) -> tuple[float, float]:
+    """A range (lo, hi) widened by ``extend`` of its span at each end; a positive lower end is kept
+    positive (at most halved): a frequency or a mass stays one."""
+    lo, hi = (float(v) for v in bounds)
+    d = extend * (hi - lo)
+    return (max(lo - d, lo / 2) if lo > 0 else lo - d), hi + d
+
+
 def random_set_tones(
-    gen: Generated, formulation: str, radii, n: int, seed: int, margin: float = 0.0, boundary: float = 0.0
+    gen: Generated,
+    formulation: str,
+    radii,
+    n: int,
+    seed: int,
+    margin: float = 0.0,
+    boundary: float = 0.0,
+    extend: float = 0.0,
 ):
     """:func:`random_set` for an exosystem of several tones and biases: n points uniform (by area) in
     each tone's disc |(w_i, w_j)| <= R_k, each bias uniform over its range, mu in its box (a
     scrambled Sobol sequence, seeded), screened alike; the centre (w = 0, the biases and mu at
     mid-range) added. A share ``boundary`` of the points has one tone (in turn) on its circle
-    |(w_i, w_j)| = R_k, the domain's boundary, where an interior sample is thinnest."""
+    |(w_i, w_j)| = R_k, the domain's boundary, where an interior sample is thinnest. With ``extend``
+    > 0 every disc, bias range and mu range is that share of its size larger (:func:`extended`)."""
     from scipy.stats import qmc
 
     tones, biases = gen.tones, gen.biases
     names = gen.meta["exo_states"]
-    ranges = [gen.meta["exo_param_ranges"][p] for p in gen.meta["exo_params"]]
-    b_ranges = gen.bias_ranges
+    ranges = [extended(gen.meta["exo_param_ranges"][p], extend) for p in gen.meta["exo_params"]]
+    b_ranges = [extended(b, extend) for b in gen.bias_ranges]
+    radii = [float(R) * (1 + extend) for R in radii]
     dim = 2 * len(tones) + len(biases) + len(ranges)
     with warnings.catch_warnings():  # n need not be a power of 2 here
         warnings.simplefilter("ignore", UserWarning)
@@ -146,7 +183,14 @@ def training_set(
     if not gen.one_tone:  # several tones: the product of the model's discs (checked: sobol, no radius)
         radii = np.atleast_1d(np.asarray(gen.meta.get("exo_radius") or [1.0] * len(gen.tones), dtype=float)).tolist()
         w, mu, n_gen, n_out = random_set_tones(
-            gen, formulation, radii, int(sc.n_samples), int(seed), float(sc.margin), float(sc.boundary)
+            gen,
+            formulation,
+            radii,
+            int(sc.n_samples),
+            int(seed),
+            float(sc.margin),
+            float(sc.boundary),
+            float(sc.extend),
         )
         return w, mu, {"radius": radii, "kind": "sobol", "n_generated": n_gen, "n_screened_out": n_out}
     radius = float(sc.radius or gen.meta.get("exo_radius") or 1.0)
@@ -159,6 +203,7 @@ def training_set(
             int(seed),
             float(sc.margin),
             float(sc.boundary),
+            float(sc.extend),
         )
         return w, mu, {"radius": radius, "kind": "sobol", "n_generated": n_gen, "n_screened_out": n_out}
     mus = sc.mu_values if sc.mu_values is not None else default_mu_values(gen)

@@ -61,8 +61,8 @@ def validate(sol: PINNSolution, validation: Validation, progress=None, refine: b
     # the verdict and the counts on the coarse grid's nodes, the same for every candidate of one
     # config (the refinement adds nodes where a network straddles tol: counting them would rank
     # networks on different nodes); the worst over every node
-    every = maps.node_errors(emap)
-    node = every[maps.base_nodes(emap)]
+    every = maps.all_node_errors(emap)
+    node = maps.node_errors(emap)[maps.base_nodes(emap)]
     have = np.isfinite(node)
     within = have & (node <= validation.tol)
     status = "ok" if have.any() and within.sum() >= validation.min_share * have.sum() else "above tolerance"
