@@ -82,8 +82,8 @@ def random_set(
     |w| = radius, half on the faces of the mu box (where an interior sample is thinnest). With
     ``extend`` > 0 the disc and the box are that share of their size larger (:func:`extended`): the
     domain's edges lie inside the sample, where a network fits better than at the sample's edge
-    (the default helicopter network off the singular band: median 1.0e-5 -> 6.6e-6, worst 1.1e-4 ->
-    5.0e-5 with 0.05; docs/pinn.md)."""
+    (the default helicopter network off the singular band, four seeds: worst 1.1e-4 to 1.8e-4 ->
+    5.0e-5 to 9.4e-5 with 0.05; docs/pinn.md)."""
     from scipy.stats import qmc
 
     ranges = [extended(gen.meta["exo_param_ranges"][p], extend) for p in gen.meta["exo_params"]]
