@@ -130,11 +130,14 @@ def test_the_collocation_template_gives_the_system_built_for_one_orbit(model):
     assert len(orbit._TEMPLATES) <= before + 1  # the second orbit reused the first one's template
 
 
-def test_the_validation_runs_torch_on_one_thread_and_restores_the_count(monkeypatch):
-    """validate() measures the map with one torch thread (beside busy processes a second one only
-    waits for a core), and gives the caller its thread count back, also when the map fails."""
+def test_the_validation_runs_torch_and_blas_on_one_thread_and_restores_the_counts(monkeypatch):
+    """validate() measures the map with one torch thread and one BLAS thread (beside busy
+    processes a second one only waits for a core), and gives the caller its thread counts back,
+    also when the map fails."""
     from types import SimpleNamespace
     from typing import Any, cast
+
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     import regsym.solution.pinn.validation as validation
     from regsym.errors import InputError
@@ -142,16 +145,21 @@ def test_the_validation_runs_torch_on_one_thread_and_restores_the_count(monkeypa
 
     seen = []
 
+    def blas_threads():
+        return sorted({p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"})
+
     def planted(sol, cfg, refine):
-        seen.append(torch.get_num_threads())
+        seen.append((torch.get_num_threads(), blas_threads()))
         raise InputError("planted", "exosystem", "no circular orbits")
 
     monkeypatch.setattr(validation, "_error_map", planted)
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        sol = cast(Any, SimpleNamespace(gen=SimpleNamespace(one_tone=True), metrics={}))
-        assert validation.validate(sol, TrainConfig().validation) == "not validated"
-        assert seen == [1] and torch.get_num_threads() == 2
+        with threadpool_limits(limits=2, user_api="blas"):
+            assert blas_threads() == [2]  # numpy's BLAS is loaded and was set to 2
+            sol = cast(Any, SimpleNamespace(gen=SimpleNamespace(one_tone=True), metrics={}))
+            assert validation.validate(sol, TrainConfig().validation) == "not validated"
+            assert seen == [(1, [1])] and torch.get_num_threads() == 2 and blas_threads() == [2]
     finally:
         torch.set_num_threads(before)

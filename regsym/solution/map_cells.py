@@ -80,8 +80,8 @@ def refine(
     max_nodes: int,
     spans: list[float],
 ) -> tuple[list[Leaf], int]:
-    """Cut leaves whose corners straddle ``limit`` (:func:`split_axis`), the leaves whose best
-    corner is smallest first (the likeliest to be certified), each at most once a round, while the
+    """Cut leaves whose nodes straddle ``limit`` (along :func:`split_axis`), the leaves whose best
+    node is smallest first (the likeliest to be certified), each at most once a round, while the
     nodes stay within ``max_nodes``; ``measure(keys)`` fills ``values`` for the new nodes. Rounds
     until no leaf asks for a cut or the budget is spent; returns (the leaves, the rounds).
 
@@ -146,11 +146,8 @@ def leaf_values(leaves: list[Leaf], values: dict, kinks: set) -> np.ndarray:
     keys = list(values)
     v = np.array([np.inf if k in kinks else (np.nan if values[k] is None else float(values[k])) for k in keys])
     members = leaf_members(leaves, keys)
-    out = np.empty(len(leaves))
-    for i in range(len(leaves)):
-        arr = v[members[i]]
-        out[i] = np.nan if np.isnan(arr).any() else float(arr.max())
-    return out
+    top = np.where(members, np.nan_to_num(v, nan=-np.inf, posinf=np.inf)[None], -np.inf).max(axis=1)
+    return np.where((members & np.isnan(v)[None]).any(axis=1), np.nan, top)
 
 
 def estimate(leaves: list[Leaf], values: dict, kinks: set, coords: np.ndarray, safety: float) -> np.ndarray:

@@ -18,18 +18,22 @@ from .solution import PINNSolution
 
 
 @contextmanager
-def one_torch_thread() -> Iterator[None]:
-    """torch on one thread within the block, the caller's count restored after. The validation is
-    many small evaluations (orbit collocation's trims, the network on 96 or 8192 phases of an
-    orbit): on a quiet machine one thread validates the default helicopter network as fast as two
-    (12.0-12.8 s against 12.0-12.1 s), beside two busy processes twice as fast (47-83 s against
-    124-146 s), where a second thread waits for a core at every small operation."""
+def one_thread() -> Iterator[None]:
+    """torch and NumPy's BLAS on one thread within the block, the caller's counts restored after.
+    The validation is many small operations (orbit collocation's Newton steps and SVDs, its trims,
+    the network on 96 or 8192 phases of an orbit), where a second thread beside busy processes
+    only waits for a core. torch on one thread: quiet the same (12.0-12.8 s against 12.0-12.1 s
+    for the default helicopter network's map), beside two busy processes twice as fast (47-83 s
+    against 124-146 s; 2026-12-24). BLAS on one thread too (threadpoolctl): quiet 14.2 s against
+    17.2 s, beside two busy processes 19-24 s against 65-80 s (two runs each, 2026-12-25)."""
     import torch
+    from threadpoolctl import threadpool_limits
 
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        yield
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield
     finally:
         torch.set_num_threads(n)
 
@@ -53,7 +57,7 @@ def validate(sol: PINNSolution, validation: Validation, progress=None, refine: b
     t = time.perf_counter()
     maps = accuracy if sol.gen.one_tone else torus_map
     try:
-        with one_torch_thread():
+        with one_thread():
             emap = _error_map(sol, validation, refine)
     except InputError as exc:  # e.g. an exosystem without circular orbits: no reference
         sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
