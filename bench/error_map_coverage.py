@@ -40,8 +40,11 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from regsym.closed_loop.grid.run import one_tone_axes  # noqa: E402
-from regsym.solution.accuracy import KINK_LIMIT, error_map, orbit_error  # noqa: E402
+from regsym.solution.accuracy import orbit_error  # noqa: E402
 from regsym.solution.loader import load_solution  # noqa: E402
+from regsym.solution.pinn.config import TrainConfig  # noqa: E402
+from regsym.solution.pinn.solution import PINNSolution  # noqa: E402
+from regsym.solution.pinn.validation import map_of, one_thread  # noqa: E402
 from regsym.solution.steady import orbit_w  # noqa: E402
 
 KINDS = ("valid_accurate", "valid_wrong", "refused_wrong", "refused_accurate", "no_steady_state")
@@ -140,19 +143,15 @@ def main(argv=None) -> dict:
         members = [(float(v),) for v in vals.split(",")]
     remap_seconds = None
     if args.remap is not None:
-        v, a = sol.config["train"]["validation"], sol.arrays
-        t = time.perf_counter()
-        sol.metrics["error_map"] = error_map(
-            sol,
-            float(a["radius"]),
-            a["mu_lo"],
-            a["mu_hi"],
-            v["n_radius"],
-            v["n_mu"],
-            refine_tol=v["tol"],
-            max_nodes=args.remap,
-            kink_limit=KINK_LIMIT,
+        if not isinstance(sol, PINNSolution):
+            sys.exit(f"--remap: {args.solution} is not a PINN (no error map to measure again)")
+        saved = sol.config["train"]
+        cfg = TrainConfig.from_mapping(
+            {**saved, "validation": {**saved["validation"], "max_nodes": args.remap}}, "--remap"
         )
+        t = time.perf_counter()
+        with one_thread():  # as the training's validation measures it
+            sol.metrics["error_map"] = map_of(sol, cfg.validation, refine=True)
         remap_seconds = time.perf_counter() - t
         if args.safety is not None:
             sol.metrics["error_map"]["safety"] = args.safety

@@ -152,7 +152,7 @@ def test_the_validation_runs_torch_and_blas_on_one_thread_and_restores_the_count
         seen.append((torch.get_num_threads(), blas_threads()))
         raise InputError("planted", "exosystem", "no circular orbits")
 
-    monkeypatch.setattr(validation, "_error_map", planted)
+    monkeypatch.setattr(validation, "map_of", planted)
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:

@@ -56,9 +56,9 @@ def split_axis(block: np.ndarray, widths: list[float], spans: list[float]) -> in
     return None if spread[d] < 0 else d
 
 
-def leaf_members(leaves: list[Leaf], keys: list[tuple[float, ...]]) -> np.ndarray:
-    """[L, n] bool: which of the nodes ``keys`` lie in each closed leaf (its corners, and nodes a
-    neighbour's cut left on its faces)."""
+def leaf_members(leaves: list[Leaf], keys) -> np.ndarray:
+    """[L, n] bool: which of the points ``keys`` (nodes, or [n, d] coordinates) lie in each closed
+    leaf (for nodes: its corners, its centre, and nodes a neighbour's cut left on its faces)."""
     box = np.array(leaves, dtype=float)  # [L, d, 2]
     x = np.array(keys, dtype=float).reshape(len(keys), box.shape[1])
     scale = np.maximum(1.0, np.abs(box).max(axis=(0, 2)))
@@ -157,13 +157,9 @@ def estimate(leaves: list[Leaf], values: dict, kinks: set, coords: np.ndarray, s
     or every leaf holding it has a node without a reference."""
     corner_max = leaf_values(leaves, values, kinks)
     lv, unknown_leaf = np.nan_to_num(corner_max, nan=np.inf), np.isnan(corner_max)
-    box = np.array(leaves, dtype=float)  # [L, d, 2]
-    scale = np.maximum(1.0, np.abs(box).max(axis=(0, 2)))
-    lo, hi = box[None, :, :, 0] - 1e-12 * scale, box[None, :, :, 1] + 1e-12 * scale
     out = np.empty(len(coords))
-    for s in range(0, len(coords), 2048):  # [block, L, d] at a time
-        x = coords[s : s + 2048, None, :]
-        inside = np.all((x >= lo) & (x <= hi), axis=2)
+    for s in range(0, len(coords), 2048):  # [block, L] at a time
+        inside = leaf_members(leaves, coords[s : s + 2048]).T
         best = np.where(inside, lv[None], np.inf).min(axis=1)
         known = (inside & ~unknown_leaf[None]).any(axis=1)
         with np.errstate(over="ignore"):  # inf (a kink) times safety

@@ -58,7 +58,7 @@ def validate(sol: PINNSolution, validation: Validation, progress=None, refine: b
     maps = accuracy if sol.gen.one_tone else torus_map
     try:
         with one_thread():
-            emap = _error_map(sol, validation, refine)
+            emap = map_of(sol, validation, refine)
     except InputError as exc:  # e.g. an exosystem without circular orbits: no reference
         sol.metrics["validation"] = {"status": "not validated", "reason": str(exc)}
         return "not validated"
@@ -91,8 +91,9 @@ def validate(sol: PINNSolution, validation: Validation, progress=None, refine: b
     return status
 
 
-def _error_map(sol: PINNSolution, validation: Validation, refine: bool) -> dict:
-    """The error map of ``validation``'s grid: (r, mu) nodes for one tone, tori for several."""
+def map_of(sol: PINNSolution, validation: Validation, refine: bool) -> dict:
+    """The error map of ``validation``'s grid: (r, mu) nodes for one tone, tori for several (call
+    it within :func:`one_thread`, as :func:`validate` does)."""
     a = sol.arrays
     if sol.gen.one_tone:
         return error_map(
