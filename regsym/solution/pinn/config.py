@@ -6,8 +6,9 @@ finiteness of its values when it is built (InputError naming where and "section.
 training function receives the section it reads. The defaults -- the fields' defaults, the one
 place they are written -- are the accurate setting measured in docs/pinn.md: 3000 quasi-random
 points over the whole (w, mu) domain; method "auto" (random features, kept where the validation
-finds them within tol, else a [32, 32] network by 10 Adam epochs and 250 Levenberg-Marquardt
-iterations of up to 2 steps each); then the error map. The paper's setting is ``configs/paper.toml``.
+finds them within tol, else a [32, 32] network by 10 Adam epochs, 200 Levenberg-Marquardt
+iterations of up to 2 steps each and 100 more with the rows weighted by their sensitivity); then
+the error map. The paper's setting is ``configs/paper.toml``.
 
 What a Solution saves (``config["train"]``, ``config.toml``) is :meth:`TrainConfig.as_dict`, plain
 JSON with lists where the sections hold tuples. Seeds and thread counts are the caller's
@@ -186,11 +187,13 @@ class Optim(Section):
     lr_final: float = 1e-6
     lbfgs_iterations: int = 0
     lbfgs_batch: int = 3000
-    lm_iterations: int = 250  # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
+    lm_iterations: int = 200  # Levenberg-Marquardt polish after L-BFGS (small networks; on lbfgs_batch points)
     lm_extra_steps: int = 1  # steps per LM iteration after its first, with its Jacobian and factor (modified LM)
     lm_rows: int = 9000  # LM on at most this many residual rows (points x rows of the model)
     lm_weight_decay: float = 1e-12  # LM minimises mean r^2 + this x |parameters|^2: without it LM drove
     # the helicopter's hidden weights to 8e4 (near-step units: slivers where wx was off by 1e-2; docs/pinn.md)
+    lm_polish_iterations: int = 100  # LM iterations after lm_iterations with each row weighted by the error
+    # a unit residual of it makes in the states and inputs (row_sensitivity.py; docs/pinn.md)
     dtype: str = "float64"
     seed: int = 0
     threads: int = 2
@@ -202,7 +205,7 @@ class Optim(Section):
 
     def __post_init__(self):
         self._check_choices()
-        nonneg = ("seed", "lbfgs_iterations", "lm_iterations", "lm_extra_steps")
+        nonneg = ("seed", "lbfgs_iterations", "lm_iterations", "lm_extra_steps", "lm_polish_iterations")
         for key in (
             "epochs",
             "batch_size",
@@ -212,6 +215,7 @@ class Optim(Section):
             "lbfgs_batch",
             "lm_iterations",
             "lm_extra_steps",
+            "lm_polish_iterations",
             "feature_iterations",
             "lm_rows",
         ):

@@ -3,6 +3,8 @@ weighted, and a penalty on the input bounds."""
 
 from __future__ import annotations
 
+import copy
+
 import torch
 
 from ...errors import InputError
@@ -32,6 +34,7 @@ class Loss:
             raise InputError(
                 "config", "loss.row_weights", f"needs {len(rows)} weights (rows {', '.join(rows)}), got {len(rw)}"
             )
+        self.device = device
         self.row_weights = None if rw is None else torch.tensor(rw, dtype=torch.float64, device=device)
         sigma_vars = gen.formulation(form)["sigma_vars"]
         self.bounds = [
@@ -40,6 +43,14 @@ class Loss:
             for b_name, (lo, hi) in gen.meta["input_bounds"].items()
             if b_name == n
         ]
+
+    def reweighted(self, weights) -> Loss:
+        """This loss with each row's weight multiplied by ``weights`` (one per row): the same rows,
+        scaling and penalty otherwise."""
+        other = copy.copy(self)
+        w = torch.as_tensor(weights, dtype=torch.float64, device=self.device)
+        other.row_weights = w if self.row_weights is None else self.row_weights * w
+        return other
 
     def rows(self, net, w, mu):
         """(residual rows, sigma) of the network at w, mu: its jet through the generated residual."""

@@ -46,6 +46,7 @@ from .features import default_width, fit_output_layer, randomize_hidden_layer
 from .loss import Loss
 from .network import RegulatorNet
 from .optimizers import LossNotFinite, adam_epoch, lbfgs, levenberg_marquardt
+from .row_sensitivity import row_weights
 from .sampling import training_set
 from .solution import PINNSolution
 from .validation import all_within, better, refine_kept, validate
@@ -355,6 +356,8 @@ def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution
         _record(history, lbfgs(net, loss_fn, W, MU, o, t0), progress)
     if o.lm_iterations > 0:
         _record(history, levenberg_marquardt(net, loss_fn, W, MU, o, t0), progress)
+    if o.lm_polish_iterations > 0:
+        _record(history, sensitivity_polish(gen, form, net, loss_fn, W, MU, o, t0), progress)
     sol = snapshot()
     if fsol is None:
         return _finish(sol, net, loss_fn, W, MU, cfg.validation, t0, progress, out, "mlp")
@@ -369,10 +372,32 @@ def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution
     return keep
 
 
+def sensitivity_polish(gen, form, net, loss_fn, W, MU, optim: Optim, t0) -> dict:
+    """``optim.lm_polish_iterations`` Levenberg-Marquardt iterations with each row weighted by the
+    error a unit residual of it makes in the states and inputs (:func:`row_sensitivity.row_weights`),
+    after the plain ones: its history entry (phase "lm_polish", the weights). Weighted from the
+    start, the helicopter's LM stalled (off-band median 2.8e-4 against 6.6e-6 unweighted); from the
+    network of 250 plain iterations, 100 weighted ones reach 2.8e-6 where 100 more plain ones reach
+    4.6e-6 (docs/pinn.md)."""
+    weights = row_weights(gen, form)
+    entry = levenberg_marquardt(
+        net, loss_fn.reweighted(weights), W, MU, replace(optim, lm_iterations=optim.lm_polish_iterations), t0
+    )
+    return {**entry, "phase": "lm_polish", "row_weights": weights}
+
+
 def _checkpoint_note(gen: Generated, history: list, optim: Optim) -> str:
     """What a checkpoint's solution.json records as why it is not finished (Solution.save's ``unfinished``)."""
     done = sum(1 for h in history if h.get("phase") == "adam")
-    later = [n for n, k in (("L-BFGS", optim.lbfgs_iterations), ("LM", optim.lm_iterations)) if k > 0]
+    later = [
+        n
+        for n, k in (
+            ("L-BFGS", optim.lbfgs_iterations),
+            ("LM", optim.lm_iterations),
+            ("the weighted LM polish", optim.lm_polish_iterations),
+        )
+        if k > 0
+    ]
     return (
         f"the checkpoint of a {gen.name} training saved after Adam epoch {done} of {optim.epochs}"
         + (f" ({' and '.join(later)} to follow)" if later else "")
