@@ -91,7 +91,7 @@ def pinn(tmp_path_factory):
     cfg = root / "tiny.toml"
     cfg.write_text(
         "[network]\nhidden = [8]\n[sampling]\nn_samples = 200\n"
-        '[optim]\nmethod = "mlp"\nepochs = 2\nlm_iterations = 3\n'
+        '[optim]\nmethod = "mlp"\nepochs = 2\nlm_iterations = 3\nlm_polish_iterations = 0\n'
         "[validation]\nn_radius = 2\nn_mu = 2\ntol = 10.0\n"
     )
     buf = io.StringIO()

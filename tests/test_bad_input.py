@@ -925,7 +925,8 @@ def test_ctrl_c_after_an_epoch_names_the_saved_epoch(tmp_path, capsys, monkeypat
 
     _no_tqdm(monkeypatch)
     cfg = tmp_path / "tiny.toml"
-    cfg.write_text(TINY.replace("epochs = 1\nlm_iterations = 0", "epochs = 2\nlm_iterations = 5"))
+    longer = "epochs = 2\nlm_iterations = 5\nlm_polish_iterations = 0"
+    cfg.write_text(TINY.replace("epochs = 1\nlm_iterations = 0", longer))
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt

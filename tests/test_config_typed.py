@@ -56,10 +56,11 @@ SAVED_DEFAULTS = {
         "lr_final": 1e-6,
         "lbfgs_iterations": 0,
         "lbfgs_batch": 3000,
-        "lm_iterations": 250,  # 300 of one step each until 2026-12-24, then 250 of up to 2
+        "lm_iterations": 200,  # 300 of one step each until 2026-12-24, 250 of up to 2 until 2026-12-25
         "lm_extra_steps": 1,
         "lm_rows": 9000,
         "lm_weight_decay": 1e-12,
+        "lm_polish_iterations": 100,  # then weighted by the rows' sensitivity (since 2026-12-25)
         "dtype": "float64",
         "seed": 0,
         "threads": 2,

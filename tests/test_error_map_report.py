@@ -26,6 +26,7 @@ TRAIN = {
     "sampling.n_samples": 200,
     "optim.epochs": 2,
     "optim.lm_iterations": 20,
+    "optim.lm_polish_iterations": 0,
     "validation.n_radius": 2,
     "validation.n_mu": 2,
 }

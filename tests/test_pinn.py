@@ -70,8 +70,8 @@ def test_short_training_decreases_loss_and_is_bit_reproducible(gen):
         s2 = train(g, cfg)
     h1 = [h["loss"] for h in s1.stats["history"]]
     assert h1[-1] < h1[0]
-    # metrics count the Adam epochs asked for; the history also holds the LM phase
-    assert s1.metrics["epochs"] == 3 and [h["phase"] for h in s1.stats["history"]] == ["adam"] * 3 + ["lm"]
+    # metrics count the Adam epochs asked for; the history also holds the LM phases
+    assert s1.metrics["epochs"] == 3 and [h["phase"] for h in s1.stats["history"]] == ["adam"] * 3 + ["lm", "lm_polish"]
     assert h1 == [h["loss"] for h in s2.stats["history"]]
     for k, v in s1.arrays.items():
         assert np.array_equal(v, s2.arrays[k])
@@ -323,6 +323,7 @@ def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path
             "optim.lbfgs_batch": 600,
             "optim.epochs": 3,
             "optim.lm_iterations": 60,
+            "optim.lm_polish_iterations": 0,
             "validation.n_radius": 4,
             "validation.n_mu": 4,
             "optim.method": "mlp",
@@ -467,6 +468,7 @@ def test_lm_weight_decay_bounds_the_weights_and_is_reported_apart_from_the_loss(
         "network.hidden": [8],
         "optim.epochs": 1,
         "optim.lm_iterations": 25,
+        "optim.lm_polish_iterations": 0,
         "sampling.n_samples": 300,
         "validation.enabled": False,
     }

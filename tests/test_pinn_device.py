@@ -37,6 +37,7 @@ TINY = {
     "optim.lbfgs_iterations": 3,
     "optim.lbfgs_batch": 100,
     "optim.lm_iterations": 2,
+    "optim.lm_polish_iterations": 2,
     "loss.row_scaling": "initial",
     "loss.row_weights": [1.0, 2.0, 1.0],
     "validation.enabled": False,
@@ -75,7 +76,12 @@ def _preparing(f) -> bool:
     device: the training set's screen, the trim, the Taylor steady state that scales the network."""
     while f is not None:
         if f.f_code.co_filename.endswith(
-            ("/regsym/solution/pinn/sampling.py", "/regsym/solution/steady.py", "/regsym/solution/baseline/taylor.py")
+            (
+                "/regsym/solution/pinn/sampling.py",
+                "/regsym/solution/steady.py",
+                "/regsym/solution/baseline/taylor.py",
+                "/regsym/solution/pinn/row_sensitivity.py",
+            )
         ):
             return True
         f = f.f_back
@@ -147,7 +153,7 @@ def test_cpu_device_gives_the_arrays_of_a_training_without_the_option(gen, tmp_p
         got = _arrays(tmp_path / name)
         assert got.keys() == ref.keys() and all(np.array_equal(got[k], ref[k]) for k in ref), name
         hist = (tmp_path / name / "history.jsonl").read_text()
-        assert hist.replace(" ", "").count('"phase":') == 4  # adam x2, lbfgs, lm
+        assert hist.replace(" ", "").count('"phase":') == 5  # adam x2, lbfgs, lm, lm_polish
     strip = [line.split('"seconds"')[0] for line in (tmp_path / "none" / "history.jsonl").read_text().splitlines()]
     assert strip == [
         line.split('"seconds"')[0] for line in (tmp_path / "cpu" / "history.jsonl").read_text().splitlines()
@@ -174,7 +180,7 @@ def test_every_tensor_of_a_training_is_on_its_device(gen, tmp_path, options):
     expected = {"train.py", "network.py"} | ({"features.py"} if "features" in phases else set())
     assert expected <= {f for f, _ in mode.seen} and "residuals_torch.py" in {f for f, _ in mode.seen}
     if options is TINY:
-        assert phases == ["adam", "adam", "lbfgs", "lm"], phases
+        assert phases == ["adam", "adam", "lbfgs", "lm", "lm_polish"], phases
         assert {("optimizers.py", "levenberg_marquardt"), ("optimizers.py", "closure")} <= mode.seen
         assert all(
             t.device.type == "cpu"

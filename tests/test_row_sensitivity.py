@@ -53,8 +53,13 @@ def test_frequencies_are_the_harmonics_of_the_tone(gen):
 
 
 def test_weights_put_the_largest_on_the_row_whose_residual_is_an_input_error(gen):
-    w = row_weights(gen("helicopter"), "reduced")
-    assert min(w) == 1.0 and w[2] == max(w) and w[2] > 3 * w[0]
+    """F3's residual is u_TT's error (above); F1's grows with the frequency through wx, so over the
+    tone's harmonics F3 weighs 7.2 times F1 (35 times at omega = 0: the static test's ratio)."""
+    g = gen("helicopter")
+    w = row_weights(g, "reduced")
+    assert np.allclose(w, [1.0, 2.0, 7.2], rtol=0.02)
+    static = error_per_residual(g, "reduced", 0.0).max(axis=0)
+    assert 30 < static[2] / static[0] < 40
 
 
 def test_polish_weights_the_rows_after_the_plain_lm(gen):
@@ -77,7 +82,8 @@ def test_polish_weights_the_rows_after_the_plain_lm(gen):
     assert plain["phase"] == "lm" and polish["phase"] == "lm_polish"
     w = np.array(polish["row_weights"])
     assert np.allclose(w, row_weights(g, g.formulation(None)["name"])) and w.max() > 2
-    # the same points: the weighted loss where the plain LM ended lies strictly between its extremes
-    assert plain["loss"] * w.min() ** 2 <= polish["loss_before"] <= plain["loss"] * w.max() ** 2
-    assert not np.isclose(polish["loss_before"], plain["loss"], rtol=1e-3)
-    assert polish["loss"] <= polish["loss_before"]
+    # the LM's points are all 300 here: the polish starts where the plain LM ended, unweighted as
+    # every phase reports it, and its weighted loss there lies between the weights' extremes
+    assert np.isclose(polish["loss_before"], plain["loss"], rtol=1e-9)
+    assert plain["loss"] * w.min() ** 2 < polish["weighted_loss_before"] < plain["loss"] * w.max() ** 2
+    assert polish["weighted_losses"][0] == polish["weighted_loss_before"]

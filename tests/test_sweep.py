@@ -21,7 +21,7 @@ import regsym.cli.main as cli
 
 TINY = (
     '[network]\nhidden = [8]\n[sampling]\nn_samples = 200\n[optim]\nmethod = "mlp"\nepochs = 2\n'
-    "lm_iterations = 3\n[validation]\nn_radius = 2\nn_mu = 2\ntol = 10.0\n"
+    "lm_iterations = 3\nlm_polish_iterations = 0\n[validation]\nn_radius = 2\nn_mu = 2\ntol = 10.0\n"
 )
 JOBS = """
 [[job]]

@@ -272,7 +272,7 @@ def test_torus_with_a_tone_at_rest_is_the_other_tones_steady_state(square):
 SMALL_PINN = {
     "network": {"hidden": [16, 16]},
     "sampling": {"n_samples": 600},
-    "optim": {"method": "mlp", "epochs": 2, "lm_iterations": 40},
+    "optim": {"method": "mlp", "epochs": 2, "lm_iterations": 40, "lm_polish_iterations": 0},
     "validation": {"n_torus": 2},
 }
 

@@ -184,7 +184,7 @@ def test_a_sweep_job_interrupted_mid_training_leaves_a_folder_readers_refuse(tmp
     from regsym.sweep.jobs import run_job
 
     cfg = tmp_path / "job.toml"
-    cfg.write_text(TINY.format(epochs=2).replace("lm_iterations = 0", "lm_iterations = 3"))
+    cfg.write_text(TINY.format(epochs=2).replace("lm_iterations = 0", "lm_iterations = 3\nlm_polish_iterations = 0"))
 
     def killed(*a, **k):  # the job ends here, after its Adam epochs, as a killed worker's does
         raise KeyboardInterrupt

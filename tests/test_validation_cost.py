@@ -78,6 +78,7 @@ def test_only_the_kept_candidate_is_refined_and_each_orbit_is_solved_once(gen, m
             "sampling.extend": 0.0,  # the network the tol below was chosen for
             "optim.epochs": 2,
             "optim.lm_iterations": 20,
+            "optim.lm_polish_iterations": 0,
             "validation.tol": 0.15,  # the kept network (worst node 0.06 to 0.2) straddles tol / 2: refined
             "validation.n_radius": 2,
             "validation.n_mu": 2,

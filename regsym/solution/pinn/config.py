@@ -192,8 +192,8 @@ class Optim(Section):
     lm_rows: int = 9000  # LM on at most this many residual rows (points x rows of the model)
     lm_weight_decay: float = 1e-12  # LM minimises mean r^2 + this x |parameters|^2: without it LM drove
     # the helicopter's hidden weights to 8e4 (near-step units: slivers where wx was off by 1e-2; docs/pinn.md)
-    lm_polish_iterations: int = 100  # LM iterations after lm_iterations with each row weighted by the error
-    # a unit residual of it makes in the states and inputs (row_sensitivity.py; docs/pinn.md)
+    lm_polish_iterations: int = 100  # LM iterations after lm_iterations (none where lm_iterations is 0) with
+    # each row weighted by the error a unit residual of it makes in the states and inputs (row_sensitivity.py)
     dtype: str = "float64"
     seed: int = 0
     threads: int = 2

@@ -10,11 +10,15 @@ Divided by max(1, |y|) at the trim, the accuracy's own scale, the largest entry 
 states and inputs and over the frequencies the exosystem excites (0 and k |arg| of the eigenvalues of
 ds/dw at w = 0, k = 1..HARMONICS, at each parameter's range ends and middle) is row j's weight:
 the error a unit residual of that row makes. The weights are scaled so that the smallest is 1,
-and capped at CAP (a near-singular A(omega) would otherwise give one row all the loss).
+and capped at CAP (a near-singular A(omega) would otherwise give one row all the loss). They
+multiply whatever the loss already applies (``loss.row_scaling``, ``loss.row_weights``; the
+default applies neither). Several tones: each tone's harmonics, not their combinations, at the
+parameters' nominal values (a family's too).
 
 The helicopter's: F1 1, F2 2.0, F3 7.2. F3 is the yaw balance, wz' = (l_T u_TT - Q_M - ...) / J_z:
-its residual is u_TT's error times J_z / l_T, 35 times what F1's makes at omega = 0 (F1's grows with
-omega, through wx, to 7.2 at 3 x 1.5). u_TT was the worst state or input at 207 of the 208 cells off
+its residual is u_TT's error times J_z / l_T; at omega = 0 that is 35 times the largest error a
+residual of F1 makes, but F1's grows with omega (through wx), so that over the frequencies (up to
+3 x 1.5) F3's weight is 7.2 times F1's. u_TT was the worst state or input at 207 of the 208 cells off
 the singular band, 10-20x the network's own outputs' errors (docs/pinn.md).
 """
 
@@ -27,7 +31,7 @@ from ...symbolic.generated import Generated
 from ..steady import mu_vector, trim
 
 HARMONICS = 3
-CAP = 1e3
+CAP = 100.0
 
 
 def excited_frequencies(gen: Generated) -> list[float]:
@@ -71,9 +75,10 @@ def _linearised(gen: Generated, formulation: str):
         return torch.cat([pi[0], c[0]])
 
     z = torch.zeros_like(s0)
-    A = [torch.func.jacrev(rows, argnums=i)(s0, z, z).numpy() for i in range(3)]
-    C = [torch.func.jacrev(outputs, argnums=i)(s0, z, z).numpy() for i in range(3)]
-    return A, C, np.maximum(1.0, np.abs(outputs(s0, z, z).numpy()))
+    d1 = s0 if gen.discrete else z  # the trim's jet: (sigma, sigma one step ahead, 0) in discrete time
+    A = [torch.func.jacrev(rows, argnums=i)(s0, d1, z).numpy() for i in range(3)]
+    C = [torch.func.jacrev(outputs, argnums=i)(s0, d1, z).numpy() for i in range(3)]
+    return A, C, np.maximum(1.0, np.abs(outputs(s0, d1, z).numpy()))
 
 
 def error_per_residual(gen: Generated, formulation: str, omega: float, linearised=None) -> np.ndarray:

@@ -356,7 +356,7 @@ def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution
         _record(history, lbfgs(net, loss_fn, W, MU, o, t0), progress)
     if o.lm_iterations > 0:
         _record(history, levenberg_marquardt(net, loss_fn, W, MU, o, t0), progress)
-    if o.lm_polish_iterations > 0:
+    if o.lm_iterations > 0 and o.lm_polish_iterations > 0:  # after plain LM only: from Adam's, it stalls
         _record(history, sensitivity_polish(gen, form, net, loss_fn, W, MU, o, t0), progress)
     sol = snapshot()
     if fsol is None:
@@ -375,15 +375,29 @@ def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution
 def sensitivity_polish(gen, form, net, loss_fn, W, MU, optim: Optim, t0) -> dict:
     """``optim.lm_polish_iterations`` Levenberg-Marquardt iterations with each row weighted by the
     error a unit residual of it makes in the states and inputs (:func:`row_sensitivity.row_weights`),
-    after the plain ones: its history entry (phase "lm_polish", the weights). Weighted from the
-    start, the helicopter's LM stalled (off-band median 2.8e-4 against 6.6e-6 unweighted); from the
-    network of 250 plain iterations, 100 weighted ones reach 2.8e-6 where 100 more plain ones reach
-    4.6e-6 (docs/pinn.md)."""
+    after the plain ones (none where there are none): its history entry (phase "lm_polish", the
+    weights; ``loss`` and ``loss_before`` unweighted over the training points, as the other phases
+    report it; ``weighted_loss``, ``weighted_loss_before`` and ``weighted_losses`` the polish's
+    own). Weighted from the start, the helicopter's LM stalled (off-band median 2.8e-4 against
+    6.6e-6 unweighted); from the network of 250 plain iterations, 100 weighted ones reach 2.8e-6
+    where 100 more plain ones reach 4.6e-6 (docs/pinn.md)."""
     weights = row_weights(gen, form)
-    entry = levenberg_marquardt(
-        net, loss_fn.reweighted(weights), W, MU, replace(optim, lm_iterations=optim.lm_polish_iterations), t0
-    )
-    return {**entry, "phase": "lm_polish", "row_weights": weights}
+    polish = replace(optim, lm_iterations=optim.lm_polish_iterations)
+
+    def unweighted():  # the loss as the other phases report it (mean over the points of the rows' r^2)
+        with torch.no_grad():
+            r = loss_fn.weighted_rows(net, W, MU)[0]
+        return float((r * r).sum(dim=1).mean())
+
+    before = unweighted()
+    entry = levenberg_marquardt(net, loss_fn.reweighted(weights), W, MU, polish, t0)
+    weighted = {
+        "weighted_loss_before": entry.pop("loss_before"),
+        "weighted_loss": entry.pop("loss"),
+        "weighted_losses": entry.pop("losses"),
+    }
+    entry.update(phase="lm_polish", loss_before=before, loss=unweighted(), **weighted, row_weights=weights)
+    return entry
 
 
 def _checkpoint_note(gen: Generated, history: list, optim: Optim) -> str:
@@ -394,7 +408,7 @@ def _checkpoint_note(gen: Generated, history: list, optim: Optim) -> str:
         for n, k in (
             ("L-BFGS", optim.lbfgs_iterations),
             ("LM", optim.lm_iterations),
-            ("the weighted LM polish", optim.lm_polish_iterations),
+            ("the weighted LM polish", optim.lm_polish_iterations if optim.lm_iterations else 0),
         )
         if k > 0
     ]
