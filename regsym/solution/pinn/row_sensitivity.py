@@ -51,8 +51,8 @@ def excited_frequencies(gen: Generated) -> list[float]:
     for mu in mus if nw else []:
         m = torch.as_tensor(mu, dtype=torch.float64)
         S = torch.func.jacrev(lambda w, m=m: gen.torch.exo_field(w[None], m[None])[0])(w0).numpy()
-        lam = np.linalg.eigvals(S) if nw else np.array([])
-        base = np.abs(np.angle(lam)) if gen.discrete else np.abs(lam.imag)
+        lam = np.linalg.eigvals(S)
+        base = np.abs(np.angle(lam)) if gen.discrete else np.abs(np.imag(lam))
         freqs.update(float(k * b) for b in base for k in range(1, HARMONICS + 1) if b > 0)
     return sorted(freqs)
 

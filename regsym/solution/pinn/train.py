@@ -384,7 +384,7 @@ def sensitivity_polish(gen, form, net, loss_fn, W, MU, optim: Optim, t0) -> dict
     weights = row_weights(gen, form)
     polish = replace(optim, lm_iterations=optim.lm_polish_iterations)
 
-    def unweighted():  # the loss as the other phases report it (mean over the points of the rows' r^2)
+    def unweighted():  # the loss as the other phases report it, without the polish's weights
         with torch.no_grad():
             r = loss_fn.weighted_rows(net, W, MU)[0]
         return float((r * r).sum(dim=1).mean())
