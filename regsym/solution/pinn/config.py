@@ -203,6 +203,12 @@ class Optim(Section):
     # validation finds every node within tol, else mlp
     feature_iterations: int = 16  # Gauss-Newton steps of the features fit at most (it stops when converged)
 
+    @property
+    def polish_iterations(self) -> int:
+        """The weighted LM iterations a training runs: lm_polish_iterations, none without plain LM
+        before them (weighted from Adam's network, LM stalls: docs/pinn.md)."""
+        return self.lm_polish_iterations if self.lm_iterations > 0 else 0
+
     def __post_init__(self):
         self._check_choices()
         nonneg = ("seed", "lbfgs_iterations", "lm_iterations", "lm_extra_steps", "lm_polish_iterations")

@@ -356,7 +356,7 @@ def _train(gen, cfg, formulation, out, resume, progress, device) -> PINNSolution
         _record(history, lbfgs(net, loss_fn, W, MU, o, t0), progress)
     if o.lm_iterations > 0:
         _record(history, levenberg_marquardt(net, loss_fn, W, MU, o, t0), progress)
-    if o.lm_iterations > 0 and o.lm_polish_iterations > 0:  # after plain LM only: from Adam's, it stalls
+    if o.polish_iterations > 0:
         _record(history, sensitivity_polish(gen, form, net, loss_fn, W, MU, o, t0), progress)
     sol = snapshot()
     if fsol is None:
@@ -382,7 +382,7 @@ def sensitivity_polish(gen, form, net, loss_fn, W, MU, optim: Optim, t0) -> dict
     6.6e-6 unweighted); from the network of 250 plain iterations, 100 weighted ones reach 2.8e-6
     where 100 more plain ones reach 4.6e-6 (docs/pinn.md)."""
     weights = row_weights(gen, form)
-    polish = replace(optim, lm_iterations=optim.lm_polish_iterations)
+    polish = replace(optim, lm_iterations=optim.polish_iterations)
 
     def unweighted():  # the loss as the other phases report it, without the polish's weights
         with torch.no_grad():
@@ -408,7 +408,7 @@ def _checkpoint_note(gen: Generated, history: list, optim: Optim) -> str:
         for n, k in (
             ("L-BFGS", optim.lbfgs_iterations),
             ("LM", optim.lm_iterations),
-            ("the weighted LM polish", optim.lm_polish_iterations if optim.lm_iterations else 0),
+            ("the weighted LM polish", optim.polish_iterations),
         )
         if k > 0
     ]
