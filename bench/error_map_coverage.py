@@ -2,7 +2,15 @@
 where it is right, does it say valid?
 
 Usage: python bench/error_map_coverage.py SOLUTION_DIR [--tol 1e-4] [--phases 32] [--remap N]
-       [--member NAME=V1,V2,...] [--every K] [--out FILE.json]
+       [--member NAME=V1,V2,...] [--every K] [--estimator orbit|map] [--random N] [--resonant N]
+       [--seed S] [--out FILE.json]
+
+--estimator: what a PINN's estimate uses (its ``estimator``): "orbit" (the default: the orbit check
+of regsym.solution.orbit_check, the error map where it does not apply) or "map" (the map alone).
+--random N adds N cells drawn uniformly in (w1(0), Omega) over the grid's box, --resonant N cells
+at the resonances of the plant's undamped zero dynamics (Omega within 0.5 % of omega_0 / k for a
+zero i omega_0 of the linearised rows, k <= 16; w1(0) uniform): between any map's nodes, where a
+grid's cells may never fall. Each set is counted apart (``random``, ``resonant``).
 
 --remap N measures a PINN's error map again before classifying, refined up to N nodes (0: the
 coarse grid alone, as regsym made it before refinement), with the validation's own settings:
@@ -123,6 +131,47 @@ def measure(sol, tol: float = 1e-4, n_phase: int = 32, members=None, every: int 
     }
 
 
+def resonant_omegas(sol, lo: float, hi: float, k_max: int = 16) -> list[float]:
+    """omega_0 / k within [lo, hi] for each undamped zero i omega_0 (omega_0 > 0) of the rows' pencil
+    at the trim (:func:`regsym.solution.pinn.row_sensitivity.zero_dynamics`), k = 1..k_max."""
+    from regsym.solution.pinn.row_sensitivity import zero_dynamics
+
+    z = zero_dynamics(sol.gen, sol.formulation)
+    freqs = sorted({round(float(abs(v.imag)), 9) for v in z if abs(v.real) <= 1e-9 * abs(v) and v.imag > 0})
+    return [f / k for f in freqs for k in range(1, k_max + 1) if lo <= f / k <= hi]
+
+
+def extra_cells(sol, kind: str, n: int, seed: int, tol: float, n_phase: int) -> dict:
+    """``n`` cells off the grid (``kind`` "random" or "resonant", see the docstring), classified and
+    counted like the grid's."""
+    axes = one_tone_axes(sol.gen, sol)
+    w1s, oms = np.asarray(list(axes["w1"].values())), np.asarray(list(axes["Omega"].values()))
+    lo, hi, R = float(oms.min()), float(oms.max()), float(w1s.max())
+    rng = np.random.default_rng(seed)
+    if kind == "random":
+        pairs = [(R * (1 - rng.random()), lo + (hi - lo) * rng.random()) for _ in range(n)]
+    else:
+        lines = resonant_omegas(sol, lo, hi)
+        if not lines:
+            return {"cells": 0, "note": "no undamped zero of the linearised rows resonates in the range"}
+        pairs = []
+        for _ in range(n):
+            om = float(np.clip(lines[rng.integers(len(lines))] * (1 + 0.005 * (2 * rng.random() - 1)), lo, hi))
+            pairs.append((R * (1 - rng.random()), om))
+    cells = [classify(sol, r, om, tol, n_phase) for r, om in pairs]
+    counts = {k: sum(c["kind"] == k for c in cells) for k in KINDS}
+    accurate = counts["valid_accurate"] + counts["refused_accurate"]
+    return {
+        "cells": len(cells),
+        "seed": seed,
+        "counts": counts,
+        "coverage": counts["valid_accurate"] / accurate if accurate else None,
+        "valid_wrong": [(c["w1"], c["Omega"], c["error"], c["estimate"]) for c in cells if c["kind"] == "valid_wrong"],
+        **({"lines": resonant_omegas(sol, lo, hi)} if kind == "resonant" else {}),
+        "cell_list": cells,
+    }
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description="Coverage of a Solution's certificate over a grid's cells")
     ap.add_argument("solution", help="a Solution folder (e.g. runs/pinn)")
@@ -132,9 +181,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--safety", type=float, help="with --remap: the map's safety factor (default regsym's)")
     ap.add_argument("--member", help="a family's members: NAME=V1,V2,... (one family parameter)")
     ap.add_argument("--every", type=int, default=1, help="keep every K-th value of each axis (default 1)")
+    ap.add_argument("--estimator", choices=("orbit", "map"), default="orbit", help="a PINN's estimate (default orbit)")
+    ap.add_argument("--random", type=int, default=0, help="add this many cells drawn uniformly off the grid")
+    ap.add_argument("--resonant", type=int, default=0, help="add this many cells at the zero dynamics' resonances")
+    ap.add_argument("--seed", type=int, default=0, help="of the --random and --resonant draws (default 0)")
     ap.add_argument("--out", help="write the JSON here (default: print it)")
     args = ap.parse_args(argv)
     sol = load_solution(args.solution)
+    if isinstance(sol, PINNSolution):
+        sol.estimator = args.estimator
+    elif args.estimator != "orbit":
+        sys.exit(f"--estimator: {args.solution} is not a PINN (its estimate is its own)")
     members = None
     if args.member:
         name, _, vals = args.member.partition("=")
@@ -156,12 +213,21 @@ def main(argv=None) -> dict:
         if args.safety is not None:
             sol.metrics["error_map"]["safety"] = args.safety
     result = {"solution": str(args.solution), **measure(sol, args.tol, args.phases, members, args.every)}
-    result.update(remap=args.remap, remap_seconds=remap_seconds)
+    result.update(remap=args.remap, remap_seconds=remap_seconds, estimator=args.estimator)
+    for kind in ("random", "resonant"):
+        n = getattr(args, kind)
+        if n:
+            if sol.gen.family or not sol.gen.one_tone:
+                sys.exit(f"--{kind}: cells off the grid are drawn for a one-tone model without a family")
+            result[kind] = extra_cells(sol, kind, n, args.seed, args.tol, args.phases)
     text = json.dumps(result, indent=1) + "\n"
     if args.out:
         Path(args.out).write_text(text)
-    keys = ("model", "cells", "counts", "coverage", "seconds", "remap_seconds", "safety", "map")
+    keys = ("model", "cells", "counts", "coverage", "seconds", "remap_seconds", "safety", "map", "estimator")
     summary = {k: result[k] for k in keys}
+    for kind in ("random", "resonant"):
+        if kind in result:
+            summary[kind] = {k: v for k, v in result[kind].items() if k != "cell_list"}
     print(json.dumps(summary, indent=1))
     return result
 

@@ -243,6 +243,7 @@ def test_pinn_validity_beyond_the_existence_limit_is_no_steady_state_not_infeasi
         arrays={"radius": np.array(1.5), "mu_lo": np.array([0.5]), "mu_hi": np.array([1.5])},
         metrics={"error_map": {"radii": radii, "mu_axes": [oms], "worst": worst, "safety": 3.0}},
     )
+    sol.estimator = "map"  # a map without a network: the orbit check has nothing to evaluate
     w = np.array([[0.3, 0.0], [1.2, 0.0]])
     mu = np.array([[1.0], [1.5]])
     assert sol.valid(w, mu).tolist() == [True, False]

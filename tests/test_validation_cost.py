@@ -9,6 +9,7 @@ from seeded import seeded_train
 
 import regsym.solution.accuracy as accuracy
 import regsym.solution.baseline.orbit as orbit
+import regsym.solution.baseline.orbit_rows as orbit_rows
 from regsym.errors import NumericalError
 from regsym.solution.pinn.config import load_config
 from regsym.solution.pinn.optimizers import gram
@@ -108,17 +109,17 @@ def test_the_collocation_template_gives_the_system_built_for_one_orbit(model):
     form = gen.meta["default"]
     M, K = 17, len(gen.formulation(form)["sigma"])
     rng = np.random.default_rng(3)
-    before = len(orbit._TEMPLATES)
+    before = len(orbit_rows._TEMPLATES)
     for R, om in [(0.7, 0.9), (1.3, 1.4)]:
         mu = np.array([om])
-        coll = orbit._Collocation(gen, form, M, R, om, mu)
+        coll = orbit_rows.OrbitRows(gen, form, M, R, om, mu)
         theta = 2 * np.pi * np.arange(M) / M
         X = ca.MX.sym("X", K * M)
         Xm = ca.reshape(X, K, M)
         if gen.discrete:
-            d1, d2 = ca.mtimes(Xm, ca.DM(orbit.shift_matrix(M, om).T)), ca.MX.zeros(K, M)
+            d1, d2 = ca.mtimes(Xm, ca.DM(orbit_rows.shift_matrix(M, om).T)), ca.MX.zeros(K, M)
         else:
-            D = orbit.diff_matrix(M)
+            D = orbit_rows.diff_matrix(M)
             d1, d2 = om * ca.mtimes(Xm, ca.DM(D.T)), om * om * ca.mtimes(Xm, ca.DM((D @ D).T))
         W, MU = ca.DM(orbit_w(R, theta).T), ca.DM(np.repeat(mu[:, None], M, axis=1))
         r = ca.vec(gen.casadi(f"{form}_residual").map(M)(Xm, d1, d2, W, MU))
@@ -128,7 +129,7 @@ def test_the_collocation_template_gives_the_system_built_for_one_orbit(model):
         assert np.allclose(coll.fun(x), rows, rtol=1e-13, atol=1e-13)
         assert np.allclose(np.array(coll.f(x)).ravel(), rows, rtol=1e-13, atol=1e-13)
         assert np.allclose(coll.jac(x), jac, rtol=1e-12, atol=1e-12)
-    assert len(orbit._TEMPLATES) <= before + 1  # the second orbit reused the first one's template
+    assert len(orbit_rows._TEMPLATES) <= before + 1  # the second orbit reused the first one's template
 
 
 def test_the_validation_runs_torch_and_blas_on_one_thread_and_restores_the_counts(monkeypatch):

@@ -45,7 +45,8 @@ from ..protocol import register, steady_state
 from ..steady import mu_vector, orbit_w, trim
 from .common import check_radius, harmonic_frequency
 from .nlp import ipopt
-from .orbit import OrbitSolution, _Collocation, _resample, diff_matrix, interpolate
+from .orbit import OrbitSolution, _Collocation, _resample, interpolate
+from .orbit_rows import diff_matrix
 
 MARGIN = 0.01  # input bounds moved inward by this share (see the module docstring)
 WEIGHT = 1e-5  # the regulariser's weight

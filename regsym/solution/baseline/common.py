@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from ...errors import InputError, NumericalError, OptionError
 from ...symbolic.generated import Generated
@@ -101,6 +100,8 @@ def _field(gen: Generated, w: np.ndarray, mu) -> np.ndarray:
     m = np.repeat(np.asarray(mu, float)[None], len(w), 0)
     if gen.numpy is not None:
         return np.asarray(gen.numpy.exo_field(w, m))
+    import torch  # code generated before the NumPy module: through torch
+
     with torch.no_grad():
         return gen.torch.exo_field(torch.as_tensor(w), torch.as_tensor(m)).numpy()
 

@@ -6,7 +6,7 @@ the torus ``|(w_i, w_j)_k| = R_k``, biases fixed: ``w(theta)`` puts tone k at
 ``L_s = sum_k Om_k d/dtheta_k``. The steady state is a function of the T phases, periodic in each:
 the unknowns are the values of sigma on a grid of ``M = 2N + 1`` equispaced phases per tone (a
 trigonometric interpolant of degree N in each phase), the derivatives exact for that interpolant
-(the Kronecker sum of the one-tone spectral matrices, :func:`regsym.solution.baseline.orbit.diff_matrix`).
+(the Kronecker sum of the one-tone spectral matrices, :func:`regsym.solution.baseline.orbit_rows.diff_matrix`).
 Commensurate and incommensurate frequencies alike: nothing but the phases' grid is assumed.
 
 As on one orbit (:mod:`.orbit`): CasADi maps the generated residual over the nodes; the Jacobian is
@@ -42,7 +42,8 @@ from ..protocol import Region, Solution, array_error, check_shape, layout_dims, 
 from ..solvability import check_anchor
 from ..steady import mu_vector, torus_w, trim
 from .common import check_config_mu, check_square, check_tone_frequencies, newton_solve, tone_frequencies
-from .orbit import MAX_CONTINUATION_STEPS, SOLVERS, diff_matrix, node_jacobians, relative_change, structured_jacobian
+from .orbit import MAX_CONTINUATION_STEPS, SOLVERS, relative_change
+from .orbit_rows import diff_matrix, node_jacobians, structured_jacobian
 
 SINGULAR_RTOL = 1e-11  # a harmonic whose linearised operator has s_min <= this * s_max: resonant, refused
 MAX_JACOBIAN = 5e7  # entries of the dense Jacobian (unknowns x nodes, squared; 400 MB each copy) refused above
@@ -205,7 +206,7 @@ class _TorusCollocation:
         return np.array(self.f(x)).ravel()
 
     def jac(self, x):
-        """d rows / d x [M R, M K], node-major on both sides (:func:`.orbit.structured_jacobian`)."""
+        """d rows / d x [M R, M K], node-major on both sides (:func:`.orbit_rows.structured_jacobian`)."""
         return structured_jacobian(
             self._node, x.reshape((self.K, self.M), order="F"), self.L, self.L2, self._w, self._mu
         )

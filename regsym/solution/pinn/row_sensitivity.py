@@ -57,7 +57,7 @@ def excited_frequencies(gen: Generated) -> list[float]:
     return sorted(freqs)
 
 
-def _linearised(gen: Generated, formulation: str):
+def linearised(gen: Generated, formulation: str):
     """(A, C, scale): the rows' and the states' and inputs' Jacobians [A0, A1, A2], [C0, C1, C2] in
     the unknowns' jet at the trim, and max(1, |y|) there."""
     form = gen.formulation(formulation)
@@ -81,10 +81,10 @@ def _linearised(gen: Generated, formulation: str):
     return A, C, np.maximum(1.0, np.abs(outputs(s0, d1, z).numpy()))
 
 
-def error_per_residual(gen: Generated, formulation: str, omega: float, linearised=None) -> np.ndarray:
+def error_per_residual(gen: Generated, formulation: str, omega: float, lin=None) -> np.ndarray:
     """|C(omega) A(omega)^+| / max(1, |y|) [states and inputs, rows]: the error each state and input
     takes from a unit residual of each row at angular frequency ``omega`` (module docstring)."""
-    A, C, scale = linearised or _linearised(gen, formulation)
+    A, C, scale = lin or linearised(gen, formulation)
     if gen.discrete:
         z = np.exp(1j * omega)
         Aw, Cw = A[0] + z * A[1], C[0] + z * C[1]
@@ -97,10 +97,22 @@ def error_per_residual(gen: Generated, formulation: str, omega: float, linearise
 def row_weights(gen: Generated, formulation: str) -> list[float]:
     """One weight per row of ``formulation``: the largest error a unit residual of it makes over the
     states and inputs and the excited frequencies, scaled so that the smallest is 1 (at most CAP)."""
-    lin = _linearised(gen, formulation)
+    lin = linearised(gen, formulation)
     per_frequency = [error_per_residual(gen, formulation, om, lin).max(axis=0) for om in excited_frequencies(gen)]
     worst = np.max(per_frequency, axis=0)
     if not np.all(np.isfinite(worst)) or worst.max() <= 0:
         return [1.0] * len(worst)
     floor = max(float(worst.min()), float(worst.max()) / CAP)
     return [float(v) for v in np.clip(worst / floor, 1.0, CAP)]
+
+
+def zero_dynamics(gen: Generated, formulation: str) -> np.ndarray:
+    """The finite zeros z of the rows' pencil A0 + z A1 + z^2 A2 at the trim, sorted by |z|: in continuous
+    time the eigenvalues of the linearised zero dynamics (the plant's transmission zeros). A zero on
+    the imaginary axis at i omega_0 is an undamped mode: the steady state's k-th harmonic is resonant
+    where k Omega = omega_0 (the helicopter: +-12.1i and +-16.5i, docs/pinn.md)."""
+    from ..baseline.resonance import pencil_zeros
+
+    A, _, _ = linearised(gen, formulation)
+    z = pencil_zeros(A)
+    return z[np.argsort(np.abs(z), kind="stable")]

@@ -18,8 +18,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...errors import InputError
-from .. import torus_map
+from .. import orbit_check, torus_map
 from ..accuracy import check_error_map, estimate
+from ..orbit_check import OrbitCheck
 from ..protocol import (
     ARRAYS,
     Region,
@@ -40,6 +41,8 @@ if TYPE_CHECKING:  # torch and the network are imported where they are used: eva
 
     from .network import RegulatorNet
 DEFAULT_TOL = 1e-4
+ORBIT_SAFETY = 1.5  # the orbit check's error times this is the estimate (docs/pinn.md: its measured ratios)
+ORBIT_CACHE = 4096  # orbits whose checks a Solution keeps
 ORBIT_PHASES = 64  # the orbit mean of the minimum-norm projection (trapezoidal: spectrally accurate)
 ORBIT_BLOCK = 128  # orbits whose means are taken at once (ORBIT_PHASES points each)
 
@@ -52,6 +55,7 @@ class PINNSolution(Solution):
     _arrays_net: NetworkArrays | None = None  # the weights as NumPy arrays in its dtype, for numpy_jet
     _tol: float | None = None
     checkpoint_state: dict | None = None  # the optimizer's state a training leaves (checkpoint.pt), if any
+    estimator = "orbit"  # what error_estimate uses: "orbit" (the orbit check, the map where it cannot apply) or "map"
 
     def network(self) -> RegulatorNet:
         """The RegulatorNet, built from the stored arrays on first use and kept."""
@@ -210,13 +214,55 @@ class PINNSolution(Solution):
         return self.metrics.get("error_map")
 
     def error_estimate(self, w, mu):
-        """[N] estimated max error over states and inputs (nan: unknown), or None without a map."""
+        """[N] estimated max error over states and inputs (nan: unknown), or None without an error
+        map (a network is certified only once its training's validation measured it: the map's kink
+        check sees features narrower than any orbit check's phases). ``estimator`` "orbit" (the
+        default): at each point in the trained region, ORBIT_SAFETY times the orbit check's error on
+        the orbit through it (:mod:`..orbit_check`) where the check applies, the map's estimate
+        elsewhere and wherever the map found a kink (+inf); "map": the map's alone."""
+        w, mu = np.atleast_2d(w), np.atleast_2d(mu)
+        by_map = self._map_estimate(w, mu)
+        if by_map is None or self.estimator == "map":
+            return by_map
+        checks = self.orbit_checks(w, mu)
+        est = np.array(by_map, dtype=float)
+        for i, c in enumerate(checks):
+            if c is not None and c.applies:
+                est[i] = ORBIT_SAFETY * c.worst
+        est[np.isposinf(by_map)] = np.inf  # a kink narrower than any check's phases: never trusted
+        return est
+
+    def _map_estimate(self, w, mu):
+        """[N] the error map's estimate (nan: unknown), or None without a map."""
         emap = self.error_map
         if emap is None:
             return None
         if emap.get("kind") == "torus":
-            return torus_map.estimate(emap, self.gen, np.atleast_2d(w), np.atleast_2d(mu))
-        return estimate(emap, np.atleast_2d(w), np.atleast_2d(mu))
+            return torus_map.estimate(emap, self.gen, w, mu)
+        return estimate(emap, w, mu)
+
+    def orbit_checks(self, w, mu) -> list[OrbitCheck | None]:
+        """[N] the orbit check of the orbit through each point in the trained region (None outside
+        it, or where the check cannot apply to the model), each distinct orbit checked once and
+        kept (ORBIT_CACHE orbits at most)."""
+        w, mu = np.atleast_2d(w), np.atleast_2d(mu)
+        if orbit_check.not_applicable(self) is not None:
+            return [None] * len(w)
+        inside = self.in_domain(w, mu)
+        radius = np.hypot(w[:, 0], w[:, 1])
+        cache = self.__dict__.setdefault("_orbit_cache", {})  # per instance (its arrays do not change)
+        out: list[OrbitCheck | None] = []
+        for i in range(len(w)):
+            if not inside[i]:
+                out.append(None)
+                continue
+            key = (float(f"{radius[i]:.12g}"), *(float(f"{v:.15g}") for v in mu[i]))
+            if key not in cache:
+                if len(cache) >= ORBIT_CACHE:
+                    cache.pop(next(iter(cache)))
+                cache[key] = orbit_check.check_orbit(self, key[0], np.array(key[1:]))
+            out.append(cache[key])
+        return out
 
     def valid(self, w, mu):
         """[N] bool: in the trained domain with a finite estimate within tol; nowhere without an
@@ -232,8 +278,10 @@ class PINNSolution(Solution):
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         dom = self.in_domain(w, mu)
         est = self.error_estimate(w, mu)
+        checks = self.orbit_checks(w, mu) if self.estimator == "orbit" and est is not None else [None] * len(w)
         out = []
         for i in range(len(w)):
+            check = checks[i] if checks[i] is not None and checks[i].applies else None
             if not dom[i]:
                 out.append(f"outside the trained region ({self.describe_validity()})")
             elif est is None:
@@ -246,6 +294,8 @@ class PINNSolution(Solution):
                     "not trusted: the network's L_s sigma has a kink (a near-step, narrower than the error "
                     "map's phases) on the orbit of a neighbouring node of its error map"
                 )
+            elif check is not None and check.reason:
+                out.append(f"not trusted: the orbit check on the orbit through it: {check.reason}")
             elif not np.isfinite(est[i]):
                 out.append(
                     f"no steady state reached: {'orbit' if self.gen.one_tone else 'torus'} collocation found no "
@@ -253,7 +303,8 @@ class PINNSolution(Solution):
                     "unique, or no convergence), so the error is unknown"
                 )
             elif est[i] > self.tol:
-                out.append(f"estimated error {est[i]:.2e} above the tolerance {self.tol:g}")
+                by = "the orbit check" if check is not None else "the error map"
+                out.append(f"estimated error {est[i]:.2e} ({by}) above the tolerance {self.tol:g}")
             else:
                 out.append("")
         return out

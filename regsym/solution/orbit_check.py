@@ -1,0 +1,161 @@
+"""A Solution's error on the orbit through a point, measured when it is asked: one Newton step of
+orbit collocation started from the Solution itself.
+
+On the harmonic exosystem's orbit of radius r at mu, the Solution's sigma at M equispaced phases
+is a point x of the collocation system F(x) = 0 that orbit collocation solves
+(:class:`.baseline.orbit_rows.OrbitRows`: the same generated rows, spectral derivatives, exact
+Jacobian J). Newton's step d = -J^{-1} F(x) moves x to first order onto the collocation's
+solution, so the states and inputs reconstructed from x + d, against the Solution's own (from its
+exact jet at the same phases), are each name's error to first order: the error metric of
+:mod:`.accuracy`, |v - ref| / max(1, |ref|), with the corrected values in place of ref. Two checks
+keep it honest:
+
+- **contraction**: a second step d2 from x + d. Newton contracts quadratically only near a regular
+  solution; |d2| <= CONTRACTION |d| (each unknown on its own scale, max(1, |sigma_k|)) says the
+  linearisation holds, and the estimate's own error is about |d2| / |d| of it (a second step at
+  round-off, ROUNDOFF, passes whatever the first: the Solution is the solution). Otherwise, no
+  steady state lies near the Solution on this orbit (beyond an existence limit, or one it is far
+  from) and the check says so: not trusted.
+- **resolution**: the corrected states' and inputs' harmonics above M / 4 (of M / 2) are added to
+  the estimate: what M phases do not resolve shows in them first.
+
+Where the rows' Jacobian is singular (a family of steady states: every member solves the rows, and
+which one a Solution picks is its anchor's business), or the exosystem has several tones (tori, no
+single orbit), the check does not apply and the caller falls back to its error map.
+
+Why it is needed: the error map measures the error at nodes of (r, mu), and between them assumes
+it varies as the nodes say. Where the plant's zero dynamics have an undamped mode at omega_0, the
+steady state's k-th harmonic is resonant at k Omega = omega_0, a peak in Omega far narrower than
+any map's cells: the helicopter's, at 12.1 and 16.5 rad/s, put peaks of 1e-3 between nodes of a
+map that estimated 6e-5 (docs/pinn.md, "Resonances of the zero dynamics"). The check sees them,
+because it solves the orbit's own linearised rows. Cost: one residual, two Jacobians and two
+solves of 3 M unknowns (the helicopter: 3 to 8 ms an orbit). Numerics only."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from .baseline.common import tone_frequencies
+from .baseline.orbit_rows import OrbitRows
+from .protocol import Solution
+from .steady import orbit_w
+
+NODES = 65  # phases of the orbit (2 x 32 + 1): harmonics up to 32; the helicopter's resonant ones are 8 to 16
+CONTRACTION = 0.1  # the second Newton step at most this fraction of the first, else not trusted
+ROUNDOFF = 1e-11  # a step below this (each unknown on its own scale) is round-off: its ratio to the first means nothing
+SINGULAR = 1e-12  # the Jacobian's smallest over largest singular value below this: a family, not applicable
+
+
+@dataclass(frozen=True)
+class OrbitCheck:
+    """One orbit's check: ``errors`` by state and input name (the first-order error plus the
+    unresolved tail; empty where not trusted), ``applies`` False where the check does not apply
+    (the caller's map decides there), ``reason`` why it does not apply or is not trusted ('' where
+    trusted), ``contraction`` |d2| / |d|."""
+
+    errors: dict[str, float] = field(default_factory=dict)
+    applies: bool = True
+    reason: str = ""
+    contraction: float = float("nan")
+
+    @property
+    def worst(self) -> float:
+        """The largest error over the states and inputs; nan where not trusted or not applicable."""
+        return max(self.errors.values()) if self.errors and not self.reason else float("nan")
+
+
+def not_applicable(sol: Solution) -> str | None:
+    """Why the check cannot apply to this Solution's model at all, or None."""
+    if not sol.gen.one_tone:
+        return "the exosystem has several tones (no single orbit through a point)"
+    return None
+
+
+def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCheck:
+    """The Solution's error on the orbit of ``radius`` at ``mu`` (module docstring)."""
+    gen, form = sol.gen, sol.formulation
+    mu = np.atleast_1d(np.asarray(mu, dtype=float))
+    why = not_applicable(sol)
+    if why is not None:
+        return OrbitCheck(applies=False, reason=why)
+    try:
+        omega = float(tone_frequencies(gen, mu)[0])
+    except InputError as exc:
+        return OrbitCheck(applies=False, reason=f"no harmonic orbit at this mu ({exc.problem})")
+    rows = OrbitRows(gen, form, nodes, float(radius), omega, mu)
+    if rows.rows != rows.K * nodes:
+        return OrbitCheck(applies=False, reason="the rows are not square (a family of steady states)")
+    w = orbit_w(float(radius), rows.theta)
+    m = np.repeat(mu[None], nodes, 0)
+    jet = _jet(sol, w, m)
+    X = jet[0].T  # [K, M]
+    x = X.ravel(order="F")
+    with np.errstate(all="ignore"):
+        F, J = rows.fun(x), rows.jac(x)
+        if not (np.all(np.isfinite(F)) and np.all(np.isfinite(J)) and np.all(np.isfinite(x))):
+            return OrbitCheck(reason="the Solution or its rows are not finite on this orbit")
+        s = np.linalg.svd(J, compute_uv=False)
+        if s[0] == 0 or s[-1] < SINGULAR * s[0]:
+            return OrbitCheck(applies=False, reason="the rows' Jacobian is singular there (a family of steady states)")
+        d = np.linalg.solve(J, -F)
+        x1 = x + d
+        d2 = np.linalg.solve(rows.jac(x1), -rows.fun(x1))
+    X1 = x1.reshape(X.shape, order="F")
+    scale = np.maximum(1.0, np.max(np.abs(X1), axis=1))[:, None]
+    step = float(np.max(np.abs(d.reshape(X.shape, order="F")) / scale))
+    step2 = float(np.max(np.abs(d2.reshape(X.shape, order="F")) / scale))
+    q = step2 / step if step > 0 else 0.0
+    if not np.isfinite(q) or (q > CONTRACTION and step2 > ROUNDOFF):
+        return OrbitCheck(
+            reason=(
+                f"Newton from the Solution does not contract on this orbit (its second step is {q:.2g} of the "
+                "first): no steady state near the Solution there"
+            ),
+            contraction=q,
+        )
+    own = _reconstruct(sol, jet, w, m)
+    corrected = _reconstruct(sol, (X1.T, (X1 @ rows.L1.T).T, (X1 @ rows.L2.T).T), w, m)
+    names = list(gen.meta["states"]) + list(gen.meta["inputs"])
+    errors = {}
+    for k, n in enumerate(names):
+        ref = corrected[:, k]
+        size = np.maximum(1.0, np.abs(ref))
+        errors[n] = float(np.max(np.abs(own[:, k] - ref) / size) + _tail(ref) / max(1.0, float(np.max(np.abs(ref)))))
+    if not all(np.isfinite(v) for v in errors.values()):
+        return OrbitCheck(reason="the corrected steady state is not finite on this orbit", contraction=q)
+    return OrbitCheck(errors=errors, contraction=q)
+
+
+def _tail(values: np.ndarray) -> float:
+    """The summed amplitude of the harmonics above M / 4 of values at M equispaced phases."""
+    M = len(values)
+    c = np.abs(np.fft.rfft(values)) * 2.0 / M
+    return float(np.sum(c[M // 4 + 1 :]))
+
+
+def _jet(sol: Solution, w: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Solution's (sigma, d1, d2) [M, K] as NumPy arrays (its NumPy path where it has one)."""
+    jet = sol.numpy_jet(w, m)
+    if jet is None:
+        jet = sol.jet(w, m)  # numpy arrays for numpy points
+    return tuple(np.asarray(v, dtype=float) for v in jet)  # type: ignore[return-value]
+
+
+def _reconstruct(sol: Solution, jet, w: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """[M, n + m]: every state and input from the jet (the generated reconstruction; NumPy where the
+    code has it)."""
+    fn = sol.gen.numpy_reconstruct_fn(sol.formulation)
+    if fn is None:
+        import torch
+
+        T = torch.as_tensor
+        with torch.no_grad():
+            pi, c = sol.gen.reconstruct_fn(sol.formulation)(*(T(v) for v in jet), T(w), T(m))
+        pi, c = pi.numpy(), c.numpy()
+    else:
+        with np.errstate(all="ignore"):
+            pi, c = fn(*jet, w, m)
+    return np.concatenate([np.asarray(pi, dtype=float), np.asarray(c, dtype=float)], axis=1)
