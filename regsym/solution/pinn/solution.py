@@ -55,6 +55,7 @@ class PINNSolution(Solution):
     _arrays_net: NetworkArrays | None = None  # the weights as NumPy arrays in its dtype, for numpy_jet
     _tol: float | None = None
     checkpoint_state: dict | None = None  # the optimizer's state a training leaves (checkpoint.pt), if any
+    _orbit_cache = None  # type: dict | None  # (radius, mu) -> OrbitCheck: orbit_checks
     estimator = "orbit"  # what error_estimate uses: "orbit" (the orbit check, the map where it cannot apply) or "map"
 
     def network(self) -> RegulatorNet:
@@ -250,7 +251,9 @@ class PINNSolution(Solution):
             return [None] * len(w)
         inside = self.in_domain(w, mu)
         radius = np.hypot(w[:, 0], w[:, 1])
-        cache = self.__dict__.setdefault("_orbit_cache", {})  # per instance (its arrays do not change)
+        if self._orbit_cache is None:  # per instance (its arrays do not change)
+            self._orbit_cache = {}
+        cache = self._orbit_cache
         out: list[OrbitCheck | None] = []
         for i in range(len(w)):
             if not inside[i]:
@@ -281,7 +284,8 @@ class PINNSolution(Solution):
         checks = self.orbit_checks(w, mu) if self.estimator == "orbit" and est is not None else [None] * len(w)
         out = []
         for i in range(len(w)):
-            check = checks[i] if checks[i] is not None and checks[i].applies else None
+            c = checks[i]
+            check = c if c is not None and c.applies else None
             if not dom[i]:
                 out.append(f"outside the trained region ({self.describe_validity()})")
             elif est is None:
