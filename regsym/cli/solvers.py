@@ -83,6 +83,8 @@ def cmd_eval(args) -> int:
         if not (args.tol > 0 and np.isfinite(args.tol)):
             raise InputError("--tol", "tol", f"must be a positive number, got {args.tol}")
         sol.tol = args.tol
+    if hasattr(sol, "estimator"):  # a PINN's (the other kinds estimate their own way)
+        sol.estimator = args.estimator
     meta = sol.gen.meta
     names = meta["exo_states"] + meta["exo_params"]
     pts = read_points(Path(args.points), names)
@@ -247,6 +249,13 @@ def add_solver_commands(sub) -> None:
         type=float,
         default=None,
         help="a PINN's points whose estimated error exceeds this are not valid (default: its training's, 1e-4)",
+    )
+    e.add_argument(
+        "--estimator",
+        choices=("orbit", "map"),
+        default="orbit",
+        help="a PINN's error estimate: measured on each point's orbit (orbit, the default; about 10 ms an "
+        "orbit) or read off its error map (map: microseconds, blind between the map's nodes)",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of CSV")
     e.add_argument(

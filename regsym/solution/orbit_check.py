@@ -19,6 +19,10 @@ keep it honest:
 - **resolution**: the corrected states' and inputs' harmonics above M / 4 (of M / 2) are added to
   the estimate: what M phases do not resolve shows in them first.
 
+The error is compared at OVERSAMPLE x M phases: the corrected steady state's trigonometric
+interpolant between the nodes against the Solution's exact jet there, so that a maximum between
+two nodes is not missed.
+
 Where the rows' Jacobian is singular (a family of steady states: every member solves the rows, and
 which one a Solution picks is its anchor's business), or the exosystem has several tones (tori, no
 single orbit), the check does not apply and the caller falls back to its error map.
@@ -29,7 +33,7 @@ steady state's k-th harmonic is resonant at k Omega = omega_0, a peak in Omega f
 any map's cells: the helicopter's, at 12.1 and 16.5 rad/s, put peaks of 1e-3 between nodes of a
 map that estimated 6e-5 (docs/pinn.md, "Resonances of the zero dynamics"). The check sees them,
 because it solves the orbit's own linearised rows. Cost: one residual, two Jacobians and two
-solves of 3 M unknowns (the helicopter: 3 to 8 ms an orbit). Numerics only."""
+solves of 3 M unknowns (the helicopter: 5 to 12 ms an orbit). Numerics only."""
 
 from __future__ import annotations
 
@@ -44,6 +48,7 @@ from .protocol import Solution
 from .steady import orbit_w
 
 NODES = 65  # phases of the orbit (2 x 32 + 1): harmonics up to 32; the helicopter's resonant ones are 8 to 16
+OVERSAMPLE = 4  # the error is compared at this many phases per node (the interpolant between nodes)
 CONTRACTION = 0.1  # the second Newton step at most this fraction of the first, else not trusted
 ROUNDOFF = 1e-11  # a step below this (each unknown on its own scale) is round-off: its ratio to the first means nothing
 SINGULAR = 1e-12  # the Jacobian's smallest over largest singular value below this: a family, not applicable
@@ -116,17 +121,40 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCh
             ),
             contraction=q,
         )
-    own = _reconstruct(sol, jet, w, m)
-    corrected = _reconstruct(sol, (X1.T, (X1 @ rows.L1.T).T, (X1 @ rows.L2.T).T), w, m)
+    # the error between the nodes too: the corrected steady state (its trigonometric interpolant)
+    # and the Solution's exact jet at OVERSAMPLE x M phases, the nodes' among them
+    fine = 2 * np.pi * np.arange(OVERSAMPLE * nodes) / (OVERSAMPLE * nodes)
+    wf, mf = orbit_w(float(radius), fine), np.repeat(mu[None], len(fine), 0)
+    own = _reconstruct(sol, _jet(sol, wf, mf), wf, mf)
+    corrected = _reconstruct(sol, _interpolant(X1, fine, omega, gen.discrete), wf, mf)
     names = list(gen.meta["states"]) + list(gen.meta["inputs"])
+    at_nodes = corrected[::OVERSAMPLE]
     errors = {}
     for k, n in enumerate(names):
         ref = corrected[:, k]
         size = np.maximum(1.0, np.abs(ref))
-        errors[n] = float(np.max(np.abs(own[:, k] - ref) / size) + _tail(ref) / max(1.0, float(np.max(np.abs(ref)))))
+        tail = _tail(at_nodes[:, k]) / max(1.0, float(np.max(np.abs(ref))))
+        errors[n] = float(np.max(np.abs(own[:, k] - ref) / size) + tail)
     if not all(np.isfinite(v) for v in errors.values()):
         return OrbitCheck(reason="the corrected steady state is not finite on this orbit", contraction=q)
     return OrbitCheck(errors=errors, contraction=q)
+
+
+def _interpolant(X: np.ndarray, theta: np.ndarray, omega: float, discrete: bool):
+    """(sigma, d1, d2) [P, K] of the trigonometric interpolant of the node values X [K, M] (M odd) at
+    phases theta: d1, d2 its phase derivatives times omega, omega^2 (discrete time: its value one
+    step of ``omega`` ahead, and zero)."""
+    M = X.shape[1]
+    c = np.fft.fft(X, axis=1) / M  # [K, M]
+    k = np.fft.fftfreq(M, d=1.0 / M)
+
+    def series(shift: float = 0.0, order: int = 0):
+        E = np.exp(1j * np.outer(theta + shift, k))  # [P, M]
+        return np.real(E @ (c * (1j * k) ** order).T)
+
+    if discrete:
+        return series(), series(omega), np.zeros((len(theta), X.shape[0]))
+    return series(), omega * series(order=1), omega**2 * series(order=2)
 
 
 def _tail(values: np.ndarray) -> float:

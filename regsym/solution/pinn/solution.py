@@ -41,7 +41,7 @@ if TYPE_CHECKING:  # torch and the network are imported where they are used: eva
 
     from .network import RegulatorNet
 DEFAULT_TOL = 1e-4
-ORBIT_SAFETY = 1.5  # the orbit check's error times this is the estimate (docs/pinn.md: its measured ratios)
+ORBIT_SAFETY = 1.25  # the orbit check's error times this is the estimate: above 1 / (1 - CONTRACTION), docs/pinn.md
 ORBIT_CACHE = 4096  # orbits whose checks a Solution keeps
 ORBIT_PHASES = 64  # the orbit mean of the minimum-norm projection (trapezoidal: spectrally accurate)
 ORBIT_BLOCK = 128  # orbits whose means are taken at once (ORBIT_PHASES points each)
