@@ -75,6 +75,7 @@ def cmd_eval(args) -> int:
     import numpy as np
 
     from ..solution.loader import load_solution
+    from ..solution.pinn.solution import PINNSolution
     from ..work import EVAL_CHUNK, eval_work
     from .progress import Progress, say_work
 
@@ -83,7 +84,7 @@ def cmd_eval(args) -> int:
         if not (args.tol > 0 and np.isfinite(args.tol)):
             raise InputError("--tol", "tol", f"must be a positive number, got {args.tol}")
         sol.tol = args.tol
-    if hasattr(sol, "estimator"):  # a PINN's (the other kinds estimate their own way)
+    if isinstance(sol, PINNSolution):  # the other kinds estimate their own way
         sol.estimator = args.estimator
     meta = sol.gen.meta
     names = meta["exo_states"] + meta["exo_params"]
