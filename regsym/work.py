@@ -17,11 +17,13 @@ GRID_MAX_CELL_STEPS = 20_000_000  # cells x RK4 steps (the paper's grid: 264 x 3
 SIMULATE_MAX_STEPS = 200_000  # RK4 steps of one run (T / dt; the default 30 s / 0.01 s is 3000)
 EVAL_MAX_POINTS = 1_000_000  # points of one eval
 EVAL_CHUNK = 2048  # points evaluated at a time: eval's memory does not grow with the points
+ORBIT_CHECK_SECONDS = 0.01  # a PINN's orbit check of one orbit, about (the helicopter: 5 to 12 ms)
 
 # from these sizes on the estimate is said before the work starts (smaller runs take seconds)
 GRID_SAY_CELL_STEPS = 2_000_000
 SIMULATE_SAY_STEPS = 50_000
 EVAL_SAY_POINTS = 10_000
+ORBIT_SAY_COUNT = 500  # orbits a PINN's eval checks (about 5 s)
 
 
 @dataclass(frozen=True)
@@ -64,9 +66,16 @@ def simulate_work(steps: int) -> Work:
     return Work("simulate", f"{steps} RK4 steps", over, steps >= SIMULATE_SAY_STEPS)
 
 
-def eval_work(points: int) -> Work:
-    """An eval of ``points`` points, in chunks of EVAL_CHUNK."""
+def eval_work(points: int, orbits: int | None = None) -> Work:
+    """An eval of ``points`` points, in chunks of EVAL_CHUNK; ``orbits``: the distinct orbits among
+    them that a PINN's orbit check measures (each once, about ORBIT_CHECK_SECONDS), said from
+    ORBIT_SAY_COUNT of them."""
     chunks = -(-points // EVAL_CHUNK)
     text = f"{points} points in {chunks} chunk(s) of at most {EVAL_CHUNK}"
+    if orbits:
+        text += (
+            f", on {orbits} distinct orbit(s), each checked once (about {orbits * ORBIT_CHECK_SECONDS:.0f} s; "
+            "--estimator map reads the error map instead, microseconds a point)"
+        )
     over = f"more than {EVAL_MAX_POINTS} points" if points > EVAL_MAX_POINTS else None
-    return Work("eval", text, over, points >= EVAL_SAY_POINTS)
+    return Work("eval", text, over, points >= EVAL_SAY_POINTS or (orbits or 0) >= ORBIT_SAY_COUNT)

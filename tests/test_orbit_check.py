@@ -156,3 +156,28 @@ def test_the_check_does_not_trust_an_orbit_beyond_the_steady_states_existence(sh
     sol = short_helicopter_pinn
     check = check_orbit(sol, 6.0, [1.45])
     assert check.reason and np.isnan(check.worst)
+
+
+def test_eval_estimator_option_takes_the_check_or_the_map(short_helicopter_pinn, tmp_path, capsys):
+    """`regsym eval --estimator map` reports the map's estimate (here a stand-in map's: 2 x its
+    nodes' 1e-6), the default the orbit check's (ORBIT_SAFETY x check_orbit on the point's orbit, to
+    round-off: the CLI's BLAS on one thread)."""
+    import json
+
+    import regsym.cli.main as cli
+
+    sol = short_helicopter_pinn
+    radii, oms = [0.0, 1.5, 3.0, 4.5, 6.0], [0.25, 0.875, 1.5]
+    sol.metrics["error_map"] = {"radii": radii, "mu_axes": [oms], "worst": [[1e-6] * 3 for _ in radii], "safety": 2.0}
+    try:
+        sol.save(tmp_path / "pinn")
+    finally:
+        del sol.metrics["error_map"]
+    (tmp_path / "p.csv").write_text("w1,w2,Omega\n1.5,0,1.0\n")
+    got = {}
+    for estimator in ("map", "orbit"):
+        argv = ["eval", str(tmp_path / "pinn"), "--points", str(tmp_path / "p.csv"), "--json", "--tol", "1"]
+        assert cli.main([*argv, "--estimator", estimator]) == 0
+        got[estimator] = json.loads(capsys.readouterr().out)["points"][0]["error_estimate"]
+    assert got["map"] == 2e-6
+    assert abs(got["orbit"] - ORBIT_SAFETY * check_orbit(sol, 1.5, [1.0]).worst) <= 1e-9 * got["orbit"]

@@ -89,7 +89,12 @@ def cmd_eval(args) -> int:
     meta = sol.gen.meta
     names = meta["exo_states"] + meta["exo_params"]
     pts = read_points(Path(args.points), names)
-    work = eval_work(len(pts))
+    orbits = None
+    if isinstance(sol, PINNSolution) and sol.estimator == "orbit" and sol.gen.one_tone and sol.error_map:
+        nw = len(meta["exo_states"])
+        key = np.column_stack([np.hypot(pts[:, 0], pts[:, 1]), pts[:, nw:]])
+        orbits = len(np.unique(np.round(key, 10), axis=0)) if len(pts) else 0
+    work = eval_work(len(pts), orbits)
     work.check(args.points, force=args.force)
     say_work(work)
     progress = Progress("eval")

@@ -10,7 +10,8 @@ exact jet at the same phases), are each name's error to first order: the error m
 :mod:`.accuracy`, |v - ref| / max(1, |ref|), with the corrected values in place of ref. Two checks
 keep it honest:
 
-- **contraction**: a second step d2 from x + d. Newton contracts quadratically only near a regular
+- **contraction**: a second step d2 from x + d (a chord step, with the first step's Jacobian: F(x +
+  d) is of second order where the linearisation holds). Newton contracts only near a regular
   solution; |d2| <= CONTRACTION |d| (each unknown on its own scale, max(1, |sigma_k|)) says the
   linearisation holds, and the estimate's own error is about |d2| / |d| of it (a second step at
   round-off, ROUNDOFF, passes whatever the first: the Solution is the solution). Otherwise, no
@@ -32,14 +33,15 @@ it varies as the nodes say. Where the plant's zero dynamics have an undamped mod
 steady state's k-th harmonic is resonant at k Omega = omega_0, a peak in Omega far narrower than
 any map's cells: the helicopter's, at 12.1 and 16.5 rad/s, put peaks of 1e-3 between nodes of a
 map that estimated 6e-5 (docs/pinn.md, "Resonances of the zero dynamics"). The check sees them,
-because it solves the orbit's own linearised rows. Cost: one residual, two Jacobians and two
-solves of 3 M unknowns (the helicopter: 5 to 12 ms an orbit). Numerics only."""
+because it solves the orbit's own linearised rows. Cost: two residuals, one Jacobian, its LU
+and two solves of 3 M unknowns (the helicopter: 5 to 12 ms an orbit). Numerics only."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import get_lapack_funcs, lu_factor, lu_solve
 
 from ..errors import InputError
 from .baseline.common import tone_frequencies
@@ -51,7 +53,7 @@ NODES = 65  # phases of the orbit (2 x 32 + 1): harmonics up to 32; the helicopt
 OVERSAMPLE = 4  # the error is compared at this many phases per node (the interpolant between nodes)
 CONTRACTION = 0.1  # the second Newton step at most this fraction of the first, else not trusted
 ROUNDOFF = 1e-11  # a step below this (each unknown on its own scale) is round-off: its ratio to the first means nothing
-SINGULAR = 1e-12  # the Jacobian's smallest over largest singular value below this: a family, not applicable
+SINGULAR = 1e-12  # the Jacobian's reciprocal condition (LAPACK's estimate, 1-norm) below this: a family, not applicable
 
 
 @dataclass(frozen=True)
@@ -90,7 +92,10 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCh
         omega = float(tone_frequencies(gen, mu)[0])
     except InputError as exc:
         return OrbitCheck(applies=False, reason=f"no harmonic orbit at this mu ({exc.problem})")
-    rows = OrbitRows(gen, form, nodes, float(radius), omega, mu)
+    try:
+        rows = OrbitRows(gen, form, nodes, float(radius), omega, mu)
+    except InputError as exc:  # generated code without the CasADi rows (derived before they were)
+        return OrbitCheck(applies=False, reason=f"no collocation rows: {exc.problem}")
     if rows.rows != rows.K * nodes:
         return OrbitCheck(applies=False, reason="the rows are not square (a family of steady states)")
     w = orbit_w(float(radius), rows.theta)
@@ -102,12 +107,14 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCh
         F, J = rows.fun(x), rows.jac(x)
         if not (np.all(np.isfinite(F)) and np.all(np.isfinite(J)) and np.all(np.isfinite(x))):
             return OrbitCheck(reason="the Solution or its rows are not finite on this orbit")
-        s = np.linalg.svd(J, compute_uv=False)
-        if s[0] == 0 or s[-1] < SINGULAR * s[0]:
+        lu = lu_factor(J, check_finite=False)
+        (gecon,) = get_lapack_funcs(("gecon",), (lu[0],))
+        rcond = float(gecon(lu[0], np.linalg.norm(J, 1))[0])
+        if not rcond > SINGULAR:
             return OrbitCheck(applies=False, reason="the rows' Jacobian is singular there (a family of steady states)")
-        d = np.linalg.solve(J, -F)
+        d = lu_solve(lu, -F, check_finite=False)
         x1 = x + d
-        d2 = np.linalg.solve(rows.jac(x1), -rows.fun(x1))
+        d2 = lu_solve(lu, -rows.fun(x1), check_finite=False)  # the chord step: J(x) again
     X1 = x1.reshape(X.shape, order="F")
     scale = np.maximum(1.0, np.max(np.abs(X1), axis=1))[:, None]
     step = float(np.max(np.abs(d.reshape(X.shape, order="F")) / scale))
@@ -147,14 +154,14 @@ def _interpolant(X: np.ndarray, theta: np.ndarray, omega: float, discrete: bool)
     M = X.shape[1]
     c = np.fft.fft(X, axis=1) / M  # [K, M]
     k = np.fft.fftfreq(M, d=1.0 / M)
+    E = np.exp(1j * np.outer(theta, k))  # [P, M]
 
-    def series(shift: float = 0.0, order: int = 0):
-        E = np.exp(1j * np.outer(theta + shift, k))  # [P, M]
-        return np.real(E @ (c * (1j * k) ** order).T)
+    def series(factor):
+        return np.real(E @ (c * factor).T)
 
     if discrete:
-        return series(), series(omega), np.zeros((len(theta), X.shape[0]))
-    return series(), omega * series(order=1), omega**2 * series(order=2)
+        return series(1.0), series(np.exp(1j * k * omega)), np.zeros((len(theta), X.shape[0]))
+    return series(1.0), omega * series(1j * k), omega**2 * series(-(k**2))
 
 
 def _tail(values: np.ndarray) -> float:

@@ -254,17 +254,27 @@ class PINNSolution(Solution):
         if self._orbit_cache is None:  # per instance (its arrays do not change)
             self._orbit_cache = {}
         cache = self._orbit_cache
+        keys = [
+            (float(f"{radius[i]:.12g}"), *(float(f"{v:.15g}") for v in mu[i])) if inside[i] else None
+            for i in range(len(w))
+        ]
+        missing = list(dict.fromkeys(k for k in keys if k is not None and k not in cache))
+        if missing:
+            from threadpoolctl import threadpool_limits
+
+            # many small LAPACK calls: a second BLAS thread beside busy processes only waits for a core
+            with threadpool_limits(limits=1, user_api="blas"):
+                for key in missing:
+                    if len(cache) >= ORBIT_CACHE:
+                        cache.pop(next(iter(cache)))
+                    cache[key] = orbit_check.check_orbit(self, key[0], np.array(key[1:]))
         out: list[OrbitCheck | None] = []
-        for i in range(len(w)):
-            if not inside[i]:
+        for key in keys:
+            if key is None:
                 out.append(None)
-                continue
-            key = (float(f"{radius[i]:.12g}"), *(float(f"{v:.15g}") for v in mu[i]))
-            if key not in cache:
-                if len(cache) >= ORBIT_CACHE:
-                    cache.pop(next(iter(cache)))
-                cache[key] = orbit_check.check_orbit(self, key[0], np.array(key[1:]))
-            out.append(cache[key])
+            else:  # a check the cache dropped while this batch filled it: again
+                got = cache.get(key)
+                out.append(got if got is not None else orbit_check.check_orbit(self, key[0], np.array(key[1:])))
         return out
 
     def valid(self, w, mu):
