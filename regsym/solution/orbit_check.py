@@ -33,15 +33,14 @@ it varies as the nodes say. Where the plant's zero dynamics have an undamped mod
 steady state's k-th harmonic is resonant at k Omega = omega_0, a peak in Omega far narrower than
 any map's cells: the helicopter's, at 12.1 and 16.5 rad/s, put peaks of 1e-3 between nodes of a
 map that estimated 6e-5 (docs/pinn.md, "Resonances of the zero dynamics"). The check sees them,
-because it solves the orbit's own linearised rows. Cost: two residuals, one Jacobian, its LU
-and two solves of 3 M unknowns (the helicopter: 5 to 12 ms an orbit). Numerics only."""
+because it solves the orbit's own linearised rows. Cost: two residuals, one Jacobian, its
+singular values and two solves of 3 M unknowns (the helicopter: 5 to 12 ms an orbit). Numerics only."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import get_lapack_funcs, lu_factor, lu_solve
 
 from ..errors import InputError
 from .baseline.common import tone_frequencies
@@ -53,7 +52,7 @@ NODES = 65  # phases of the orbit (2 x 32 + 1): harmonics up to 32; the helicopt
 OVERSAMPLE = 4  # the error is compared at this many phases per node (the interpolant between nodes)
 CONTRACTION = 0.1  # the second Newton step at most this fraction of the first, else not trusted
 ROUNDOFF = 1e-11  # a step below this (each unknown on its own scale) is round-off: its ratio to the first means nothing
-SINGULAR = 1e-12  # the Jacobian's reciprocal condition (LAPACK's estimate, 1-norm) below this: a family, not applicable
+SINGULAR = 1e-12  # the Jacobian's smallest over largest singular value below this: a family, not applicable
 
 
 @dataclass(frozen=True)
@@ -107,14 +106,12 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCh
         F, J = rows.fun(x), rows.jac(x)
         if not (np.all(np.isfinite(F)) and np.all(np.isfinite(J)) and np.all(np.isfinite(x))):
             return OrbitCheck(reason="the Solution or its rows are not finite on this orbit")
-        lu = lu_factor(J, check_finite=False)
-        (gecon,) = get_lapack_funcs(("gecon",), (lu[0],))
-        rcond = float(gecon(lu[0], np.linalg.norm(J, 1))[0])
-        if not rcond > SINGULAR:
+        sv = np.linalg.svd(J, compute_uv=False)
+        if not sv[-1] > SINGULAR * sv[0]:
             return OrbitCheck(applies=False, reason="the rows' Jacobian is singular there (a family of steady states)")
-        d = lu_solve(lu, -F, check_finite=False)
+        d = np.linalg.solve(J, -F)
         x1 = x + d
-        d2 = lu_solve(lu, -rows.fun(x1), check_finite=False)  # the chord step: J(x) again
+        d2 = np.linalg.solve(J, -rows.fun(x1))  # the chord step: J(x) again
     X1 = x1.reshape(X.shape, order="F")
     scale = np.maximum(1.0, np.max(np.abs(X1), axis=1))[:, None]
     step = float(np.max(np.abs(d.reshape(X.shape, order="F")) / scale))
