@@ -132,12 +132,12 @@ def measure(sol, tol: float = 1e-4, n_phase: int = 32, members=None, every: int 
 
 
 def resonant_omegas(sol, lo: float, hi: float, k_max: int = 16) -> list[float]:
-    """omega_0 / k within [lo, hi] for each undamped zero i omega_0 (omega_0 > 0) of the rows' pencil
-    at the trim (:func:`regsym.solution.pinn.row_sensitivity.zero_dynamics`), k = 1..k_max."""
-    from regsym.solution.pinn.row_sensitivity import zero_dynamics
+    """omega_0 / k within [lo, hi] for each undamped zero of the rows' pencil at the trim (i omega_0,
+    omega_0 > 0; in discrete time e^{i omega_0}: bench/resonant_error.py's ``undamped``), k = 1..k_max."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    from resonant_error import undamped
 
-    z = zero_dynamics(sol.gen, sol.formulation)
-    freqs = sorted({round(float(abs(v.imag)), 9) for v in z if abs(v.real) <= 1e-9 * abs(v) and v.imag > 0})
+    freqs = undamped(sol)
     return [f / k for f in freqs for k in range(1, k_max + 1) if lo <= f / k <= hi]
 
 

@@ -35,8 +35,12 @@ from regsym.solution.protocol import steady_state  # noqa: E402
 
 
 def undamped(sol) -> list[float]:
-    """omega_0 > 0 of each undamped zero of the rows' pencil at the trim."""
+    """omega_0 > 0 of each undamped zero of the rows' pencil at the trim: on the imaginary axis, i
+    omega_0 (in discrete time on the unit circle, e^{i omega_0}: omega_0 an angle per step, as the
+    tone's)."""
     z = zero_dynamics(sol.gen, sol.formulation)
+    if sol.gen.discrete:
+        return sorted({round(float(np.angle(v)), 9) for v in z if abs(abs(v) - 1) <= 1e-9 and np.angle(v) > 0})
     return sorted({round(float(v.imag), 9) for v in z if abs(v.real) <= 1e-9 * abs(v) and v.imag > 0})
 
 

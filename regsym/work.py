@@ -17,7 +17,7 @@ GRID_MAX_CELL_STEPS = 20_000_000  # cells x RK4 steps (the paper's grid: 264 x 3
 SIMULATE_MAX_STEPS = 200_000  # RK4 steps of one run (T / dt; the default 30 s / 0.01 s is 3000)
 EVAL_MAX_POINTS = 1_000_000  # points of one eval
 EVAL_CHUNK = 2048  # points evaluated at a time: eval's memory does not grow with the points
-ORBIT_CHECK_SECONDS = 0.01  # a PINN's orbit check of one orbit, about (the helicopter: 5 to 12 ms)
+ORBIT_CHECK_SECONDS = 0.008  # a PINN's orbit check of one orbit, about (the helicopter's)
 
 # from these sizes on the estimate is said before the work starts (smaller runs take seconds)
 GRID_SAY_CELL_STEPS = 2_000_000
@@ -74,7 +74,8 @@ def eval_work(points: int, orbits: int | None = None) -> Work:
     text = f"{points} points in {chunks} chunk(s) of at most {EVAL_CHUNK}"
     if orbits:
         text += (
-            f", on {orbits} distinct orbit(s), each checked once (about {orbits * ORBIT_CHECK_SECONDS:.0f} s; "
+            f", on {orbits} distinct orbit(s), each checked once "
+            f"(about {max(1, round(orbits * ORBIT_CHECK_SECONDS))} s; "
             "--estimator map reads the error map instead, microseconds a point)"
         )
     over = f"more than {EVAL_MAX_POINTS} points" if points > EVAL_MAX_POINTS else None

@@ -155,7 +155,8 @@ def test_the_check_does_not_trust_an_orbit_beyond_the_steady_states_existence(sh
     them with its reason instead of an estimate."""
     sol = short_helicopter_pinn
     check = check_orbit(sol, 6.0, [1.45])
-    assert check.reason and np.isnan(check.worst)
+    assert check.applies and check.reason and np.isnan(check.worst)  # not trusted, not a fallback
+    assert "not finite" in check.reason or "does not contract" in check.reason
 
 
 def test_eval_estimator_option_takes_the_check_or_the_map(short_helicopter_pinn, tmp_path, capsys):
@@ -181,3 +182,41 @@ def test_eval_estimator_option_takes_the_check_or_the_map(short_helicopter_pinn,
         got[estimator] = json.loads(capsys.readouterr().out)["points"][0]["error_estimate"]
     assert got["map"] == 2e-6
     assert abs(got["orbit"] - ORBIT_SAFETY * check_orbit(sol, 1.5, [1.0]).worst) <= 1e-9 * got["orbit"]
+
+
+def test_the_maps_kink_flag_wins_the_cache_checks_each_orbit_once_and_a_family_falls_back(
+    short_helicopter_pinn, monkeypatch
+):
+    """Three rules of PINNSolution.error_estimate with the orbit check: a map cell with a kink (+inf,
+    a defect narrower than any check's phases) stays +inf however small the check's error; the
+    points of one orbit share one check, which later calls reuse; a Solution anchored on the
+    minimum-norm member of a family gets the map's estimate (Newton would land on the member
+    nearest the network, not the anchor's)."""
+    import regsym.solution.orbit_check as oc
+
+    sol = short_helicopter_pinn
+    radii, oms = [0.0, 1.5, 3.0, 4.5, 6.0], [0.25, 0.875, 1.5]
+    worst = [[1e-6] * 3 for _ in radii]
+    worst[1][1] = float("inf")  # a kink at the node (1.5, 0.875)
+    sol.metrics["error_map"] = {"radii": radii, "mu_axes": [oms], "worst": worst, "safety": 2.0}
+    calls = []
+    real = oc.check_orbit
+    monkeypatch.setattr(oc, "check_orbit", lambda *a, **k: calls.append(a[1:]) or real(*a, **k))
+    sol._orbit_cache = None
+    try:
+        theta = np.linspace(0, 2 * np.pi, 9)[:-1]
+        w = np.vstack([orbit_w(1.0, theta), orbit_w(4.0, theta)])  # two orbits; r = 1 touches the kink
+        mu = np.full((len(w), 1), 0.6)
+        est = sol.error_estimate(w, mu)
+        assert len(calls) == 2
+        assert np.all(np.isposinf(est[:8])) and np.all(np.isfinite(est[8:]))
+        assert np.allclose(est[8:], est[8])  # one orbit, one estimate
+        sol.error_estimate(w[8:], mu[8:])
+        assert len(calls) == 2  # kept
+        sol.config["anchor"] = {"rule": "min-norm"}  # (the map alone: its null space is never read)
+        by_map = sol.error_estimate(w[8:], mu[8:])
+        assert np.allclose(by_map, 2e-6) and len(calls) == 2
+    finally:
+        sol.config.pop("anchor", None)
+        del sol.metrics["error_map"]
+        sol._orbit_cache = None

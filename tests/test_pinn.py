@@ -308,10 +308,12 @@ def test_train_and_compare_cli(tmp_path):
     assert r.returncode == 2 and "only PINN" in r.stderr and not (tmp_path / "exp2").exists()
 
 
-def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path):
-    """The stored error map is measured against orbit collocation; checked here against the
-    pendulum's closed form (independent of both): the estimate bounds the true error, and eval
-    marks exactly the points above --tol invalid, with the reason."""
+@pytest.mark.parametrize("estimator", ["map", "orbit"])
+def test_eval_marks_points_invalid_where_the_estimate_exceeds_tol(gen, tmp_path, estimator):
+    """The stored error map and the orbit check are both measured against orbit collocation's
+    system; each estimate is checked here against the pendulum's closed form (independent of
+    both): it bounds the true error, and eval (``--estimator``) marks exactly the points above
+    --tol invalid, with the reason."""
     from references import reference
 
     g = gen("pendulum")
@@ -334,6 +336,7 @@ def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path
     assert len(emap["radii"]) == 5 and len(emap["mu_axes"][0]) == 4
     w, rng = _random_disc(1.5, 400, 11)
     mu = rng.uniform(0.25, 1.5, (len(w), 1))
+    sol.estimator = estimator
     est = sol.error_estimate(w, mu)
     assert est is not None  # a PINN carries its error map
     ref = reference("pendulum", w, mu)
@@ -357,6 +360,8 @@ def test_eval_marks_points_invalid_where_the_error_map_exceeds_tol(gen, tmp_path
             "--tol",
             repr(tol),
             "--json",
+            "--estimator",
+            estimator,
         ],
         capture_output=True,
         text=True,

@@ -75,7 +75,7 @@ def cmd_eval(args) -> int:
     import numpy as np
 
     from ..solution.loader import load_solution
-    from ..solution.pinn.solution import PINNSolution
+    from ..solution.pinn.solution import PINNSolution, orbit_key
     from ..work import EVAL_CHUNK, eval_work
     from .progress import Progress, say_work
 
@@ -86,14 +86,18 @@ def cmd_eval(args) -> int:
         sol.tol = args.tol
     if isinstance(sol, PINNSolution):  # the other kinds estimate their own way
         sol.estimator = args.estimator
+    elif args.estimator != "orbit":
+        raise InputError(
+            "--estimator", "estimator", f"{args.estimator!r} is a PINN's choice; {args.dir} is a {sol.kind} Solution"
+        )
     meta = sol.gen.meta
     names = meta["exo_states"] + meta["exo_params"]
     pts = read_points(Path(args.points), names)
     orbits = None
     if isinstance(sol, PINNSolution) and sol.estimator == "orbit" and sol.gen.one_tone and sol.error_map:
         nw = len(meta["exo_states"])
-        key = np.column_stack([np.hypot(pts[:, 0], pts[:, 1]), pts[:, nw:]])
-        orbits = len(np.unique(np.round(key, 10), axis=0)) if len(pts) else 0
+        inside = sol.in_domain(pts[:, :nw], pts[:, nw:]) if len(pts) else np.zeros(0, dtype=bool)
+        orbits = len({orbit_key(p[:nw], p[nw:]) for p in pts[inside]})
     work = eval_work(len(pts), orbits)
     work.check(args.points, force=args.force)
     say_work(work)
@@ -260,7 +264,7 @@ def add_solver_commands(sub) -> None:
         "--estimator",
         choices=("orbit", "map"),
         default="orbit",
-        help="a PINN's error estimate: measured on each point's orbit (orbit, the default; about 10 ms an "
+        help="a PINN's error estimate: measured on each point's orbit (orbit, the default; about 8 ms an "
         "orbit) or read off its error map (map: microseconds, blind between the map's nodes)",
     )
     e.add_argument("--json", action="store_true", help="print JSON instead of CSV")

@@ -32,7 +32,7 @@ def _feedforward(sol: Solution, W: np.ndarray, MU: np.ndarray) -> tuple[np.ndarr
     Pi = np.zeros((len(W), len(meta["states"])))
     C = np.zeros((len(W), len(meta["inputs"])))
     for a in range(0, len(W), CHUNK):
-        ss = steady_state(sol, W[a : a + CHUNK], MU[a : a + CHUNK])
+        ss = steady_state(sol, W[a : a + CHUNK], MU[a : a + CHUNK], validity=False)
         Pi[a : a + CHUNK] = np.column_stack([ss[n] for n in meta["states"]])
         C[a : a + CHUNK] = np.column_stack([ss[n] for n in meta["inputs"]])
     return Pi, C

@@ -191,7 +191,19 @@ def _map_validation(sol, emap: dict) -> dict:
         "validation": validation,
         "safety": emap.get("safety"),
         "metric": emap.get("metric", ""),
+        "orbit_check": _orbit_check_factor(sol),
     }
+
+
+def _orbit_check_factor(sol) -> float | None:
+    """The factor on the orbit check's error where a PINN's estimate is the check's, else None."""
+    from ..solution.pinn.solution import ORBIT_SAFETY, PINNSolution
+
+    if not isinstance(sol, PINNSolution) or sol.estimator != "orbit":
+        return None
+    from ..solution.orbit_check import not_applicable
+
+    return ORBIT_SAFETY if not_applicable(sol) is None else None
 
 
 def torus_map_table(sol) -> dict | None:
@@ -258,7 +270,13 @@ def error_map_lines(table: dict, validated: dict | None) -> list[str]:
         )
     if table["metric"]:
         lines.append(f"Error: {table['metric']}.")
-    if table["safety"] is not None:
+    if table.get("orbit_check") is not None:
+        lines.append(
+            f"The error estimate at a point is {table['orbit_check']:g} x the error the orbit check measures "
+            "on its orbit (one Newton step of orbit collocation from the network); the map below is the "
+            "training's record, and decides where a cell has a kink."
+        )
+    elif table["safety"] is not None:
         cell = "(tones' radii, biases, mu) cell" if torus else "(r, mu) cell"
         lines.append(
             f"The error estimate at a point is {table['safety']:g} x the largest node error at the "

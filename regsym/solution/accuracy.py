@@ -144,7 +144,7 @@ def with_errors(entry: dict, sol: Solution, w, m, ref: dict) -> dict:
     """``entry`` with the Solution's errors at the points (w, m) against ``ref`` (by name): "error"
     {name: max}, "worst" and "where" (the worst name and its point)."""
     names = steady_state_names(sol)
-    err = scaled_errors(steady_state(sol, w, m), ref, names)
+    err = scaled_errors(steady_state(sol, w, m, validity=False), ref, names)
     worst_name = max(names, key=lambda n: float(err[n].max()))
     k = int(np.argmax(err[worst_name]))
     entry.update(

@@ -41,7 +41,7 @@ def compare(sol: Solution, ref: Solution) -> dict:
         raise OptionError("reference", ref.kind, "no points where both Solutions are valid")
     w, mu = w[ok], mu[ok]
     names = steady_state_names(sol)
-    errs = scaled_errors(steady_state(sol, w, mu), steady_state(ref, w, mu), names)
+    errs = scaled_errors(steady_state(sol, w, mu, False), steady_state(ref, w, mu, False), names)
     err = np.column_stack([errs[n] for n in names])
     out = {
         "model": sol.gen.name,

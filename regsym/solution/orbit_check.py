@@ -13,7 +13,7 @@ keep it honest:
 - **contraction**: a second step d2 from x + d (a chord step, with the first step's Jacobian: F(x +
   d) is of second order where the linearisation holds). Newton contracts only near a regular
   solution; |d2| <= CONTRACTION |d| (each unknown on its own scale, max(1, |sigma_k|)) says the
-  linearisation holds, and the estimate's own error is about |d2| / |d| of it (a second step at
+  linearisation holds, and the estimate's own error is of the order of |d2| / |d| of it (a second step at
   round-off, ROUNDOFF, passes whatever the first: the Solution is the solution). Otherwise, no
   steady state lies near the Solution on this orbit (beyond an existence limit, or one it is far
   from) and the check says so: not trusted.
@@ -34,7 +34,7 @@ steady state's k-th harmonic is resonant at k Omega = omega_0, a peak in Omega f
 any map's cells: the helicopter's, at 12.1 and 16.5 rad/s, put peaks of 1e-3 between nodes of a
 map that estimated 6e-5 (docs/pinn.md, "Resonances of the zero dynamics"). The check sees them,
 because it solves the orbit's own linearised rows. Cost: two residuals, one Jacobian, its
-singular values and two solves of 3 M unknowns (the helicopter: 5 to 12 ms an orbit). Numerics only."""
+singular values and two solves of 3 M unknowns (the helicopter: about 8 ms an orbit). Numerics only."""
 
 from __future__ import annotations
 
@@ -77,12 +77,16 @@ def not_applicable(sol: Solution) -> str | None:
     """Why the check cannot apply to this Solution's model at all, or None."""
     if not sol.gen.one_tone:
         return "the exosystem has several tones (no single orbit through a point)"
+    if sol.anchor == "min-norm":  # Newton would land on the member nearest the Solution, not the anchor's
+        return "the steady state is a family (the minimum-norm member): the error map decides"
     return None
 
 
 def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCheck:
     """The Solution's error on the orbit of ``radius`` at ``mu`` (module docstring)."""
     gen, form = sol.gen, sol.formulation
+    if nodes < 3 or nodes % 2 == 0:
+        raise ValueError(f"the orbit check needs an odd number of nodes (at least 3), got {nodes}")
     mu = np.atleast_1d(np.asarray(mu, dtype=float))
     why = not_applicable(sol)
     if why is not None:
@@ -106,12 +110,17 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCh
         F, J = rows.fun(x), rows.jac(x)
         if not (np.all(np.isfinite(F)) and np.all(np.isfinite(J)) and np.all(np.isfinite(x))):
             return OrbitCheck(reason="the Solution or its rows are not finite on this orbit")
-        sv = np.linalg.svd(J, compute_uv=False)
-        if not sv[-1] > SINGULAR * sv[0]:
-            return OrbitCheck(applies=False, reason="the rows' Jacobian is singular there (a family of steady states)")
-        d = np.linalg.solve(J, -F)
-        x1 = x + d
-        d2 = np.linalg.solve(J, -rows.fun(x1))  # the chord step: J(x) again
+        try:
+            sv = np.linalg.svd(J, compute_uv=False)
+            if not sv[-1] > SINGULAR * sv[0]:
+                return OrbitCheck(
+                    applies=False, reason="the rows' Jacobian is singular there (a family of steady states)"
+                )
+            d = np.linalg.solve(J, -F)
+            x1 = x + d
+            d2 = np.linalg.solve(J, -rows.fun(x1))  # the chord step: J(x) again
+        except np.linalg.LinAlgError as exc:
+            return OrbitCheck(reason=f"the rows' Jacobian could not be factored ({exc})")
     X1 = x1.reshape(X.shape, order="F")
     scale = np.maximum(1.0, np.max(np.abs(X1), axis=1))[:, None]
     step = float(np.max(np.abs(d.reshape(X.shape, order="F")) / scale))

@@ -333,8 +333,10 @@ def apply_to_jet(sol: Solution, fn, w, mu):
         return fn(sig, d1, d2, w, mu)
 
 
-def steady_state(sol: Solution, w, mu) -> dict:
-    """Every state and input by name at points (w, mu), with 'valid' and 'feasible' [N]."""
+def steady_state(sol: Solution, w, mu, validity: bool = True) -> dict:
+    """Every state and input by name at points (w, mu), with 'valid' and 'feasible' [N] ('valid'
+    left out with ``validity`` False: for callers that compare or simulate values, which need not
+    pay for a Solution's validity, e.g. a PINN's orbit checks)."""
     w = np.atleast_2d(np.asarray(w, dtype=float))
     mu = np.atleast_2d(np.asarray(mu, dtype=float))
     pi, c = _reconstructed(sol, w, mu)
@@ -343,7 +345,8 @@ def steady_state(sol: Solution, w, mu) -> dict:
     out.update({n: mu[:, k] for k, n in enumerate(meta["exo_params"])})
     out.update({n: pi[:, k] for k, n in enumerate(meta["states"])})
     out.update({n: c[:, k] for k, n in enumerate(meta["inputs"])})
-    out["valid"] = sol.valid(w, mu)
+    if validity:
+        out["valid"] = sol.valid(w, mu)
     out["feasible"] = feasible_inputs(sol.gen, c) & np.all(np.isfinite(pi), axis=-1)
     return out
 

@@ -10,7 +10,7 @@ where the Solution is not valid is an InputError (:func:`.cells.validity_problem
 
 A cell (w1(0), Omega) follows the exosystem orbit that starts at (w1(0), 0): the circle
 |w| = w1(0) at mu = Omega; a cell of several tones the torus through its w(0). Where the
-Solution carries an error estimate (a PINN's error map, a Taylor series' truncation estimate),
+Solution carries an error estimate (a PINN's orbit check or error map, a Taylor series' truncation estimate),
 each cell records the largest estimate on that circle (or torus)
 (``error_estimate``; empty where unknown) and whether the Solution is valid on all of it
 (``valid``); the summary counts the cells outside the validated region.

@@ -4,8 +4,10 @@ Loading a trained PINN (eval, compare, export, grid) needs this module only, not
 ``solution.json`` carries, besides the training config, an *error map* (``metrics.error_map``,
 see :mod:`regsym.solution.accuracy`): the worst error of every state and input measured against orbit
 collocation on a grid of (r, mu) at the end of training. :meth:`PINNSolution.error_estimate`
-reads it, and :meth:`PINNSolution.valid` is true only where the estimate is within the
-tolerance asked for (``tol``), never where the error is known to be large or is unknown.
+measures the error on each point's own orbit (:mod:`regsym.solution.orbit_check`) and reads the
+map where that check does not apply; :meth:`PINNSolution.valid` is true only where the estimate is
+within the tolerance asked for (``tol``), never where the error is known to be large or is
+unknown, and nowhere without a map.
 """
 
 from __future__ import annotations
@@ -18,9 +20,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ...errors import InputError
-from .. import orbit_check, torus_map
+from .. import torus_map
 from ..accuracy import check_error_map, estimate
-from ..orbit_check import OrbitCheck
 from ..protocol import (
     ARRAYS,
     Region,
@@ -39,6 +40,7 @@ from .config import to_toml
 if TYPE_CHECKING:  # torch and the network are imported where they are used: eval needs neither
     import torch
 
+    from ..orbit_check import OrbitCheck  # and the orbit check (CasADi) only where it runs
     from .network import RegulatorNet
 DEFAULT_TOL = 1e-4
 ORBIT_SAFETY = 1.25  # the orbit check's error times this is the estimate: above 1 / (1 - CONTRACTION), docs/pinn.md
@@ -244,38 +246,32 @@ class PINNSolution(Solution):
 
     def orbit_checks(self, w, mu) -> list[OrbitCheck | None]:
         """[N] the orbit check of the orbit through each point in the trained region (None outside
-        it, or where the check cannot apply to the model), each distinct orbit checked once and
-        kept (ORBIT_CACHE orbits at most)."""
+        it, or where the check cannot apply to the model), each distinct orbit checked once per
+        call and kept for later calls (ORBIT_CACHE orbits at most)."""
+        from .. import orbit_check
+
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         if orbit_check.not_applicable(self) is not None:
             return [None] * len(w)
         inside = self.in_domain(w, mu)
-        radius = np.hypot(w[:, 0], w[:, 1])
+        keys = [orbit_key(w[i], mu[i]) if inside[i] else None for i in range(len(w))]
         if self._orbit_cache is None:  # per instance (its arrays do not change)
             self._orbit_cache = {}
         cache = self._orbit_cache
-        keys = [
-            (float(f"{radius[i]:.12g}"), *(float(f"{v:.15g}") for v in mu[i])) if inside[i] else None
-            for i in range(len(w))
-        ]
-        missing = list(dict.fromkeys(k for k in keys if k is not None and k not in cache))
+        batch = {k: cache[k] for k in keys if k is not None and k in cache}
+        missing = [k for k in dict.fromkeys(keys) if k is not None and k not in batch]
         if missing:
             from threadpoolctl import threadpool_limits
 
             # many small LAPACK calls: a second BLAS thread beside busy processes only waits for a core
             with threadpool_limits(limits=1, user_api="blas"):
                 for key in missing:
-                    if len(cache) >= ORBIT_CACHE:
-                        cache.pop(next(iter(cache)))
-                    cache[key] = orbit_check.check_orbit(self, key[0], np.array(key[1:]))
-        out: list[OrbitCheck | None] = []
-        for key in keys:
-            if key is None:
-                out.append(None)
-            else:  # a check the cache dropped while this batch filled it: again
-                got = cache.get(key)
-                out.append(got if got is not None else orbit_check.check_orbit(self, key[0], np.array(key[1:])))
-        return out
+                    batch[key] = orbit_check.check_orbit(self, key[0], np.array(key[1:]))
+        for key in missing:  # kept for later calls, the oldest dropped past ORBIT_CACHE
+            if len(cache) >= ORBIT_CACHE:
+                cache.pop(next(iter(cache)))
+            cache[key] = batch[key]
+        return [None if key is None else batch[key] for key in keys]
 
     def valid(self, w, mu):
         """[N] bool: in the trained domain with a finite estimate within tol; nowhere without an
@@ -469,6 +465,12 @@ class PINNSolution(Solution):
             torch.save(self.checkpoint_state, buf)
             files["checkpoint.pt"] = buf.getvalue()
         return files
+
+
+def orbit_key(w, mu) -> tuple[float, ...]:
+    """The orbit through a point (w [2], mu [p]) of a one-tone exosystem, as a key: its radius to 12
+    significant digits and mu to 15 (the points of one orbit, radii equal to round-off, share it)."""
+    return (float(f"{float(np.hypot(w[0], w[1])):.12g}"), *(float(f"{float(v):.15g}") for v in mu))
 
 
 def build_network_from_arrays(sol: PINNSolution, cfg: dict) -> RegulatorNet:
