@@ -75,15 +75,16 @@ def test_the_helicopters_zero_dynamics_are_its_transmission_zeros_and_undamped(g
         C[row, meta["states"].index(name)] = 1.0
     P = np.block([[A, B], [C, np.zeros((4, mi))]])
     Q = np.block([[np.eye(n), np.zeros((n, mi))], [np.zeros((4, n + mi))]])
-    z_plant = eig(P, Q, right=False)
-    z_plant = z_plant[np.isfinite(z_plant) & (np.abs(z_plant) < 1e6)]
-    z_plant = z_plant[np.argsort(z_plant.imag)]
-    z_rows = zero_dynamics(g, meta["default"])
-    z_rows = z_rows[np.argsort(z_rows.imag)]
+    z_all = np.asarray(eig(P, Q, right=False), dtype=complex)
+    z_plant = z_all[np.isfinite(z_all) & (np.abs(z_all) < 1e6)]
+    z_plant = z_plant[np.argsort(np.imag(z_plant))]
+    z_rows = np.asarray(zero_dynamics(g, meta["default"]), dtype=complex)
+    z_rows = z_rows[np.argsort(np.imag(z_rows))]
     assert len(z_rows) == len(z_plant) == 4
     assert np.allclose(z_rows, z_plant, rtol=1e-6, atol=1e-6)
-    assert np.all(np.abs(z_rows.real) < 1e-9 * np.abs(z_rows))  # undamped: two pairs +-i omega_0
-    assert np.allclose(z_rows.imag, -z_rows.imag[::-1]) and 0 < z_rows.imag[2] < z_rows.imag[3]
+    im = np.imag(z_rows)
+    assert np.all(np.abs(np.real(z_rows)) < 1e-9 * np.abs(z_rows))  # undamped: two pairs +-i omega_0
+    assert np.allclose(im, -im[::-1]) and 0 < im[2] < im[3]
 
 
 def test_a_steady_state_without_its_resonant_harmonics_is_wrong_only_near_resonance_and_the_check_sees_it(gen):
