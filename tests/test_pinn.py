@@ -214,7 +214,7 @@ def _worst_by_name(sol, model, w, mu):
 
     from regsym.solution.protocol import steady_state
 
-    ss, ref = steady_state(sol, w, mu), reference(model, w, mu)
+    ss, ref = steady_state(sol, w, mu, validity=False), reference(model, w, mu)
     return {n: float(np.max(np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])))) for n in ref}
 
 
@@ -342,7 +342,7 @@ def test_eval_marks_points_invalid_where_the_estimate_exceeds_tol(gen, tmp_path,
     ref = reference("pendulum", w, mu)
     from regsym.solution.protocol import steady_state
 
-    ss = steady_state(sol, w, mu)
+    ss = steady_state(sol, w, mu, validity=False)
     true = np.max([np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])) for n in ("theta", "omega", "u_tau")], axis=0)
     assert np.all(np.isfinite(est)) and np.all(true <= est), float(np.max(true / est))
     tol = float(np.median(est))  # about half the points above it

@@ -22,16 +22,20 @@ SHORT = {
 }
 
 
+ORBIT_POINTS = 300  # held-out points whose validity the orbit check decides (one check an orbit)
+
+
 def held_out_error(sol, g, model, n=1500):
     """Worst |v - ref| / max(1, |ref|) over every state and input at n random (w, Omega) of the
-    trained domain, point by point, and the Solution's steady state there."""
+    trained domain, point by point, and the Solution's steady state there (its validity is asked
+    by the tests, per estimator)."""
     R = float(sol.arrays["radius"])
     lo, hi = float(sol.arrays["mu_lo"][0]), float(sol.arrays["mu_hi"][0])
     rng = np.random.default_rng(3)
     r, a = R * np.sqrt(rng.uniform(size=n)), rng.uniform(0, 2 * np.pi, n)
     w = np.column_stack([r * np.cos(a), r * np.sin(a)])
     mu = rng.uniform(lo, hi, (len(w), 1))
-    ss, ref = steady_state(sol, w, mu), reference(model, w, mu)
+    ss, ref = steady_state(sol, w, mu, validity=False), reference(model, w, mu)
     names = g.meta["states"] + g.meta["inputs"]
     assert set(ref) == set(names)
     true = np.max([np.abs(ss[n] - ref[n]) / np.maximum(1, np.abs(ref[n])) for n in names], axis=0)
@@ -56,17 +60,23 @@ def test_pinn_on_a_new_plant_is_never_valid_where_its_error_is_large(gen, model)
         ),
         formulation="general",
     )
-    true, ss, w, mu = held_out_error(sol, g, model)
+    true, _, w, mu = held_out_error(sol, g, model)
     assert true.max() > sol.tol  # the case this test is about: a network that is off somewhere
-    est = sol.error_estimate(w, mu)
-    assert est is not None  # a PINN's error map
-    valid = np.asarray(ss["valid"], dtype=bool)
-    # never valid where the error is known to be large
-    assert np.all(true[valid] <= sol.tol), float(true[valid].max())
-    # the estimate (3 x the worst node of the point's cell) bounds the true error where it is known
-    known = np.isfinite(est)
-    assert known.mean() > 0.9
-    assert np.mean(true[known] <= est[known]) >= 0.98, float(np.max(true[known] / est[known]))
+    # the error map's estimate on every point, the orbit check's (about 10 ms an orbit here) on
+    # ORBIT_POINTS of them
+    for estimator, k in (("map", len(w)), ("orbit", ORBIT_POINTS)):
+        sol.estimator = estimator
+        est = sol.error_estimate(w[:k], mu[:k])
+        assert est is not None  # a PINN's error map
+        valid = np.asarray(sol.valid(w[:k], mu[:k]), dtype=bool)
+        # never valid where the error is known to be large
+        assert np.all(true[:k][valid] <= sol.tol), (estimator, float(true[:k][valid].max()))
+        # the estimate bounds the true error where it is known (the map: 2 x the worst node of
+        # the point's cell; the check: 1.25 x its first-order error)
+        known = np.isfinite(est)
+        assert known.mean() > 0.9, estimator
+        assert np.mean(true[:k][known] <= est[known]) >= 0.98, (estimator, float(np.max(true[:k][known] / est[known])))
+    sol.estimator = "orbit"
 
 
 @pytest.mark.slow
@@ -77,8 +87,11 @@ def test_default_training_reaches_the_tolerance_on_the_non_minimum_phase_plant(g
     state's coefficients 1 / (i k Omega - a_z) favour the log input, which the validation finds."""
     g = gen("nmp_scalar")
     sol = seeded_train(g, load_config(None, **{"validation.n_radius": 4, "validation.n_mu": 4}))
-    true, ss, _, _ = held_out_error(sol, g, "nmp_scalar")
+    true, _, w, mu = held_out_error(sol, g, "nmp_scalar")
     assert sol.metrics["method"] == "features" and sol.config["train"]["network"]["mu_input"] == "log"
     assert [c["mu_input"] for c in sol.metrics["candidates"]] == ["linear"]
     assert true.max() <= 1e-4, float(true.max())
-    assert np.asarray(ss["valid"], dtype=bool).all()
+    assert sol.valid(w[:ORBIT_POINTS], mu[:ORBIT_POINTS]).all()  # by the orbit check, the default
+    sol.estimator = "map"
+    assert sol.valid(w, mu).all()
+    sol.estimator = "orbit"
