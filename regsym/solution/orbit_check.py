@@ -25,8 +25,10 @@ interpolant between the nodes against the Solution's exact jet there, so that a 
 two nodes is not missed.
 
 Where the rows' Jacobian is singular (a family of steady states: every member solves the rows, and
-which one a Solution picks is its anchor's business), or the exosystem has several tones (tori, no
-single orbit), the check does not apply and the caller falls back to its error map.
+which one a Solution picks is its anchor's business), where the Solution is anchored on a family's
+minimum-norm member (Newton would find the member nearest the Solution, not that one), or where the
+exosystem has several tones (tori, no single orbit), the check does not apply and the caller
+falls back to its error map.
 
 Why it is needed: the error map measures the error at nodes of (r, mu), and between them assumes
 it varies as the nodes say. Where the plant's zero dynamics have an undamped mode at omega_0, the
