@@ -94,7 +94,7 @@ def cmd_eval(args) -> int:
     names = meta["exo_states"] + meta["exo_params"]
     pts = read_points(Path(args.points), names)
     orbits = None
-    if isinstance(sol, PINNSolution) and sol.estimator == "orbit" and sol.gen.one_tone and sol.error_map:
+    if isinstance(sol, PINNSolution) and sol.checks_orbits:
         nw = len(meta["exo_states"])
         inside = sol.in_domain(pts[:, :nw], pts[:, nw:]) if len(pts) else np.zeros(0, dtype=bool)
         orbits = len({orbit_key(p[:nw], p[nw:]) for p in pts[inside]})

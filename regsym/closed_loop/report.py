@@ -199,11 +199,7 @@ def _orbit_check_factor(sol) -> float | None:
     """The factor on the orbit check's error where a PINN's estimate is the check's, else None."""
     from ..solution.pinn.solution import ORBIT_SAFETY, PINNSolution
 
-    if not isinstance(sol, PINNSolution) or sol.estimator != "orbit":
-        return None
-    from ..solution.orbit_check import not_applicable
-
-    return ORBIT_SAFETY if not_applicable(sol) is None else None
+    return ORBIT_SAFETY if isinstance(sol, PINNSolution) and sol.checks_orbits else None
 
 
 def torus_map_table(sol) -> dict | None:

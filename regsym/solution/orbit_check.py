@@ -47,7 +47,7 @@ import numpy as np
 from ..errors import InputError
 from .baseline.common import tone_frequencies
 from .baseline.orbit_rows import OrbitRows
-from .protocol import Solution
+from .protocol import Solution, reconstructed, reconstructed_from_jet
 from .steady import orbit_w
 
 NODES = 65  # phases of the orbit (2 x 32 + 1): harmonics up to 32; the helicopter's resonant ones are 8 to 16
@@ -140,8 +140,8 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCh
     # and the Solution's exact jet at OVERSAMPLE x M phases, the nodes' among them
     fine = 2 * np.pi * np.arange(OVERSAMPLE * nodes) / (OVERSAMPLE * nodes)
     wf, mf = orbit_w(float(radius), fine), np.repeat(mu[None], len(fine), 0)
-    own = _reconstruct(sol, _jet(sol, wf, mf), wf, mf)
-    corrected = _reconstruct(sol, _interpolant(X1, fine, omega, gen.discrete), wf, mf)
+    own = _states_and_inputs(reconstructed(sol, wf, mf))
+    corrected = _states_and_inputs(reconstructed_from_jet(sol, _interpolant(X1, fine, omega, gen.discrete), wf, mf))
     names = list(gen.meta["states"]) + list(gen.meta["inputs"])
     at_nodes = corrected[::OVERSAMPLE]
     errors = {}
@@ -187,18 +187,7 @@ def _jet(sol: Solution, w: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.nd
     return tuple(np.asarray(v, dtype=float) for v in jet)  # type: ignore[return-value]
 
 
-def _reconstruct(sol: Solution, jet, w: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """[M, n + m]: every state and input from the jet (the generated reconstruction; NumPy where the
-    code has it)."""
-    fn = sol.gen.numpy_reconstruct_fn(sol.formulation)
-    if fn is None:
-        import torch
-
-        T = torch.as_tensor
-        with torch.no_grad():
-            pi, c = sol.gen.reconstruct_fn(sol.formulation)(*(T(v) for v in jet), T(w), T(m))
-        pi, c = pi.numpy(), c.numpy()
-    else:
-        with np.errstate(all="ignore"):
-            pi, c = fn(*jet, w, m)
+def _states_and_inputs(pi_c) -> np.ndarray:
+    """[P, n + m]: the states and inputs of a (pi, c) pair side by side."""
+    pi, c = pi_c
     return np.concatenate([np.asarray(pi, dtype=float), np.asarray(c, dtype=float)], axis=1)

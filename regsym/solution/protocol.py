@@ -339,7 +339,7 @@ def steady_state(sol: Solution, w, mu, validity: bool = True) -> dict:
     pay for a Solution's validity, e.g. a PINN's orbit checks)."""
     w = np.atleast_2d(np.asarray(w, dtype=float))
     mu = np.atleast_2d(np.asarray(mu, dtype=float))
-    pi, c = _reconstructed(sol, w, mu)
+    pi, c = reconstructed(sol, w, mu)
     meta = sol.gen.meta
     out = {n: w[:, k] for k, n in enumerate(meta["exo_states"])}
     out.update({n: mu[:, k] for k, n in enumerate(meta["exo_params"])})
@@ -351,7 +351,7 @@ def steady_state(sol: Solution, w, mu, validity: bool = True) -> dict:
     return out
 
 
-def _reconstructed(sol: Solution, w: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def reconstructed(sol: Solution, w: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(pi, c) [N, n], [N, m] at float64 points: in NumPy where the Solution and the generated
     code both have a NumPy path (a PINN's: no torch imported), otherwise through torch. Both
     compute the same expressions in float64; they agree to round-off (tests/test_numpy_path.py).
@@ -360,6 +360,20 @@ def _reconstructed(sol: Solution, w: np.ndarray, mu: np.ndarray) -> tuple[np.nda
     jet = sol.numpy_jet(w, mu) if fn is not None else None
     if fn is None or jet is None:
         pi, c = apply_to_jet(sol, sol.gen.reconstruct_fn(sol.formulation), w, mu)
+        return pi.numpy(), c.numpy()
+    return reconstructed_from_jet(sol, jet, w, mu)
+
+
+def reconstructed_from_jet(sol: Solution, jet, w: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pi, c) [N, n], [N, m] of a given jet (sigma, d1, d2), NumPy arrays [N, K], at float64 points:
+    the generated NumPy reconstruction where the code has one, else torch's (a jet that is not the
+    Solution's own, e.g. the orbit check's corrected one). Non-finite values come out as they are."""
+    fn = sol.gen.numpy_reconstruct_fn(sol.formulation)
+    if fn is None:
+        import torch
+
+        with torch.no_grad():
+            pi, c = sol.gen.reconstruct_fn(sol.formulation)(*(torch.as_tensor(v) for v in (*jet, w, mu)))
         return pi.numpy(), c.numpy()
     with np.errstate(all="ignore"):
         return fn(*jet, w, mu)

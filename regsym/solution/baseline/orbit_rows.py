@@ -109,11 +109,18 @@ class OrbitRows:
         G, self._node = collocation_template(gen, form, M)
         self._w, self._mu = ca.DM(orbit_w(R, theta).T), ca.DM(np.repeat(mu[:, None], M, axis=1))
         self._data = [self._w, self._mu, ca.DM(L1.T), ca.DM(L2.T)]
-        X = ca.MX.sym("X", self.K * M)
-        r = G(X, *self._data)
-        self.rows = int(r.shape[0])
-        self.f = ca.Function("g", [X], [r])  # the rows as a Function of the nodes (Ipopt's constraints)
+        self.rows = int(G.size1_out(0))
         self._rows = G
+        self._f = None
+
+    @property
+    def f(self):
+        """The rows as a CasADi Function of the nodes (Ipopt's constraints), built on first use: a
+        Newton solve or the orbit check needs only :meth:`fun` and :meth:`jac`."""
+        if self._f is None:
+            X = ca.MX.sym("X", self.K * self.M)
+            self._f = ca.Function("g", [X], [self._rows(X, *self._data)])
+        return self._f
 
     def fun(self, x):
         """The rows [M R] at the node values x (node-major: X [K, M] raveled in Fortran order)."""

@@ -225,7 +225,7 @@ class PINNSolution(Solution):
         elsewhere and wherever the map found a kink (+inf); "map": the map's alone."""
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         by_map = self._map_estimate(w, mu)
-        if by_map is None or self.estimator == "map":
+        if by_map is None or not self.checks_orbits:
             return by_map
         checks = self.orbit_checks(w, mu)
         est = np.array(by_map, dtype=float)
@@ -234,6 +234,16 @@ class PINNSolution(Solution):
                 est[i] = ORBIT_SAFETY * c.worst
         est[np.isposinf(by_map)] = np.inf  # a kink narrower than any check's phases: never trusted
         return est
+
+    @property
+    def checks_orbits(self) -> bool:
+        """Whether :meth:`error_estimate` is the orbit check's (at points in the trained region):
+        ``estimator`` "orbit", an error map, and a model and anchor the check applies to."""
+        if self.estimator != "orbit" or self.error_map is None:
+            return False
+        from .. import orbit_check  # CasADi: only where the check may run
+
+        return orbit_check.not_applicable(self) is None
 
     def _map_estimate(self, w, mu):
         """[N] the error map's estimate (nan: unknown), or None without a map."""
@@ -287,7 +297,7 @@ class PINNSolution(Solution):
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         dom = self.in_domain(w, mu)
         est = self.error_estimate(w, mu)
-        checks = self.orbit_checks(w, mu) if self.estimator == "orbit" and est is not None else [None] * len(w)
+        checks = self.orbit_checks(w, mu) if self.checks_orbits else [None] * len(w)
         out = []
         for i in range(len(w)):
             c = checks[i]
