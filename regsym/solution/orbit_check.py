@@ -18,11 +18,23 @@ keep it honest:
   steady state lies near the Solution on this orbit (beyond an existence limit, or one it is far
   from) and the check says so: not trusted.
 - **resolution**: the corrected states' and inputs' harmonics above M / 4 (of M / 2) are added to
-  the estimate: what M phases do not resolve shows in them first.
+  the estimate: what M phases do not resolve shows in them first (the refinement's estimate adds
+  those above 3 M / 8: the collocation's own truncation, below the last resolved harmonics' size
+  where the spectrum decays).
 
 The error is compared at OVERSAMPLE x M phases: the corrected steady state's trigonometric
 interpolant between the nodes against the Solution's exact jet there, so that a maximum between
 two nodes is not missed.
+
+**Refinement.** Where the check is trusted, Newton goes on from x + d + d2 (fresh Jacobians, at most
+REFINE_STEPS steps) until its step is at round-off: the orbit's collocation solution, reached from
+the Solution in a few milliseconds. :attr:`OrbitCheck.refined` keeps its nodes and
+:meth:`OrbitCheck.refined_jet` its trigonometric interpolant at any phase of the orbit, the
+Newton-refined steady state a PINN gives with ``output = "refined"``. Its own estimated error
+(:attr:`OrbitCheck.refined_errors`) is what the last step changed in every state and input (an upper
+bound of the refined values' error where Newton converges quadratically) plus the harmonics above
+3 M / 8; where Newton does not reach round-off, there is no refinement (None) and the
+Solution's own values stand, with the check's estimate.
 
 Where the rows' Jacobian is singular (a family of steady states: every member solves the rows, and
 which one a Solution picks is its anchor's business), where the Solution is anchored on a family's
@@ -40,6 +52,7 @@ singular values and two solves of 3 M unknowns (the helicopter: about 8 ms an or
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,12 +60,15 @@ import numpy as np
 from ..errors import InputError
 from .baseline.common import tone_frequencies
 from .baseline.orbit_rows import OrbitRows
-from .protocol import Solution, reconstructed, reconstructed_from_jet
+from .protocol import Solution, reconstructed_from_jet
 from .steady import orbit_w
+
+JetFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 NODES = 65  # phases of the orbit (2 x 32 + 1): harmonics up to 32; the helicopter's resonant ones are 8 to 16
 OVERSAMPLE = 4  # the error is compared at this many phases per node (the interpolant between nodes)
 CONTRACTION = 0.1  # the second Newton step at most this fraction of the first, else not trusted
+REFINE_STEPS = 6  # Newton steps after the check's two, at most, for the refinement
 ROUNDOFF = 1e-11  # a step below this (each unknown on its own scale) is round-off: its ratio to the first means nothing
 SINGULAR = 1e-12  # the Jacobian's smallest over largest singular value below this: a family, not applicable
 
@@ -62,17 +78,36 @@ class OrbitCheck:
     """One orbit's check: ``errors`` by state and input name (the first-order error plus the
     unresolved tail; empty where not trusted), ``applies`` False where the check does not apply
     (the caller's map decides there), ``reason`` why it does not apply or is not trusted ('' where
-    trusted), ``contraction`` |d2| / |d|."""
+    trusted), ``contraction`` |d2| / |d|. ``refined`` [K, M]: the orbit's collocation solution reached
+    by Newton from the Solution, at the phases 2 pi j / M (None where Newton did not reach round-off
+    or the check is not trusted), ``refined_errors`` its estimated error by name, ``omega`` the
+    tone's frequency and ``discrete`` whether the plant is sampled (the interpolant's derivatives)."""
 
     errors: dict[str, float] = field(default_factory=dict)
     applies: bool = True
     reason: str = ""
     contraction: float = float("nan")
+    refined: np.ndarray | None = None
+    refined_errors: dict[str, float] = field(default_factory=dict)
+    omega: float = float("nan")
+    discrete: bool = False
 
     @property
     def worst(self) -> float:
         """The largest error over the states and inputs; nan where not trusted or not applicable."""
         return max(self.errors.values()) if self.errors and not self.reason else float("nan")
+
+    @property
+    def refined_worst(self) -> float:
+        """The refined steady state's largest estimated error; nan where there is no refinement."""
+        return max(self.refined_errors.values()) if self.refined is not None else float("nan")
+
+    def refined_jet(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(sigma, d1, d2) [P, K] of the refined steady state at the orbit's phases ``theta`` [P]
+        (:func:`regsym.solution.steady.orbit_phase` of the points): its trigonometric interpolant."""
+        if self.refined is None:
+            raise ValueError("this orbit has no refined steady state (Newton did not reach round-off)")
+        return _interpolant(self.refined, np.asarray(theta, dtype=float), self.omega, self.discrete)
 
 
 def not_applicable(sol: Solution) -> str | None:
@@ -84,8 +119,11 @@ def not_applicable(sol: Solution) -> str | None:
     return None
 
 
-def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCheck:
-    """The Solution's error on the orbit of ``radius`` at ``mu`` (module docstring)."""
+def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn | None = None) -> OrbitCheck:
+    """The Solution's error on the orbit of ``radius`` at ``mu``, and its refinement (module
+    docstring). ``jet(w, mu) -> (sigma, d1, d2)`` NumPy arrays [N, K]: the values to check (default:
+    the Solution's own, its NumPy path where it has one)."""
+    jet = jet or (lambda w, m: _jet(sol, w, m))
     gen, form = sol.gen, sol.formulation
     if nodes < 3 or nodes % 2 == 0:
         raise ValueError(f"the orbit check needs an odd number of nodes (at least 3), got {nodes}")
@@ -105,8 +143,7 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCh
         return OrbitCheck(applies=False, reason="the rows are not square (a family of steady states)")
     w = orbit_w(float(radius), rows.theta)
     m = np.repeat(mu[None], nodes, 0)
-    jet = _jet(sol, w, m)
-    X = jet[0].T  # [K, M]
+    X = jet(w, m)[0].T  # [K, M]
     x = X.ravel(order="F")
     with np.errstate(all="ignore"):
         F, J = rows.fun(x), rows.jac(x)
@@ -140,19 +177,61 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES) -> OrbitCh
     # and the Solution's exact jet at OVERSAMPLE x M phases, the nodes' among them
     fine = 2 * np.pi * np.arange(OVERSAMPLE * nodes) / (OVERSAMPLE * nodes)
     wf, mf = orbit_w(float(radius), fine), np.repeat(mu[None], len(fine), 0)
-    own = _states_and_inputs(reconstructed(sol, wf, mf))
-    corrected = _states_and_inputs(reconstructed_from_jet(sol, _interpolant(X1, fine, omega, gen.discrete), wf, mf))
+    own = _states_and_inputs(reconstructed_from_jet(sol, jet(wf, mf), wf, mf))
+
+    def on_fine(nodes_values):  # states and inputs of the interpolant of node values [K, M] at the fine phases
+        return _states_and_inputs(
+            reconstructed_from_jet(sol, _interpolant(nodes_values, fine, omega, gen.discrete), wf, mf)
+        )
+
     names = list(gen.meta["states"]) + list(gen.meta["inputs"])
-    at_nodes = corrected[::OVERSAMPLE]
-    errors = {}
-    for k, n in enumerate(names):
-        ref = corrected[:, k]
-        size = np.maximum(1.0, np.abs(ref))
-        tail = _tail(at_nodes[:, k]) / max(1.0, float(np.max(np.abs(ref))))
-        errors[n] = float(np.max(np.abs(own[:, k] - ref) / size) + tail)
+    errors = _errors(names, own, on_fine(X1), nodes // 4)
     if not all(np.isfinite(v) for v in errors.values()):
         return OrbitCheck(reason="the corrected steady state is not finite on this orbit", contraction=q)
-    return OrbitCheck(errors=errors, contraction=q)
+    found = dict(contraction=q, omega=omega, discrete=gen.discrete)
+    with np.errstate(all="ignore"):
+        refined = _refine(rows, x1 + d2, d2, X.shape)
+    if refined is None:
+        return OrbitCheck(errors=errors, **found)
+    x_last, d_last = refined
+    X_last = x_last.reshape(X.shape, order="F")
+    before = on_fine(X_last - d_last.reshape(X.shape, order="F"))
+    refined_errors = _errors(names, before, on_fine(X_last), (3 * nodes) // 8)
+    if not all(np.isfinite(v) for v in refined_errors.values()):
+        return OrbitCheck(errors=errors, **found)
+    return OrbitCheck(errors=errors, refined=X_last, refined_errors=refined_errors, **found)
+
+
+def _errors(names: list, values: np.ndarray, ref: np.ndarray, tail_from: int) -> dict[str, float]:
+    """By name: max |values - ref| / max(1, |ref|) over the fine phases [OVERSAMPLE M, n + m], plus
+    the summed amplitude of ref's harmonics above ``tail_from`` at the nodes (every OVERSAMPLE-th
+    phase), relative to max(1, max |ref|)."""
+    at_nodes = ref[::OVERSAMPLE]
+    out = {}
+    for k, n in enumerate(names):
+        size = np.maximum(1.0, np.abs(ref[:, k]))
+        tail = _tail(at_nodes[:, k], tail_from) / max(1.0, float(np.max(np.abs(ref[:, k]))))
+        out[n] = float(np.max(np.abs(values[:, k] - ref[:, k]) / size) + tail)
+    return out
+
+
+def _refine(rows: OrbitRows, x: np.ndarray, last: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray] | None:
+    """(x_k, d_k): Newton from x (fresh Jacobians, REFINE_STEPS at most) until its step d_k, each
+    unknown on its own scale, is at round-off; ``last`` is the step that reached x. None where it
+    does not get there, or a Jacobian cannot be factored."""
+    d = last
+    for _ in range(REFINE_STEPS + 1):
+        scale = np.maximum(1.0, np.max(np.abs(x.reshape(shape, order="F")), axis=1))[:, None]
+        if float(np.max(np.abs(d.reshape(shape, order="F")) / scale)) <= ROUNDOFF:
+            return x, d
+        try:
+            d = np.linalg.solve(rows.jac(x), -rows.fun(x))
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(d)):
+            return None
+        x = x + d
+    return None
 
 
 def _interpolant(X: np.ndarray, theta: np.ndarray, omega: float, discrete: bool):
@@ -172,11 +251,10 @@ def _interpolant(X: np.ndarray, theta: np.ndarray, omega: float, discrete: bool)
     return series(1.0), omega * series(1j * k), omega**2 * series(-(k**2))
 
 
-def _tail(values: np.ndarray) -> float:
-    """The summed amplitude of the harmonics above M / 4 of values at M equispaced phases."""
-    M = len(values)
-    c = np.abs(np.fft.rfft(values)) * 2.0 / M
-    return float(np.sum(c[M // 4 + 1 :]))
+def _tail(values: np.ndarray, above: int) -> float:
+    """The summed amplitude of the harmonics above ``above`` of values at M equispaced phases."""
+    c = np.abs(np.fft.rfft(values)) * 2.0 / len(values)
+    return float(np.sum(c[above + 1 :]))
 
 
 def _jet(sol: Solution, w: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

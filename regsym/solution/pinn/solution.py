@@ -59,6 +59,9 @@ class PINNSolution(Solution):
     checkpoint_state: dict | None = None  # the optimizer's state a training leaves (checkpoint.pt), if any
     _orbit_cache = None  # type: dict | None  # (radius, mu) -> OrbitCheck: orbit_checks
     estimator = "orbit"  # what error_estimate uses: "orbit" (the orbit check, the map where it cannot apply) or "map"
+    # what the jets give: "network" (the network's own; training, validation and export use it) or
+    # "refined" (on each orbit the check refines, Newton's refinement of it: eval, compare, grid)
+    output = "network"
 
     def network(self) -> RegulatorNet:
         """The RegulatorNet, built from the stored arrays on first use and kept."""
@@ -87,6 +90,16 @@ class PINNSolution(Solution):
         return tuple(o.to(torch.float64) for o in out)
 
     def tensor_jet(self, w, mu):
+        """(sigma, d1, d2) at w, mu: the network's (:meth:`network_tensor_jet`), or with ``output``
+        "refined" its Newton refinement on each point's orbit where there is one (:meth:`numpy_jet`)."""
+        if self.output != "refined":
+            return self.network_tensor_jet(w, mu)
+        import torch
+
+        jet = self._refined(tuple(v.numpy() for v in self.network_tensor_jet(w, mu)), w.numpy(), mu.numpy())
+        return tuple(torch.as_tensor(v) for v in jet)
+
+    def network_tensor_jet(self, w, mu):
         """(sigma, d1, d2) at w, mu from the network; with the min-norm anchor, sigma less its mean along
         the trim's null space over the orbit through each point."""
         s, d1, d2 = self._net_jet(w, mu)
@@ -113,7 +126,51 @@ class PINNSolution(Solution):
         return s - shift, (d1 - shift if self.gen.discrete else d1), d2
 
     def numpy_jet(self, w, mu):
-        """:meth:`tensor_jet` in NumPy (no torch imported): the network's jet
+        """:meth:`tensor_jet` in NumPy (no torch imported; None where the generated code has no NumPy
+        module): the network's (:meth:`network_numpy_jet`), or with ``output`` "refined", on each
+        point's orbit where the orbit check refined it, the refined steady state's
+        (:meth:`.orbit_check.OrbitCheck.refined_jet` at the point's phase)."""
+        jet = self.network_numpy_jet(w, mu)
+        if jet is None or self.output != "refined":
+            return jet
+        return self._refined(jet, np.atleast_2d(np.asarray(w, dtype=float)), np.atleast_2d(np.asarray(mu, dtype=float)))
+
+    def network_jet(self, w, mu) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The network's own (sigma, d1, d2) as float64 NumPy arrays, whatever ``output`` says: its
+        NumPy path where there is one, else torch's."""
+        jet = self.network_numpy_jet(w, mu)
+        if jet is not None:
+            return jet
+        import torch
+
+        with torch.no_grad():
+            out = self.network_tensor_jet(
+                *(torch.atleast_2d(torch.as_tensor(np.asarray(a, dtype=float))) for a in (w, mu))
+            )
+        return tuple(o.numpy() for o in out)  # type: ignore[return-value]
+
+    def _refined(self, jet, w: np.ndarray, mu: np.ndarray):
+        """``jet`` (the network's at w, mu) with the rows on orbits the check refined replaced by the
+        refined steady state at their phases."""
+        if not self.checks_orbits:
+            return jet
+        from ..steady import orbit_phase
+
+        sig, d1, d2 = (np.array(v, dtype=float) for v in jet)
+        by_orbit: dict[int, list[int]] = {}
+        checks = self.orbit_checks(w, mu)
+        for i, c in enumerate(checks):
+            if c is not None and c.refined is not None:
+                by_orbit.setdefault(id(c), []).append(i)
+        for rows in by_orbit.values():
+            c = checks[rows[0]]
+            assert c is not None
+            s_r, d1_r, d2_r = c.refined_jet(orbit_phase(w[rows]))
+            sig[rows], d1[rows], d2[rows] = s_r, d1_r, d2_r
+        return sig, d1, d2
+
+    def network_numpy_jet(self, w, mu):
+        """:meth:`network_tensor_jet` in NumPy (no torch imported): the network's jet
         (:meth:`NetworkArrays.forward_jet`) in the network's dtype, returned as float64, with the
         min-norm anchor's orbit mean removed alike. None where the generated code has no NumPy
         module (derived before it had one)."""
@@ -229,9 +286,10 @@ class PINNSolution(Solution):
             return by_map
         checks = self.orbit_checks(w, mu)
         est = np.array(by_map, dtype=float)
+        refined = self.output == "refined"
         for i, c in enumerate(checks):
             if c is not None and c.applies:
-                est[i] = ORBIT_SAFETY * c.worst
+                est[i] = ORBIT_SAFETY * (c.refined_worst if refined and c.refined is not None else c.worst)
         est[np.isposinf(by_map)] = np.inf  # a kink narrower than any check's phases: never trusted
         return est
 
@@ -276,7 +334,7 @@ class PINNSolution(Solution):
             # many small LAPACK calls: a second BLAS thread beside busy processes only waits for a core
             with threadpool_limits(limits=1, user_api="blas"):
                 for key in missing:
-                    batch[key] = orbit_check.check_orbit(self, key[0], np.array(key[1:]))
+                    batch[key] = orbit_check.check_orbit(self, key[0], np.array(key[1:]), jet=self.network_jet)
         for key in missing:  # kept for later calls, the oldest dropped past ORBIT_CACHE
             if len(cache) >= ORBIT_CACHE:
                 cache.pop(next(iter(cache)))
