@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..closed_loop import DISCRETE_STEPS
 from ..errors import InputError, NumericalError
-from .common import DEVICE_HELP, one_thread, parse_sets, write_results
+from .common import DEVICE_HELP, add_pinn_options, apply_pinn_options, one_thread, parse_sets, write_results
 
 
 def _check_point_valid(sol, args, meta, w0, mu) -> None:
@@ -55,6 +55,7 @@ def cmd_simulate(args) -> int:
     one_thread()
     device = resolve_device(args.device)
     sol = load_solution(args.dir)
+    apply_pinn_options(sol, args)
     meta = sol.gen.meta
     sets = {**sol.gen.family, **parse_sets(args.set)}  # a family parameter left out: the nominal member
     w0 = [sets.pop(n, 0.0) for n in meta["exo_states"]]
@@ -265,6 +266,7 @@ def cmd_grid(args) -> int:
     one_thread()
     device = resolve_device(args.device)
     sol = load_solution(args.dir)
+    apply_pinn_options(sol, args)
     if args.reference not in (None, "orbit"):
         raise InputError("--reference", args.reference, "only 'orbit' is supported")
     if args.bounded and args.reference != "orbit":
@@ -382,6 +384,7 @@ def add_closed_loop_commands(sub) -> None:
     sm.add_argument("--force", action="store_true", help=force_help)
     add_flags(sm)
     add_member_flags(sm)
+    add_pinn_options(sm)
     sm.set_defaults(func=cmd_simulate)
 
     gr = sub.add_parser("grid", help="the paper's grid of closed-loop runs over w1(0) x Omega")
@@ -408,4 +411,5 @@ def add_closed_loop_commands(sub) -> None:
     gr.add_argument("--device", default="cpu", help=DEVICE_HELP)
     gr.add_argument("--out", required=True, help="the grid folder to write (cells.csv, summary.json, ...)")
     gr.add_argument("--force", action="store_true", help=force_help)
+    add_pinn_options(gr)
     gr.set_defaults(func=cmd_grid)

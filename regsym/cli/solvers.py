@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError, NumericalError, RangeWarning
-from .common import ANCHOR_HELP, json_safe, parse_sets, positive_int, read_points
+from .common import ANCHOR_HELP, add_pinn_options, apply_pinn_options, json_safe, parse_sets, positive_int, read_points
 
 
 def cmd_baseline(args) -> int:
@@ -84,12 +84,7 @@ def cmd_eval(args) -> int:
         if not (args.tol > 0 and np.isfinite(args.tol)):
             raise InputError("--tol", "tol", f"must be a positive number, got {args.tol}")
         sol.tol = args.tol
-    if isinstance(sol, PINNSolution):  # the other kinds estimate their own way
-        sol.estimator = args.estimator
-    elif args.estimator != "orbit":
-        raise InputError(
-            "--estimator", "estimator", f"{args.estimator!r} is a PINN's choice; {args.dir} is a {sol.kind} Solution"
-        )
+    apply_pinn_options(sol, args)
     meta = sol.gen.meta
     names = meta["exo_states"] + meta["exo_params"]
     pts = read_points(Path(args.points), names)
@@ -104,7 +99,8 @@ def cmd_eval(args) -> int:
     progress = Progress("eval")
     out = sys.stdout
     if args.json:
-        out.write(f'{{"model": {json.dumps(sol.gen.name)}, "kind": {json.dumps(sol.kind)}, "points": [')
+        output = f', "output": {json.dumps(sol.output)}' if isinstance(sol, PINNSolution) else ""
+        out.write(f'{{"model": {json.dumps(sol.gen.name)}, "kind": {json.dumps(sol.kind)}{output}, "points": [')
     estimated = False
     for start in range(0, len(pts), EVAL_CHUNK):
         points, est = _eval_points(sol, pts[start : start + EVAL_CHUNK], names)
@@ -160,6 +156,7 @@ def cmd_compare(args) -> int:
     from ..solution.loader import load_solution
 
     sol = load_solution(args.dir)
+    apply_pinn_options(sol, args)
     if args.reference is None:
         result = compare_held_out(sol)
         print(json.dumps(result) if args.json else markdown_held_out(result))
@@ -220,6 +217,7 @@ def add_solver_commands(sub) -> None:
         "--reference", default=None, help="a second Solution folder to compare with (default: orbit collocation)"
     )
     c.add_argument("--json", action="store_true", help="print the comparison as JSON instead of a table")
+    add_pinn_options(c)
     c.set_defaults(func=cmd_compare)
 
     b = sub.add_parser("baseline", help="solve the regulator equations by a classical method")
@@ -260,13 +258,7 @@ def add_solver_commands(sub) -> None:
         default=None,
         help="a PINN's points whose estimated error exceeds this are not valid (default: its training's, 1e-4)",
     )
-    e.add_argument(
-        "--estimator",
-        choices=("orbit", "map"),
-        default="orbit",
-        help="a PINN's error estimate: measured on each point's orbit (orbit, the default; about 8 ms an "
-        "orbit) or read off its error map (map: microseconds, blind between the map's nodes)",
-    )
+    add_pinn_options(e, estimator=True)
     e.add_argument("--json", action="store_true", help="print JSON instead of CSV")
     e.add_argument(
         "--force", action="store_true", help="evaluate more points than the limit of docs/budgets.md (EVAL_MAX_POINTS)"

@@ -177,6 +177,9 @@ def stacked_orbit_feedforward(gen: Generated, orbits: list) -> StackedFourierFee
 
 
 FOURIER_TOL = 1e-12  # the interpolation error the grid's Fourier feedforward must reach
+# ... of a PINN's refined steady state: each circle is refined on its own, and its inputs carry the
+# nodes' round-off times (k omega)^2 (about 1e-12), so the circles between disagree by that much
+REFINED_TOL = 1e-11
 
 
 FOURIER_HARMONICS = (24, 48, 96, 192, 384)
@@ -282,13 +285,15 @@ def solution_orbit_feedforward(
 
 def orbit_feedforward(sol: Solution, w0, mu, T: float, dt: float) -> tuple[StackedFourierFeedforward, dict]:
     """:func:`solution_orbit_feedforward` for runs from w0 [B, nw] at mu [B, nmu] over T with RK4
-    step dt: each row on its circle |w| = |w0|, over the band its RK4 stages take (:func:`stage_band`)."""
+    step dt: each row on its circle |w| = |w0|, over the band its RK4 stages take (:func:`stage_band`),
+    within FOURIER_TOL (a PINN's refined steady state: REFINED_TOL)."""
     w0 = np.atleast_2d(np.asarray(w0, dtype=float))
     mu = np.atleast_2d(np.asarray(mu, dtype=float))
     from .simulate import check_horizon
 
     band = stage_band(sol.gen, w0, mu, dt, check_horizon(T, dt))
-    return solution_orbit_feedforward(sol, np.hypot(w0[:, 0], w0[:, 1]), mu, band)
+    tol = REFINED_TOL if getattr(sol, "output", None) == "refined" else FOURIER_TOL
+    return solution_orbit_feedforward(sol, np.hypot(w0[:, 0], w0[:, 1]), mu, band, tol=tol)
 
 
 def stage_band(gen: Generated, w0, mu, dt: float, steps: int) -> np.ndarray:

@@ -27,14 +27,15 @@ interpolant between the nodes against the Solution's exact jet there, so that a 
 two nodes is not missed.
 
 **Refinement.** Where the check is trusted, Newton goes on from x + d + d2 (fresh Jacobians, at most
-REFINE_STEPS steps) until its step is at round-off: the orbit's collocation solution, reached from
+REFINE_STEPS steps) until its steps stop shrinking at round-off: the orbit's collocation solution, reached from
 the Solution in a few milliseconds. :attr:`OrbitCheck.refined` keeps its nodes and
 :meth:`OrbitCheck.refined_jet` its trigonometric interpolant at any phase of the orbit, the
 Newton-refined steady state a PINN gives with ``output = "refined"``. Its own estimated error
 (:attr:`OrbitCheck.refined_errors`) is what the last step changed in every state and input (an upper
 bound of the refined values' error where Newton converges quadratically) plus the harmonics above
-3 M / 8; where Newton does not reach round-off, there is no refinement (None) and the
-Solution's own values stand, with the check's estimate.
+3 M / 8, and at least FLOOR (the reconstruction's round-off); where Newton does not reach
+round-off, there is no refinement (None) and the Solution's own values stand, with the check's
+estimate.
 
 Where the rows' Jacobian is singular (a family of steady states: every member solves the rows, and
 which one a Solution picks is its anchor's business), where the Solution is anchored on a family's
@@ -70,6 +71,7 @@ OVERSAMPLE = 4  # the error is compared at this many phases per node (the interp
 CONTRACTION = 0.1  # the second Newton step at most this fraction of the first, else not trusted
 REFINE_STEPS = 6  # Newton steps after the check's two, at most, for the refinement
 ROUNDOFF = 1e-11  # a step below this (each unknown on its own scale) is round-off: its ratio to the first means nothing
+FLOOR = 1e-12  # no refined estimate below this: the reconstruction's round-off (inputs: the nodes' times (k omega)^2)
 SINGULAR = 1e-12  # the Jacobian's smallest over largest singular value below this: a family, not applicable
 
 
@@ -196,7 +198,7 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn
     x_last, d_last = refined
     X_last = x_last.reshape(X.shape, order="F")
     before = on_fine(X_last - d_last.reshape(X.shape, order="F"))
-    refined_errors = _errors(names, before, on_fine(X_last), (3 * nodes) // 8)
+    refined_errors = {n: max(FLOOR, v) for n, v in _errors(names, before, on_fine(X_last), (3 * nodes) // 8).items()}
     if not all(np.isfinite(v) for v in refined_errors.values()):
         return OrbitCheck(errors=errors, **found)
     return OrbitCheck(errors=errors, refined=X_last, refined_errors=refined_errors, **found)
@@ -216,22 +218,30 @@ def _errors(names: list, values: np.ndarray, ref: np.ndarray, tail_from: int) ->
 
 
 def _refine(rows: OrbitRows, x: np.ndarray, last: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray] | None:
-    """(x_k, d_k): Newton from x (fresh Jacobians, REFINE_STEPS at most) until its step d_k, each
-    unknown on its own scale, is at round-off; ``last`` is the step that reached x. None where it
-    does not get there, or a Jacobian cannot be factored."""
-    d = last
-    for _ in range(REFINE_STEPS + 1):
+    """(x_k, d_k): Newton from x (fresh Jacobians, REFINE_STEPS at most; ``last`` the step that
+    reached x) until its steps, each unknown on its own scale, stop shrinking at round-off (the
+    refinement's noise is then the rows' own, the same on neighbouring orbits), d_k the last step
+    taken. None where no step reaches ROUNDOFF, or a Jacobian cannot be factored."""
+
+    def size(step):
         scale = np.maximum(1.0, np.max(np.abs(x.reshape(shape, order="F")), axis=1))[:, None]
-        if float(np.max(np.abs(d.reshape(shape, order="F")) / scale)) <= ROUNDOFF:
-            return x, d
+        return float(np.max(np.abs(step.reshape(shape, order="F")) / scale))
+
+    d, now = last, size(last)
+    for _ in range(REFINE_STEPS):
+        if now == 0.0:
+            break
         try:
-            d = np.linalg.solve(rows.jac(x), -rows.fun(x))
+            step = np.linalg.solve(rows.jac(x), -rows.fun(x))
         except np.linalg.LinAlgError:
             return None
-        if not np.all(np.isfinite(d)):
+        if not np.all(np.isfinite(step)):
             return None
-        x = x + d
-    return None
+        after = size(step)
+        if now <= ROUNDOFF and after > 0.1 * now:  # no longer shrinking: round-off reached
+            break
+        x, d, now = x + step, step, after
+    return (x, d) if now <= ROUNDOFF else None
 
 
 def _interpolant(X: np.ndarray, theta: np.ndarray, omega: float, discrete: bool):

@@ -505,6 +505,9 @@ def run_grid(
         "column": col,
         "error_names": names,
     }
+    output = getattr(sol, "output", None)  # a PINN's steady state: its network's, or their refinement
+    if output is not None:
+        summary["solution_output"] = output
     if steps_d is not None:
         summary.update(time="discrete", steps=steps_d)
     if cfg.axes_table:  # an [axes] grid: which columns a cell records, and which of them vary

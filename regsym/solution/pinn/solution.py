@@ -45,6 +45,9 @@ if TYPE_CHECKING:  # torch and the network are imported where they are used: eva
 DEFAULT_TOL = 1e-4
 ORBIT_SAFETY = 1.25  # the orbit check's error times this is the estimate: above 1 / (1 - CONTRACTION), docs/pinn.md
 ORBIT_CACHE = 4096  # orbits whose checks a Solution keeps
+# refined values are given this fraction of the radius beyond the trained disc too (valid there they
+# are not): a closed loop's RK4 stages on the disc's edge step that far out
+REFINE_BEYOND = 1e-3
 ORBIT_PHASES = 64  # the orbit mean of the minimum-norm projection (trapezoidal: spectrally accurate)
 ORBIT_BLOCK = 128  # orbits whose means are taken at once (ORBIT_PHASES points each)
 
@@ -151,14 +154,14 @@ class PINNSolution(Solution):
 
     def _refined(self, jet, w: np.ndarray, mu: np.ndarray):
         """``jet`` (the network's at w, mu) with the rows on orbits the check refined replaced by the
-        refined steady state at their phases."""
+        refined steady state at their phases (also up to REFINE_BEYOND past the trained radius)."""
         if not self.checks_orbits:
             return jet
         from ..steady import orbit_phase
 
         sig, d1, d2 = (np.array(v, dtype=float) for v in jet)
         by_orbit: dict[int, list[int]] = {}
-        checks = self.orbit_checks(w, mu)
+        checks = self.orbit_checks(w, mu, beyond=REFINE_BEYOND)
         for i, c in enumerate(checks):
             if c is not None and c.refined is not None:
                 by_orbit.setdefault(id(c), []).append(i)
@@ -312,16 +315,17 @@ class PINNSolution(Solution):
             return torus_map.estimate(emap, self.gen, w, mu)
         return estimate(emap, w, mu)
 
-    def orbit_checks(self, w, mu) -> list[OrbitCheck | None]:
-        """[N] the orbit check of the orbit through each point in the trained region (None outside
-        it, or where the check cannot apply to the model), each distinct orbit checked once per
-        call and kept for later calls (ORBIT_CACHE orbits at most)."""
+    def orbit_checks(self, w, mu, beyond: float = 0.0) -> list[OrbitCheck | None]:
+        """[N] the orbit check of the orbit through each point in the trained region, its radius
+        widened by the fraction ``beyond`` (None elsewhere, or where the check cannot apply to the
+        model), each distinct orbit checked once per call and kept for later calls (ORBIT_CACHE
+        orbits at most)."""
         from .. import orbit_check
 
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         if orbit_check.not_applicable(self) is not None:
             return [None] * len(w)
-        inside = self.in_domain(w, mu)
+        inside = self.in_domain(w / (1.0 + beyond), mu)
         keys = [orbit_key(w[i], mu[i]) if inside[i] else None for i in range(len(w))]
         if self._orbit_cache is None:  # per instance (its arrays do not change)
             self._orbit_cache = {}
