@@ -3,10 +3,13 @@ where it is right, does it say valid?
 
 Usage: python bench/error_map_coverage.py SOLUTION_DIR [--tol 1e-4] [--phases 32] [--remap N]
        [--member NAME=V1,V2,...] [--every K] [--estimator orbit|map] [--random N] [--resonant N]
-       [--seed S] [--out FILE.json]
+       [--output refined|network] [--seed S] [--out FILE.json]
 
 --estimator: what a PINN's estimate uses (its ``estimator``): "orbit" (the default: the orbit check
 of regsym.solution.orbit_check, the error map where it does not apply) or "map" (the map alone).
+--output: a PINN's values (its ``output``): "refined" (the default: Newton's refinement on each
+orbit, with its own estimate) or "network" (the network's, the check's estimate of them); with
+"refined" measure against a finer reference than its 65 nodes (--phases 96 or more).
 --random N adds N cells drawn uniformly in (w1(0), Omega) over the grid's box, --resonant N cells
 at the resonances of the plant's undamped zero dynamics (Omega within 0.5 % of omega_0 / k for a
 zero i omega_0 of the linearised rows, k <= 16; w1(0) uniform): between any map's nodes, where a
@@ -182,6 +185,11 @@ def main(argv=None) -> dict:
     ap.add_argument("--member", help="a family's members: NAME=V1,V2,... (one family parameter)")
     ap.add_argument("--every", type=int, default=1, help="keep every K-th value of each axis (default 1)")
     ap.add_argument("--estimator", choices=("orbit", "map"), default="orbit", help="a PINN's estimate (default orbit)")
+    ap.add_argument(
+        "--output",
+        choices=("refined", "network"),
+        help="a PINN's values (default: refined, network with --estimator map)",
+    )
     ap.add_argument("--random", type=int, default=0, help="add this many cells drawn uniformly off the grid")
     ap.add_argument("--resonant", type=int, default=0, help="add this many cells at the zero dynamics' resonances")
     ap.add_argument("--seed", type=int, default=0, help="of the --random and --resonant draws (default 0)")
@@ -190,8 +198,11 @@ def main(argv=None) -> dict:
     sol = load_solution(args.solution)
     if isinstance(sol, PINNSolution):
         sol.estimator = args.estimator
-    elif args.estimator != "orbit":
-        sys.exit(f"--estimator: {args.solution} is not a PINN (its estimate is its own)")
+        sol.output = args.output or ("network" if args.estimator == "map" else "refined")
+        if sol.output == "refined" and args.estimator == "map":
+            sys.exit("--output refined needs --estimator orbit (the check refines)")
+    elif args.estimator != "orbit" or args.output:
+        sys.exit(f"--estimator/--output: {args.solution} is not a PINN (its estimate is its own)")
     members = None
     if args.member:
         name, _, vals = args.member.partition("=")
@@ -214,6 +225,7 @@ def main(argv=None) -> dict:
             sol.metrics["error_map"]["safety"] = args.safety
     result = {"solution": str(args.solution), **measure(sol, args.tol, args.phases, members, args.every)}
     result.update(remap=args.remap, remap_seconds=remap_seconds, estimator=args.estimator)
+    result["output"] = getattr(sol, "output", None)
     for kind in ("random", "resonant"):
         n = getattr(args, kind)
         if n:
@@ -223,7 +235,7 @@ def main(argv=None) -> dict:
     text = json.dumps(result, indent=1) + "\n"
     if args.out:
         Path(args.out).write_text(text)
-    keys = ("model", "cells", "counts", "coverage", "seconds", "remap_seconds", "safety", "map", "estimator")
+    keys = ("model", "cells", "counts", "coverage", "seconds", "remap_seconds", "safety", "map", "estimator", "output")
     summary = {k: result[k] for k in keys}
     for kind in ("random", "resonant"):
         if kind in result:

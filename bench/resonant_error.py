@@ -1,7 +1,8 @@
 """How much of a Solution's error is resonant: per grid cell, the error against orbit collocation
 split by harmonic into the part near a resonance of the plant's undamped zero dynamics and the rest.
 
-Usage: python bench/resonant_error.py SOLUTION_DIR [--max-accel 4.905] [--band 0.05] [--phases 64] [--out FILE.json]
+Usage: python bench/resonant_error.py SOLUTION_DIR [--max-accel 4.905] [--band 0.05] [--phases 64]
+       [--output refined|network] [--out FILE.json]
 
 A zero i omega_0 of the linearised rows' pencil at the trim (an undamped mode of the zero dynamics,
 :func:`regsym.solution.pinn.row_sensitivity.zero_dynamics`) makes the steady state's k-th harmonic
@@ -31,6 +32,7 @@ from regsym.errors import NumericalError  # noqa: E402
 from regsym.solution.accuracy import reference_on_orbit, steady_state_names  # noqa: E402
 from regsym.solution.loader import load_solution  # noqa: E402
 from regsym.solution.pinn.row_sensitivity import zero_dynamics  # noqa: E402
+from regsym.solution.pinn.solution import PINNSolution  # noqa: E402
 from regsym.solution.protocol import steady_state  # noqa: E402
 
 
@@ -111,10 +113,16 @@ def main(argv=None) -> dict:
     ap.add_argument("--max-accel", type=float, default=4.905, help="w1(0) Omega^2 below this (4.905)")
     ap.add_argument("--band", type=float, default=0.05, help="|k Omega - omega_0| <= band omega_0 is resonant")
     ap.add_argument("--phases", type=int, default=64, help="phases per orbit (default 64)")
+    ap.add_argument("--output", choices=("refined", "network"), help="a PINN's values (default: refined)")
     ap.add_argument("--out", help="write the JSON here (default: print it)")
     args = ap.parse_args(argv)
     sol = load_solution(args.solution)
-    result = {"solution": str(args.solution), **measure(sol, args.max_accel, args.band, args.phases)}
+    if isinstance(sol, PINNSolution):
+        sol.output = args.output or "refined"
+    elif args.output:
+        sys.exit(f"--output: {args.solution} is not a PINN")
+    result = {"solution": str(args.solution), "output": getattr(sol, "output", None)}
+    result.update(measure(sol, args.max_accel, args.band, args.phases))
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps({k: v for k, v in result.items() if k != "cell_list"}, indent=1))

@@ -114,7 +114,10 @@ def main() -> int:
     with torch_settings(cfg.optim):
         pinn = train(g, cfg)
     train_s = time.perf_counter() - t0
-    orbits = [orbit_error(pinn, r, [om]) for r, om in HELD_OUT]
+    orbits = [orbit_error(pinn, r, [om]) for r, om in HELD_OUT]  # the network's own values
+    pinn.output = "refined"  # what eval, compare and grid give: Newton's refinement on each orbit
+    refined = [orbit_error(pinn, r, [om], 128) for r, om in HELD_OUT]
+    pinn.output = "network"
     out["pinn_train"] = {
         "config": cfg_name,
         "seconds": train_s,
@@ -126,12 +129,16 @@ def main() -> int:
         "metric": "|v - ref| / max(1, |ref|)",
         "validation": pinn.metrics.get("validation"),
         "held_out": [{k: e.get(k) for k in ("radius", "mu", "worst", "where", "error", "reason")} for e in orbits],
+        "held_out_refined": [{k: e.get(k) for k in ("radius", "mu", "worst", "where", "reason")} for e in refined],
     }
     # the certificate: over the grid's cells, where the error map says valid, is it right, and where
     # it is right, does it say valid (against orbit collocation on each cell's orbit)
     from bench.error_map_coverage import measure as coverage
 
-    out["coverage"] = {k: v for k, v in coverage(pinn).items() if k != "cell_list"}
+    out["coverage"] = {k: v for k, v in coverage(pinn).items() if k != "cell_list"}  # the network's values
+    pinn.output = "refined"  # the refined values, against a reference finer than their 65 nodes
+    out["coverage_refined"] = {k: v for k, v in coverage(pinn, n_phase=96).items() if k != "cell_list"}
+    pinn.output = "network"
     # the grid with the feedforward once per cell (the default) and, in the same run, at every RK4 stage
     from bench.grid import compare
 
@@ -159,6 +166,7 @@ def summary_markdown(out: dict) -> str:
     from bench.solvers import markdown_rows
 
     ev = out["evaluation"]
+    cov_r = out["coverage_refined"]["counts"]
     rows = [
         ("derive helicopter", f"{out['derive_helicopter']['median_s']:.2f} s", "< 60 s", "< 10 s"),
         *(
@@ -189,6 +197,22 @@ def summary_markdown(out: dict) -> str:
             f"{out['coverage']['counts']['valid_accurate']} of "
             f"{out['coverage']['counts']['valid_accurate'] + out['coverage']['counts']['refused_accurate']} "
             f"({out['coverage']['coverage']:.0%}; {out['coverage']['counts']['valid_wrong']} wrong)",
+            ">= 95 %, 0 wrong",
+            "",
+        ),
+        *(
+            (
+                f"refined PINN vs orbit ({e['radius']:g}, {e['mu'][0]:g}), worst state/input",
+                "no reference" if e["worst"] is None else f"{e['worst']:.1e} ({e['where']['name']})",
+                "< 1e-6",
+                "< 1e-8",
+            )
+            for e in out["pinn_train"]["held_out_refined"]
+        ),
+        (
+            "refined output: accurate cells certified (valid though wrong)",
+            f"{cov_r['valid_accurate']} of {cov_r['valid_accurate'] + cov_r['refused_accurate']} "
+            f"({out['coverage_refined']['coverage']:.0%}; {cov_r['valid_wrong']} wrong)",
             ">= 95 %, 0 wrong",
             "",
         ),

@@ -190,18 +190,24 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn
     errors = _errors(names, own, on_fine(X1), nodes // 4)
     if not all(np.isfinite(v) for v in errors.values()):
         return OrbitCheck(reason="the corrected steady state is not finite on this orbit", contraction=q)
-    found = dict(contraction=q, omega=omega, discrete=gen.discrete)
     with np.errstate(all="ignore"):
         refined = _refine(rows, x1 + d2, d2, X.shape)
-    if refined is None:
-        return OrbitCheck(errors=errors, **found)
-    x_last, d_last = refined
-    X_last = x_last.reshape(X.shape, order="F")
-    before = on_fine(X_last - d_last.reshape(X.shape, order="F"))
-    refined_errors = {n: max(FLOOR, v) for n, v in _errors(names, before, on_fine(X_last), (3 * nodes) // 8).items()}
-    if not all(np.isfinite(v) for v in refined_errors.values()):
-        return OrbitCheck(errors=errors, **found)
-    return OrbitCheck(errors=errors, refined=X_last, refined_errors=refined_errors, **found)
+    refined_errors: dict[str, float] = {}
+    if refined is not None:
+        X_last = refined[0].reshape(X.shape, order="F")
+        before = on_fine(X_last - refined[1].reshape(X.shape, order="F"))
+        found = _errors(names, before, on_fine(X_last), (3 * nodes) // 8)
+        refined_errors = {n: max(FLOOR, v) for n, v in found.items()}
+        if not all(np.isfinite(v) for v in refined_errors.values()):
+            refined = None
+    return OrbitCheck(
+        errors=errors,
+        contraction=q,
+        refined=None if refined is None else X_last,
+        refined_errors=refined_errors if refined is not None else {},
+        omega=omega,
+        discrete=gen.discrete,
+    )
 
 
 def _errors(names: list, values: np.ndarray, ref: np.ndarray, tail_from: int) -> dict[str, float]:
