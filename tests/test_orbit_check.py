@@ -162,8 +162,9 @@ def test_the_check_does_not_trust_an_orbit_beyond_the_steady_states_existence(sh
 
 def test_eval_estimator_option_takes_the_check_or_the_map(short_helicopter_pinn, tmp_path, capsys):
     """`regsym eval --estimator map` reports the map's estimate (here a stand-in map's: 2 x its
-    nodes' 1e-6), the default the orbit check's (ORBIT_SAFETY x check_orbit on the point's orbit, to
-    round-off: the CLI's BLAS on one thread)."""
+    nodes' 1e-6), `--output network` the orbit check's of the network (ORBIT_SAFETY x check_orbit on
+    the point's orbit, to round-off: the CLI's BLAS on one thread), the default the check's of its
+    refinement."""
     import json
 
     import regsym.cli.main as cli
@@ -177,12 +178,14 @@ def test_eval_estimator_option_takes_the_check_or_the_map(short_helicopter_pinn,
         del sol.metrics["error_map"]
     (tmp_path / "p.csv").write_text("w1,w2,Omega\n1.5,0,1.0\n")
     got = {}
-    for estimator in ("map", "orbit"):
+    for flags in (["--estimator", "map"], ["--output", "network"], []):
         argv = ["eval", str(tmp_path / "pinn"), "--points", str(tmp_path / "p.csv"), "--json", "--tol", "1"]
-        assert cli.main([*argv, "--estimator", estimator]) == 0
-        got[estimator] = json.loads(capsys.readouterr().out)["points"][0]["error_estimate"]
-    assert got["map"] == 2e-6
-    assert abs(got["orbit"] - ORBIT_SAFETY * check_orbit(sol, 1.5, [1.0]).worst) <= 1e-9 * got["orbit"]
+        assert cli.main([*argv, *flags]) == 0
+        got[" ".join(flags)] = json.loads(capsys.readouterr().out)["points"][0]["error_estimate"]
+    assert got["--estimator map"] == 2e-6
+    check = check_orbit(sol, 1.5, [1.0])
+    assert abs(got["--output network"] - ORBIT_SAFETY * check.worst) <= 1e-9 * got["--output network"]
+    assert abs(got[""] - ORBIT_SAFETY * check.refined_worst) <= 1e-9 * got[""]  # the refined values' (the default)
 
 
 def test_the_maps_kink_flag_wins_the_cache_checks_each_orbit_once_and_a_family_falls_back(

@@ -26,9 +26,10 @@ The error is compared at OVERSAMPLE x M phases: the corrected steady state's tri
 interpolant between the nodes against the Solution's exact jet there, so that a maximum between
 two nodes is not missed.
 
-**Refinement.** Where the check is trusted, Newton goes on from x + d + d2 (fresh Jacobians, at most
-REFINE_STEPS steps) until its steps stop shrinking at round-off: the orbit's collocation solution, reached from
-the Solution in a few milliseconds. :attr:`OrbitCheck.refined` keeps its nodes and
+**Refinement.** Where the check is trusted, Newton's chord steps go on from x + d + d2 (the same
+factored Jacobian; at most REFINE_STEPS, each shrinking by the contraction) until they stop
+shrinking at round-off: the orbit's collocation solution, reached from the Solution in a few
+milliseconds. :attr:`OrbitCheck.refined` keeps its nodes and
 :meth:`OrbitCheck.refined_jet` its trigonometric interpolant at any phase of the orbit, the
 Newton-refined steady state a PINN gives with ``output = "refined"``. Its own estimated error
 (:attr:`OrbitCheck.refined_errors`) is what the last step changed in every state and input (an upper
@@ -48,8 +49,9 @@ it varies as the nodes say. Where the plant's zero dynamics have an undamped mod
 steady state's k-th harmonic is resonant at k Omega = omega_0, a peak in Omega far narrower than
 any map's cells: the helicopter's, at 12.1 and 16.5 rad/s, put peaks of 1e-3 between nodes of a
 map that estimated 6e-5 (docs/pinn.md, "Resonances of the zero dynamics"). The check sees them,
-because it solves the orbit's own linearised rows. Cost: two residuals, one Jacobian, its
-singular values and two solves of 3 M unknowns (the helicopter: about 8 ms an orbit). Numerics only."""
+because it solves the orbit's own linearised rows. Cost: one Jacobian, its LU factors and their
+condition estimate, and a residual and a solve per step, on K M unknowns (the helicopter: 3 x 65;
+a few milliseconds an orbit). Numerics only."""
 
 from __future__ import annotations
 
@@ -57,6 +59,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import lu_solve
 
 from ..errors import InputError
 from .baseline.common import tone_frequencies
@@ -69,10 +72,10 @@ JetFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndar
 NODES = 65  # phases of the orbit (2 x 32 + 1): harmonics up to 32; the helicopter's resonant ones are 8 to 16
 OVERSAMPLE = 4  # the error is compared at this many phases per node (the interpolant between nodes)
 CONTRACTION = 0.1  # the second Newton step at most this fraction of the first, else not trusted
-REFINE_STEPS = 6  # Newton steps after the check's two, at most, for the refinement
+REFINE_STEPS = 12  # chord steps after the check's two, at most, for the refinement
 ROUNDOFF = 1e-11  # a step below this (each unknown on its own scale) is round-off: its ratio to the first means nothing
 FLOOR = 1e-12  # no refined estimate below this: the reconstruction's round-off (inputs: the nodes' times (k omega)^2)
-SINGULAR = 1e-12  # the Jacobian's smallest over largest singular value below this: a family, not applicable
+SINGULAR = 1e-12  # the Jacobian's reciprocal condition number (1-norm) below this: a family, not applicable
 
 
 @dataclass(frozen=True)
@@ -151,17 +154,12 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn
         F, J = rows.fun(x), rows.jac(x)
         if not (np.all(np.isfinite(F)) and np.all(np.isfinite(J)) and np.all(np.isfinite(x))):
             return OrbitCheck(reason="the Solution or its rows are not finite on this orbit")
-        try:
-            sv = np.linalg.svd(J, compute_uv=False)
-            if not sv[-1] > SINGULAR * sv[0]:
-                return OrbitCheck(
-                    applies=False, reason="the rows' Jacobian is singular there (a family of steady states)"
-                )
-            d = np.linalg.solve(J, -F)
-            x1 = x + d
-            d2 = np.linalg.solve(J, -rows.fun(x1))  # the chord step: J(x) again
-        except np.linalg.LinAlgError as exc:
-            return OrbitCheck(reason=f"the rows' Jacobian could not be factored ({exc})")
+        lu, rcond = _factor(J)
+        if not rcond > SINGULAR:
+            return OrbitCheck(applies=False, reason="the rows' Jacobian is singular there (a family of steady states)")
+        d = lu_solve(lu, -F, check_finite=False)
+        x1 = x + d
+        d2 = lu_solve(lu, -rows.fun(x1), check_finite=False)  # the chord step: J(x) again
     X1 = x1.reshape(X.shape, order="F")
     scale = np.maximum(1.0, np.max(np.abs(X1), axis=1))[:, None]
     step = float(np.max(np.abs(d.reshape(X.shape, order="F")) / scale))
@@ -177,13 +175,13 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn
         )
     # the error between the nodes too: the corrected steady state (its trigonometric interpolant)
     # and the Solution's exact jet at OVERSAMPLE x M phases, the nodes' among them
-    fine = 2 * np.pi * np.arange(OVERSAMPLE * nodes) / (OVERSAMPLE * nodes)
+    fine = 2 * np.pi * np.arange(OVERSAMPLE * nodes) / (OVERSAMPLE * nodes)  # _fine_interpolant's phases
     wf, mf = orbit_w(float(radius), fine), np.repeat(mu[None], len(fine), 0)
     own = _states_and_inputs(reconstructed_from_jet(sol, jet(wf, mf), wf, mf))
 
     def on_fine(nodes_values):  # states and inputs of the interpolant of node values [K, M] at the fine phases
         return _states_and_inputs(
-            reconstructed_from_jet(sol, _interpolant(nodes_values, fine, omega, gen.discrete), wf, mf)
+            reconstructed_from_jet(sol, _fine_interpolant(nodes_values, omega, gen.discrete), wf, mf)
         )
 
     names = list(gen.meta["states"]) + list(gen.meta["inputs"])
@@ -191,7 +189,7 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn
     if not all(np.isfinite(v) for v in errors.values()):
         return OrbitCheck(reason="the corrected steady state is not finite on this orbit", contraction=q)
     with np.errstate(all="ignore"):
-        refined = _refine(rows, x1 + d2, d2, X.shape)
+        refined = _refine(rows, lu, x1 + d2, d2, X.shape)
     refined_errors: dict[str, float] = {}
     if refined is not None:
         X_last = refined[0].reshape(X.shape, order="F")
@@ -215,19 +213,36 @@ def _errors(names: list, values: np.ndarray, ref: np.ndarray, tail_from: int) ->
     the summed amplitude of ref's harmonics above ``tail_from`` at the nodes (every OVERSAMPLE-th
     phase), relative to max(1, max |ref|)."""
     at_nodes = ref[::OVERSAMPLE]
-    out = {}
-    for k, n in enumerate(names):
-        size = np.maximum(1.0, np.abs(ref[:, k]))
-        tail = _tail(at_nodes[:, k], tail_from) / max(1.0, float(np.max(np.abs(ref[:, k]))))
-        out[n] = float(np.max(np.abs(values[:, k] - ref[:, k]) / size) + tail)
-    return out
+    amplitude = np.abs(np.fft.rfft(at_nodes, axis=0)) * 2.0 / len(at_nodes)  # [harmonics, n + m]
+    tail = np.sum(amplitude[tail_from + 1 :], axis=0) / np.maximum(1.0, np.max(np.abs(ref), axis=0))
+    err = np.max(np.abs(values - ref) / np.maximum(1.0, np.abs(ref)), axis=0) + tail
+    return {n: float(e) for n, e in zip(names, err)}
 
 
-def _refine(rows: OrbitRows, x: np.ndarray, last: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray] | None:
-    """(x_k, d_k): Newton from x (fresh Jacobians, REFINE_STEPS at most; ``last`` the step that
-    reached x) until its steps, each unknown on its own scale, stop shrinking at round-off (the
-    refinement's noise is then the rows' own, the same on neighbouring orbits), d_k the last step
-    taken. None where no step reaches ROUNDOFF, or a Jacobian cannot be factored."""
+def _factor(J: np.ndarray):
+    """(J's LU factors for lu_solve, its reciprocal condition number in the 1-norm, LAPACK's
+    estimate); (None, 0.0) where J cannot be factored."""
+    import warnings
+
+    from scipy.linalg import LinAlgWarning, lu_factor
+    from scipy.linalg.lapack import dgecon
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", LinAlgWarning)  # a singular J: rcond says so
+            lu = lu_factor(J, check_finite=False)
+    except (ValueError, np.linalg.LinAlgError):
+        return None, 0.0
+    rcond, info = dgecon(lu[0], float(np.linalg.norm(J, 1)), norm="1")
+    return lu, float(rcond) if info == 0 and np.isfinite(rcond) else 0.0
+
+
+def _refine(rows: OrbitRows, lu, x: np.ndarray, last: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray] | None:
+    """(x_k, d_k): chord steps from x with the check's factored Jacobian ``lu`` (REFINE_STEPS at
+    most; ``last`` the step that reached x; each shrinks by the check's contraction, at most
+    CONTRACTION) until they stop shrinking at round-off (the refinement's noise is then the rows'
+    own, alike on neighbouring orbits), d_k the last step taken. None where no step reaches
+    ROUNDOFF."""
 
     def size(step):
         scale = np.maximum(1.0, np.max(np.abs(x.reshape(shape, order="F")), axis=1))[:, None]
@@ -237,10 +252,7 @@ def _refine(rows: OrbitRows, x: np.ndarray, last: np.ndarray, shape) -> tuple[np
     for _ in range(REFINE_STEPS):
         if now == 0.0:
             break
-        try:
-            step = np.linalg.solve(rows.jac(x), -rows.fun(x))
-        except np.linalg.LinAlgError:
-            return None
+        step = lu_solve(lu, -rows.fun(x), check_finite=False)
         if not np.all(np.isfinite(step)):
             return None
         after = size(step)
@@ -258,19 +270,31 @@ def _interpolant(X: np.ndarray, theta: np.ndarray, omega: float, discrete: bool)
     c = np.fft.fft(X, axis=1) / M  # [K, M]
     k = np.fft.fftfreq(M, d=1.0 / M)
     E = np.exp(1j * np.outer(theta, k))  # [P, M]
+    return tuple(np.real(E @ (c * f).T) for f in _derivative_factors(k, omega, discrete))
 
-    def series(factor):
-        return np.real(E @ (c * factor).T)
 
+def _fine_interpolant(X: np.ndarray, omega: float, discrete: bool):
+    """:func:`_interpolant` at the OVERSAMPLE x M equispaced phases 2 pi j / (OVERSAMPLE M), by a
+    zero-padded inverse FFT."""
+    K, M = X.shape
+    P, h = OVERSAMPLE * M, (M - 1) // 2
+    c = np.fft.fft(X, axis=1) / M
+    k = np.fft.fftfreq(M, d=1.0 / M)
+    out = []
+    for f in _derivative_factors(k, omega, discrete):
+        padded = np.zeros((K, P), dtype=complex)
+        cf = c * f
+        padded[:, : h + 1], padded[:, P - h :] = cf[:, : h + 1], cf[:, M - h :]
+        out.append(np.real(np.fft.ifft(padded, axis=1) * P).T)
+    return tuple(out)
+
+
+def _derivative_factors(k: np.ndarray, omega: float, discrete: bool) -> tuple:
+    """What each harmonic k of sigma is multiplied by for (sigma, d1, d2): continuous time 1,
+    i k omega, -(k omega)^2; discrete time 1, e^{i k omega} (one step ahead), 0."""
     if discrete:
-        return series(1.0), series(np.exp(1j * k * omega)), np.zeros((len(theta), X.shape[0]))
-    return series(1.0), omega * series(1j * k), omega**2 * series(-(k**2))
-
-
-def _tail(values: np.ndarray, above: int) -> float:
-    """The summed amplitude of the harmonics above ``above`` of values at M equispaced phases."""
-    c = np.abs(np.fft.rfft(values)) * 2.0 / len(values)
-    return float(np.sum(c[above + 1 :]))
+        return np.ones_like(k), np.exp(1j * k * omega), np.zeros_like(k)
+    return np.ones_like(k), 1j * k * omega, -((k * omega) ** 2)
 
 
 def _jet(sol: Solution, w: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
