@@ -224,8 +224,7 @@ def _factor(J: np.ndarray):
     estimate); (None, 0.0) where J cannot be factored."""
     import warnings
 
-    from scipy.linalg import LinAlgWarning, lu_factor
-    from scipy.linalg.lapack import dgecon
+    from scipy.linalg import LinAlgWarning, get_lapack_funcs, lu_factor
 
     try:
         with warnings.catch_warnings():
@@ -233,7 +232,8 @@ def _factor(J: np.ndarray):
             lu = lu_factor(J, check_finite=False)
     except (ValueError, np.linalg.LinAlgError):
         return None, 0.0
-    rcond, info = dgecon(lu[0], float(np.linalg.norm(J, 1)), norm="1")
+    (gecon,) = get_lapack_funcs(("gecon",), (lu[0],))
+    rcond, info = gecon(lu[0], float(np.linalg.norm(J, 1)), norm="1")
     return lu, float(rcond) if info == 0 and np.isfinite(rcond) else 0.0
 
 
