@@ -34,7 +34,7 @@ milliseconds. :attr:`OrbitCheck.refined` keeps its nodes and
 Newton-refined steady state a PINN gives with ``output = "refined"``. Its own estimated error
 (:attr:`OrbitCheck.refined_errors`) is what the last step changed in every state and input (an upper
 bound of the refined values' error where Newton converges quadratically) plus the harmonics above
-3 M / 8, and at least FLOOR (the reconstruction's round-off); where Newton does not reach
+3 M / 8, and at least FLOOR (round-off); where Newton does not reach
 round-off, there is no refinement (None) and the Solution's own values stand, with the check's
 estimate.
 
@@ -74,7 +74,9 @@ OVERSAMPLE = 4  # the error is compared at this many phases per node (the interp
 CONTRACTION = 0.1  # the second Newton step at most this fraction of the first, else not trusted
 REFINE_STEPS = 12  # chord steps after the check's two, at most, for the refinement
 ROUNDOFF = 1e-11  # a step below this (each unknown on its own scale) is round-off: its ratio to the first means nothing
-FLOOR = 1e-12  # no refined estimate below this: the reconstruction's round-off (inputs: the nodes' times (k omega)^2)
+# no refined estimate below this: round-off (the inputs carry the nodes' times (k omega)^2; two
+# collocations of one orbit at 65 and 96 nodes differ by up to 3.7e-12 on pendulum_sampled)
+FLOOR = 1e-11
 SINGULAR = 1e-12  # the Jacobian's reciprocal condition number (1-norm) below this: a family, not applicable
 
 
