@@ -217,6 +217,10 @@ def solution_orbit_feedforward(
     B, meta = len(radii), sol.gen.meta
     nx, K = len(meta["states"]), len(meta["states"]) + len(meta["inputs"])
     rec = sol.gen.reconstruct_fn(sol.formulation)
+    # a band about the circle itself is widened to be centred on it, so that the middle ring is the
+    # run's own orbit (a PINN's refined values and orbit checks there are those its validity computed)
+    reach = np.abs(band).max(1, keepdims=True)
+    band = np.where((band[:, :1] < 0) & (band[:, 1:] > 0), np.hstack([-reach, reach]), band)
     mid, half = band.mean(1)[:, None], (band[:, 1:] - band[:, :1]) / 2
     t_ring, t_check = np.array([-1.0, 0.0, 1.0]), np.array([-0.5, 0.5])
     rings, checks = mid + half * t_ring, mid + half * t_check  # e: [B, 3], [B, 2]

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.linalg import lu_solve
@@ -82,22 +83,39 @@ SINGULAR = 1e-12  # the Jacobian's reciprocal condition number (1-norm) below th
 
 @dataclass(frozen=True)
 class OrbitCheck:
-    """One orbit's check: ``errors`` by state and input name (the first-order error plus the
-    unresolved tail; empty where not trusted), ``applies`` False where the check does not apply
-    (the caller's map decides there), ``reason`` why it does not apply or is not trusted ('' where
-    trusted), ``contraction`` |d2| / |d|. ``refined`` [K, M]: the orbit's collocation solution reached
-    by Newton from the Solution, at the phases 2 pi j / M (None where Newton did not reach round-off
-    or the check is not trusted), ``refined_errors`` its estimated error by name, ``omega`` the
-    tone's frequency and ``discrete`` whether the plant is sampled (the interpolant's derivatives)."""
+    """One orbit's check: ``applies`` False where the check does not apply (the caller's map decides
+    there), ``reason`` why it does not apply or is not trusted ('' where trusted), ``contraction``
+    |d2| / |d|; ``errors`` by state and input name (the first-order error plus the unresolved tail;
+    empty where not trusted). ``refined`` [K, M]: the orbit's collocation solution reached by Newton
+    from the Solution, at the phases 2 pi j / M (None where Newton did not reach round-off or the
+    check is not trusted), ``refined_errors`` its estimated error by name, ``omega`` the tone's
+    frequency and ``discrete`` whether the plant is sampled (the interpolant's derivatives).
+    ``errors`` and ``refined_errors`` are measured when first asked (``measure``): values alone (a
+    closed loop's feedforward on the refined output) do not pay for them."""
 
-    errors: dict[str, float] = field(default_factory=dict)
     applies: bool = True
     reason: str = ""
     contraction: float = float("nan")
     refined: np.ndarray | None = None
-    refined_errors: dict[str, float] = field(default_factory=dict)
     omega: float = float("nan")
     discrete: bool = False
+    measure: Callable[[], tuple[dict[str, float], dict[str, float]]] | None = field(
+        default=None, repr=False, compare=False
+    )
+
+    @cached_property
+    def _measured(self) -> tuple[dict[str, float], dict[str, float]]:
+        return ({}, {}) if self.measure is None else self.measure()
+
+    @property
+    def errors(self) -> dict[str, float]:
+        """The Solution's error by name (the first order plus the tail); empty where not trusted."""
+        return self._measured[0]
+
+    @property
+    def refined_errors(self) -> dict[str, float]:
+        """The refined steady state's estimated error by name; empty without a refinement."""
+        return self._measured[1] if self.refined is not None else {}
 
     @property
     def worst(self) -> float:
@@ -179,7 +197,6 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn
     # and the Solution's exact jet at OVERSAMPLE x M phases, the nodes' among them
     fine = 2 * np.pi * np.arange(OVERSAMPLE * nodes) / (OVERSAMPLE * nodes)  # _fine_interpolant's phases
     wf, mf = orbit_w(float(radius), fine), np.repeat(mu[None], len(fine), 0)
-    own = _states_and_inputs(reconstructed_from_jet(sol, jet(wf, mf), wf, mf))
 
     def on_fine(nodes_values):  # states and inputs of the interpolant of node values [K, M] at the fine phases
         return _states_and_inputs(
@@ -187,27 +204,36 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn
         )
 
     names = list(gen.meta["states"]) + list(gen.meta["inputs"])
-    errors = _errors(names, own, on_fine(X1), nodes // 4)
-    if not all(np.isfinite(v) for v in errors.values()):
+    corrected = on_fine(X1)
+    if not np.all(np.isfinite(corrected)):
         return OrbitCheck(reason="the corrected steady state is not finite on this orbit", contraction=q)
     with np.errstate(all="ignore"):
         refined = _refine(rows, lu, x1 + d2, d2, X.shape)
-    refined_errors: dict[str, float] = {}
+    X_last = last_step = after = None
     if refined is not None:
-        X_last = refined[0].reshape(X.shape, order="F")
-        before = on_fine(X_last - refined[1].reshape(X.shape, order="F"))
-        found = _errors(names, before, on_fine(X_last), (3 * nodes) // 8)
-        refined_errors = {n: max(FLOOR, v) for n, v in found.items()}
-        if not all(np.isfinite(v) for v in refined_errors.values()):
-            refined = None
-    return OrbitCheck(
-        errors=errors,
-        contraction=q,
-        refined=None if refined is None else X_last,
-        refined_errors=refined_errors if refined is not None else {},
-        omega=omega,
-        discrete=gen.discrete,
-    )
+        X_last, last_step = (v.reshape(X.shape, order="F") for v in refined)
+        after = on_fine(X_last)
+        if not np.all(np.isfinite(after)):
+            X_last = None
+
+    def measure() -> tuple[dict[str, float], dict[str, float]]:
+        """The Solution's errors by name against the corrected steady state, and the refined one's
+        (what the last step changed, at least FLOOR); a non-finite error is +inf."""
+        with np.errstate(all="ignore"):
+            own = _states_and_inputs(reconstructed_from_jet(sol, jet(wf, mf), wf, mf))
+            errors = _errors(names, own, corrected, nodes // 4)
+            refined_errors = {}
+            if X_last is not None and last_step is not None and after is not None:
+                found = _errors(names, on_fine(X_last - last_step), after, (3 * nodes) // 8)
+                refined_errors = {n: max(FLOOR, v) for n, v in found.items()}
+        return _finite_or_inf(errors), _finite_or_inf(refined_errors)
+
+    return OrbitCheck(contraction=q, refined=X_last, omega=omega, discrete=gen.discrete, measure=measure)
+
+
+def _finite_or_inf(errors: dict[str, float]) -> dict[str, float]:
+    """The errors with every non-finite one +inf (unknown: never within a tolerance)."""
+    return {n: (v if np.isfinite(v) else float("inf")) for n, v in errors.items()}
 
 
 def _errors(names: list, values: np.ndarray, ref: np.ndarray, tail_from: int) -> dict[str, float]:
@@ -252,7 +278,7 @@ def _refine(rows: OrbitRows, lu, x: np.ndarray, last: np.ndarray, shape) -> tupl
 
     d, now = last, size(last)
     for _ in range(REFINE_STEPS):
-        if now == 0.0:
+        if now <= 1e-3 * ROUNDOFF:  # at the last digits already: another step would be round-off
             break
         step = lu_solve(lu, -rows.fun(x), check_finite=False)
         if not np.all(np.isfinite(step)):

@@ -359,6 +359,7 @@ class PINNSolution(Solution):
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         dom = self.in_domain(w, mu)
         est = self.error_estimate(w, mu)
+        by_map = self._map_estimate(w, mu)
         checks = self.orbit_checks(w, mu) if self.checks_orbits else [None] * len(w)
         out = []
         for i in range(len(w)):
@@ -371,13 +372,15 @@ class PINNSolution(Solution):
                     "its error is unknown: the Solution has no error map (trained with validation.enabled "
                     "= false, or the map was removed); train with validation to use it"
                 )
-            elif np.isposinf(est[i]):
+            elif by_map is not None and np.isposinf(by_map[i]):
                 out.append(
                     "not trusted: the network's L_s sigma has a kink (a near-step, narrower than the error "
                     "map's phases) on the orbit of a neighbouring node of its error map"
                 )
             elif check is not None and check.reason:
                 out.append(f"not trusted: the orbit check on the orbit through it: {check.reason}")
+            elif check is not None and np.isposinf(est[i]):
+                out.append("not trusted: the orbit check found values that are not finite on the orbit through it")
             elif not np.isfinite(est[i]):
                 out.append(
                     f"no steady state reached: {'orbit' if self.gen.one_tone else 'torus'} collocation found no "
