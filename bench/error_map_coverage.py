@@ -54,7 +54,7 @@ from regsym.closed_loop.grid.run import one_tone_axes  # noqa: E402
 from regsym.solution.accuracy import orbit_error  # noqa: E402
 from regsym.solution.loader import load_solution  # noqa: E402
 from regsym.solution.pinn.config import TrainConfig  # noqa: E402
-from regsym.solution.pinn.solution import PINNSolution  # noqa: E402
+from regsym.solution.pinn.solution import PINNSolution, choose_output  # noqa: E402
 from regsym.solution.pinn.validation import map_of, one_thread  # noqa: E402
 from regsym.solution.steady import orbit_w  # noqa: E402
 
@@ -198,11 +198,9 @@ def main(argv=None) -> dict:
     sol = load_solution(args.solution)
     if isinstance(sol, PINNSolution):
         sol.estimator = args.estimator
-        sol.output = args.output or ("network" if args.estimator == "map" else "refined")
-        if sol.output == "refined" and args.estimator == "map":
-            sys.exit("--output refined needs --estimator orbit (the check refines)")
-    elif args.estimator != "orbit" or args.output:
-        sys.exit(f"--estimator/--output: {args.solution} is not a PINN (its estimate is its own)")
+    elif args.estimator != "orbit":
+        sys.exit(f"--estimator: {args.solution} is not a PINN (its estimate is its own)")
+    choose_output(sol, args.output, "--output", args.solution)  # refined needs the check: refused with --estimator map
     members = None
     if args.member:
         name, _, vals = args.member.partition("=")

@@ -32,7 +32,7 @@ from regsym.errors import NumericalError  # noqa: E402
 from regsym.solution.accuracy import reference_on_orbit, steady_state_names  # noqa: E402
 from regsym.solution.loader import load_solution  # noqa: E402
 from regsym.solution.pinn.row_sensitivity import zero_dynamics  # noqa: E402
-from regsym.solution.pinn.solution import PINNSolution  # noqa: E402
+from regsym.solution.pinn.solution import choose_output  # noqa: E402
 from regsym.solution.protocol import steady_state  # noqa: E402
 
 
@@ -117,10 +117,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", help="write the JSON here (default: print it)")
     args = ap.parse_args(argv)
     sol = load_solution(args.solution)
-    if isinstance(sol, PINNSolution):
-        sol.output = args.output or "refined"
-    elif args.output:
-        sys.exit(f"--output: {args.solution} is not a PINN")
+    choose_output(sol, args.output, "--output", args.solution)
     result = {"solution": str(args.solution), "output": getattr(sol, "output", None)}
     result.update(measure(sol, args.max_accel, args.band, args.phases))
     if args.out:

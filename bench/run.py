@@ -115,9 +115,11 @@ def main() -> int:
         pinn = train(g, cfg)
     train_s = time.perf_counter() - t0
     orbits = [orbit_error(pinn, r, [om]) for r, om in HELD_OUT]  # the network's own values
-    pinn.output = "refined"  # what eval, compare and grid give: Newton's refinement on each orbit
-    refined = [orbit_error(pinn, r, [om], 128) for r, om in HELD_OUT]
-    pinn.output = "network"
+    try:
+        pinn.output = "refined"  # what eval, compare and grid give: Newton's refinement on each orbit
+        refined = [orbit_error(pinn, r, [om], 128) for r, om in HELD_OUT]
+    finally:
+        pinn.output = "network"
     out["pinn_train"] = {
         "config": cfg_name,
         "seconds": train_s,
@@ -136,9 +138,11 @@ def main() -> int:
     from bench.error_map_coverage import measure as coverage
 
     out["coverage"] = {k: v for k, v in coverage(pinn).items() if k != "cell_list"}  # the network's values
-    pinn.output = "refined"  # the refined values, against a reference finer than their 65 nodes
-    out["coverage_refined"] = {k: v for k, v in coverage(pinn, n_phase=96).items() if k != "cell_list"}
-    pinn.output = "network"
+    try:
+        pinn.output = "refined"  # the refined values, against a reference finer than their 65 nodes
+        out["coverage_refined"] = {k: v for k, v in coverage(pinn, n_phase=96).items() if k != "cell_list"}
+    finally:
+        pinn.output = "network"
     # the grid with the feedforward once per cell (the default) and, in the same run, at every RK4 stage
     from bench.grid import compare
 

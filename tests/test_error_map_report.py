@@ -56,8 +56,10 @@ def grid_cfg(tmp_path_factory):
 @pytest.fixture(scope="module")
 def grid_dir(pinn, grid_cfg, tmp_path_factory):
     out = tmp_path_factory.mktemp("grid") / "grid"
-    # the tiny PINN is above tol everywhere and w1 = 2.0 is off its domain: simulated only on request
-    assert main(["grid", str(pinn), "--config", str(grid_cfg), "--allow-invalid", "--out", str(out)]) == 0
+    # the tiny PINN's network is above tol everywhere and w1 = 2.0 is off its domain: simulated only
+    # on request (its network's values: the refined ones would be valid)
+    argv = ["grid", str(pinn), "--config", str(grid_cfg), "--allow-invalid", "--output", "network", "--out", str(out)]
+    assert main(argv) == 0
     return out
 
 

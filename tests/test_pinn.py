@@ -291,11 +291,17 @@ def test_train_and_compare_cli(tmp_path):
         str(tmp_path / "orb"),
     )
     assert r.returncode == 0, r.stderr
-    r = run("compare", str(tmp_path / "pinn"), "--reference", str(tmp_path / "orb"), "--json")
+    argv = ("compare", str(tmp_path / "pinn"), "--reference", str(tmp_path / "orb"), "--json")
+    r = run(*argv, "--output", "network")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert {"phi", "theta", "u_TM", "u_TT", "u_a", "u_b", "px", "wx"} <= set(out["error"]) and out["points"] == 128
     assert out["residual_reference"]["max"] < 1e-10 < out["residual_solution"]["max"]
+    r = run(*argv)  # the default: the short network refined on the orbit, to the reference's residual
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["solution_output"] == "refined"
+    assert out["residual_solution"]["max"] < 1e-10 and max(e["max"] for e in out["error"].values()) < 1e-8
     r = run("export", str(tmp_path / "pinn"), "--format", "torch", "--out", str(tmp_path / "exp"))
     assert r.returncode == 0, r.stderr
     assert {p.name for p in (tmp_path / "exp").iterdir()} == {
@@ -362,6 +368,8 @@ def test_eval_marks_points_invalid_where_the_estimate_exceeds_tol(gen, tmp_path,
             "--json",
             "--estimator",
             estimator,
+            "--output",
+            "network",  # the network's values and their estimate (the refined ones: tests/test_refined.py)
         ],
         capture_output=True,
         text=True,

@@ -14,7 +14,7 @@ from regsym.closed_loop.grid.config import GridConfig, OmegaAxis, Sim, W1Axis
 from regsym.closed_loop.grid.run import run_grid
 from regsym.solution.accuracy import orbit_error
 from regsym.solution.baseline.orbit import OrbitSolution, solve_orbit
-from regsym.solution.orbit_check import FLOOR, check_orbit
+from regsym.solution.orbit_check import check_orbit
 from regsym.solution.protocol import reconstructed_from_jet, steady_state
 from regsym.solution.steady import orbit_w
 
@@ -62,7 +62,33 @@ def test_the_refinement_of_a_planted_error_is_the_pendulums_closed_form_between_
         assert true <= 1e-11, (n, true)
         assert float(np.max(np.abs(planted[n] - v))) > 1e-4, n  # the planted error reached every name
         assert true <= check.refined_errors[n] <= 1e-9, (n, true, check.refined_errors[n])
-    assert min(check.refined_errors.values()) >= FLOOR
+
+
+def test_the_refinement_of_a_sampled_plant_is_its_collocation_between_the_nodes(gen):
+    """Discrete time (pendulum_sampled: d1 is sigma one step ahead, the interpolant shifted by the
+    tone's angle): a planted error of 1e-3 in its orbit-collocation steady state (solved on its own,
+    at its own node count) is refined back to that steady state within 1e-10 at phases between the
+    nodes, with an estimate that bounds the difference."""
+    g = gen("pendulum_sampled")
+    r, om = 0.8, 0.6
+    ref = solve_orbit(g, radius=r, mu={"Omega": om})
+    X = ref.arrays["nodes"]
+    theta = 2 * np.pi * np.arange(X.shape[1]) / X.shape[1]
+    bump = 1e-3 * np.vstack([np.cos(2 * theta + 0.2), np.sin(theta), np.cos(3 * theta)])[: X.shape[0]]
+    bad = OrbitSolution(gen=g, formulation=ref.formulation, arrays={**ref.arrays, "nodes": X + bump}, config=ref.config)
+    check = check_orbit(bad, r, [om])
+    assert check.refined is not None and check.discrete
+    between = 2 * np.pi * (np.arange(40) + 0.41) / 40
+    w, m = orbit_w(r, between), np.full((40, 1), om)
+    pi, c = reconstructed_from_jet(bad, check.refined_jet(between), w, m)
+    truth = steady_state(ref, w, m, validity=False)
+    planted = steady_state(bad, w, m, validity=False)
+    names = list(g.meta["states"]) + list(g.meta["inputs"])
+    got = dict(zip(names, np.concatenate([pi, c], axis=1).T))
+    for n in names:
+        diff = float(np.max(np.abs(got[n] - truth[n]) / np.maximum(1, np.abs(truth[n]))))
+        assert diff <= 1e-10 and diff <= check.refined_errors[n], (n, diff, check.refined_errors[n])
+        assert float(np.max(np.abs(planted[n] - truth[n]))) > 1e-5, n  # the planted error reached it
 
 
 def test_a_refined_pinn_is_orbit_collocation_where_its_network_is_not(pinn):
@@ -81,12 +107,29 @@ def test_a_refined_pinn_is_orbit_collocation_where_its_network_is_not(pinn):
         est = pinn.error_estimate(w, mu)
         assert np.all(refined <= est) and np.all(est <= 1e-8), (r, om, refined, est)
         assert pinn.valid(w, mu).all()
-        s_num = pinn.numpy_jet(w, mu)[0]
-        s_torch = pinn.tensor_jet(torch.as_tensor(w), torch.as_tensor(mu))[0].numpy()
+        # with an orbit the check cannot refine in the same batch (beyond the band): its rows are
+        # the network's, the others the refined ones, alike by torch and NumPy
+        wb, mb = np.vstack([w, orbit_w(6.0, np.array([0.3]))]), np.vstack([mu, [[1.45]]])
+        s_num = pinn.numpy_jet(wb, mb)[0]
+        s_torch = pinn.tensor_jet(torch.as_tensor(wb), torch.as_tensor(mb))[0].numpy()
+        net_torch = pinn.network_tensor_jet(torch.as_tensor(wb), torch.as_tensor(mb))[0].numpy()
         assert np.allclose(s_torch, s_num, rtol=0, atol=1e-13)
-        pinn.output = "network"
-        assert np.array_equal(pinn.network_jet(w, mu)[0], pinn.numpy_jet(w, mu)[0])
-        assert float(np.max(np.abs(pinn.network_jet(w, mu)[0] - s_num))) > 1e-6  # refined is not the network
+        assert np.allclose(s_num[-1], net_torch[-1], rtol=0, atol=1e-12)  # not refined: the network
+        assert np.allclose(pinn.network_jet(wb, mb)[0], net_torch, rtol=0, atol=1e-12)  # whatever the output
+        assert float(np.max(np.abs(net_torch[:-1] - s_num[:-1]))) > 1e-6  # refined is not the network
+
+
+def test_just_beyond_the_trained_disc_values_are_refined_but_not_valid(pinn):
+    """A point 1e-4 of the radius past the trained disc (where a closed loop's RK4 stages on its edge
+    step): the refined values are orbit collocation's there (within 1e-9), and not valid."""
+    R = float(pinn.arrays["radius"])
+    r, om = R * (1 + 1e-4), 0.5
+    pinn.output = "refined"
+    w, mu = orbit_w(r, np.linspace(0, 2 * np.pi, 5)[:-1]), np.full((4, 1), om)
+    assert not pinn.valid(w, mu).any() and not pinn.in_domain(w, mu).any()
+    assert orbit_error(pinn, r, [om], 96)["worst"] < 1e-9
+    pinn.output = "network"
+    assert orbit_error(pinn, r, [om], 96)["worst"] > 1e-5
 
 
 def test_where_no_steady_state_exists_the_refined_output_is_the_networks_and_not_valid(pinn):
@@ -122,6 +165,28 @@ def test_the_closed_loop_on_the_refined_pinn_is_the_closed_loop_on_orbit_colloca
             assert abs(ref[k] - orb[k]) <= 1e-10, (k, ref[k], orb[k])
         compared += abs(net["mean_abs_ez"] - orb["mean_abs_ez"]) > 1e-7
     assert compared >= 2
+
+
+def test_a_report_draws_the_values_its_grid_simulated(pinn, tmp_path, monkeypatch):
+    """`regsym report` of a grid of the refined output draws the refined values (its summary records
+    them), of a grid of the network's the network's."""
+    import regsym.closed_loop.report as report
+    from regsym.cli.common import write_results
+    from regsym.closed_loop.grid.output import grid_files
+
+    folder = pinn.save(tmp_path / "pinn")
+    cfg = GridConfig(
+        w1=W1Axis(start=1.5, stop=1.5, step=1.0), Omega=OmegaAxis(start=0.5, stop=0.5, step=1.0), sim=Sim(T=0.5)
+    )
+    drawn = []
+    monkeypatch.setattr(report, "_draw", lambda grid, sol, ref, out: drawn.append(sol.output) or "")
+    for output in ("refined", "network"):
+        pinn.output = output
+        with torch.no_grad():
+            result = run_grid(pinn.gen, pinn, cfg)
+        write_results(tmp_path / output, grid_files(result, cfg, str(folder), None, False))
+        report.make_report(tmp_path / output)
+    assert drawn == ["refined", "network"]
 
 
 def test_eval_output_option(pinn, tmp_path, capsys):

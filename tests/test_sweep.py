@@ -236,6 +236,10 @@ ORBIT = (
             "job 't': device: unknown device 'tpu'",
         ),
         (ORBIT + "order = 5\n", "job 'a': order: 5: a Taylor series' option, not the orbit method's"),
+        (
+            ORBIT + '[[job]]\nname = "g"\ncommand = "grid"\nfrom_job = "a"\noutput = "exact"\n',
+            "job 'g': output: choose refined or network, got 'exact'",
+        ),
         ("[[job]\n", "toml:"),
     ],
     ids=[
@@ -255,6 +259,7 @@ ORBIT = (
         "grid-device",
         "train-device",
         "orbit-order",
+        "grid-output",
         "not-toml",
     ],
 )

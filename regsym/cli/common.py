@@ -201,17 +201,16 @@ def one_thread():
     torch.set_num_threads(1)
 
 
-OUTPUTS = ("refined", "network")
-
-
 def add_pinn_options(parser, estimator: bool = False) -> None:
     """The flags that choose what a PINN Solution gives: ``--output`` (and ``--estimator``)."""
+    from ..solution.pinn.solution import OUTPUTS
+
     parser.add_argument(
         "--output",
         choices=OUTPUTS,
         default=None,
         help="a PINN's steady state: refined (the default: the network refined by Newton on each point's "
-        "orbit where the orbit check is trusted, about 8 ms an orbit; docs/pinn.md) or network (the "
+        "orbit where the orbit check is trusted, a few ms an orbit; docs/pinn.md) or network (the "
         "network alone, as an exported controller computes it)",
     )
     if estimator:
@@ -219,7 +218,7 @@ def add_pinn_options(parser, estimator: bool = False) -> None:
             "--estimator",
             choices=("orbit", "map"),
             default="orbit",
-            help="a PINN's error estimate: measured on each point's orbit (orbit, the default; about 8 ms an "
+            help="a PINN's error estimate: measured on each point's orbit (orbit, the default; a few ms an "
             "orbit) or read off its error map (map: microseconds, blind between the map's nodes; "
             "the network's values then)",
         )
@@ -228,15 +227,13 @@ def add_pinn_options(parser, estimator: bool = False) -> None:
 def apply_pinn_options(sol, args) -> None:
     """Set ``--output`` (and ``--estimator``) on a PINN Solution; refuse them, given, for another
     kind, and a refined output without the orbit check that refines it (InputError)."""
-    from ..solution.pinn.solution import PINNSolution
+    from ..solution.pinn.solution import PINNSolution, choose_output
 
     estimator = getattr(args, "estimator", "orbit")
-    if not isinstance(sol, PINNSolution):
-        for flag, value, default in (("--output", args.output, None), ("--estimator", estimator, "orbit")):
-            if value != default:
-                raise InputError(flag, value, f"a PINN's choice; {args.dir} is a {sol.kind} Solution")
-        return
+    if not isinstance(sol, PINNSolution) and estimator != "orbit":
+        raise InputError("--estimator", estimator, f"a PINN's choice; {args.dir} is a {sol.kind} Solution")
     if args.output == "refined" and estimator == "map":
         raise InputError("--output", "refined", "needs --estimator orbit: the orbit check is what refines the network")
-    sol.estimator = estimator
-    sol.output = args.output or ("network" if estimator == "map" else "refined")
+    if isinstance(sol, PINNSolution):
+        sol.estimator = estimator  # first: whether the check refines depends on it
+    choose_output(sol, args.output, "--output", args.dir)

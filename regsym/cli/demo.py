@@ -93,15 +93,14 @@ def main() -> int:
     mu = np.full((len(th), 1), 0.75)
     ref = orbit.jet(w, mu)[0]
     headline = {"orbit_residual_offgrid": orbit.metrics["residual_offgrid"]}
+    from ..solution.pinn.solution import PINNSolution
+
     for kind in ("taylor", "disc", "pinn"):
         sol = load_solution(OUT / kind)
         headline[f"max_abs_{kind}_minus_orbit_on_r2.25"] = float(np.abs(sol.jet(w, mu)[0] - ref).max())
-    from ..solution.pinn.solution import PINNSolution
-
-    pinn = load_solution(OUT / "pinn")
-    assert isinstance(pinn, PINNSolution)
-    pinn.output = "refined"  # what eval, compare and grid give (the line above: the network's own)
-    headline["max_abs_refined_pinn_minus_orbit_on_r2.25"] = float(np.abs(pinn.jet(w, mu)[0] - ref).max())
+        if isinstance(sol, PINNSolution) and sol.checks_orbits:  # what eval, compare and grid give it
+            sol.output = "refined"
+            headline["max_abs_refined_pinn_minus_orbit_on_r2.25"] = float(np.abs(sol.jet(w, mu)[0] - ref).max())
     grid = json.loads((OUT / "grid" / "summary.json").read_text())
     headline.update(
         {

@@ -154,14 +154,16 @@ def cmd_compare(args) -> int:
     collocation on held-out orbits; printed as markdown or JSON."""
     from ..solution.compare import compare, compare_held_out, markdown, markdown_held_out
     from ..solution.loader import load_solution
+    from ..solution.pinn.solution import PINNSolution
 
     sol = load_solution(args.dir)
     apply_pinn_options(sol, args)
+    output = {"solution_output": sol.output} if isinstance(sol, PINNSolution) else {}  # its values: refined or not
     if args.reference is None:
-        result = compare_held_out(sol)
+        result = {**compare_held_out(sol), **output}
         print(json.dumps(result) if args.json else markdown_held_out(result))
         return 0
-    result = compare(sol, load_solution(args.reference))
+    result = {**compare(sol, load_solution(args.reference)), **output}
     print(json.dumps(result) if args.json else markdown(result))
     return 0
 

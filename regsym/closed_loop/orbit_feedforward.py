@@ -202,7 +202,8 @@ def solution_orbit_feedforward(
 ) -> tuple[StackedFourierFeedforward, dict]:
     """The Solution's feedforward (pi, c) near each row's orbit |w| = radii[b] at mu[b], computed
     once (w(t) is exogenous). ``band`` [B, 2]: the range (lo, hi) of e = |w| / radii[b] - 1 the
-    row's points will take (:func:`stage_band`). The Solution on the three circles e = lo, mid, hi
+    row's points will take (:func:`stage_band`; a band about 0 is first widened to (-h, h), h =
+    max(-lo, hi), so that its middle circle is the orbit itself). The Solution on the three circles e = lo, mid, hi
     at 2N + 1 phases is turned into Fourier series in the phase and a quadratic in e (in
     t = (e - mid) / half, -1..1). N is the
     first of ``harmonics`` whose interpolant is within 3/4 tol of the Solution at the 2N + 1 phases

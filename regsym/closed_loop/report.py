@@ -317,6 +317,11 @@ def make_report(grid_dir: Path, *, reference_grid: Path | None = None) -> Path:
     grid_dir = Path(grid_dir)
     grid = load_grid(grid_dir)
     sol = load_solution(grid["config"]["solution"])
+    output = grid["summary"].get("solution_output")  # a PINN's values as the grid had them (before: the network's)
+    if output is not None:
+        from ..solution.pinn.solution import choose_output
+
+        choose_output(sol, output, grid_dir / "summary.json", "solution_output")
     ref = load_grid(reference_grid) if reference_grid is not None else None
     target = grid_dir / "report"
     check_output_folder(target, "report", item="report folder")

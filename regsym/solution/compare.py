@@ -144,7 +144,7 @@ def markdown_held_out(result: dict) -> str:
     """The result of :func:`compare_held_out` as a markdown table, one row per orbit."""
     names = [n for n, v in result["summary"]["worst"].items()]
     lines = [
-        f"# {result['solution']} vs {result['reference']} ({result['model']})",
+        f"# {_label(result)} vs {result['reference']} ({result['model']})",
         "",
         f"Error: {result['metric']}, max over 96 phases of each orbit.",
         "",
@@ -175,7 +175,7 @@ def markdown_held_out(result: dict) -> str:
 def markdown(result: dict) -> str:
     """The result of :func:`compare` as markdown tables: errors by name, residuals, errors by orbit."""
     lines = [
-        f"# {result['solution']} vs {result['reference']} ({result['model']}, {result['points']} points)",
+        f"# {_label(result)} vs {result['reference']} ({result['model']}, {result['points']} points)",
         "",
         "| output | max abs error | median abs error |",
         "|---|---|---|",
@@ -197,3 +197,9 @@ def markdown(result: dict) -> str:
         where = f"{g['radius']:g}" if "radius" in g else ", ".join(f"{v:g}" for v in g["radii"] + g["bias"])
         lines.append(f"| {where} | {g['mu']} | " + " | ".join(f"{v:.2e}" for v in g["max_error"].values()) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _label(result: dict) -> str:
+    """The compared Solution's kind, and which of a PINN's values were compared (``solution_output``)."""
+    output = result.get("solution_output")
+    return result["solution"] + (f" ({output} values)" if output else "")

@@ -33,7 +33,8 @@ milliseconds. :attr:`OrbitCheck.refined` keeps its nodes and
 :meth:`OrbitCheck.refined_jet` its trigonometric interpolant at any phase of the orbit, the
 Newton-refined steady state a PINN gives with ``output = "refined"``. Its own estimated error
 (:attr:`OrbitCheck.refined_errors`) is what the last step changed in every state and input (an upper
-bound of the refined values' error where Newton converges quadratically) plus the harmonics above
+bound of the refined values' error: each chord step is at most REFINE_CONTRACTION of the one
+before, else there is no refinement) plus the harmonics above
 3 M / 8, and at least FLOOR (round-off); where Newton does not reach
 round-off, there is no refinement (None) and the Solution's own values stand, with the check's
 estimate.
@@ -74,6 +75,9 @@ NODES = 65  # phases of the orbit (2 x 32 + 1): harmonics up to 32; the helicopt
 OVERSAMPLE = 4  # the error is compared at this many phases per node (the interpolant between nodes)
 CONTRACTION = 0.1  # the second Newton step at most this fraction of the first, else not trusted
 REFINE_STEPS = 12  # chord steps after the check's two, at most, for the refinement
+# each above round-off at most this fraction of the one before (the last step then bounds the error
+# left: at most q / (1 - q) of it), else no refinement
+REFINE_CONTRACTION = 0.5
 ROUNDOFF = 1e-11  # a step below this (each unknown on its own scale) is round-off: its ratio to the first means nothing
 # no refined estimate below this: round-off (the inputs carry the nodes' times (k omega)^2; two
 # collocations of one orbit at 65 and 96 nodes differ by up to 3.7e-12 on pendulum_sampled)
@@ -81,7 +85,7 @@ FLOOR = 1e-11
 SINGULAR = 1e-12  # the Jacobian's reciprocal condition number (1-norm) below this: a family, not applicable
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
 class OrbitCheck:
     """One orbit's check: ``applies`` False where the check does not apply (the caller's map decides
     there), ``reason`` why it does not apply or is not trusted ('' where trusted), ``contraction``
@@ -175,6 +179,8 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn
         if not (np.all(np.isfinite(F)) and np.all(np.isfinite(J)) and np.all(np.isfinite(x))):
             return OrbitCheck(reason="the Solution or its rows are not finite on this orbit")
         lu, rcond = _factor(J)
+        if lu is None or not np.isfinite(rcond):
+            return OrbitCheck(reason="the rows' Jacobian could not be factored on this orbit")
         if not rcond > SINGULAR:
             return OrbitCheck(applies=False, reason="the rows' Jacobian is singular there (a family of steady states)")
         d = lu_solve(lu, -F, check_finite=False)
@@ -225,7 +231,7 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn
             refined_errors = {}
             if X_last is not None and last_step is not None and after is not None:
                 found = _errors(names, on_fine(X_last - last_step), after, (3 * nodes) // 8)
-                refined_errors = {n: max(FLOOR, v) for n, v in found.items()}
+                refined_errors = {n: max(FLOOR, v) if np.isfinite(v) else v for n, v in found.items()}
         return _finite_or_inf(errors), _finite_or_inf(refined_errors)
 
     return OrbitCheck(contraction=q, refined=X_last, omega=omega, discrete=gen.discrete, measure=measure)
@@ -249,28 +255,29 @@ def _errors(names: list, values: np.ndarray, ref: np.ndarray, tail_from: int) ->
 
 def _factor(J: np.ndarray):
     """(J's LU factors for lu_solve, its reciprocal condition number in the 1-norm, LAPACK's
-    estimate); (None, 0.0) where J cannot be factored."""
+    estimate: 0 for an exactly singular J); (None, nan) where J cannot be factored or the estimate
+    fails."""
     import warnings
 
     from scipy.linalg import LinAlgWarning, get_lapack_funcs, lu_factor
 
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", LinAlgWarning)  # a singular J: rcond says so
+            warnings.simplefilter("ignore", LinAlgWarning)  # an exactly singular J: rcond says so
             lu = lu_factor(J, check_finite=False)
     except (ValueError, np.linalg.LinAlgError):
-        return None, 0.0
+        return None, float("nan")
     (gecon,) = get_lapack_funcs(("gecon",), (lu[0],))
     rcond, info = gecon(lu[0], float(np.linalg.norm(J, 1)), norm="1")
-    return lu, float(rcond) if info == 0 and np.isfinite(rcond) else 0.0
+    return (lu, float(rcond)) if info == 0 else (None, float("nan"))
 
 
 def _refine(rows: OrbitRows, lu, x: np.ndarray, last: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray] | None:
     """(x_k, d_k): chord steps from x with the check's factored Jacobian ``lu`` (REFINE_STEPS at
-    most; ``last`` the step that reached x; each shrinks by the check's contraction, at most
-    CONTRACTION) until they stop shrinking at round-off (the refinement's noise is then the rows'
-    own, alike on neighbouring orbits), d_k the last step taken. None where no step reaches
-    ROUNDOFF."""
+    most; ``last`` the step that reached x) until they stop shrinking at round-off (the
+    refinement's noise is then the rows' own, alike on neighbouring orbits), d_k the last step
+    taken. None where a step above ROUNDOFF is more than REFINE_CONTRACTION of the one before (it
+    may be heading for another solution), or none reaches ROUNDOFF."""
 
     def size(step):
         scale = np.maximum(1.0, np.max(np.abs(x.reshape(shape, order="F")), axis=1))[:, None]
@@ -286,6 +293,8 @@ def _refine(rows: OrbitRows, lu, x: np.ndarray, last: np.ndarray, shape) -> tupl
         after = size(step)
         if now <= ROUNDOFF and after > 0.1 * now:  # no longer shrinking: round-off reached
             break
+        if now > ROUNDOFF and after > REFINE_CONTRACTION * now:  # not contracting: it may be heading elsewhere
+            return None
         x, d, now = x + step, step, after
     return (x, d) if now <= ROUNDOFF else None
 

@@ -105,8 +105,10 @@ def _grid(job: dict, folder: Path, solution: Path) -> tuple[dict, str]:
     from ..device import resolve_device
     from ..fsutil import write_tree_atomically
     from ..solution.loader import load_solution
+    from ..solution.pinn.solution import choose_output
 
     sol = load_solution(solution)
+    choose_output(sol, job.get("output"), job["name"])  # a PINN's refined values, as grid gives them
     reference = job.get("reference")
     device = resolve_device(job.get("device", "cpu"))  # the worker's own GPU, if any
     where = job.get("config") or "defaults"

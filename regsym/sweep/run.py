@@ -60,6 +60,7 @@ KEYS = {
         "from_job": _STR,
         "config": _STR,
         "reference": _STR,
+        "output": _STR,
         "allow_invalid": _BOOL,
         "device": _STR,
     },
@@ -232,6 +233,8 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
         _check_device(path, where, job)
         if job.get("reference", "orbit") != "orbit":
             raise InputError(path, f"{where}: reference", f"only 'orbit' is supported, got {job['reference']!r}")
+        if job.get("output", "refined") not in ("refined", "network"):
+            raise InputError(path, f"{where}: output", f"choose refined or network, got {job['output']!r}")
         if "config" in job:
             from ..closed_loop.grid.config import load_grid_config
 
@@ -245,6 +248,8 @@ def _digest(job: dict, by_name: dict) -> str:
     """What a job's result depends on: its keys, the content of the files it names, and its
     upstream job's description (a grid's Solution's content is checked apart, at resume)."""
     desc = {k: v for k, v in job.items() if k != "digest"}
+    if job.get("command") == "grid":  # a PINN's refined values by default (since 2026-12-25): results before differ
+        desc.setdefault("output", "refined")
     if "config" in job:
         desc["config_sha256"] = file_sha256(Path(job["config"]))
     if "model" in job:

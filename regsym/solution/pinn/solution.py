@@ -7,7 +7,10 @@ collocation on a grid of (r, mu) at the end of training. :meth:`PINNSolution.err
 measures the error on each point's own orbit (:mod:`regsym.solution.orbit_check`) and reads the
 map where that check does not apply; :meth:`PINNSolution.valid` is true only where the estimate is
 within the tolerance asked for (``tol``), never where the error is known to be large or is
-unknown, and nowhere without a map.
+unknown, and nowhere without a map. ``output`` says which values the jets give: the network's
+("network", the class default: training, validation and export) or, on each orbit the check
+refines, the orbit's collocation solution reached from them ("refined", what the command line
+gives); the estimate is then the refined values'.
 """
 
 from __future__ import annotations
@@ -281,18 +284,22 @@ class PINNSolution(Solution):
         map (a network is certified only once its training's validation measured it: the map's kink
         check sees features narrower than any orbit check's phases). ``estimator`` "orbit" (the
         default): at each point in the trained region, ORBIT_SAFETY times the orbit check's error on
-        the orbit through it (:mod:`..orbit_check`) where the check applies, the map's estimate
-        elsewhere and wherever the map found a kink (+inf); "map": the map's alone."""
+        the orbit through it (:mod:`..orbit_check`) where the check applies (with ``output``
+        "refined", of the refined values where there are some), the map's estimate elsewhere and
+        wherever the map found a kink (+inf); "map": the map's alone."""
         w, mu = np.atleast_2d(w), np.atleast_2d(mu)
         by_map = self._map_estimate(w, mu)
         if by_map is None or not self.checks_orbits:
             return by_map
+        from threadpoolctl import threadpool_limits
+
         checks = self.orbit_checks(w, mu)
         est = np.array(by_map, dtype=float)
         refined = self.output == "refined"
-        for i, c in enumerate(checks):
-            if c is not None and c.applies:
-                est[i] = ORBIT_SAFETY * (c.refined_worst if refined and c.refined is not None else c.worst)
+        with threadpool_limits(limits=1, user_api="blas"):  # the checks' errors are measured here, when first asked
+            for i, c in enumerate(checks):
+                if c is not None and c.applies:
+                    est[i] = ORBIT_SAFETY * (c.refined_worst if refined and c.refined is not None else c.worst)
         est[np.isposinf(by_map)] = np.inf  # a kink narrower than any check's phases: never trusted
         return est
 
@@ -305,6 +312,16 @@ class PINNSolution(Solution):
         from .. import orbit_check  # CasADi: only where the check may run
 
         return orbit_check.not_applicable(self) is None
+
+    def no_check_reason(self) -> str:
+        """Why :attr:`checks_orbits` is false, in words ('' where it is true)."""
+        from .. import orbit_check
+
+        if self.estimator != "orbit":
+            return f"its estimator is {self.estimator!r}"
+        if self.error_map is None:
+            return "it has no error map (trained with validation.enabled = false)"
+        return orbit_check.not_applicable(self) or ""
 
     def _map_estimate(self, w, mu):
         """[N] the error map's estimate (nan: unknown), or None without a map."""
@@ -540,6 +557,25 @@ class PINNSolution(Solution):
             torch.save(self.checkpoint_state, buf)
             files["checkpoint.pt"] = buf.getvalue()
         return files
+
+
+OUTPUTS = ("refined", "network")
+
+
+def choose_output(sol: Solution, output: str | None, where, item: str = "output") -> None:
+    """Set a PINN Solution's ``output`` (None: "refined", what a user is given by default, where its
+    estimator is the orbit check, else "network"); refuse one not in OUTPUTS, "refined" where the
+    check cannot refine, and one given for another kind (InputError naming ``where`` and ``item``)."""
+    if output is not None and output not in OUTPUTS:
+        raise InputError(where, item, f"{output!r}: choose {' or '.join(OUTPUTS)}")
+    if isinstance(sol, PINNSolution):
+        if output == "refined" and not sol.checks_orbits:
+            raise InputError(
+                where, item, f"'refined' needs the orbit check, which this PINN has not: {sol.no_check_reason()}"
+            )
+        sol.output = output or ("refined" if sol.checks_orbits else "network")
+    elif output is not None:
+        raise InputError(where, item, f"a PINN's choice; this Solution is of kind {sol.kind!r}")
 
 
 def orbit_key(w, mu) -> tuple[float, ...]:
