@@ -80,8 +80,8 @@ REFINE_STEPS = 12  # chord steps after the check's two, at most, for the refinem
 REFINE_CONTRACTION = 0.5
 ROUNDOFF = 1e-11  # a step below this (each unknown on its own scale) is round-off: its ratio to the first means nothing
 # no refined estimate below this: round-off (the inputs carry the nodes' times (k omega)^2; two
-# collocations of one orbit at 65 and 96 nodes differ by up to 3.7e-12 on pendulum_sampled)
-FLOOR = 1e-11
+# collocations of one orbit at 65 and 96 nodes differ by up to 1.5e-11: the helicopter's wx)
+FLOOR = 1e-10
 SINGULAR = 1e-12  # the Jacobian's reciprocal condition number (1-norm) below this: a family, not applicable
 
 
