@@ -166,11 +166,35 @@ def main() -> int:
     return 0
 
 
+def _held_out_rows(entries: list, label: str, floor: str, aim: str) -> list[tuple]:
+    """The summary's rows of held-out orbits: each one's worst error over every state and input."""
+    return [
+        (
+            f"{label} vs orbit ({e['radius']:g}, {e['mu'][0]:g}), worst state/input",
+            "no reference" if e["worst"] is None else f"{e['worst']:.1e} ({e['where']['name']})",
+            floor,
+            aim,
+        )
+        for e in entries
+    ]
+
+
+def _coverage_row(cov: dict, label: str) -> tuple:
+    """The summary's row of a coverage count (bench/error_map_coverage.py)."""
+    c = cov["counts"]
+    accurate = c["valid_accurate"] + c["refused_accurate"]
+    return (
+        label,
+        f"{c['valid_accurate']} of {accurate} ({cov['coverage']:.0%}; {c['valid_wrong']} wrong)",
+        ">= 95 %, 0 wrong",
+        "",
+    )
+
+
 def summary_markdown(out: dict) -> str:
     from bench.solvers import markdown_rows
 
     ev = out["evaluation"]
-    cov_r = out["coverage_refined"]["counts"]
     rows = [
         ("derive helicopter", f"{out['derive_helicopter']['median_s']:.2f} s", "< 60 s", "< 10 s"),
         *(
@@ -187,39 +211,10 @@ def summary_markdown(out: dict) -> str:
             "< 600 s",
             "< 180 s",
         ),
-        *(
-            (
-                f"PINN vs orbit ({e['radius']:g}, {e['mu'][0]:g}), worst state/input",
-                "no reference" if e["worst"] is None else f"{e['worst']:.1e} ({e['where']['name']})",
-                "< 1e-4",
-                "< 1e-6",
-            )
-            for e in out["pinn_train"]["held_out"]
-        ),
-        (
-            "error map: accurate cells certified (valid though wrong)",
-            f"{out['coverage']['counts']['valid_accurate']} of "
-            f"{out['coverage']['counts']['valid_accurate'] + out['coverage']['counts']['refused_accurate']} "
-            f"({out['coverage']['coverage']:.0%}; {out['coverage']['counts']['valid_wrong']} wrong)",
-            ">= 95 %, 0 wrong",
-            "",
-        ),
-        *(
-            (
-                f"refined PINN vs orbit ({e['radius']:g}, {e['mu'][0]:g}), worst state/input",
-                "no reference" if e["worst"] is None else f"{e['worst']:.1e} ({e['where']['name']})",
-                "< 1e-6",
-                "< 1e-8",
-            )
-            for e in out["pinn_train"]["held_out_refined"]
-        ),
-        (
-            "refined output: accurate cells certified (valid though wrong)",
-            f"{cov_r['valid_accurate']} of {cov_r['valid_accurate'] + cov_r['refused_accurate']} "
-            f"({out['coverage_refined']['coverage']:.0%}; {cov_r['valid_wrong']} wrong)",
-            ">= 95 %, 0 wrong",
-            "",
-        ),
+        *_held_out_rows(out["pinn_train"]["held_out"], "PINN", "< 1e-4", "< 1e-6"),
+        _coverage_row(out["coverage"], "error map: accurate cells certified (valid though wrong)"),
+        *_held_out_rows(out["pinn_train"]["held_out_refined"], "refined PINN", "< 1e-6", "< 1e-8"),
+        _coverage_row(out["coverage_refined"], "refined output: accurate cells certified (valid though wrong)"),
         ("grid median of mean abs e_z", f"{out['grid']['median']:.2e} m", "< 1e-2 m", "< 1e-5 m"),
         (
             "whole grid, feedforward once per cell",
