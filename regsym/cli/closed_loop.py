@@ -56,6 +56,7 @@ def cmd_simulate(args) -> int:
     device = resolve_device(args.device)
     sol = load_solution(args.dir)
     apply_pinn_options(sol, args)
+    args.solution_output = getattr(sol, "output", None)  # recorded in summary.json
     meta = sol.gen.meta
     sets = {**sol.gen.family, **parse_sets(args.set)}  # a family parameter left out: the nominal member
     w0 = [sets.pop(n, 0.0) for n in meta["exo_states"]]
@@ -175,6 +176,9 @@ def _write_run(args, summary: dict, res, clock: str, e_names, inputs, extra: dic
     import io
 
     extra = extra or {}
+    output = getattr(args, "solution_output", None)  # a PINN's values: refined or the network's
+    if output is not None:
+        summary = {**summary, "solution_output": output}
     buf = io.StringIO()
     buf.write(f"{clock},w1," + ",".join([*e_names, *inputs, *extra]) + "\n")
     assert res.times is not None  # recorded
