@@ -232,8 +232,6 @@ def apply_pinn_options(sol, args) -> None:
     estimator = getattr(args, "estimator", "orbit")
     if not isinstance(sol, PINNSolution) and estimator != "orbit":
         raise InputError("--estimator", estimator, f"a PINN's choice; {args.dir} is a {sol.kind} Solution")
-    if args.output == "refined" and estimator == "map":
-        raise InputError("--output", "refined", "needs --estimator orbit: the orbit check is what refines the network")
     if isinstance(sol, PINNSolution):
-        sol.estimator = estimator  # first: whether the check refines depends on it
+        sol.estimator = estimator  # first: whether the check refines (choose_output) depends on it
     choose_output(sol, args.output, "--output", args.dir)

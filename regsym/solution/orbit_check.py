@@ -187,9 +187,7 @@ def check_orbit(sol: Solution, radius: float, mu, nodes: int = NODES, jet: JetFn
         x1 = x + d
         d2 = lu_solve(lu, -rows.fun(x1), check_finite=False)  # the chord step: J(x) again
     X1 = x1.reshape(X.shape, order="F")
-    scale = np.maximum(1.0, np.max(np.abs(X1), axis=1))[:, None]
-    step = float(np.max(np.abs(d.reshape(X.shape, order="F")) / scale))
-    step2 = float(np.max(np.abs(d2.reshape(X.shape, order="F")) / scale))
+    step, step2 = _scaled(d, x1, X.shape), _scaled(d2, x1, X.shape)
     q = step2 / step if step > 0 else 0.0
     if not np.isfinite(q) or (q > CONTRACTION and step2 > ROUNDOFF):
         return OrbitCheck(
@@ -272,6 +270,13 @@ def _factor(J: np.ndarray):
     return (lu, float(rcond)) if info == 0 else (None, float("nan"))
 
 
+def _scaled(step: np.ndarray, x: np.ndarray, shape) -> float:
+    """The largest |step| over the unknowns, each unknown (a row of the node values [K, M]) on its
+    own scale max(1, max |x| along its row)."""
+    scale = np.maximum(1.0, np.max(np.abs(x.reshape(shape, order="F")), axis=1))[:, None]
+    return float(np.max(np.abs(step.reshape(shape, order="F")) / scale))
+
+
 def _refine(rows: OrbitRows, lu, x: np.ndarray, last: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray] | None:
     """(x_k, d_k): chord steps from x with the check's factored Jacobian ``lu`` (REFINE_STEPS at
     most; ``last`` the step that reached x) until they stop shrinking at round-off (the
@@ -279,18 +284,14 @@ def _refine(rows: OrbitRows, lu, x: np.ndarray, last: np.ndarray, shape) -> tupl
     taken. None where a step above ROUNDOFF is more than REFINE_CONTRACTION of the one before (it
     may be heading for another solution), or none reaches ROUNDOFF."""
 
-    def size(step):
-        scale = np.maximum(1.0, np.max(np.abs(x.reshape(shape, order="F")), axis=1))[:, None]
-        return float(np.max(np.abs(step.reshape(shape, order="F")) / scale))
-
-    d, now = last, size(last)
+    d, now = last, _scaled(last, x, shape)
     for _ in range(REFINE_STEPS):
         if now <= 1e-3 * ROUNDOFF:  # at the last digits already: another step would be round-off
             break
         step = lu_solve(lu, -rows.fun(x), check_finite=False)
         if not np.all(np.isfinite(step)):
             return None
-        after = size(step)
+        after = _scaled(step, x, shape)
         if now <= ROUNDOFF and after > 0.1 * now:  # no longer shrinking: round-off reached
             break
         if now > ROUNDOFF and after > REFINE_CONTRACTION * now:  # not contracting: it may be heading elsewhere

@@ -233,8 +233,10 @@ def _check_job(path: Path, where: str, job: dict, base: Path, names: dict) -> No
         _check_device(path, where, job)
         if job.get("reference", "orbit") != "orbit":
             raise InputError(path, f"{where}: reference", f"only 'orbit' is supported, got {job['reference']!r}")
-        if job.get("output", "refined") not in ("refined", "network"):
-            raise InputError(path, f"{where}: output", f"choose refined or network, got {job['output']!r}")
+        from ..solution.pinn.solution import OUTPUTS
+
+        if job.get("output", OUTPUTS[0]) not in OUTPUTS:
+            raise InputError(path, f"{where}: output", f"choose {' or '.join(OUTPUTS)}, got {job['output']!r}")
         if "config" in job:
             from ..closed_loop.grid.config import load_grid_config
 
@@ -249,7 +251,7 @@ def _digest(job: dict, by_name: dict) -> str:
     upstream job's description (a grid's Solution's content is checked apart, at resume)."""
     desc = {k: v for k, v in job.items() if k != "digest"}
     if job.get("command") == "grid":  # a PINN's refined values by default (since 2026-12-25): results before differ
-        desc.setdefault("output", "refined")
+        desc.setdefault("output", "refined")  # (choose_output's default where the check can refine)
     if "config" in job:
         desc["config_sha256"] = file_sha256(Path(job["config"]))
     if "model" in job:
